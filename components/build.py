@@ -1,0 +1,157 @@
+"""Build the FMUs: ``pipo-cosim build`` and ``build_fmus()`` from Python.
+
+Each FMU bundles the model modules as a helper package named after a digest of their
+sources (``pipo_model_<digest>``) and an entry script with a unique module name, so FMUs of
+different versions never share helper code inside one interpreter. The modelDescription is
+completed after pythonfmu writes it (``InitialUnknowns`` for the calculated outputs), so
+``fmpy validate`` reports no problem.
+"""
+from __future__ import annotations
+
+import re
+import shutil
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+HERE = Path(__file__).resolve().parent
+REPO_FMU_DIR = HERE.parent / "fmus"
+BUNDLED = ["__init__.py", "errors.py", "linalg.py", "plant.py", "pipo.py", "servo.py", "ideal.py",
+           "fmu/__init__.py", "fmu/wrappers.py"]
+DEFAULT_DOFS = (1, 2, 3)
+MAX_DOFS = 10
+FIXED_NAMES = ("PIPOController", "ServoActuator", "IdealActuator")
+
+SCRIPT = '''"""{name} FMU entry point, written by pipo-cosim's build (components/build.py)."""
+from {package}.fmu import wrappers as _wrappers
+
+{name} = _wrappers.make_slave_class("{name}", _wrappers.spec_for("{name}"), "{digest}", __name__)
+'''
+
+
+class BuildError(RuntimeError):
+    """An FMU could not be built."""
+
+
+def fmu_names(dofs=DEFAULT_DOFS) -> list:
+    """Model names of the FMUs built for the given plant sizes."""
+    bad = [n for n in dofs if not (isinstance(n, int) and 1 <= n <= MAX_DOFS)]
+    if bad:
+        raise BuildError(f"--dofs: {bad} out of range; a plant has 1 to {MAX_DOFS} degrees of freedom")
+    return [f"Plant{n}DOF" for n in sorted(set(dofs))] + list(FIXED_NAMES)
+
+
+def stage_package(dest: Path, package: str | None = None, source_dir: Path = HERE):
+    """Copy the bundled modules into ``dest/<package>``; return (package dir, digest)."""
+    from .fmu.wrappers import package_digest
+    tmp = dest / "_staging"
+    for rel in BUNDLED:
+        target = tmp / rel
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(source_dir / rel, target)
+    digest = package_digest(str(tmp))
+    name = package or f"pipo_model_{digest[:12]}"
+    final = dest / name
+    tmp.rename(final)
+    return final, digest
+
+
+def source_digest() -> str:
+    """Digest of the current model sources (what a freshly built FMU would carry)."""
+    with tempfile.TemporaryDirectory(prefix="pipo_digest_") as tmp:
+        return stage_package(Path(tmp))[1]
+
+
+def fmu_version(path: Path) -> str | None:
+    """The source digest prefix an FMU was built from (its modelDescription version)."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            root = ET.fromstring(zf.read("modelDescription.xml"))
+    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError):
+        return None
+    return root.get("version")
+
+
+def stale_fmus(out_dir: Path = REPO_FMU_DIR, names=None) -> list:
+    """Names of FMUs in ``out_dir`` that are missing or built from other sources."""
+    names = list(names or fmu_names())
+    current = source_digest()[:12]
+    return [n for n in names if fmu_version(Path(out_dir) / f"{n}.fmu") != current]
+
+
+def _complete_model_description(fmu: Path) -> None:
+    """Add ModelStructure/InitialUnknowns (every calculated output) to a built FMU."""
+    with zipfile.ZipFile(fmu) as zf:
+        entries = [(info, zf.read(info.filename)) for info in zf.infolist()]
+    out = []
+    for info, data in entries:
+        if info.filename == "modelDescription.xml":
+            root = ET.fromstring(data)
+            variables = root.find("ModelVariables")
+            structure = root.find("ModelStructure")
+            unknowns = ET.SubElement(structure, "InitialUnknowns")
+            for index, var in enumerate(variables, start=1):
+                if var.get("causality") == "output" and var.get("initial") in (None, "calculated", "approx"):
+                    ET.SubElement(unknowns, "Unknown", index=str(index))
+            ET.indent(root)
+            data = b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
+        out.append((info, data))
+    tmp = fmu.with_suffix(".fmu.part")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+        for info, data in out:
+            zf.writestr(info.filename, data)
+    tmp.replace(fmu)
+
+
+def build_fmus(out_dir=REPO_FMU_DIR, dofs=DEFAULT_DOFS, names=None, package: str | None = None,
+               source_dir: Path = HERE, log=None) -> list:
+    """Build FMUs into ``out_dir``; return their paths.
+
+    ``names`` picks FMUs by model name (default: every FMU for ``dofs``). ``package`` and
+    ``source_dir`` exist for tests that build deliberately clashing helper versions.
+    """
+    from pythonfmu import FmuBuilder
+
+    names = list(names) if names else fmu_names(dofs)
+    for name in names:
+        if not (re.fullmatch(r"Plant([1-9]|10)DOF", name) or name in FIXED_NAMES):
+            raise BuildError(f"unknown FMU {name!r}; known: Plant1DOF..Plant{MAX_DOFS}DOF, " + ", ".join(FIXED_NAMES))
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    built = []
+    with tempfile.TemporaryDirectory(prefix="pipo_build_") as tmp:
+        stage = Path(tmp)
+        pkg_dir, digest = stage_package(stage, package, source_dir)
+        saved_path = list(sys.path)
+        try:
+            for name in names:
+                script = stage / f"pipo_{name.lower()}_{digest[:10]}.py"
+                script.write_text(SCRIPT.format(name=name, package=pkg_dir.name, digest=digest))
+                target = out_dir / f"{name}.fmu"
+                part = out_dir / f"{name}.fmu.build"
+                try:
+                    FmuBuilder.build_FMU(script, dest=part.with_suffix(".fmu"), project_files=[pkg_dir])
+                except Exception as exc:  # pythonfmu raises bare exceptions
+                    raise BuildError(f"building {name} failed: {exc}") from exc
+                produced = part.with_suffix(".fmu")
+                _complete_model_description(produced)
+                produced.replace(target)
+                built.append(target)
+                if log:
+                    log(f"built {target}")
+        finally:
+            sys.path[:] = saved_path
+            for mod in [m for m in sys.modules if m.startswith((pkg_dir.name, "pipo_plant", "pipo_pipo",
+                                                                 "pipo_servo", "pipo_ideal"))]:
+                del sys.modules[mod]
+    return built
+
+
+def ensure_built(out_dir=REPO_FMU_DIR, names=None, log=None) -> list:
+    """Rebuild the FMUs in ``out_dir`` that are missing or older than their sources."""
+    todo = stale_fmus(out_dir, names)
+    if todo:
+        build_fmus(out_dir, names=todo, log=log)
+    return todo

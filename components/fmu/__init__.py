@@ -1,0 +1,1 @@
+"""Thin pythonfmu wrappers that map FMI variables onto the model classes."""

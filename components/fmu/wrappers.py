@@ -1,0 +1,304 @@
+"""FMI 2.0 co-simulation wrappers (pythonfmu) around the pure model classes.
+
+Standard library and pythonfmu only: this module is bundled into every FMU. Each FMU is
+described by a table of variables (one row: name, type, causality, variability, start,
+description with unit) and three small functions: ``create`` builds the model from the
+parameter values, ``step`` advances it, ``publish`` copies its state to the outputs. The
+class factory turns that table into an ``Fmi2Slave`` subclass that:
+
+- refuses invalid parameters at ``exitInitializationMode`` with one logged message naming
+  every bad parameter (then the call fails with ``fmi2Fatal``: the instance may only be
+  freed);
+- never lets an exception escape ``doStep``: the traceback is logged at error level and the
+  step returns ``fmi2Discard``; every later ``doStep`` fails the same way without running;
+- checks that the bundled helper code it imported is the code it was built with (a digest
+  of the helper package), so two FMUs whose helpers clash in one interpreter are detected.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import traceback
+from collections import namedtuple
+
+from pythonfmu import Boolean, Fmi2Slave, Integer, Real
+from pythonfmu.default_experiment import DefaultExperiment
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
+
+from .. import ideal, pipo, plant, servo
+from ..errors import ParameterError
+
+Var = namedtuple("Var", "name kind causality variability start description")
+_KINDS = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
+_PACKAGE_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def package_digest(root: str = _PACKAGE_DIR) -> str:
+    """SHA-256 over the relative paths and contents of the helper package's .py files."""
+    h = hashlib.sha256()
+    for dirpath, dirnames, filenames in os.walk(root):
+        dirnames[:] = sorted(d for d in dirnames if d != "__pycache__")
+        for name in sorted(f for f in filenames if f.endswith(".py")):
+            path = os.path.join(dirpath, name)
+            h.update(os.path.relpath(path, root).replace(os.sep, "/").encode())
+            with open(path, "rb") as fh:
+                h.update(fh.read())
+    return h.hexdigest()
+
+
+# Digest of the helper code as imported, taken once when this module is first imported: every
+# model module is imported above, so this is the code in memory even if the folder it was
+# loaded from (an FMU's extraction folder) is later deleted.
+LOADED_DIGEST = package_digest()
+
+
+def param(name, start, description, kind="Real", variability="fixed"):
+    return Var(name, kind, "parameter", variability, start, description)
+
+
+def inp(name, start, description, kind="Real"):
+    return Var(name, kind, "input", "continuous" if kind == "Real" else "discrete", start, description)
+
+
+def out(name, description, variability="continuous"):
+    return Var(name, "Real", "output", variability, 0.0, description)
+
+
+Spec = namedtuple("Spec", "description variables create step publish experiment retune")
+
+
+def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = None, module: str = __name__):
+    """Build the ``Fmi2Slave`` subclass named ``class_name`` (defined in ``module``) from ``spec``."""
+    bundle_problem = None
+    if expected_digest is not None:
+        found = LOADED_DIGEST
+        if found != expected_digest:
+            bundle_problem = (f"{class_name}: bundled helper code mismatch: the imported package at "
+                              f"{_PACKAGE_DIR} has digest {found[:12]}, this FMU was built with "
+                              f"{expected_digest[:12]} (another FMU with a helper of the same name "
+                              f"was loaded first in this process, or the FMU was modified); refusing to run")
+    tunable = {v.name for v in spec.variables if v.variability == "tunable"}
+
+    def __init__(self, **kwargs):
+        Fmi2Slave.__init__(self, **kwargs)
+        self.model = None
+        self.failed = False
+        self.needs_retune = False
+        for v in spec.variables:
+            setattr(self, v.name, v.start)
+            kwargs_v = dict(causality=getattr(Fmi2Causality, v.causality),
+                            variability=getattr(Fmi2Variability, v.variability),
+                            description=v.description)
+            if v.causality == "output":
+                kwargs_v["initial"] = Fmi2Initial.calculated
+            setter = None
+            if v.name in tunable:
+                setter = _retuning_setter(self, v.name)
+            self.register_variable(_KINDS[v.kind](v.name, setter=setter, **kwargs_v))
+
+    def fail(self, message):
+        self.failed = True
+        self.log(message, Fmi2Status.error)
+
+    def exit_initialization_mode(self):
+        if bundle_problem is not None:
+            self.fail(bundle_problem)
+            raise RuntimeError(bundle_problem)
+        try:
+            self.model = spec.create(self)
+            spec.publish(self)
+        except ParameterError as exc:
+            message = f"{self.instance_name} ({class_name}): invalid parameters: {exc}"
+            self.fail(message)
+            raise ValueError(message) from None
+        except Exception:
+            message = f"{self.instance_name} ({class_name}): initialisation failed:\n{traceback.format_exc()}"
+            self.fail(message)
+            raise RuntimeError(message) from None
+
+    def do_step(self, current_time, step_size):
+        if self.failed or self.model is None:
+            return False
+        try:
+            if self.needs_retune:
+                self.needs_retune = False
+                spec.retune(self)
+            spec.step(self, current_time, step_size)
+            spec.publish(self)
+            return True
+        except ParameterError as exc:
+            self.fail(f"{self.instance_name} ({class_name}) at t = {current_time!r} s: invalid parameters: {exc}")
+        except Exception:
+            self.fail(f"{self.instance_name} ({class_name}) at t = {current_time!r} s: doStep failed:\n"
+                      f"{traceback.format_exc()}")
+        return False
+
+    namespace = dict(
+        __init__=__init__, fail=fail, exit_initialization_mode=exit_initialization_mode, do_step=do_step,
+        description=spec.description, author="pipo-cosim", version=(expected_digest or "dev")[:12],
+        default_experiment=DefaultExperiment(*spec.experiment),
+        __module__=module,
+    )
+    return type(class_name, (Fmi2Slave,), namespace)
+
+
+def _retuning_setter(slave, name):
+    def setter(value):
+        setattr(slave, name, value)
+        slave.needs_retune = True
+    return setter
+
+
+def _values(slave, prefix, n):
+    return [getattr(slave, f"{prefix}{i}") for i in range(1, n + 1)]
+
+
+# ---------------------------------------------------------------- Plant{n}DOF
+
+def plant_defaults(n: int):
+    """Per-floor defaults (m kg, k N/m, c N s/m): n = 1 the paper's SDOF case (Fig. 5-6:
+    wn = 20.1 rad/s, zeta = 0.01 with m = 1 kg); n >= 2 the paper's numerical chain
+    (Fig. 13-15: m = 1 kg, k = 100 N/m, c = 0.1 N s/m on every floor)."""
+    if n == 1:
+        wn, zeta = 20.1, 0.01
+        return [1.0], [wn * wn], [2.0 * zeta * wn]
+    return [1.0] * n, [100.0] * n, [0.1] * n
+
+
+def plant_spec(n: int) -> Spec:
+    m, k, c = plant_defaults(n)
+    floors = range(1, n + 1)
+    variables = (
+        [param(f"m{i}", m[i - 1], f"mass of floor {i} (kg)") for i in floors]
+        + [param(f"k{i}", k[i - 1], f"stiffness between floor {i} and {'the actuator' if i == 1 else f'floor {i - 1}'} (N/m)") for i in floors]
+        + [param(f"c{i}", c[i - 1], f"damping between floor {i} and {'the actuator' if i == 1 else f'floor {i - 1}'} (N s/m)") for i in floors]
+        + [param(f"x{i}_start", 0.0, f"initial displacement of floor {i} (m)") for i in floors]
+        + [param(f"v{i}_start", 0.0, f"initial velocity of floor {i} (m/s)") for i in floors]
+        + [inp("u", 0.0, "actuator displacement at the base of spring k1 (m); extrapolated over a step with slope du"),
+           inp("du", 0.0, "actuator velocity (m/s), held over a step")]
+        + [inp(f"d{i}", 0.0, f"external force on floor {i} (N), held over a step") for i in floors]
+        + [out(f"x{i}", f"absolute displacement of floor {i} (m)") for i in floors]
+        + [out(f"v{i}", f"velocity of floor {i} (m/s)") for i in floors]
+        + [out(f"a{i}", f"acceleration of floor {i} (m/s^2)") for i in floors]
+    )
+    force_names = [f"d{i}" for i in floors]
+
+    def create(s):
+        return plant.ShearChain(_values(s, "m", n), _values(s, "k", n), _values(s, "c", n),
+                                [getattr(s, f"x{i}_start") for i in floors],
+                                [getattr(s, f"v{i}_start") for i in floors])
+
+    def step(s, t, h):
+        s.model.step(h, s.u, s.du, [getattr(s, name) for name in force_names])
+
+    def publish(s):
+        state, acc = s.model.state, s.model.acc
+        for i in range(n):
+            setattr(s, f"x{i + 1}", state[i])
+            setattr(s, f"v{i + 1}", state[n + i])
+            setattr(s, f"a{i + 1}", acc[i])
+
+    description = (f"{n}-DOF shear chain (paper eq. 10-13{'; eq. 1 for one floor' if n == 1 else ''}) on a series "
+                   "displacement actuator u through spring k1 and damper c1. Exact integration with u "
+                   "extrapolated linearly at slope du and forces d held over each communication step.")
+    return Spec(description, variables, create, step, publish, (0.0, 10.0, 1e-3, None), None)
+
+
+# ---------------------------------------------------------------- PIPOController
+
+def controller_spec() -> Spec:
+    modes = range(1, pipo.N_MODES + 1)
+    variables = (
+        [param(f"omega{i}", 20.1 if i == 1 else 0.0, f"natural frequency targeted by PIPO filter {i} (rad/s)",
+               variability="tunable") for i in modes]
+        + [param(f"g{i}", 0.1 if i == 1 else 0.0, f"gain of PIPO filter {i} (stable for 0 < g < 1, eq. 9); 0 = off",
+                 variability="tunable") for i in modes]
+        + [param("zeta_f", 0.3, "damping ratio of the PIPO filters (eq. 5)", variability="tunable"),
+           param("discretization", pipo.TUSTIN, "1 = Tustin pre-warped at each omega_i, 2 = exact (ZOH input)",
+                 kind="Integer"),
+           param("ma_window", 1, "moving-average window on the measured x (samples); 1 = off", kind="Integer"),
+           param("ramp_time", 0.0, "raised-cosine switch-on time when enable becomes true (s); 0 = instant"),
+           param("u_limit", 1.0, "command saturation |u_cmd| <= u_limit (m)", variability="tunable"),
+           inp("x", 0.0, "measured displacement of floor 1 (m), sampled at each communication point"),
+           inp("enable", True, "controller on; a rising edge starts the ramp", kind="Boolean"),
+           out("u_cmd", "actuator displacement command (m), held over the sample", "discrete"),
+           out("du_cmd", "rate of the command (m/s): the filters' own rate, consistent with u_cmd", "discrete")]
+        + [out(f"u_mode{i}", f"output of PIPO filter {i} before ramp and saturation (m)", "discrete") for i in modes]
+    )
+
+    def create(s):
+        return pipo.PIPOController(_values(s, "omega", pipo.N_MODES), _values(s, "g", pipo.N_MODES), s.zeta_f,
+                                   s.discretization, s.ma_window, s.ramp_time, s.u_limit)
+
+    def retune(s):
+        s.model.retune(_values(s, "omega", pipo.N_MODES), _values(s, "g", pipo.N_MODES), s.zeta_f, s.u_limit)
+
+    def step(s, t, h):
+        s.model.sample(t, h, s.x, s.enable)
+
+    def publish(s):
+        s.u_cmd, s.du_cmd = s.model.u, s.model.du
+        for i, y in enumerate(s.model.u_modes, start=1):
+            setattr(s, f"u_mode{i}", y)
+
+    description = ("SIMO PIPO controller (paper eq. 14-21): up to four PIPO filters H_i(s) = g_i (2 zf w_i s + "
+                   "w_i^2) / (s^2 + 2 zf w_i s + w_i^2) (eq. 5) on the measured floor-1 displacement, summed into "
+                   "the actuator command; digital, sampled at its communication step.")
+    return Spec(description, variables, create, step, publish, (0.0, 10.0, 1e-3, None), retune)
+
+
+# ---------------------------------------------------------------- actuators
+
+def _actuator_ports():
+    return [inp("u_cmd", 0.0, "displacement command (m)"),
+            inp("du_cmd", 0.0, "rate of the command (m/s), used as velocity feed-forward"),
+            out("u", "actuator displacement (m)"),
+            out("du", "actuator velocity (m/s)")]
+
+
+def _actuator_publish(s):
+    s.u, s.du = s.model.u, s.model.du
+
+
+def _actuator_step(s, t, h):
+    s.model.step(h, s.u_cmd, s.du_cmd)
+
+
+def servo_spec() -> Spec:
+    defaults = servo.Servo()
+    docs = dict(kp=("proportional gain, speed command per position error (1/s)", "tunable"),
+                ki=("integral gain (1/s^2)", "tunable"),
+                kd=("derivative gain on the error rate du_cmd - du (-)", "tunable"),
+                kff=("velocity feed-forward weight on du_cmd (-)", "tunable"),
+                deadband=("dead band: speed commands below it give no motion (m/s)", "tunable"),
+                v_max=("speed saturation (m/s)", "tunable"),
+                tau_v=("time constant of the motor's speed loop (s)", "fixed"),
+                stroke=("stroke limit |u| <= stroke (m)", "fixed"),
+                internal_step=("longest internal sub-step (s)", "fixed"))
+    variables = [param(name, defaults.params[name], text, variability=var)
+                 for name, (text, var) in docs.items()] + _actuator_ports()
+
+    def create(s):
+        return servo.Servo(**{name: getattr(s, name) for name in servo.PARAMETERS})
+
+    def retune(s):
+        new = servo.Servo(**{name: getattr(s, name) for name in servo.PARAMETERS})
+        new.u, new.du, new.integral = s.model.u, s.model.du, s.model.integral
+        s.model = new
+
+    description = ("Linear servo actuator in speed mode: PID position loop -> dead band -> speed saturation -> "
+                   "first-order speed loop -> stroke limits, sub-stepped internally.")
+    return Spec(description, variables, create, _actuator_step, _actuator_publish, (0.0, 1.0, 1e-3, None), retune)
+
+
+def ideal_spec() -> Spec:
+    description = "Ideal actuator: u = u_cmd, du = du_cmd (published at the end of each step)."
+    return Spec(description, _actuator_ports(), lambda s: ideal.Ideal(), _actuator_step, _actuator_publish,
+                (0.0, 1.0, 1e-3, None), None)
+
+
+def spec_for(fmu_name: str) -> Spec:
+    """The spec of a built FMU by model name: ``Plant{n}DOF``, ``PIPOController``, ..."""
+    if fmu_name.startswith("Plant") and fmu_name.endswith("DOF"):
+        return plant_spec(int(fmu_name[5:-3]))
+    return {"PIPOController": controller_spec, "ServoActuator": servo_spec, "IdealActuator": ideal_spec}[fmu_name]()

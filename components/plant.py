@@ -1,0 +1,152 @@
+"""Shear-chain plant with a series displacement actuator, paper eq. (1)-(3) and (10)-(13).
+
+Standard library only: this module runs inside the plant FMU.
+
+``M x'' + C x' + K x = e1 (k1 u + c1 u') + d``, with ``M = diag(m_i)`` (kg), tridiagonal
+``K`` (N/m) and ``C`` (N s/m) of a shear chain whose first spring ``k1`` and damper ``c1``
+connect mass 1 to the actuator's moving end at displacement ``u`` (m). For n = 1 this is
+eq. (1): ``m x'' + c x' + k x = c u' + k u + d``.
+
+Input hold over one step of length h, starting at t0 (exact, no internal step):
+``u(t) = u(t0) + du(t0) (t - t0)``, ``u'(t) = du(t0)``, and the forces ``d_i`` held at
+``d_i(t0)``. Under that hold the state at t0 + h is computed from the matrix exponential of
+the system augmented with the input's value and slope, so the result does not depend on any
+internal step and is exact to rounding.
+"""
+from __future__ import annotations
+
+import math
+import operator
+
+from . import linalg
+from .errors import ParameterError, check
+
+
+def chain_matrices(m, k, c):
+    """Mass, stiffness and damping matrices of the shear chain, eq. (11)-(12).
+
+    ``m``, ``k``, ``c`` are per-floor lists (kg, N/m, N s/m); floor i is joined to floor
+    i-1 by ``k_i``, ``c_i`` (floor 0 being the actuator).
+    """
+    n = len(m)
+    mass = linalg.zeros(n, n)
+    stiff = linalg.zeros(n, n)
+    damp = linalg.zeros(n, n)
+    for i in range(n):
+        mass[i][i] = float(m[i])
+        for mat, vals in ((stiff, k), (damp, c)):
+            mat[i][i] = vals[i] + (vals[i + 1] if i + 1 < n else 0.0)
+            if i + 1 < n:
+                mat[i][i + 1] = mat[i + 1][i] = -vals[i + 1]
+    return mass, stiff, damp
+
+
+def validate_chain(m, k, c, x0, v0) -> None:
+    """Raise ParameterError naming every refused parameter (m_i > 0, k_i >= 0, c_i >= 0)."""
+    problems: list = []
+    n = len(m)
+    for name, vals in (("m", m), ("k", k), ("c", c), ("x", x0), ("v", v0)):
+        check(problems, len(vals) == n, f"{name}: expected {n} values, got {len(vals)}")
+    for i in range(n):
+        check(problems, math.isfinite(m[i]) and m[i] > 0.0, f"m{i + 1} = {m[i]!r} kg must be > 0")
+        check(problems, math.isfinite(k[i]) and k[i] >= 0.0, f"k{i + 1} = {k[i]!r} N/m must be >= 0")
+        check(problems, math.isfinite(c[i]) and c[i] >= 0.0, f"c{i + 1} = {c[i]!r} N s/m must be >= 0")
+    for name, unit, vals in (("x", "m", x0), ("v", "m/s", v0)):
+        for i, val in enumerate(vals):
+            check(problems, math.isfinite(val), f"{name}{i + 1}_start = {val!r} {unit} must be finite")
+    if problems:
+        raise ParameterError(problems)
+
+
+class ShearChain:
+    """n-DOF shear chain driven by a series displacement actuator (paper eq. 10-13).
+
+    Parameters are per-floor sequences: ``m`` (kg), ``k`` (N/m), ``c`` (N s/m), initial
+    displacements ``x0`` (m) and velocities ``v0`` (m/s). ``step(h, u, du, d)`` advances by
+    ``h`` seconds under the input hold stated in the module docstring.
+    """
+
+    def __init__(self, m, k, c, x0=None, v0=None):
+        n = len(m)
+        self.n = n
+        self.m = [float(x) for x in m]
+        self.k = [float(x) for x in k]
+        self.c = [float(x) for x in c]
+        self.x0 = [float(x) for x in (x0 if x0 is not None else [0.0] * n)]
+        self.v0 = [float(x) for x in (v0 if v0 is not None else [0.0] * n)]
+        validate_chain(self.m, self.k, self.c, self.x0, self.v0)
+        self._cache: dict = {}
+        self._build_continuous()
+        self.reset()
+
+    def reset(self) -> None:
+        """Return to the initial conditions (state and outputs at t0, inputs zero)."""
+        self.state = self.x0 + self.v0
+        self.acc = self.accelerations(0.0, 0.0, [0.0] * self.n)
+
+    def _build_continuous(self) -> None:
+        n = self.n
+        mass, stiff, damp = chain_matrices(self.m, self.k, self.c)
+        minv = [[(1.0 / self.m[i] if i == j else 0.0) for j in range(n)] for i in range(n)]
+        self._minv_k = linalg.matmul(minv, stiff)
+        self._minv_c = linalg.matmul(minv, damp)
+        a_low = [[-x for x in rk] + [-y for y in rc] for rk, rc in zip(self._minv_k, self._minv_c)]
+        a_up = [[0.0] * n + [1.0 if i == j else 0.0 for j in range(n)] for i in range(n)]
+        self.a = a_up + a_low  # state matrix, state = [x; v]
+        self.b = [[0.0] * n for _ in range(n)] + minv  # force input matrix (2n x n)
+        # accelerations a = -M^-1 K x - M^-1 C v + M^-1 f, as one row per floor
+        self._acc_rows = [a_low[i] + minv[i] for i in range(n)]
+
+    def discretisation(self, h: float):
+        """Exact discretisation for a step of ``h`` s, computed once per step size.
+
+        Returns one (2n x (3n + 1)) matrix S so that the state after the step is
+        ``S @ [z; f0; f1]`` with z the state, ``f0 = e1 (k1 u + c1 du) + d`` (N) the force
+        at the start of the step and ``f1 = k1 du`` (N/s) the slope of the force on mass 1.
+        """
+        cached = self._cache.get(h)
+        if cached is not None:
+            return cached
+        n = self.n
+        size = 4 * n
+        aug = linalg.zeros(size, size)
+        for i in range(2 * n):
+            for j in range(2 * n):
+                aug[i][j] = self.a[i][j] * h
+            for j in range(n):
+                aug[i][2 * n + j] = self.b[i][j] * h
+        for j in range(n):
+            aug[2 * n + j][3 * n + j] = h
+        e = linalg.expm(aug)
+        s = [row[: 3 * n + 1] for row in e[: 2 * n]]
+        self._cache[h] = s
+        return s
+
+    def forces(self, u: float, du: float, d) -> list:
+        """Force on each mass from the actuator and the disturbances (N)."""
+        f = list(d)
+        f[0] += self.k[0] * u + self.c[0] * du
+        return f
+
+    def accelerations(self, u: float, du: float, d) -> list:
+        """Accelerations (m/s^2) of every mass for the current state and inputs."""
+        w = self.state + self.forces(u, du, d)
+        return [sum(map(operator.mul, row, w)) for row in self._acc_rows]
+
+    def step(self, h: float, u: float, du: float, d) -> None:
+        """Advance by ``h`` s with u extrapolated at slope du and d held (exact)."""
+        s = self.discretisation(h)
+        w = self.state + self.forces(u, du, d)
+        w.append(self.k[0] * du)
+        self.state = [sum(map(operator.mul, row, w)) for row in s]
+        self.acc = self.accelerations(u + du * h, du, d)
+
+    @property
+    def x(self) -> list:
+        """Absolute displacements (m)."""
+        return self.state[: self.n]
+
+    @property
+    def v(self) -> list:
+        """Velocities (m/s)."""
+        return self.state[self.n:]
