@@ -25,7 +25,14 @@ MAX_DOFS = 10
 FIXED_NAMES = ("PIPOController", "ServoActuator", "IdealActuator")
 
 SCRIPT = '''"""{name} FMU entry point, written by pipo-cosim's build (components/build.py)."""
-from {package}.fmu import wrappers as _wrappers
+import ctypes as _ctypes
+
+# pythonfmu 0.7's loader (findClass) runs this file once per fmi2Instantiate and then calls
+# Py_DECREF on the borrowed dict of this module; without this reference the module's
+# globals are freed after the first instance and the next instantiation fails or crashes.
+_ctypes.pythonapi.Py_IncRef(_ctypes.py_object(globals()))
+
+from {package}.fmu import wrappers as _wrappers  # noqa: E402
 
 {name} = _wrappers.make_slave_class("{name}", _wrappers.spec_for("{name}"), "{digest}", __name__)
 '''
@@ -155,3 +162,8 @@ def ensure_built(out_dir=REPO_FMU_DIR, names=None, log=None) -> list:
     if todo:
         build_fmus(out_dir, names=todo, log=log)
     return todo
+
+
+def known_names() -> list:
+    """Every FMU name ``build_fmus`` can make."""
+    return [f"Plant{n}DOF" for n in range(1, MAX_DOFS + 1)] + list(FIXED_NAMES)

@@ -1,0 +1,169 @@
+"""Multi-rate fixed-step co-simulation on an integer clock (Jacobi or Gauss-Seidel).
+
+Semantics (also in the README, "Stepping semantics"):
+
+- Instance i has communication points ``offset_i + k h_i`` (ticks); with an offset > 0 its
+  first step is the short step ``[0, offset_i]``. The last step is cut at the stop time.
+- At a communication point t an instance applies its due events, reads its inputs, steps
+  ``[t, t + h]`` and *publishes* its outputs, stamped with the step's end ``t + h``.
+- A connection with delay d gives the consumer, at its point t, the most recent value
+  whose stamp is ``<= t - d`` (before any is, the producer's initial output).
+- Jacobi: the stamp is the end of the producer's step, so a consumer at t sees the
+  output of a producer step that ended at or before t; the master adds one producer step
+  of lag to every connection (a value computed from inputs at t - h_p reaches a consumer
+  at t).
+- Gauss-Seidel: instances due at the same instant step in ``order``; on a connection
+  whose producer comes before its consumer the stamp is the *start* of the producer's
+  step, so the consumer at t already sees the output of the producer's step that began at
+  t (no master lag); connections running against the order behave as under Jacobi.
+
+Slaves are anything with ``set_inputs(list)``, ``do_step(t_s, h_s)``, ``get_outputs()``
+and ``set_value(name, value)``: FMU instances in a run, mock slaves in the tests and in
+the loop-delay calculation.
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+
+@dataclass
+class Node:
+    """One instance as the algorithm sees it (all times in ticks)."""
+
+    name: str
+    slave: object
+    step: int
+    offset: int = 0
+    inputs: list = field(default_factory=list)   # Real input names, in set_inputs order
+    outputs: list = field(default_factory=list)  # Real output names, in get_outputs order
+    initial_outputs: list = field(default_factory=list)
+    events: list = field(default_factory=list)   # [(tick, variable, value)] sorted by tick
+
+
+@dataclass
+class Link:
+    """A resolved connection: producer output -> consumer input, delay in ticks."""
+
+    src: int
+    src_pos: int
+    dst: int
+    dst_pos: int
+    delay: int = 0
+
+
+class Channel:
+    """Published values of one producer output as one reader sees them."""
+
+    __slots__ = ("queue", "delay", "use_start")
+
+    def __init__(self, initial: float, delay: int, use_start: bool):
+        self.queue = deque([(-1 << 62, initial)])
+        self.delay = delay
+        self.use_start = use_start
+
+    def read(self, t: int) -> float:
+        q = self.queue
+        limit = t - self.delay
+        while len(q) > 1 and q[1][0] <= limit:
+            q.popleft()
+        return q[0][1]
+
+
+class Stepper:
+    """Runs nodes and links from 0 to ``stop`` ticks; see the module docstring.
+
+    ``record`` is a list of ``(label, "out"|"in", node index, position)``; the values are
+    sampled at the ticks in ``record_ticks`` and handed to ``sink(tick, values)``.
+    """
+
+    def __init__(self, nodes, links, stop: int, ticks_per_second: int, gauss_seidel=False, order=None,
+                 record=(), record_ticks=(), sink=None):
+        self.nodes = list(nodes)
+        self.stop = stop
+        self.tps = ticks_per_second
+        self.order = list(order) if order is not None else list(range(len(self.nodes)))
+        rank = {n: r for r, n in enumerate(self.order)}
+        self.in_channels = [[None] * len(n.inputs) for n in self.nodes]
+        self.out_channels = [[[] for _ in n.outputs] for n in self.nodes]
+        for ln in links:
+            use_start = gauss_seidel and rank[ln.src] < rank[ln.dst]
+            ch = Channel(self.nodes[ln.src].initial_outputs[ln.src_pos], ln.delay, use_start)
+            self.in_channels[ln.dst][ln.dst_pos] = ch
+            self.out_channels[ln.src][ln.src_pos].append(ch)
+        for i, n in enumerate(self.nodes):
+            missing = [n.inputs[p] for p, ch in enumerate(self.in_channels[i]) if ch is None]
+            if missing:
+                raise ValueError(f"{n.name}: inputs without a link: {missing}")
+        self.applied = [[0.0] * len(n.inputs) for n in self.nodes]
+        self.record = []
+        for label, kind, idx, pos in record:
+            if kind == "out":
+                ch = Channel(self.nodes[idx].initial_outputs[pos], 0, False)
+                self.out_channels[idx][pos].append(ch)
+                self.record.append((label, ch, None, None))
+            else:
+                self.record.append((label, None, idx, pos))
+        self.record_ticks = list(record_ticks)
+        self.sink = sink
+        self.steps = [0] * len(self.nodes)
+        self.time = 0
+
+    def _next_point(self, node: Node, t: int) -> int:
+        if t < node.offset:
+            nxt = node.offset
+        else:
+            nxt = node.offset + ((t - node.offset) // node.step + 1) * node.step
+        return min(nxt, self.stop)
+
+    def _record(self, upto: int) -> None:
+        ticks = self.record_ticks
+        while self._rec_pos < len(ticks) and ticks[self._rec_pos] < upto:
+            tick = ticks[self._rec_pos]
+            values = [ch.read(tick) if ch is not None else self.applied[idx][pos]
+                      for _, ch, idx, pos in self.record]
+            self.sink(tick, values)
+            self._rec_pos += 1
+
+    def run(self, progress=None) -> None:
+        """Step everything to the stop time. Exceptions propagate; what was recorded stays."""
+        nodes, order, tps = self.nodes, self.order, self.tps
+        nxt = [0] * len(nodes)
+        ev_pos = [0] * len(nodes)
+        self._rec_pos = 0
+        t = 0
+        count = 0
+        while t < self.stop:
+            self.time = t
+            for i in order:
+                if nxt[i] != t:
+                    continue
+                node = nodes[i]
+                events = node.events
+                while ev_pos[i] < len(events) and events[ev_pos[i]][0] <= t:
+                    _, var, value = events[ev_pos[i]]
+                    node.slave.set_value(var, value)
+                    ev_pos[i] += 1
+                values = [ch.read(t) for ch in self.in_channels[i]]
+                self.applied[i] = values
+                node.slave.set_inputs(values)
+                t_end = self._next_point(node, t)
+                node.slave.do_step(t / tps, (t_end - t) / tps)
+                self.steps[i] += 1
+                outs = node.slave.get_outputs()
+                for pos, channels in enumerate(self.out_channels[i]):
+                    if channels:
+                        v = outs[pos]
+                        for ch in channels:
+                            ch.queue.append((t if ch.use_start else t_end, v))
+                nxt[i] = t_end
+            t_new = min(nxt)
+            if self.sink is not None:
+                self._record(t_new)
+            t = t_new
+            count += 1
+            if progress is not None and count % 2000 == 0:
+                progress(t / self.stop)
+        self.time = self.stop
+        if self.sink is not None:
+            self._record(self.stop + 1)

@@ -1,0 +1,206 @@
+"""Command line: ``pipo-cosim {build,list,show,run}``. Each subcommand registers itself and
+dispatches through ``set_defaults``. Exit codes: 0 success, 2 bad input, 1 simulation
+failure; errors are one line (``--verbose`` adds details)."""
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import signal
+import sys
+import traceback
+from pathlib import Path
+
+from .errors import InputError, PipoError
+
+
+def _key_values(items, option):
+    out = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise InputError(f"{option} {item!r}: expected KEY=VALUE")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def _load(args):
+    from .api import load_scenario
+    return load_scenario(args.scenario, set=_key_values(args.set, "--set"),
+                         steps=_key_values(args.step, "--step"), delays=_key_values(args.delay, "--delay"),
+                         stop_time=args.stop_time, algorithm=args.algorithm)
+
+
+def _fmt_time(seconds) -> str:
+    return f"{float(seconds) * 1e3:.4g} ms"
+
+
+def describe(system) -> str:
+    """The system as `show` and `run` print it."""
+    from .loopdelay import loop_delay
+    scn = system.scn
+    lines = [f"scenario {scn.name}" + (f"  ({scn.source})" if scn.source else ""),
+             f"  stop time {float(scn.stop_time):g} s, output every {_fmt_time(scn.output_interval)}, "
+             f"algorithm {scn.algorithm.value}, order {' -> '.join(system.order_names)}",
+             f"  clock: {system.tb.ticks_per_second} ticks per second", "instances:"]
+    for name, inst in scn.instances.items():
+        rate = 1 / inst.step_size
+        lines.append(f"  {name:<12} {inst.fmu:<16} step {_fmt_time(inst.step_size)} ({float(rate):g} Hz, "
+                     f"exactly {inst.step_size} s)" + (f", offset {_fmt_time(inst.offset)}" if inst.offset else ""))
+    lines.append("connections:")
+    for c in scn.connections:
+        lines.append(f"  {c.src:<22} -> {c.dst:<22} delay {_fmt_time(c.delay)}")
+    for ev in scn.events:
+        pulse = f" for {float(ev.duration):g} s" if ev.duration is not None else ""
+        lines.append(f"  event at {float(ev.time):g} s: {ev.target} = {ev.value}{pulse}")
+    if system.loop_delay_s is None:
+        lines.append("loop delay: no feedback loop through the analysis signal's instance")
+    else:
+        origin = system.names.index(scn.analysis_signal.split(".", 1)[0])
+        links0 = [type(ln)(ln.src, ln.src_pos, ln.dst, ln.dst_pos, 0) for ln in system.links]
+        base = loop_delay(system.nodes, links0, origin, system.tb.ticks_per_second, system.stop,
+                          system.gauss_seidel, system.order) or 0.0
+        lines.append(f"loop delay: {_fmt_time(system.loop_delay_s)} effective = configured latency "
+                     f"{_fmt_time(system.loop_delay_s - base)} + sampling and master {_fmt_time(base)}")
+    return "\n".join(lines)
+
+
+def cmd_build(args) -> int:
+    from components.build import build_fmus
+    from .system import fmu_dir
+    out = Path(args.out) if args.out else fmu_dir()
+    build_fmus(out, dofs=tuple(args.dofs), log=print)
+    return 0
+
+
+def cmd_list(args) -> int:
+    from .scenario import builtin_names, read_document
+    for name in builtin_names():
+        doc = read_document(name)[0]
+        first = " ".join(str(doc.get("description", "")).split())
+        print(f"{name:<18} {first[:100]}")
+    return 0
+
+
+def cmd_show(args) -> int:
+    from .api import System
+    with System(_load(args), log=print) as system:
+        print(describe(system))
+    return 0
+
+
+class _Progress:
+    def __init__(self):
+        self.last = -1
+
+    def __call__(self, fraction):
+        pct = int(fraction * 100)
+        if pct != self.last:
+            self.last = pct
+            bar = "#" * (pct // 4)
+            sys.stderr.write(f"\r[{bar:<25}] {pct:3d}%")
+            sys.stderr.flush()
+
+    def close(self):
+        if self.last >= 0:
+            sys.stderr.write("\r" + " " * 40 + "\r")
+
+
+def cmd_run(args) -> int:
+    from .api import System, simulate
+    from .results import write_all
+    scn = _load(args)
+    with System(scn, log=print) as system:
+        print(describe(system))
+    out = Path(args.out) if args.out else Path("runs") / f"{scn.name}-{_dt.datetime.now():%Y%m%d-%H%M%S-%f}"
+    progress = _Progress() if sys.stderr.isatty() else None
+    try:
+        result = simulate(scn, progress=progress)
+    finally:
+        if progress:
+            progress.close()
+    write_all(out, result, scn)
+    s = result.summary
+    ref = s.get("reference") or {}
+
+    def num(v, fmt=".4f"):
+        return "n/a" if v is None else format(v, fmt)
+    print(f"status         {s['status']}" + (f": {s['error']}" if s.get("error") else ""))
+    print(f"damping ratio  {num(s['damping_ratio'])}   (reference, continuous, ideal actuator: "
+          f"{num(ref.get('damping_ratio'))})")
+    print(f"peak |{scn.analysis_signal}|  {num(s['peak_abs'], '.6g')} m;  max |error| vs reference "
+          f"{num(ref.get('max_abs_error'), '.3g')} m")
+    print(f"stable         {s['stable']};  loop delay {num(s['loop_delay_s'] and s['loop_delay_s'] * 1e3, '.4g')} ms;"
+          f"  wall time {s['wall_time_s']:.2f} s;  steps {s['steps']}")
+    print(f"written        {out}/results.csv, summary.json" + (", plot.png" if (out / 'plot.png').exists() else ""))
+    if s["status"] == "interrupted":
+        return 130
+    return 0 if s["status"] == "complete" else 1
+
+
+def _scenario_args(p):
+    p.add_argument("scenario", nargs="?", default="sdof-paper",
+                   help="built-in scenario name (see `list`) or a .toml file (default: sdof-paper)")
+    p.add_argument("--set", action="append", metavar="INSTANCE.VARIABLE=VALUE",
+                   help="override a parameter or start value (repeatable)")
+    p.add_argument("--step", action="append", metavar="INSTANCE=SECONDS",
+                   help="override an instance's step size: 1e-3, 1/700 or '700 Hz' (repeatable)")
+    p.add_argument("--delay", action="append", metavar="[FROM->]TO=SECONDS",
+                   help="override a connection's delay, naming it by its input (repeatable)")
+    p.add_argument("--stop-time", metavar="SECONDS", help="override the stop time")
+    p.add_argument("--algorithm", choices=["jacobi", "gauss-seidel"], help="override the algorithm")
+
+
+def make_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="pipo-cosim", description=__doc__.split("\n")[0])
+    parser.add_argument("--verbose", action="store_true", help="details (every problem, tracebacks) on errors")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("build", help="build the FMUs")
+    p.add_argument("--out", help="output folder (default: fmus/ of the checkout)")
+    p.add_argument("--dofs", type=int, nargs="+", default=[1, 2, 3], help="plant sizes to build (1..10)")
+    p.set_defaults(func=cmd_build)
+    p = sub.add_parser("list", help="list the built-in scenarios")
+    p.set_defaults(func=cmd_list)
+    p = sub.add_parser("show", help="print the system: instances, connections, loop delay")
+    _scenario_args(p)
+    p.set_defaults(func=cmd_show)
+    p = sub.add_parser("run", help="co-simulate a scenario and write results.csv, summary.json, plot.png")
+    _scenario_args(p)
+    p.add_argument("--out", help="output folder (default: a new folder under runs/)")
+    p.set_defaults(func=cmd_run)
+    return parser
+
+
+def _sigterm(signum, frame):
+    raise KeyboardInterrupt
+
+
+def main(argv=None) -> int:
+    parser = make_parser()
+    args = parser.parse_args(argv)
+    signal.signal(signal.SIGTERM, _sigterm)
+    try:
+        return args.func(args)
+    except InputError as exc:
+        print(f"pipo-cosim: error: {exc}", file=sys.stderr)
+        if args.verbose:
+            for p in exc.problems:
+                print(f"  - {p}", file=sys.stderr)
+        return 2
+    except PipoError as exc:
+        print(f"pipo-cosim: error: {exc}", file=sys.stderr)
+        if args.verbose:
+            traceback.print_exc()
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("pipo-cosim: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a bug: still one line unless --verbose
+        print(f"pipo-cosim: internal error: {type(exc).__name__}: {exc} (run with --verbose for details)",
+              file=sys.stderr)
+        if args.verbose:
+            traceback.print_exc()
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

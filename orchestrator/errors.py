@@ -1,0 +1,47 @@
+"""Exception hierarchy: users see one line per error, never a traceback (CLI exit codes)."""
+from __future__ import annotations
+
+
+class PipoError(Exception):
+    """Base of every error the orchestrator reports to a user."""
+
+    exit_code = 1
+
+
+class InputError(PipoError, ValueError):
+    """Bad input (scenario, FMU file, command-line override): exit code 2.
+
+    ``problems`` holds every problem found, each naming what is wrong and where.
+    """
+
+    exit_code = 2
+
+    def __init__(self, problems, where: str | None = None):
+        if isinstance(problems, str):
+            problems = [problems]
+        self.problems = list(problems)
+        self.where = where
+        prefix = f"{where}: " if where else ""
+        if len(self.problems) == 1:
+            text = prefix + self.problems[0]
+        else:
+            text = prefix + f"{len(self.problems)} problems: " + "; ".join(self.problems)
+        super().__init__(text)
+
+
+class SimulationError(PipoError, RuntimeError):
+    """A run failed while simulating (an FMU error, divergence): exit code 1."""
+
+    exit_code = 1
+
+
+class FmuCallError(SimulationError):
+    """An FMI call returned Error or Fatal (or Discard where the step cannot be retried)."""
+
+    def __init__(self, instance: str, function: str, status: str, time: float | None, messages):
+        self.instance, self.function, self.status, self.time = instance, function, status, time
+        self.messages = list(messages)
+        at = f" at t = {time:.9g} s" if time is not None else ""
+        detail = f": {self.messages[-1]}" if self.messages else ""
+        detail = detail.replace("\n", " | ")
+        super().__init__(f"instance '{instance}': {function} returned {status}{at}{detail}")

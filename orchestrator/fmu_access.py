@@ -1,0 +1,228 @@
+"""The one place that talks to FMUs.
+
+``open_fmu`` checks an FMU file and extracts it safely into a temporary folder;
+``FmuInstance`` instantiates it through fmpy, checks the status of every call, and turns a
+failure into an ``FmuCallError`` naming the instance, the FMI function, the simulation time
+and the FMU's own last logged message. After an Error or Fatal status an instance receives
+no further call except ``fmi2FreeInstance``. Everything instantiated or extracted is freed
+or removed by ``close`` (use ``with``).
+
+The hot path (``set_inputs``, ``do_step``, ``get_outputs``) calls the FMU's C functions
+directly with preallocated ctypes arrays.
+"""
+from __future__ import annotations
+
+import ctypes
+import os
+import shutil
+import tempfile
+import zipfile
+from collections import deque
+from pathlib import Path, PurePosixPath
+
+from fmpy import platform as fmpy_platform, read_model_description
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy import calloc, free
+
+from .errors import FmuCallError, InputError
+
+STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
+_SHARED_SUFFIX = {"linux64": ".so", "win64": ".dll", "darwin64": ".dylib"}
+
+
+class LoadedFmu:
+    """An FMU file, checked and extracted: ``path``, ``md`` (fmpy model description),
+    ``variables`` (name -> ModelVariable) and ``unzip_dir``. Remove with ``close``."""
+
+    def __init__(self, path: Path, md, unzip_dir: str):
+        self.path, self.md, self.unzip_dir = path, md, unzip_dir
+        self.variables = {v.name: v for v in md.modelVariables}
+        self.model_identifier = md.coSimulation.modelIdentifier
+
+    def close(self) -> None:
+        shutil.rmtree(self.unzip_dir, ignore_errors=True)
+
+
+def _safe_extract(zf: zipfile.ZipFile, dest: str, where: str) -> None:
+    root = os.path.realpath(dest)
+    for info in zf.infolist():
+        name = info.filename
+        pure = PurePosixPath(name.replace("\\", "/"))
+        target = os.path.realpath(os.path.join(root, *pure.parts))
+        if pure.is_absolute() or ".." in pure.parts or (len(name) > 1 and name[1] == ":") or \
+                os.path.commonpath([root, target]) != root:
+            raise InputError(f"archive entry {name!r} would be written outside the extraction folder; refused", where)
+    zf.extractall(root)
+
+
+def open_fmu(path, where: str | None = None) -> LoadedFmu:
+    """Check and extract an FMU; raise InputError naming what is wrong with it."""
+    path = Path(path)
+    where = where or str(path)
+    if not path.is_file():
+        raise InputError(f"FMU file {str(path)!r} does not exist", where)
+    if not zipfile.is_zipfile(path):
+        raise InputError(f"{str(path)!r} is not an FMU (not a zip archive)", where)
+    try:
+        with zipfile.ZipFile(path) as zf:
+            if "modelDescription.xml" not in zf.namelist():
+                raise InputError(f"{str(path)!r} has no modelDescription.xml", where)
+    except zipfile.BadZipFile as exc:
+        raise InputError(f"{str(path)!r} is a damaged zip archive ({exc})", where) from None
+    try:
+        md = read_model_description(str(path), validate=False)
+    except Exception as exc:  # fmpy raises plain exceptions for XML and schema problems
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise InputError(f"{str(path)!r} has a broken modelDescription.xml: {first}", where) from None
+    if not md.fmiVersion.startswith("2."):
+        raise InputError(f"{str(path)!r} is FMI {md.fmiVersion}; pipo-cosim runs FMI 2.0 co-simulation FMUs", where)
+    if md.coSimulation is None:
+        raise InputError(f"{str(path)!r} does not support co-simulation (model exchange only)", where)
+    binary = f"binaries/{fmpy_platform}/{md.coSimulation.modelIdentifier}{_SHARED_SUFFIX.get(fmpy_platform, '.so')}"
+    with zipfile.ZipFile(path) as zf:
+        if binary not in zf.namelist():
+            platforms = sorted({n.split("/")[1] for n in zf.namelist() if n.startswith("binaries/") and n.count("/") >= 2})
+            raise InputError(f"{str(path)!r} has no binary for this platform ({binary}); it has: "
+                             f"{', '.join(platforms) or 'none'}", where)
+        unzip_dir = tempfile.mkdtemp(prefix="pipo_fmu_")
+        try:
+            _safe_extract(zf, unzip_dir, where)
+        except BaseException:
+            shutil.rmtree(unzip_dir, ignore_errors=True)
+            raise
+    return LoadedFmu(path, md, unzip_dir)
+
+
+class FmuInstance:
+    """One FMU instance. Every FMI call checks its status; see the module docstring."""
+
+    def __init__(self, name: str, loaded: LoadedFmu):
+        self.name = name
+        self.loaded = loaded
+        self.messages: deque = deque(maxlen=50)
+        self.dead = False
+        self.time: float | None = None
+        self._fmu = None
+        self._callbacks = None
+
+    # -- lifecycle ---------------------------------------------------------------------
+    def instantiate(self) -> None:
+        md = self.loaded.md
+        self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self.loaded.unzip_dir,
+                              modelIdentifier=self.loaded.model_identifier, instanceName=self.name)
+
+        def logger(env, instance, status, category, message):
+            text = message.decode("utf-8", "replace") if message else ""
+            self.messages.append(f"[{STATUS.get(status, status)}] {text}")
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(logger)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self._callbacks = cb
+        try:
+            self._fmu.instantiate(callbacks=cb, loggingOn=True)
+        except Exception:
+            self.dead = True
+            self._fmu.freeLibrary()
+            self._fmu = None
+            raise FmuCallError(self.name, "fmi2Instantiate", "NULL", None, self.messages) from None
+        dll = self._fmu.dll
+        self._c = self._fmu.component
+        self._do_step = dll.fmi2DoStep
+        self._set_real = dll.fmi2SetReal
+        self._get_real = dll.fmi2GetReal
+
+    def _check(self, function: str, status: int) -> None:
+        if status > 1:
+            if status >= 2:
+                self.dead = True
+            raise FmuCallError(self.name, function, STATUS.get(status, str(status)), self.time, self.messages)
+
+    def _call(self, function: str, *args):
+        if self.dead:
+            raise FmuCallError(self.name, function, "refused (instance already failed)", self.time, self.messages)
+        self._check(function, getattr(self._fmu.dll, function)(self._c, *args))
+
+    def initialize(self, parameters: dict, start_time: float, stop_time: float) -> None:
+        """Set parameters and start values, then run initialisation mode."""
+        self._call("fmi2SetupExperiment", 0, ctypes.c_double(0.0), ctypes.c_double(start_time), 1,
+                   ctypes.c_double(stop_time))
+        for name, value in parameters.items():
+            self.set_value(name, value)
+        self._call("fmi2EnterInitializationMode")
+        self._call("fmi2ExitInitializationMode")
+
+    def set_value(self, name: str, value) -> None:
+        """Set one variable by name (parameters, events); converts to its FMI type."""
+        var = self.loaded.variables[name]
+        vr = (ctypes.c_uint * 1)(var.valueReference)
+        if var.type == "Real":
+            self._call("fmi2SetReal", vr, 1, (ctypes.c_double * 1)(float(value)))
+        elif var.type in ("Integer", "Enumeration"):
+            self._call("fmi2SetInteger", vr, 1, (ctypes.c_int * 1)(int(value)))
+        elif var.type == "Boolean":
+            self._call("fmi2SetBoolean", vr, 1, (ctypes.c_int * 1)(1 if value else 0))
+        else:
+            self._call("fmi2SetString", vr, 1, (ctypes.c_char_p * 1)(str(value).encode()))
+
+    def get_value(self, name: str):
+        var = self.loaded.variables[name]
+        vr = (ctypes.c_uint * 1)(var.valueReference)
+        if var.type == "Real":
+            out = (ctypes.c_double * 1)()
+            self._call("fmi2GetReal", vr, 1, out)
+            return out[0]
+        out = (ctypes.c_int * 1)()
+        self._call("fmi2GetBoolean" if var.type == "Boolean" else "fmi2GetInteger", vr, 1, out)
+        return bool(out[0]) if var.type == "Boolean" else out[0]
+
+    # -- hot path: Real inputs and outputs through preallocated arrays ------------------
+    def bind(self, inputs, outputs) -> None:
+        """Fix the Real inputs and outputs exchanged every step (lists of names)."""
+        var = self.loaded.variables
+        self._in_n = len(inputs)
+        self._in_vr = (ctypes.c_uint * max(1, len(inputs)))(*[var[n].valueReference for n in inputs])
+        self._in_val = (ctypes.c_double * max(1, len(inputs)))()
+        self._out_n = len(outputs)
+        self._out_vr = (ctypes.c_uint * max(1, len(outputs)))(*[var[n].valueReference for n in outputs])
+        self._out_val = (ctypes.c_double * max(1, len(outputs)))()
+
+    def set_inputs(self, values) -> None:
+        if self._in_n:
+            buf = self._in_val
+            for i, v in enumerate(values):
+                buf[i] = v
+            status = self._set_real(self._c, self._in_vr, self._in_n, buf)
+            if status:
+                self._check("fmi2SetReal", status)
+
+    def do_step(self, t: float, h: float) -> None:
+        self.time = t
+        status = self._do_step(self._c, ctypes.c_double(t), ctypes.c_double(h), 1)
+        if status:
+            self._check("fmi2DoStep", status)
+
+    def get_outputs(self) -> list:
+        if not self._out_n:
+            return []
+        status = self._get_real(self._c, self._out_vr, self._out_n, self._out_val)
+        if status:
+            self._check("fmi2GetReal", status)
+        return self._out_val[: self._out_n]
+
+    def close(self) -> None:
+        """Terminate (if healthy) and free the instance; never raises."""
+        fmu, self._fmu = self._fmu, None
+        if fmu is None:
+            return
+        try:
+            if not self.dead:
+                fmu.dll.fmi2Terminate(self._c)
+        except Exception:
+            pass
+        try:
+            fmu.freeInstance()
+        except Exception:
+            pass

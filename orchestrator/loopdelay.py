@@ -1,0 +1,75 @@
+"""Effective delay around the feedback loop, computed by the stepping algorithm itself.
+
+The scenario's schedule (step sizes, phase offsets, delays, Jacobi or Gauss-Seidel) is run
+with time-stamp slaves in place of the FMUs: the loop's origin (the instance of the
+analysis signal, the plant) publishes on every output the time at the end of its step;
+every other instance passes on the oldest stamp among its inputs, as a sample-and-hold
+(what the ideal actuator does, and what the controller does with the sample it takes). At
+each of its steps the origin measures the age ``t - stamp`` of the oldest stamp reaching
+its inputs. The mean age over a steady stretch is the effective loop delay: configured
+latency, plus the master's lag, plus the mean hold of each sampler (half its period for a
+staircase seen at finer steps). At low frequency it is the loop's extra phase lag divided
+by the frequency (a ZOH's classic T/2 equivalent delay). The plant's own hold is not
+counted: it extrapolates ``u`` with the slope ``du`` over its step.
+"""
+from __future__ import annotations
+
+import math
+
+from .algorithm import Node, Stepper
+
+
+class _StampSlave:
+    def __init__(self, n_in, n_out, origin, loop_inputs):
+        self.origin = origin
+        self.loop_inputs = loop_inputs
+        self.values = [math.nan] * n_in
+        self.out = [0.0 if origin else math.nan] * n_out
+        self.ages = []
+
+    def set_value(self, name, value):
+        pass
+
+    def set_inputs(self, values):
+        self.values = values
+
+    def do_step(self, t, h):
+        stamps = [self.values[p] for p in self.loop_inputs] if self.origin else self.values
+        finite = [s for s in stamps if not math.isnan(s)]
+        oldest = min(finite) if len(finite) == len(stamps) and finite else math.nan
+        if self.origin:
+            if not math.isnan(oldest):
+                self.ages.append((t, t - oldest))
+            self.out = [t + h] * len(self.out)
+        else:
+            self.out = [oldest] * len(self.out)
+
+    def get_outputs(self):
+        return self.out
+
+
+def loop_delay(nodes, links, origin: int, ticks_per_second: int, stop: int, gauss_seidel: bool, order) -> float | None:
+    """Mean loop delay (s) seen by node ``origin``; None if no loop returns to it."""
+    reach = {origin}
+    changed = True
+    while changed:
+        changed = False
+        for ln in links:
+            if ln.src in reach and ln.dst not in reach:
+                reach.add(ln.dst)
+                changed = True
+    loop_inputs = sorted({ln.dst_pos for ln in links if ln.dst == origin and ln.src in reach})
+    if not loop_inputs:
+        return None
+    longest = max(max(n.step for n in nodes), max((ln.delay for ln in links), default=0))
+    horizon = min(stop, 400 * longest)
+    mocks = []
+    for i, n in enumerate(nodes):
+        mock = _StampSlave(len(n.inputs), len(n.outputs), i == origin, loop_inputs)
+        mocks.append(Node(n.name, mock, n.step, n.offset, n.inputs, n.outputs, list(mock.out), []))
+    Stepper(mocks, links, horizon, ticks_per_second, gauss_seidel, order).run()
+    ages = mocks[origin].slave.ages
+    steady = [a for t, a in ages if t >= 0.5 * horizon / ticks_per_second]
+    if not steady:
+        return None
+    return math.fsum(steady) / len(steady)

@@ -1,0 +1,190 @@
+"""Monolithic continuous-time reference of a scenario (scipy).
+
+The same plant and PIPO controller parameters as the co-simulation, with an ideal actuator
+(``u`` = the controller's command, ``du`` its rate), no sampling, no latency, no moving
+average and no saturation: the closed loop of eq. (23)-(24), integrated from the same
+initial conditions through the same events (controller enable with its ramp, force
+pulses). Comparing a run with it shows how much sampling, latency and the actuator
+changed the answer.
+"""
+from __future__ import annotations
+
+import re
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from components.pipo import N_MODES, filter_state_space, smooth_ramp
+from components.plant import chain_matrices
+
+
+class ClosedLoop:
+    """Continuous closed loop ``p' = (A0 + r A1 + r' A2) p + Bd d`` of eq. (23)-(24).
+
+    State p = [x (m); v (m/s); q_1; ...; q_m] for the active PIPO filters; ``r`` is the
+    controller's switch-on factor (1 = fully on). ``u_row``, ``du_row`` give the command
+    u = r (u_row p) and du = r (du_row p) + r' (u_row p).
+    """
+
+    def __init__(self, m, k, c, omegas, gains, zeta_f):
+        n = len(m)
+        self.n = n
+        mass, stiff, damp = (np.array(a) for a in chain_matrices(m, k, c))
+        minv = np.diag(1.0 / np.asarray(m, float))
+        self.modes = [(w, g) for w, g in zip(omegas, gains) if g != 0.0]
+        nq = 2 * len(self.modes)
+        size = 2 * n + nq
+        a0 = np.zeros((size, size))
+        a0[:n, n:2 * n] = np.eye(n)
+        a0[n:2 * n, :n] = -minv @ stiff
+        a0[n:2 * n, n:2 * n] = -minv @ damp
+        u_row = np.zeros(size)
+        du_row = np.zeros(size)
+        for j, (w, g) in enumerate(self.modes):
+            a, b, cmat, d = (np.array(x, float) for x in filter_state_space(w, g, zeta_f))
+            s = 2 * n + 2 * j
+            a0[s:s + 2, s:s + 2] = a
+            a0[s:s + 2, 0] = b[:, 0]
+            u_row[s:s + 2] = cmat[0]
+            du_row[s:s + 2] = cmat[1]
+            du_row[0] += d[1]
+        force_u = np.zeros(size)
+        force_u[n] = k[0] / m[0]        # acceleration of mass 1 per metre of u
+        force_du = np.zeros(size)
+        force_du[n] = c[0] / m[0]       # per m/s of du
+        self.a0 = a0
+        self.a1 = np.outer(force_u, u_row) + np.outer(force_du, du_row)
+        self.a2 = np.outer(force_du, u_row)
+        self.bd = np.zeros((size, n))
+        self.bd[n:2 * n, :] = minv
+        self.u_row, self.du_row = u_row, du_row
+
+    @property
+    def ac(self) -> np.ndarray:
+        """Closed-loop matrix with the controller fully on (eq. 23-24)."""
+        return self.a0 + self.a1
+
+
+def _param(loaded, params, name):
+    if name in params:
+        return params[name]
+    return _start(loaded.variables[name])
+
+
+def _start(var):
+    text = var.start
+    if var.type == "Boolean":
+        return str(text).lower() in ("true", "1")
+    return float(text) if text is not None else 0.0
+
+
+def find_roles(scn, loaded):
+    """(plant instance, controller instance) by FMU model name, or None where absent."""
+    plant = next((n for n, lf in loaded.items() if re.fullmatch(r"Plant\d+DOF", lf.md.modelName)), None)
+    ctrl = next((n for n, lf in loaded.items() if lf.md.modelName == "PIPOController"), None)
+    return plant, ctrl
+
+
+def build_closed_loop(scn, loaded):
+    plant, ctrl = find_roles(scn, loaded)
+    if plant is None or ctrl is None:
+        return None, plant, ctrl
+    lp, pp = loaded[plant], scn.instances[plant].parameters
+    n = int(re.fullmatch(r"Plant(\d+)DOF", lp.md.modelName).group(1))
+    m = [_param(lp, pp, f"m{i}") for i in range(1, n + 1)]
+    k = [_param(lp, pp, f"k{i}") for i in range(1, n + 1)]
+    c = [_param(lp, pp, f"c{i}") for i in range(1, n + 1)]
+    lc, pc = loaded[ctrl], scn.instances[ctrl].parameters
+    omegas = [_param(lc, pc, f"omega{i}") for i in range(1, N_MODES + 1)]
+    gains = [_param(lc, pc, f"g{i}") for i in range(1, N_MODES + 1)]
+    return ClosedLoop(m, k, c, omegas, gains, _param(lc, pc, "zeta_f")), plant, ctrl
+
+
+def simulate_reference(scn, loaded, t_eval) -> dict | None:
+    """Reference signals on ``t_eval`` (s): {"plant.x1": array, ..., "controller.u_cmd": ...}.
+
+    None when the scenario has no Plant{n}DOF and PIPOController instance.
+    """
+    loop, plant, ctrl = build_closed_loop(scn, loaded)
+    if loop is None:
+        return None
+    n = loop.n
+    lp, pp = loaded[plant], scn.instances[plant].parameters
+    lc, pc = loaded[ctrl], scn.instances[ctrl].parameters
+    p0 = np.zeros(loop.a0.shape[0])
+    p0[:n] = [_param(lp, pp, f"x{i}_start") for i in range(1, n + 1)]
+    p0[n:2 * n] = [_param(lp, pp, f"v{i}_start") for i in range(1, n + 1)]
+    ramp_time = float(_param(lc, pc, "ramp_time"))
+    enabled = bool(_param(lc, pc, "enable"))
+    forces = np.array([_param(lp, pp, f"d{i}") for i in range(1, n + 1)], float)
+
+    # piecewise-constant schedule of enable and forces from the events (s)
+    changes = []
+    for ev in scn.events:
+        inst, var = ev.target.split(".", 1)
+        if inst == ctrl and var == "enable":
+            changes.append((float(ev.time), "enable", bool(ev.value)))
+            if ev.duration is not None:
+                changes.append((float(ev.time + ev.duration), "enable", None))
+        elif inst == plant and re.fullmatch(r"d\d+", var):
+            changes.append((float(ev.time), var, float(ev.value)))
+            if ev.duration is not None:
+                changes.append((float(ev.time + ev.duration), var, None))
+    changes.sort(key=lambda x: x[0])
+    t_on = 0.0 if enabled else None
+
+    def factor(t):
+        if t_on is None:
+            return 0.0, 0.0
+        if ramp_time <= 0.0:
+            return 1.0, 0.0
+        r, slope = smooth_ramp((t - t_on) / ramp_time)
+        return r, slope / ramp_time
+
+    t_eval = np.asarray(t_eval, float)
+    stop = float(t_eval[-1])
+    state = {"enable": enabled, **{f"d{i + 1}": forces[i] for i in range(n)}}
+    prior = dict(state)
+    ramp_ends = [c[0] + ramp_time for c in changes if c[1] == "enable" and c[2]] if ramp_time > 0 else []
+    bounds = sorted({0.0, stop, *[c[0] for c in changes if c[0] < stop], *[t for t in ramp_ends if t < stop]})
+    if t_on is not None and ramp_time > 0:
+        bounds = sorted(set(bounds) | {min(stop, ramp_time)})
+    pieces = []
+    p = p0
+    ci = 0
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        while ci < len(changes) and changes[ci][0] <= a:
+            _, key, value = changes[ci]
+            if value is None:
+                value = prior[key]
+            else:
+                prior[key] = state[key]
+            if key == "enable" and value and not state["enable"]:
+                t_on = changes[ci][0]
+            if key == "enable" and not value:
+                t_on = None
+            state[key] = value
+            ci += 1
+        d = np.array([state[f"d{i + 1}"] for i in range(n)], float)
+
+        def rhs(t, y, d=d):
+            r, rdot = factor(t)
+            return loop.a0 @ y + r * (loop.a1 @ y) + rdot * (loop.a2 @ y) + loop.bd @ d
+
+        sol = solve_ivp(rhs, (a, b), p, method="DOP853", rtol=1e-10, atol=1e-13, dense_output=True)
+        mask = (t_eval >= a) & ((t_eval < b) | (b >= stop))
+        if mask.any():
+            ts = t_eval[mask]
+            pieces.append((ts, sol.sol(ts), np.array([factor(t) for t in ts])))
+        p = sol.y[:, -1]
+    t_all = np.concatenate([x[0] for x in pieces])
+    y_all = np.concatenate([x[1] for x in pieces], axis=1)
+    r_all = np.concatenate([x[2] for x in pieces])
+    u_raw = loop.u_row @ y_all
+    out = {"time": t_all}
+    for i in range(n):
+        out[f"{plant}.x{i + 1}"] = y_all[i]
+        out[f"{plant}.v{i + 1}"] = y_all[n + i]
+    out[f"{ctrl}.u_cmd"] = r_all[:, 0] * u_raw
+    out[f"{ctrl}.du_cmd"] = r_all[:, 0] * (loop.du_row @ y_all) + r_all[:, 1] * u_raw
+    return out

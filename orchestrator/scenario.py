@@ -1,0 +1,300 @@
+"""The system description: a TOML scenario file, checked as a whole before anything runs.
+
+Every problem of a file is gathered and reported together (``InputError.problems``), each
+naming the key and, for a misspelt one, the closest valid name. Port-level checks against
+the FMUs' model descriptions live in ``system``.
+"""
+from __future__ import annotations
+
+import difflib
+import math
+import re
+from dataclasses import dataclass, field
+from enum import Enum
+from fractions import Fraction
+from pathlib import Path
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+from .errors import InputError
+from .timebase import parse_time
+
+SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+
+
+class Algorithm(str, Enum):
+    JACOBI = "jacobi"
+    GAUSS_SEIDEL = "gauss-seidel"
+
+
+@dataclass
+class Instance:
+    name: str
+    fmu: str
+    step_size: Fraction          # s
+    offset: Fraction = Fraction(0)  # s, phase of the first regular communication point
+    parameters: dict = field(default_factory=dict)
+
+
+@dataclass
+class Connection:
+    src: str   # "instance.variable" (an output)
+    dst: str   # "instance.variable" (an input)
+    delay: Fraction = Fraction(0)  # s
+
+    @property
+    def src_instance(self):
+        return self.src.split(".", 1)[0]
+
+    @property
+    def dst_instance(self):
+        return self.dst.split(".", 1)[0]
+
+
+@dataclass
+class Event:
+    time: Fraction              # s
+    target: str                 # "instance.variable"
+    value: object
+    duration: Fraction | None = None  # s, for a pulse: the value is set back afterwards
+
+
+@dataclass
+class Scenario:
+    name: str
+    source: Path | None
+    stop_time: Fraction
+    output_interval: Fraction
+    algorithm: Algorithm
+    order: list
+    instances: dict
+    connections: list
+    events: list
+    analysis_signal: str
+    analysis_start: Fraction
+    description: str = ""
+    max_abs: float | None = None
+
+    def base_dir(self) -> Path:
+        return self.source.parent if self.source else Path.cwd()
+
+
+KEYS = {
+    "": {"description", "simulation", "instances", "connections", "events", "analysis"},
+    "simulation": {"stop_time", "algorithm", "order", "output_interval", "max_abs"},
+    "instance": {"fmu", "step_size", "offset", "parameters"},
+    "connection": {"from", "to", "delay"},
+    "event": {"time", "set", "duration"},
+    "analysis": {"signal", "start"},
+}
+
+
+def closest(name: str, candidates) -> str:
+    """' (did you mean 'x'?)' for the closest candidate, or ''."""
+    match = difflib.get_close_matches(str(name), [str(c) for c in candidates], n=1, cutoff=0.5)
+    return f" (did you mean '{match[0]}'?)" if match else ""
+
+
+class _Checker:
+    def __init__(self):
+        self.problems: list = []
+
+    def keys(self, table: dict, kind: str, where: str) -> None:
+        for key in table:
+            if key not in KEYS[kind]:
+                self.problems.append(f"{where}: unknown key '{key}'{closest(key, KEYS[kind])}")
+
+    def require(self, table: dict, key: str, where: str) -> bool:
+        if key not in table:
+            self.problems.append(f"{where}: missing required key '{key}'")
+            return False
+        return True
+
+    def time(self, value, where: str, positive=False, allow_zero=True):
+        try:
+            t = parse_time(value, where)
+        except ValueError as exc:
+            self.problems.append(str(exc))
+            return None
+        if positive and t <= 0:
+            self.problems.append(f"{where}: must be > 0 s, got {value!r}")
+            return None
+        if not allow_zero and t <= 0 or t < 0:
+            self.problems.append(f"{where}: must be >= 0 s, got {value!r}")
+            return None
+        return t
+
+    def table(self, value, where: str) -> dict:
+        if not isinstance(value, dict):
+            self.problems.append(f"{where}: expected a table, got {type(value).__name__} {value!r}")
+            return {}
+        return value
+
+    def port(self, value, where: str, instances) -> str | None:
+        if not isinstance(value, str) or not re.fullmatch(r"[A-Za-z_][\w-]*\.[^\s.][^\s]*", value):
+            self.problems.append(f"{where}: expected 'instance.variable', got {value!r}")
+            return None
+        inst = value.split(".", 1)[0]
+        if inst not in instances:
+            self.problems.append(f"{where}: unknown instance '{inst}'{closest(inst, instances)}")
+            return None
+        return value
+
+
+def parse_toml(text: str, where: str) -> dict:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"not valid TOML: {exc}", where) from None
+
+
+def scenario_from_dict(doc: dict, name: str, source: Path | None = None) -> Scenario:
+    """Check a parsed scenario document; raise one InputError listing every problem."""
+    where = str(source) if source else name
+    ck = _Checker()
+    if not isinstance(doc, dict):
+        raise InputError("a scenario must be a TOML table", where)
+    ck.keys(doc, "", "top level")
+    description = doc.get("description", "")
+    if not isinstance(description, str):
+        ck.problems.append(f"description: expected a string, got {description!r}")
+        description = ""
+
+    sim = ck.table(doc.get("simulation", {}), "[simulation]")
+    ck.keys(sim, "simulation", "[simulation]")
+    stop = ck.time(sim["stop_time"], "simulation.stop_time", positive=True) if ck.require(sim, "stop_time", "[simulation]") else None
+    out_dt = ck.time(sim.get("output_interval", 1e-3), "simulation.output_interval", positive=True)
+    algorithm = Algorithm.JACOBI
+    algo_text = sim.get("algorithm", "jacobi")
+    try:
+        algorithm = Algorithm(algo_text)
+    except ValueError:
+        ck.problems.append(f"simulation.algorithm: {algo_text!r} is not one of 'jacobi', 'gauss-seidel'"
+                           f"{closest(algo_text, [a.value for a in Algorithm])}")
+    max_abs = sim.get("max_abs")
+    if max_abs is not None and (isinstance(max_abs, bool) or not isinstance(max_abs, (int, float)) or not max_abs > 0):
+        ck.problems.append(f"simulation.max_abs: expected a positive number (divergence bound), got {max_abs!r}")
+        max_abs = None
+
+    instances: dict = {}
+    raw_instances = ck.table(doc.get("instances", {}), "[instances]")
+    if not raw_instances:
+        ck.problems.append("[instances]: a scenario needs at least one instance")
+    for iname, raw in raw_instances.items():
+        w = f"instances.{iname}"
+        raw = ck.table(raw, w)
+        ck.keys(raw, "instance", w)
+        fmu = raw.get("fmu") if ck.require(raw, "fmu", w) else None
+        if fmu is not None and not isinstance(fmu, str):
+            ck.problems.append(f"{w}.fmu: expected an FMU name or path, got {fmu!r}")
+        step = ck.time(raw["step_size"], f"{w}.step_size", positive=True) if ck.require(raw, "step_size", w) else None
+        offset = ck.time(raw.get("offset", 0), f"{w}.offset")
+        if step is not None and offset is not None and offset >= step:
+            ck.problems.append(f"{w}.offset: {raw.get('offset')!r} s must be smaller than the step size {raw['step_size']!r} s")
+        params = ck.table(raw.get("parameters", {}), f"{w}.parameters")
+        for pname, value in params.items():
+            if not isinstance(value, (bool, int, float, str)):
+                ck.problems.append(f"{w}.parameters.{pname}: expected a number, boolean or string, got {value!r}")
+            elif isinstance(value, float) and not math.isfinite(value):
+                ck.problems.append(f"{w}.parameters.{pname}: {value!r} is not a finite number")
+        if fmu is not None and step is not None and offset is not None:
+            instances[iname] = Instance(iname, fmu, step, offset, dict(params))
+
+    names = list(raw_instances)
+    order = sim.get("order", [])
+    if not isinstance(order, list) or not all(isinstance(o, str) for o in order):
+        ck.problems.append(f"simulation.order: expected a list of instance names, got {order!r}")
+        order = []
+    for o in order:
+        if o not in raw_instances:
+            ck.problems.append(f"simulation.order: unknown instance '{o}'{closest(o, names)}")
+    if order and sorted(order) != sorted(set(order)):
+        ck.problems.append("simulation.order: an instance appears twice")
+
+    connections = []
+    raw_conns = doc.get("connections", [])
+    if not isinstance(raw_conns, list):
+        ck.problems.append("connections: expected an array of tables ([[connections]])")
+        raw_conns = []
+    for i, raw in enumerate(raw_conns, start=1):
+        w = f"connections[{i}]"
+        raw = ck.table(raw, w)
+        ck.keys(raw, "connection", w)
+        src = ck.port(raw["from"], f"{w}.from", raw_instances) if ck.require(raw, "from", w) else None
+        dst = ck.port(raw["to"], f"{w}.to", raw_instances) if ck.require(raw, "to", w) else None
+        delay = ck.time(raw.get("delay", 0), f"{w}.delay")
+        if src and dst and delay is not None:
+            connections.append(Connection(src, dst, delay))
+
+    events = []
+    raw_events = doc.get("events", [])
+    if not isinstance(raw_events, list):
+        ck.problems.append("events: expected an array of tables ([[events]])")
+        raw_events = []
+    for i, raw in enumerate(raw_events, start=1):
+        w = f"events[{i}]"
+        raw = ck.table(raw, w)
+        ck.keys(raw, "event", w)
+        t = ck.time(raw["time"], f"{w}.time") if ck.require(raw, "time", w) else None
+        duration = ck.time(raw["duration"], f"{w}.duration", positive=True) if "duration" in raw else None
+        sets = ck.table(raw["set"], f"{w}.set") if ck.require(raw, "set", w) else {}
+        if "set" in raw and not sets:
+            ck.problems.append(f"{w}.set: sets nothing")
+        for target, value in sets.items():
+            port = ck.port(target, f"{w}.set", raw_instances)
+            if not isinstance(value, (bool, int, float)):
+                ck.problems.append(f"{w}.set.{target}: expected a number or boolean, got {value!r}")
+            elif port and t is not None:
+                events.append(Event(t, port, value, duration))
+        if stop is not None and t is not None and t > stop:
+            ck.problems.append(f"{w}.time: {raw['time']!r} s is after stop_time")
+
+    analysis = ck.table(doc.get("analysis", {}), "[analysis]")
+    ck.keys(analysis, "analysis", "[analysis]")
+    signal = analysis.get("signal")
+    if signal is None:
+        signal = next((c.src for c in connections), f"{names[0]}.x1" if names else "")
+    else:
+        signal = ck.port(signal, "analysis.signal", raw_instances) or ""
+    a_start = ck.time(analysis.get("start", 0), "analysis.start")
+    if stop is not None and a_start is not None and a_start >= stop:
+        ck.problems.append(f"analysis.start: {analysis.get('start')!r} s must be before stop_time")
+
+    if ck.problems:
+        raise InputError(ck.problems, where)
+    return Scenario(name=name, source=source, stop_time=stop, output_interval=out_dt, algorithm=algorithm,
+                    order=order, instances=instances, connections=connections, events=events,
+                    analysis_signal=signal, analysis_start=a_start, description=description,
+                    max_abs=max_abs)
+
+
+def builtin_names() -> list:
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+
+
+def resolve_source(name_or_path: str | Path) -> Path:
+    """A built-in scenario by name, or a path to a scenario file."""
+    text = str(name_or_path)
+    path = Path(text)
+    if path.suffix.lower() == ".toml" or path.exists() or "/" in text:
+        if not path.is_file():
+            raise InputError(f"scenario file {text!r} does not exist")
+        return path
+    builtin = SCENARIO_DIR / f"{text}.toml"
+    if not builtin.is_file():
+        raise InputError(f"no built-in scenario '{text}'{closest(text, builtin_names())}; "
+                         f"built-in: {', '.join(builtin_names())}")
+    return builtin
+
+
+def read_document(name_or_path) -> tuple:
+    """(document dict, name, source path) of a scenario by name or path."""
+    source = resolve_source(name_or_path)
+    try:
+        text = source.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read scenario: {exc}", str(source)) from None
+    return parse_toml(text, str(source)), source.stem, source
