@@ -42,6 +42,7 @@ class FmuCallError(SimulationError):
         self.instance, self.function, self.status, self.time = instance, function, status, time
         self.messages = list(messages)
         at = f" at t = {time:.9g} s" if time is not None else ""
-        detail = f": {self.messages[-1]}" if self.messages else ""
+        own = [m for m in self.messages if m.startswith("[Error]")]  # the FMU's own words first
+        detail = f": {(own or self.messages)[-1]}" if self.messages else ""
         detail = detail.replace("\n", " | ")
         super().__init__(f"instance '{instance}': {function} returned {status}{at}{detail}")

@@ -101,6 +101,7 @@ class FmuInstance:
         self.name = name
         self.loaded = loaded
         self.messages: deque = deque(maxlen=50)
+        self.n_logged = 0
         self.dead = False
         self.time: float | None = None
         self._fmu = None
@@ -115,6 +116,7 @@ class FmuInstance:
         def logger(env, instance, status, category, message):
             text = message.decode("utf-8", "replace") if message else ""
             self.messages.append(f"[{STATUS.get(status, status)}] {text}")
+            self.n_logged += 1
 
         cb = fmi2CallbackFunctions()
         cb.logger = fmi2CallbackLoggerTYPE(logger)
@@ -141,9 +143,17 @@ class FmuInstance:
             raise FmuCallError(self.name, function, STATUS.get(status, str(status)), self.time, self.messages)
 
     def _call(self, function: str, *args):
+        """Call an FMI function; a non-OK status, or an error the FMU logged during the call
+        (how pythonfmu FMUs report refused parameters), makes it fail."""
         if self.dead:
             raise FmuCallError(self.name, function, "refused (instance already failed)", self.time, self.messages)
+        before = self.n_logged
         self._check(function, getattr(self._fmu.dll, function)(self._c, *args))
+        new = min(self.n_logged - before, len(self.messages))
+        logged = list(self.messages)[-new:] if new else []
+        if any(m.startswith(("[Error]", "[Fatal]")) for m in logged):
+            self.dead = True
+            raise FmuCallError(self.name, function, "OK but logged an error", self.time, self.messages)
 
     def initialize(self, parameters: dict, start_time: float, stop_time: float) -> None:
         """Set parameters and start values, then run initialisation mode."""

@@ -6,9 +6,10 @@ description with unit) and three small functions: ``create`` builds the model fr
 parameter values, ``step`` advances it, ``publish`` copies its state to the outputs. The
 class factory turns that table into an ``Fmi2Slave`` subclass that:
 
-- refuses invalid parameters at ``exitInitializationMode`` with one logged message naming
-  every bad parameter (then the call fails with ``fmi2Fatal``: the instance may only be
-  freed);
+- refuses invalid parameters at ``exitInitializationMode`` with one error-level logged
+  message naming every bad parameter; every later ``doStep`` then fails (``fmi2Discard``).
+  No Python exception ever reaches pythonfmu: its C++ exception handling corrupts the
+  host's memory (a later crash in the garbage collector), so errors are logged instead;
 - never lets an exception escape ``doStep``: the traceback is logged at error level and the
   step returns ``fmi2Discard``; every later ``doStep`` fails the same way without running;
 - checks that the bundled helper code it imported is the code it was built with (a digest
@@ -103,18 +104,14 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
     def exit_initialization_mode(self):
         if bundle_problem is not None:
             self.fail(bundle_problem)
-            raise RuntimeError(bundle_problem)
+            return
         try:
             self.model = spec.create(self)
             spec.publish(self)
         except ParameterError as exc:
-            message = f"{self.instance_name} ({class_name}): invalid parameters: {exc}"
-            self.fail(message)
-            raise ValueError(message) from None
+            self.fail(f"{self.instance_name} ({class_name}): invalid parameters: {exc}")
         except Exception:
-            message = f"{self.instance_name} ({class_name}): initialisation failed:\n{traceback.format_exc()}"
-            self.fail(message)
-            raise RuntimeError(message) from None
+            self.fail(f"{self.instance_name} ({class_name}): initialisation failed:\n{traceback.format_exc()}")
 
     def do_step(self, current_time, step_size):
         if self.failed or self.model is None:

@@ -1,0 +1,197 @@
+"""The built FMUs: validation, standalone simulation, several in one process, failures."""
+from __future__ import annotations
+
+import ast
+import math
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import simulate_fmu
+from fmpy.validation import validate_fmu
+
+from components import build
+from orchestrator.errors import FmuCallError
+from orchestrator.fmu_access import FmuInstance, open_fmu
+from test_models import WN, ZETA, sdof_free
+
+NAMES = build.fmu_names((1, 2, 3))
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_fmu_validates_and_simulates_alone(fmu_paths, name):
+    assert validate_fmu(str(fmu_paths[name])) == []
+    result = simulate_fmu(str(fmu_paths[name]))          # its default experiment
+    assert len(result) > 10 and result["time"][-1] > 0
+
+
+def test_fmu_code_imports_only_the_standard_library():
+    allowed = set(sys.stdlib_module_names) | {"pythonfmu"}
+    for rel in build.BUNDLED:
+        tree = ast.parse((build.HERE / rel).read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                mods = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                mods = [node.module]
+            else:
+                continue
+            for mod in mods:
+                assert mod.split(".")[0] in allowed, f"{rel} imports {mod}"
+
+
+def run_instance(loaded, name, params, h, n, inputs=None, outputs=("x1",)):
+    inst = FmuInstance(name, loaded)
+    try:
+        inst.instantiate()
+        inst.initialize(params, 0.0, n * h)
+        inst.bind(list(inputs or []), list(outputs))
+        rows = []
+        for k in range(n):
+            inst.do_step(k * h, h)
+            rows.append(list(inst.get_outputs()))
+        return np.array(rows)
+    finally:
+        inst.close()
+
+
+@pytest.mark.parametrize("h", [1e-4, 1e-3, 1e-2])
+def test_plant_fmu_free_vibration_matches_analytical(fmu_paths, h):
+    loaded = open_fmu(fmu_paths["Plant1DOF"])
+    try:
+        n = int(round(1.0 / h))
+        x = run_instance(loaded, "plant", {"x1_start": 0.005, "v1_start": 1.0}, h, n)[:, 0]
+    finally:
+        loaded.close()
+    t = h * np.arange(1, n + 1)
+    expected = sdof_free(t, 0.005, 1.0, WN, ZETA)          # default m1, k1, c1 are the paper's SDOF
+    assert np.max(np.abs(x - expected)) / np.max(np.abs(expected)) < 1e-6
+
+
+def test_all_fmus_together_and_two_plants_with_different_parameters(fmu_paths):
+    loaded = {n: open_fmu(p) for n, p in fmu_paths.items()}
+    instances = []
+    try:
+        for n in NAMES:
+            inst = FmuInstance(f"{n}-a", loaded[n])
+            inst.instantiate()
+            inst.initialize({}, 0.0, 1.0)
+            instances.append(inst)
+        stiff = FmuInstance("plant-stiff", loaded["Plant1DOF"])
+        soft = FmuInstance("plant-soft", loaded["Plant1DOF"])
+        for inst, k in ((stiff, 900.0), (soft, 100.0)):
+            inst.instantiate()
+            inst.initialize({"k1": k, "c1": 0.0, "v1_start": 1.0}, 0.0, 1.0)
+            inst.bind([], ["x1"])
+            instances.append(inst)
+        h = 1e-3
+        xs = {"stiff": [], "soft": []}
+        for k in range(500):
+            for key, inst in (("stiff", stiff), ("soft", soft)):
+                inst.do_step(k * h, h)
+                xs[key].append(inst.get_outputs()[0])
+        t = h * np.arange(1, 501)
+        assert np.allclose(xs["stiff"], np.sin(30.0 * t) / 30.0, atol=1e-9)
+        assert np.allclose(xs["soft"], np.sin(10.0 * t) / 10.0, atol=1e-9)
+    finally:
+        for inst in instances:
+            inst.close()
+        for lf in loaded.values():
+            lf.close()
+
+
+def test_invalid_parameters_are_refused_at_initialisation(fmu_paths):
+    loaded = open_fmu(fmu_paths["Plant2DOF"])
+    inst = FmuInstance("plant", loaded)
+    try:
+        inst.instantiate()
+        with pytest.raises(FmuCallError) as err:
+            inst.initialize({"m2": 0.0, "k1": -1.0}, 0.0, 1.0)
+        assert err.value.function == "fmi2ExitInitializationMode"
+        assert "m2 = 0.0 kg must be > 0" in str(err.value) and "k1 = -1.0" in str(err.value)
+        with pytest.raises(FmuCallError):       # no further call reaches a failed instance
+            inst.do_step(0.0, 1e-3)
+    finally:
+        inst.close()
+        loaded.close()
+
+
+def test_exception_in_do_step_is_logged_and_fails_the_step(fmu_paths):
+    """omega1 above the Nyquist frequency of the step makes Tustin pre-warping impossible:
+    the model raises inside doStep; the FMU logs it and fails the step, the host lives."""
+    loaded = open_fmu(fmu_paths["PIPOController"])
+    inst = FmuInstance("controller", loaded)
+    try:
+        inst.instantiate()
+        inst.initialize({"omega1": 5000.0}, 0.0, 1.0)
+        inst.bind(["x"], ["u_cmd"])
+        with pytest.raises(FmuCallError) as err:
+            inst.do_step(0.0, 1e-3)
+        assert err.value.function == "fmi2DoStep" and err.value.status == "Discard"
+        assert "Nyquist" in str(err.value) and "controller" in str(err.value)
+        with pytest.raises(FmuCallError):
+            inst.do_step(1e-3, 1e-3)
+    finally:
+        inst.close()
+        loaded.close()
+
+
+def test_repeated_instantiation_in_one_process(fmu_paths):
+    """pythonfmu's loader over-releases the entry module's dict; the build compensates."""
+    loaded = open_fmu(fmu_paths["IdealActuator"])
+    try:
+        for k in range(8):
+            out = run_instance(loaded, f"act{k}", {}, 1e-3, 3, inputs=[], outputs=("u",))
+            assert out.shape == (3, 1)
+    finally:
+        loaded.close()
+
+
+def test_mixed_up_helper_code_is_detected(tmp_path):
+    """Two FMUs whose helper packages share a name but differ: the second refuses to run."""
+    src = tmp_path / "src"
+    shutil.copytree(build.HERE, src, ignore=shutil.ignore_patterns("__pycache__"))
+    (src / "ideal.py").write_text((src / "ideal.py").read_text() + "\n# another version\n")
+    a = build.build_fmus(tmp_path / "a", names=["Plant1DOF"], package="pipo_model_clash")[0]
+    b = build.build_fmus(tmp_path / "b", names=["IdealActuator"], package="pipo_model_clash", source_dir=src)[0]
+    la, lb = open_fmu(a), open_fmu(b)
+    try:
+        run_instance(la, "plant", {}, 1e-3, 2)
+        inst = FmuInstance("actuator", lb)
+        try:
+            inst.instantiate()
+            with pytest.raises(FmuCallError) as err:
+                inst.initialize({}, 0.0, 1.0)
+            assert "bundled helper code mismatch" in str(err.value)
+        finally:
+            inst.close()
+    finally:
+        la.close()
+        lb.close()
+        for mod in [m for m in sys.modules if m.startswith("pipo_model_clash")]:
+            del sys.modules[mod]
+
+
+def test_build_cli_and_staleness(tmp_path):
+    from orchestrator.cli import main
+    assert set(build.stale_fmus(tmp_path, ["Plant4DOF"])) == {"Plant4DOF"}
+    assert main(["build", "--out", str(tmp_path), "--dofs", "4"]) == 0
+    assert (tmp_path / "Plant4DOF.fmu").is_file() and (tmp_path / "ServoActuator.fmu").is_file()
+    assert validate_fmu(str(tmp_path / "Plant4DOF.fmu")) == []
+    assert build.stale_fmus(tmp_path, ["Plant4DOF", "IdealActuator"]) == []
+    with pytest.raises(build.BuildError):
+        build.fmu_names((11,))
+
+
+def test_fmu_descriptions_carry_units_and_experiment(fmu_paths):
+    loaded = open_fmu(fmu_paths["Plant3DOF"])
+    try:
+        md = loaded.md
+        assert "eq. 10-13" in md.description and md.defaultExperiment.stopTime
+        for v in md.modelVariables:
+            assert "(" in v.description and ")" in v.description, v.name
+        assert math.isclose(float(loaded.variables["k2"].start), 100.0)
+    finally:
+        loaded.close()
