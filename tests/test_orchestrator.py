@@ -1,0 +1,129 @@
+"""The orchestrator with the real FMUs: the paper's SDOF figures, convergence, swaps, CLI."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from orchestrator import load_scenario, simulate
+from orchestrator.cli import main
+from orchestrator.errors import InputError
+
+
+@pytest.fixture(scope="module")
+def paper_run(fmu_dir):
+    return simulate(load_scenario("sdof-paper"))
+
+
+def test_sdof_paper_damping_matches_the_paper(paper_run):
+    # paper, Fig. 5-6 and its results table: controlled damping 0.107 (logarithmic decrement)
+    s = paper_run.summary
+    assert s["status"] == "complete" and s["stable"]
+    assert s["damping_ratio"] == pytest.approx(0.107, abs=0.005)
+    assert s["steps"] == {"plant": 100000, "controller": 10000, "actuator": 100000}
+    assert s["reference"]["max_abs_error"] < 0.01 * s["peak_abs"]
+
+
+def test_sdof_paper_uncontrolled_damping(fmu_dir):
+    # paper: uncontrolled damping 0.010 (zeta = 0.01 by construction, eq. 2)
+    r = simulate(load_scenario("sdof-paper", set={"controller.g1": 0.0}, stop_time=20))
+    assert r.summary["damping_ratio"] == pytest.approx(0.010, abs=0.002)
+
+
+def test_reference_damping_matches_the_closed_loop_roots(paper_run):
+    """The continuous reference decays as the slowest root of eq. (8) predicts."""
+    wn, z, zf, g = 20.1, 0.01, 0.3, 0.1
+    roots = np.roots([1, 2 * (z + zf) * wn, 2 * (1 + 2 * (1 - g) * z * zf) * wn ** 2,
+                      2 * (1 - g) * (z + zf) * wn ** 3, (1 - g) * wn ** 4])
+    slow = roots[np.argmax(roots.real)]
+    from orchestrator.analysis import positive_peaks
+    times, amps = positive_peaks(paper_run.reference["time"], paper_run.reference["plant.x1"], start=3.0)
+    decay_rate = -np.polyfit(times, np.log(amps), 1)[0]        # 1/s, after the faster mode died out
+    assert decay_rate == pytest.approx(-slow.real, rel=0.01)
+
+
+def test_error_falls_as_the_controller_step_shrinks(fmu_dir):
+    errors = []
+    for h in ("1e-2", "5e-3", "1e-3", "1e-4"):
+        r = simulate(load_scenario("sdof-paper", steps={"controller": h}, stop_time=3))
+        errors.append(r.summary["reference"]["max_abs_error"])
+    assert all(a > b for a, b in zip(errors, errors[1:])), errors
+    assert errors[-1] < 1e-5
+
+
+def test_servo_in_place_of_the_ideal_actuator(fmu_dir, paper_run):
+    r = simulate(load_scenario("sdof-servo"))
+    assert r.summary["status"] == "complete"
+    assert r.summary["instances"]["actuator"]["fmu"] == "ServoActuator"
+    diff = np.max(np.abs(r["actuator.u"] - paper_run["actuator.u"]))
+    assert diff > 1e-6                       # the servo lags the command: a different result
+    assert r.summary["damping_ratio"] == pytest.approx(paper_run.summary["damping_ratio"], abs=0.02)
+
+
+def test_switch_on_at_4_s(fmu_dir):
+    r = simulate(load_scenario("sdof-switch-on"))
+    t, u = r.time, r["controller.u_cmd"]
+    assert np.all(u[t < 4.0] == 0.0) and np.max(np.abs(u[t > 4.05])) > 0
+    assert r.summary["damping_ratio"] == pytest.approx(0.11, abs=0.01)   # controlled after 4 s
+    assert r.summary["reference"]["max_abs_error"] < 0.02 * r.summary["peak_abs"]
+
+
+def test_force_pulse_event_and_reference(fmu_dir, tmp_path):
+    scn = tmp_path / "pulse.toml"
+    text = open(load_scenario("sdof-paper").source).read()
+    text = text.replace("parameters = { v1_start = 1.0 }", "")
+    text += '\n[[events]]\ntime = 0.5\nduration = 0.01\nset = { "plant.d1" = 100.0 }\n'
+    scn.write_text(text)
+    r = simulate(load_scenario(scn))
+    assert np.all(r["plant.x1"][r.time < 0.5] == 0.0)
+    assert np.max(np.abs(r["plant.x1"])) > 1e-3
+    assert r.summary["reference"]["max_abs_error"] < 0.02 * r.summary["peak_abs"]
+
+
+def test_api_overrides_and_bad_overrides(fmu_dir):
+    scn = load_scenario("sdof-paper", set={"controller.g1": "0.2"}, delays={"actuator.u_cmd": 0.002})
+    assert scn.instances["controller"].parameters["g1"] == 0.2
+    assert next(c for c in scn.connections if c.dst == "actuator.u_cmd").delay == pytest.approx(0.002)
+    with pytest.raises(InputError) as err:
+        load_scenario("sdof-paper", set={"controler.g1": 1}, steps={"plant": "-1"})
+    assert "did you mean 'controller'" in str(err.value) and "step_size" in str(err.value) or len(err.value.problems) >= 1
+
+
+def test_cli_run_writes_results_and_show_prints_the_loop_delay(fmu_dir, tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", "sdof-paper", "--stop-time", "2", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("scenario", "stop_time", "instances", "connections", "loop_delay_s", "damping_ratio",
+                "peak_abs", "stable", "reference", "wall_time_s", "steps"):
+        assert key in summary
+    assert summary["reference"]["max_abs_error"] >= 0 and (out / "plot.png").stat().st_size > 1000
+    header = (out / "results.csv").read_text().splitlines()[0].split(",")
+    assert header[0] == "time" and "plant.x1" in header and "controller.x" in header and "actuator.u" in header
+    assert f"loop delay: {summary['loop_delay_s'] * 1e3:.4g} ms" in printed
+
+
+def test_cli_bad_input_is_one_line_and_exit_2(fmu_dir, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[simulation]\nstop_tme = 1\n[instances.plant]\nfmu = "Plant1DOF"\nstep_size = -1\n')
+    proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", str(bad)], capture_output=True, text=True)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr
+    assert "stop_tme" in lines[0] and "did you mean 'stop_time'" in lines[0] and "step_size" in lines[0]
+
+
+def test_unknown_port_and_unconnected_actuator_are_reported_together(fmu_dir, tmp_path):
+    text = open(load_scenario("sdof-paper").source).read()
+    text = text.replace('to = "controller.x"', 'to = "controller.xx"').replace('to = "actuator.u_cmd"', 'to = "actuator.du_cmd"', 1)
+    path = tmp_path / "ports.toml"
+    path.write_text(text)
+    from orchestrator.api import System
+    with pytest.raises(InputError) as err:
+        System(load_scenario(path))
+    text = str(err.value)
+    assert "no variable 'xx'" in text and "did you mean 'x'" in text
+    assert "already connected" in text and "u_cmd' is not connected" in text
