@@ -113,7 +113,8 @@ class _Checker:
             return False
         return True
 
-    def time(self, value, where: str, positive=False, allow_zero=True):
+    def time(self, value, where: str, positive=False):
+        """Seconds as a Fraction (> 0 if ``positive``, else >= 0), or None after a problem."""
         try:
             t = parse_time(value, where)
         except ValueError as exc:
@@ -122,7 +123,7 @@ class _Checker:
         if positive and t <= 0:
             self.problems.append(f"{where}: must be > 0 s, got {value!r}")
             return None
-        if not allow_zero and t <= 0 or t < 0:
+        if t < 0:
             self.problems.append(f"{where}: must be >= 0 s, got {value!r}")
             return None
         return t
@@ -211,8 +212,8 @@ def scenario_from_dict(doc: dict, name: str, source: Path | None = None) -> Scen
     for o in order:
         if o not in raw_instances:
             ck.problems.append(f"simulation.order: unknown instance '{o}'{closest(o, names)}")
-    if order and sorted(order) != sorted(set(order)):
-        ck.problems.append("simulation.order: an instance appears twice")
+    if order and (len(order) != len(set(order)) or set(order) != set(raw_instances)):
+        ck.problems.append(f"simulation.order: must list every instance exactly once ({', '.join(names)})")
 
     connections = []
     raw_conns = doc.get("connections", [])

@@ -88,8 +88,12 @@ def test_api_overrides_and_bad_overrides(fmu_dir):
     assert scn.instances["controller"].parameters["g1"] == 0.2
     assert next(c for c in scn.connections if c.dst == "actuator.u_cmd").delay == pytest.approx(0.002)
     with pytest.raises(InputError) as err:
-        load_scenario("sdof-paper", set={"controler.g1": 1}, steps={"plant": "-1"})
-    assert "did you mean 'controller'" in str(err.value) and "step_size" in str(err.value) or len(err.value.problems) >= 1
+        load_scenario("sdof-paper", set={"controler.g1": 1}, steps={"plantt": "1e-3"})
+    assert "did you mean 'controller'" in str(err.value) and "did you mean 'plant'" in str(err.value)
+    with pytest.raises(InputError) as err:
+        load_scenario("sdof-paper", steps={"plant": "-1"}, stop_time="0")
+    assert "instances.plant.step_size: must be > 0 s" in str(err.value)
+    assert "simulation.stop_time: must be > 0 s" in str(err.value)
 
 
 def test_cli_run_writes_results_and_show_prints_the_loop_delay(fmu_dir, tmp_path, capsys):
