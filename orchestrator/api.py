@@ -19,7 +19,7 @@ import numpy as np
 from .algorithm import Link, Node, Stepper
 from .analysis import log_decrement
 from .errors import InputError, PipoError, SimulationError
-from .fmu_access import FmuInstance, open_fmu
+from .fmu_access import FmuInstance, open_fmu, start_value
 from .loopdelay import loop_delay
 from .reference import simulate_reference
 from .scenario import Algorithm, closest, parse_toml, read_document, scenario_from_dict
@@ -209,16 +209,6 @@ class System:
         return [(tick, var, value) for tick, _, _, var, value in sorted(out, key=lambda e: (e[0], e[1], e[2]))]
 
 
-def _start_value(var):
-    if var.start is None:
-        return None
-    if var.type == "Boolean":
-        return str(var.start).lower() in ("true", "1")
-    if var.type in ("Integer", "Enumeration"):
-        return int(var.start)
-    return float(var.start)
-
-
 def simulate(scn, progress=None, build=True, log=None) -> Result:
     """Run a checked scenario. Faults and interrupts end the run early but keep what was
     recorded: ``summary["status"]`` is then "failed" or "interrupted" with ``error``."""
@@ -249,7 +239,7 @@ def simulate(scn, progress=None, build=True, log=None) -> Result:
                 inst.bind(node.inputs, node.outputs)
                 node.slave = inst
                 node.initial_outputs = list(inst.get_outputs())
-                starts = {v.name: _start_value(v) for v in system.loaded[node.name].md.modelVariables}
+                starts = {v.name: start_value(v) for v in system.loaded[node.name].md.modelVariables}
                 starts.update(params)
                 node.events = system.events_for(node.name, starts)
             stepper = Stepper(system.nodes, system.links, system.stop, tb.ticks_per_second, system.gauss_seidel,

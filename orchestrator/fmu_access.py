@@ -31,6 +31,19 @@ STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pendi
 _SHARED_SUFFIX = {"linux64": ".so", "win64": ".dll", "darwin64": ".dylib"}
 
 
+def start_value(var):
+    """A model variable's start value as a Python value (None when it has none)."""
+    if var.start is None:
+        return None
+    if var.type == "Boolean":
+        return str(var.start).lower() in ("true", "1")
+    if var.type in ("Integer", "Enumeration"):
+        return int(var.start)
+    if var.type == "Real":
+        return float(var.start)
+    return var.start
+
+
 class LoadedFmu:
     """An FMU file, checked and extracted: ``path``, ``md`` (fmpy model description),
     ``variables`` (name -> ModelVariable) and ``unzip_dir``. Remove with ``close``."""

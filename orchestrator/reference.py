@@ -17,6 +17,8 @@ from scipy.integrate import solve_ivp
 from components.pipo import N_MODES, filter_state_space, smooth_ramp
 from components.plant import chain_matrices
 
+from .fmu_access import start_value
+
 
 class ClosedLoop:
     """Continuous closed loop ``p' = (A0 + r A1 + r' A2) p + Bd d`` of eq. (23)-(24).
@@ -66,16 +68,9 @@ class ClosedLoop:
 
 
 def _param(loaded, params, name):
-    if name in params:
-        return params[name]
-    return _start(loaded.variables[name])
-
-
-def _start(var):
-    text = var.start
-    if var.type == "Boolean":
-        return str(text).lower() in ("true", "1")
-    return float(text) if text is not None else 0.0
+    """A parameter's value: the scenario's, else the FMU's start value."""
+    value = params[name] if name in params else start_value(loaded.variables[name])
+    return 0.0 if value is None else value
 
 
 def find_roles(scn, loaded):
