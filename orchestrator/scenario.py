@@ -134,6 +134,18 @@ class _Checker:
             return {}
         return value
 
+    def entries(self, doc: dict, key: str, kind: str):
+        """(where, table) for each entry of an array of tables such as [[connections]]."""
+        items = doc.get(key, [])
+        if not isinstance(items, list):
+            self.problems.append(f"{key}: expected an array of tables ([[{key}]])")
+            return
+        for i, raw in enumerate(items, start=1):
+            where = f"{key}[{i}]"
+            raw = self.table(raw, where)
+            self.keys(raw, kind, where)
+            yield where, raw
+
     def port(self, value, where: str, instances) -> str | None:
         if not isinstance(value, str) or not re.fullmatch(r"[A-Za-z_][\w-]*\.[^\s.][^\s]*", value):
             self.problems.append(f"{where}: expected 'instance.variable', got {value!r}")
@@ -216,14 +228,7 @@ def scenario_from_dict(doc: dict, name: str, source: Path | None = None) -> Scen
         ck.problems.append(f"simulation.order: must list every instance exactly once ({', '.join(names)})")
 
     connections = []
-    raw_conns = doc.get("connections", [])
-    if not isinstance(raw_conns, list):
-        ck.problems.append("connections: expected an array of tables ([[connections]])")
-        raw_conns = []
-    for i, raw in enumerate(raw_conns, start=1):
-        w = f"connections[{i}]"
-        raw = ck.table(raw, w)
-        ck.keys(raw, "connection", w)
+    for w, raw in ck.entries(doc, "connections", "connection"):
         src = ck.port(raw["from"], f"{w}.from", raw_instances) if ck.require(raw, "from", w) else None
         dst = ck.port(raw["to"], f"{w}.to", raw_instances) if ck.require(raw, "to", w) else None
         delay = ck.time(raw.get("delay", 0), f"{w}.delay")
@@ -231,14 +236,7 @@ def scenario_from_dict(doc: dict, name: str, source: Path | None = None) -> Scen
             connections.append(Connection(src, dst, delay))
 
     events = []
-    raw_events = doc.get("events", [])
-    if not isinstance(raw_events, list):
-        ck.problems.append("events: expected an array of tables ([[events]])")
-        raw_events = []
-    for i, raw in enumerate(raw_events, start=1):
-        w = f"events[{i}]"
-        raw = ck.table(raw, w)
-        ck.keys(raw, "event", w)
+    for w, raw in ck.entries(doc, "events", "event"):
         t = ck.time(raw["time"], f"{w}.time") if ck.require(raw, "time", w) else None
         duration = ck.time(raw["duration"], f"{w}.duration", positive=True) if "duration" in raw else None
         sets = ck.table(raw["set"], f"{w}.set") if ck.require(raw, "set", w) else {}
