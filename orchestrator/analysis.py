@@ -56,3 +56,91 @@ def log_decrement(t, x, start: float = 0.0, floor: float = 0.01) -> dict:
                           f"from t = {times[keep[0]]:.3f} s (largest) to t = {times[keep[-1]]:.3f} s "
                           f"(down to {floor:.0%} of the largest)"))
     return result
+
+
+def fit_window_end(t, x, start: float = 0.0, floor: float = 0.01) -> float:
+    """Time (s) after which |x| stays below ``floor`` times its largest value after ``start``:
+    where a decrement with the same floor stops, so a fit ends with the same peaks."""
+    t = np.asarray(t, float)
+    x = np.abs(np.asarray(x, float))
+    mask = t >= start
+    if not mask.any():
+        return float(t[-1]) if len(t) else 0.0
+    above = np.nonzero(mask & (x >= floor * x[mask].max()))[0]
+    return float(t[min(above[-1] + 1, len(t) - 1)]) if len(above) else float(t[-1])
+
+
+def modal_fit(t, x, start: float = 0.0, n_modes: int | None = None, max_modes: int = 8,
+              max_samples: int = 1500, tol: float = 1e-6, stop: float | None = None) -> dict:
+    """Damped sinusoids fitted to a free response by the matrix pencil method.
+
+    The response from ``start`` to ``stop`` (s; None: the end) is taken at a uniform step (every k-th sample, so at
+    most ``max_samples``) and written as ``x(t) = sum_i a_i exp(lambda_i t)``: the lambda_i
+    are the eigenvalues of the pencil of a Hankel matrix of the samples, truncated to the
+    ``2 n_modes`` largest singular values (or, if ``n_modes`` is None, those above ``tol``
+    times the largest, at most ``2 max_modes``); the a_i by least squares. Returns a dict:
+    ``modes`` (list of {frequency_hz, damping_ratio, amplitude (m), share}), sorted by
+    amplitude, the largest first; ``residual`` (rms misfit / rms signal); ``method``.
+    ``share`` is a mode's amplitude over the sum of all amplitudes.
+    """
+    t = np.asarray(t, float)
+    x = np.asarray(x, float)
+    mask = (t >= start) & (t <= (t[-1] if stop is None else stop))
+    t, x = t[mask], x[mask]
+    out = {"modes": [], "residual": None, "method": "modal fit: not enough samples"}
+    if len(t) < 12:
+        return out
+    stride = max(1, int(math.ceil(len(t) / max_samples)))
+    t, y = t[::stride], x[::stride]
+    dt = float(np.median(np.diff(t)))
+    n = len(y)
+    pencil = n // 3
+    rows = n - pencil
+    hankel = np.lib.stride_tricks.sliding_window_view(y, pencil + 1)[:rows]
+    _, sing, vh = np.linalg.svd(hankel, full_matrices=False)
+    if sing[0] == 0.0:
+        out["method"] = "modal fit: the response is zero"
+        return out
+    if n_modes is None:
+        order = int(min(np.sum(sing > tol * sing[0]), 2 * max_modes))
+    else:
+        order = 2 * n_modes
+    order = max(1, min(order, pencil))
+    v = vh[:order].conj().T
+    z = np.linalg.eigvals(np.linalg.pinv(v[:-1]) @ v[1:])
+    k = np.arange(n)[:, None]
+    vander = z[None, :] ** k
+    amps, *_ = np.linalg.lstsq(vander, y.astype(complex), rcond=None)
+    fit = (vander @ amps).real
+    rms = float(np.sqrt(np.mean(y ** 2)))
+    residual = float(np.sqrt(np.mean((fit - y) ** 2)) / rms) if rms > 0 else 0.0
+    lam = np.log(z) / dt
+    modes = []
+    for li, ai in zip(lam, amps):
+        if li.imag < 0:
+            continue
+        mag = abs(li)
+        if li.imag > 0:
+            amplitude = 2.0 * abs(ai)      # a conjugate pair
+        else:
+            amplitude = abs(ai)
+        modes.append({"frequency_hz": mag / (2 * math.pi), "damped_hz": li.imag / (2 * math.pi),
+                      "damping_ratio": float(-li.real / mag) if mag > 0 else 0.0,
+                      "amplitude": float(amplitude), "oscillating": bool(li.imag > 0)})
+    total = sum(md["amplitude"] for md in modes) or 1.0
+    for md in modes:
+        md["share"] = md["amplitude"] / total
+    modes.sort(key=lambda md: -md["amplitude"])
+    osc = [md for md in modes if md["oscillating"]]
+    listing = ", ".join(f"{md['damping_ratio']:.4f} at {md['frequency_hz']:.3f} Hz ({md['share']:.0%})" for md in osc[:4])
+    out.update(modes=modes, residual=residual, order=order, samples=n, dt=dt,
+               method=(f"modal fit (matrix pencil, {order} poles, {n} samples at {dt:.4g} s from t = {t[0]:.3f} s, "
+                       f"misfit {residual:.1e}): damping {listing}"))
+    return out
+
+
+def dominant_damping(fit: dict, min_share: float = 0.05):
+    """Damping ratio of the least-damped oscillating mode carrying at least ``min_share`` of
+    the fitted amplitude: the mode the response's tail decays with (None if none)."""
+    modes = [md for md in fit.get("modes", []) if md["oscillating"] and md["share"] >= min_share]
+    return min((md["damping_ratio"] for md in modes), default=None)

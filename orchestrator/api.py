@@ -17,13 +17,15 @@ from fractions import Fraction
 import numpy as np
 
 from .algorithm import Link, Node, Stepper
-from .analysis import log_decrement
+from .analysis import dominant_damping, fit_window_end, log_decrement, modal_fit
 from .errors import InputError, PipoError, SimulationError
 from .fmu_access import FmuInstance, open_fmu, start_value
 from .loopdelay import loop_delay
 from .reference import simulate_reference
 from .scenario import Algorithm, closest, parse_toml, read_document, scenario_from_dict
 from .system import check_system, derive_order, resolve_fmu
+from .targets import resolve_mode_references
+from .theory import analyze_system
 from .timebase import TimeBase
 
 
@@ -134,7 +136,13 @@ class System:
                     problems.extend(f"instances.{name}.fmu: {p}" for p in exc.problems)
             if problems:
                 raise InputError(problems, str(scn.source) if scn.source else scn.name)
-            check_system(scn, self.loaded)
+            problems = resolve_mode_references(scn, self.loaded)
+            try:
+                check_system(scn, self.loaded)
+            except InputError as exc:
+                problems.extend(exc.problems)
+            if problems:
+                raise InputError(problems, str(scn.source) if scn.source else scn.name)
             self._plan()
         except BaseException:
             self._stack.close()
@@ -273,18 +281,30 @@ def make_summary(scn, system, t, signals, reference, status, error, steps, wall)
     signal = scn.analysis_signal
     start = float(scn.analysis_start)
     x = signals.get(signal)
-    dec = log_decrement(t, x, start) if x is not None and len(t) > 3 else {"damping_ratio": None, "method": "no data"}
+    floor = scn.analysis_peak_floor
+    dec = log_decrement(t, x, start, floor) if x is not None and len(t) > 3 else {"damping_ratio": None, "method": "no data"}
+    fit = modal_fit(t, x, start, stop=fit_window_end(t, x, start, floor)) if x is not None and len(t) > 3 and np.all(np.isfinite(x)) else {"modes": [], "method": "no data"}
+    try:
+        theory = analyze_system(system)
+    except (ValueError, np.linalg.LinAlgError) as exc:   # parameters the FMUs would refuse anyway
+        theory = {"error": f"linear analysis not possible: {exc}"}
     mask = t >= start
     peak = float(np.max(np.abs(x[mask]))) if x is not None and mask.any() else None
     ref_summary = None
     if reference is not None and signal in reference:
-        ref_dec = log_decrement(reference["time"], reference[signal], start)
+        ref_dec = log_decrement(reference["time"], reference[signal], start, floor)
         n = min(len(reference[signal]), len(x))
         ref_summary = {"damping_ratio": ref_dec["damping_ratio"], "method": ref_dec["method"],
                        "max_abs_error": float(np.max(np.abs(reference[signal][:n] - x[:n]))) if n else None}
-    stable = status == "complete" and dec.get("damping_ratio") is not None and dec["damping_ratio"] > 0
-    if status == "complete" and dec.get("damping_ratio") is None and peak is not None:
-        stable = bool(x is not None and np.all(np.isfinite(x)))
+    stable = False
+    if status == "complete" and x is not None and mask.sum() >= 8 and np.all(np.isfinite(x)):
+        # the response decays: its envelope over the last quarter of the analysis window is
+        # below that over the first quarter (and the decrement, where defined, is positive)
+        window = np.abs(x[mask])
+        q = max(1, len(window) // 4)
+        stable = bool(window[-q:].max() < window[:q].max())
+        if dec.get("damping_ratio") is not None:
+            stable = stable and dec["damping_ratio"] > 0
     return {
         "scenario": scn.name,
         "source": str(scn.source) if scn.source else None,
@@ -304,6 +324,10 @@ def make_summary(scn, system, t, signals, reference, status, error, steps, wall)
         "analysis": {"signal": signal, "start": start, "method": dec.get("method"),
                      "peaks_used": dec.get("peaks_used")},
         "damping_ratio": dec.get("damping_ratio"),
+        "modal_fit": {"method": fit.get("method"), "residual": fit.get("residual"),
+                      "dominant_damping": dominant_damping(fit),
+                      "modes": [m for m in fit.get("modes", []) if m["oscillating"]][:6]},
+        "theory": theory,
         "peak_abs": peak,
         "stable": bool(stable),
         "reference": ref_summary,

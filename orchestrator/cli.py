@@ -1,4 +1,4 @@
-"""Command line: ``pipo-cosim {build,list,show,run}``. Each subcommand registers itself and
+"""Command line: ``pipo-cosim {build,list,show,analyze,run,paper}``. Each subcommand registers itself and
 dispatches through ``set_defaults``. Exit codes: 0 success, 2 bad input, 1 simulation
 failure; errors are one line (``--verbose`` adds details)."""
 from __future__ import annotations
@@ -88,6 +88,34 @@ def cmd_show(args) -> int:
     return 0
 
 
+def cmd_analyze(args) -> int:
+    import json
+    from .api import System
+    from .theory import analyze_system, format_report
+    with System(_load(args), log=None if args.json else print) as system:
+        report = analyze_system(system)
+        if report is None:
+            raise InputError("analyze needs a Plant{n}DOF and a PIPOController instance", system.scn.name)
+        if args.json:
+            print(json.dumps(report, indent=2))
+        else:
+            print(describe(system))
+            print(format_report(report))
+    return 1 if (args.check and not report["stable"]) else 0
+
+
+def _warn_if_unstable(system) -> None:
+    from .theory import analyze_system
+    try:
+        report = analyze_system(system)
+    except (ValueError, ArithmeticError):
+        return
+    if report is not None and not report["stable"]:
+        print(f"warning: the linear analysis finds this loop UNSTABLE (largest real part of the closed-loop "
+              f"eigenvalues {report['max_real_part']:.4g} 1/s; see `pipo-cosim analyze`); running it anyway",
+              file=sys.stderr)
+
+
 class _Progress:
     def __init__(self):
         self.last = -1
@@ -111,6 +139,7 @@ def cmd_run(args) -> int:
     scn = _load(args)
     with System(scn, log=print) as system:
         print(describe(system))
+        _warn_if_unstable(system)
     out = Path(args.out) if args.out else Path("runs") / f"{scn.name}-{_dt.datetime.now():%Y%m%d-%H%M%S-%f}"
     progress = _Progress() if sys.stderr.isatty() else None
     try:
@@ -135,6 +164,23 @@ def cmd_run(args) -> int:
     if s["status"] == "interrupted":
         return 130
     return 0 if s["status"] == "complete" else 1
+
+
+def cmd_paper(args) -> int:
+    from .paper import make_paper
+    out = Path(args.out) if args.out else Path("runs") / f"paper-{_dt.datetime.now():%Y%m%d-%H%M%S}"
+    print(f"pipo-cosim paper: writing to {out}")
+    try:
+        p = make_paper(out)
+    except KeyboardInterrupt:
+        print(f"interrupted: what was finished is in {out} (paper.md lists it)", file=sys.stderr)
+        raise
+    print(f"{len(p.rows)} cases, {len(p.figures)} figures: {out}/paper.md, paper.csv")
+    for r in p.rows:
+        print(f"  {r['case']:<16} paper {r['paper_uncontrolled']:.3f} -> {r['paper_controlled']:.3f}   "
+              f"co-sim {r['cosim_uncontrolled']:.3f} -> {r['cosim_controlled']:.3f}   "
+              f"theory {r['theory_uncontrolled']:.4f} -> {r['theory_controlled']:.3f}")
+    return 0
 
 
 def _scenario_args(p):
@@ -163,10 +209,18 @@ def make_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("show", help="print the system: instances, connections, loop delay")
     _scenario_args(p)
     p.set_defaults(func=cmd_show)
+    p = sub.add_parser("analyze", help="stability verdict, Routh-Hurwitz, modal table, sampled-loop phase")
+    _scenario_args(p)
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.add_argument("--check", action="store_true", help="exit status 1 when the loop is unstable")
+    p.set_defaults(func=cmd_analyze)
     p = sub.add_parser("run", help="co-simulate a scenario and write results.csv, summary.json, plot.png")
     _scenario_args(p)
     p.add_argument("--out", help="output folder (default: a new folder under runs/)")
     p.set_defaults(func=cmd_run)
+    p = sub.add_parser("paper", help="regenerate the paper's figures and results table (paper.md, paper.csv)")
+    p.add_argument("--out", help="output folder (default: a new folder under runs/)")
+    p.set_defaults(func=cmd_paper)
     return parser
 
 

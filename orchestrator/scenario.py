@@ -77,6 +77,9 @@ class Scenario:
     analysis_start: Fraction
     description: str = ""
     max_abs: float | None = None
+    analysis_peak_floor: float = 0.01   # decrement uses peaks down to this fraction of the largest
+    # "instance.parameter" -> (text such as "mode:1", value in rad/s, plant instance)
+    resolved_targets: dict = field(default_factory=dict)
 
     def base_dir(self) -> Path:
         return self.source.parent if self.source else Path.cwd()
@@ -88,7 +91,7 @@ KEYS = {
     "instance": {"fmu", "step_size", "offset", "parameters"},
     "connection": {"from", "to", "delay"},
     "event": {"time", "set", "duration"},
-    "analysis": {"signal", "start"},
+    "analysis": {"signal", "start", "peak_floor"},
 }
 
 
@@ -262,12 +265,17 @@ def scenario_from_dict(doc: dict, name: str, source: Path | None = None) -> Scen
     if stop is not None and a_start is not None and a_start >= stop:
         ck.problems.append(f"analysis.start: {analysis.get('start')!r} s must be before stop_time")
 
+    peak_floor = analysis.get("peak_floor", 0.01)
+    if isinstance(peak_floor, bool) or not isinstance(peak_floor, (int, float)) or not 0.0 < peak_floor < 1.0:
+        ck.problems.append(f"analysis.peak_floor: expected a fraction between 0 and 1 (exclusive), got {peak_floor!r}")
+        peak_floor = 0.01
+
     if ck.problems:
         raise InputError(ck.problems, where)
     return Scenario(name=name, source=source, stop_time=stop, output_interval=out_dt, algorithm=algorithm,
                     order=order, instances=instances, connections=connections, events=events,
                     analysis_signal=signal, analysis_start=a_start, description=description,
-                    max_abs=max_abs)
+                    max_abs=max_abs, analysis_peak_floor=float(peak_floor))
 
 
 def builtin_names() -> list:

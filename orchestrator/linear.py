@@ -1,0 +1,244 @@
+"""Linear model of a scenario's loop: plant, PIPO controller and a linearised actuator.
+
+``LoopModel`` holds the numbers (floors m_i kg, k_i N/m, c_i N s/m; PIPO modes omega_i
+rad/s, g_i, zeta_f; the actuator) and gives
+
+- ``state_matrix()``: the closed loop's state matrix. With the ideal actuator it is ``Ac``
+  of eq. (23)-(24) (in another state basis: filter states q instead of u_i, u_i'); with the
+  servo it adds the servo's linear dynamics (PID in speed mode, first-order speed loop;
+  the dead band and the saturations are left out: they are not linear);
+- frequency responses at s = j w: the plant ``x1/u`` (eq. 12 with u' = s u), the
+  controller (eq. 5 summed over the modes, eq. 19), the actuator ``u/u_cmd``, the loop
+  ``L = H A P`` (the loop closes with positive feedback: characteristic equation 1 - L = 0,
+  eq. 8 for one floor), and the closed loop ``x1/d_j``;
+- the *sampled* controller: the FMU's own discretisation (Tustin pre-warped, or ZOH) at its
+  sample period T with its moving average, evaluated at z = e^{j w T}, and the loop delay
+  of the schedule as e^{-j w tau}, so the phase that sampling costs at each targeted
+  frequency can be read off.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from components.pipo import N_MODES, TUSTIN, discretise, filter_state_space
+from components.plant import chain_matrices
+
+SERVO_DEFAULTS = None  # filled lazily from components.servo.Servo()
+
+
+def _servo_defaults() -> dict:
+    global SERVO_DEFAULTS
+    if SERVO_DEFAULTS is None:
+        from components.servo import Servo
+        SERVO_DEFAULTS = dict(Servo().params)
+    return SERVO_DEFAULTS
+
+
+@dataclass
+class LoopModel:
+    m: list                      # kg per floor
+    k: list                      # N/m
+    c: list                      # N s/m
+    omegas: list = field(default_factory=list)   # rad/s, targeted modes
+    gains: list = field(default_factory=list)
+    zeta_f: float = 0.3
+    actuator: dict | None = None  # None = ideal; else servo parameters (kp, ki, kd, kff, tau_v)
+    period: float | None = None   # controller sample period (s); None = continuous
+    method: int = TUSTIN
+    ma_window: int = 1
+    loop_delay: float = 0.0       # s, the schedule's loop delay (sampled responses only)
+
+    def __post_init__(self):
+        pairs = [(float(w), float(g)) for w, g in zip(self.omegas, self.gains) if g != 0.0]
+        self.modes = pairs
+        self.n = len(self.m)
+
+    # ------------------------------------------------------------ blocks
+    def plant(self):
+        """(A, B, Bd): z = [x; x'] (m, m/s), inputs [u (m), du (m/s)], forces d (N)."""
+        n = self.n
+        mass, stiff, damp = (np.array(a, float) for a in chain_matrices(self.m, self.k, self.c))
+        minv = np.diag(1.0 / np.diag(mass))
+        a = np.block([[np.zeros((n, n)), np.eye(n)], [-minv @ stiff, -minv @ damp]])
+        b = np.zeros((2 * n, 2))
+        b[n, 0] = self.k[0] / self.m[0]
+        b[n, 1] = self.c[0] / self.m[0]
+        bd = np.vstack([np.zeros((n, n)), minv])
+        return a, b, bd
+
+    def controller(self):
+        """(Aq, Bq, Cq, Dq): filter states q, input x1 (m), outputs [u_cmd (m); du_cmd (m/s)]."""
+        nq = 2 * len(self.modes)
+        aq, bq = np.zeros((nq, nq)), np.zeros((nq, 1))
+        cq, dq = np.zeros((2, nq)), np.zeros((2, 1))
+        for j, (w, g) in enumerate(self.modes):
+            a, b, c, d = (np.array(x, float) for x in filter_state_space(w, g, self.zeta_f))
+            s = slice(2 * j, 2 * j + 2)
+            aq[s, s], bq[s, 0], cq[:, s] = a, b[:, 0], c
+            dq[:, 0] += d
+        return aq, bq, cq, dq
+
+    def actuator_blocks(self):
+        """(Aa, Ba, Ca, Da): inputs [u_cmd, du_cmd], outputs [u, du]. Ideal: Da = I.
+
+        Servo (components/servo.py, linear part): states [u, v, integral e dt],
+        ``v_cmd = kff du_cmd + kp e + ki int(e) + kd (du_cmd - v)``, ``tau_v v' = v_cmd - v``.
+        """
+        if self.actuator is None:
+            return np.zeros((0, 0)), np.zeros((0, 2)), np.zeros((2, 0)), np.eye(2)
+        p = {**_servo_defaults(), **self.actuator}
+        kp, ki, kd, kff, tau = (float(p[x]) for x in ("kp", "ki", "kd", "kff", "tau_v"))
+        aa = np.array([[0.0, 1.0, 0.0],
+                       [-kp / tau, -(1.0 + kd) / tau, ki / tau],
+                       [-1.0, 0.0, 0.0]])
+        ba = np.array([[0.0, 0.0], [kp / tau, (kff + kd) / tau], [1.0, 0.0]])
+        ca = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+        if ki == 0.0:   # the integrator is then neither seen nor felt: leave out its zero eigenvalue
+            aa, ba, ca = aa[:2, :2], ba[:2], ca[:, :2]
+        return aa, ba, ca, np.zeros((2, 2))
+
+    # ------------------------------------------------------------ closed loop
+    def state_matrix(self, controlled: bool = True) -> np.ndarray:
+        """Closed-loop state matrix, states [z; q; actuator]; ``controlled=False``: the
+        plant alone with the actuator held at u = 0."""
+        a, b, _ = self.plant()
+        if not controlled:
+            return a
+        aq, bq, cq, dq = self.controller()
+        aa, ba, ca, da = self.actuator_blocks()
+        n2, nq, na = a.shape[0], aq.shape[0], aa.shape[0]
+        ex = np.zeros((1, n2))
+        ex[0, 0] = 1.0
+        top = [a + b @ da @ dq @ ex, b @ da @ cq, b @ ca]
+        mid = [bq @ ex, aq, np.zeros((nq, na))]
+        bot = [ba @ dq @ ex, ba @ cq, aa]
+        return np.block([top, mid, bot])
+
+    @property
+    def n_plant_states(self) -> int:
+        return 2 * self.n
+
+    def physical_basis(self) -> np.ndarray:
+        """T with p_phys = T p: each filter's states q_j replaced by its output and rate
+        [u_j (m), u_j' (m/s)], the basis of eq. (17), so eigenvector shares compare metres
+        with metres."""
+        a = self.state_matrix(True)
+        t = np.eye(a.shape[0])
+        n2 = 2 * self.n
+        for j, (w, g) in enumerate(self.modes):
+            _, _, c, d = (np.array(x, float) for x in filter_state_space(w, g, self.zeta_f))
+            r = n2 + 2 * j
+            t[r:r + 2, :] = 0.0
+            t[r:r + 2, r:r + 2] = c
+            t[r + 1, 0] = d[1]
+        return t
+
+    # ------------------------------------------------------------ frequency responses
+    def plant_response(self, w) -> np.ndarray:
+        """x1/u (m/m) at s = j w (w in rad/s), with u' = s u."""
+        a, b, _ = self.plant()
+        s = 1j * np.asarray(w, float)
+        out = np.empty(s.shape, complex)
+        eye = np.eye(a.shape[0])
+        for i, si in enumerate(s.flat):
+            out.flat[i] = np.linalg.solve(si * eye - a, b[:, 0] + si * b[:, 1])[0]
+        return out
+
+    def controller_response(self, w) -> np.ndarray:
+        """u_cmd/x1 of the continuous controller, sum of eq. (5) over the modes."""
+        s = 1j * np.asarray(w, float)
+        h = np.zeros(s.shape, complex)
+        for om, g in self.modes:
+            h += g * (2 * self.zeta_f * om * s + om ** 2) / (s ** 2 + 2 * self.zeta_f * om * s + om ** 2)
+        return h
+
+    def sampled_controller_response(self, w) -> np.ndarray:
+        """u_cmd/x1 of the digital controller at z = e^{j w T}: the FMU's discretisation
+        of each filter and its moving average (window N: (1 + z^-1 + ... + z^-(N-1)) / N)."""
+        if self.period is None:
+            return self.controller_response(w)
+        wt = np.asarray(w, float) * self.period
+        z = np.exp(1j * wt)
+        h = np.zeros(z.shape, complex)
+        for om, g in self.modes:
+            phi, gamma, cd, dd = discretise(om, g, self.zeta_f, self.period, self.method)
+            phi, gamma = np.array(phi), np.array(gamma)
+            c0, d0 = np.array(cd[0]), dd[0]
+            for i, zi in enumerate(z.flat):
+                h.flat[i] += c0 @ np.linalg.solve(zi * np.eye(2) - phi, gamma) + d0
+        if self.ma_window > 1:
+            h *= sum(z ** (-k) for k in range(self.ma_window)) / self.ma_window
+        return h
+
+    def actuator_response(self, w) -> np.ndarray:
+        """u/u_cmd with du_cmd = s u_cmd (1 for the ideal actuator)."""
+        s = 1j * np.asarray(w, float)
+        if self.actuator is None:
+            return np.ones(s.shape, complex)
+        aa, ba, ca, da = self.actuator_blocks()
+        out = np.empty(s.shape, complex)
+        for i, si in enumerate(s.flat):
+            vec = ba[:, 0] + si * ba[:, 1]
+            out.flat[i] = (ca[0] @ np.linalg.solve(si * np.eye(aa.shape[0]) - aa, vec)) + da[0, 0] + si * da[0, 1]
+        return out
+
+    def loop_response(self, w, sampled: bool = False) -> np.ndarray:
+        """L = H A P (positive feedback: closed loop 1 - L = 0). ``sampled``: the digital
+        controller and the loop delay e^{-j w tau}."""
+        w = np.asarray(w, float)
+        if sampled:
+            h = self.sampled_controller_response(w) * np.exp(-1j * w * self.loop_delay)
+        else:
+            h = self.controller_response(w)
+        return h * self.actuator_response(w) * self.plant_response(w)
+
+    def closed_loop_response(self, w, floor: int = 1, controlled: bool = True) -> np.ndarray:
+        """x1/d_floor (m/N) of the continuous closed loop (open loop: ``controlled=False``)."""
+        acl = self.state_matrix(controlled)
+        _, _, bd = self.plant()
+        bcol = np.zeros(acl.shape[0])
+        bcol[:bd.shape[0]] = bd[:, floor - 1]
+        s = 1j * np.asarray(w, float)
+        out = np.empty(s.shape, complex)
+        eye = np.eye(acl.shape[0])
+        for i, si in enumerate(s.flat):
+            out.flat[i] = np.linalg.solve(si * eye - acl, bcol)[0]
+        return out
+
+
+def _value(loaded, params, name):
+    from .fmu_access import start_value
+    value = params[name] if name in params else start_value(loaded.variables[name])
+    return 0.0 if value is None else value
+
+
+def plant_numbers(loaded_plant, params) -> tuple:
+    """(m, k, c) lists of a Plant{n}DOF instance: the scenario's values, else the FMU's."""
+    n = int(re.fullmatch(r"Plant(\d+)DOF", loaded_plant.md.modelName).group(1))
+    return tuple([float(_value(loaded_plant, params, f"{p}{i}")) for i in range(1, n + 1)] for p in "mkc")
+
+
+def loop_model(scn, loaded, loop_delay: float = 0.0) -> LoopModel | None:
+    """The LoopModel of a scenario (None without a Plant{n}DOF and a PIPOController).
+
+    The actuator is the servo's linear part when the instance driving the plant's ``u`` is
+    a ServoActuator, else ideal."""
+    from .reference import find_roles
+    plant, ctrl = find_roles(scn, loaded)
+    if plant is None or ctrl is None:
+        return None
+    m, k, c = plant_numbers(loaded[plant], scn.instances[plant].parameters)
+    lc, pc = loaded[ctrl], scn.instances[ctrl].parameters
+    omegas = [float(_value(lc, pc, f"omega{i}")) for i in range(1, N_MODES + 1)]
+    gains = [float(_value(lc, pc, f"g{i}")) for i in range(1, N_MODES + 1)]
+    actuator = None
+    driver = next((cn.src_instance for cn in scn.connections if cn.dst == f"{plant}.u"), None)
+    if driver is not None and loaded[driver].md.modelName == "ServoActuator":
+        la, pa = loaded[driver], scn.instances[driver].parameters
+        actuator = {p: float(_value(la, pa, p)) for p in ("kp", "ki", "kd", "kff", "tau_v")}
+    return LoopModel(m, k, c, omegas, gains, float(_value(lc, pc, "zeta_f")), actuator,
+                     float(scn.instances[ctrl].step_size), int(_value(lc, pc, "discretization")),
+                     int(_value(lc, pc, "ma_window")), loop_delay)

@@ -1,0 +1,67 @@
+"""``"mode:N"`` parameter values: a controller targets the plant's own natural frequencies.
+
+A scenario may write ``omega1 = "mode:1"`` (or ``"mode:2@plant"`` to name the plant
+instance when there are several) instead of a number: it is replaced, before the run, by
+the N-th undamped natural frequency (rad/s) of that plant's chain, sqrt of the N-th
+eigenvalue of ``M^-1 K`` with the actuator held (eq. 10-13), from the scenario's own
+plant parameters (or the FMU's defaults). The replaced values are kept in
+``scn.resolved_targets`` for ``show`` and ``analyze``.
+"""
+from __future__ import annotations
+
+import re
+
+from .scenario import closest
+
+PATTERN = re.compile(r"mode:\s*(\S*?)\s*(?:@\s*(\S+))?")
+
+
+def plant_instances(loaded) -> list:
+    return [name for name, lf in loaded.items() if re.fullmatch(r"Plant\d+DOF", lf.md.modelName)]
+
+
+def resolve_mode_references(scn, loaded) -> list:
+    """Replace every "mode:N[@plant]" parameter value in ``scn``; return the problems."""
+    from .linear import plant_numbers
+    from .stability import chain_natural_frequencies
+    problems = []
+    plants = plant_instances(loaded)
+    cache = {}
+    scn.resolved_targets = getattr(scn, "resolved_targets", {})
+    for name, inst in scn.instances.items():
+        for pname, value in list(inst.parameters.items()):
+            if not isinstance(value, str) or not value.strip().lower().startswith("mode:"):
+                continue
+            where = f"instances.{name}.parameters.{pname}"
+            match = PATTERN.fullmatch(value.strip().lower()) if value.strip() else None
+            number = match.group(1) if match else ""
+            if not number.isdigit() or int(number) < 1:
+                problems.append(f"{where}: {value!r} must be 'mode:N' with N = 1, 2, ... (optionally 'mode:N@PLANT')")
+                continue
+            target = value.strip().split("@", 1)[1].strip() if "@" in value else None
+            if target is None:
+                if len(plants) != 1:
+                    problems.append(f"{where}: {value!r}: " + ("no Plant{n}DOF instance in the scenario" if not plants
+                                    else f"{len(plants)} plant instances ({', '.join(plants)}); write 'mode:{number}@PLANT'"))
+                    continue
+                target = plants[0]
+            elif target not in plants:
+                problems.append(f"{where}: {value!r}: '{target}' is not a plant instance{closest(target, plants)}")
+                continue
+            if target not in cache:
+                try:
+                    m, k, _ = plant_numbers(loaded[target], scn.instances[target].parameters)
+                    cache[target] = [float(w) for w in chain_natural_frequencies(m, k)]
+                except (ValueError, TypeError, ArithmeticError) as exc:
+                    problems.append(f"{where}: {value!r}: the modes of '{target}' cannot be computed ({exc})")
+                    cache[target] = []
+                    continue
+            freqs = cache[target]
+            if not freqs:
+                continue
+            if int(number) > len(freqs):
+                problems.append(f"{where}: {value!r}: '{target}' has {len(freqs)} mode(s)")
+                continue
+            inst.parameters[pname] = freqs[int(number) - 1]
+            scn.resolved_targets[f"{name}.{pname}"] = (value, freqs[int(number) - 1], target)
+    return problems

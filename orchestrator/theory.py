@@ -1,0 +1,170 @@
+"""The linear analysis of a scenario, as ``pipo-cosim analyze`` prints it and ``run`` records it.
+
+For a scenario with a Plant{n}DOF and a PIPOController (see ``linear.loop_model``):
+
+- verdict: stable iff every eigenvalue of the closed-loop matrix has a negative real part
+  (eq. 23-24; with the servo actuator its linear part is included);
+- Routh-Hurwitz for the SISO case (one floor, one PIPO mode, ideal actuator): the Routh
+  array of the characteristic polynomial ``(s^2 + c/m s + k/m)(s^2 + 2 zf w s + w^2) -
+  g (c/m s + k/m)(2 zf w s + w^2)``, which is eq. (8) when the filter targets w = wn;
+  with the exact gain interval of ``stability.sdof_gain_bounds`` beside the paper's eq. (9);
+- modal tables: the chain's own modes (actuator held, u = 0) and the closed loop's, each with
+  frequency (Hz) and damping ratio; each chain mode's closed-loop damping is the least damping
+  among the closed-loop modes that belong to it (plant share >= 20 %, nearest in frequency);
+- at each targeted frequency: the loop's phase continuous, and sampled (the FMU's own
+  discretisation at its step, its moving average and the schedule's loop delay), so the
+  phase that sampling and the master cost is visible.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .linear import loop_model
+from .stability import (chain_natural_frequencies, is_stable, modal_table, routh_hurwitz,
+                        sdof_gain_bounds)
+
+
+def sdof_characteristic(m, k, c, w, g, zeta_f) -> np.ndarray:
+    """Closed-loop characteristic polynomial of one floor under one PIPO filter at w (rad/s);
+    equal to eq. (8) when w = sqrt(k/m)."""
+    dp = np.array([1.0, c / m, k / m])
+    npl = np.array([c / m, k / m])
+    dh = np.array([1.0, 2.0 * zeta_f * w, w * w])
+    nh = g * np.array([2.0 * zeta_f * w, w * w])
+    return np.polysub(np.polymul(dp, dh), np.polymul(npl, nh))
+
+
+def _mode_dict(md) -> dict:
+    return {"frequency_hz": float(md.frequency_hz), "damping_ratio": float(md.damping_ratio),
+            "oscillating": bool(md.damped_hz > 0),
+            "real": float(md.eigenvalue.real), "imag": float(md.eigenvalue.imag),
+            "plant_share": float(md.plant_share)}
+
+
+def assign(closed, chain_hz) -> list:
+    """For each closed-loop mode, the index of the chain mode it belongs to, or None."""
+    out = []
+    for md in closed:
+        if md.plant_share < 0.2 or md.damped_hz <= 0 or not len(chain_hz):
+            out.append(None)
+            continue
+        dist = [abs(math.log(md.frequency_hz / f)) for f in chain_hz]
+        j = int(np.argmin(dist))
+        out.append(j if dist[j] < math.log(2.0) else None)
+    return out
+
+
+def analyze_model(model, scenario_name: str = "") -> dict:
+    """The report (a JSON-ready dict) of a ``LoopModel``."""
+    acl = model.state_matrix(True)
+    aol = model.state_matrix(False)
+    closed = modal_table(acl, model.n_plant_states, model.physical_basis())
+    open_modes = modal_table(aol)
+    chain_w = chain_natural_frequencies(model.m, model.k)
+    chain_hz = chain_w / (2 * math.pi)
+    owners = assign(closed, chain_hz)
+    open_osc = [md for md in open_modes if md.damped_hz > 0]
+    chain = []
+    for j, f in enumerate(chain_hz):
+        near = min(open_osc, key=lambda md: abs(md.frequency_hz - f)) if open_osc else None
+        mine = [md for md, o in zip(closed, owners) if o == j]
+        zc = min((md.damping_ratio for md in mine), default=None)
+        zo = near.damping_ratio if near else None
+        targeted = any(abs(w - chain_w[j]) <= 0.25 * chain_w[j] for w, _ in model.modes)
+        chain.append({"mode": j + 1, "natural_hz": float(f), "open_loop_damping": zo,
+                      "closed_loop_damping": zc, "targeted": targeted,
+                      "gain_factor": (zc / zo) if (zc is not None and zo) else None})
+    eig = np.linalg.eigvals(acl)
+    report = {
+        "scenario": scenario_name,
+        "stable": is_stable(acl),
+        "max_real_part": float(np.max(eig.real)),
+        "floors": model.n,
+        "actuator": "ideal" if model.actuator is None else "servo (linear part: PID, speed loop)",
+        "pipo_modes": [{"omega": w, "hz": w / (2 * math.pi), "g": g} for w, g in model.modes],
+        "zeta_f": model.zeta_f,
+        "chain_modes": chain,
+        "closed_loop_modes": [dict(_mode_dict(md), chain_mode=(o + 1 if o is not None else None))
+                              for md, o in zip(closed, owners)],
+        "open_loop_modes": [_mode_dict(md) for md in open_modes],
+        "routh": None,
+        "targets": [],
+    }
+    if model.n == 1 and len(model.modes) == 1 and model.actuator is None:
+        (w, g), = model.modes
+        m, k, c = model.m[0], model.k[0], model.c[0]
+        coeffs = sdof_characteristic(m, k, c, w, g, model.zeta_f)
+        rh = routh_hurwitz(coeffs)
+        wn = math.sqrt(k / m)
+        zeta = c / (2 * m * wn)
+        at_wn = abs(w - wn) <= 1e-9 * wn
+        report["routh"] = {"coefficients": [float(v) for v in coeffs], "first_column": rh.first_column,
+                           "stable": rh.stable, "roots_in_rhp": rh.sign_changes,
+                           "eq8": at_wn, "gain_bounds": list(sdof_gain_bounds(zeta, model.zeta_f)) if at_wn else None,
+                           "paper_eq9": bool(0.0 < g < 1.0)}
+    for w, g in model.modes:
+        cont = complex(model.loop_response(np.array([w]))[0])
+        samp = complex(model.loop_response(np.array([w]), sampled=True)[0])
+        hc = complex(model.controller_response(np.array([w]))[0])
+        hs = complex(model.sampled_controller_response(np.array([w]))[0])
+        report["targets"].append({
+            "omega": w, "hz": w / (2 * math.pi),
+            "controller_phase_deg": math.degrees(np.angle(hc)),
+            "sampled_controller_phase_deg": math.degrees(np.angle(hs)),
+            "loop_phase_deg": math.degrees(np.angle(cont)),
+            "sampled_loop_phase_deg": math.degrees(np.angle(samp)),
+            "phase_cost_deg": math.degrees(np.angle(samp / cont)) if cont != 0 else None,
+            "period_s": model.period, "loop_delay_s": model.loop_delay, "ma_window": model.ma_window})
+    return report
+
+
+def analyze_system(system) -> dict | None:
+    """The report of a ``System`` (None when it has no plant and PIPO controller)."""
+    model = loop_model(system.scn, system.loaded, system.loop_delay_s or 0.0)
+    return None if model is None else analyze_model(model, system.scn.name)
+
+
+def _num(v, fmt=".4f") -> str:
+    return "-" if v is None else format(v, fmt)
+
+
+def format_report(rep: dict) -> str:
+    lines = []
+    verdict = "STABLE" if rep["stable"] else "UNSTABLE"
+    lines.append(f"verdict: {verdict} (largest real part of the closed-loop eigenvalues "
+                 f"{rep['max_real_part']:.4g} 1/s; eq. 23-24; actuator: {rep['actuator']})")
+    if rep["pipo_modes"]:
+        lines.append("PIPO modes: " + ", ".join(f"omega = {m['omega']:.4g} rad/s ({m['hz']:.4g} Hz) g = {m['g']:g}"
+                                                for m in rep["pipo_modes"]) + f", zeta_f = {rep['zeta_f']:g}")
+    r = rep["routh"]
+    if r:
+        col = ", ".join(f"{v:.4g}" for v in r["first_column"])
+        rverdict = "stable" if r["stable"] else f"unstable, {r['roots_in_rhp']} root(s) in the right half plane"
+        kind = "eq. 8" if r["eq8"] else "SISO loop, filter off the natural frequency"
+        lines.append(f"Routh-Hurwitz ({kind}): first column [{col}] -> {rverdict}")
+        if r["gain_bounds"]:
+            lo, hi = r["gain_bounds"]
+            lines.append(f"  stable gains: {lo:.4g} < g < {hi:g} (exact, from the array); paper eq. 9: 0 < g < 1 "
+                         f"-> {'inside' if r['paper_eq9'] else 'outside'}")
+    lines.append("chain modes (actuator held) and their damping:")
+    lines.append(f"  {'mode':>4} {'f (Hz)':>9} {'open loop':>10} {'closed loop':>12} {'factor':>8}  targeted")
+    for cm in rep["chain_modes"]:
+        lines.append(f"  {cm['mode']:>4} {cm['natural_hz']:>9.4f} {_num(cm['open_loop_damping']):>10} "
+                     f"{_num(cm['closed_loop_damping']):>12} {_num(cm['gain_factor'], '.1f'):>8}  "
+                     f"{'yes' if cm['targeted'] else 'no'}")
+    lines.append("closed-loop modes:")
+    lines.append(f"  {'f (Hz)':>9} {'damping':>9} {'Re (1/s)':>10} {'plant share':>12}  chain mode")
+    for md in rep["closed_loop_modes"]:
+        f = f"{md['frequency_hz']:>9.4f}" if md["oscillating"] else f"{'real':>9}"
+        z = f"{md['damping_ratio']:>9.4f}" if md["oscillating"] else f"{'-':>9}"
+        lines.append(f"  {f} {z} {md['real']:>10.4g} {md['plant_share']:>11.0%}  {md['chain_mode'] or '-'}")
+    for t in rep["targets"]:
+        if t["period_s"] is None:
+            continue
+        lines.append(f"at {t['hz']:.4g} Hz: loop phase {t['loop_phase_deg']:.2f} deg continuous, "
+                     f"{t['sampled_loop_phase_deg']:.2f} deg sampled (T = {t['period_s'] * 1e3:.4g} ms, "
+                     f"loop delay {t['loop_delay_s'] * 1e3:.4g} ms, moving average {t['ma_window']}): "
+                     f"sampling costs {-t['phase_cost_deg']:.2f} deg")
+    return "\n".join(lines)

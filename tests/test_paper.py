@@ -1,0 +1,138 @@
+"""The paper's cases with the real FMUs: MDOF, experiments, "mode:N", analyze, the paper command."""
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+from orchestrator import load_scenario, simulate
+from orchestrator.api import System
+from orchestrator.cli import main
+from orchestrator.errors import InputError
+from orchestrator.linear import loop_model
+from orchestrator.stability import chain_natural_frequencies, modal_table
+from orchestrator.theory import analyze_system
+
+
+def _chain(name):
+    with System(load_scenario(name)) as system:
+        model = loop_model(system.scn, system.loaded)
+        return system.scn, model
+
+
+def test_mode_targets_resolve_to_the_chain_frequencies(fmu_dir):
+    scn, model = _chain("mdof-paper")
+    w = chain_natural_frequencies(model.m, model.k)
+    params = scn.instances["controller"].parameters
+    assert params["omega1"] == pytest.approx(w[0], rel=1e-12)
+    assert params["omega2"] == pytest.approx(w[1], rel=1e-12)
+    assert scn.resolved_targets["controller.omega2"][0] == "mode:2"
+
+
+def test_bad_mode_targets_are_all_reported(fmu_dir):
+    scn = load_scenario("mdof-paper", set={"controller.omega1": "mode:4", "controller.omega2": "mode:x",
+                                           "controller.omega3": "mode:1@plnt"})
+    with pytest.raises(InputError) as err:
+        System(scn)
+    text = "\n".join(err.value.problems)
+    assert "omega1" in text and "has 3 mode(s)" in text
+    assert "omega2" in text and "'mode:N'" in text
+    assert "omega3" in text and "did you mean 'plant'" in text
+
+
+def test_experiment_plants_have_the_papers_frequencies(fmu_dir):
+    # paper Sec. 3: 3.2 Hz, damping 0.033; Sec. 6: 1.3 and 5.3 Hz, damping 0.021
+    for name, freqs, zeta in (("sdof-experiment", [3.2], 0.033), ("mdof-experiment", [1.3, 5.3], 0.021)):
+        _, model = _chain(name)
+        modes = modal_table(model.state_matrix(False))
+        assert [round(m.frequency_hz, 2) for m in modes] == freqs
+        for m in modes:
+            assert m.damping_ratio == pytest.approx(zeta, abs=2e-4)
+
+
+@pytest.fixture(scope="module")
+def mdof_run(fmu_dir):
+    return simulate(load_scenario("mdof-paper"))
+
+
+def test_mdof_paper_agrees_with_the_monolithic_reference(mdof_run):
+    s = mdof_run.summary
+    assert s["status"] == "complete" and s["stable"]
+    assert s["reference"]["max_abs_error"] < 0.005 * s["peak_abs"]
+    for i in (1, 2, 3):
+        err = np.max(np.abs(mdof_run[f"plant.x{i}"] - mdof_run.reference[f"plant.x{i}"]))
+        assert err < 0.005 * np.max(np.abs(mdof_run.reference[f"plant.x{i}"]))
+
+
+def test_mdof_paper_modal_fit_recovers_the_eigenvalues(mdof_run):
+    """Each closed-loop mode that carries >= 5 % of x1 shows in the co-simulated response
+    with the damping eq. (23)-(24) predicts (within 3 %: sampling at 1 ms moves it)."""
+    theory = mdof_run.summary["theory"]
+    fitted = [m for m in mdof_run.summary["modal_fit"]["modes"] if m["share"] >= 0.05]
+    assert len(fitted) >= 4
+    for m in fitted:
+        th = min(theory["closed_loop_modes"], key=lambda t: abs(t["frequency_hz"] - m["frequency_hz"]))
+        assert m["frequency_hz"] == pytest.approx(th["frequency_hz"], rel=0.01)
+        assert m["damping_ratio"] == pytest.approx(th["damping_ratio"], rel=0.03)
+    targeted = [c for c in theory["chain_modes"] if c["targeted"]]
+    assert [c["mode"] for c in targeted] == [1, 2]
+    assert targeted[0]["gain_factor"] >= 10
+
+
+def test_dead_band_leaves_a_residual_vibration(fmu_dir):
+    with_db = simulate(load_scenario("sdof-experiment"))
+    without = simulate(load_scenario("sdof-experiment", set={"actuator.deadband": 0.0}))
+    def rms(res, a, b):
+        mask = (res.time >= a) & (res.time < b)
+        return np.sqrt(np.mean(res["plant.x1"][mask] ** 2))
+    assert rms(with_db, 5, 6) > 10 * rms(without, 5, 6)
+    # without the dead band the vibration keeps decaying; with it, it stays (a limit cycle)
+    assert rms(without, 5, 6) < 0.1 * rms(without, 4, 5)
+    assert rms(with_db, 5, 6) > 0.3 * rms(with_db, 4, 5)
+    # ...while the decay it leaves alone is the controlled one (paper 0.168, see paper.md)
+    assert with_db.summary["damping_ratio"] > 3 * 0.033
+
+
+def test_analyze_prints_verdict_routh_and_modes(fmu_dir, capsys):
+    assert main(["analyze", "sdof-paper"]) == 0
+    out = capsys.readouterr().out
+    assert "verdict: STABLE" in out and "Routh-Hurwitz (eq. 8)" in out and "-0.01215 < g < 1" in out
+    assert main(["analyze", "sdof-paper", "--set", "controller.g1=1.2", "--check"]) == 1
+    assert "UNSTABLE" in capsys.readouterr().out
+    assert main(["analyze", "mdof-paper", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["stable"] and len(rep["chain_modes"]) == 3
+
+
+def test_run_warns_about_an_unstable_loop_and_still_runs(fmu_dir, tmp_path, capsys):
+    rc = main(["run", "sdof-paper", "--set", "controller.g1=1.2", "--stop-time", "1", "--out", str(tmp_path)])
+    captured = capsys.readouterr()
+    assert "UNSTABLE" in captured.err
+    assert rc == 0 and (tmp_path / "summary.json").is_file()
+    assert json.loads((tmp_path / "summary.json").read_text())["stable"] is False
+
+
+def test_paper_command(fmu_dir, tmp_path, capsys):
+    assert main(["paper", "--out", str(tmp_path)]) == 0
+    rows = list(csv.DictReader(open(tmp_path / "paper.csv", encoding="utf-8")))
+    assert [r["case"] for r in rows] == ["SDOF numerical", "SDOF experiment", "MDOF numerical", "MDOF experiment"]
+    sdof = rows[0]
+    # the paper's SDOF numerical figures (Sec. 2, Fig. 5): 0.010 -> 0.107
+    assert float(sdof["paper_uncontrolled"]) == 0.010 and float(sdof["paper_controlled"]) == 0.107
+    assert float(sdof["cosim_uncontrolled"]) == pytest.approx(0.010, abs=0.002)
+    assert float(sdof["cosim_controlled"]) == pytest.approx(0.107, abs=0.005)
+    # theory: the least-damped root of eq. (8)
+    roots = np.roots([1, 2 * 0.31 * 20.1, 2 * (1 + 2 * 0.9 * 0.003) * 20.1 ** 2, 2 * 0.9 * 0.31 * 20.1 ** 3,
+                      0.9 * 20.1 ** 4])
+    assert float(sdof["theory_controlled"]) == pytest.approx(min(-r.real / abs(r) for r in roots), rel=1e-6)
+    for r in rows:
+        assert r["note"] and float(r["cosim_controlled"]) > 2 * float(r["cosim_uncontrolled"])
+    md = (tmp_path / "paper.md").read_text()
+    for fig in ("fig02", "fig04", "fig05", "fig06", "fig10", "fig11", "fig13", "fig14", "fig15", "fig19", "fig20"):
+        names = [p.name for p in tmp_path.glob(f"{fig}_*.png")]
+        assert names and names[0] in md
+    assert json.loads((tmp_path / "status.json").read_text())["complete"] is True
+    assert not list(tmp_path.glob("*.part"))

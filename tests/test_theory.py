@@ -1,0 +1,151 @@
+"""Stability analysis, linear loop model, modal fit and "mode:N" targets (paper eq. 8-9, 23-24)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from components.servo import Servo
+from orchestrator.analysis import log_decrement, modal_fit
+from orchestrator.linear import LoopModel
+from orchestrator.reference import ClosedLoop
+from orchestrator.stability import (chain_natural_frequencies, closed_loop_matrix, is_stable, modal_table,
+                                    routh_hurwitz, sdof_gain_bounds, sdof_polynomial)
+from orchestrator.theory import analyze_model, sdof_characteristic
+
+WN, ZETA, ZF = 20.1, 0.01, 0.3          # the paper's SDOF case (Sec. 2, Fig. 5)
+SDOF = ([1.0], [WN ** 2], [2 * ZETA * WN])
+MDOF = ([1.0] * 3, [100.0] * 3, [0.1] * 3)   # the paper's Sec. 5 example
+
+
+@pytest.mark.parametrize("g", np.concatenate([np.linspace(-0.05, 0.05, 41), np.linspace(0.95, 1.05, 41)]))
+def test_routh_hurwitz_agrees_with_the_eigenvalues(g):
+    rh = routh_hurwitz(sdof_polynomial(WN, ZETA, ZF, g))
+    assert rh.stable == is_stable(closed_loop_matrix(*SDOF, [WN], [g], ZF))
+    lo, hi = sdof_gain_bounds(ZETA, ZF)
+    if abs(g - lo) > 1e-9 and abs(g - hi) > 1e-9:
+        assert rh.stable == (lo < g < hi)
+    if 0.0 < g < 1.0:                       # eq. (9) is sufficient
+        assert rh.stable
+
+
+def test_gain_bounds_are_where_the_roots_cross():
+    # the exact lower bound from the Routh array: the s^1 row vanishes there, a pair of
+    # roots sits on the imaginary axis (analytical: the determinant of eq. 8 at g_min)
+    lo, _ = sdof_gain_bounds(ZETA, ZF)
+    assert lo == pytest.approx(-4 * ZETA * ZF / (1 - 4 * ZETA * ZF))
+    roots = np.roots(sdof_polynomial(WN, ZETA, ZF, lo))
+    assert np.min(np.abs(roots.real)) < 1e-8 * WN
+    assert sdof_gain_bounds(0.0, ZF) == (0.0, 1.0)          # undamped plant: exactly eq. (9)
+
+
+def test_closed_loop_polynomial_is_eq8():
+    ac = closed_loop_matrix(*SDOF, [WN], [0.1], ZF)
+    np.testing.assert_allclose(np.poly(ac), sdof_polynomial(WN, ZETA, ZF, 0.1), rtol=1e-10)
+    np.testing.assert_allclose(sdof_characteristic(1.0, WN ** 2, 2 * ZETA * WN, WN, 0.1, ZF),
+                               sdof_polynomial(WN, ZETA, ZF, 0.1), rtol=1e-12)
+
+
+def test_sdof_modal_damping_matches_the_roots_of_eq8():
+    roots = np.roots(sdof_polynomial(WN, ZETA, ZF, 0.1))
+    upper = sorted((r for r in roots if r.imag > 0), key=abs)
+    modes = modal_table(closed_loop_matrix(*SDOF, [WN], [0.1], ZF))
+    assert len(modes) == 2
+    for md, r in zip(modes, upper):
+        assert md.damping_ratio == pytest.approx(-r.real / abs(r), rel=1e-9)
+        assert md.frequency_hz == pytest.approx(abs(r) / (2 * math.pi), rel=1e-9)
+
+
+def test_three_realisations_of_ac_agree():
+    w = chain_natural_frequencies(MDOF[0], MDOF[1])
+    paper = np.sort_complex(np.linalg.eigvals(closed_loop_matrix(*MDOF, w[:2], [0.1, 0.1], ZF)))
+    model = np.sort_complex(np.linalg.eigvals(LoopModel(*MDOF, list(w[:2]), [0.1, 0.1], ZF).state_matrix()))
+    ref = np.sort_complex(np.linalg.eigvals(ClosedLoop(*MDOF, list(w[:2]), [0.1, 0.1], ZF).ac))
+    np.testing.assert_allclose(model, paper, atol=1e-10)
+    np.testing.assert_allclose(ref, paper, atol=1e-10)
+
+
+def test_uniform_chain_frequencies():
+    # analytical: fixed-free uniform chain, w_j = 2 sqrt(k/m) sin((2j - 1) pi / (2 (2n + 1)))
+    n = 3
+    w = chain_natural_frequencies(*MDOF[:2])
+    exact = [2 * 10.0 * math.sin((2 * j - 1) * math.pi / (2 * (2 * n + 1))) for j in range(1, n + 1)]
+    np.testing.assert_allclose(w, exact, rtol=1e-12)
+
+
+def test_mdof_targeted_modes_gain_damping():
+    w = chain_natural_frequencies(*MDOF[:2])
+    rep = analyze_model(LoopModel(*MDOF, list(w[:2]), [0.1, 0.1], ZF))
+    assert rep["stable"]
+    m1, m2, m3 = rep["chain_modes"]
+    assert m1["targeted"] and m2["targeted"] and not m3["targeted"]
+    assert m1["gain_factor"] >= 10.0       # the issue's ten-fold
+    # mode 2 gains 7.5x with the paper's g2 = 0.1: x1 sees it less (its least-damped
+    # closed-loop pole 0.047; see the closing note of issue 4)
+    assert m2["gain_factor"] >= 7.0
+    assert m3["closed_loop_damping"] > m3["open_loop_damping"]
+
+
+def test_sdof_closed_loop_response_is_eq7():
+    lm = LoopModel(*SDOF, [WN], [0.1], ZF)
+    w = np.array([5.0, 18.0, 20.1, 23.0, 60.0])
+    s = 1j * w
+    exact = WN ** 2 * (s ** 2 + 2 * ZF * WN * s + WN ** 2) / np.polyval(sdof_polynomial(WN, ZETA, ZF, 0.1), s)
+    np.testing.assert_allclose(lm.closed_loop_response(w) * WN ** 2, exact, rtol=1e-10)
+    # positive feedback: 1 - L vanishes at the closed-loop poles
+    poles = np.roots(sdof_polynomial(WN, ZETA, ZF, 0.1))
+    p = poles[0]
+    l_at_p = (0.1 * (2 * ZF * WN * p + WN ** 2) / (p ** 2 + 2 * ZF * WN * p + WN ** 2)
+              * (2 * ZETA * WN * p + WN ** 2) / (p ** 2 + 2 * ZETA * WN * p + WN ** 2))
+    assert abs(1 - l_at_p) < 1e-8
+
+
+def test_sampled_controller_at_the_target_and_the_moving_average():
+    lm = LoopModel(*SDOF, [WN], [0.1], ZF, period=1e-3)
+    # Tustin pre-warped at wn: exact there (components/pipo.py)
+    assert lm.sampled_controller_response([WN])[0] == pytest.approx(lm.controller_response([WN])[0], rel=1e-9)
+    ma = LoopModel(*SDOF, [WN], [0.1], ZF, period=1e-3, ma_window=5)
+    ratio = ma.sampled_controller_response([WN])[0] / lm.sampled_controller_response([WN])[0]
+    assert np.angle(ratio) == pytest.approx(-WN * 4 * 1e-3 / 2, rel=1e-9)   # linear phase, (N-1) T / 2
+    delayed = LoopModel(*SDOF, [WN], [0.1], ZF, period=1e-3, loop_delay=0.45e-3)
+    cost = np.angle(delayed.loop_response([WN], sampled=True)[0] / delayed.loop_response([WN])[0])
+    assert cost == pytest.approx(-WN * 0.45e-3, rel=1e-9)
+
+
+def test_linear_servo_matches_the_servo_model():
+    """u/u_cmd of the linearised servo against the Servo model driven by a sine (5 Hz)."""
+    params = dict(kp=100.0, ki=1000.0, kd=0.2, kff=0.0, tau_v=0.002)
+    lm = LoopModel(*SDOF, [WN], [0.1], ZF, actuator=params)
+    w = 2 * math.pi * 5.0
+    expected = lm.actuator_response([w])[0]
+    servo = Servo(**params, deadband=0.0, v_max=100.0, stroke=10.0, internal_step=1e-5)
+    h = 1e-4
+    t = np.arange(0, 4.0, h)
+    u = np.empty_like(t)
+    for i, ti in enumerate(t):
+        servo.step(h, 1e-3 * math.sin(w * ti), 1e-3 * w * math.cos(w * ti))
+        u[i] = servo.u
+    tt = t + h
+    tail = tt > 2.0
+    basis = np.column_stack([np.sin(w * tt[tail]), np.cos(w * tt[tail])])
+    a, b = np.linalg.lstsq(basis, u[tail], rcond=None)[0]
+    measured = complex(a, b) / 1e-3        # u = Re(G e^{jwt}) for a sine input: a + jb = G
+    assert abs(measured) == pytest.approx(abs(expected), rel=0.01)
+    assert np.angle(measured) == pytest.approx(np.angle(expected), abs=0.01)
+
+
+def test_modal_fit_recovers_two_modes():
+    t = np.arange(0, 20, 1e-3)
+    z1, f1, z2, f2 = 0.05, 1.0, 0.02, 3.0
+    x = (0.7 * np.exp(-z1 * 2 * np.pi * f1 * t) * np.cos(2 * np.pi * f1 * math.sqrt(1 - z1 ** 2) * t + 0.3)
+         + 0.3 * np.exp(-z2 * 2 * np.pi * f2 * t) * np.sin(2 * np.pi * f2 * math.sqrt(1 - z2 ** 2) * t))
+    fit = modal_fit(t, x)
+    osc = sorted((m for m in fit["modes"] if m["oscillating"]), key=lambda m: m["frequency_hz"])
+    assert len(osc) == 2 and fit["residual"] < 1e-8
+    assert osc[0]["damping_ratio"] == pytest.approx(z1, rel=1e-6)
+    assert osc[1]["damping_ratio"] == pytest.approx(z2, rel=1e-6)
+    assert osc[0]["frequency_hz"] == pytest.approx(f1, rel=1e-6)
+    # the decrement of the same two-mode response is neither mode's damping
+    zd = log_decrement(t, x)["damping_ratio"]
+    assert abs(zd - z1) > 0.005 and abs(zd - z2) > 0.005
