@@ -46,6 +46,9 @@ def describe(system) -> str:
         rate = 1 / inst.step_size
         lines.append(f"  {name:<12} {inst.fmu:<16} step {_fmt_time(inst.step_size)} ({float(rate):g} Hz, "
                      f"exactly {inst.step_size} s)" + (f", offset {_fmt_time(inst.offset)}" if inst.offset else ""))
+    for key, (text, value, plant) in getattr(scn, "resolved_targets", {}).items():
+        lines.append(f"  {key} = {text!r} -> {value:.6g} rad/s ({value / 6.283185307179586:.6g} Hz), "
+                     f"natural frequency of '{plant}'")
     lines.append("connections:")
     for c in scn.connections:
         lines.append(f"  {c.src:<22} -> {c.dst:<22} delay {_fmt_time(c.delay)}")
@@ -156,6 +159,15 @@ def cmd_run(args) -> int:
     print(f"status         {s['status']}" + (f": {s['error']}" if s.get("error") else ""))
     print(f"damping ratio  {num(s['damping_ratio'])}   (reference, continuous, ideal actuator: "
           f"{num(ref.get('damping_ratio'))})")
+    fit = s.get("modal_fit") or {}
+    modes = ", ".join(f"{m['damping_ratio']:.4f} at {m['frequency_hz']:.3f} Hz ({m['share']:.0%})"
+                      for m in fit.get("modes", [])[:4])
+    theory = s.get("theory") or {}
+    closed = ", ".join(f"{m['damping_ratio']:.4f} at {m['frequency_hz']:.3f} Hz"
+                       for m in theory.get("closed_loop_modes", []) if m.get("oscillating"))
+    print(f"modal fit      {modes or 'n/a'}")
+    if closed:
+        print(f"theory         {closed}  (closed-loop eigenvalues, {'stable' if theory['stable'] else 'UNSTABLE'})")
     print(f"peak |{scn.analysis_signal}|  {num(s['peak_abs'], '.6g')} m;  max |error| vs reference "
           f"{num(ref.get('max_abs_error'), '.3g')} m")
     print(f"stable         {s['stable']};  loop delay {num(s['loop_delay_s'] and s['loop_delay_s'] * 1e3, '.4g')} ms;"
