@@ -104,6 +104,15 @@ def analyze_model(model, scenario_name: str = "") -> dict:
                            "stable": rh.stable, "roots_in_rhp": rh.sign_changes,
                            "eq8": at_wn, "gain_bounds": list(sdof_gain_bounds(zeta, model.zeta_f)) if at_wn else None,
                            "paper_eq9": bool(0.0 < g < 1.0)}
+    if model.modes and report["stable"]:
+        from .delay import delay_margin, delayed_roots
+        dm = delay_margin(model)
+        at_delay = delayed_roots(model, model.loop_delay) if model.loop_delay > 0 else None
+        report["delay"] = {
+            "margin_s": dm["tau"] if math.isfinite(dm["tau"]) else None, "crossing_rad_s": dm["omega"],
+            "loop_delay_s": model.loop_delay,
+            "least_damping_at_loop_delay": (float(min(-r.real / abs(r) for r in at_delay if r.imag > 0))
+                                            if at_delay is not None and any(r.imag > 0 for r in at_delay) else None)}
     for w, g in model.modes:
         cont = complex(model.loop_response(np.array([w]))[0])
         samp = complex(model.loop_response(np.array([w]), sampled=True)[0])
@@ -160,6 +169,15 @@ def format_report(rep: dict) -> str:
         f = f"{md['frequency_hz']:>9.4f}" if md["oscillating"] else f"{'real':>9}"
         z = f"{md['damping_ratio']:>9.4f}" if md["oscillating"] else f"{'-':>9}"
         lines.append(f"  {f} {z} {md['real']:>10.4g} {md['plant_share']:>11.0%}  {md['chain_mode'] or '-'}")
+    d = rep.get("delay")
+    if d:
+        margin = "none (stable for any delay)" if d["margin_s"] is None else \
+            f"{d['margin_s'] * 1e3:.4g} ms (a root crosses at {d['crossing_rad_s'] / (2 * math.pi):.4g} Hz)"
+        line = f"delay margin (continuous loop, 1 - L(s) e^(-s tau) = 0): {margin}"
+        if d["least_damping_at_loop_delay"] is not None:
+            line += (f"; at this schedule's loop delay {d['loop_delay_s'] * 1e3:.4g} ms the least damping is "
+                     f"{d['least_damping_at_loop_delay']:.4f}")
+        lines.append(line)
     for t in rep["targets"]:
         if t["period_s"] is None:
             continue

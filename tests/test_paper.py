@@ -100,6 +100,7 @@ def test_analyze_prints_verdict_routh_and_modes(fmu_dir, capsys):
     assert main(["analyze", "sdof-paper"]) == 0
     out = capsys.readouterr().out
     assert "verdict: STABLE" in out and "Routh-Hurwitz (eq. 8)" in out and "-0.01215 < g < 1" in out
+    assert "delay margin" in out and "93.06 ms" not in out.split("delay margin")[0]
     assert main(["analyze", "sdof-paper", "--set", "controller.g1=1.2", "--check"]) == 1
     assert "UNSTABLE" in capsys.readouterr().out
     assert main(["analyze", "mdof-paper", "--json"]) == 0

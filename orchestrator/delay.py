@@ -1,0 +1,86 @@
+"""The continuous PIPO loop with a pure transport delay tau (s): roots and delay margin.
+
+With the loop ``L(s) = H(s) A(s) P(s)`` of ``linear.LoopModel`` (positive feedback), a
+delay tau anywhere in the loop gives the characteristic equation ``1 - L(s) e^{-s tau} = 0``.
+
+- ``delay_margin``: the smallest tau >= 0 at which a root reaches the imaginary axis: at a
+  frequency w where |L(j w)| = 1, ``angle L(j w) - w tau = 2 pi k`` (the loop closes with
+  +1), so tau = (angle L(j w) - 2 pi k) / w, the least non-negative over every crossing w and
+  integer k. ``inf`` when |L(j w)| < 1 at every w (stable for any delay).
+- ``delayed_roots``: the closed-loop roots at tau, each followed by continuation from its
+  tau = 0 value (the eigenvalues of the closed-loop matrix) with Newton's method on
+  ``1 - L(s) e^{-s tau}``; the delay's own infinitely many roots far in the left half plane
+  are not followed.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def _loop_at(model, s: complex) -> complex:
+    """L(s) at a complex s (same blocks as LoopModel.loop_response, continuous)."""
+    a, b, _ = model.plant()
+    p = np.linalg.solve(s * np.eye(a.shape[0]) - a, b[:, 0] + s * b[:, 1])[0]
+    h = sum(g * (2 * model.zeta_f * w * s + w * w) / (s * s + 2 * model.zeta_f * w * s + w * w) for w, g in model.modes)
+    if model.actuator is None:
+        act = 1.0
+    else:
+        aa, ba, ca, da = model.actuator_blocks()
+        act = ca[0] @ np.linalg.solve(s * np.eye(aa.shape[0]) - aa, ba[:, 0] + s * ba[:, 1]) + da[0, 0]
+    return complex(h * act * p)
+
+
+def delay_margin(model, w_max: float | None = None, points: int = 20000) -> dict:
+    """{"tau": s (inf if none), "omega": rad/s of the crossing, "crossings": [rad/s]}."""
+    if not model.modes:
+        return {"tau": math.inf, "omega": None, "crossings": []}
+    top = max(w for w, _ in model.modes)
+    w_max = w_max or 50.0 * top
+    w = np.geomspace(1e-3 * top, w_max, points)
+    mag = np.abs(model.loop_response(w))
+    crossings = []
+    for i in np.nonzero(np.diff(np.sign(mag - 1.0)) != 0)[0]:
+        lo, hi = w[i], w[i + 1]
+        for _ in range(60):                     # bisection on |L| = 1
+            mid = math.sqrt(lo * hi)
+            if (abs(_loop_at(model, 1j * mid)) - 1.0) * (mag[i] - 1.0) > 0:
+                lo = mid
+            else:
+                hi = mid
+        crossings.append(math.sqrt(lo * hi))
+    best, at = math.inf, None
+    for wc in crossings:
+        phase = math.atan2(_loop_at(model, 1j * wc).imag, _loop_at(model, 1j * wc).real)
+        tau = (phase % (2 * math.pi)) / wc        # least non-negative angle / w
+        if tau < best:
+            best, at = tau, wc
+    return {"tau": best, "omega": at, "crossings": crossings}
+
+
+def delayed_roots(model, tau: float, steps: int | None = None) -> np.ndarray:
+    """Closed-loop roots (1/s) at delay tau by continuation from tau = 0 (see module doc)."""
+    roots = np.linalg.eigvals(model.state_matrix(True))
+    roots = roots[roots.imag >= 0]
+    if tau == 0:
+        return roots
+    top = max(abs(roots)) if len(roots) else 1.0
+    steps = steps or max(20, int(math.ceil(tau * top / 0.05)))
+    out = []
+    for r in roots:
+        s = complex(r)
+        for k in range(1, steps + 1):
+            t = tau * k / steps
+            for _ in range(50):
+                f = 1.0 - _loop_at(model, s) * np.exp(-s * t)
+                eps = 1e-7 * max(1.0, abs(s))
+                df = ((1.0 - _loop_at(model, s + eps) * np.exp(-(s + eps) * t)) - f) / eps
+                if df == 0:
+                    break
+                ds = f / df
+                s -= ds
+                if abs(ds) < 1e-12 * max(1.0, abs(s)):
+                    break
+        out.append(s)
+    return np.array(out)
