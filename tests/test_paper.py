@@ -100,7 +100,13 @@ def test_analyze_prints_verdict_routh_and_modes(fmu_dir, capsys):
     assert main(["analyze", "sdof-paper"]) == 0
     out = capsys.readouterr().out
     assert "verdict: STABLE" in out and "Routh-Hurwitz (eq. 8)" in out and "-0.01215 < g < 1" in out
-    assert "delay margin" in out and "93.06 ms" not in out.split("delay margin")[0]
+    from orchestrator.delay import delay_margin
+    from orchestrator.linear import LoopModel
+    import re
+    printed = float(re.search(r"delay margin .*?: ([\d.]+) ms", out).group(1))
+    wn = 20.1
+    expected = delay_margin(LoopModel([1.0], [wn ** 2], [0.02 * wn], [wn], [0.1], 0.3))["tau"] * 1e3
+    assert printed == pytest.approx(expected, rel=1e-3)
     assert main(["analyze", "sdof-paper", "--set", "controller.g1=1.2", "--check"]) == 1
     assert "UNSTABLE" in capsys.readouterr().out
     assert main(["analyze", "mdof-paper", "--json"]) == 0
