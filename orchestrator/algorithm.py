@@ -12,6 +12,9 @@ Semantics (also in the README, "Stepping semantics"):
   output of a producer step that ended at or before t; the master adds one producer step
   of lag to every connection (a value computed from inputs at t - h_p reaches a consumer
   at t).
+- Jitter (optional, per instance, with offset 0): point k >= 1 is ``k h + e_k`` with e_k
+  a seeded uniform integer draw in ``[-jitter, jitter]`` ticks (``jitter < h / 2``, so the
+  order of points is kept); the same seed gives the same points.
 - Gauss-Seidel: instances due at the same instant step in ``order``; on a connection
   whose producer comes before its consumer the stamp is the *start* of the producer's
   step, so the consumer at t already sees the output of the producer's step that began at
@@ -39,6 +42,8 @@ class Node:
     outputs: list = field(default_factory=list)  # Real output names, in get_outputs order
     initial_outputs: list = field(default_factory=list)
     events: list = field(default_factory=list)   # [(tick, variable, value)] sorted by tick
+    jitter: int = 0          # ticks: each point k >= 1 moves by a seeded uniform draw in [-jitter, jitter]
+    jitter_seed: int = 0
 
 
 @dataclass
@@ -108,8 +113,20 @@ class Stepper:
         self.sink = sink
         self.steps = [0] * len(self.nodes)
         self.time = 0
+        # jitter: one seeded generator per node, drawn in step order (reproducible)
+        import random
+        self._index = {id(n): i for i, n in enumerate(self.nodes)}
+        self._k = [0] * len(self.nodes)
+        self._rngs = [random.Random(f"{n.jitter_seed}:{n.name}") for n in self.nodes]
 
     def _next_point(self, node: Node, t: int) -> int:
+        if node.jitter:
+            i = self._index[id(node)]
+            self._k[i] += 1
+            nominal = self._k[i] * node.step
+            if nominal >= self.stop:          # the stop time is never moved
+                return self.stop
+            return min(nominal + self._rngs[i].randint(-node.jitter, node.jitter), self.stop)
         if t < node.offset:
             nxt = node.offset
         else:

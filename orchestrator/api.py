@@ -40,11 +40,13 @@ def _parse_value(text: str, where: str):
         return text  # a bare word: keep it as a string (e.g. mode:1), checked later
 
 
-def apply_overrides(doc: dict, set=None, steps=None, delays=None, stop_time=None, algorithm=None) -> dict:
+def apply_overrides(doc: dict, set=None, steps=None, delays=None, stop_time=None, algorithm=None,
+                    instance_keys=None) -> dict:
     """A copy of a scenario document with command-line style overrides applied.
 
     ``set``: {"instance.variable": value} parameters (a string value is parsed as TOML);
-    ``steps``: {"instance": step size}; ``delays``: {"instance.input" or "src->dst": s}.
+    ``steps``: {"instance": step size}; ``delays``: {"instance.input" or "src->dst": s};
+    ``instance_keys``: {"instance": {"jitter": s, "jitter_seed": n, "offset": s}}.
     Every bad override is reported together.
     """
     doc = copy.deepcopy(doc)
@@ -65,6 +67,12 @@ def apply_overrides(doc: dict, set=None, steps=None, delays=None, stop_time=None
             problems.append(f"--step {inst}: unknown instance '{inst}'{closest(inst, instances)}")
         else:
             instances[inst]["step_size"] = _parse_value(value, f"--step {inst}") if isinstance(value, str) else value
+    for inst, keys in (instance_keys or {}).items():
+        if inst not in instances:
+            problems.append(f"--jitter {inst}: unknown instance '{inst}'{closest(inst, instances)}")
+            continue
+        for key, value in keys.items():
+            instances[inst][key] = _parse_value(value, f"{inst}.{key}") if isinstance(value, str) else value
     conns = doc.get("connections", []) if isinstance(doc.get("connections"), list) else []
     for key, value in (delays or {}).items():
         src, arrow, dst = str(key).partition("->")
@@ -161,7 +169,7 @@ class System:
         scn = self.scn
         times = [scn.stop_time, scn.output_interval, scn.analysis_start]
         for inst in scn.instances.values():
-            times += [inst.step_size, inst.offset]
+            times += [inst.step_size, inst.offset, inst.jitter]
         times += [c.delay for c in scn.connections]
         for ev in scn.events:
             times += [ev.time] + ([ev.duration] if ev.duration else [])
@@ -180,7 +188,8 @@ class System:
         self.nodes = []
         for n in self.names:
             inst = scn.instances[n]
-            self.nodes.append(Node(n, None, tb.ticks(inst.step_size), tb.ticks(inst.offset), inputs[n], outputs[n]))
+            self.nodes.append(Node(n, None, tb.ticks(inst.step_size), tb.ticks(inst.offset), inputs[n], outputs[n],
+                                   jitter=tb.ticks(inst.jitter), jitter_seed=inst.jitter_seed))
         self.links = [Link(index[c.src_instance], outputs[c.src_instance].index(c.src.split(".", 1)[1]),
                            index[c.dst_instance], inputs[c.dst_instance].index(c.dst.split(".", 1)[1]),
                            tb.ticks(c.delay)) for c in scn.connections]

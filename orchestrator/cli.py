@@ -27,7 +27,18 @@ def _load(args):
     from .api import load_scenario
     return load_scenario(args.scenario, set=_key_values(args.set, "--set"),
                          steps=_key_values(args.step, "--step"), delays=_key_values(args.delay, "--delay"),
-                         stop_time=args.stop_time, algorithm=args.algorithm)
+                         stop_time=args.stop_time, algorithm=args.algorithm,
+                         instance_keys=_jitter(args))
+
+
+def _jitter(args) -> dict:
+    out = {}
+    for inst, value in _key_values(args.jitter, "--jitter").items():
+        seconds, _, seed = value.partition(":")
+        out[inst] = {"jitter": seconds}
+        if seed:
+            out[inst]["jitter_seed"] = seed
+    return out
 
 
 def _fmt_time(seconds) -> str:
@@ -45,7 +56,8 @@ def describe(system) -> str:
     for name, inst in scn.instances.items():
         rate = 1 / inst.step_size
         lines.append(f"  {name:<12} {inst.fmu:<16} step {_fmt_time(inst.step_size)} ({float(rate):g} Hz, "
-                     f"exactly {inst.step_size} s)" + (f", offset {_fmt_time(inst.offset)}" if inst.offset else ""))
+                     f"exactly {inst.step_size} s)" + (f", offset {_fmt_time(inst.offset)}" if inst.offset else "")
+                     + (f", jitter +-{_fmt_time(inst.jitter)} (seed {inst.jitter_seed}, in clock ticks)" if inst.jitter else ""))
     for key, (text, value, plant) in getattr(scn, "resolved_targets", {}).items():
         lines.append(f"  {key} = {text!r} -> {value:.6g} rad/s ({value / 6.283185307179586:.6g} Hz), "
                      f"natural frequency of '{plant}'")
@@ -195,6 +207,43 @@ def cmd_paper(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    from .sweep import SweepSpec, parse_axis, read_sweep_file, run_sweep
+    problems = []
+    if args.file:
+        spec = read_sweep_file(args.file)
+        if args.scenario:
+            spec.scenario = args.scenario
+    else:
+        spec = SweepSpec(args.scenario or "sdof-paper", [])
+    for item in args.grid or []:
+        name, sep, values = item.partition("=")
+        if not sep:
+            problems.append(f"--grid {item!r}: expected AXIS=VALUES")
+            continue
+        try:
+            spec.axes.append(parse_axis(name, values, f"--grid {name}"))
+        except InputError as exc:
+            problems.extend(exc.problems)
+    if args.stop_time is not None:
+        spec.stop_time = args.stop_time
+    if not spec.axes and not problems:
+        problems.append("no axes: give --grid AXIS=VALUES (repeatable) or --file SWEEP.toml")
+    if problems:
+        raise InputError(problems, "sweep")
+    out = Path(args.out) if args.out else Path("runs") / f"sweep-{Path(spec.scenario).stem}-{_dt.datetime.now():%Y%m%d-%H%M%S}"
+    try:
+        rows = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler)
+    except KeyboardInterrupt:
+        print(f"interrupted: every finished run is in {out}/sweep.csv; rerun with --out {out} to finish",
+              file=sys.stderr)
+        raise
+    failed = sum(1 for r in rows if r["status"] != "complete")
+    print(f"{len(rows)} rows ({failed} not complete): {out}/sweep.csv, damping_vs_delay.png"
+          + (", stability_map.png" if (out / "stability_map.png").exists() else ""))
+    return 0
+
+
 def _scenario_args(p):
     p.add_argument("scenario", nargs="?", default="sdof-paper",
                    help="built-in scenario name (see `list`) or a .toml file (default: sdof-paper)")
@@ -206,6 +255,8 @@ def _scenario_args(p):
                    help="override a connection's delay, naming it by its input (repeatable)")
     p.add_argument("--stop-time", metavar="SECONDS", help="override the stop time")
     p.add_argument("--algorithm", choices=["jacobi", "gauss-seidel"], help="override the algorithm")
+    p.add_argument("--jitter", action="append", metavar="INSTANCE=SECONDS[:SEED]",
+                   help="seeded sample-time jitter: each communication point moves by up to SECONDS (repeatable)")
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -230,6 +281,17 @@ def make_parser() -> argparse.ArgumentParser:
     _scenario_args(p)
     p.add_argument("--out", help="output folder (default: a new folder under runs/)")
     p.set_defaults(func=cmd_run)
+    p = sub.add_parser("sweep", help="run a scenario over a grid of overrides; sweep.csv and plots")
+    p.add_argument("scenario", nargs="?", help="built-in scenario or .toml (default: the sweep file's, or sdof-paper)")
+    p.add_argument("--grid", action="append", metavar="AXIS=VALUES",
+                   help="INSTANCE.step_size, delay(TO), delay(FROM->TO), INSTANCE.VARIABLE, stop_time or "
+                        "algorithm = a comma list or START:STOP:COUNT (repeatable)")
+    p.add_argument("--file", help="a sweep TOML file: scenario, [axes], stop_time")
+    p.add_argument("--out", help="output folder; an existing one is resumed (default: a new folder under runs/)")
+    p.add_argument("--workers", type=int, help="worker processes (default: one per core)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on a Dask distributed cluster")
+    p.add_argument("--stop-time", metavar="SECONDS", help="override every run's stop time")
+    p.set_defaults(func=cmd_sweep)
     p = sub.add_parser("paper", help="regenerate the paper's figures and results table (paper.md, paper.csv)")
     p.add_argument("--out", help="output folder (default: a new folder under runs/)")
     p.set_defaults(func=cmd_paper)

@@ -66,7 +66,8 @@ def loop_delay(nodes, links, origin: int, ticks_per_second: int, stop: int, gaus
     mocks = []
     for i, n in enumerate(nodes):
         mock = _StampSlave(len(n.inputs), len(n.outputs), i == origin, loop_inputs)
-        mocks.append(Node(n.name, mock, n.step, n.offset, n.inputs, n.outputs, list(mock.out), []))
+        mocks.append(Node(n.name, mock, n.step, n.offset, n.inputs, n.outputs, list(mock.out), [],
+                          n.jitter, n.jitter_seed))
     Stepper(mocks, links, horizon, ticks_per_second, gauss_seidel, order).run()
     ages = mocks[origin].slave.ages
     steady = [a for t, a in ages if t >= 0.5 * horizon / ticks_per_second]

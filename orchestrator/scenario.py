@@ -37,6 +37,8 @@ class Instance:
     step_size: Fraction          # s
     offset: Fraction = Fraction(0)  # s, phase of the first regular communication point
     parameters: dict = field(default_factory=dict)
+    jitter: Fraction = Fraction(0)  # s, largest deviation of a communication point (seeded, uniform)
+    jitter_seed: int = 0
 
 
 @dataclass
@@ -88,7 +90,7 @@ class Scenario:
 KEYS = {
     "": {"description", "simulation", "instances", "connections", "events", "analysis"},
     "simulation": {"stop_time", "algorithm", "order", "output_interval", "max_abs"},
-    "instance": {"fmu", "step_size", "offset", "parameters"},
+    "instance": {"fmu", "step_size", "offset", "parameters", "jitter", "jitter_seed"},
     "connection": {"from", "to", "delay"},
     "event": {"time", "set", "duration"},
     "analysis": {"signal", "start", "peak_floor"},
@@ -216,8 +218,17 @@ def scenario_from_dict(doc: dict, name: str, source: Path | None = None) -> Scen
                 ck.problems.append(f"{w}.parameters.{pname}: expected a number, boolean or string, got {value!r}")
             elif isinstance(value, float) and not math.isfinite(value):
                 ck.problems.append(f"{w}.parameters.{pname}: {value!r} is not a finite number")
-        if fmu is not None and step is not None and offset is not None:
-            instances[iname] = Instance(iname, fmu, step, offset, dict(params))
+        jitter = ck.time(raw.get("jitter", 0), f"{w}.jitter")
+        seed = raw.get("jitter_seed", 0)
+        if isinstance(seed, bool) or not isinstance(seed, int):
+            ck.problems.append(f"{w}.jitter_seed: expected an integer, got {seed!r}")
+            seed = 0
+        if jitter and step is not None and not jitter < step / 2:
+            ck.problems.append(f"{w}.jitter: {raw.get('jitter')!r} s must be below half the step size {raw['step_size']!r} s")
+        if jitter and offset:
+            ck.problems.append(f"{w}.jitter: cannot be combined with an offset")
+        if fmu is not None and step is not None and offset is not None and jitter is not None:
+            instances[iname] = Instance(iname, fmu, step, offset, dict(params), jitter, seed)
 
     names = list(raw_instances)
     order = sim.get("order", [])

@@ -129,10 +129,33 @@ def analyze_model(model, scenario_name: str = "") -> dict:
     return report
 
 
+def sampled_report(system) -> dict:
+    """The sampled loop of ``sampled.py`` on the system's schedule, as a JSON-ready dict."""
+    from .sampled import sampled_loop
+    sl = sampled_loop(system)
+    if sl is None:
+        return {"applicable": False, "reason": "needs a plant and a PIPO controller whose period is a whole "
+                "number of plant steps, a constant arrival latency and no jitter"}
+    modes = sl.modes_table()
+    radius = sl.spectral_radius()
+    plant_like = [m for m in modes if m["frequency_hz"] < 0.5 / sl.period]
+    return {"applicable": True, "stable": bool(radius < 1.0), "spectral_radius": radius,
+            "period_s": sl.period, "plant_step_s": sl.plant_step, "latency_s": sl.latency,
+            "least_damping": min((m["damping_ratio"] for m in plant_like), default=None),
+            "modes": modes}
+
+
 def analyze_system(system) -> dict | None:
     """The report of a ``System`` (None when it has no plant and PIPO controller)."""
     model = loop_model(system.scn, system.loaded, system.loop_delay_s or 0.0)
-    return None if model is None else analyze_model(model, system.scn.name)
+    if model is None:
+        return None
+    report = analyze_model(model, system.scn.name)
+    if model.actuator is None:
+        report["sampled"] = sampled_report(system)
+    else:
+        report["sampled"] = {"applicable": False, "reason": "the sampled model has the ideal actuator only"}
+    return report
 
 
 def _num(v, fmt=".4f") -> str:
@@ -178,6 +201,15 @@ def format_report(rep: dict) -> str:
             line += (f"; at this schedule's loop delay {d['loop_delay_s'] * 1e3:.4g} ms the least damping is "
                      f"{d['least_damping_at_loop_delay']:.4f}")
         lines.append(line)
+    sp = rep.get("sampled")
+    if sp and sp.get("applicable"):
+        modes = ", ".join(f"{m['damping_ratio']:.4f} at {m['frequency_hz']:.4g} Hz" for m in sp["modes"]
+                          if m["frequency_hz"] < 0.5 / sp["period_s"])
+        lines.append(f"sampled loop (T = {sp['period_s'] * 1e3:.4g} ms, plant step {sp['plant_step_s'] * 1e3:.4g} ms, "
+                     f"latency {sp['latency_s'] * 1e3:.4g} ms): {'STABLE' if sp['stable'] else 'UNSTABLE'}, "
+                     f"spectral radius {sp['spectral_radius']:.6f}; modes {modes}")
+    elif sp:
+        lines.append(f"sampled loop: not modelled ({sp['reason']})")
     for t in rep["targets"]:
         if t["period_s"] is None:
             continue

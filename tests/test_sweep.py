@@ -1,0 +1,199 @@
+"""Sweeps (pool, resume, interrupt, failures, Dask), the sampled-loop theory, and jitter."""
+from __future__ import annotations
+
+import csv
+import json
+from fractions import Fraction
+
+import numpy as np
+import pytest
+
+from components.plant import ShearChain
+from orchestrator import load_scenario, simulate
+from orchestrator.algorithm import Node, Stepper
+from orchestrator.api import System
+from orchestrator.cli import main
+from orchestrator.errors import InputError
+from orchestrator.sampled import sampled_loop
+from orchestrator.sweep import SweepSpec, check_spec, parse_axis, parse_values, run_sweep
+
+
+def _spec(*axes, stop="2"):
+    return SweepSpec("sdof-paper", [parse_axis(n, v, n) for n, v in axes], stop)
+
+
+def _rows(path):
+    return list(csv.DictReader(open(path / "sweep.csv", encoding="utf-8")))
+
+
+def test_values_and_axes():
+    assert parse_values("1e-3,1/700,'700 Hz'", "x") == (1e-3, "1/700", "700 Hz")
+    assert parse_values("0:0.01:3", "x") == (0.0, 0.005, 0.01)
+    assert parse_axis("delay(controller.u_cmd->actuator.u_cmd)", "0,1e-3", "x").kind == "delay"
+    assert parse_axis("controller.step_size", "1e-3", "x").kind == "step"
+    with pytest.raises(InputError):
+        parse_axis("nonsense", "1", "x")
+
+
+def test_every_bad_axis_is_reported_at_once(fmu_dir):
+    spec = _spec(("controler.step_size", "1e-3"), ("delay(controller.y)", "0"), ("controller.gain", "0.1"),
+                 ("controller.step_size", "-1"))
+    with pytest.raises(InputError) as err:
+        check_spec(spec)
+    text = "\n".join(err.value.problems)
+    assert "controler" in text and "did you mean 'controller'" in text
+    assert "controller.y" in text and "-1" in text
+    spec = _spec(("controller.gain", "0.1"))
+    with pytest.raises(InputError) as err:
+        check_spec(spec)
+    assert "has no parameter 'gain'" in "\n".join(err.value.problems)
+
+
+@pytest.fixture(scope="module")
+def pool_sweep(fmu_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep")
+    spec = _spec(("controller.step_size", "1e-3,1e-2"), ("delay(controller.x)", "0,0.01"))
+    return out, run_sweep(spec, out, workers=2, log=None)
+
+
+def test_pool_sweep_table_and_plots(pool_sweep):
+    out, rows = pool_sweep
+    assert len(rows) == 4 and all(r["status"] == "complete" for r in rows)
+    for r in rows:
+        # the sampled-loop theory is exact for this linear loop: the co-simulation's fitted
+        # least-damped mode equals its prediction (sampled.py; tolerance for the 2 s fit)
+        assert float(r["modal_damping"]) == pytest.approx(float(r["sampled_damping"]), rel=2e-3)
+        assert float(r["delay_margin_s"]) > 0.09
+    by = {(float(r["controller.step_size"]), float(r["delay(controller.x)"])): r for r in rows}
+    assert float(by[(1e-3, 0.01)]["loop_delay_s"]) == pytest.approx(0.01045, rel=1e-9)
+    assert (out / "damping_vs_delay.png").is_file() and (out / "stability_map.png").is_file()
+    assert json.loads((out / "sweep.json").read_text())["points"] == 4
+
+
+def test_dask_cluster_gives_the_same_table(pool_sweep, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    out, rows = pool_sweep
+    spec = _spec(("controller.step_size", "1e-3,1e-2"), ("delay(controller.x)", "0,0.01"))
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        dask_rows = run_sweep(spec, tmp_path, scheduler=cluster.scheduler_address, log=None)
+    a = {r["point"]: r for r in rows}
+    b = {r["point"]: r for r in dask_rows}
+    assert a.keys() == b.keys()
+    for key in a:
+        # the co-simulation is bit-identical; the fits and eigenvalues go through LAPACK, whose
+        # threading differs between Dask workers and pool workers (last digits)
+        for col in ("status", "damping_ratio", "loop_delay_s", "peak_abs", "stable"):
+            assert a[key][col] == b[key][col]
+        for col in ("modal_damping", "sampled_damping", "delay_margin_s"):
+            assert float(a[key][col]) == pytest.approx(float(b[key][col]), rel=1e-9)
+
+
+def test_a_failed_run_is_a_row(fmu_dir, tmp_path):
+    rows = run_sweep(_spec(("controller.zeta_f", "0.3,-1")), tmp_path, workers=1, log=None)
+    by = {r["controller.zeta_f"]: r for r in rows}
+    assert by["0.3"]["status"] == "complete"
+    assert by["-1"]["status"] == "failed" and "zeta_f" in by["-1"]["error"]
+
+
+def test_interrupt_keeps_rows_and_rerun_skips_them(fmu_dir, tmp_path):
+    spec = _spec(("controller.g1", "0.05,0.1,0.2"), stop="1")
+    seen = []
+
+    def stop_after_first(row):
+        seen.append(row["point"])
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(spec, tmp_path, workers=1, log=None, on_row=stop_after_first)
+    assert len(_rows(tmp_path)) == 1
+    again = []
+    rows = run_sweep(spec, tmp_path, workers=1, log=None, on_row=lambda r: again.append(r["point"]))
+    assert len(rows) == 3 and len(again) == 2 and seen[0] not in again
+    assert run_sweep(spec, tmp_path, workers=1, log=None, on_row=lambda r: again.append(r)) and len(again) == 2
+
+
+def test_sweep_cli_refuses_bad_grids_in_one_line(fmu_dir, tmp_path, capsys):
+    assert main(["sweep", "--grid", "controller.g1", "--grid", "x=1", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "controller.g1" in err[0]
+
+
+def test_sweep_file(fmu_dir, tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text('scenario = "sdof-paper"\nstop_time = 1\n[axes]\n"controller.g1" = [0.1, 0.2]\n')
+    assert main(["sweep", "--file", str(f), "--out", str(tmp_path / "o"), "--workers", "1"]) == 0
+    assert len(_rows(tmp_path / "o")) == 2
+
+
+def test_sampled_model_reproduces_the_cosimulation_exactly(fmu_dir):
+    """Lifted one-period map (sampled.py) from the co-simulation's own state at the first
+    sample: x1 at every sample instant equals the co-simulation to rounding."""
+    for alg, start in (("gauss-seidel", 1e-4), ("jacobi", 0.0)):
+        scn = load_scenario("sdof-paper", steps={"controller": 0.01}, stop_time=3, algorithm=alg)
+        scn.output_interval = Fraction(1, 10000)
+        with System(scn) as system:
+            sl = sampled_loop(system)
+        res = simulate(scn)
+        chain = ShearChain([1.0], [20.1 ** 2], [0.402], [0.0], [1.0])
+        if start:
+            chain.step(start, 0.0, 0.0, [0.0])
+        n = 290
+        x = sl.free_response(chain.state, n)
+        idx = np.searchsorted(res.time, np.arange(n) * 0.01 + start - 1e-12)
+        assert np.max(np.abs(x - res["plant.x1"][idx])) < 1e-12
+
+
+def test_sampled_theory_predicts_coarse_steps(fmu_dir):
+    """At T = 20 ms the continuous theory is off; the sampled one still predicts the fitted
+    modes of the co-simulation."""
+    res = simulate(load_scenario("sdof-paper", steps={"controller": 0.02}))
+    sp = res.summary["theory"]["sampled"]
+    fitted = sorted((m for m in res.summary["modal_fit"]["modes"] if m["share"] > 0.05), key=lambda m: m["frequency_hz"])
+    predicted = sorted((m for m in sp["modes"] if m["frequency_hz"] < 10), key=lambda m: m["frequency_hz"])
+    assert len(fitted) == len(predicted) == 2
+    for f, p in zip(fitted, predicted):
+        assert f["damping_ratio"] == pytest.approx(p["damping_ratio"], rel=1e-4)
+    continuous = min(m["damping_ratio"] for m in res.summary["theory"]["closed_loop_modes"])
+    assert abs(continuous - sp["least_damping"]) > 0.02
+
+
+class _Clock:
+    def __init__(self):
+        self.points = []
+
+    def set_value(self, name, value):
+        pass
+
+    def set_inputs(self, values):
+        pass
+
+    def do_step(self, t, h):
+        self.points.append((round(t, 9), round(h, 9)))
+
+    def get_outputs(self):
+        return []
+
+
+def _points(jitter, seed):
+    slave = _Clock()
+    Stepper([Node("c", slave, 10, 0, [], [], [], [], jitter, seed)], [], 1000, 10000).run()
+    return slave.points
+
+
+def test_jitter_is_seeded_bounded_and_keeps_the_step_count():
+    a, b, c = _points(3, 1), _points(3, 1), _points(3, 2)
+    assert a == b and a != c
+    assert len(a) == len(_points(0, 0)) == 100
+    for k, (t, _) in enumerate(a):
+        assert abs(t - k * 1e-3) <= 3e-4 + 1e-12
+    assert len({h for _, h in a}) > 1
+
+
+def test_jitter_run_is_reproducible(fmu_dir):
+    r1 = simulate(load_scenario("sdof-paper", instance_keys={"controller": {"jitter": 4e-4, "jitter_seed": 3}}))
+    r2 = simulate(load_scenario("sdof-paper", instance_keys={"controller": {"jitter": 4e-4, "jitter_seed": 3}}))
+    r3 = simulate(load_scenario("sdof-paper", instance_keys={"controller": {"jitter": 4e-4, "jitter_seed": 4}}))
+    assert np.array_equal(r1["plant.x1"], r2["plant.x1"])
+    assert not np.array_equal(r1["plant.x1"], r3["plant.x1"])
+    assert r1.summary["damping_ratio"] == pytest.approx(0.1118, abs=0.002)
+    assert r1.summary["theory"]["sampled"]["applicable"] is False
