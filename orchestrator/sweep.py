@@ -138,9 +138,15 @@ class SweepSpec:
         return list(itertools.product(*[a.values for a in self.axes]))
 
 
+SWEEP_DIR = Path(__file__).resolve().parent / "sweeps"
+
+
 def read_sweep_file(path) -> SweepSpec:
-    """``scenario = "..."``, ``[axes]`` {axis: [values] or "a:b:n"}, optional ``stop_time``."""
+    """``scenario = "..."``, ``[axes]`` {axis: [values] or "a:b:n"}, optional ``stop_time``.
+    ``path`` may also name a built-in sweep (``orchestrator/sweeps/NAME.toml``)."""
     p = Path(path)
+    if not p.exists() and (SWEEP_DIR / f"{path}.toml").is_file():
+        p = SWEEP_DIR / f"{path}.toml"
     try:
         doc = parse_toml(p.read_text(encoding="utf-8"), str(p))
     except OSError as exc:
@@ -374,13 +380,72 @@ def run_sweep(spec: SweepSpec, out: Path, workers: int | None = None, scheduler:
         _run_pool(spec, jobs, workers or os.cpu_count(), fmus, finish)
     rows = table.rows()
     write_plots(out, spec, rows)
+    write_pivot(out, spec, rows)
     return rows
+
+
+def write_pivot(out: Path, spec: SweepSpec, rows: list) -> None:
+    """sweep.md: with two or more swept axes, a table over the first two (the others at their
+    first value): each cell the co-simulation's least damping (modal fit) / the sampled
+    theory's, "unstable" where the run's response grew."""
+    multi = [a for a in spec.axes if len(a.values) > 1]
+    lines = [f"# sweep of {spec.scenario}", "", f"{len(rows)} runs; columns as in sweep.csv.", ""]
+    if len(multi) >= 2:
+        ax_r, ax_c = multi[0], multi[1]
+        fixed = {a.column: str(a.values[0]) for a in spec.axes if a not in (ax_r, ax_c)}
+        cell = {}
+        for r in rows:
+            if all(_same(r[c], v) for c, v in fixed.items()):
+                cell[(_num(r[ax_r.column]), _num(r[ax_c.column]))] = r
+        lines.append(f"least damping: co-simulation (modal fit) / sampled theory; rows {ax_r.name}, columns {ax_c.name}"
+                     + (f"; {', '.join(f'{k} = {v}' for k, v in fixed.items())}" if fixed else ""))
+        lines.append("")
+        lines.append(f"| {ax_r.name} \\ {ax_c.name} | " + " | ".join(f"{v:g}" if isinstance(v, float) else str(v)
+                                                                     for v in ax_c.values) + " |")
+        lines.append("|---" * (len(ax_c.values) + 1) + "|")
+        for rv in ax_r.values:
+            cells = []
+            for cv in ax_c.values:
+                r = cell.get((_num(rv), _num(cv)))
+                if r is None:
+                    cells.append("")
+                elif r["status"] != "complete":
+                    cells.append(r["status"])
+                elif r["stable"] != "True":
+                    cells.append(f"unstable ({_short(r['sampled_radius'], 'radius ')})")
+                else:
+                    cells.append(f"{_short(r['modal_damping'])} / {_short(r['sampled_damping'])}")
+            lines.append(f"| {rv:g} | " + " | ".join(cells) + " |" if isinstance(rv, float) else
+                         f"| {rv} | " + " | ".join(cells) + " |")
+        lines.append("")
+    part = out / "sweep.md.part"
+    part.write_text("\n".join(lines), encoding="utf-8")
+    os.replace(part, out / "sweep.md")
+
+
+def _same(a, b) -> bool:
+    try:
+        return float(a) == float(b)
+    except (TypeError, ValueError):
+        return str(a) == str(b)
+
+
+def _short(v, prefix="") -> str:
+    f = _num(v)
+    return "n/a" if math.isnan(f) else f"{prefix}{f:.4f}"
+
+
+_BLAS_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def _run_pool(spec, jobs, workers, fmus, finish) -> None:
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
     ctx = multiprocessing.get_context("spawn")   # fresh interpreters: nothing of the parent's FMUs
+    # one BLAS thread per worker (the workers already fill the cores); kept while the pool
+    # lives, since it starts its processes on demand
+    saved = {k: os.environ.get(k) for k in _BLAS_THREADS}
+    os.environ.update({k: "1" for k in _BLAS_THREADS})
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
     try:
         futures = {pool.submit(run_point, spec.scenario, ov, key, str(fmus)): (key, values) for key, values, ov in jobs}
@@ -394,6 +459,12 @@ def _run_pool(spec, jobs, workers, fmus, finish) -> None:
     except BaseException:
         pool.shutdown(wait=False, cancel_futures=True)
         raise
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
     pool.shutdown(wait=True)
 
 
