@@ -4,6 +4,8 @@ failure; errors are one line (``--verbose`` adds details)."""
 from __future__ import annotations
 
 import argparse
+
+import numpy as np
 import datetime as _dt
 import signal
 import sys
@@ -244,9 +246,62 @@ def cmd_sweep(args) -> int:
     return 0
 
 
-def _scenario_args(p):
-    p.add_argument("scenario", nargs="?", default="sdof-paper",
-                   help="built-in scenario name (see `list`) or a .toml file (default: sdof-paper)")
+def cmd_export_ssp(args) -> int:
+    from .api import System
+    from .ssp import export_ssp
+    with System(_load(args), log=print) as system:
+        warnings = export_ssp(system, Path(args.out))
+    for w in warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    print(f"written {args.out}")
+    return 0
+
+
+def cmd_crosscheck(args) -> int:
+    """Run a scenario in another master and in the orchestrator (Jacobi, the scheme both
+    masters use) and print the largest difference of the analysis signal."""
+    import tempfile
+    from .api import System, load_scenario, simulate
+    from . import masters
+    from .ssp import export_ssp
+    scn = _load(args)
+    steps = {n: i.step_size for n, i in scn.instances.items()}
+    overrides = dict(set=_key_values(args.set, "--set"), delays=_key_values(args.delay, "--delay"),
+                     stop_time=args.stop_time, algorithm="jacobi", steps=_key_values(args.step, "--step"))
+    if args.master in ("ecos", "libcosim-api"):
+        smallest = min(steps.values())
+        overrides["steps"] = {n: str(smallest) for n in steps}
+        print(f"{args.master}: every instance at one step of {float(smallest):g} s")
+    scn = load_scenario(args.scenario, **overrides)
+    signal = scn.analysis_signal
+    work = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="pipo-crosscheck-"))
+    work.mkdir(parents=True, exist_ok=True)
+    stop = float(scn.stop_time)
+    with System(scn) as system:
+        if args.master == "libcosim-api":
+            theirs = masters.run_libcosim_api(system, float(min(i.step_size for i in scn.instances.values())), stop, (signal,))
+        else:
+            ssp = work / f"{scn.name}.ssp"
+            for w in export_ssp(system, ssp):
+                print(f"note: {w}")
+            if args.master == "ecos":
+                theirs = masters.run_ecos(ssp, float(min(i.step_size for i in scn.instances.values())), stop, work)
+            else:
+                theirs = masters.run_libcosim_ssp(ssp, stop, (signal,))
+    ours = simulate(scn)
+    diff, n = masters.compare(ours.time, ours[signal], *masters.series(theirs, signal))
+    peak = float(np.max(np.abs(ours[signal]))) if len(ours.time) else float("nan")
+    print(f"{args.master}: {signal} max |difference| {diff:.3g} over {n} common instants "
+          f"(peak {peak:.4g}); files in {work}")
+    return 0
+
+
+def _scenario_args(p, required=False):
+    if required:
+        p.add_argument("scenario", help="built-in scenario name (see `list`), a .toml file or an .ssp archive")
+    else:
+        p.add_argument("scenario", nargs="?", default="sdof-paper",
+                       help="built-in scenario name (see `list`), a .toml file or an .ssp archive (default: sdof-paper)")
     p.add_argument("--set", action="append", metavar="INSTANCE.VARIABLE=VALUE",
                    help="override a parameter or start value (repeatable)")
     p.add_argument("--step", action="append", metavar="INSTANCE=SECONDS",
@@ -281,6 +336,17 @@ def make_parser() -> argparse.ArgumentParser:
     _scenario_args(p)
     p.add_argument("--out", help="output folder (default: a new folder under runs/)")
     p.set_defaults(func=cmd_run)
+    p = sub.add_parser("export-ssp", help="write the scenario as an SSP 1.0 archive (SystemStructure.ssd + FMUs)")
+    _scenario_args(p, required=True)
+    p.add_argument("out", metavar="OUT.ssp", help="the archive to write")
+    p.set_defaults(func=cmd_export_ssp)
+    p = sub.add_parser("crosscheck", help="run a scenario in Ecos or libcosim and compare with the orchestrator")
+    _scenario_args(p)
+    p.add_argument("--master", choices=["ecos", "libcosim", "libcosim-api"], default="libcosim",
+                   help="ecos: the ecos program on the exported SSP at one step size; libcosim: libcosim's SSP "
+                        "loader with each instance's step size; libcosim-api: assembled through libcosimpy at one step")
+    p.add_argument("--out", help="work folder (default: a temporary one)")
+    p.set_defaults(func=cmd_crosscheck)
     p = sub.add_parser("sweep", help="run a scenario over a grid of overrides; sweep.csv and plots")
     p.add_argument("scenario", nargs="?", help="built-in scenario or .toml (default: the sweep file's, or sdof-paper)")
     p.add_argument("--grid", action="append", metavar="AXIS=VALUES",

@@ -297,7 +297,7 @@ def resolve_source(name_or_path: str | Path) -> Path:
     """A built-in scenario by name, or a path to a scenario file."""
     text = str(name_or_path)
     path = Path(text)
-    if path.suffix.lower() == ".toml" or path.exists() or "/" in text:
+    if path.suffix.lower() in (".toml", ".ssp", ".ssd") or path.exists() or "/" in text:
         if not path.is_file():
             raise InputError(f"scenario file {text!r} does not exist")
         return path
@@ -311,6 +311,9 @@ def resolve_source(name_or_path: str | Path) -> Path:
 def read_document(name_or_path) -> tuple:
     """(document dict, name, source path) of a scenario by name or path."""
     source = resolve_source(name_or_path)
+    if source.suffix.lower() in (".ssp", ".ssd"):
+        from .ssp import read_ssp
+        return read_ssp(source), source.stem, source
     try:
         text = source.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
