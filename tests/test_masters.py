@@ -17,9 +17,14 @@ REQUIRED = os.environ.get("PIPO_COSIM_REQUIRE_MASTERS") == "1"   # set by .ci/ru
 
 
 def _need(module):
+    """The module, or a skip outside CI when it (or a library it loads, such as Ecos's
+    libtbb12) is missing."""
     if REQUIRED:
         return __import__(module)
-    return pytest.importorskip(module)
+    try:
+        return __import__(module)
+    except (ImportError, OSError) as exc:
+        pytest.skip(f"{module} not usable here: {exc}")
 
 
 def _export(tmp_path, name="sdof-paper", **overrides):
