@@ -29,6 +29,8 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, field
 
+from . import interrupts
+
 
 @dataclass
 class Node:
@@ -151,6 +153,8 @@ class Stepper:
         t = 0
         count = 0
         while t < self.stop:
+            if interrupts.requested:       # Ctrl-C or SIGTERM under the CLI: stop between steps
+                raise KeyboardInterrupt
             self.time = t
             for i in order:
                 if nxt[i] != t:

@@ -18,7 +18,7 @@ import numpy as np
 
 from .algorithm import Link, Node, Stepper
 from .analysis import dominant_damping, fit_window_end, log_decrement, modal_fit
-from .errors import InputError, PipoError, SimulationError
+from .errors import FmuCallError, InputError, PipoError, SimulationError
 from .fmu_access import FmuInstance, open_fmu, start_value
 from .loopdelay import loop_delay
 from .reference import simulate_reference
@@ -99,7 +99,7 @@ def load_scenario(name_or_path="sdof-paper", **overrides):
     """Read, override (see ``apply_overrides``) and check a scenario: a ``Scenario``."""
     doc, name, source = read_document(name_or_path)
     doc = apply_overrides(doc, **overrides)
-    return scenario_from_dict(doc, name, source)
+    return scenario_from_dict(doc, name, source, collect=True)
 
 
 @dataclass
@@ -131,7 +131,7 @@ class System:
             self.paths = {}
             self.loaded = {}
             by_path = {}
-            problems = []
+            problems = list(scn.deferred_problems)
             for name, inst in scn.instances.items():
                 try:
                     path = resolve_fmu(inst.fmu, scn.base_dir(), build=build, log=log)
@@ -142,9 +142,9 @@ class System:
                     self.loaded[name] = by_path[path]
                 except InputError as exc:
                     problems.extend(f"instances.{name}.fmu: {p}" for p in exc.problems)
-            if problems:
+            if len(problems) > len(scn.deferred_problems):     # an FMU could not be opened
                 raise InputError(problems, str(scn.source) if scn.source else scn.name)
-            problems = resolve_mode_references(scn, self.loaded)
+            problems.extend(resolve_mode_references(scn, self.loaded))
             try:
                 check_system(scn, self.loaded)
             except InputError as exc:
@@ -175,8 +175,14 @@ class System:
             times += [ev.time] + ([ev.duration] if ev.duration else [])
         try:
             self.tb = TimeBase(times)
-        except ValueError as exc:
-            raise InputError(f"step sizes cannot be scheduled together: {exc}") from None
+        except ValueError:
+            named = [(f"instances.{n}.step_size", i.step_size) for n, i in scn.instances.items()]
+            named += [(f"connections[{c.index}].delay", c.delay) for c in scn.connections if c.delay]
+            named += [("simulation.output_interval", scn.output_interval), ("simulation.stop_time", scn.stop_time)]
+            fine = [f"{k} = {v} s" for k, v in named if v and v.denominator > 10 ** 6]
+            raise InputError(f"step sizes cannot be scheduled together: {', '.join(fine) or 'the times given'} need "
+                             f"a common clock tick finer than 1e-15 s (ticks of the integer clock); use times whose "
+                             f"ratios are simple fractions", str(scn.source) if scn.source else scn.name) from None
         tb = self.tb
         self.names = list(scn.instances)
         index = {n: i for i, n in enumerate(self.names)}
@@ -247,12 +253,22 @@ def simulate(scn, progress=None, build=True, log=None) -> Result:
                                           + (f" (bound max_abs = {bound})" if bound is not None and math.isfinite(v) else ""))
         stepper = None
         try:
+            refused = []
             for node in system.nodes:
                 inst = FmuInstance(node.name, system.loaded[node.name])
                 instances[node.name] = inst
-                inst.instantiate()
                 params = scn.instances[node.name].parameters
-                inst.initialize(params, 0.0, float(scn.stop_time))
+                try:
+                    inst.instantiate()
+                    inst.initialize(params, 0.0, float(scn.stop_time))
+                except FmuCallError as exc:       # refused before anything ran: bad input
+                    refused.append(f"instances.{node.name}: {system.loaded[node.name].md.modelName} refused its "
+                                   f"set-up in {exc.function}: {exc.own_message() or exc.status}")
+            if refused:
+                raise InputError(refused, str(scn.source) if scn.source else scn.name)
+            for node in system.nodes:
+                inst = instances[node.name]
+                params = scn.instances[node.name].parameters
                 inst.bind(node.inputs, node.outputs)
                 node.slave = inst
                 node.initial_outputs = list(inst.get_outputs())
@@ -262,6 +278,8 @@ def simulate(scn, progress=None, build=True, log=None) -> Result:
             stepper = Stepper(system.nodes, system.links, system.stop, tb.ticks_per_second, system.gauss_seidel,
                               system.order, system.record, system.record_ticks, sink)
             stepper.run(progress)
+        except InputError:
+            raise
         except KeyboardInterrupt:
             status, error, interrupted = "interrupted", "interrupted by the user", True
         except DivergenceError as exc:
@@ -294,9 +312,10 @@ def make_summary(scn, system, t, signals, reference, status, error, steps, wall)
     dec = log_decrement(t, x, start, floor) if x is not None and len(t) > 3 else {"damping_ratio": None, "method": "no data"}
     fit = modal_fit(t, x, start, stop=fit_window_end(t, x, start, floor)) if x is not None and len(t) > 3 and np.all(np.isfinite(x)) else {"modes": [], "method": "no data"}
     try:
-        theory = analyze_system(system)
-    except (ValueError, np.linalg.LinAlgError) as exc:   # parameters the FMUs would refuse anyway
-        theory = {"error": f"linear analysis not possible: {exc}"}
+        with np.errstate(all="ignore"):
+            theory = analyze_system(system)
+    except Exception as exc:   # degenerate parameters (no stiffness, ...): the run's results still stand
+        theory = {"error": f"linear analysis not possible: {type(exc).__name__}: {exc}"}
     mask = t >= start
     peak = float(np.max(np.abs(x[mask]))) if x is not None and mask.any() else None
     ref_summary = None

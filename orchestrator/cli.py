@@ -7,7 +7,6 @@ import argparse
 
 import numpy as np
 import datetime as _dt
-import signal
 import sys
 import traceback
 from pathlib import Path
@@ -122,10 +121,13 @@ def cmd_analyze(args) -> int:
 
 
 def _warn_if_unstable(system) -> None:
-    from .theory import analyze_system
+    from .theory import analyze_system, gain_warnings
+    for w in gain_warnings(system):
+        print(f"warning: {w}", file=sys.stderr)
     try:
-        report = analyze_system(system)
-    except (ValueError, ArithmeticError):
+        with np.errstate(all="ignore"):
+            report = analyze_system(system)
+    except Exception:       # parameters the FMUs will refuse with their own message
         return
     if report is not None and not report["stable"]:
         print(f"warning: the linear analysis finds this loop UNSTABLE (largest real part of the closed-loop "
@@ -364,14 +366,11 @@ def make_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _sigterm(signum, frame):
-    raise KeyboardInterrupt
-
-
 def main(argv=None) -> int:
     parser = make_parser()
     args = parser.parse_args(argv)
-    signal.signal(signal.SIGTERM, _sigterm)
+    from . import interrupts
+    previous = interrupts.install()
     try:
         return args.func(args)
     except InputError as exc:
@@ -394,6 +393,8 @@ def main(argv=None) -> int:
         if args.verbose:
             traceback.print_exc()
         return 1
+    finally:
+        interrupts.restore(previous)
 
 
 if __name__ == "__main__":

@@ -43,6 +43,14 @@ class FmuCallError(SimulationError):
         self.messages = list(messages)
         at = f" at t = {time:.9g} s" if time is not None else ""
         own = [m for m in self.messages if m.startswith("[Error]")]  # the FMU's own words first
-        detail = f": {(own or self.messages)[-1]}" if self.messages else ""
-        detail = detail.replace("\n", " | ")
+        first = (own or self.messages)[-1].strip().splitlines()[0] if self.messages else ""
+        detail = f": {first}" if first else ""
         super().__init__(f"instance '{instance}': {function} returned {status}{at}{detail}")
+
+    def own_message(self) -> str:
+        """The FMU's own last error message (without the level tag), or its last message."""
+        own = [m for m in self.messages if m.startswith(("[Error]", "[Fatal]"))] or self.messages
+        if not own:
+            return ""
+        text = own[-1].split("] ", 1)[-1] if own[-1].startswith("[") else own[-1]
+        return " | ".join(line.strip() for line in text.splitlines() if line.strip())

@@ -16,6 +16,7 @@ import ctypes
 import os
 import shutil
 import tempfile
+import xml.etree.ElementTree as ET
 import zipfile
 from collections import deque
 from pathlib import Path, PurePosixPath
@@ -28,6 +29,103 @@ from fmpy import calloc, free
 from .errors import FmuCallError, InputError
 
 STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
+
+
+_PENDING_INTERRUPT = [False]   # Ctrl-C / SIGTERM that arrived inside an FMU's Python code
+
+
+def _guard_pythonfmu_slaves() -> None:
+    """Keep Python exceptions of pythonfmu FMUs from reaching pythonfmu's C++ side.
+
+    An exception that escapes a pythonfmu callback is turned into fmi2Fatal by code that
+    corrupts the interpreter's memory: the host then crashes later, in the garbage
+    collector (seen about every other run). All pythonfmu FMUs in a process share one
+    interpreter and the ``pythonfmu`` module this process imported first, so:
+
+    - a hook on ``Fmi2Slave.__init_subclass__`` wraps the callbacks every slave class
+      defines (ours or another tool's): an exception is logged at error level with its
+      traceback and ``do_step`` returns False (fmi2Discard); the orchestrator then stops the
+      run with that message and makes no further call to the instance except freeing it;
+    - the base class's getters and setters are wrapped the same way;
+    - a KeyboardInterrupt (Ctrl-C, or SIGTERM, which the CLI turns into one) raised while an
+      FMU's Python code runs is held and raised again in the host once the FMI call has
+      returned (``FmuInstance``), so an interrupt never crosses the C++ side either.
+    """
+    try:
+        import functools
+        import traceback
+        from pythonfmu import fmi2slave
+        from pythonfmu.enums import Fmi2Status
+    except ImportError:       # no pythonfmu here: no pythonfmu FMU can run either
+        return
+    base = fmi2slave.Fmi2Slave
+    if getattr(base, "_pipo_guarded", False):
+        return
+
+    def log_error(self, name, exc):
+        try:
+            self.log(f"{type(self).__name__}.{name} raised {type(exc).__name__}: {exc}\n{traceback.format_exc()}",
+                     Fmi2Status.error)
+        except BaseException:
+            pass
+
+    def guard(name, fn):
+        @functools.wraps(fn)
+        def guarded(self, *args, **kwargs):
+            try:
+                return fn(self, *args, **kwargs)
+            except KeyboardInterrupt:
+                _PENDING_INTERRUPT[0] = True
+                return True if name == "do_step" else None
+            except BaseException as exc:   # never let it reach pythonfmu's C++ side
+                log_error(self, name, exc)
+                return False if name == "do_step" else None
+        guarded._pipo_guard = True
+        return guarded
+
+    def guard_access(name, fn):
+        @functools.wraps(fn)
+        def guarded(self, vrs, *args):
+            try:
+                try:
+                    return fn(self, vrs, *args)
+                except KeyboardInterrupt:   # getters and setters are idempotent: finish the call
+                    _PENDING_INTERRUPT[0] = True
+                    return fn(self, vrs, *args)
+            except BaseException as exc:
+                log_error(self, name, exc)
+                return [0] * len(vrs) if name.startswith("get") else None
+        guarded._pipo_guard = True
+        return guarded
+
+    for name in ("get_real", "get_integer", "get_boolean", "get_string",
+                 "set_real", "set_integer", "set_boolean", "set_string"):
+        if hasattr(base, name):
+            setattr(base, name, guard_access(name, getattr(base, name)))
+    names = ("do_step", "setup_experiment", "enter_initialization_mode", "exit_initialization_mode", "terminate")
+    previous = base.__dict__.get("__init_subclass__")
+
+    def __init_subclass__(cls, **kwargs):
+        if previous is not None:
+            previous.__func__(cls, **kwargs)
+        else:
+            super(base, cls).__init_subclass__(**kwargs)
+        for name in names:
+            fn = cls.__dict__.get(name)
+            if fn is not None and not getattr(fn, "_pipo_guard", False):
+                setattr(cls, name, guard(name, fn))
+
+    base.__init_subclass__ = classmethod(__init_subclass__)
+    base._pipo_guarded = True
+
+
+def _raise_pending_interrupt() -> None:
+    if _PENDING_INTERRUPT[0]:
+        _PENDING_INTERRUPT[0] = False
+        raise KeyboardInterrupt
+
+
+_guard_pythonfmu_slaves()
 _SHARED_SUFFIX = {"linux64": ".so", "win64": ".dll", "darwin64": ".dylib"}
 
 
@@ -81,8 +179,19 @@ def open_fmu(path, where: str | None = None) -> LoadedFmu:
         with zipfile.ZipFile(path) as zf:
             if "modelDescription.xml" not in zf.namelist():
                 raise InputError(f"{str(path)!r} has no modelDescription.xml", where)
+            raw = zf.read("modelDescription.xml")
     except zipfile.BadZipFile as exc:
         raise InputError(f"{str(path)!r} is a damaged zip archive ({exc})", where) from None
+    try:   # version and kind first: fmpy's own parser fails obscurely on other FMI versions
+        root = ET.fromstring(raw)
+    except ET.ParseError as exc:
+        raise InputError(f"{str(path)!r} has a broken modelDescription.xml: {exc}", where) from None
+    version = root.get("fmiVersion", "")
+    if not version.startswith("2."):
+        raise InputError(f"{str(path)!r} is FMI {version or '(no fmiVersion)'}; pipo-cosim runs FMI 2.0 "
+                         "co-simulation FMUs", where)
+    if root.find("CoSimulation") is None:
+        raise InputError(f"{str(path)!r} does not support co-simulation (model exchange only)", where)
     try:
         md = read_model_description(str(path), validate=False)
     except Exception as exc:  # fmpy raises plain exceptions for XML and schema problems
@@ -161,7 +270,9 @@ class FmuInstance:
         if self.dead:
             raise FmuCallError(self.name, function, "refused (instance already failed)", self.time, self.messages)
         before = self.n_logged
-        self._check(function, getattr(self._fmu.dll, function)(self._c, *args))
+        status = getattr(self._fmu.dll, function)(self._c, *args)
+        _raise_pending_interrupt()
+        self._check(function, status)
         new = min(self.n_logged - before, len(self.messages))
         logged = list(self.messages)[-new:] if new else []
         if any(m.startswith(("[Error]", "[Fatal]")) for m in logged):
@@ -218,12 +329,16 @@ class FmuInstance:
             for i, v in enumerate(values):
                 buf[i] = v
             status = self._set_real(self._c, self._in_vr, self._in_n, buf)
+            if _PENDING_INTERRUPT[0]:
+                _raise_pending_interrupt()
             if status:
                 self._check("fmi2SetReal", status)
 
     def do_step(self, t: float, h: float) -> None:
         self.time = t
         status = self._do_step(self._c, ctypes.c_double(t), ctypes.c_double(h), 1)
+        if _PENDING_INTERRUPT[0]:
+            _raise_pending_interrupt()
         if status:
             self._check("fmi2DoStep", status)
 
@@ -231,6 +346,8 @@ class FmuInstance:
         if not self._out_n:
             return []
         status = self._get_real(self._c, self._out_vr, self._out_n, self._out_val)
+        if _PENDING_INTERRUPT[0]:
+            _raise_pending_interrupt()
         if status:
             self._check("fmi2GetReal", status)
         return self._out_val[: self._out_n]

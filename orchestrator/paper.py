@@ -71,6 +71,8 @@ class Paper:
             return self.runs[key]
         scn = load_scenario(scenario, **overrides)
         result = simulate(scn, build=True)
+        if result.summary["status"] == "interrupted":
+            raise KeyboardInterrupt
         if not result.complete:
             raise SimulationError(f"paper: run '{key}' ({scenario}) ended {result.summary['status']}: "
                                   f"{result.summary.get('error')}")

@@ -46,6 +46,7 @@ class Connection:
     src: str   # "instance.variable" (an output)
     dst: str   # "instance.variable" (an input)
     delay: Fraction = Fraction(0)  # s
+    index: int = 0                 # position in the file's [[connections]] (1-based), for messages
 
     @property
     def src_instance(self):
@@ -82,6 +83,8 @@ class Scenario:
     analysis_peak_floor: float = 0.01   # decrement uses peaks down to this fraction of the largest
     # "instance.parameter" -> (text such as "mode:1", value in rad/s, plant instance)
     resolved_targets: dict = field(default_factory=dict)
+    # problems found by scenario_from_dict(collect=True), reported by api.System with the rest
+    deferred_problems: list = field(default_factory=list)
 
     def base_dir(self) -> Path:
         return self.source.parent if self.source else Path.cwd()
@@ -162,6 +165,11 @@ class _Checker:
         return value
 
 
+def _skipped(where: str, kept: list) -> int:
+    """Entries before ``where`` ("connections[i]") that were not kept."""
+    return int(where.rsplit("[", 1)[1].rstrip("]")) - 1 - len(kept)
+
+
 def parse_toml(text: str, where: str) -> dict:
     try:
         return tomllib.loads(text)
@@ -169,8 +177,13 @@ def parse_toml(text: str, where: str) -> dict:
         raise InputError(f"not valid TOML: {exc}", where) from None
 
 
-def scenario_from_dict(doc: dict, name: str, source: Path | None = None) -> Scenario:
-    """Check a parsed scenario document; raise one InputError listing every problem."""
+def scenario_from_dict(doc: dict, name: str, source: Path | None = None, collect: bool = False) -> Scenario:
+    """Check a parsed scenario document; raise one InputError listing every problem.
+
+    ``collect``: when the problems leave a usable skeleton (a stop time and at least one
+    instance), return the scenario without the bad entries and keep the problems in
+    ``deferred_problems``; ``api.System`` reports them together with the problems found
+    against the FMUs, so a file's problems come in one message."""
     where = str(source) if source else name
     ck = _Checker()
     if not isinstance(doc, dict):
@@ -247,7 +260,7 @@ def scenario_from_dict(doc: dict, name: str, source: Path | None = None) -> Scen
         dst = ck.port(raw["to"], f"{w}.to", raw_instances) if ck.require(raw, "to", w) else None
         delay = ck.time(raw.get("delay", 0), f"{w}.delay")
         if src and dst and delay is not None:
-            connections.append(Connection(src, dst, delay))
+            connections.append(Connection(src, dst, delay, len(connections) + 1 + _skipped(w, connections)))
 
     events = []
     for w, raw in ck.entries(doc, "events", "event"):
@@ -282,11 +295,20 @@ def scenario_from_dict(doc: dict, name: str, source: Path | None = None) -> Scen
         peak_floor = 0.01
 
     if ck.problems:
-        raise InputError(ck.problems, where)
-    return Scenario(name=name, source=source, stop_time=stop, output_interval=out_dt, algorithm=algorithm,
-                    order=order, instances=instances, connections=connections, events=events,
-                    analysis_signal=signal, analysis_start=a_start, description=description,
-                    max_abs=max_abs, analysis_peak_floor=float(peak_floor))
+        usable = (collect and stop is not None and out_dt is not None and a_start is not None and instances
+                  and not any(p.startswith("simulation.order") for p in ck.problems))
+        if not usable:
+            raise InputError(ck.problems, where)
+        connections = [c for c in connections if c.src_instance in instances and c.dst_instance in instances]
+        events = [e for e in events if e.target.split(".", 1)[0] in instances]
+        if signal.split(".", 1)[0] not in instances:
+            signal = ""
+    scn = Scenario(name=name, source=source, stop_time=stop, output_interval=out_dt, algorithm=algorithm,
+                   order=order, instances=instances, connections=connections, events=events,
+                   analysis_signal=signal, analysis_start=a_start, description=description,
+                   max_abs=max_abs, analysis_peak_floor=float(peak_floor))
+    scn.deferred_problems = list(ck.problems)
+    return scn
 
 
 def builtin_names() -> list:

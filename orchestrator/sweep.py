@@ -38,6 +38,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from . import interrupts
 from .errors import InputError
 from .scenario import closest, parse_toml, read_document
 
@@ -375,7 +376,9 @@ def run_sweep(spec: SweepSpec, out: Path, workers: int | None = None, scheduler:
         _run_dask(spec, jobs, scheduler, fmus, finish)
     elif (workers or os.cpu_count() or 1) <= 1:
         for key, values, ov in jobs:
+            interrupts.check()
             finish(key, values, run_point(spec.scenario, ov, key, str(fmus)))
+            interrupts.check()
     else:
         _run_pool(spec, jobs, workers or os.cpu_count(), fmus, finish)
     rows = table.rows()
@@ -440,24 +443,30 @@ _BLAS_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 def _run_pool(spec, jobs, workers, fmus, finish) -> None:
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     ctx = multiprocessing.get_context("spawn")   # fresh interpreters: nothing of the parent's FMUs
     # one BLAS thread per worker (the workers already fill the cores); kept while the pool
     # lives, since it starts its processes on demand
     saved = {k: os.environ.get(k) for k in _BLAS_THREADS}
     os.environ.update({k: "1" for k in _BLAS_THREADS})
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=interrupts.ignore_in_worker)
     try:
         futures = {pool.submit(run_point, spec.scenario, ov, key, str(fmus)): (key, values) for key, values, ov in jobs}
-        for fut in as_completed(futures):
-            key, values = futures[fut]
-            try:
-                row = fut.result()
-            except Exception as exc:       # the worker process died (a crashing FMU)
-                row = {"point": key, "status": "failed", "error": f"worker died: {type(exc).__name__}: {exc}"}
-            finish(key, values, row)
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+            for fut in done:
+                key, values = futures[fut]
+                try:
+                    row = fut.result()
+                except Exception as exc:       # the worker process died (a crashing FMU)
+                    row = {"point": key, "status": "failed", "error": f"worker died: {type(exc).__name__}: {exc}"}
+                finish(key, values, row)
+            interrupts.check()
     except BaseException:
         pool.shutdown(wait=False, cancel_futures=True)
+        for proc in list(getattr(pool, "_processes", {}).values()):   # stop the runs in progress
+            proc.terminate()
         raise
     finally:
         for k, v in saved.items():
@@ -470,7 +479,7 @@ def _run_pool(spec, jobs, workers, fmus, finish) -> None:
 
 def _run_dask(spec, jobs, scheduler, fmus, finish) -> None:
     try:
-        from distributed import Client, as_completed
+        from distributed import Client
     except ImportError:
         raise InputError("--scheduler needs dask's distributed package: pip install 'pipo-cosim[dask]'") from None
     shipped = {p.name: p.read_bytes() for p in sorted(Path(fmus).glob("*.fmu"))}
@@ -484,13 +493,20 @@ def _run_dask(spec, jobs, scheduler, fmus, finish) -> None:
         for key, values, ov in jobs:
             fut = client.submit(run_point, spec.scenario, ov, key, None, shipped_future, key=f"pipo-{hashlib.sha1(key.encode()).hexdigest()}", pure=False)
             futures[fut] = (key, values)
-        for fut in as_completed(list(futures)):
-            key, values = futures[fut]
-            try:
-                row = fut.result()
-            except Exception as exc:
-                row = {"point": key, "status": "failed", "error": f"worker failed: {type(exc).__name__}: {exc}"}
-            finish(key, values, row)
+        pending = list(futures)
+        while pending:
+            done = [f for f in pending if f.done()]
+            pending = [f for f in pending if not f.done()]
+            for fut in done:
+                key, values = futures[fut]
+                try:
+                    row = fut.result()
+                except Exception as exc:
+                    row = {"point": key, "status": "failed", "error": f"worker failed: {type(exc).__name__}: {exc}"}
+                finish(key, values, row)
+            interrupts.check()
+            if pending and not done:
+                time.sleep(0.1)
     finally:
         client.close()
 

@@ -109,6 +109,7 @@ def check_system(scn: Scenario, loaded: dict) -> None:
 
     connected: dict = {}
     for i, c in enumerate(scn.connections, start=1):
+        i = c.index or i
         w = f"connections[{i}]"
         src = lookup(c.src, f"{w}.from", ("output",), "an output")
         dst = lookup(c.dst, f"{w}.to", ("input",), "an input")

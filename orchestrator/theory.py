@@ -98,8 +98,8 @@ def analyze_model(model, scenario_name: str = "") -> dict:
         coeffs = sdof_characteristic(m, k, c, w, g, model.zeta_f)
         rh = routh_hurwitz(coeffs)
         wn = math.sqrt(k / m)
-        zeta = c / (2 * m * wn)
-        at_wn = abs(w - wn) <= 1e-9 * wn
+        zeta = c / (2 * m * wn) if wn > 0 else math.inf
+        at_wn = wn > 0 and abs(w - wn) <= 1e-9 * wn
         report["routh"] = {"coefficients": [float(v) for v in coeffs], "first_column": rh.first_column,
                            "stable": rh.stable, "roots_in_rhp": rh.sign_changes,
                            "eq8": at_wn, "gain_bounds": list(sdof_gain_bounds(zeta, model.zeta_f)) if at_wn else None,
@@ -127,6 +127,22 @@ def analyze_model(model, scenario_name: str = "") -> dict:
             "phase_cost_deg": math.degrees(np.angle(samp / cont)) if cont != 0 else None,
             "period_s": model.period, "loop_delay_s": model.loop_delay, "ma_window": model.ma_window})
     return report
+
+
+def gain_warnings(system) -> list:
+    """One line per PIPO gain outside the paper's stability range 0 < g < 1 (eq. 9)."""
+    from .fmu_access import start_value
+    out = []
+    for name, lf in system.loaded.items():
+        if lf.md.modelName != "PIPOController":
+            continue
+        params = system.scn.instances[name].parameters
+        for var in sorted(v for v in lf.variables if v[:1] == "g" and v[1:].isdigit()):
+            g = params.get(var, start_value(lf.variables[var]))
+            if isinstance(g, (int, float)) and g != 0 and not 0 < g < 1:
+                out.append(f"instances.{name}.parameters.{var} = {g!r} is outside the PIPO stability range "
+                           f"0 < g < 1 (paper eq. 9); running anyway")
+    return out
 
 
 def sampled_report(system) -> dict:

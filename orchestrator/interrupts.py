@@ -1,0 +1,48 @@
+"""Ctrl-C and SIGTERM as a request, acted on at safe points.
+
+A signal handler that raises runs at the next Python bytecode, which may be inside an FMU's
+Python code called from pythonfmu's C++ side: an exception there corrupts the interpreter.
+So the command line installs ``install()``: a signal only sets ``requested``; the stepping
+loop (``algorithm.Stepper``) and the sweep's waiting loop check it between FMI calls and
+raise KeyboardInterrupt there, in the master's own code. A second signal exits at once
+(status 130) without writing more.
+"""
+from __future__ import annotations
+
+import os
+import signal
+
+requested = False
+
+
+def _handler(signum, frame):
+    global requested
+    if requested:
+        os._exit(130)
+    requested = True
+
+
+def install() -> dict:
+    """Install the handlers; returns the previous ones for ``restore``."""
+    global requested
+    requested = False
+    return {sig: signal.signal(sig, _handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
+def restore(previous: dict) -> None:
+    global requested
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)
+    requested = False
+
+
+def check() -> None:
+    """Raise KeyboardInterrupt if a signal asked to stop."""
+    if requested:
+        raise KeyboardInterrupt
+
+
+def ignore_in_worker() -> None:
+    """Pool-worker initializer: the parent decides when a sweep stops."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)

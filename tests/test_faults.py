@@ -1,0 +1,386 @@
+"""Bad input and faults: one clear line, nothing lost, no crashed host (issue 8).
+
+The broken FMUs and scenario files are made here from the real ones; the fault-injection
+FMU (tests/data/FaultyActuator.py, a plain pythonfmu script as another tool would make it,
+without this project's wrappers) is built once per session. Runs that could crash a host
+run in a subprocess, so a crash shows as a negative exit status instead of killing pytest.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+import zipfile
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from orchestrator import load_scenario, simulate
+from orchestrator.api import System
+from orchestrator.cli import main
+from orchestrator.errors import InputError
+from orchestrator.fmu_access import open_fmu
+from orchestrator.scenario import KEYS, scenario_from_dict
+
+DATA = Path(__file__).parent / "data"
+
+BASE = """
+[simulation]
+stop_time = {stop}
+algorithm = "jacobi"
+[instances.plant]
+fmu = "Plant1DOF"
+step_size = 1e-3
+parameters = {{ v1_start = 1.0 }}
+[instances.controller]
+fmu = "PIPOController"
+step_size = 1e-3
+[instances.actuator]
+fmu = "{actuator}"
+step_size = 1e-3
+{actuator_params}
+[[connections]]
+from = "plant.x1"
+to = "controller.x"
+[[connections]]
+from = "controller.u_cmd"
+to = "actuator.u_cmd"
+[[connections]]
+from = "controller.du_cmd"
+to = "actuator.du_cmd"
+[[connections]]
+from = "actuator.u"
+to = "plant.u"
+[[connections]]
+from = "actuator.du"
+to = "plant.du"
+"""
+
+
+def scenario(tmp_path, text=None, name="s.toml", stop=1.0, actuator="IdealActuator", actuator_params=""):
+    path = tmp_path / name
+    path.write_text(text if text is not None else BASE.format(stop=stop, actuator=actuator,
+                                                               actuator_params=actuator_params))
+    return path
+
+
+def cli(*args, timeout=300):
+    """pipo-cosim in a subprocess: (exit status, stdout, stderr)."""
+    proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", *map(str, args)], capture_output=True,
+                          text=True, timeout=timeout, env=dict(os.environ))
+    return proc.returncode, proc.stdout, proc.stderr
+
+
+def one_error_line(capsys_or_text):
+    text = capsys_or_text if isinstance(capsys_or_text, str) else capsys_or_text.readouterr().err
+    lines = [ln for ln in text.strip().splitlines() if not ln.startswith("warning:")]
+    assert len(lines) == 1, text
+    assert "Traceback" not in text
+    return lines[0]
+
+
+def temp_fmu_dirs() -> set:
+    return {p.name for p in Path(tempfile.gettempdir()).glob("pipo_fmu_*")}
+
+
+# ------------------------------------------------------------------ scenario files
+
+@pytest.mark.parametrize("text, expected", [
+    ("[simulation\nstop_time = 1", "line 1"),
+    ('[simulation]\nstop_tme = 1\n[instances.a]\nfmu = "IdealActuator"\nstep_size = 1e-3', "did you mean 'stop_time'"),
+    ('[simulation]\n[instances.a]\nfmu = "IdealActuator"\nstep_size = 1e-3', "missing required key 'stop_time'"),
+    ('[simulation]\nstop_time = 1\n[instances.a]\nfmu = "IdealActuator"', "missing required key 'step_size'"),
+    ('[simulation]\nstop_time = 1\n[instances.a]\nfmu = "IdealActuator"\nstep_size = "fast"', "expected seconds"),
+    ('[simulation]\nstop_time = 1\n[instances.a]\nfmu = "IdealActuator"\nstep_size = -1e-3', "must be > 0"),
+    ('[simulation]\nstop_time = 0\n[instances.a]\nfmu = "IdealActuator"\nstep_size = 1e-3', "stop_time: must be > 0"),
+    ('[simulation]\nstop_time = 1\noutput_interval = 0\n[instances.a]\nfmu = "IdealActuator"\nstep_size = 1e-3',
+     "output_interval: must be > 0"),
+])
+def test_bad_scenario_files_are_refused_in_one_line(tmp_path, capsys, text, expected):
+    path = scenario(tmp_path, text)
+    assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
+    line = one_error_line(capsys)
+    assert expected in line and str(path) in line
+    assert not (tmp_path / "out").exists()
+
+
+def test_invalid_toml_names_line_and_column(tmp_path):
+    with pytest.raises(InputError) as err:
+        load_scenario(str(scenario(tmp_path, "[simulation]\nstop_time = = 1\n")))
+    assert "line 2" in str(err.value) and "column" in str(err.value)
+
+
+def test_every_problem_of_a_file_is_reported_together(tmp_path):
+    text = BASE.format(stop=-1, actuator="IdealActuator", actuator_params="")
+    text = text.replace('step_size = 1e-3\nparameters = { v1_start', 'step_size = -2\nparameters = { v1_start')
+    text += '[[connections]]\nfrom = "plant.x1"\nto = "controller.x"\ndelay = -0.1\n[bogus]\n'
+    with pytest.raises(InputError) as err:
+        load_scenario(str(scenario(tmp_path, text)))
+    problems = "\n".join(err.value.problems)
+    assert len(err.value.problems) >= 4
+    for piece in ("stop_time", "instances.plant.step_size", "delay", "unknown key 'bogus'"):
+        assert piece in problems
+
+
+# ------------------------------------------------------------------ broken FMUs
+
+def _rewrite(src: Path, dst: Path, edit=None, add=None, drop=()):
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        for item in zin.infolist():
+            if item.filename in drop:
+                continue
+            data = zin.read(item.filename)
+            if item.filename == "modelDescription.xml" and edit:
+                data = edit(data.decode()).encode()
+            zout.writestr(item, data)
+        for name, data in (add or {}).items():
+            zout.writestr(name, data)
+    return dst
+
+
+def broken_fmus(fmu_paths, folder: Path) -> dict:
+    good = fmu_paths["IdealActuator"]
+    folder.mkdir(exist_ok=True)
+    (folder / "text.fmu").write_text("not a zip")
+    binary = "binaries/linux64/IdealActuator.so"
+    return {
+        "missing.fmu": ("does not exist", folder / "missing.fmu"),
+        "text.fmu": ("not a zip archive", folder / "text.fmu"),
+        "no-md.fmu": ("no modelDescription.xml", _rewrite(good, folder / "no-md.fmu", drop=("modelDescription.xml",))),
+        "bad-xml.fmu": ("broken modelDescription.xml", _rewrite(good, folder / "bad-xml.fmu",
+                                                                edit=lambda t: t[: len(t) // 2])),
+        "fmi1.fmu": ("FMI 1.0", _rewrite(good, folder / "fmi1.fmu",
+                                         edit=lambda t: t.replace('fmiVersion="2.0"', 'fmiVersion="1.0"'))),
+        "me-only.fmu": ("does not support co-simulation", _rewrite(
+            good, folder / "me-only.fmu",
+            edit=lambda t: t.replace("<CoSimulation", "<ModelExchange").replace("</CoSimulation>", "</ModelExchange>"))),
+        "no-binary.fmu": ("no binary for this platform", _rewrite(good, folder / "no-binary.fmu", drop=(binary,))),
+        "slip.fmu": ("outside the extraction folder", _rewrite(good, folder / "slip.fmu",
+                                                               add={"../../pipo-escaped.txt": "x"})),
+        "absolute.fmu": ("outside the extraction folder", _rewrite(good, folder / "absolute.fmu",
+                                                                   add={"/tmp/pipo-absolute.txt": "x"})),
+    }
+
+
+def test_broken_fmus_are_refused_and_nothing_escapes(fmu_paths, tmp_path, capsys):
+    before = temp_fmu_dirs()
+    for name, (expected, path) in broken_fmus(fmu_paths, tmp_path / "corpus").items():
+        with pytest.raises(InputError) as err:
+            open_fmu(path)
+        assert expected in str(err.value), (name, str(err.value))
+        # and through a scenario and the command line: exit 2, one line naming the instance
+        scn = scenario(tmp_path, actuator=str(path), name=f"{name}.toml")
+        assert main(["run", str(scn), "--out", str(tmp_path / "out")]) == 2, name
+        line = one_error_line(capsys)
+        assert "instances.actuator.fmu" in line and expected in line
+    assert not (tmp_path / "pipo-escaped.txt").exists() and not Path("/tmp/pipo-absolute.txt").exists()
+    assert not list(Path(tempfile.gettempdir()).glob("pipo-escaped.txt"))
+    assert temp_fmu_dirs() == before
+
+
+# ------------------------------------------------------------------ the system
+
+def test_bad_connections_are_reported_together_with_closest_names(fmu_dir, tmp_path):
+    text = BASE.format(stop=1, actuator="IdealActuator", actuator_params="")
+    text = text.replace('from = "plant.x1"\nto = "controller.x"', 'from = "plnt.x1"\nto = "controller.x"')
+    text = text.replace('from = "controller.u_cmd"\nto = "actuator.u_cmd"', 'from = "controller.ucmd"\nto = "actuator.u"')
+    text += ('[[connections]]\nfrom = "actuator.u_cmd"\nto = "controller.x"\n'
+             '[[connections]]\nfrom = "plant.x1"\nto = "controller.enable"\n'
+             '[[connections]]\nfrom = "controller.u_cmd"\nto = "plant.u"\n')
+    before = temp_fmu_dirs()
+    with pytest.raises(InputError) as err:
+        System(load_scenario(str(scenario(tmp_path, text))))
+    problems = "\n".join(err.value.problems)
+    assert "unknown instance 'plnt'" in problems and "did you mean 'plant'" in problems
+    assert "no variable 'ucmd'" in problems and "did you mean 'u_cmd'" in problems
+    assert "'actuator.u' is output, not an input" in problems
+    assert "'actuator.u_cmd' is input, not an output" in problems
+    assert "connections[8].to: input 'plant.u' is already connected by connections[4]" in problems
+    assert "connections[2].from: 'controller' (PIPOController) has no variable 'ucmd'" in problems
+    assert "is Real but 'controller.enable' is Boolean" in problems
+    assert "actuator input 'actuator.u_cmd' is not connected" in problems
+    assert temp_fmu_dirs() == before
+
+
+def test_step_sizes_that_cannot_be_scheduled(fmu_dir, tmp_path, capsys):
+    text = BASE.format(stop=1, actuator="IdealActuator", actuator_params="")
+    text = text.replace("step_size = 1e-3\n[instances.actuator]", "step_size = \"1/999999937\"\n[instances.actuator]")
+    text = text.replace('fmu = "IdealActuator"\nstep_size = 1e-3', 'fmu = "IdealActuator"\nstep_size = "1/999999929"')
+    assert main(["run", str(scenario(tmp_path, text)), "--out", str(tmp_path / "o")]) == 2
+    line = one_error_line(capsys)
+    assert "cannot be scheduled together" in line and "ticks" in line
+
+
+def test_refused_parameters_exit_2_with_the_components_words(fmu_dir, tmp_path, capsys):
+    rc = main(["run", "sdof-paper", "--set", "plant.m1=0", "--set", "plant.k1=-5", "--set", "controller.zeta_f=0",
+               "--out", str(tmp_path / "o")])
+    assert rc == 2
+    line = one_error_line(capsys)
+    for words in ("m1 = 0.0 kg must be > 0", "k1 = -5.0 N/m must be >= 0", "zeta_f = 0.0 must be > 0",
+                  "instances.plant", "instances.controller"):
+        assert words in line
+    assert not (tmp_path / "o").exists()
+
+
+def test_gain_outside_eq9_warns_and_runs(fmu_dir, tmp_path, capsys):
+    assert main(["run", "sdof-paper", "--set", "controller.g1=1.5", "--stop-time", "0.2",
+                 "--out", str(tmp_path / "o")]) == 0
+    err = capsys.readouterr().err
+    assert "g1 = 1.5 is outside the PIPO stability range 0 < g < 1 (paper eq. 9)" in err
+    assert (tmp_path / "o" / "summary.json").is_file()
+
+
+@pytest.mark.parametrize("args, expected", [
+    (["--set", "controler.g1=0.2"], "did you mean 'controller'"),
+    (["--set", "controller.gain=0.2"], "no parameter 'gain'"),
+    (["--set", "g1"], "expected KEY=VALUE"),
+    (["--step", "controller=-1"], "must be > 0"),
+    (["--delay", "controller.y=0.1"], "no connection to 'controller.y'"),
+    (["--stop-time", "soon"], "expected seconds"),
+    (["--set", "plant.x1=1"], "only parameters and inputs can be set"),
+])
+def test_bad_overrides_are_one_line_exit_2(fmu_dir, tmp_path, capsys, args, expected):
+    assert main(["run", "sdof-paper", *args, "--out", str(tmp_path / "o")]) == 2
+    assert expected in one_error_line(capsys) or expected in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ faults while running
+
+@pytest.fixture(scope="session")
+def faulty_fmu(tmp_path_factory):
+    from pythonfmu.builder import FmuBuilder
+    out = tmp_path_factory.mktemp("faulty")
+    FmuBuilder.build_FMU(DATA / "FaultyActuator.py", dest=out)
+    return out / "FaultyActuator.fmu"
+
+
+@pytest.mark.parametrize("mode, status, words", [
+    # the exception is caught before it reaches pythonfmu (fmu_access._guard_pythonfmu_slaves)
+    (1, "failed", ["instance 'actuator'", "fmi2DoStep returned Discard", "t = 0.5 s",
+                   "FaultyActuator.do_step raised RuntimeError: injected fault at t = 0.5"]),
+    (2, "failed", ["instance 'actuator'", "fmi2DoStep returned Discard", "t = 0.5 s"]),
+    (3, "diverged", ["run diverged", "actuator.u = nan", "t = 0.501 s"]),
+])
+def test_faulty_fmu_stops_the_run_cleanly(fmu_dir, faulty_fmu, tmp_path, mode, status, words):
+    scn = scenario(tmp_path, actuator=str(faulty_fmu),
+                   actuator_params=f"parameters = {{ fail_time = 0.5, fail_mode = {mode} }}")
+    for attempt in range(3):              # the crash it prevents came about every other run
+        rc, out, err = cli("run", scn, "--out", tmp_path / "o")
+        assert rc == 1, (rc, err)         # not a crash (negative), not success
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["status"] == status and summary["incomplete"] is True and summary["stable"] is False
+    for w in words:
+        assert w in summary["error"]
+    rows = (tmp_path / "o" / "results.csv").read_text().strip().splitlines()
+    assert 400 < len(rows) < 520               # everything recorded before the fault is kept
+    assert (tmp_path / "o" / "plot.png").is_file()
+    assert "status         " + status in out
+
+
+def test_divergence_bound(fmu_dir, tmp_path):
+    text = BASE.format(stop=10, actuator="IdealActuator", actuator_params="")
+    text = text.replace('algorithm = "jacobi"', 'algorithm = "jacobi"\nmax_abs = 50')
+    text = text.replace('step_size = 1e-3\n[instances.actuator]', 'step_size = 1e-3\nparameters = { g1 = 1.5 }\n[instances.actuator]')
+    res = simulate(load_scenario(str(scenario(tmp_path, text))))
+    s = res.summary
+    assert s["status"] == "diverged" and s["stable"] is False and s["incomplete"] is True
+    assert "max_abs = 50" in s["error"] and " at t = " in s["error"]
+    assert 0 < s["simulated_until"] < 10
+
+
+def _wait_for(path: Path, timeout=120):
+    t0 = time.time()
+    while not path.exists():
+        if time.time() - t0 > timeout:
+            raise AssertionError(f"{path} never appeared")
+        time.sleep(0.1)
+
+
+def test_sigterm_during_a_run_keeps_the_results(fmu_dir, tmp_path):
+    before = temp_fmu_dirs()
+    out = tmp_path / "o"
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", "mdof-experiment", "--stop-time", "60",
+                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(6)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and summary["incomplete"] is True
+    assert 0 < summary["simulated_until"] < 60
+    rows = (out / "results.csv").read_text().strip().splitlines()
+    assert len(rows) > 100
+    assert not list(out.glob("*.part"))
+    assert temp_fmu_dirs() == before
+
+
+def test_sigterm_during_a_sweep_keeps_finished_rows(fmu_dir, tmp_path):
+    out = tmp_path / "sweep"
+    cmd = [sys.executable, "-m", "orchestrator.cli", "sweep", "sdof-paper", "--grid", "controller.g1=0.05:0.3:8",
+           "--stop-time", "2", "--workers", "1", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    csv_path = out / "sweep.csv"
+    t0 = time.time()
+    while time.time() - t0 < 120:
+        if csv_path.exists() and len(csv_path.read_text().strip().splitlines()) >= 3:
+            break
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    done = len(csv_path.read_text().strip().splitlines()) - 1
+    assert 2 <= done < 8
+    rc, stdout, _ = cli("sweep", "sdof-paper", "--grid", "controller.g1=0.05:0.3:8", "--stop-time", "2",
+                        "--workers", "1", "--out", out)
+    assert rc == 0 and f"{done} already in" in stdout
+    assert len(csv_path.read_text().strip().splitlines()) == 9
+
+
+# ------------------------------------------------------------------ fuzz
+
+_leaf = st.one_of(st.none(), st.booleans(), st.integers(-10, 10 ** 6), st.floats(allow_nan=True, allow_infinity=True),
+                  st.text(max_size=12), st.sampled_from(["1e-3", "1/700", "700 Hz", "Plant1DOF", "plant.x1",
+                                                         "controller.x", "gauss-seidel", "mode:1", "-1"]))
+_keys = st.sampled_from(sorted(set().union(*KEYS.values())) + ["plant", "controller", "x1", "bogus", ""])
+_value = st.recursive(_leaf, lambda inner: st.one_of(st.lists(inner, max_size=4),
+                                                     st.dictionaries(_keys, inner, max_size=5)), max_leaves=25)
+_document = st.dictionaries(st.sampled_from(sorted(KEYS[""]) + ["bogus"]), _value, max_size=6)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(_document)
+def test_fuzzed_documents_get_a_system_or_a_clear_error(doc):
+    try:
+        scn = scenario_from_dict(doc, "fuzz")
+    except InputError as exc:
+        assert exc.problems and all(isinstance(p, str) and p for p in exc.problems)
+        return
+    assert scn.stop_time > 0 and scn.instances
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                 HealthCheck.function_scoped_fixture])
+@given(st.dictionaries(st.sampled_from(["plant.m1", "plant.k1", "plant.c1", "plant.v1_start", "controller.g1",
+                                        "controller.omega1", "controller.zeta_f", "controller.ma_window",
+                                        "controller.discretization", "controller.enable", "actuator.nothing",
+                                        "controller.omega2"]),
+                       st.one_of(st.floats(-1e3, 1e3), st.integers(-5, 5), st.booleans(),
+                                 st.sampled_from(["mode:1", "mode:2", "mode:0", "fast"])), max_size=4))
+def test_fuzzed_overrides_on_the_real_fmus(fmu_dir, overrides):
+    """Random parameter overrides through the whole check (FMUs opened and, for what
+    passes, initialised for a 10 ms run): a result or an InputError, nothing else."""
+    try:
+        res = simulate(load_scenario("sdof-paper", set=overrides, stop_time="0.01"))
+    except InputError as exc:
+        assert exc.problems
+        return
+    assert res.summary["status"] in ("complete", "diverged", "failed")
+    assert not math.isnan(res.summary["simulated_until"])
