@@ -21,8 +21,8 @@ Semantics (also in the README, "Stepping semantics"):
   t (no master lag); connections running against the order behave as under Jacobi.
 
 Slaves are anything with ``set_inputs(list)``, ``do_step(t_s, h_s)``, ``get_outputs()``
-and ``set_value(name, value)``: FMU instances in a run, mock slaves in the tests and in
-the loop-delay calculation.
+(a new sequence on every call: the recorder keeps it) and ``set_value(name, value)``: FMU
+instances in a run, mock slaves in the tests and in the loop-delay calculation.
 """
 from __future__ import annotations
 
@@ -103,12 +103,15 @@ class Stepper:
             if missing:
                 raise ValueError(f"{n.name}: inputs without a link: {missing}")
         self.applied = [[0.0] * len(n.inputs) for n in self.nodes]
+        # recorded outputs read each node's history of published output lists (end stamps,
+        # as under Jacobi): one append per step for all of a node's outputs
         self.record = []
+        self.history = [None] * len(self.nodes)
         for label, kind, idx, pos in record:
             if kind == "out":
-                ch = Channel(self.nodes[idx].initial_outputs[pos], 0, False)
-                self.out_channels[idx][pos].append(ch)
-                self.record.append((label, ch, None, None))
+                if self.history[idx] is None:
+                    self.history[idx] = deque([(-1 << 62, list(self.nodes[idx].initial_outputs))])
+                self.record.append((label, self.history[idx], idx, pos))
             else:
                 self.record.append((label, None, idx, pos))
         self.record_ticks = list(record_ticks)
@@ -137,54 +140,98 @@ class Stepper:
 
     def _record(self, upto: int) -> None:
         ticks = self.record_ticks
+        applied = self.applied
         while self._rec_pos < len(ticks) and ticks[self._rec_pos] < upto:
             tick = ticks[self._rec_pos]
-            values = [ch.read(tick) if ch is not None else self.applied[idx][pos]
-                      for _, ch, idx, pos in self.record]
+            values = []
+            for _, q, idx, pos in self.record:
+                if q is None:
+                    values.append(applied[idx][pos])
+                else:
+                    while len(q) > 1 and q[1][0] <= tick:
+                        q.popleft()
+                    values.append(q[0][1][pos])
             self.sink(tick, values)
             self._rec_pos += 1
 
     def run(self, progress=None) -> None:
-        """Step everything to the stop time. Exceptions propagate; what was recorded stays."""
-        nodes, order, tps = self.nodes, self.order, self.tps
+        """Step everything to the stop time. Exceptions propagate; what was recorded stays.
+
+        The loop body is written out (no per-input method calls, bound methods and static
+        data looked up once): it is the master's whole per-step cost. Its results are
+        checked bit for bit against stored results of the plain version (tests/test_bench.py).
+        """
+        nodes, order, tps, stop = self.nodes, self.order, self.tps, self.stop
+        plan = []
+        for i in order:
+            node = nodes[i]
+            slave = node.slave
+            outs = []
+            for pos, channels in enumerate(self.out_channels[i]):
+                if channels:
+                    outs.append((pos, tuple(ch.queue for ch in channels if ch.use_start),
+                                 tuple(ch.queue for ch in channels if not ch.use_start)))
+            inputs = tuple((ch.queue, ch.delay) for ch in self.in_channels[i])
+            regular = not node.jitter
+            plan.append((i, node, slave.set_inputs, slave.do_step, slave.get_outputs, inputs, tuple(outs),
+                         node.events, node.step, node.offset, regular, self.history[i]))
         nxt = [0] * len(nodes)
         ev_pos = [0] * len(nodes)
+        steps = self.steps
+        applied = self.applied
+        record_ticks = self.record_ticks
+        n_record = len(record_ticks)
+        sink = self.sink
         self._rec_pos = 0
         t = 0
         count = 0
-        while t < self.stop:
+        while t < stop:
             if interrupts.requested:       # Ctrl-C or SIGTERM under the CLI: stop between steps
                 raise KeyboardInterrupt
             self.time = t
-            for i in order:
+            for i, node, set_inputs, do_step, get_outputs, inputs, outs, events, step, offset, regular, hist in plan:
                 if nxt[i] != t:
                     continue
-                node = nodes[i]
-                events = node.events
-                while ev_pos[i] < len(events) and events[ev_pos[i]][0] <= t:
-                    _, var, value = events[ev_pos[i]]
-                    node.slave.set_value(var, value)
-                    ev_pos[i] += 1
-                values = [ch.read(t) for ch in self.in_channels[i]]
-                self.applied[i] = values
-                node.slave.set_inputs(values)
-                t_end = self._next_point(node, t)
-                node.slave.do_step(t / tps, (t_end - t) / tps)
-                self.steps[i] += 1
-                outs = node.slave.get_outputs()
-                for pos, channels in enumerate(self.out_channels[i]):
-                    if channels:
-                        v = outs[pos]
-                        for ch in channels:
-                            ch.queue.append((t if ch.use_start else t_end, v))
+                if events:
+                    k = ev_pos[i]
+                    while k < len(events) and events[k][0] <= t:
+                        _, var, value = events[k]
+                        node.slave.set_value(var, value)
+                        k += 1
+                    ev_pos[i] = k
+                values = []
+                for q, delay in inputs:
+                    limit = t - delay
+                    while len(q) > 1 and q[1][0] <= limit:
+                        q.popleft()
+                    values.append(q[0][1])
+                applied[i] = values
+                set_inputs(values)
+                if regular and t >= offset:
+                    t_end = offset + ((t - offset) // step + 1) * step
+                    if t_end > stop:
+                        t_end = stop
+                else:
+                    t_end = self._next_point(node, t)
+                do_step(t / tps, (t_end - t) / tps)
+                steps[i] += 1
+                o = get_outputs()
+                if hist is not None:
+                    hist.append((t_end, o))
+                for pos, at_start, at_end in outs:
+                    v = o[pos]
+                    for q in at_start:
+                        q.append((t, v))
+                    for q in at_end:
+                        q.append((t_end, v))
                 nxt[i] = t_end
             t_new = min(nxt)
-            if self.sink is not None:
+            if sink is not None and self._rec_pos < n_record and record_ticks[self._rec_pos] < t_new:
                 self._record(t_new)
             t = t_new
             count += 1
             if progress is not None and count % 2000 == 0:
-                progress(t / self.stop)
-        self.time = self.stop
-        if self.sink is not None:
-            self._record(self.stop + 1)
+                progress(t / stop)
+        self.time = stop
+        if sink is not None:
+            self._record(stop + 1)

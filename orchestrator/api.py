@@ -232,9 +232,10 @@ class System:
         return [(tick, var, value) for tick, _, _, var, value in sorted(out, key=lambda e: (e[0], e[1], e[2]))]
 
 
-def simulate(scn, progress=None, build=True, log=None) -> Result:
+def simulate(scn, progress=None, build=True, log=None, analysis=True) -> Result:
     """Run a checked scenario. Faults and interrupts end the run early but keep what was
-    recorded: ``summary["status"]`` is then "failed" or "interrupted" with ``error``."""
+    recorded: ``summary["status"]`` is then "failed" or "interrupted" with ``error``.
+    ``analysis=False``: the co-simulation alone (no reference, decrement, fit or theory)."""
     wall0 = _time.perf_counter()
     rows, ticks = [], []
     status, error, interrupted = "complete", None, False
@@ -244,9 +245,13 @@ def simulate(scn, progress=None, build=True, log=None) -> Result:
         labels = [r[0] for r in system.record]
         bound = scn.max_abs
 
+        isfinite = math.isfinite
+
         def sink(tick, values):
             ticks.append(tick)
             rows.append(values)
+            if all(map(isfinite, values)) and (bound is None or max(map(abs, values), default=0.0) <= bound):
+                return
             for label, v in zip(labels, values):
                 if not math.isfinite(v) or (bound is not None and abs(v) > bound):
                     raise DivergenceError(f"run diverged: {label} = {v!r} at t = {tb.seconds(tick):.9g} s"
@@ -294,28 +299,32 @@ def simulate(scn, progress=None, build=True, log=None) -> Result:
         data = np.array(rows, float).reshape(len(rows), len(labels))
         signals = {label: data[:, j] for j, label in enumerate(labels)}
         reference = None
-        if len(t) > 1 and not interrupted:
+        if analysis and len(t) > 1 and not interrupted:
             reference = simulate_reference(scn, system.loaded, t)
         summary = make_summary(scn, system, t, signals, reference, status, error, steps,
-                               _time.perf_counter() - wall0)
+                               _time.perf_counter() - wall0, analysis)
     result = Result(t, signals, reference, summary, steps)
     if interrupted:
         result.summary["incomplete"] = True
     return result
 
 
-def make_summary(scn, system, t, signals, reference, status, error, steps, wall) -> dict:
+def make_summary(scn, system, t, signals, reference, status, error, steps, wall, analysis=True) -> dict:
     signal = scn.analysis_signal
     start = float(scn.analysis_start)
     x = signals.get(signal)
     floor = scn.analysis_peak_floor
-    dec = log_decrement(t, x, start, floor) if x is not None and len(t) > 3 else {"damping_ratio": None, "method": "no data"}
-    fit = modal_fit(t, x, start, stop=fit_window_end(t, x, start, floor)) if x is not None and len(t) > 3 and np.all(np.isfinite(x)) else {"modes": [], "method": "no data"}
-    try:
-        with np.errstate(all="ignore"):
-            theory = analyze_system(system)
-    except Exception as exc:   # degenerate parameters (no stiffness, ...): the run's results still stand
-        theory = {"error": f"linear analysis not possible: {type(exc).__name__}: {exc}"}
+    usable = analysis and x is not None and len(t) > 3
+    dec = log_decrement(t, x, start, floor) if usable else {"damping_ratio": None, "method": "no data"}
+    fit = modal_fit(t, x, start, stop=fit_window_end(t, x, start, floor)) if usable and np.all(np.isfinite(x)) \
+        else {"modes": [], "method": "no data"}
+    theory = None
+    if analysis:
+        try:
+            with np.errstate(all="ignore"):
+                theory = analyze_system(system)
+        except Exception as exc:   # degenerate parameters (no stiffness, ...): the run's results still stand
+            theory = {"error": f"linear analysis not possible: {type(exc).__name__}: {exc}"}
     mask = t >= start
     peak = float(np.max(np.abs(x[mask]))) if x is not None and mask.any() else None
     ref_summary = None

@@ -298,6 +298,15 @@ def cmd_crosscheck(args) -> int:
     return 0
 
 
+def cmd_bench(args) -> int:
+    from .bench import run_bench
+    out = Path(args.out) if args.out else Path("runs") / f"bench-{_dt.datetime.now():%Y%m%d-%H%M%S}"
+    run_bench(out, reps=args.reps, stop=float(args.stop_time), quick=args.quick)
+    print(f"written {out}/bench.json, bench.md")
+    print((out / "bench.md").read_text())
+    return 0
+
+
 def _scenario_args(p, required=False):
     if required:
         p.add_argument("scenario", help="built-in scenario name (see `list`), a .toml file or an .ssp archive")
@@ -360,6 +369,12 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on a Dask distributed cluster")
     p.add_argument("--stop-time", metavar="SECONDS", help="override every run's stop time")
     p.set_defaults(func=cmd_sweep)
+    p = sub.add_parser("bench", help="benchmark: the orchestrator against the bare FMU calls and other masters")
+    p.add_argument("--reps", type=int, default=5, help="interleaved repetitions (medians reported)")
+    p.add_argument("--stop-time", default="10", help="simulated seconds per run (default 10)")
+    p.add_argument("--quick", action="store_true", help="2 repetitions of 1 s (a smoke run)")
+    p.add_argument("--out", help="output folder (default: a new folder under runs/)")
+    p.set_defaults(func=cmd_bench)
     p = sub.add_parser("paper", help="regenerate the paper's figures and results table (paper.md, paper.csv)")
     p.add_argument("--out", help="output folder (default: a new folder under runs/)")
     p.set_defaults(func=cmd_paper)

@@ -326,8 +326,7 @@ class FmuInstance:
     def set_inputs(self, values) -> None:
         if self._in_n:
             buf = self._in_val
-            for i, v in enumerate(values):
-                buf[i] = v
+            buf[:self._in_n] = values
             status = self._set_real(self._c, self._in_vr, self._in_n, buf)
             if _PENDING_INTERRUPT[0]:
                 _raise_pending_interrupt()

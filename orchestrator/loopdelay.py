@@ -62,7 +62,7 @@ def loop_delay(nodes, links, origin: int, ticks_per_second: int, stop: int, gaus
     if not loop_inputs:
         return None
     longest = max(max(n.step for n in nodes), max((ln.delay for ln in links), default=0))
-    horizon = min(stop, 400 * longest)
+    horizon = min(stop, 100 * longest)
     mocks = []
     for i, n in enumerate(nodes):
         mock = _StampSlave(len(n.inputs), len(n.outputs), i == origin, loop_inputs)
