@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import copy
+import gc
 import math
 import time as _time
 from contextlib import ExitStack
@@ -282,7 +283,15 @@ def simulate(scn, progress=None, build=True, log=None, analysis=True) -> Result:
                 node.events = system.events_for(node.name, starts)
             stepper = Stepper(system.nodes, system.links, system.stop, tb.ticks_per_second, system.gauss_seidel,
                               system.order, system.record, system.record_ticks, sink)
-            stepper.run(progress)
+            # the loop makes no reference cycles: without the cyclic collector's passes over the
+            # growing record (each one longer than the last) a run costs the same per step
+            gc_was_enabled = gc.isenabled()
+            gc.disable()
+            try:
+                stepper.run(progress)
+            finally:
+                if gc_was_enabled:
+                    gc.enable()
         except InputError:
             raise
         except KeyboardInterrupt:

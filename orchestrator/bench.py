@@ -112,11 +112,18 @@ def _one_core(fn, *args) -> float:
     if not hasattr(os, "sched_setaffinity"):
         return fn(*args)
     cores = os.sched_getaffinity(0)
-    os.sched_setaffinity(0, {min(cores)})
+
+    def pin_all(mask):   # every thread: a master's pool may already exist from an earlier run
+        for tid in os.listdir("/proc/self/task"):
+            try:
+                os.sched_setaffinity(int(tid), mask)
+            except OSError:
+                pass
+    pin_all({min(cores)})
     try:
         return fn(*args)
     finally:
-        os.sched_setaffinity(0, cores)
+        pin_all(cores)
 
 
 def _orchestrator(scn) -> float:
