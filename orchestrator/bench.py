@@ -228,7 +228,7 @@ def run_bench(out: Path, reps: int = 5, stop: float = 10.0, quick: bool = False,
     scaling["step_ratio"] = [system_case(f"controller/plant = {r}", "sdof-paper", max(2, reps // 2), short,
                                          masters=False, log=log, steps={"controller": r * 1e-4})
                              for r in (1, 10, 100)]
-    report["sweep"] = sweep_throughput(points=4 if quick else 8, stop=short, log=log)
+    report["sweep"] = sweep_throughput(points=4 if quick else 16, stop=min(stop, 5.0), log=log)
     write_reports(out, report)
     return report
 
