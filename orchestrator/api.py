@@ -309,7 +309,11 @@ def simulate(scn, progress=None, build=True, log=None, analysis=True) -> Result:
         signals = {label: data[:, j] for j, label in enumerate(labels)}
         reference = None
         if analysis and len(t) > 1 and not interrupted:
-            reference = simulate_reference(scn, system.loaded, t)
+            try:
+                with np.errstate(all="ignore"):
+                    reference = simulate_reference(scn, system.loaded, t)
+            except Exception:      # degenerate parameters: the run's own results still stand
+                reference = None
         summary = make_summary(scn, system, t, signals, reference, status, error, steps,
                                _time.perf_counter() - wall0, analysis)
     result = Result(t, signals, reference, summary, steps)

@@ -66,6 +66,9 @@ def delayed_roots(model, tau: float, steps: int | None = None) -> np.ndarray:
     if tau == 0:
         return roots
     top = max(abs(roots)) if len(roots) else 1.0
+    if not math.isfinite(top) or tau * top > 100.0:
+        raise ValueError(f"delay {tau} s is {tau * top:.3g} times the fastest root's time scale: "
+                         "continuation from tau = 0 is not meaningful there")
     steps = steps or max(20, int(math.ceil(tau * top / 0.05)))
     out = []
     for r in roots:

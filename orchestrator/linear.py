@@ -58,7 +58,13 @@ class LoopModel:
 
     # ------------------------------------------------------------ blocks
     def plant(self):
-        """(A, B, Bd): z = [x; x'] (m, m/s), inputs [u (m), du (m/s)], forces d (N)."""
+        """(A, B, Bd): z = [x; x'] (m, m/s), inputs [u (m), du (m/s)], forces d (N); built once."""
+        cached = self.__dict__.get("_plant_blocks")
+        if cached is None:
+            cached = self.__dict__["_plant_blocks"] = self._build_plant()
+        return cached
+
+    def _build_plant(self):
         n = self.n
         mass, stiff, damp = (np.array(a, float) for a in chain_matrices(self.m, self.k, self.c))
         minv = np.diag(1.0 / np.diag(mass))
@@ -82,6 +88,13 @@ class LoopModel:
         return aq, bq, cq, dq
 
     def actuator_blocks(self):
+        """(Aa, Ba, Ca, Da), built once; see ``_build_actuator``."""
+        cached = self.__dict__.get("_actuator_blocks")
+        if cached is None:
+            cached = self.__dict__["_actuator_blocks"] = self._build_actuator()
+        return cached
+
+    def _build_actuator(self):
         """(Aa, Ba, Ca, Da): inputs [u_cmd, du_cmd], outputs [u, du]. Ideal: Da = I.
 
         Servo (components/servo.py, linear part): states [u, v, integral e dt],

@@ -138,6 +138,13 @@ def simulate_reference(scn, loaded, t_eval) -> dict | None:
 
     t_eval = np.asarray(t_eval, float)
     stop = float(t_eval[-1])
+    # an explicit integrator on a stiff loop (a tiny mass, a huge stiffness) would take
+    # millions of steps: Radau then; beyond reason, no reference
+    with np.errstate(all="ignore"):
+        rho = float(np.max(np.abs(np.linalg.eigvals(loop.a0 + loop.a1)))) if loop.a0.size else 0.0
+    if not np.isfinite(rho) or rho * max(stop, 1e-9) > 1e8:
+        return None
+    method = "Radau" if rho * max(stop, 1e-9) > 2e4 else "DOP853"
     state = {"enable": enabled, **{f"d{i + 1}": forces[i] for i in range(n)}}
     prior = dict(state)
     ramp_ends = [c[0] + ramp_time for c in changes if c[1] == "enable" and c[2]] if ramp_time > 0 else []
@@ -166,7 +173,9 @@ def simulate_reference(scn, loaded, t_eval) -> dict | None:
             r, rdot = factor(t)
             return loop.a0 @ y + r * (loop.a1 @ y) + rdot * (loop.a2 @ y) + loop.bd @ d
 
-        sol = solve_ivp(rhs, (a, b), p, method="DOP853", rtol=1e-10, atol=1e-13, dense_output=True)
+        sol = solve_ivp(rhs, (a, b), p, method=method, rtol=1e-10, atol=1e-13, dense_output=True)
+        if not sol.success:
+            return None
         mask = (t_eval >= a) & ((t_eval < b) | (b >= stop))
         if mask.any():
             ts = t_eval[mask]

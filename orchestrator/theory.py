@@ -107,7 +107,10 @@ def analyze_model(model, scenario_name: str = "") -> dict:
     if model.modes and report["stable"]:
         from .delay import delay_margin, delayed_roots
         dm = delay_margin(model)
-        at_delay = delayed_roots(model, model.loop_delay) if model.loop_delay > 0 else None
+        try:
+            at_delay = delayed_roots(model, model.loop_delay) if model.loop_delay > 0 else None
+        except ValueError:     # a loop far faster than its delay: no continuation
+            at_delay = None
         report["delay"] = {
             "margin_s": dm["tau"] if math.isfinite(dm["tau"]) else None, "crossing_rad_s": dm["omega"],
             "loop_delay_s": model.loop_delay,

@@ -20,7 +20,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from orchestrator import load_scenario, simulate
@@ -374,6 +374,9 @@ def test_fuzzed_documents_get_a_system_or_a_clear_error(doc):
                                         "controller.omega2"]),
                        st.one_of(st.floats(-1e3, 1e3), st.integers(-5, 5), st.booleans(),
                                  st.sampled_from(["mode:1", "mode:2", "mode:0", "fast"])), max_size=4))
+@example({"plant.m1": 1e-300})      # found by this test: the reference took every byte of memory
+@example({"plant.m1": 1e-6})        # ... and the delayed roots minutes
+@example({"plant.k1": 0.0})         # ... and the analysis divided by zero
 def test_fuzzed_overrides_on_the_real_fmus(fmu_dir, overrides):
     """Random parameter overrides through the whole check (FMUs opened and, for what
     passes, initialised for a 10 ms run): a result or an InputError, nothing else."""
