@@ -57,12 +57,15 @@ class LoopModel:
         self.n = len(self.m)
 
     # ------------------------------------------------------------ blocks
+    def _once(self, key, build):
+        """``build()`` on first use, kept on the instance (``dataclasses.replace`` starts afresh)."""
+        if key not in self.__dict__:
+            self.__dict__[key] = build()
+        return self.__dict__[key]
+
     def plant(self):
         """(A, B, Bd): z = [x; x'] (m, m/s), inputs [u (m), du (m/s)], forces d (N); built once."""
-        cached = self.__dict__.get("_plant_blocks")
-        if cached is None:
-            cached = self.__dict__["_plant_blocks"] = self._build_plant()
-        return cached
+        return self._once("_plant_blocks", self._build_plant)
 
     def _build_plant(self):
         n = self.n
@@ -89,10 +92,7 @@ class LoopModel:
 
     def actuator_blocks(self):
         """(Aa, Ba, Ca, Da), built once; see ``_build_actuator``."""
-        cached = self.__dict__.get("_actuator_blocks")
-        if cached is None:
-            cached = self.__dict__["_actuator_blocks"] = self._build_actuator()
-        return cached
+        return self._once("_actuator_blocks", self._build_actuator)
 
     def _build_actuator(self):
         """(Aa, Ba, Ca, Da): inputs [u_cmd, du_cmd], outputs [u, du]. Ideal: Da = I.

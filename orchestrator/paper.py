@@ -106,12 +106,25 @@ class Paper:
         self.figures.append((name, caption))
         self.log(f"  wrote {name}")
 
+    @staticmethod
+    def _bode():
+        """A magnitude-over-phase figure: (fig, magnitude axes, phase axes)."""
+        fig, (am, ph) = _pyplot().subplots(2, 1, figsize=(8, 6.5), sharex=True)
+        return fig, am, ph
+
+    def _save_bode(self, fig, am, ph, ylabel, title, xlabel, name, caption, legend_size=None):
+        am.set_ylabel(ylabel)
+        am.set_title(title)
+        am.legend(fontsize=legend_size)
+        ph.set_ylabel("phase (deg)")
+        ph.set_xlabel(xlabel)
+        self._save(fig, name, caption)
+
     def fig2(self):
         """PIPO filter Bode (eq. 5) for several zf; markers: the controller FMU's own
         response, measured from its unit-sample response at T = 10 ms."""
-        plt = _pyplot()
         w = np.logspace(-1, 1, 400)
-        fig, (am, ph) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+        fig, am, ph = self._bode()
         period, n = 0.01, 12000
         wm = np.logspace(-1, 1, 13)
         for zf in FIG2_ZETAS:
@@ -123,21 +136,16 @@ class Paper:
             hm = np.array([np.sum(y * np.exp(-1j * wi * period * np.arange(n))) for wi in wm])
             am.loglog(wm, np.abs(hm), "o", ms=4, color=line.get_color())
             ph.semilogx(wm, np.degrees(np.angle(hm)), "o", ms=4, color=line.get_color())
-        am.set_ylabel("|U/X|")
-        am.set_title("Fig. 2: PIPO filter, wn = 1 rad/s, g = 0.1 (lines eq. 5, dots: controller FMU)")
-        am.legend()
-        ph.set_ylabel("phase (deg)")
-        ph.set_xlabel("frequency (rad/s)")
-        self._save(fig, "fig02_pipo_filter.png", "PIPO filter magnitude and phase (eq. 5) for several zf; "
+        self._save_bode(fig, am, ph, "|U/X|", "Fig. 2: PIPO filter, wn = 1 rad/s, g = 0.1 (lines eq. 5, dots: "
+                        "controller FMU)", "frequency (rad/s)", "fig02_pipo_filter.png", "PIPO filter magnitude and phase (eq. 5) for several zf; "
                    "dots are the PIPOController FMU's measured response (unit-sample response, T = 10 ms).")
 
     def fig4(self):
         """SDOF closed loop x/(d/k) for several g; markers from co-simulated impulse responses."""
-        plt = _pyplot()
         wn, zeta = 20.1, 0.01
         w = wn * np.logspace(-0.6, 0.6, 500)
         wm = wn * np.logspace(-0.5, 0.5, 15)
-        fig, (am, ph) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+        fig, am, ph = self._bode()
         for g in (0.0,) + FIG4_GAINS:
             model = LoopModel([1.0], [wn ** 2], [2 * zeta * wn], [wn], [g], 0.3)
             h = model.closed_loop_response(w) * wn ** 2          # x / (d/k), eq. (7)-(8)
@@ -148,12 +156,8 @@ class Paper:
                 hm = wn ** 2 * _impulse_frf(res.time, res["plant.x1"], wm)   # v1_start = 1 m/s on 1 kg
                 am.loglog(wm / wn, np.abs(hm), "o", ms=4, color=line.get_color())
                 ph.semilogx(wm / wn, np.degrees(np.angle(hm)), "o", ms=4, color=line.get_color())
-        am.set_ylabel("|X / (D/k)|")
-        am.set_title("Fig. 4: SDOF closed loop, wn = 20.1 rad/s, zeta = 0.01, zf = 0.3 (dots: co-simulation)")
-        am.legend()
-        ph.set_ylabel("phase (deg)")
-        ph.set_xlabel("frequency / wn")
-        self._save(fig, "fig04_sdof_closed_loop.png", "SDOF closed-loop response x/(d/k) for several gains "
+        self._save_bode(fig, am, ph, "|X / (D/k)|", "Fig. 4: SDOF closed loop, wn = 20.1 rad/s, zeta = 0.01, "
+                        "zf = 0.3 (dots: co-simulation)", "frequency / wn", "fig04_sdof_closed_loop.png", "SDOF closed-loop response x/(d/k) for several gains "
                    "(eq. 7-8); dots from the co-simulated impulse responses (g = 0: theory only, its "
                    "10 s record is too short for the lightly damped plant).")
 
@@ -171,10 +175,9 @@ class Paper:
         self._save(fig, name, caption)
 
     def fig13(self, model_open, model_closed, res):
-        plt = _pyplot()
         w = np.logspace(np.log10(2.0), np.log10(30.0), 800)
         wm = np.logspace(np.log10(2.5), np.log10(25.0), 25)
-        fig, (am, ph) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+        fig, am, ph = self._bode()
         for label, model, style in (("uncontrolled", model_open, "-"), ("controlled", model_closed, "-")):
             h = model.closed_loop_response(w)
             line, = am.loglog(w / (2 * np.pi), np.abs(h), style, label=f"{label} (theory)")
@@ -182,18 +185,13 @@ class Paper:
         hm = _impulse_frf(res.time, res["plant.x1"], wm)        # v1_start = 1 m/s on m1 = 1 kg
         am.loglog(wm / (2 * np.pi), np.abs(hm), "o", ms=4, color="C2", label="controlled (co-simulation)")
         ph.semilogx(wm / (2 * np.pi), np.degrees(np.unwrap(np.angle(hm))), "o", ms=4, color="C2")
-        am.set_ylabel("|X1 / D1| (m/N)")
-        am.set_title("Fig. 13: 3-DOF chain, x1 per force on floor 1")
-        am.legend()
-        ph.set_ylabel("phase (deg)")
-        ph.set_xlabel("frequency (Hz)")
-        self._save(fig, "fig13_mdof_bode.png", "MDOF magnitude and phase x1/d1, uncontrolled and under SIMO PIPO "
+        self._save_bode(fig, am, ph, "|X1 / D1| (m/N)", "Fig. 13: 3-DOF chain, x1 per force on floor 1",
+                        "frequency (Hz)", "fig13_mdof_bode.png", "MDOF magnitude and phase x1/d1, uncontrolled and under SIMO PIPO "
                    "control (theory, eq. 23-24); dots from the co-simulated impulse response.")
 
     def fig_sampled(self):
         """Loop phase near the target for several controller periods (sampling's cost)."""
-        plt = _pyplot()
-        fig, (am, ph) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+        fig, am, ph = self._bode()
         wn = 20.1
         w = wn * np.logspace(-0.4, 0.4, 400)
         base = LoopModel([1.0], [wn ** 2], [2 * 0.01 * wn], [wn], [0.1], 0.3)
@@ -208,13 +206,9 @@ class Paper:
                         f"{model.loop_delay * 1e3:.3g} ms")
             ph.semilogx(w / wn, np.degrees(np.angle(ls)), "--")
         ph.axvline(1.0, color="grey", lw=0.5)
-        am.set_ylabel("|L| (loop gain)")
-        am.set_title("Sampled loop L = H P at the controller's period (sdof-paper)")
-        am.legend(fontsize=8)
-        ph.set_ylabel("phase (deg)")
-        ph.set_xlabel("frequency / wn")
-        self._save(fig, "fig_sampled_loop.png", "The SDOF loop L = H P continuous and with the digital controller "
-                   "(Tustin pre-warped at wn) at T = 1, 5, 10 ms including the schedule's loop delay.")
+        self._save_bode(fig, am, ph, "|L| (loop gain)", "Sampled loop L = H P at the controller's period (sdof-paper)",
+                        "frequency / wn", "fig_sampled_loop.png", "The SDOF loop L = H P continuous and with the digital controller "
+                   "(Tustin pre-warped at wn) at T = 1, 5, 10 ms including the schedule's loop delay.", legend_size=8)
 
     # ------------------------------------------------------------ table
     def case_row(self, case: PaperCase, scn, ctrl, unctrl, theory_rep, ideal_rep=None, extra=None) -> dict:
