@@ -20,6 +20,13 @@ Semantics (also in the README, "Stepping semantics"):
   step, so the consumer at t already sees the output of the producer's step that began at
   t (no master lag); connections running against the order behave as under Jacobi.
 
+- Calls made: an instance's inputs are set before a step only when one of them changed
+  since they were last set (or an event was applied to it); its outputs are fetched after
+  a step only when a consumer or the recorder will read that publication (``reads``; every
+  step on jittered schedules). FMI keeps an input's value until it is set again and allows
+  outputs to go unread, so every value any instance or the recorder sees is the same as with
+  a set and a fetch on every step (``lazy=False``; checked by tests/test_reads.py).
+
 Slaves are anything with ``set_inputs(list)``, ``do_step(t_s, h_s)``, ``get_outputs()``
 (a new sequence on every call: the recorder keeps it) and ``set_value(name, value)``: FMU
 instances in a run, mock slaves in the tests and in the loop-delay calculation.
@@ -30,6 +37,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from . import interrupts
+from .reads import BLOCK, ReadPlan
 
 
 @dataclass
@@ -82,11 +90,15 @@ class Stepper:
 
     ``record`` is a list of ``(label, "out"|"in", node index, position)``; the values are
     sampled at the ticks in ``record_ticks`` and handed to ``sink(tick, values)``.
+    ``lazy=False`` sets every input and fetches every output on every step.
     """
 
     def __init__(self, nodes, links, stop: int, ticks_per_second: int, gauss_seidel=False, order=None,
-                 record=(), record_ticks=(), sink=None):
+                 record=(), record_ticks=(), sink=None, lazy=True):
         self.nodes = list(nodes)
+        self._links = list(links)
+        self.lazy = lazy
+        self.gauss_seidel = gauss_seidel
         self.stop = stop
         self.tps = ticks_per_second
         self.order = list(order) if order is not None else list(range(len(self.nodes)))
@@ -175,6 +187,12 @@ class Stepper:
             regular = not node.jitter
             plan.append((i, node, slave.set_inputs, slave.do_step, slave.get_outputs, inputs, tuple(outs),
                          node.events, node.step, node.offset, regular, self.history[i]))
+        # fetch outputs only where somebody reads them (reads.py); set inputs only when changed
+        reads = ReadPlan(nodes, self._links, stop, self.gauss_seidel, order,
+                         [i for i, h in enumerate(self.history) if h is not None], self.record_ticks)
+        masks = [bytearray() if self.lazy and reads.applies(i) else None for i in range(len(nodes))]
+        mask_base = [0] * len(nodes)
+        last_set = [None] * len(nodes)
         nxt = [0] * len(nodes)
         ev_pos = [0] * len(nodes)
         steps = self.steps
@@ -182,6 +200,7 @@ class Stepper:
         record_ticks = self.record_ticks
         n_record = len(record_ticks)
         sink = self.sink
+        lazy = self.lazy
         self._rec_pos = 0
         t = 0
         count = 0
@@ -197,6 +216,7 @@ class Stepper:
                     while k < len(events) and events[k][0] <= t:
                         _, var, value = events[k]
                         node.slave.set_value(var, value)
+                        last_set[i] = None          # an event may have set a connected input
                         k += 1
                     ev_pos[i] = k
                 values = []
@@ -206,7 +226,10 @@ class Stepper:
                         q.popleft()
                     values.append(q[0][1])
                 applied[i] = values
-                set_inputs(values)
+                # equal and non-zero means the same bits (0.0 == -0.0, NaN != NaN)
+                if values != last_set[i] or 0.0 in values or not lazy:
+                    set_inputs(values)
+                    last_set[i] = values
                 if regular and t >= offset:
                     t_end = offset + ((t - offset) // step + 1) * step
                     if t_end > stop:
@@ -214,7 +237,18 @@ class Stepper:
                 else:
                     t_end = self._next_point(node, t)
                 do_step(t / tps, (t_end - t) / tps)
-                steps[i] += 1
+                k = steps[i]
+                steps[i] = k + 1
+                m = masks[i]
+                if m is not None:
+                    r = k - mask_base[i]
+                    if r >= len(m):
+                        m = masks[i] = reads.needed(i, k, k + BLOCK)
+                        mask_base[i] = k
+                        r = 0
+                    if not m[r]:
+                        nxt[i] = t_end
+                        continue
                 o = get_outputs()
                 if hist is not None:
                     hist.append((t_end, o))

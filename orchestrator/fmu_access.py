@@ -252,11 +252,22 @@ class FmuInstance:
             self._fmu.freeLibrary()
             self._fmu = None
             raise FmuCallError(self.name, "fmi2Instantiate", "NULL", None, self.messages) from None
-        dll = self._fmu.dll
         self._c = self._fmu.component
-        self._do_step = dll.fmi2DoStep
-        self._set_real = dll.fmi2SetReal
-        self._get_real = dll.fmi2GetReal
+        self._bind_hot_path()
+
+    def _bind_hot_path(self) -> None:
+        """Function pointers for the per-step calls without per-call argument conversion
+        (no ``argtypes``: every argument is a prebuilt ctypes object). For a pythonfmu FMU
+        the call keeps the interpreter lock: such an FMU takes it on entry anyway, so
+        releasing it first (what a plain CDLL call does) only costs a hand-over per call."""
+        python_fmu = os.path.isfile(os.path.join(self.loaded.unzip_dir, "resources", "slavemodule.txt"))
+        loader = ctypes.PyDLL if python_fmu else ctypes.CDLL
+        lib = loader(self._fmu.dll._name, handle=self._fmu.dll._handle)
+        self._do_step, self._set_real, self._get_real = lib.fmi2DoStep, lib.fmi2SetReal, lib.fmi2GetReal
+        for fn in (self._do_step, self._set_real, self._get_real):
+            fn.restype = ctypes.c_int
+        self._cp = ctypes.c_void_p(self._c)
+        self._t, self._h, self._true = ctypes.c_double(), ctypes.c_double(), ctypes.c_int(1)
 
     def _check(self, function: str, status: int) -> None:
         if status > 1:
@@ -322,12 +333,13 @@ class FmuInstance:
         self._out_n = len(outputs)
         self._out_vr = (ctypes.c_uint * max(1, len(outputs)))(*[var[n].valueReference for n in outputs])
         self._out_val = (ctypes.c_double * max(1, len(outputs)))()
+        self._in_size, self._out_size = ctypes.c_size_t(self._in_n), ctypes.c_size_t(self._out_n)
 
     def set_inputs(self, values) -> None:
         if self._in_n:
             buf = self._in_val
             buf[:self._in_n] = values
-            status = self._set_real(self._c, self._in_vr, self._in_n, buf)
+            status = self._set_real(self._cp, self._in_vr, self._in_size, buf)
             if _PENDING_INTERRUPT[0]:
                 _raise_pending_interrupt()
             if status:
@@ -335,7 +347,9 @@ class FmuInstance:
 
     def do_step(self, t: float, h: float) -> None:
         self.time = t
-        status = self._do_step(self._c, ctypes.c_double(t), ctypes.c_double(h), 1)
+        self._t.value = t
+        self._h.value = h
+        status = self._do_step(self._cp, self._t, self._h, self._true)
         if _PENDING_INTERRUPT[0]:
             _raise_pending_interrupt()
         if status:
@@ -344,7 +358,7 @@ class FmuInstance:
     def get_outputs(self) -> list:
         if not self._out_n:
             return []
-        status = self._get_real(self._c, self._out_vr, self._out_n, self._out_val)
+        status = self._get_real(self._cp, self._out_vr, self._out_size, self._out_val)
         if _PENDING_INTERRUPT[0]:
             _raise_pending_interrupt()
         if status:
