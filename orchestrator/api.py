@@ -22,7 +22,6 @@ from .analysis import dominant_damping, fit_window_end, log_decrement, modal_fit
 from .errors import FmuCallError, InputError, PipoError, SimulationError
 from .fmu_access import FmuInstance, open_fmu, start_value
 from .loopdelay import loop_delay
-from .reference import simulate_reference
 from .scenario import Algorithm, closest, parse_toml, read_document, scenario_from_dict
 from .system import check_system, derive_order, resolve_fmu
 from .targets import resolve_mode_references
@@ -233,10 +232,12 @@ class System:
         return [(tick, var, value) for tick, _, _, var, value in sorted(out, key=lambda e: (e[0], e[1], e[2]))]
 
 
-def simulate(scn, progress=None, build=True, log=None, analysis=True) -> Result:
+def simulate(scn, progress=None, build=True, log=None, analysis=True, reference=True) -> Result:
     """Run a checked scenario. Faults and interrupts end the run early but keep what was
     recorded: ``summary["status"]`` is then "failed" or "interrupted" with ``error``.
-    ``analysis=False``: the co-simulation alone (no reference, decrement, fit or theory)."""
+    ``analysis=False``: the co-simulation alone (no reference, decrement, fit or theory);
+    ``reference=False``: everything but the monolithic scipy reference (what a sweep row
+    needs; a sweep's workers then never import scipy)."""
     wall0 = _time.perf_counter()
     rows, ticks = [], []
     status, error, interrupted = "complete", None, False
@@ -307,8 +308,9 @@ def simulate(scn, progress=None, build=True, log=None, analysis=True) -> Result:
         t = np.array([tb.seconds(k) for k in ticks])
         data = np.array(rows, float).reshape(len(rows), len(labels))
         signals = {label: data[:, j] for j, label in enumerate(labels)}
-        reference = None
-        if analysis and len(t) > 1 and not interrupted:
+        want_reference, reference = reference, None
+        if analysis and want_reference and len(t) > 1 and not interrupted:
+            from .reference import simulate_reference
             try:
                 with np.errstate(all="ignore"):
                     reference = simulate_reference(scn, system.loaded, t)

@@ -4,9 +4,12 @@ Cases (same FMUs, same step sizes; all in this process, interleaved, ``reps`` ti
 
 - ``orchestrator``: ``simulate`` without the reference, the theory or the fits (the
   master alone: ``api.simulate(..., analysis=False)``);
-- ``floor``: the same FMU calls (set inputs, doStep, get outputs, with the same bound
-  variables) in a tight loop over the same schedule, with preallocated ctypes buffers and no
-  master logic at all;
+- ``floor``: the FMU calls of the schedule (set inputs, doStep, get outputs on every step,
+  with the same bound variables) in a tight loop, with preallocated ctypes buffers and no
+  master logic at all: what any master making every call pays;
+- ``floor-same-calls``: exactly the calls the orchestrator makes (traced from a run: it sets
+  inputs only when they changed and fetches outputs only when they are read, see
+  ``algorithm``), replayed in a tight loop on fresh instances: the orchestrator's own floor;
 - ``libcosim``: libcosimpy running the exported SSP (decimation from the step-size hints);
 - ``ecos``: ecospy running the exported SSP in this process (its step-size hints;
   see the README on how Ecos 0.7.2 steps decimated instances);
@@ -49,13 +52,7 @@ def _floor_loop(system, t_setup) -> float:
     nodes = system.nodes
     tps = system.tb.ticks_per_second
     stop = system.stop
-    insts = []
-    for node in nodes:
-        inst = FmuInstance(node.name, system.loaded[node.name])
-        inst.instantiate()
-        inst.initialize(system.scn.instances[node.name].parameters, 0.0, stop / tps)
-        inst.bind(node.inputs, node.outputs)
-        insts.append(inst)
+    insts = _instances(system)
     try:
         # where each input comes from: (node, output position)
         sources = []
@@ -79,6 +76,75 @@ def _floor_loop(system, t_setup) -> float:
     finally:
         for inst in insts:
             inst.close()
+    return time.perf_counter() - t_setup
+
+
+class _Tracing:
+    """An FMU instance that also writes down every per-step call made to it."""
+
+    def __init__(self, i, inst, trace):
+        self.i, self.inst, self.trace = i, inst, trace
+
+    def set_inputs(self, values):
+        self.trace.append((self.i, "set_inputs", (list(values),)))
+        self.inst.set_inputs(values)
+
+    def do_step(self, t, h):
+        self.trace.append((self.i, "do_step", (t, h)))
+        self.inst.do_step(t, h)
+
+    def get_outputs(self):
+        self.trace.append((self.i, "get_outputs", ()))
+        return self.inst.get_outputs()
+
+    def set_value(self, name, value):
+        self.trace.append((self.i, "set_value", (name, value)))
+        self.inst.set_value(name, value)
+
+
+def _instances(system):
+    insts = []
+    for node in system.nodes:
+        inst = FmuInstance(node.name, system.loaded[node.name])
+        inst.instantiate()
+        inst.initialize(system.scn.instances[node.name].parameters, 0.0, system.stop / system.tb.ticks_per_second)
+        inst.bind(node.inputs, node.outputs)
+        insts.append(inst)
+    return insts
+
+
+def orchestrator_calls(scn) -> list:
+    """The per-step FMU calls the orchestrator makes on ``scn``, in order:
+    ``[(instance index, method, args)]`` (a traced run)."""
+    from .algorithm import Stepper
+    trace: list = []
+    with System(scn, build=False) as system:
+        insts = _instances(system)
+        try:
+            for i, (node, inst) in enumerate(zip(system.nodes, insts)):
+                node.slave = _Tracing(i, inst, trace)
+                node.initial_outputs = list(inst.get_outputs())
+            Stepper(system.nodes, system.links, system.stop, system.tb.ticks_per_second, system.gauss_seidel,
+                    system.order, system.record, system.record_ticks, sink=lambda tick, values: None).run()
+        finally:
+            for inst in insts:
+                inst.close()
+    return trace
+
+
+def _floor_same_calls(scn, trace) -> float:
+    """Wall time (s) of exactly the orchestrator's own FMU calls (``trace``) replayed in a
+    tight loop on fresh instances: open, instantiate, initialise, the calls, free."""
+    t_setup = time.perf_counter()
+    with System(scn, build=False) as system:
+        insts = _instances(system)
+        try:
+            calls = [(getattr(insts[i], name), args) for i, name, args in trace]
+            for fn, args in calls:
+                fn(*args)
+        finally:
+            for inst in insts:
+                inst.close()
     return time.perf_counter() - t_setup
 
 
@@ -164,8 +230,11 @@ def system_case(name: str, scenario: str, reps: int, stop: float, masters=True, 
         ssp = tmp / f"{scn.name}.ssp"
         export_ssp(system, ssp)
         base_s = base / system.tb.ticks_per_second
+    trace = orchestrator_calls(scn)
+    calls = {name: sum(1 for _, n, _ in trace if n == name) for name in ("set_inputs", "do_step", "get_outputs")}
     runners = {"orchestrator": lambda: _orchestrator(scn),
                "floor": lambda: _floor(scn),
+               "floor-same-calls": lambda: _floor_same_calls(scn, trace),
                "reference": lambda: _reference(scn)}
     if masters:
         if _available("libcosimpy"):
@@ -179,16 +248,20 @@ def system_case(name: str, scenario: str, reps: int, stop: float, masters=True, 
         for key, fn in runners.items():        # interleaved: drift hits every case alike
             walls[key].append(fn())
     out = {"system": name, "scenario": scenario, "stop_time_s": stop,
-           "steps_s": {k: v / (base / base_s) for k, v in steps.items()}, "macro_steps": macro, "do_steps": do_steps}
+           "steps_s": {k: v / (base / base_s) for k, v in steps.items()}, "macro_steps": macro, "do_steps": do_steps,
+           "calls": {"floor": {"set_inputs": do_steps, "do_step": do_steps, "get_outputs": do_steps},
+                     "orchestrator": calls}}
     for key, w in walls.items():
         out[key] = _stats(w, stop, macro, do_steps if key != "reference" else None)
     out["orchestrator_over_floor"] = out["orchestrator"]["wall_s"] / out["floor"]["wall_s"]
+    out["orchestrator_over_floor_same_calls"] = out["orchestrator"]["wall_s"] / out["floor-same-calls"]["wall_s"]
     for m in ("libcosim", "ecos", "libcosim-1core", "ecos-1core"):
         if m in out:
             out[f"orchestrator_over_{m}"] = out["orchestrator"]["wall_s"] / out[m]["wall_s"]
     if log:
         log(f"  {name:<28} orchestrator {out['orchestrator']['wall_s']:.3f} s, floor {out['floor']['wall_s']:.3f} s "
-            f"(x{out['orchestrator_over_floor']:.2f})"
+            f"(x{out['orchestrator_over_floor']:.2f}), same calls {out['floor-same-calls']['wall_s']:.3f} s "
+            f"(x{out['orchestrator_over_floor_same_calls']:.2f})"
             + "".join(f", {m} {out[m]['wall_s']:.3f} s" for m in ("libcosim", "ecos", "libcosim-1core", "ecos-1core")
                       if m in out))
     return out
@@ -228,7 +301,8 @@ def run_bench(out: Path, reps: int = 5, stop: float = 10.0, quick: bool = False,
     scaling["step_ratio"] = [system_case(f"controller/plant = {r}", "sdof-paper", max(2, reps // 2), short,
                                          masters=False, log=log, steps={"controller": r * 1e-4})
                              for r in (1, 10, 100)]
-    report["sweep"] = sweep_throughput(points=4 if quick else 16, stop=min(stop, 5.0), log=log)
+    report["sweep"] = sweep_throughput(points=4 if quick else 16, stop=min(stop, 5.0), reps=1 if quick else reps,
+                                       log=log)
     write_reports(out, report)
     return report
 
@@ -250,17 +324,25 @@ def _modes(m: int) -> dict:
     return out
 
 
-def sweep_throughput(points: int, stop: float, log=print) -> dict:
+def sweep_throughput(points: int, stop: float, reps: int = 3, log=print) -> dict:
+    """Runs per minute of one sweep with 1 and with 2 worker processes, interleaved,
+    ``reps`` times each (medians, and min-max). A run of the 1-worker sweep happens in this
+    process; the 2-worker sweep spawns its workers, so their start-up is counted."""
     from .sweep import SweepSpec, parse_axis, run_sweep
     gains = ",".join(f"{0.05 + 0.3 * i / max(1, points - 1):.4f}" for i in range(points))
-    out = {"points": points, "stop_time_s": stop}
-    for workers in (1, 2):
-        spec = SweepSpec("sdof-paper", [parse_axis("controller.g1", gains, "g1")], str(stop))
-        with tempfile.TemporaryDirectory() as tmp:
-            t0 = time.perf_counter()
-            run_sweep(spec, Path(tmp), workers=workers, log=None)
-            wall = time.perf_counter() - t0
-        out[f"workers_{workers}"] = {"wall_s": wall, "runs_per_minute": points / wall * 60}
+    out = {"points": points, "stop_time_s": stop, "reps": reps}
+    walls = {1: [], 2: []}
+    for _ in range(reps):
+        for workers in (1, 2):
+            spec = SweepSpec("sdof-paper", [parse_axis("controller.g1", gains, "g1")], str(stop))
+            with tempfile.TemporaryDirectory() as tmp:
+                t0 = time.perf_counter()
+                run_sweep(spec, Path(tmp), workers=workers, log=None)
+                walls[workers].append(time.perf_counter() - t0)
+    for workers, w in walls.items():
+        med = statistics.median(w)
+        out[f"workers_{workers}"] = {"wall_s": med, "wall_min_s": min(w), "wall_max_s": max(w),
+                                     "runs_per_minute": points / med * 60}
     out["speedup"] = out["workers_1"]["wall_s"] / out["workers_2"]["wall_s"]
     if log:
         log(f"  sweep of {points} runs: {out['workers_1']['runs_per_minute']:.1f} runs/min with 1 worker, "
@@ -282,7 +364,8 @@ def write_reports(out: Path, report: dict) -> None:
              "|---|---|---|---|---|---|---|"]
     for s in report["systems"]:
         orch = s["orchestrator"]["wall_s"]
-        for key in ("orchestrator", "floor", "libcosim", "libcosim-1core", "ecos", "ecos-1core", "reference"):
+        for key in ("orchestrator", "floor", "floor-same-calls", "libcosim", "libcosim-1core", "ecos", "ecos-1core",
+                    "reference"):
             if key not in s:
                 continue
             r = s[key]
@@ -296,6 +379,7 @@ def write_reports(out: Path, report: dict) -> None:
             lines.append(f"| {group} | {s['system']} | {s['orchestrator']['us_per_macro_step']:.1f} | "
                          f"{s['floor']['us_per_macro_step']:.1f} | {s['orchestrator_over_floor']:.2f} |")
     sw = report["sweep"]
-    lines += ["", f"Sweep of {sw['points']} runs of {sw['stop_time_s']:g} s: {sw['workers_1']['runs_per_minute']:.1f} "
-              f"runs/min with 1 worker, {sw['workers_2']['runs_per_minute']:.1f} with 2 (speed-up {sw['speedup']:.2f}).", ""]
+    lines += ["", f"Sweep of {sw['points']} runs of {sw['stop_time_s']:g} s ({sw.get('reps', 1)} interleaved repetitions, "
+              f"medians): {sw['workers_1']['runs_per_minute']:.1f} runs/min with 1 worker, "
+              f"{sw['workers_2']['runs_per_minute']:.1f} with 2 (speed-up {sw['speedup']:.2f}).", ""]
     (out / "bench.md").write_text("\n".join(lines))

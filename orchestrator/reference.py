@@ -12,7 +12,6 @@ from __future__ import annotations
 import re
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from components.pipo import N_MODES, filter_state_space, smooth_ramp
 from components.plant import chain_matrices
@@ -100,6 +99,7 @@ def simulate_reference(scn, loaded, t_eval) -> dict | None:
 
     None when the scenario has no Plant{n}DOF and PIPOController instance.
     """
+    from scipy.integrate import solve_ivp   # here: the theory uses find_roles without scipy
     loop, plant, ctrl = build_closed_loop(scn, loaded)
     if loop is None:
         return None

@@ -230,7 +230,7 @@ def _run_point(scenario: str, overrides: dict, key: str) -> dict:
     row = {"point": key}
     t0 = time.perf_counter()
     try:
-        result = simulate(load_scenario(scenario, **overrides), build=False)
+        result = simulate(load_scenario(scenario, **overrides), build=False, reference=False)
         s = result.summary
         row.update(status=s["status"], error=s.get("error") or "", damping_ratio=s["damping_ratio"],
                    modal_damping=(s.get("modal_fit") or {}).get("dominant_damping"), stable=s["stable"],

@@ -30,8 +30,12 @@ def test_bench_case_runs_and_reports(fmu_dir, tmp_path):
     from orchestrator.bench import system_case, write_reports
     case = system_case("smoke", "sdof-paper", reps=1, stop=0.2, masters=False, log=None)
     assert case["macro_steps"] == 2000 and case["do_steps"] == 2000 + 200 + 2000
-    for key in ("orchestrator", "floor", "reference"):
+    for key in ("orchestrator", "floor", "floor-same-calls", "reference"):
         assert case[key]["wall_s"] > 0 and case[key]["us_per_macro_step"] > 0
+    # the traced orchestrator steps every instance as scheduled and skips calls the floor makes
+    calls = case["calls"]["orchestrator"]
+    assert calls["do_step"] == case["do_steps"]
+    assert calls["get_outputs"] < 0.6 * case["do_steps"] and calls["set_inputs"] < 0.6 * case["do_steps"]
     report = {"machine": {"cpu": "x", "cores": 1, "python": "3"}, "reps": 1, "stop_time_s": 0.2,
               "systems": [case], "scaling": {"floors": [case]},
               "sweep": {"points": 1, "stop_time_s": 0.2, "workers_1": {"runs_per_minute": 1.0},

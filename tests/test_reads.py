@@ -45,11 +45,14 @@ class Counting:
 
 
 def _run(spec, lazy):
-    steps, offsets, links, gs, order, stop, rec_step, events = spec
+    steps, offsets, links, gs, order, stop, rec_step, events = spec[:8]
+    jitter = spec[8] if len(spec) > 8 else 0
     n = len(steps)
     n_in = [sum(1 for ln in links if ln.dst == i) for i in range(n)]
     nodes = [Node(f"n{i}", Counting(i + 1, 2), steps[i], offsets[i], [f"in{k}" for k in range(n_in[i])],
                   ["y0", "y1"], [0.0, 0.0], [e for e in events if e[1] == f"in0@{i}"]) for i in range(n)]
+    if jitter and offsets[0] == 0 and 2 * jitter < steps[0]:
+        nodes[0].jitter, nodes[0].jitter_seed = jitter, 7
     for node in nodes:
         node.events = [(tick, "in0", value) for tick, _, value in node.events]
     record = [(f"n{i}.y{p}", "out", i, p) for i in range(n) for p in range(2)]
@@ -83,7 +86,8 @@ def schedules(draw):
         i = draw(st.integers(0, n - 1))
         if any(ln.dst == i for ln in links):
             events = [(draw(st.integers(0, stop)), f"in0@{i}", 0.25)]
-    return steps, offsets, links, gs, order, stop, rec_step, sorted(events)
+    jitter = draw(st.sampled_from([0, 0, 0, 1, 2]))
+    return steps, offsets, links, gs, order, stop, rec_step, sorted(events), jitter
 
 
 SDOF_LIKE = ([1, 10, 1], [0, 0, 0], [Link(0, 0, 1, 0), Link(1, 0, 2, 0), Link(1, 1, 2, 1), Link(2, 0, 0, 0),
