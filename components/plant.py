@@ -134,12 +134,25 @@ class ShearChain:
         return [sum(map(operator.mul, row, w)) for row in self._acc_rows]
 
     def step(self, h: float, u: float, du: float, d) -> None:
-        """Advance by ``h`` s with u extrapolated at slope du and d held (exact)."""
-        s = self.discretisation(h)
-        w = self.state + self.forces(u, du, d)
-        w.append(self.k[0] * du)
-        self.state = [sum(map(operator.mul, row, w)) for row in s]
-        self.acc = self.accelerations(u + du * h, du, d)
+        """Advance by ``h`` s with u extrapolated at slope du and d held (exact).
+
+        The same arithmetic, in the same order, as ``forces`` and ``accelerations`` (the
+        results are bit for bit those of the plain version), written out: it runs every step.
+        """
+        s = self._cache.get(h)
+        if s is None:
+            s = self.discretisation(h)
+        k0, c0 = self.k[0], self.c[0]
+        f = list(d)
+        d0 = f[0]
+        f[0] = d0 + (k0 * u + c0 * du)
+        w = self.state + f
+        w.append(k0 * du)
+        mul = operator.mul
+        self.state = state = [sum(map(mul, row, w)) for row in s]
+        f[0] = d0 + (k0 * (u + du * h) + c0 * du)
+        w = state + f
+        self.acc = [sum(map(mul, row, w)) for row in self._acc_rows]
 
     @property
     def x(self) -> list:

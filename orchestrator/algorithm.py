@@ -67,24 +67,6 @@ class Link:
     delay: int = 0
 
 
-class Channel:
-    """Published values of one producer output as one reader sees them."""
-
-    __slots__ = ("queue", "delay", "use_start")
-
-    def __init__(self, initial: float, delay: int, use_start: bool):
-        self.queue = deque([(-1 << 62, initial)])
-        self.delay = delay
-        self.use_start = use_start
-
-    def read(self, t: int) -> float:
-        q = self.queue
-        limit = t - self.delay
-        while len(q) > 1 and q[1][0] <= limit:
-            q.popleft()
-        return q[0][1]
-
-
 class Stepper:
     """Runs nodes and links from 0 to ``stop`` ticks; see the module docstring.
 
@@ -103,15 +85,24 @@ class Stepper:
         self.tps = ticks_per_second
         self.order = list(order) if order is not None else list(range(len(self.nodes)))
         rank = {n: r for r, n in enumerate(self.order)}
-        self.in_channels = [[None] * len(n.inputs) for n in self.nodes]
-        self.out_channels = [[[] for _ in n.outputs] for n in self.nodes]
+        # one queue of published output lists per (producer, consumer, delay, stamp kind): a
+        # consumer reading several outputs of one producer pops one queue and picks them
+        self.in_groups = [[] for _ in self.nodes]     # per consumer: (queue, delay, [(dst_pos, src_pos)])
+        self.out_groups = [[] for _ in self.nodes]    # per producer: (queue, use_start)
+        groups: dict = {}
+        covered = [set() for _ in self.nodes]
         for ln in links:
             use_start = gauss_seidel and rank[ln.src] < rank[ln.dst]
-            ch = Channel(self.nodes[ln.src].initial_outputs[ln.src_pos], ln.delay, use_start)
-            self.in_channels[ln.dst][ln.dst_pos] = ch
-            self.out_channels[ln.src][ln.src_pos].append(ch)
+            key = (ln.src, ln.dst, ln.delay, use_start)
+            if key not in groups:
+                q = deque([(-1 << 62, list(self.nodes[ln.src].initial_outputs))])
+                groups[key] = (q, ln.delay, [])
+                self.in_groups[ln.dst].append(groups[key])
+                self.out_groups[ln.src].append((q, use_start))
+            groups[key][2].append((ln.dst_pos, ln.src_pos))
+            covered[ln.dst].add(ln.dst_pos)
         for i, n in enumerate(self.nodes):
-            missing = [n.inputs[p] for p, ch in enumerate(self.in_channels[i]) if ch is None]
+            missing = [name for p, name in enumerate(n.inputs) if p not in covered[i]]
             if missing:
                 raise ValueError(f"{n.name}: inputs without a link: {missing}")
         self.applied = [[0.0] * len(n.inputs) for n in self.nodes]
@@ -178,15 +169,12 @@ class Stepper:
         for i in order:
             node = nodes[i]
             slave = node.slave
-            outs = []
-            for pos, channels in enumerate(self.out_channels[i]):
-                if channels:
-                    outs.append((pos, tuple(ch.queue for ch in channels if ch.use_start),
-                                 tuple(ch.queue for ch in channels if not ch.use_start)))
-            inputs = tuple((ch.queue, ch.delay) for ch in self.in_channels[i])
+            at_start = tuple(q for q, use_start in self.out_groups[i] if use_start)
+            at_end = tuple(q for q, use_start in self.out_groups[i] if not use_start)
+            inputs = tuple((q, delay, tuple(picks)) for q, delay, picks in self.in_groups[i])
             regular = not node.jitter
-            plan.append((i, node, slave.set_inputs, slave.do_step, slave.get_outputs, inputs, tuple(outs),
-                         node.events, node.step, node.offset, regular, self.history[i]))
+            plan.append((i, node, slave.set_inputs, slave.do_step, slave.get_outputs, inputs, at_start, at_end,
+                         len(node.inputs), node.events, node.step, node.offset, regular, self.history[i]))
         # fetch outputs only where somebody reads them (reads.py); set inputs only when changed
         reads = ReadPlan(nodes, self._links, stop, self.gauss_seidel, order,
                          [i for i, h in enumerate(self.history) if h is not None], self.record_ticks)
@@ -208,7 +196,8 @@ class Stepper:
             if interrupts.requested:       # Ctrl-C or SIGTERM under the CLI: stop between steps
                 raise KeyboardInterrupt
             self.time = t
-            for i, node, set_inputs, do_step, get_outputs, inputs, outs, events, step, offset, regular, hist in plan:
+            for (i, node, set_inputs, do_step, get_outputs, inputs, at_start, at_end, n_in, events, step, offset,
+                 regular, hist) in plan:
                 if nxt[i] != t:
                     continue
                 if events:
@@ -219,12 +208,14 @@ class Stepper:
                         last_set[i] = None          # an event may have set a connected input
                         k += 1
                     ev_pos[i] = k
-                values = []
-                for q, delay in inputs:
+                values = [0.0] * n_in
+                for q, delay, picks in inputs:
                     limit = t - delay
                     while len(q) > 1 and q[1][0] <= limit:
                         q.popleft()
-                    values.append(q[0][1])
+                    o = q[0][1]
+                    for dst_pos, src_pos in picks:
+                        values[dst_pos] = o[src_pos]
                 applied[i] = values
                 # equal and non-zero means the same bits (0.0 == -0.0, NaN != NaN)
                 if values != last_set[i] or 0.0 in values or not lazy:
@@ -252,12 +243,10 @@ class Stepper:
                 o = get_outputs()
                 if hist is not None:
                     hist.append((t_end, o))
-                for pos, at_start, at_end in outs:
-                    v = o[pos]
-                    for q in at_start:
-                        q.append((t, v))
-                    for q in at_end:
-                        q.append((t_end, v))
+                for q in at_start:
+                    q.append((t, o))
+                for q in at_end:
+                    q.append((t_end, o))
                 nxt[i] = t_end
             t_new = min(nxt)
             if sink is not None and self._rec_pos < n_record and record_ticks[self._rec_pos] < t_new:

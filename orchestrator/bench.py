@@ -39,6 +39,20 @@ from .fmu_access import FmuInstance
 from .reference import simulate_reference
 
 
+class _NoCyclicGc:
+    """The cyclic garbage collector paused, as in the orchestrator's loop (``api.simulate``)."""
+
+    def __enter__(self):
+        import gc
+        self.was = gc.isenabled()
+        gc.disable()
+
+    def __exit__(self, *exc):
+        import gc
+        if self.was:
+            gc.enable()
+
+
 def _floor(scn) -> float:
     """Wall time (s) of the bare FMU calls of the scenario's schedule: open the FMUs,
     instantiate and initialise them, then set inputs, doStep and get outputs in a tight loop
@@ -65,14 +79,15 @@ def _floor_loop(system, t_setup) -> float:
         outs = [list(inst.get_outputs()) for inst in insts]
         base = min(n.step for n in nodes)
         plan = [(i, node.step, [s for s in sources[i]]) for i, node in enumerate(nodes)]
-        for tick in range(0, stop, base):
-            for i, step, src in plan:
-                if tick % step:
-                    continue
-                inst = insts[i]
-                inst.set_inputs([outs[a][b] for a, b in src])
-                inst.do_step(tick / tps, step / tps)
-                outs[i] = inst.get_outputs()
+        with _NoCyclicGc():
+            for tick in range(0, stop, base):
+                for i, step, src in plan:
+                    if tick % step:
+                        continue
+                    inst = insts[i]
+                    inst.set_inputs([outs[a][b] for a, b in src])
+                    inst.do_step(tick / tps, step / tps)
+                    outs[i] = inst.get_outputs()
     finally:
         for inst in insts:
             inst.close()
@@ -139,13 +154,16 @@ def _floor_same_calls(scn, trace) -> float:
     with System(scn, build=False) as system:
         insts = _instances(system)
         try:
-            calls = [(getattr(insts[i], name), args) for i, name, args in trace]
-            for fn, args in calls:
-                fn(*args)
+            t_bind = time.perf_counter()        # binding the trace to the instances is not counted
+            with _NoCyclicGc():
+                calls = [(getattr(insts[i], name), args) for i, name, args in trace]
+                t_calls = time.perf_counter()
+                for fn, args in calls:
+                    fn(*args)
         finally:
             for inst in insts:
                 inst.close()
-    return time.perf_counter() - t_setup
+    return time.perf_counter() - t_setup - (t_calls - t_bind)
 
 
 def _libcosim(ssp: Path, stop: float) -> float:

@@ -188,12 +188,14 @@ def plant_spec(n: int) -> Spec:
     def step(s, t, h):
         s.model.step(h, s.u, s.du, [getattr(s, name) for name in force_names])
 
+    out_names = [(f"x{i}", f"v{i}", f"a{i}") for i in floors]
+
     def publish(s):
         state, acc = s.model.state, s.model.acc
-        for i in range(n):
-            setattr(s, f"x{i + 1}", state[i])
-            setattr(s, f"v{i + 1}", state[n + i])
-            setattr(s, f"a{i + 1}", acc[i])
+        for i, (x, v, a) in enumerate(out_names):
+            setattr(s, x, state[i])
+            setattr(s, v, state[n + i])
+            setattr(s, a, acc[i])
 
     description = (f"{n}-DOF shear chain (paper eq. 10-13{'; eq. 1 for one floor' if n == 1 else ''}) on a series "
                    "displacement actuator u through spring k1 and damper c1. Exact integration with u "
@@ -233,10 +235,12 @@ def controller_spec() -> Spec:
     def step(s, t, h):
         s.model.sample(t, h, s.x, s.enable)
 
+    mode_names = [f"u_mode{i}" for i in modes]
+
     def publish(s):
         s.u_cmd, s.du_cmd = s.model.u, s.model.du
-        for i, y in enumerate(s.model.u_modes, start=1):
-            setattr(s, f"u_mode{i}", y)
+        for name, y in zip(mode_names, s.model.u_modes):
+            setattr(s, name, y)
 
     description = ("SIMO PIPO controller (paper eq. 14-21): up to four PIPO filters H_i(s) = g_i (2 zf w_i s + "
                    "w_i^2) / (s^2 + 2 zf w_i s + w_i^2) (eq. 5) on the measured floor-1 displacement, summed into "
