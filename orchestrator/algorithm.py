@@ -34,10 +34,11 @@ instances in a run, mock slaves in the tests and in the loop-delay calculation.
 from __future__ import annotations
 
 from collections import deque
+from itertools import repeat
 from dataclasses import dataclass, field
 
 from . import interrupts
-from .reads import BLOCK, ReadPlan
+from .reads import ReadPlan
 
 
 @dataclass
@@ -141,21 +142,47 @@ class Stepper:
             nxt = node.offset + ((t - node.offset) // node.step + 1) * node.step
         return min(nxt, self.stop)
 
+    def _record_plan(self) -> list:
+        """``[(history or None, node index, [(slot, position)])]``: one entry per recorded
+        node's outputs (read from its history) and per node's applied inputs."""
+        plan, where = [], {}
+        for slot, (_, q, idx, pos) in enumerate(self.record):
+            key = (idx, q is None)
+            if key not in where:
+                where[key] = len(plan)
+                plan.append((q, idx, []))
+            plan[where[key]][2].append((slot, pos))
+        out = []
+        for q, idx, picks in plan:      # a whole list into consecutive slots: one slice assignment
+            size = len(self.nodes[idx].outputs if q is not None else self.nodes[idx].inputs)
+            whole = [p for _, p in picks] == list(range(size)) and \
+                [sl for sl, _ in picks] == list(range(picks[0][0], picks[0][0] + size))
+            out.append((q, idx, tuple(picks), (picks[0][0], picks[0][0] + size) if whole else None))
+        return out
+
     def _record(self, upto: int) -> None:
         ticks = self.record_ticks
         applied = self.applied
-        while self._rec_pos < len(ticks) and ticks[self._rec_pos] < upto:
-            tick = ticks[self._rec_pos]
-            values = []
-            for _, q, idx, pos in self.record:
+        plan = self._rec_plan
+        width = len(self.record)
+        k, n = self._rec_pos, len(ticks)
+        while k < n and ticks[k] < upto:
+            tick = ticks[k]
+            values = [0.0] * width
+            for q, idx, picks, whole in plan:
                 if q is None:
-                    values.append(applied[idx][pos])
+                    src = applied[idx]
                 else:
                     while len(q) > 1 and q[1][0] <= tick:
                         q.popleft()
-                    values.append(q[0][1][pos])
+                    src = q[0][1]
+                if whole is not None:
+                    values[whole[0]:whole[1]] = src
+                else:
+                    for slot, pos in picks:
+                        values[slot] = src[pos]
             self.sink(tick, values)
-            self._rec_pos += 1
+            self._rec_pos = k = k + 1
 
     def run(self, progress=None) -> None:
         """Step everything to the stop time. Exceptions propagate; what was recorded stays.
@@ -165,96 +192,110 @@ class Stepper:
         checked bit for bit against stored results of the plain version (tests/test_bench.py).
         """
         nodes, order, tps, stop = self.nodes, self.order, self.tps, self.stop
-        plan = []
+        plan: list = []
         for i in order:
             node = nodes[i]
             slave = node.slave
             at_start = tuple(q for q, use_start in self.out_groups[i] if use_start)
             at_end = tuple(q for q, use_start in self.out_groups[i] if not use_start)
             inputs = tuple((q, delay, tuple(picks)) for q, delay, picks in self.in_groups[i])
+            # one producer feeding inputs 0..n-1 from consecutive outputs: a slice of its list
+            contiguous = None
+            if len(inputs) == 1:
+                q, delay, picks = inputs[0]
+                dst, src = [d for d, _ in picks], [p for _, p in picks]
+                if dst == list(range(len(node.inputs))) and src == list(range(src[0], src[0] + len(src))):
+                    contiguous = (q, delay, src[0], src[0] + len(src))
             regular = not node.jitter
             plan.append((i, node, slave.set_inputs, slave.do_step, slave.get_outputs, inputs, at_start, at_end,
-                         len(node.inputs), node.events, node.step, node.offset, regular, self.history[i]))
+                         len(node.inputs), node.events, node.step, node.offset, regular, self.history[i], contiguous,
+                         None))
         # fetch outputs only where somebody reads them (reads.py); set inputs only when changed
         reads = ReadPlan(nodes, self._links, stop, self.gauss_seidel, order,
                          [i for i, h in enumerate(self.history) if h is not None], self.record_ticks)
-        masks = [bytearray() if self.lazy and reads.applies(i) else None for i in range(len(nodes))]
-        mask_base = [0] * len(nodes)
-        last_set = [None] * len(nodes)
-        nxt = [0] * len(nodes)
-        ev_pos = [0] * len(nodes)
-        steps = self.steps
-        applied = self.applied
-        record_ticks = self.record_ticks
-        n_record = len(record_ticks)
-        sink = self.sink
-        lazy = self.lazy
+        fetch = [reads.flags(i) if self.lazy and reads.applies(i) else repeat(1) for i in range(len(nodes))]
+        plan = [entry[:-1] + (fetch[entry[0]],) for entry in plan]
         self._rec_pos = 0
+        self._rec_plan = self._record_plan()
+        self._loop(plan, progress)
+        self.time = stop
+        if self.sink is not None:
+            self._record(stop + 1)
+
+    def _loop(self, plan, progress) -> None:
+        """The stepping loop itself; ``self.time`` is its tick when it raises."""
+        stop, tps, steps, applied, lazy = self.stop, self.tps, self.steps, self.applied, self.lazy
+        record_ticks, n_record = self.record_ticks, len(self.record_ticks)
+        n = len(self.nodes)
+        nxt, ev_pos, last_set = [0] * n, [0] * n, [None] * n
+        next_record = record_ticks[0] if self.sink is not None and n_record else stop + 1
         t = 0
         count = 0
-        while t < stop:
-            if interrupts.requested:       # Ctrl-C or SIGTERM under the CLI: stop between steps
-                raise KeyboardInterrupt
-            self.time = t
-            for (i, node, set_inputs, do_step, get_outputs, inputs, at_start, at_end, n_in, events, step, offset,
-                 regular, hist) in plan:
-                if nxt[i] != t:
-                    continue
-                if events:
-                    k = ev_pos[i]
-                    while k < len(events) and events[k][0] <= t:
-                        _, var, value = events[k]
-                        node.slave.set_value(var, value)
-                        last_set[i] = None          # an event may have set a connected input
-                        k += 1
-                    ev_pos[i] = k
-                values = [0.0] * n_in
-                for q, delay, picks in inputs:
-                    limit = t - delay
-                    while len(q) > 1 and q[1][0] <= limit:
-                        q.popleft()
-                    o = q[0][1]
-                    for dst_pos, src_pos in picks:
-                        values[dst_pos] = o[src_pos]
-                applied[i] = values
-                # equal and non-zero means the same bits (0.0 == -0.0, NaN != NaN)
-                if values != last_set[i] or 0.0 in values or not lazy:
-                    set_inputs(values)
-                    last_set[i] = values
-                if regular and t >= offset:
-                    t_end = offset + ((t - offset) // step + 1) * step
-                    if t_end > stop:
-                        t_end = stop
-                else:
-                    t_end = self._next_point(node, t)
-                do_step(t / tps, (t_end - t) / tps)
-                k = steps[i]
-                steps[i] = k + 1
-                m = masks[i]
-                if m is not None:
-                    r = k - mask_base[i]
-                    if r >= len(m):
-                        m = masks[i] = reads.needed(i, k, k + BLOCK)
-                        mask_base[i] = k
-                        r = 0
-                    if not m[r]:
+        try:
+            while t < stop:
+                if interrupts.requested:       # Ctrl-C or SIGTERM under the CLI: stop between steps
+                    raise KeyboardInterrupt
+                for entry in plan:
+                    i = entry[0]
+                    if nxt[i] != t:
+                        continue
+                    (i, node, set_inputs, do_step, get_outputs, inputs, at_start, at_end, n_in, events, step, offset,
+                     regular, hist, contiguous, fetch) = entry
+                    if events:
+                        k = ev_pos[i]
+                        while k < len(events) and events[k][0] <= t:
+                            _, var, value = events[k]
+                            node.slave.set_value(var, value)
+                            last_set[i] = None          # an event may have set a connected input
+                            k += 1
+                        ev_pos[i] = k
+                    if contiguous is not None:
+                        q, delay, a, b = contiguous
+                        limit = t - delay
+                        while len(q) > 1 and q[1][0] <= limit:
+                            q.popleft()
+                        values = q[0][1][a:b]
+                    else:
+                        values = [0.0] * n_in
+                        for q, delay, picks in inputs:
+                            limit = t - delay
+                            while len(q) > 1 and q[1][0] <= limit:
+                                q.popleft()
+                            o = q[0][1]
+                            for dst_pos, src_pos in picks:
+                                values[dst_pos] = o[src_pos]
+                    applied[i] = values
+                    # equal and non-zero means the same bits (0.0 == -0.0, NaN != NaN)
+                    if values != last_set[i] or 0.0 in values or not lazy:
+                        set_inputs(values)
+                        last_set[i] = values
+                    if regular and t >= offset:       # t is on the node's grid: offset + k step
+                        t_end = t + step
+                        if t_end > stop:
+                            t_end = stop
+                    else:
+                        t_end = self._next_point(node, t)
+                    do_step(t / tps, (t_end - t) / tps)
+                    steps[i] += 1
+                    if not next(fetch):                 # nobody reads this publication
                         nxt[i] = t_end
                         continue
-                o = get_outputs()
-                if hist is not None:
-                    hist.append((t_end, o))
-                for q in at_start:
-                    q.append((t, o))
-                for q in at_end:
-                    q.append((t_end, o))
-                nxt[i] = t_end
-            t_new = min(nxt)
-            if sink is not None and self._rec_pos < n_record and record_ticks[self._rec_pos] < t_new:
-                self._record(t_new)
-            t = t_new
-            count += 1
-            if progress is not None and count % 2000 == 0:
-                progress(t / stop)
-        self.time = stop
-        if sink is not None:
-            self._record(stop + 1)
+                    o = get_outputs()
+                    if hist is not None:
+                        hist.append((t_end, o))
+                    for q in at_start:
+                        q.append((t, o))
+                    for q in at_end:
+                        q.append((t_end, o))
+                    nxt[i] = t_end
+                t_new = min(nxt)
+                if next_record < t_new:
+                    self._record(t_new)
+                    next_record = record_ticks[self._rec_pos] if self._rec_pos < n_record else stop + 1
+                t = t_new
+                count += 1
+                if progress is not None and count % 2000 == 0:
+                    progress(t / stop)
+        except BaseException:
+            self.time = t
+            raise

@@ -18,6 +18,8 @@ too long for 64-bit ticks).
 """
 from __future__ import annotations
 
+from itertools import chain, count
+
 import numpy as np
 
 BLOCK = 1 << 15            # steps per computed block
@@ -93,3 +95,7 @@ class ReadPlan:
             first = self.record_ticks[np.minimum(idx, len(self.record_ticks) - 1)]
             need |= ok & (first < nxt_end)
         return bytearray(need.view(np.uint8).tobytes())
+
+    def flags(self, i: int):
+        """Iterator over node i's steps, in order: true where the publication is read."""
+        return chain.from_iterable(self.needed(i, k, k + BLOCK) for k in count(0, BLOCK))
