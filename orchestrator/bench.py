@@ -7,9 +7,9 @@ Cases (same FMUs, same step sizes; all in this process, interleaved, ``reps`` ti
 - ``floor``: the FMU calls of the schedule (set inputs, doStep, get outputs on every step,
   with the same bound variables) in a tight loop, with preallocated ctypes buffers and no
   master logic at all: what any master making every call pays;
-- ``floor-same-calls``: exactly the calls the orchestrator makes (traced from a run: it sets
-  inputs only when they changed and fetches outputs only when they are read, see
-  ``algorithm``), replayed in a tight loop on fresh instances: the orchestrator's own floor;
+- ``floor-same-calls``: the floor's loop making only the sets and gets the orchestrator
+  makes (traced from a run: it sets inputs only when they changed and fetches outputs only
+  when they are read, see ``algorithm``): the orchestrator's own floor;
 - ``libcosim``: libcosimpy running the exported SSP (decimation from the step-size hints);
 - ``ecos``: ecospy running the exported SSP in this process (its step-size hints;
   see the README on how Ecos 0.7.2 steps decimated instances);
@@ -53,16 +53,17 @@ class _NoCyclicGc:
             gc.enable()
 
 
-def _floor(scn) -> float:
+def _floor(scn, flags=None) -> float:
     """Wall time (s) of the bare FMU calls of the scenario's schedule: open the FMUs,
     instantiate and initialise them, then set inputs, doStep and get outputs in a tight loop
-    (Jacobi order, every instance's outputs bound as in a run), and free them."""
+    (Jacobi order, every instance's outputs bound as in a run), and free them. With
+    ``flags`` (``call_flags``), only the sets and gets the orchestrator made."""
     t_setup = time.perf_counter()
     with System(scn, build=False) as system:
-        return _floor_loop(system, t_setup)
+        return _floor_loop(system, t_setup, flags)
 
 
-def _floor_loop(system, t_setup) -> float:
+def _floor_loop(system, t_setup, flags=None) -> float:
     nodes = system.nodes
     tps = system.tb.ticks_per_second
     stop = system.stop
@@ -78,20 +79,53 @@ def _floor_loop(system, t_setup) -> float:
             sources.append(src)
         outs = [list(inst.get_outputs()) for inst in insts]
         base = min(n.step for n in nodes)
-        plan = [(i, node.step, [s for s in sources[i]]) for i, node in enumerate(nodes)]
-        with _NoCyclicGc():
-            for tick in range(0, stop, base):
-                for i, step, src in plan:
-                    if tick % step:
-                        continue
-                    inst = insts[i]
-                    inst.set_inputs([outs[a][b] for a, b in src])
-                    inst.do_step(tick / tps, step / tps)
-                    outs[i] = inst.get_outputs()
+        if flags is None:
+            plan = [(i, node.step, [s for s in sources[i]]) for i, node in enumerate(nodes)]
+            with _NoCyclicGc():
+                for tick in range(0, stop, base):
+                    for i, step, src in plan:
+                        if tick % step:
+                            continue
+                        inst = insts[i]
+                        inst.set_inputs([outs[a][b] for a, b in src])
+                        inst.do_step(tick / tps, step / tps)
+                        outs[i] = inst.get_outputs()
+        else:
+            sets, gets = flags
+            plan = [(i, node.step, [s for s in sources[i]], iter(sets[i]), iter(gets[i])) for i, node in enumerate(nodes)]
+            with _NoCyclicGc():
+                for tick in range(0, stop, base):
+                    for i, step, src, do_set, do_get in plan:
+                        if tick % step:
+                            continue
+                        inst = insts[i]
+                        if next(do_set):
+                            inst.set_inputs([outs[a][b] for a, b in src])
+                        inst.do_step(tick / tps, step / tps)
+                        if next(do_get):
+                            outs[i] = inst.get_outputs()
     finally:
         for inst in insts:
             inst.close()
     return time.perf_counter() - t_setup
+
+
+def call_flags(trace, n_nodes: int) -> tuple:
+    """From a traced run: per instance and step, whether its inputs were set before the
+    step and its outputs fetched after it (two lists of bytearrays)."""
+    sets = [bytearray() for _ in range(n_nodes)]
+    gets = [bytearray() for _ in range(n_nodes)]
+    pending = [0] * n_nodes
+    for i, name, _ in trace:
+        if name == "set_inputs":
+            pending[i] = 1
+        elif name == "do_step":
+            sets[i].append(pending[i])
+            gets[i].append(0)
+            pending[i] = 0
+        elif name == "get_outputs" and gets[i]:
+            gets[i][-1] = 1
+    return sets, gets
 
 
 class _Tracing:
@@ -147,23 +181,75 @@ def orchestrator_calls(scn) -> list:
     return trace
 
 
-def _floor_same_calls(scn, trace) -> float:
-    """Wall time (s) of exactly the orchestrator's own FMU calls (``trace``) replayed in a
-    tight loop on fresh instances: open, instantiate, initialise, the calls, free."""
-    t_setup = time.perf_counter()
-    with System(scn, build=False) as system:
-        insts = _instances(system)
+class _FmuClock:
+    """Time spent inside the pythonfmu FMUs' own Python code (``do_step``, ``get_real``,
+    ``set_real``), while in a ``with`` block: timing wrappers on the slave classes already
+    loaded in this process (run the case once before), removed on exit. A wrapped call
+    costs about 1 us more, so compare these runs with each other, not with the timed cases."""
+
+    KINDS = ("do_step", "get_real", "set_real")
+
+    def __init__(self):
+        self.seconds = dict.fromkeys(self.KINDS, 0.0)
+        self._saved = []
+
+    def __enter__(self):
         try:
-            t_bind = time.perf_counter()        # binding the trace to the instances is not counted
-            with _NoCyclicGc():
-                calls = [(getattr(insts[i], name), args) for i, name, args in trace]
-                t_calls = time.perf_counter()
-                for fn, args in calls:
-                    fn(*args)
-        finally:
-            for inst in insts:
-                inst.close()
-    return time.perf_counter() - t_setup - (t_calls - t_bind)
+            from pythonfmu.fmi2slave import Fmi2Slave
+        except ImportError:
+            return self
+        classes, todo = [], [Fmi2Slave]
+        while todo:
+            cls = todo.pop()
+            classes.append(cls)
+            todo.extend(cls.__subclasses__())
+        for cls in classes:
+            for kind in self.KINDS:
+                fn = cls.__dict__.get(kind)
+                if fn is not None:
+                    self._saved.append((cls, kind, fn))
+                    setattr(cls, kind, self._timed(fn, kind))
+        return self
+
+    def _timed(self, fn, kind):
+        seconds, clock = self.seconds, time.perf_counter
+
+        def timed(slave, *args):
+            t0 = clock()
+            try:
+                return fn(slave, *args)
+            finally:
+                seconds[kind] += clock() - t0
+        return timed
+
+    def __exit__(self, *exc):
+        for cls, kind, fn in reversed(self._saved):
+            setattr(cls, kind, fn)
+        self._saved.clear()
+
+
+def time_split(scn, flags, ssp: Path | None, base_step: float, stop: float, log=print) -> dict:
+    """Where the time of one run goes (a profile, us per macro step): inside the FMUs' own
+    Python code, and the rest (for the orchestrator: master plus FMI call layer, ctypes and
+    pythonfmu's C++; for its call floor: the call layer alone; for Ecos on one core: Ecos's
+    master and call layer)."""
+    runners = {"orchestrator": lambda: _orchestrator(scn), "floor-same-calls": lambda: _floor(scn, flags)}
+    if ssp is not None and _available("ecospy"):
+        runners["ecos-1core"] = lambda: _one_core(_ecos, ssp, base_step, stop)
+    macro = round(stop / base_step)
+    out = {}
+    for key, fn in runners.items():
+        with _FmuClock() as clock:
+            wall = fn()
+        inside = sum(clock.seconds.values())
+        out[key] = {"wall_us": wall / macro * 1e6, "fmu_python_us": inside / macro * 1e6,
+                    "rest_us": (wall - inside) / macro * 1e6,
+                    **{f"{k}_us": v / macro * 1e6 for k, v in clock.seconds.items()}}
+    if log:
+        log("    where the time goes (us per macro step): " + "; ".join(
+            f"{k} {v['wall_us']:.1f} = FMU Python {v['fmu_python_us']:.1f} + rest {v['rest_us']:.1f}"
+            for k, v in out.items()))
+    return out
 
 
 def _libcosim(ssp: Path, stop: float) -> float:
@@ -234,7 +320,8 @@ def _stats(walls, stop, macro_steps, do_steps) -> dict:
             "us_per_do_step": med / do_steps * 1e6 if do_steps else None}
 
 
-def system_case(name: str, scenario: str, reps: int, stop: float, masters=True, log=print, **overrides) -> dict:
+def system_case(name: str, scenario: str, reps: int, stop: float, masters=True, log=print, profile=False,
+                **overrides) -> dict:
     """Every master on one system; medians over ``reps`` interleaved repetitions."""
     from .ssp import export_ssp
     scn = load_scenario(scenario, stop_time=stop, algorithm="jacobi", **overrides)
@@ -250,9 +337,11 @@ def system_case(name: str, scenario: str, reps: int, stop: float, masters=True, 
         base_s = base / system.tb.ticks_per_second
     trace = orchestrator_calls(scn)
     calls = {name: sum(1 for _, n, _ in trace if n == name) for name in ("set_inputs", "do_step", "get_outputs")}
+    flags = call_flags(trace, len(scn.instances))
+    del trace
     runners = {"orchestrator": lambda: _orchestrator(scn),
                "floor": lambda: _floor(scn),
-               "floor-same-calls": lambda: _floor_same_calls(scn, trace),
+               "floor-same-calls": lambda: _floor(scn, flags),
                "reference": lambda: _reference(scn)}
     if masters:
         if _available("libcosimpy"):
@@ -271,6 +360,8 @@ def system_case(name: str, scenario: str, reps: int, stop: float, masters=True, 
                      "orchestrator": calls}}
     for key, w in walls.items():
         out[key] = _stats(w, stop, macro, do_steps if key != "reference" else None)
+    if profile:
+        out["time_split"] = time_split(scn, flags, ssp if masters else None, base_s, stop, log=log)
     out["orchestrator_over_floor"] = out["orchestrator"]["wall_s"] / out["floor"]["wall_s"]
     out["orchestrator_over_floor_same_calls"] = out["orchestrator"]["wall_s"] / out["floor-same-calls"]["wall_s"]
     for m in ("libcosim", "ecos", "libcosim-1core", "ecos-1core"):
@@ -303,22 +394,25 @@ def run_bench(out: Path, reps: int = 5, stop: float = 10.0, quick: bool = False,
                "python": platform.python_version(), "platform": platform.platform()}
     log(f"pipo-cosim bench: {reps} repetitions, {stop:g} s simulated per run ({machine['cores']} cores)")
     report = {"machine": machine, "reps": reps, "stop_time_s": stop, "systems": [], "scaling": {}}
-    report["systems"].append(system_case("sdof-paper multi-rate", "sdof-paper", reps, stop, log=log))
-    report["systems"].append(system_case("mdof-paper multi-rate", "mdof-paper", reps, stop, log=log,
-                                         steps={"plant": 1e-4, "actuator": 1e-4}))
-    report["systems"].append(system_case("sdof-paper single-rate 1e-4", "sdof-paper", reps, stop, log=log,
-                                         steps={"controller": 1e-4}))
+    systems = [("sdof-paper multi-rate", "sdof-paper", {}),
+               ("mdof-paper multi-rate", "mdof-paper", {"steps": {"plant": 1e-4, "actuator": 1e-4}}),
+               ("sdof-paper single-rate 1e-4", "sdof-paper", {"steps": {"controller": 1e-4}})]
+    for name, scenario, ov in systems:     # the report is rewritten after every case: an interrupt keeps it
+        report["systems"].append(system_case(name, scenario, reps, stop, log=log, profile=True, **ov))
+        write_reports(out, report)
     short = max(1.0, stop / 5)
     log("scaling:")
-    scaling = report["scaling"]
-    scaling["floors"] = [system_case(f"{n} floor(s)", "mdof-paper" if n == 3 else "sdof-paper", max(2, reps // 2), short,
-                                     masters=False, log=log, **_floors(n)) for n in (1, 3, 10)]
-    scaling["pipo_modes"] = [system_case(f"{m} PIPO mode(s)", "mdof-paper", max(2, reps // 2), short, masters=False,
-                                         log=log, steps={"plant": 1e-4, "actuator": 1e-4}, set=_modes(m))
-                             for m in (1, 2, 3, 4)]
-    scaling["step_ratio"] = [system_case(f"controller/plant = {r}", "sdof-paper", max(2, reps // 2), short,
-                                         masters=False, log=log, steps={"controller": r * 1e-4})
-                             for r in (1, 10, 100)]
+    few = max(2, reps // 2)
+    groups = {"floors": [(f"{n} floor(s)", "mdof-paper" if n == 3 else "sdof-paper", _floors(n)) for n in (1, 3, 10)],
+              "pipo_modes": [(f"{m} PIPO mode(s)", "mdof-paper", {"steps": {"plant": 1e-4, "actuator": 1e-4},
+                                                                 "set": _modes(m)}) for m in (1, 2, 3, 4)],
+              "step_ratio": [(f"controller/plant = {r}", "sdof-paper", {"steps": {"controller": r * 1e-4}})
+                             for r in (1, 10, 100)]}
+    for group, cases in groups.items():
+        report["scaling"][group] = []
+        for name, scenario, ov in cases:
+            report["scaling"][group].append(system_case(name, scenario, few, short, masters=False, log=log, **ov))
+            write_reports(out, report)
     report["sweep"] = sweep_throughput(points=4 if quick else 16, stop=min(stop, 5.0), reps=1 if quick else reps,
                                        log=log)
     write_reports(out, report)
@@ -390,13 +484,31 @@ def write_reports(out: Path, report: dict) -> None:
             lines.append(f"| {s['system']} | {key} | {r['wall_s']:.3f} ({r['wall_min_s']:.3f}-{r['wall_max_s']:.3f}) | "
                          f"{r['sim_per_wall']:.2f} | {r['us_per_macro_step']:.1f} | {_fmt(r['us_per_do_step'], '.1f')} | "
                          f"{r['wall_s'] / orch:.2f} |")
-    lines += ["", "| scaling | case | orchestrator us / macro step | floor us / macro step | orchestrator / floor |",
-              "|---|---|---|---|---|"]
+    split = [s for s in report["systems"] if "time_split" in s]
+    if split:
+        lines += ["", "Where the time goes (one run each with timing hooks on the FMUs' Python callbacks; a "
+                  "hooked call costs about 1 us more, so compare these rows with each other), us per macro step:", "",
+                  "| system | run | total | FMU Python: doStep | getReal | setReal | rest (master and call layer) |",
+                  "|---|---|---|---|---|---|---|"]
+        for s in split:
+            for key, v in s["time_split"].items():
+                lines.append(f"| {s['system']} | {key} | {v['wall_us']:.1f} | {v['do_step_us']:.1f} | "
+                             f"{v['get_real_us']:.1f} | {v['set_real_us']:.1f} | {v['rest_us']:.1f} |")
+        lines += ["", "| system | calls | fmi2SetReal | fmi2DoStep | fmi2GetReal |", "|---|---|---|---|---|"]
+        for s in split:
+            for who, c in s["calls"].items():
+                lines.append(f"| {s['system']} | {who} | {c['set_inputs']} | {c['do_step']} | {c['get_outputs']} |")
+    lines += ["", "| scaling | case | orchestrator us / macro step | floor us / macro step | same-calls floor us / macro "
+              "step | orchestrator / floor | orchestrator / same-calls floor |", "|---|---|---|---|---|---|---|"]
     for group, cases in report["scaling"].items():
         for s in cases:
             lines.append(f"| {group} | {s['system']} | {s['orchestrator']['us_per_macro_step']:.1f} | "
-                         f"{s['floor']['us_per_macro_step']:.1f} | {s['orchestrator_over_floor']:.2f} |")
-    sw = report["sweep"]
+                         f"{s['floor']['us_per_macro_step']:.1f} | {s['floor-same-calls']['us_per_macro_step']:.1f} | "
+                         f"{s['orchestrator_over_floor']:.2f} | {s['orchestrator_over_floor_same_calls']:.2f} |")
+    sw = report.get("sweep")
+    if sw is None:
+        (out / "bench.md").write_text("\n".join(lines + ["", "(sweep throughput: not measured yet)", ""]))
+        return
     lines += ["", f"Sweep of {sw['points']} runs of {sw['stop_time_s']:g} s ({sw.get('reps', 1)} interleaved repetitions, "
               f"medians): {sw['workers_1']['runs_per_minute']:.1f} runs/min with 1 worker, "
               f"{sw['workers_2']['runs_per_minute']:.1f} with 2 (speed-up {sw['speedup']:.2f}).", ""]
