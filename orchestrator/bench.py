@@ -3,7 +3,8 @@
 Cases (same FMUs, same step sizes; all in this process, interleaved, ``reps`` times each):
 
 - ``orchestrator``: ``simulate`` without the reference, the theory or the fits (the
-  master alone: ``api.simulate(..., analysis=False)``);
+  master alone: ``api.simulate(..., analysis=False, build=False)``; the FMUs are built
+  before the first case);
 - ``floor``: the FMU calls of the schedule (set inputs, doStep, get outputs on every step,
   with the same bound variables) in a tight loop, with preallocated ctypes buffers and no
   master logic at all: what any master making every call pays;
@@ -298,7 +299,7 @@ def _one_core(fn, *args) -> float:
 
 def _orchestrator(scn) -> float:
     t0 = time.perf_counter()
-    res = simulate(scn, analysis=False)
+    res = simulate(scn, analysis=False, build=False)   # built once before: like the floors, no staleness check
     wall = time.perf_counter() - t0
     if not res.complete:
         raise RuntimeError(res.summary["error"])

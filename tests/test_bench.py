@@ -43,3 +43,14 @@ def test_bench_case_runs_and_reports(fmu_dir, tmp_path):
     write_reports(tmp_path, report)
     assert "| smoke | floor |" in (tmp_path / "bench.md").read_text()
     assert json.loads((tmp_path / "bench.json").read_text())["systems"][0]["system"] == "smoke"
+
+
+def test_call_flags_reproduce_the_traced_calls(fmu_dir):
+    """The same-calls floor makes exactly the sets and gets of a traced orchestrator run."""
+    from orchestrator.bench import call_flags, orchestrator_calls
+    trace = orchestrator_calls(load_scenario("sdof-paper", stop_time=0.05, algorithm="jacobi"))
+    sets, gets = call_flags(trace, 3)
+    count = {name: sum(1 for _, n, _ in trace if n == name) for name in ("set_inputs", "do_step", "get_outputs")}
+    assert [len(f) for f in sets] == [len(f) for f in gets] == [500, 50, 500]
+    assert sum(map(sum, sets)) == count["set_inputs"] and sum(map(sum, gets)) == count["get_outputs"]
+    assert count["do_step"] == 1050 and count["get_outputs"] < count["do_step"]
