@@ -191,7 +191,10 @@ class Stepper:
         data looked up once): it is the master's whole per-step cost. Its results are
         checked bit for bit against stored results of the plain version (tests/test_bench.py).
         """
-        nodes, order, tps, stop = self.nodes, self.order, self.tps, self.stop
+        nodes, order, stop = self.nodes, self.order, self.stop
+        # fetch outputs only where somebody reads them (reads.py); set inputs only when changed
+        reads = ReadPlan(nodes, self._links, stop, self.gauss_seidel, order,
+                         [i for i, h in enumerate(self.history) if h is not None], self.record_ticks)
         plan: list = []
         for i in order:
             node = nodes[i]
@@ -209,12 +212,7 @@ class Stepper:
             regular = not node.jitter
             plan.append((i, node, slave.set_inputs, slave.do_step, slave.get_outputs, inputs, at_start, at_end,
                          len(node.inputs), node.events, node.step, node.offset, regular, self.history[i], contiguous,
-                         None))
-        # fetch outputs only where somebody reads them (reads.py); set inputs only when changed
-        reads = ReadPlan(nodes, self._links, stop, self.gauss_seidel, order,
-                         [i for i, h in enumerate(self.history) if h is not None], self.record_ticks)
-        fetch = [reads.flags(i) if self.lazy and reads.applies(i) else repeat(1) for i in range(len(nodes))]
-        plan = [entry[:-1] + (fetch[entry[0]],) for entry in plan]
+                         reads.flags(i) if self.lazy and reads.applies(i) else repeat(1)))
         self._rec_pos = 0
         self._rec_plan = self._record_plan()
         self._loop(plan, progress)

@@ -31,6 +31,7 @@ import platform
 import statistics
 import tempfile
 import time
+from itertools import repeat
 from pathlib import Path
 
 import numpy as np
@@ -80,31 +81,19 @@ def _floor_loop(system, t_setup, flags=None) -> float:
             sources.append(src)
         outs = [list(inst.get_outputs()) for inst in insts]
         base = min(n.step for n in nodes)
-        if flags is None:
-            plan = [(i, node.step, [s for s in sources[i]]) for i, node in enumerate(nodes)]
-            with _NoCyclicGc():
-                for tick in range(0, stop, base):
-                    for i, step, src in plan:
-                        if tick % step:
-                            continue
-                        inst = insts[i]
+        sets, gets = flags if flags is not None else ([repeat(1)] * len(nodes), [repeat(1)] * len(nodes))
+        plan = [(i, node.step, list(sources[i]), iter(sets[i]), iter(gets[i])) for i, node in enumerate(nodes)]
+        with _NoCyclicGc():
+            for tick in range(0, stop, base):
+                for i, step, src, do_set, do_get in plan:
+                    if tick % step:
+                        continue
+                    inst = insts[i]
+                    if next(do_set):
                         inst.set_inputs([outs[a][b] for a, b in src])
-                        inst.do_step(tick / tps, step / tps)
+                    inst.do_step(tick / tps, step / tps)
+                    if next(do_get):
                         outs[i] = inst.get_outputs()
-        else:
-            sets, gets = flags
-            plan = [(i, node.step, [s for s in sources[i]], iter(sets[i]), iter(gets[i])) for i, node in enumerate(nodes)]
-            with _NoCyclicGc():
-                for tick in range(0, stop, base):
-                    for i, step, src, do_set, do_get in plan:
-                        if tick % step:
-                            continue
-                        inst = insts[i]
-                        if next(do_set):
-                            inst.set_inputs([outs[a][b] for a, b in src])
-                        inst.do_step(tick / tps, step / tps)
-                        if next(do_get):
-                            outs[i] = inst.get_outputs()
     finally:
         for inst in insts:
             inst.close()
