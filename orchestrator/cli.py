@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import functools
 import os
 import textwrap
 import sys
@@ -193,14 +194,42 @@ def cmd_tune(args) -> int:
     return 0
 
 
+def _warn(lines) -> None:
+    for w in lines:
+        print(f"warning: {w}", file=sys.stderr)
+
+
 def _warn_before_run(system, warn_damping: float):
     """The run's linear analysis, made once (the summary keeps it), and its warnings."""
     from .pipo.summary import theory_of
     from .pipo.theory import run_warnings
     report = theory_of(system)
-    for w in run_warnings(system, report, warn_damping):
-        print(f"warning: {w}", file=sys.stderr)
+    _warn(run_warnings(system, report, warn_damping))
     return report if report is not None else False
+
+
+class _VerdictWarning:
+    """The verdict's warnings, printed once the theory is in: as soon as the helper process
+    has it (``poll``, between steps), else when the loop is over (``flush``)."""
+
+    def __init__(self, ahead, warn_damping: float, bar=None):
+        self.ahead, self.warn_damping, self.bar, self.done = ahead, warn_damping, bar, False
+
+    def __call__(self, fraction) -> None:
+        if self.bar is not None:
+            self.bar(fraction)
+        if not self.done and self.ahead.theory_ready():
+            self.flush()
+
+    def flush(self) -> None:
+        if self.done:
+            return
+        self.done = True
+        from .pipo.theory import verdict_warnings
+        lines = verdict_warnings(self.ahead.theory(), self.warn_damping)
+        if lines and self.bar is not None:
+            self.bar.clear()
+        _warn(lines)
 
 
 class _Progress:
@@ -219,6 +248,11 @@ class _Progress:
         if self.last >= 0:
             sys.stderr.write("\r" + " " * 40 + "\r")
 
+    def clear(self):
+        """Clear the bar for a line of text; the next call draws it again."""
+        self.close()
+        self.last = -1
+
 
 def cmd_run(args) -> int:
     """``run``, its time split into phases (``cosim.timing``) for summary.json and the last line."""
@@ -236,48 +270,60 @@ def cmd_run(args) -> int:
 def _run(args, phases) -> int:
     with phases.phase("import"):
         from .api import System, simulate, write_all
-        from .cosim.drawer import Drawer
-        # the plot's process, forked before any FMU is loaded: it imports matplotlib while
-        # the loop runs and draws while the files are written
-        drawer = Drawer.start() if _process_command and not args.no_plot else None
+        from .cosim.helper import Helper
+    with phases.phase("setup"):
+        scn = _load(args)
+        system = System(scn, log=print)      # opened once: described, analysed and run
+    helper = None
     try:
         with phases.phase("setup"):
-            scn = _load(args)
-            system = System(scn, log=print)      # opened once: described, analysed and run
-        try:
-            return _run_on(args, phases, scn, system, simulate, write_all, drawer)
-        finally:
-            with phases.phase("setup"):
-                system.close()
+            print(describe(system))
+            # the helper process, forked before any FMU is instantiated: the theory and the
+            # references while the loop runs, then the plot while the files are written
+            if _process_command and not args.isolate:
+                helper = Helper.start(shared=(system,))
+        return _run_on(args, phases, scn, system, simulate, write_all, helper)
     finally:
-        if drawer is not None:
-            drawer.close()
+        if helper is not None:
+            helper.close()
+        with phases.phase("setup"):
+            system.close()
 
 
-def _run_on(args, phases, scn, system, simulate, write_all, drawer=None) -> int:
+def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
+    bar = _Progress() if sys.stderr.isatty() else None
+    ahead = warning = None
     with phases.phase("setup"):
-        print(describe(system))
-        theory = _warn_before_run(system, args.warn_damping)
+        if args.isolate:          # the run in a child process: a native crash becomes status "crashed"
+            from .isolate import simulate_isolated
+            theory = _warn_before_run(system, args.warn_damping)
+            run = functools.partial(simulate_isolated, scn, progress=bar, theory=theory)
+        else:
+            from .pipo.ahead import Ahead
+            from .pipo.theory import gain_warnings
+            _warn(gain_warnings(system))
+            ahead = Ahead(system, helper, plot=not args.no_plot)
+            warning = _VerdictWarning(ahead, args.warn_damping, bar)
+            run = functools.partial(simulate, scn, progress=warning, system=system, ahead=ahead)
+            if ahead.theory_ready():      # made here, or already in: before the first step
+                warning.flush()
     if scn.applied:
         from .cosim.overrides import echo
         print(f"overrides      {echo(scn.applied)}")
     out = Path(args.out) if args.out else Path("runs") / f"{scn.name}-{_dt.datetime.now():%Y%m%d-%H%M%S-%f}"
-    progress = _Progress() if sys.stderr.isatty() else None
-    opened = {"system": system}
-    if args.isolate:          # the run in a child process: a native crash becomes status "crashed"
-        from .isolate import simulate_isolated as simulate
-        opened = {}
     try:
-        result = simulate(scn, progress=progress, theory=theory, **opened)
+        result = run()
+        if warning is not None:
+            warning.flush()
         if args.compare_uncontrolled and result.summary["status"] != "interrupted":   # a second run, g_i = 0
             from .pipo.study import compare_uncontrolled, without_control
             compare_uncontrolled(result, simulate(without_control(scn), theory=False))
     finally:
-        if progress:
-            progress.close()
+        if bar:
+            bar.close()
     from .studies.scenario_tests import run_report
     report = run_report(result, scn, args.save_golden)   # before summary.json: the golden it writes is assessed
-    note = write_all(out, result, scn, record=args.record, plot=not args.no_plot, signals=args.plot, drawer=drawer)
+    note = write_all(out, result, scn, record=args.record, plot=not args.no_plot, signals=args.plot, helper=helper)
     s = result.summary
     s["timing"] = phases.report()
     if (out / "summary.json").is_file():       # again, with the time of everything before it

@@ -35,6 +35,7 @@ def test_analyze_check_follows_the_loop_as_scheduled(fmu_dir, capsys):
 
 def test_run_warns_before_stepping_and_analyses_once(fmu_dir, tmp_path, capsys, monkeypatch):
     import orchestrator.pipo.study as study
+    import orchestrator.pipo.ahead as ahead
     import orchestrator.pipo.summary as summary
     seen, calls = [], []
     real_run, real_theory = study.cosim_run, summary.theory_of
@@ -48,6 +49,7 @@ def test_run_warns_before_stepping_and_analyses_once(fmu_dir, tmp_path, capsys, 
         return real_theory(system)
     monkeypatch.setattr(study, "cosim_run", run)
     monkeypatch.setattr(summary, "theory_of", theory_of)
+    monkeypatch.setattr(ahead, "theory_of", theory_of)    # made here: no helper process in this call
     rc = main(["run", "sdof-paper", "--delay", "controller.x=0.12", "--stop-time", "1", "--out", str(tmp_path)])
     assert rc == 0
     assert "warning: the loop as scheduled is UNSTABLE (sampled model" in seen[0]

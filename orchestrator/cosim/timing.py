@@ -11,8 +11,9 @@ add up to the total less what no phase claimed.
 the interpreter's own start-up is before it), ``setup`` (reading and checking the
 scenario, opening the FMUs), ``loop`` (instantiate to free: the co-simulation), then the
 post-processing: ``reference``, ``analysis`` (decrement, modal fit), ``theory``, ``files``
-(results.csv, summary.json) and ``plot`` (drawing in this process, or waiting for the
-drawing process, ``cosim.drawer``, which draws while the files are written).
+(results.csv, summary.json) and ``plot`` (drawing in this process). Work done by the helper
+process (``cosim.helper``: the theory and the references while the loop steps, the plot
+while the files are written) counts as the time this process waited for it.
 """
 from __future__ import annotations
 

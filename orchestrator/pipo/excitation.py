@@ -72,6 +72,13 @@ def _driven_by_excitation(scn, loaded, port: str):
     return excitation_model(loaded[inst], scn.instances[inst].parameters), var
 
 
+def ground_from_run(scn, loaded: dict, plant: str) -> bool:
+    """Whether ``ground_motion`` of the plant reads the run's recorded signals: a ground
+    input connected to an FMU other than an Excitation (the reference then needs the run)."""
+    return any(source_of(scn, f"{plant}.{var}") is not None and _driven_by_excitation(scn, loaded, f"{plant}.{var}")
+               is None for var in GROUND)
+
+
 def ground_motion(scn, loaded: dict, plant: str, time=None, signals=None):
     """``g(t) -> (xg m, vg m/s)`` of a plant, or None when neither input moves.
 

@@ -108,41 +108,45 @@ class Result:
         with phase("plot"):
             return plot_result(self, path, signals)
 
-    def save(self, out_dir, plot: bool = True, signals=None, record: str = "both", drawer=None) -> str | None:
+    def save(self, out_dir, plot: bool = True, signals=None, record: str = "both", helper=None) -> str | None:
         """results.csv and summary.json in ``out_dir`` (made if missing), and plot.png
         unless ``plot`` is false; returns a note when no plot was drawn. ``record``: the
         columns of results.csv, "both", "outputs" or "inputs" (``cosim.results.recorded``).
-        ``drawer`` (a ``cosim.drawer.Drawer``): the plot is drawn there while the files are
+        ``helper`` (a ``cosim.helper.Helper``): the plot is drawn there while the files are
         written, and here if that fails."""
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
         inputs = [c.dst for c in self.scenario.connections] if self.scenario is not None else []
-        if plot and drawer is not None:
+        drawing = None
+        if plot and helper is not None:
             from .plots import plot_result
-            drawer.submit(plot_result, self, out_dir / "plot.png", signals)
+            drawing = helper.submit(plot_result, self, out_dir / "plot.png", signals)
         with phase("files"):
             write_csv(out_dir / "results.csv", self.time, recorded(self.signals, inputs, record))
             write_summary(out_dir / "summary.json", self.summary)
         if not plot:
             return "no plot: --no-plot"
-        if drawer is not None:
-            from ..cosim.drawer import DrawerFailed
+        if drawing is not None:
+            from ..cosim.helper import HelperFailed
             with phase("plot"):
                 try:
-                    return drawer.result()
-                except DrawerFailed:
+                    return drawing.result()
+                except HelperFailed:
                     pass          # drawn here instead
         return self.plot(out_dir / "plot.png", signals)
 
 
-def summarize(system, run, reference: bool = True, theory=True) -> Result:
+def summarize(system, run, reference: bool = True, theory=True, ahead=None) -> Result:
     """The Result of a finished co-simulation: the master's facts, and the study's where
     it recognises the system (the continuous reference and the uncontrolled response only
     if asked, for a PIPO loop, and when the run was not interrupted; ``theory``: the
-    analysis made before the run, to share, see ``summary.pipo_summary``)."""
+    analysis made before the run, to share, see ``summary.pipo_summary``; ``ahead``: an
+    ``ahead.Ahead`` that has the theory and the references worked out already)."""
     loop = reference and not run.interrupted and roles_of(system).loop
+    if ahead is not None and theory is True:
+        theory = ahead.theory()
     with phase("reference"), small_problems():
-        ref = reference_signals(system, run.time, run.signals) if loop else None
+        ref = _reference(system, run, ahead, True) if loop else None
     summary = run_facts(system.scn, system, run)
     summary.update(pipo_summary(system, run, ref, theory))
     if system.scn.expectations:
@@ -150,11 +154,17 @@ def summarize(system, run, reference: bool = True, theory=True) -> Result:
     result = Result(run.time, run.signals, ref, summary, run.steps, scenario=system.scn)
     if loop:
         with phase("reference"), small_problems():
-            free = reference_signals(system, run.time, run.signals, controlled=False)
+            free = _reference(system, run, ahead, False)
         if free is not None:
             attach_uncontrolled(result, free, "linear model: the continuous plant without control (every g_i = 0)",
                                 plant_dofs(system.loaded[roles_of(system).plant]))
     return result
+
+
+def _reference(system, run, ahead, controlled: bool):
+    if ahead is not None:
+        return ahead.reference(run.time, run.signals, controlled)
+    return reference_signals(system, run.time, run.signals, controlled)
 
 
 def attach_uncontrolled(result: Result, signals: dict, source: str, floors: int) -> None:
@@ -186,12 +196,13 @@ def compare_uncontrolled(result: Result, other: Result) -> None:
 
 
 def simulate(scn, progress=None, build=True, log=None, tee=None, reference: bool = True,
-             uncontrolled: bool = False, theory=True, system=None) -> Result:
+             uncontrolled: bool = False, theory=True, system=None, ahead=None) -> Result:
     """Co-simulate a checked scenario and summarise it (see ``summarize``); an interrupted
     run is summarised too, with the request held meanwhile. ``uncontrolled``: also
     co-simulate it without control and compare (``compare_uncontrolled``). ``system``: the
     scenario already opened (``open_system``), run on and left open; else it is opened and
-    closed here."""
+    closed here. ``ahead``: the summary's theory and references, asked for before the run
+    (``ahead.Ahead``, of ``system``)."""
     own = system is None
     if own:
         with phase("setup"):
@@ -200,7 +211,7 @@ def simulate(scn, progress=None, build=True, log=None, tee=None, reference: bool
         with phase("loop"):
             run = cosim_run(system, progress, tee)
         with interrupts.held():
-            result = summarize(system, run, reference, theory)
+            result = summarize(system, run, reference, theory, ahead)
     finally:
         if own:
             with phase("setup"):

@@ -145,20 +145,25 @@ def run_warnings(system, report: dict | None, warn_damping: float = 0.0) -> list
     """Lines to print before a run: gains outside eq. (9), and the verdict for the loop as
     scheduled (``report`` from ``analyze_system``) when it is unstable or its least damping
     is below ``warn_damping``."""
-    out = gain_warnings(system)
+    return gain_warnings(system) + verdict_warnings(report, warn_damping)
+
+
+def verdict_warnings(report: dict | None, warn_damping: float = 0.0) -> list:
+    """The verdict's lines of ``run_warnings``: an unstable loop as scheduled, or one whose
+    least damping is below ``warn_damping``."""
     v = (report or {}).get("verdict")
     if not v:
-        return out
+        return []
     where = f"{v['model']} model"
     least = v["least_damping"]
     if not v["stable"]:
-        out.append(f"the loop as scheduled is UNSTABLE ({where}; least damping {fmt(least, missing='-')}"
-                   + (f", spectral radius {v['spectral_radius']:.6f}" if "spectral_radius" in v else "")
-                   + "; see `pipo-cosim analyze`); running it anyway")
-    elif least is not None and least < warn_damping:
-        out.append(f"the least damping of the loop as scheduled is {least:.4f} ({where}), below --warn-damping "
-                   f"{warn_damping:g}; running it anyway")
-    return out
+        return [f"the loop as scheduled is UNSTABLE ({where}; least damping {fmt(least, missing='-')}"
+                + (f", spectral radius {v['spectral_radius']:.6f}" if "spectral_radius" in v else "")
+                + "; see `pipo-cosim analyze`); running it anyway"]
+    if least is not None and least < warn_damping:
+        return [f"the least damping of the loop as scheduled is {least:.4f} ({where}), below --warn-damping "
+                f"{warn_damping:g}; running it anyway"]
+    return []
 
 
 def sampled_report(sl, why: str, verdict=None) -> dict:

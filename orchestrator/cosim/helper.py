@@ -1,0 +1,309 @@
+"""A helper process: the command's side work done on another core while the loop steps.
+
+A command starts a ``Helper`` once its system is open and before any FMU is instantiated:
+a forked child that runs the work it is given, in the order given, while the parent
+co-simulates. ``submit(fn, *args)`` hands it ``fn(*args)`` (pickled through a pipe) and
+returns a ``Job`` at once; ``Job.ready()`` says without waiting whether its result is in,
+``Job.result()`` waits for it. Objects named in ``Helper.start(shared=...)`` are not
+pickled: the child has them already, as they were at the fork (a ``submit`` argument that
+*is* one of them is sent as its index). A ``run`` gives it the linear analysis and the
+continuous reference before the loop and the plot after it.
+
+The child holds no FMU's state and calls no FMU (none is instantiated when it is forked);
+it ignores Ctrl-C and SIGTERM (the parent decides when a command stops), and ends by
+``os._exit``, running no exit handler of the parent's; the kernel ends it when the parent
+ends, and ``close`` ends it whatever it is doing. It reads its work and writes its results
+on threads of its own, so neither process waits for the other's pipe. Nothing is lost when
+it fails: ``Job.result()`` raises ``HelperFailed`` (when the work could not be sent, when
+``fn`` raised, when the child died, or when no result comes within ``TIMEOUT_S``) and the
+caller does the work in its own process. Forking is safe only where no other thread may
+hold a lock the child would need, so there is no child (``Helper.start`` returns None) in
+a process running other Python threads, off Linux (macOS's system libraries are not safe
+to use after a fork), with a single usable core, or with ``PIPO_COSIM_NO_HELPER`` (or the
+older ``PIPO_COSIM_NO_DRAWER``) set.
+"""
+from __future__ import annotations
+
+import os
+import pickle
+import queue
+import select
+import signal
+import struct
+import sys
+import threading
+
+TIMEOUT_S = 120.0         # for a result, from the moment the parent waits for it
+_FRAME = struct.Struct("<Q")
+
+
+class HelperFailed(Exception):
+    """The helper process did not return a result (it died, or ``fn`` raised)."""
+
+
+class _Shared:
+    """Stands in a pickled job for the fork-inherited object ``Helper.shared[index]``."""
+
+    def __init__(self, index: int):
+        self.index = index
+
+
+def preload(*modules) -> None:
+    """A job: import ``modules`` (the child then has them ready for later work)."""
+    import importlib
+    for name in modules:
+        importlib.import_module(name)
+
+
+class Job:
+    """One piece of submitted work; ``result()`` once."""
+
+    def __init__(self, helper: "Helper", number: int, error: str | None = None):
+        self._helper, self.number, self._error = helper, number, error
+
+    def ready(self) -> bool:
+        """Whether ``result()`` would return (or raise) without waiting."""
+        return self._error is not None or self._helper._ready(self.number)
+
+    def result(self):
+        """What ``fn`` returned; raises ``HelperFailed`` if it raised, could not be sent or
+        the child died or gave nothing in ``TIMEOUT_S``."""
+        if self._error is not None:
+            raise HelperFailed(self._error)
+        ok, value = self._helper._take(self.number)
+        if not ok:
+            raise HelperFailed(value)
+        return value
+
+
+class Helper:
+    def __init__(self, pid: int, to_child: int, from_child: int, shared: tuple):
+        self.pid = pid
+        self.shared = shared
+        self._to_child = to_child
+        self._from_child = from_child
+        self._sent = 0               # jobs sent, numbered from 0
+        self._results: dict = {}     # job number -> (ok, value), read and not yet taken
+        self._buffer = b""
+        self._received = 0
+        self._error = None           # why no further result will come
+
+    @classmethod
+    def start(cls, shared=()) -> "Helper | None":
+        """Fork the helper process, or None where that would not help or be safe: not
+        Linux, fewer than two usable cores, other Python threads running, or
+        ``PIPO_COSIM_NO_HELPER`` (``PIPO_COSIM_NO_DRAWER``) set."""
+        if not (hasattr(os, "fork") and sys.platform.startswith("linux")) or _disabled() \
+                or _usable_cores() < 2 or threading.active_count() > 1:
+            return None
+        work_r, work_w = os.pipe()
+        done_r, done_w = os.pipe()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        parent = os.getpid()
+        try:
+            pid = os.fork()
+        except OSError:                                # no process to be had: work here
+            for fd in (work_r, work_w, done_r, done_w):
+                os.close(fd)
+            return None
+        if pid == 0:                                   # the child: never returns
+            os.close(work_w)
+            os.close(done_r)
+            _child(work_r, done_w, tuple(shared), parent)
+        os.close(work_r)
+        os.close(done_w)
+        return cls(pid, work_w, done_r, tuple(shared))
+
+    def submit(self, fn, *args) -> Job:
+        """Give the child ``fn(*args)`` (a module-level function and picklable arguments,
+        or objects of ``shared``); its ``Job``."""
+        if self._to_child is None:
+            return Job(self, -1, self._error or "the helper process was closed")
+        args = tuple(self._stand_in(a) for a in args)
+        try:
+            data = pickle.dumps((fn, args), protocol=pickle.HIGHEST_PROTOCOL)
+        except Exception as exc:       # this job stays here; the child goes on with the others
+            return Job(self, -1, f"the work cannot be sent to the helper process ({type(exc).__name__}: {exc})")
+        try:
+            _write_all(self._to_child, _FRAME.pack(len(data)) + data)
+        except OSError as exc:         # the child is gone
+            self._stop(f"the helper process did not take the work ({exc})")
+            return Job(self, -1, self._error)
+        self._sent += 1
+        return Job(self, self._sent - 1)
+
+    def _stand_in(self, arg):
+        for k, obj in enumerate(self.shared):
+            if arg is obj:
+                return _Shared(k)
+        return arg
+
+    def _ready(self, number: int) -> bool:
+        if number in self._results or self._from_child is None:
+            return True
+        while self._from_child is not None and select.select([self._from_child], [], [], 0)[0]:
+            if not self._read_some():
+                break
+            if number in self._results:
+                return True
+        return number in self._results or self._from_child is None
+
+    def _take(self, number: int) -> tuple:
+        if number < 0:
+            raise HelperFailed(self._error or "the work was not sent")
+        poller = select.poll()
+        if self._from_child is not None:
+            poller.register(self._from_child, select.POLLIN)
+        while number not in self._results:
+            if self._from_child is None:
+                raise HelperFailed(self._error or "the helper process ended without a result")
+            if not poller.poll(TIMEOUT_S * 1000.0):
+                self._stop(f"the helper process gave no result in {TIMEOUT_S:g} s")
+                raise HelperFailed(self._error)
+            self._read_some()
+        return self._results.pop(number)
+
+    def _read_some(self) -> bool:
+        """Read what the pipe holds and unpack the whole frames in it; False at its end."""
+        try:
+            chunk = os.read(self._from_child, 1 << 20)
+        except OSError:
+            chunk = b""
+        if not chunk:
+            self._stop("the helper process ended without a result")
+            return False
+        self._buffer += chunk
+        while len(self._buffer) >= _FRAME.size:
+            (size,) = _FRAME.unpack_from(self._buffer)
+            if len(self._buffer) < _FRAME.size + size:
+                break
+            data = self._buffer[_FRAME.size:_FRAME.size + size]
+            self._buffer = self._buffer[_FRAME.size + size:]
+            try:
+                self._results[self._received] = pickle.loads(data)
+            except Exception:
+                self._results[self._received] = (False, "the helper process's result could not be read")
+            self._received += 1
+        return True
+
+    def _stop(self, why: str) -> None:
+        """No further result will come: end the child and say why."""
+        if self._error is None:
+            self._error = why
+        self.close()
+
+    def close(self) -> None:
+        """End the child, whatever it is doing (work whose result was not taken is not
+        done); idempotent."""
+        if self.pid is None:
+            return
+        try:
+            os.kill(self.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        for fd in (self._to_child, self._from_child):
+            if fd is not None:
+                os.close(fd)
+        self._to_child = self._from_child = None
+        if self._error is None:
+            self._error = "the helper process was closed"
+        try:
+            os.waitpid(self.pid, 0)
+        except ChildProcessError:
+            pass
+        self.pid = None
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view):]
+
+
+def _disabled() -> bool:
+    return bool(os.environ.get("PIPO_COSIM_NO_HELPER") or os.environ.get("PIPO_COSIM_NO_DRAWER"))
+
+
+def _usable_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+def _die_with(parent: int) -> None:
+    """Have the kernel end this process when ``parent`` does (Linux's PR_SET_PDEATHSIG), so
+    that a command that exits at once (a second Ctrl-C) or is killed leaves no child
+    working behind it, nor holding its output open."""
+    import ctypes
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)    # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent:         # the parent ended before the request was made
+        os._exit(0)
+
+
+def _read_frames(fd: int, jobs: queue.Queue) -> None:
+    """The child's reader thread: every job frame into ``jobs``; None at the pipe's end."""
+    try:
+        with os.fdopen(fd, "rb") as pipe:
+            while True:
+                head = pipe.read(_FRAME.size)
+                if len(head) < _FRAME.size:
+                    break
+                data = pipe.read(_FRAME.unpack(head)[0])
+                jobs.put(data)
+    finally:
+        jobs.put(None)
+
+
+def _write_frames(fd: int, results: queue.Queue) -> None:
+    """The child's writer thread: every result frame out, until None."""
+    with os.fdopen(fd, "wb", buffering=0) as pipe:
+        while True:
+            data = results.get()
+            if data is None:
+                return
+            _write_all(pipe.fileno(), _FRAME.pack(len(data)) + data)
+
+
+def _run_job(data: bytes, shared: tuple) -> bytes:
+    try:
+        fn, args = pickle.loads(data)
+        args = [shared[a.index] if isinstance(a, _Shared) else a for a in args]
+        out = (True, fn(*args))
+    except Exception as exc:
+        out = (False, f"{type(exc).__name__}: {exc}")
+    try:
+        return pickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL)
+    except Exception as exc:
+        return pickle.dumps((False, f"the result cannot be sent back ({type(exc).__name__}: {exc})"))
+
+
+def _child(work_r: int, done_w: int, shared: tuple, parent: int) -> None:
+    code = 0
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        _die_with(parent)
+        devnull = os.open(os.devnull, os.O_RDWR)       # the command's stdin and stdout are not the child's
+        os.dup2(devnull, 0)
+        os.dup2(devnull, 1)
+        jobs, results = queue.Queue(), queue.Queue()
+        reader = threading.Thread(target=_read_frames, args=(work_r, jobs), daemon=True)
+        writer = threading.Thread(target=_write_frames, args=(done_w, results), daemon=True)
+        reader.start()
+        writer.start()
+        while True:
+            data = jobs.get()
+            if data is None:                           # the parent closed: no more work
+                break
+            results.put(_run_job(data, shared))
+        results.put(None)
+        writer.join()
+    except BaseException:
+        code = 1
+    finally:
+        os._exit(code)

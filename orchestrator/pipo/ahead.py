@@ -1,0 +1,79 @@
+"""A run's analysis worked out on the helper process while its loop steps.
+
+What a run's summary needs beside the co-simulation depends on the scenario alone: the
+linear analysis (``summary.theory_of``, with the warnings it gives) and the continuous
+reference on the run's output grid, controlled and without control. ``Ahead`` hands them
+to a ``cosim.helper.Helper`` before the loop starts, then the modules the plot needs, so
+that the second core does them while the first steps the FMUs. Each answer is the one
+the process would compute itself, from the same system as it was when the helper was
+forked; where the helper fails, or the run ended on another grid (it failed, diverged or
+was interrupted), or the reference needs the run's own signals (ground motion recorded
+from another FMU), the answer is computed here instead.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..cosim.helper import HelperFailed, preload
+from ..cosim.timing import phase
+from .excitation import ground_from_run
+from .roles import find_roles, plant_instances
+from .summary import reference_signals, theory_of
+
+PLOT_MODULES = ("matplotlib.figure", "matplotlib.backends.backend_agg", "matplotlib.ticker")
+
+
+class Ahead:
+    """The system's theory and references, asked of ``helper`` (or None: made here)."""
+
+    def __init__(self, system, helper, theory: bool = True, reference: bool = True, plot: bool = True):
+        self.system = system
+        self._theory = None
+        self._refs: dict = {}
+        self.grid = np.array([system.tb.seconds(k) for k in system.record_ticks])
+        if helper is None:             # made here, before the loop (its warnings come before stepping)
+            if theory:
+                self._theory_value = theory_of(system)
+            return
+        if theory:
+            self._theory = helper.submit(theory_of, system)
+        if reference and self._reference_ahead():
+            for controlled in (True, False):
+                self._refs[controlled] = helper.submit(reference_signals, system, self.grid, None, controlled)
+        if plot:
+            helper.submit(preload, *PLOT_MODULES)
+
+    def _reference_ahead(self) -> bool:
+        system = self.system
+        if not find_roles(system.scn, system.loaded).loop or len(self.grid) < 2:
+            return False
+        return not any(ground_from_run(system.scn, system.loaded, p) for p in plant_instances(system.loaded))
+
+    def theory_ready(self) -> bool:
+        """Whether ``theory()`` would answer without waiting for the helper."""
+        return self._theory is None or self._theory.ready()
+
+    def theory(self):
+        """The linear analysis (``theory_of``): the helper's, else made here."""
+        job, self._theory = self._theory, None
+        if job is not None:
+            with phase("theory"):
+                try:
+                    self._theory_value = job.result()
+                    return self._theory_value
+                except HelperFailed:
+                    pass
+        if not hasattr(self, "_theory_value"):
+            self._theory_value = theory_of(self.system)
+        return self._theory_value
+
+    def reference(self, t, signals, controlled: bool = True):
+        """``reference_signals`` on the run's time ``t`` (s): the helper's when ``t`` is the
+        grid it was asked for, else made here."""
+        job = self._refs.pop(controlled, None)
+        if job is not None and len(t) == len(self.grid) and np.array_equal(t, self.grid):
+            try:
+                return job.result()
+            except HelperFailed:
+                pass
+        return reference_signals(self.system, t, signals, controlled)

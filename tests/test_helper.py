@@ -1,0 +1,211 @@
+"""The helper process (cosim.helper): a run's theory, references and plot worked out in a
+forked child while the loop steps and the files are written, the same answers as made in
+the process, and nothing lost when the child fails. The Helper is exercised in fresh
+interpreters: it refuses to fork a process that runs other Python threads, as pytest's may."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+from orchestrator.cosim.helper import Helper
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the helper forks on Linux only")
+
+
+def _python(code: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, timeout=120)
+
+
+def test_functions_run_in_the_child_in_order_and_their_results_come_back():
+    out = _python("""
+        import os, time
+        from orchestrator.cosim.helper import Helper, HelperFailed
+        shared = {"big": list(range(5))}
+        d = Helper.start(shared=(shared,))
+        assert d is not None and d.pid != os.getpid()
+        slow = d.submit(time.sleep, 0.5)
+        child = d.submit(os.getpid)
+        print(child.ready(), slow.result(), child.result() != os.getpid())
+        shared["big"].append(5)                 # the child has the object as it was at the fork
+        print(d.submit(len, shared["big"]).result(), d.submit(sorted, shared).result())
+        bad = d.submit(int, "not a number")
+        unsent = d.submit(print, lambda: None)  # not picklable: never sent, the child goes on
+        after = d.submit(abs, -3)
+        for job in (bad, unsent):
+            try:
+                job.result()
+            except HelperFailed as exc:
+                print("failed:", exc)
+        print(after.result())
+        d.close()
+        print(d.pid, d.submit(abs, 1).ready())
+        try:
+            after.result()
+        except HelperFailed as exc:
+            print("failed:", exc)
+        d = Helper.start()
+        d.close()           # never given work: the child ends
+        print("closed")
+    """)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert lines[0] == "False None True"
+    assert lines[1] == "6 ['big']"
+    assert lines[2].startswith("failed: ValueError: invalid literal for int()")
+    assert lines[3].startswith("failed: the work cannot be sent to the helper process")
+    assert lines[4] == "3"
+    assert lines[5] == "None True"
+    assert lines[6].startswith("failed: ")
+    assert lines[7] == "closed"
+
+
+def test_a_large_result_does_not_hold_up_the_next_job():
+    """The child writes results on a thread of its own: a result bigger than a pipe holds
+    does not wait for the parent to read it before the next job runs."""
+    out = _python("""
+        import os, time
+        from orchestrator.cosim.helper import Helper
+        d = Helper.start()
+        big = d.submit(bytes, 8 << 20)
+        stamp = d.submit(time.monotonic)
+        time.sleep(1.0)                         # the parent reads nothing meanwhile
+        started = time.monotonic()
+        print(len(big.result()), stamp.result() < started - 0.5)
+    """)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == [str(8 << 20), "True"]
+
+
+def test_a_child_that_dies_is_reported_not_waited_for():
+    out = _python("""
+        import os
+        from orchestrator.cosim.helper import Helper, HelperFailed
+        d = Helper.start()
+        job = d.submit(os._exit, 3)
+        try:
+            job.result()
+        except HelperFailed as exc:
+            print("failed:", exc)
+    """)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "failed: the helper process ended without a result"
+
+
+def test_no_child_where_other_threads_run():
+    # this process (pytest) may or may not run threads; a fresh one with a thread started must not fork
+    out = _python("""
+        import threading, time
+        from orchestrator.cosim.helper import Helper
+        threading.Thread(target=time.sleep, args=(2,), daemon=True).start()
+        print(Helper.start())
+    """)
+    assert out.stdout.strip() == "None", out.stderr
+
+
+def test_run_works_in_the_child_the_same_as_in_process(fmu_dir, tmp_path):
+    """`run` as a command asks the child for the theory, the two references and the plot;
+    with PIPO_COSIM_NO_HELPER it makes them in its own process: results.csv, plot.png and
+    summary.json (but for the times) are identical, byte for byte."""
+    # the command line's main, with Job.result wrapped to say which process answered
+    wrapper = textwrap.dedent("""
+        import os, sys
+        import orchestrator.cosim.helper as helper
+        plain = helper.Job.result
+        def result(self):
+            value = plain(self)
+            print("answered by the child", file=sys.stderr)
+            return value
+        helper.Job.result = result
+        from orchestrator.cli import main
+        sys.argv[0] = "pipo-cosim"
+        sys.exit(main())
+    """)
+    files, said = [], []
+    for no_helper in ("", "1"):
+        out = tmp_path / f"o{no_helper}"
+        env = dict(os.environ, PIPO_COSIM_NO_HELPER=no_helper)
+        proc = subprocess.run([sys.executable, "-c", wrapper, "run", "sdof-paper", "--stop-time", "0.5",
+                               "--out", str(out)], capture_output=True, text=True, timeout=300, env=env)
+        assert proc.returncode == 0, proc.stderr
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["timing"]["plot_s"] > 0
+        for key in ("timing", "wall_time_s", "expectations"):
+            summary.pop(key)
+        files.append(((out / "plot.png").read_bytes(), (out / "results.csv").read_bytes(), summary))
+        said.append(proc.stderr.count("answered by the child"))
+    assert said == [4, 0]           # the theory, the controlled and the free reference, the plot
+    assert files[0] == files[1] and files[0][0][:8] == b"\x89PNG\r\n\x1a\n"
+    assert "reference" in files[0][2] and files[0][2]["theory"]["verdict"]
+
+
+def test_run_warns_of_an_unstable_loop_from_the_childs_theory(fmu_dir, tmp_path):
+    """The verdict's warning comes from the child's theory while the loop steps: once,
+    before the run's summary; the same words as made in the process."""
+    said = []
+    for no_helper in ("", "1"):
+        env = dict(os.environ, PIPO_COSIM_NO_HELPER=no_helper)
+        proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", "sdof-paper", "--stop-time", "1",
+                               "--delay", "controller.x=0.12", "--no-plot", "--out", str(tmp_path / f"o{no_helper}")],
+                              capture_output=True, text=True, timeout=300, env=env)
+        warnings = [line for line in proc.stderr.splitlines() if line.startswith("warning:")]
+        said.append(warnings)
+    assert said[0] == said[1] and len(said[0]) == 1 and "UNSTABLE" in said[0][0]
+
+
+def test_helper_start_is_none_without_fork(monkeypatch):
+    monkeypatch.delattr(os, "fork")
+    assert Helper.start() is None
+
+
+def _late_drawing(late, then: str) -> subprocess.CompletedProcess:
+    """A process that gives its helper work writing ``late`` after 1.5 s, then runs ``then``
+    (Python, with ``d`` the Helper), and 2 s later is gone."""
+    return _python(f"""
+        import os, time
+        from orchestrator.cosim.helper import Helper
+        def slow(path):
+            time.sleep(1.5)
+            open(path, "w").write("drawn")
+        d = Helper.start()
+        d.submit(slow, {str(late)!r})
+        {then}
+        time.sleep(2.0)
+    """)
+
+
+def test_a_result_never_taken_is_not_drawn(tmp_path):
+    """close() after submit, without result() (the command failed while writing its files):
+    the child is ended, and what it would have written never appears."""
+    late = tmp_path / "late.txt"
+    out = _late_drawing(late, "d.close(); print(d.pid)")
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "None" and not late.exists()
+
+
+def test_the_child_ends_with_its_parent(tmp_path):
+    """A command that exits at once (a second Ctrl-C: os._exit) leaves no child drawing and
+    holding its output open: the kernel ends it (PR_SET_PDEATHSIG)."""
+    late = tmp_path / "late.txt"
+    out = _late_drawing(late, "os._exit(130)")
+    assert out.returncode == 130
+    time.sleep(2.0)           # past the moment the child would have written
+    assert not late.exists()
+
+
+def test_no_child_when_fork_fails():
+    out = _python("""
+        import os
+        from orchestrator.cosim import helper
+        def refuse():
+            raise BlockingIOError(11, "Resource temporarily unavailable")
+        before = len(os.listdir("/proc/self/fd"))
+        os.fork = refuse
+        print(helper.Helper.start(), len(os.listdir("/proc/self/fd")) == before)
+    """)
+    assert out.stdout.split() == ["None", "True"], out.stderr
