@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 MAX_SIGNALS = 12            # a run with more recorded signals gets no signal plot
+PNG_COMPRESS_LEVEL = 3      # zlib level: Pillow's default 6 costs about 10 % of drawing a run plot for a 6 % smaller file
 DPI = 110                   # of the PNG files, and of the figure itself: the layout is computed once, at this size
 
 
@@ -56,7 +57,7 @@ def save_figure(fig, path: Path, dpi: int = DPI, margins: "Margins | None" = Non
     else:
         from matplotlib.layout_engine import TightLayoutEngine
         TightLayoutEngine().execute(fig)
-    fig.savefig(part, dpi=dpi, format="png")
+    fig.savefig(part, dpi=dpi, format="png", pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     os.replace(part, path)
 
 
