@@ -224,9 +224,9 @@ class _VerdictWarning:
     def flush(self) -> None:
         if self.done:
             return
-        self.done = True
         from .pipo.theory import verdict_warnings
         lines = verdict_warnings(self.ahead.theory(), self.warn_damping)
+        self.done = True
         if lines and self.bar is not None:
             self.bar.clear()
         _warn(lines)
@@ -279,8 +279,9 @@ def _run(args, phases) -> int:
         with phases.phase("setup"):
             print(describe(system))
             # the helper process, forked before any FMU is instantiated: the theory and the
-            # references while the loop runs, then the plot while the files are written
-            if _process_command and not args.isolate:
+            # references while the loop runs (not under --isolate, whose run is in a process of
+            # its own), then the plot while the files are written
+            if _process_command:
                 helper = Helper.start(shared=(system,))
         return _run_on(args, phases, scn, system, simulate, write_all, helper)
     finally:
@@ -298,6 +299,10 @@ def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
             from .isolate import simulate_isolated
             theory = _warn_before_run(system, args.warn_damping)
             run = functools.partial(simulate_isolated, scn, progress=bar, theory=theory)
+            if helper is not None and not args.no_plot:
+                from .cosim.helper import preload
+                from .pipo.ahead import PLOT_MODULES
+                helper.submit(preload, *PLOT_MODULES)
         else:
             from .pipo.ahead import Ahead
             from .pipo.theory import gain_warnings

@@ -65,6 +65,38 @@ def test_functions_run_in_the_child_in_order_and_their_results_come_back():
     assert lines[7] == "closed"
 
 
+def test_cancelled_work_is_skipped_and_results_keep_their_order():
+    """A cancelled job that has not started is not done (the next comes sooner); a result
+    is taken once; a result that cannot be pickled fails alone; a large job goes through
+    while a large result waits to be read."""
+    out = _python("""
+        import os, threading, time
+        from orchestrator.cosim.helper import Helper, HelperFailed
+        d = Helper.start()
+        first = d.submit(time.sleep, 0.5)
+        skipped = d.submit(time.sleep, 30)
+        skipped.cancel()
+        started = time.monotonic()
+        after = d.submit(time.monotonic)
+        print(first.result(), after.result() - started < 5)
+        for job in (skipped, after, d.submit(threading.Lock)):   # cancelled; taken; not picklable
+            try:
+                job.result()
+            except HelperFailed as exc:
+                print("failed:", exc)
+        big = d.submit(bytes, 8 << 20)
+        echo = d.submit(len, b"x" * (8 << 20))
+        print(len(big.result()), echo.result())
+    """)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert lines[0] == "None True"
+    assert lines[1] == "failed: it was cancelled"
+    assert lines[2] == "failed: its result was already taken"
+    assert lines[3].startswith("failed: the result cannot be sent back (TypeError")
+    assert lines[4] == f"{8 << 20} {8 << 20}"
+
+
 def test_a_large_result_does_not_hold_up_the_next_job():
     """The child writes results on a thread of its own: a result bigger than a pipe holds
     does not wait for the parent to read it before the next job runs."""
@@ -108,6 +140,11 @@ def test_no_child_where_other_threads_run():
     assert out.stdout.strip() == "None", out.stderr
 
 
+two_cores = pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2 if hasattr(os, "sched_getaffinity") else True,
+                               reason="no helper process with a single usable core")
+
+
+@two_cores
 def test_run_works_in_the_child_the_same_as_in_process(fmu_dir, tmp_path):
     """`run` as a command asks the child for the theory, the two references and the plot;
     with PIPO_COSIM_NO_HELPER it makes them in its own process: results.csv, plot.png and
@@ -129,7 +166,7 @@ def test_run_works_in_the_child_the_same_as_in_process(fmu_dir, tmp_path):
     files, said = [], []
     for no_helper in ("", "1"):
         out = tmp_path / f"o{no_helper}"
-        env = dict(os.environ, PIPO_COSIM_NO_HELPER=no_helper)
+        env = dict(os.environ, PIPO_COSIM_NO_HELPER=no_helper, PIPO_COSIM_NO_DRAWER="")
         proc = subprocess.run([sys.executable, "-c", wrapper, "run", "sdof-paper", "--stop-time", "0.5",
                                "--out", str(out)], capture_output=True, text=True, timeout=300, env=env)
         assert proc.returncode == 0, proc.stderr
@@ -144,18 +181,46 @@ def test_run_works_in_the_child_the_same_as_in_process(fmu_dir, tmp_path):
     assert "reference" in files[0][2] and files[0][2]["theory"]["verdict"]
 
 
+@two_cores
 def test_run_warns_of_an_unstable_loop_from_the_childs_theory(fmu_dir, tmp_path):
-    """The verdict's warning comes from the child's theory while the loop steps: once,
-    before the run's summary; the same words as made in the process."""
+    """The verdict's warning comes from the child's theory while the loop steps (printed
+    between steps, at a fraction of the run below 1), once; the same words as made in the
+    process before the first step."""
+    wrapper = textwrap.dedent("""
+        import sys
+        import orchestrator.cli as cli
+        import orchestrator.cosim.helper as helper
+        plain_result, plain_call, plain_flush = helper.Job.result, cli._VerdictWarning.__call__, cli._VerdictWarning.flush
+        def result(self):
+            print("answered by the child", file=sys.stderr)
+            return plain_result(self)
+        def call(self, fraction):
+            self.fraction = fraction
+            return plain_call(self, fraction)
+        def flush(self):
+            if not self.done:
+                print(f"flushed at {getattr(self, 'fraction', 0.0)}", file=sys.stderr)
+            return plain_flush(self)
+        helper.Job.result, cli._VerdictWarning.__call__, cli._VerdictWarning.flush = result, call, flush
+        sys.argv[0] = "pipo-cosim"
+        sys.exit(cli.main())
+    """)
     said = []
     for no_helper in ("", "1"):
-        env = dict(os.environ, PIPO_COSIM_NO_HELPER=no_helper)
-        proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", "sdof-paper", "--stop-time", "1",
+        env = dict(os.environ, PIPO_COSIM_NO_HELPER=no_helper, PIPO_COSIM_NO_DRAWER="")
+        proc = subprocess.run([sys.executable, "-c", wrapper, "run", "sdof-paper", "--stop-time", "5",
                                "--delay", "controller.x=0.12", "--no-plot", "--out", str(tmp_path / f"o{no_helper}")],
                               capture_output=True, text=True, timeout=300, env=env)
-        warnings = [line for line in proc.stderr.splitlines() if line.startswith("warning:")]
-        said.append(warnings)
-    assert said[0] == said[1] and len(said[0]) == 1 and "UNSTABLE" in said[0][0]
+        assert proc.returncode == 0, proc.stderr
+        lines = proc.stderr.splitlines()
+        warnings = [line for line in lines if line.startswith("warning:")]
+        flushed = [float(line.split()[-1]) for line in lines if line.startswith("flushed at")]
+        said.append((warnings, flushed, "answered by the child" in proc.stderr))
+    (with_helper, at, asked), (in_process, before, not_asked) = said
+    assert with_helper == in_process and len(with_helper) == 1 and "UNSTABLE" in with_helper[0]
+    assert asked and not not_asked
+    assert len(at) == 1 and 0.0 < at[0] < 1.0          # while the loop stepped
+    assert before == [0.0]                              # made in the process: before the first step
 
 
 def test_helper_start_is_none_without_fork(monkeypatch):

@@ -35,6 +35,8 @@ import threading
 
 TIMEOUT_S = 120.0         # for a result, from the moment the parent waits for it
 _FRAME = struct.Struct("<Q")
+_JOB, _CANCEL = b"J", b"C"     # the first byte of a frame to the child: work (a pickle follows), a cancellation
+_SKIPPED = pickle.dumps((False, "cancelled"), protocol=pickle.HIGHEST_PROTOCOL)
 
 
 class HelperFailed(Exception):
@@ -66,14 +68,22 @@ class Job:
         return self._error is not None or self._helper._ready(self.number)
 
     def result(self):
-        """What ``fn`` returned; raises ``HelperFailed`` if it raised, could not be sent or
-        the child died or gave nothing in ``TIMEOUT_S``."""
+        """What ``fn`` returned; raises ``HelperFailed`` if it raised, could not be sent,
+        was cancelled or already taken, or the child died or gave nothing in ``TIMEOUT_S``."""
         if self._error is not None:
             raise HelperFailed(self._error)
+        self._error = "its result was already taken"
         ok, value = self._helper._take(self.number)
         if not ok:
             raise HelperFailed(value)
         return value
+
+    def cancel(self) -> None:
+        """The result will not be asked for: the child skips the work if it has not started
+        it (the jobs after it come sooner)."""
+        if self._error is None:
+            self._error = "it was cancelled"
+            self._helper._cancel(self.number)
 
 
 class Helper:
@@ -84,7 +94,8 @@ class Helper:
         self._from_child = from_child
         self._sent = 0               # jobs sent, numbered from 0
         self._results: dict = {}     # job number -> (ok, value), read and not yet taken
-        self._buffer = b""
+        self._cancelled: set = set()
+        self._buffer = bytearray()
         self._received = 0
         self._error = None           # why no further result will come
 
@@ -122,16 +133,29 @@ class Helper:
             return Job(self, -1, self._error or "the helper process was closed")
         args = tuple(self._stand_in(a) for a in args)
         try:
-            data = pickle.dumps((fn, args), protocol=pickle.HIGHEST_PROTOCOL)
+            data = _JOB + pickle.dumps((fn, args), protocol=pickle.HIGHEST_PROTOCOL)
         except Exception as exc:       # this job stays here; the child goes on with the others
             return Job(self, -1, f"the work cannot be sent to the helper process ({type(exc).__name__}: {exc})")
+        if not self._send(data):
+            return Job(self, -1, self._error)
+        self._sent += 1
+        return Job(self, self._sent - 1)
+
+    def _send(self, data: bytes) -> bool:
+        if self._to_child is None:
+            return False
         try:
             _write_all(self._to_child, _FRAME.pack(len(data)) + data)
         except OSError as exc:         # the child is gone
             self._stop(f"the helper process did not take the work ({exc})")
-            return Job(self, -1, self._error)
-        self._sent += 1
-        return Job(self, self._sent - 1)
+            return False
+        return True
+
+    def _cancel(self, number: int) -> None:
+        if number >= 0:
+            self._results.pop(number, None)
+            self._cancelled.add(number)
+            self._send(_CANCEL + _FRAME.pack(number))
 
     def _stand_in(self, arg):
         for k, obj in enumerate(self.shared):
@@ -140,13 +164,11 @@ class Helper:
         return arg
 
     def _ready(self, number: int) -> bool:
-        if number in self._results or self._from_child is None:
-            return True
-        while self._from_child is not None and select.select([self._from_child], [], [], 0)[0]:
-            if not self._read_some():
+        while number not in self._results and self._from_child is not None:
+            poller = select.poll()
+            poller.register(self._from_child, select.POLLIN)
+            if not poller.poll(0) or not self._read_some():
                 break
-            if number in self._results:
-                return True
         return number in self._results or self._from_child is None
 
     def _take(self, number: int) -> tuple:
@@ -165,7 +187,8 @@ class Helper:
         return self._results.pop(number)
 
     def _read_some(self) -> bool:
-        """Read what the pipe holds and unpack the whole frames in it; False at its end."""
+        """Read what the pipe holds and unpack the whole frames in it; False at its end.
+        (A bytearray: appending to it and cutting its front are amortised O(1) per byte.)"""
         try:
             chunk = os.read(self._from_child, 1 << 20)
         except OSError:
@@ -173,18 +196,21 @@ class Helper:
         if not chunk:
             self._stop("the helper process ended without a result")
             return False
-        self._buffer += chunk
-        while len(self._buffer) >= _FRAME.size:
-            (size,) = _FRAME.unpack_from(self._buffer)
-            if len(self._buffer) < _FRAME.size + size:
+        buf = self._buffer
+        buf += chunk
+        while len(buf) >= _FRAME.size:
+            (size,) = _FRAME.unpack_from(buf)
+            if len(buf) < _FRAME.size + size:
                 break
-            data = self._buffer[_FRAME.size:_FRAME.size + size]
-            self._buffer = self._buffer[_FRAME.size + size:]
+            data = bytes(memoryview(buf)[_FRAME.size:_FRAME.size + size])
+            del buf[:_FRAME.size + size]
+            number, self._received = self._received, self._received + 1
+            if number in self._cancelled:
+                continue
             try:
-                self._results[self._received] = pickle.loads(data)
+                self._results[number] = pickle.loads(data)
             except Exception:
-                self._results[self._received] = (False, "the helper process's result could not be read")
-            self._received += 1
+                self._results[number] = (False, "the helper process's result could not be read")
         return True
 
     def _stop(self, why: str) -> None:
@@ -245,8 +271,10 @@ def _die_with(parent: int) -> None:
         os._exit(0)
 
 
-def _read_frames(fd: int, jobs: queue.Queue) -> None:
-    """The child's reader thread: every job frame into ``jobs``; None at the pipe's end."""
+def _read_frames(fd: int, jobs: queue.Queue, cancelled: set) -> None:
+    """The child's reader thread: every job frame into ``jobs`` (numbered), every
+    cancellation into ``cancelled``; None at the pipe's end."""
+    number = 0
     try:
         with os.fdopen(fd, "rb") as pipe:
             while True:
@@ -254,7 +282,11 @@ def _read_frames(fd: int, jobs: queue.Queue) -> None:
                 if len(head) < _FRAME.size:
                     break
                 data = pipe.read(_FRAME.unpack(head)[0])
-                jobs.put(data)
+                if data[:1] == _CANCEL:
+                    cancelled.add(_FRAME.unpack_from(data, 1)[0])
+                    continue
+                jobs.put((number, data))
+                number += 1
     finally:
         jobs.put(None)
 
@@ -271,7 +303,7 @@ def _write_frames(fd: int, results: queue.Queue) -> None:
 
 def _run_job(data: bytes, shared: tuple) -> bytes:
     try:
-        fn, args = pickle.loads(data)
+        fn, args = pickle.loads(memoryview(data)[1:])
         args = [shared[a.index] if isinstance(a, _Shared) else a for a in args]
         out = (True, fn(*args))
     except Exception as exc:
@@ -291,16 +323,17 @@ def _child(work_r: int, done_w: int, shared: tuple, parent: int) -> None:
         devnull = os.open(os.devnull, os.O_RDWR)       # the command's stdin and stdout are not the child's
         os.dup2(devnull, 0)
         os.dup2(devnull, 1)
-        jobs, results = queue.Queue(), queue.Queue()
-        reader = threading.Thread(target=_read_frames, args=(work_r, jobs), daemon=True)
+        jobs, results, cancelled = queue.Queue(), queue.Queue(), set()
+        reader = threading.Thread(target=_read_frames, args=(work_r, jobs, cancelled), daemon=True)
         writer = threading.Thread(target=_write_frames, args=(done_w, results), daemon=True)
         reader.start()
         writer.start()
         while True:
-            data = jobs.get()
-            if data is None:                           # the parent closed: no more work
+            item = jobs.get()
+            if item is None:                           # the parent closed: no more work
                 break
-            results.put(_run_job(data, shared))
+            number, data = item
+            results.put(_SKIPPED if number in cancelled else _run_job(data, shared))
         results.put(None)
         writer.join()
     except BaseException:

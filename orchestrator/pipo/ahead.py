@@ -18,7 +18,7 @@ from ..cosim.helper import HelperFailed, preload
 from ..cosim.timing import phase
 from .excitation import ground_from_run
 from .roles import find_roles, plant_instances
-from .summary import reference_signals, theory_of
+from .summary import reference_signals, small_problems, theory_of
 
 PLOT_MODULES = ("matplotlib.figure", "matplotlib.backends.backend_agg", "matplotlib.ticker")
 
@@ -39,7 +39,7 @@ class Ahead:
             self._theory = helper.submit(theory_of, system)
         if reference and self._reference_ahead():
             for controlled in (True, False):
-                self._refs[controlled] = helper.submit(reference_signals, system, self.grid, None, controlled)
+                self._refs[controlled] = helper.submit(_reference, system, self.grid, controlled)
         if plot:
             helper.submit(preload, *PLOT_MODULES)
 
@@ -76,4 +76,19 @@ class Ahead:
                 return job.result()
             except HelperFailed:
                 pass
+        elif job is not None:
+            job.cancel()
         return reference_signals(self.system, t, signals, controlled)
+
+    def finish(self) -> None:
+        """The run is summarised: the references not asked for (an interrupted run) are
+        not worked out, so that the plot comes sooner."""
+        for job in self._refs.values():
+            job.cancel()
+        self._refs.clear()
+
+
+def _reference(system, t, controlled: bool):
+    """``reference_signals`` as a run makes it: BLAS on one thread (the loop has the other core)."""
+    with small_problems():
+        return reference_signals(system, t, None, controlled)

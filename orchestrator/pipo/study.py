@@ -158,6 +158,8 @@ def summarize(system, run, reference: bool = True, theory=True, ahead=None) -> R
         if free is not None:
             attach_uncontrolled(result, free, "linear model: the continuous plant without control (every g_i = 0)",
                                 plant_dofs(system.loaded[roles_of(system).plant]))
+    if ahead is not None:
+        ahead.finish()
     return result
 
 
