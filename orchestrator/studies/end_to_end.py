@@ -11,8 +11,9 @@ phases (a benchmark; it prints figures, it is no test).
   equation (``tests/data/Dahlquist.py``, a plain pythonfmu script) built with pythonfmu,
   stepped at 0.1 ms for 10 s with nothing connected, so the study adds nothing to the run.
 
-``run_cases`` interleaves the cases over ``reps`` repetitions and reports medians: the
-whole command, each phase, and the command over its stepping loop (``loop_s``).
+``run_cases`` byte-compiles the project first (``compile_bytecode``), then interleaves the
+cases over ``reps`` repetitions and reports medians: the whole command, each phase, and
+the command over its stepping loop (``loop_s``).
 """
 from __future__ import annotations
 
@@ -54,6 +55,16 @@ def foreign_scenario(out_dir: Path, stop: float = 10.0) -> Path | None:
     path = out_dir / "dahlquist.toml"
     path.write_text(FOREIGN_TOML.format(stop=stop))
     return path
+
+
+def compile_bytecode() -> None:
+    """Byte-compile the project's packages, as an install or a first import does by
+    default: a machine that sets ``PYTHONDONTWRITEBYTECODE`` (this one does) would
+    otherwise compile every module of the orchestrator again in every command timed."""
+    import compileall
+    root = Path(__file__).resolve().parents[2]
+    for package in ("orchestrator", "components"):
+        compileall.compile_dir(str(root / package), quiet=1)
 
 
 def command() -> list:
@@ -117,6 +128,7 @@ def run_cases(reps: int, stop: float | None = None, log=print) -> dict:
     foreign FMU (10 s, or ``stop``), and a sweep point of sdof-paper (5 s, as the sweep
     benchmark's); plus how long ``--help`` and ``list`` take."""
     extra = ("--stop-time", str(stop)) if stop is not None else ()
+    compile_bytecode()
     with tempfile.TemporaryDirectory(prefix="pipo-bench-e2e-") as tmp:
         tmp = Path(tmp)
         foreign = foreign_scenario(tmp / "foreign", stop or 10.0)
