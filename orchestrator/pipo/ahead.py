@@ -21,6 +21,7 @@ from .roles import find_roles, plant_instances
 from .summary import reference_signals, small_problems, theory_of
 
 PLOT_MODULES = ("matplotlib.figure", "matplotlib.backends.backend_agg", "matplotlib.ticker")
+_NOT_YET = object()          # no theory in hand yet
 
 
 class Ahead:
@@ -28,7 +29,8 @@ class Ahead:
 
     def __init__(self, system, helper, theory: bool = True, reference: bool = True, plot: bool = True):
         self.system = system
-        self._theory = None
+        self._theory = None            # the helper's job, until its answer is taken
+        self._theory_value = _NOT_YET
         self._refs: dict = {}
         self.grid = np.array([system.tb.seconds(k) for k in system.record_ticks])
         if helper is None:             # made here, before the loop (its warnings come before stepping)
@@ -63,7 +65,7 @@ class Ahead:
                     return self._theory_value
                 except HelperFailed:
                     pass
-        if not hasattr(self, "_theory_value"):
+        if self._theory_value is _NOT_YET:
             self._theory_value = theory_of(self.system)
         return self._theory_value
 
