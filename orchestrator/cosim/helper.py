@@ -202,7 +202,8 @@ class Helper:
             (size,) = _FRAME.unpack_from(buf)
             if len(buf) < _FRAME.size + size:
                 break
-            data = bytes(memoryview(buf)[_FRAME.size:_FRAME.size + size])
+            with memoryview(buf) as view:          # released before the front is cut
+                data = bytes(view[_FRAME.size:_FRAME.size + size])
             del buf[:_FRAME.size + size]
             number, self._received = self._received, self._received + 1
             if number in self._cancelled:
