@@ -32,11 +32,11 @@ class Ahead:
         self._theory = None            # the helper's job, until its answer is taken
         self._theory_value = _NOT_YET
         self._refs: dict = {}
-        self.grid = np.array([system.tb.seconds(k) for k in system.record_ticks])
         if helper is None:             # made here, before the loop (its warnings come before stepping)
             if theory:
                 self._theory_value = theory_of(system)
             return
+        self.grid = np.array([system.tb.seconds(k) for k in system.record_ticks])   # the run's output times (s)
         if theory:
             self._theory = helper.submit(theory_of, system)
         if reference and self._reference_ahead():
