@@ -630,6 +630,17 @@ def main(argv=None) -> int:
     from .cosim import interrupts
     previous = interrupts.install()
     try:
+        code = _command(args)
+    finally:
+        interrupts.restore(previous)
+    if _process_command:
+        _leave(code)
+    return code
+
+
+def _command(args) -> int:
+    """The command's exit status, every fault turned into one line."""
+    try:
         return args.func(args)
     except InputError as exc:
         print(f"pipo-cosim: error: {exc}", file=sys.stderr)
@@ -658,8 +669,27 @@ def main(argv=None) -> int:
         if args.verbose:
             traceback.print_exc()
         return 1
-    finally:
-        interrupts.restore(previous)
+
+
+def _leave(code: int) -> None:
+    """End the process the command was started for once its work is done: flush stdout
+    and stderr, run the exit handlers (``atexit``: the FMU libraries' release, temporary
+    directories), then ``os._exit``, which skips the interpreter's teardown of every
+    module and object (a tenth of a second after a run, and it writes nothing: every file
+    a command writes is closed and renamed into place before, ``cosim.results``). Not
+    while another thread runs: the normal exit waits for it."""
+    import atexit
+    import threading
+    if threading.active_count() > 1:
+        return
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            if stream is sys.stdout:
+                _drop_stdout()
+    atexit._run_exitfuncs()
+    os._exit(code)
 
 
 def _stdout_gone() -> bool:

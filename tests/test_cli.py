@@ -248,3 +248,44 @@ def test_a_reader_that_leaves_ends_the_command_silently():
     proc.stdout.close()
     err = proc.stderr.read().decode()
     assert proc.wait(timeout=60) == 141 and err == ""
+
+
+def test_the_command_leaves_without_the_teardown_yet_loses_nothing(tmp_path):
+    """The process a command was started for ends through ``os._exit`` once its work is done
+    (``cli._leave``): what it printed is all there in a pipe, the exit handlers ran (a
+    handler registered by the command writes its file), and the status is the command's."""
+    marker = tmp_path / "atexit-ran"
+    script = ("import atexit, sys\n"
+              "from orchestrator.cli import main\n"
+              f"atexit.register(lambda: open({str(marker)!r}, 'w').write('ran'))\n"
+              "sys.argv = ['pipo-cosim', *sys.argv[1:]]\n"
+              "main()\n"
+              "print('after main: not reached')\n")
+    done = subprocess.run([sys.executable, "-c", script, "list"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and "sdof-paper" in done.stdout and "not reached" not in done.stdout
+    assert marker.read_text() == "ran"
+    bad = subprocess.run([sys.executable, "-c", script, "run", "no-such-scenario"], capture_output=True, text=True,
+                         timeout=120)
+    assert bad.returncode == 2 and "no built-in scenario 'no-such-scenario'" in bad.stderr
+
+
+def test_another_thread_gets_the_normal_exit(monkeypatch):
+    """While a thread of the command still runs, ``_leave`` returns, so the interpreter's
+    exit waits for it as usual."""
+    import threading
+    from orchestrator import cli
+    import atexit
+    left = []
+    monkeypatch.setattr(cli.os, "_exit", left.append)
+    monkeypatch.setattr(atexit, "_run_exitfuncs", lambda: left.append("handlers"))   # keep pytest's own
+    stop = threading.Event()
+    worker = threading.Thread(target=stop.wait)
+    worker.start()
+    try:
+        cli._leave(0)
+    finally:
+        stop.set()
+        worker.join()
+    assert left == []
+    cli._leave(3)
+    assert left == ["handlers", 3]
