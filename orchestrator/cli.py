@@ -294,6 +294,7 @@ def _run(args, phases) -> int:
 def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
     bar = _Progress() if sys.stderr.isatty() else None
     ahead = warning = None
+    out = Path(args.out) if args.out else Path("runs") / f"{scn.name}-{_dt.datetime.now():%Y%m%d-%H%M%S-%f}"
     with phases.phase("setup"):
         if args.isolate:          # the run in a child process: a native crash becomes status "crashed"
             from .isolate import simulate_isolated
@@ -307,7 +308,8 @@ def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
             from .pipo.ahead import Ahead
             from .pipo.theory import gain_warnings
             _warn(gain_warnings(system))
-            ahead = Ahead(system, helper, plot=not args.no_plot)
+            framed = not (args.no_plot or args.plot or args.compare_uncontrolled)      # the run plot, as expected
+            ahead = Ahead(system, helper, plot=not args.no_plot, plot_path=out / "plot.png" if framed else None)
             warning = _VerdictWarning(ahead, args.warn_damping, bar)
             run = functools.partial(simulate, scn, progress=warning, system=system, ahead=ahead)
             if ahead.theory_ready():      # made here, or already in: before the first step
@@ -315,7 +317,6 @@ def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
     if scn.applied:
         from .cosim.overrides import echo
         print(f"overrides      {echo(scn.applied)}")
-    out = Path(args.out) if args.out else Path("runs") / f"{scn.name}-{_dt.datetime.now():%Y%m%d-%H%M%S-%f}"
     try:
         result = run()
         if warning is not None:

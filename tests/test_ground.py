@@ -22,7 +22,7 @@ from orchestrator import load_scenario, simulate
 from orchestrator.api import System
 from orchestrator.cli import main
 from orchestrator.cosim.errors import InputError
-from orchestrator.pipo import plots
+from orchestrator.pipo import plot_draw, plots
 from orchestrator.pipo.linear import LoopModel
 from orchestrator.pipo.roles import loop_delay_of
 
@@ -210,10 +210,10 @@ def test_a_diverging_reference_is_clipped_to_the_axis():
     panel = plots.Panel("x1")
     panel.curves.append(plots.Curve(t, 1e-3 * np.sin(t), "co-simulation", plots.COSIM))
     panel.curves.append(plots.Curve(t, 1e-3 * np.exp(t) * np.sin(t), "reference", plots.REFERENCE, sets_limits=False))
-    lo, hi = plots._limits(panel)
+    lo, hi = plot_draw.limits(panel)
     assert hi == pytest.approx(1e-3, rel=1e-3) and lo == pytest.approx(-1e-3, rel=1e-3)
     panel.curves[1] = plots.Curve(t, 1.5e-3 * np.sin(t), "reference", plots.REFERENCE, sets_limits=False)
-    assert plots._limits(panel)[1] == pytest.approx(1.5e-3, rel=1e-3)      # within reach: it widens the axis
+    assert plot_draw.limits(panel)[1] == pytest.approx(1.5e-3, rel=1e-3)      # within reach: it widens the axis
 
 
 def test_run_plot_options_and_compare_uncontrolled(fmu_dir, tmp_path):

@@ -9,6 +9,8 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 MAX_SIGNALS = 12            # a run with more recorded signals gets no signal plot
 PNG_COMPRESS_LEVEL = 3      # zlib level: Pillow's default 6 costs about 10 % of drawing a run plot for a 6 % smaller file
 DPI = 110                   # of the PNG files, and of the figure itself: the layout is computed once, at this size
@@ -58,6 +60,16 @@ def save_figure(fig, path: Path, dpi: int = DPI, margins: "Margins | None" = Non
         from matplotlib.layout_engine import TightLayoutEngine
         TightLayoutEngine().execute(fig)
     fig.savefig(part, dpi=dpi, format="png", pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+    os.replace(part, path)
+
+
+def save_canvas(fig, path: Path) -> None:
+    """Write what has been drawn on ``fig``'s Agg canvas as a PNG, atomically (``NAME.part``
+    renamed into place), without drawing the figure again as ``savefig`` does."""
+    from PIL import Image
+    path = Path(path)
+    part = path.with_name(path.name + ".part")
+    Image.fromarray(np.asarray(fig.canvas.buffer_rgba())).save(part, format="png", compress_level=PNG_COMPRESS_LEVEL)
     os.replace(part, path)
 
 

@@ -17,7 +17,7 @@ import numpy as np
 from ..cosim.helper import HelperFailed, preload
 from ..cosim.timing import phase
 from .excitation import ground_from_run
-from .roles import find_roles, plant_instances
+from .roles import find_roles, plant_dofs, plant_instances
 from .summary import reference_signals, small_problems, theory_of
 
 PLOT_MODULES = ("matplotlib.figure", "matplotlib.backends.backend_agg", "matplotlib.ticker")
@@ -27,11 +27,13 @@ _NOT_YET = object()          # no theory in hand yet
 class Ahead:
     """The system's theory and references, asked of ``helper`` (or None: made here)."""
 
-    def __init__(self, system, helper, theory: bool = True, reference: bool = True, plot: bool = True):
+    def __init__(self, system, helper, theory: bool = True, reference: bool = True, plot: bool = True,
+                 plot_path=None):
         self.system = system
         self._theory = None            # the helper's job, until its answer is taken
         self._theory_value = _NOT_YET
         self._refs: dict = {}
+        self._frame = None             # the helper's job drawing the plot's frame for ``plot_path``
         if helper is None:             # made here, before the loop (its warnings come before stepping)
             if theory:
                 self._theory_value = theory_of(system)
@@ -44,6 +46,8 @@ class Ahead:
                 self._refs[controlled] = helper.submit(_reference, system, self.grid, controlled)
         if plot:
             helper.submit(preload, *PLOT_MODULES)
+        if plot and plot_path is not None and self._refs:
+            self._frame = helper.submit(_frame, system, self.grid, str(plot_path))
 
     def _reference_ahead(self) -> bool:
         system = self.system
@@ -80,17 +84,51 @@ class Ahead:
                 pass
         elif job is not None:
             job.cancel()
+            self._drop_frame()
         return reference_signals(self.system, t, signals, controlled)
 
     def finish(self) -> None:
         """The run is summarised: the references not asked for (an interrupted run) are
-        not worked out, so that the plot comes sooner."""
+        not worked out, nor the plot's frame they were for, so that the plot comes sooner."""
+        if self._refs:
+            self._drop_frame()
         for job in self._refs.values():
             job.cancel()
         self._refs.clear()
+
+    def _drop_frame(self) -> None:
+        if self._frame is not None:
+            self._frame.cancel()
+            self._frame = None
+
+
+_MADE: dict = {}            # controlled -> the reference made by ``_reference`` in this process (the helper)
 
 
 def _reference(system, t, controlled: bool):
     """``reference_signals`` as a run makes it: BLAS on one thread (the loop has the other core)."""
     with small_problems():
-        return reference_signals(system, t, None, controlled)
+        _MADE[controlled] = reference_signals(system, t, None, controlled)
+    return _MADE[controlled]
+
+
+def _frame(system, t, path: str) -> bool:
+    """Draw the frame of the plot ``path`` for the run expected on ``t`` (s): from the
+    references made before it (``plots.frame_ahead``, which keeps it for the plot)."""
+    from .plots import frame_ahead
+    return frame_ahead(expected_result(system, t, _MADE.get(True), _MADE.get(False)), path)
+
+
+def expected_result(system, t, reference, free):
+    """What the panels of the plot read of a run that has not ended: its time ``t`` (s), no
+    signal, the references, and the summary's parts that the scenario fixes (the analysed
+    signal and its start, the plant instances, the uncontrolled response's source)."""
+    from .study import LINEAR_UNCONTROLLED, Result, attach_uncontrolled
+    scn = system.scn
+    summary = {"analysis": {"signal": scn.analysis_signal, "start": float(scn.analysis_start)}, "damping_ratio": None,
+               "floors": {p: {} for p in plant_instances(system.loaded)}}
+    result = Result(t, {}, reference, summary, {}, scenario=scn)
+    roles = find_roles(scn, system.loaded)
+    if free is not None and roles.plant is not None:
+        attach_uncontrolled(result, free, LINEAR_UNCONTROLLED, plant_dofs(system.loaded[roles.plant]))
+    return result

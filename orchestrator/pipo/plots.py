@@ -23,43 +23,24 @@ chosen signals instead, one panel each, with their reference and uncontrolled cu
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ..cosim.figures import Margins, new_figure, plot_signals, save_figure
+from ..cosim.figures import plot_signals
 from ..cosim.scenario import match_signals
+from . import plot_draw
 from .excitation import EXCITATION
+from .plot_draw import STEADY_PERIODS, Curve, Panel
 
 MAX_FLOOR_PANELS = 4
 LOG_DECADES = 2.0
-CLIP = 3.0
 MAX_CHOSEN = 12
-STEADY_PERIODS = 3
 COSIM = dict(color="C0", lw=1.4, zorder=3)
 REFERENCE = dict(color="k", lw=0.8, ls=":", zorder=4)
 UNCONTROLLED = dict(color="0.55", lw=1.0, ls="--", zorder=2)
 COMMAND = dict(color="C3", lw=0.8, zorder=2)
 EXCITE = dict(color="C2", lw=0.9, zorder=1)
-
-
-@dataclass
-class Curve:
-    t: np.ndarray
-    y: np.ndarray
-    label: str
-    style: dict
-    sets_limits: bool = True      # False: may be clipped by the axis (a reference)
-
-
-@dataclass
-class Panel:
-    name: str                     # what is plotted, for the axis label
-    curves: list = field(default_factory=list)
-    metres: bool = True           # scaled to mm or um
-    log: bool = False
-    own_time: bool = False        # its own time axis (a zoom), below the others
 
 
 def _instance_is(scn, name: str, model: str) -> bool:
@@ -186,67 +167,6 @@ def _log_panel(result, floor_panel: Panel) -> Panel | None:
     return p
 
 
-def _limits(panel: Panel):
-    values = [c.y[np.isfinite(c.y)] for c in panel.curves if c.sets_limits]
-    values = [v for v in values if len(v)]
-    if not values:
-        return None
-    lo, hi = min(v.min() for v in values), max(v.max() for v in values)
-    for c in panel.curves:          # a reference within reach widens the axis; beyond CLIP it is clipped
-        finite = c.y[np.isfinite(c.y)]
-        if not c.sets_limits and len(finite) and max(abs(finite.min()), abs(finite.max())) <= CLIP * max(abs(lo), abs(hi)):
-            lo, hi = min(lo, finite.min()), max(hi, finite.max())
-    return lo, hi
-
-
-def _scale(panel: Panel) -> tuple:
-    """(factor, unit) for a displacement panel: mm, or um for small motion."""
-    lim = _limits(panel)
-    if not panel.metres or lim is None:
-        return 1.0, ""
-    peak = max(abs(lim[0]), abs(lim[1]))
-    return (1e6, "um") if peak < 1e-4 else (1e3, "mm")
-
-
-def _draw(ax, panel: Panel) -> list:
-    factor, unit = _scale(panel)
-    clipped = []
-    for c in panel.curves:
-        y = c.y * factor
-        if panel.log:
-            ax.semilogy(c.t, np.where(y > 0, y, np.nan), label=c.label, **c.style)
-            _plain_log_labels(ax)
-        else:
-            ax.plot(c.t, y, label=c.label, **c.style)
-    lim = _limits(panel)
-    if lim is not None and panel.log:
-        top = lim[1] * factor
-        ax.set_ylim(max(top * 1e-7, min((np.nanmin(np.where(c.y > 0, c.y, np.nan)) * factor for c in panel.curves
-                                         if c.sets_limits and np.any(c.y > 0)), default=top * 1e-7)), top * 2)
-    elif lim is not None:
-        lo, hi = lim[0] * factor, lim[1] * factor
-        pad = 0.08 * (hi - lo) if hi > lo else max(abs(hi), 1e-12)
-        ax.set_ylim(lo - pad, hi + pad)
-        for c in panel.curves:
-            finite = c.y[np.isfinite(c.y)] * factor
-            if not c.sets_limits and len(finite) and (finite.max() > hi + pad or finite.min() < lo - pad):
-                clipped.append(c.label)
-    ax.set_ylabel(f"{panel.name} ({unit})" if unit else panel.name)
-    ax.grid(True, lw=0.3, alpha=0.6)
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
-    if panel.own_time:
-        ax.set_xlabel(f"time (s): the last {STEADY_PERIODS} periods")
-    return clipped
-
-
-def _plain_log_labels(ax) -> None:
-    """Decade labels as plain text (1e-05), not mathtext, and no minor ticks: the same
-    decades read, without the typesetting that is most of a log panel's cost."""
-    from matplotlib.ticker import LogFormatter, NullLocator
-    ax.yaxis.set_major_formatter(LogFormatter(labelOnlyBase=True))
-    ax.yaxis.set_minor_locator(NullLocator())
-
-
 def _status(s: dict) -> str:
     status = s.get("status", "?")
     if status == "complete":
@@ -342,66 +262,91 @@ def chosen_panels(result, patterns) -> tuple:
     return panels, note
 
 
-def draw(panels: list, heading: str):
-    """The panels in one column; those with ``own_time`` at the bottom on their own axis."""
-    panels = [p for p in panels if not p.own_time] + [p for p in panels if p.own_time]
-    fig, _ = new_figure(0, size=(12, 1.3 + 2.1 * len(panels)))
-    grid = fig.add_gridspec(len(panels), 1)
-    axes, shared, clipped = [], None, []
-    for row, panel in enumerate(panels):
-        ax = fig.add_subplot(grid[row, 0], sharex=None if panel.own_time else shared)
-        if not panel.own_time:
-            shared = shared or ax
-        clipped += _draw(ax, panel)
-        axes.append(ax)
-    timed = [ax for ax, p in zip(axes, panels) if not p.own_time]
-    for ax in timed[:-1]:
-        ax.tick_params(labelbottom=False)
-    if timed:
-        timed[-1].set_xlabel("time (s)")
-    if clipped:
-        heading += "\n(the continuous reference leaves the axis: clipped)"
-    axes[0].set_title(heading, fontsize=10)
-    return fig
+
+
+def stand_in(result):
+    """The run as the continuous reference has it: a copy of ``result`` whose co-simulated
+    signals are replaced by the reference's of the same name, the actuator's ``u`` by the
+    reference's command (an ideal actuator); the others stay. None without a reference."""
+    ref = result.reference
+    if ref is None:
+        return None
+    signals = dict(result.signals)
+    signals.update({k: v for k, v in ref.items() if k != "time"})
+    scn = result.scenario
+    for plant in (result.summary.get("floors") or {}):
+        u = _source(scn, f"{plant}.u")
+        cmd = _source(scn, f"{u.split('.', 1)[0]}.u_cmd") if u is not None else None
+        if cmd is not None and cmd in ref:
+            signals[u] = ref[cmd]
+    return _Run(result.time, signals, ref, result.summary, result.scenario, result.uncontrolled)
+
+
+class _Run:
+    """What the panels read of a Result."""
+
+    def __init__(self, time, signals, reference, summary, scenario, uncontrolled):
+        self.time, self.signals, self.reference = time, signals, reference
+        self.summary, self.scenario, self.uncontrolled = summary, scenario, uncontrolled
+
+
+def _pipo(result) -> bool:
+    s = result.summary
+    return "damping_ratio" in s and result.scenario is not None and s.get("analysis", {}).get("signal") in result.signals
+
+
+def _pipo_layout(result, heading: str) -> tuple:
+    """(panels, Layout, heading) of a PIPO run's plot (``plot_draw.layout``, its stand-in's
+    limits where the co-simulation fits in them)."""
+    guess = stand_in(result)
+    return plot_draw.layout(pipo_panels(result), pipo_panels(guess) if guess is not None else None, heading)
 
 
 def plot_result(result, path=None, signals=None):
     """Draw a run (module docstring). With ``path``: write the PNG and return a note (None
     when drawn); without: return the Figure (or the note when there is nothing to draw)."""
     s = result.summary
-    pipo = "damping_ratio" in s and result.scenario is not None and s.get("analysis", {}).get("signal") in result.signals
     if len(result.time) < 2:
         return "no plot: nothing recorded to plot"
+    pipo = _pipo(result)
     note = None
-    if signals:
-        panels, note = chosen_panels(result, signals)
-    elif pipo:
-        panels = pipo_panels(result)
-    else:
+    if not signals and not pipo:
         if path is None:
             return "no plot: not a PIPO system; write it to a file to get the signal plot"
         return plot_signals(path, result.time, result.signals, f"{s.get('scenario')}: {_status(s)}")
-    if not panels:
-        return note or "no plot: nothing to draw"
-    heading = title(result) if pipo else f"{s.get('scenario')}: {_status(s)}"
-    fig = draw(panels, heading)
+    if signals:
+        panels, note = chosen_panels(result, signals)
+        if not panels:
+            return note or "no plot: nothing to draw"
+        panels, lay, heading = plot_draw.layout(panels, None, f"{s.get('scenario')}: {_status(s)}")
+    else:
+        panels, lay, heading = _pipo_layout(result, title(result))
     if path is None:
+        fig = plot_draw.figure(panels, lay)
+        fig.axes[0].set_title(heading, fontsize=10)
         return fig
-    save_figure(fig, path, margins=margins(panels, fig.axes[0].get_title()))
+    plot_draw.render(panels, lay, heading, Path(path), _AHEAD.pop(str(path), None))
     return note
 
 
-LEGEND_CHAR_IN = 0.055      # width of a character of a 7-point legend label (DejaVu Sans, average), in
+# ------------------------------------------------------------------ the frame drawn before the run ends
+
+_AHEAD: dict = {}           # str(path) -> (Layout, frame): frames drawn ahead in this process (the helper)
 
 
-def margins(panels: list, heading: str) -> Margins:
-    """The run plot's layout, from what it holds: room on the right for the longest legend
-    label, at the top for the title's lines, and between rows for a zoom panel's own time
-    axis. The values are the tight layout's on the built-in scenarios (0.77-0.79 in left,
-    2.55 in right for a 37-character label, 0.52 in top for two lines, 0.58 in bottom),
-    given without measuring every tick label."""
-    longest = max((len(c.label) for p in panels for c in p.curves), default=10)
-    lines = heading.count("\n") + 1
-    zoom = any(p.own_time for p in panels)
-    return Margins(left=0.85, right=0.55 + LEGEND_CHAR_IN * longest, top=0.12 + 0.2 * lines, bottom=0.58,
-                   hspace=0.34 if zoom else 0.1)
+def frame_ahead(result, path) -> bool:
+    """Draw the frame of ``result``'s stand-in (a run that has not ended: its time grid,
+    the references, the summary's fixed parts, ``result.signals`` maybe empty) and keep it
+    for the plot of ``path``; ``plot_result`` uses it if the run's layout is the same.
+    False when there is nothing to draw ahead."""
+    guess = stand_in(result)
+    if guess is None or not _pipo(guess):
+        return False
+    panels = pipo_panels(guess)
+    if not panels:
+        return False
+    panels, lay, _ = plot_draw.layout(panels, panels, "\n")     # a title of two lines, as ``title`` writes
+    if not lay.settled:
+        return False
+    _AHEAD[str(path)] = (lay, plot_draw.frame(panels, lay))
+    return True

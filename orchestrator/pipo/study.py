@@ -136,6 +136,9 @@ class Result:
         return self.plot(out_dir / "plot.png", signals)
 
 
+LINEAR_UNCONTROLLED = "linear model: the continuous plant without control (every g_i = 0)"
+
+
 def summarize(system, run, reference: bool = True, theory=True, ahead=None) -> Result:
     """The Result of a finished co-simulation: the master's facts, and the study's where
     it recognises the system (the continuous reference and the uncontrolled response only
@@ -156,8 +159,7 @@ def summarize(system, run, reference: bool = True, theory=True, ahead=None) -> R
         with phase("reference"), small_problems():
             free = _reference(system, run, ahead, False)
         if free is not None:
-            attach_uncontrolled(result, free, "linear model: the continuous plant without control (every g_i = 0)",
-                                plant_dofs(system.loaded[roles_of(system).plant]))
+            attach_uncontrolled(result, free, LINEAR_UNCONTROLLED, plant_dofs(system.loaded[roles_of(system).plant]))
     if ahead is not None:
         ahead.finish()
     return result

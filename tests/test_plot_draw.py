@@ -1,0 +1,100 @@
+"""The run plot drawn in two stages (orchestrator/pipo/plot_draw.py): a frame drawn before
+the run ends, from the references alone, gives the picture drawn after it, byte for byte,
+and is used only when its layout is the run's."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchestrator import load_scenario, simulate
+from orchestrator.api import System
+from orchestrator.pipo import plot_draw, plots
+from orchestrator.pipo.ahead import expected_result
+
+
+@pytest.fixture(scope="module")
+def sdof_run(fmu_dir):
+    """sdof-paper for 3 s, in this process: its Result and its System."""
+    scn = load_scenario("sdof-paper", stop_time=3.0)
+    result = simulate(scn)
+    system = System(load_scenario("sdof-paper", stop_time=3.0))
+    yield result, system
+    system.close()
+
+
+def _frames_drawn(monkeypatch) -> list:
+    drawn = []
+    plain = plot_draw.frame
+
+    def frame(panels, lay):
+        drawn.append(lay)
+        return plain(panels, lay)
+    monkeypatch.setattr(plot_draw, "frame", frame)
+    return drawn
+
+
+def _ahead(result, system, path: Path) -> bool:
+    """What the helper does while the loop steps: the frame of the expected run."""
+    return plots.frame_ahead(expected_result(system, result.time, result.reference, result.uncontrolled), path)
+
+
+def test_a_frame_drawn_ahead_gives_the_picture_drawn_after(sdof_run, tmp_path, monkeypatch):
+    result, system = sdof_run
+    drawn = _frames_drawn(monkeypatch)
+    plots.plot_result(result, tmp_path / "after.png")
+    assert len(drawn) == 1
+    assert _ahead(result, system, tmp_path / "ahead.png") and len(drawn) == 2
+    plots.plot_result(result, tmp_path / "ahead.png")
+    assert len(drawn) == 2                         # the run was inked on the frame drawn ahead
+    assert (tmp_path / "ahead.png").read_bytes() == (tmp_path / "after.png").read_bytes()
+
+
+def test_a_run_that_leaves_its_references_axis_gets_a_frame_of_its_own(sdof_run, tmp_path, monkeypatch):
+    """The co-simulation 1.5 times the reference's swing: the stand-in's limits would cut
+    it, so the run's own limits are drawn, on a new frame; the picture is still the one
+    drawn without a frame ahead."""
+    result, system = sdof_run
+    wild = plots._Run(result.time, dict(result.signals, **{"plant.x1": 1.5 * result.signals["plant.x1"]}),
+                      result.reference, result.summary, result.scenario, result.uncontrolled)
+    _, lay, _ = plots._pipo_layout(wild, plots.title(wild))
+    _, calm, _ = plots._pipo_layout(result, plots.title(result))
+    assert lay.looks[0].ylim != calm.looks[0].ylim
+    plots.plot_result(wild, tmp_path / "after.png")
+    drawn = _frames_drawn(monkeypatch)
+    assert _ahead(result, system, tmp_path / "ahead.png")
+    plots.plot_result(wild, tmp_path / "ahead.png")
+    assert len(drawn) == 2 and drawn[0] != drawn[1]
+    assert (tmp_path / "ahead.png").read_bytes() == (tmp_path / "after.png").read_bytes()
+    assert str(tmp_path / "ahead.png") not in plots._AHEAD        # the unused frame is not kept
+
+
+def _panel(y, ref=None):
+    t = np.linspace(0.0, 1.0, 201)
+    p = plot_draw.Panel("x1")
+    p.curves.append(plot_draw.Curve(t, y(t), "co-simulation", plots.COSIM))
+    if ref is not None:
+        p.curves.append(plot_draw.Curve(t, ref(t), "continuous reference", plots.REFERENCE, sets_limits=False))
+    return p
+
+
+def test_the_stand_ins_limits_are_kept_while_the_run_fits_in_them():
+    """A run 5 % above its stand-in stays inside the stand-in's axis (padded by PAD = 8 %
+    of the range); 20 % above, it gets its own."""
+    sine = lambda t: 1e-3 * np.sin(2 * np.pi * t)     # noqa: E731
+    stand_in = [_panel(sine, sine)]
+    close = plot_draw.choose([_panel(lambda t: 1.05 * sine(t), sine)], stand_in)
+    far = plot_draw.choose([_panel(lambda t: 1.2 * sine(t), sine)], stand_in)
+    assert close == plot_draw.looks(stand_in)
+    assert far == plot_draw.looks([_panel(lambda t: 1.2 * sine(t), sine)])
+    lo, hi = far[0].ylim                          # mm: 1.2 mm swing, padded by 8 % of 2.4 mm
+    assert (lo, hi) == pytest.approx((-1.2 - 0.192, 1.2 + 0.192), rel=1e-3)
+
+
+def test_a_log_axis_starts_at_a_decade():
+    t = np.linspace(0.0, 1.0, 201)
+    p = plot_draw.Panel("max |x1|", log=True)
+    p.curves.append(plot_draw.Curve(t, 3e-3 * np.exp(-8 * t), "co-simulation", plots.COSIM))
+    (lk,) = plot_draw.looks([p])
+    assert lk.ylim == pytest.approx((1e-3, 6.0))    # mm: the least value 1.0e-3 mm (3 e^-8) floored to its decade
