@@ -147,8 +147,9 @@ two_cores = pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2 if hasattr(os, "
 @two_cores
 def test_run_works_in_the_child_the_same_as_in_process(fmu_dir, tmp_path):
     """`run` as a command asks the child for the theory, the two references, the plot's
-    frame and the plot; with PIPO_COSIM_NO_HELPER it makes them in its own process: results.csv, plot.png and
-    summary.json (but for the times) are identical, byte for byte."""
+    frame, the plot and the last rows of results.csv; with PIPO_COSIM_NO_HELPER it makes
+    them in its own process: results.csv, plot.png and summary.json (but for the times)
+    are identical, byte for byte."""
     # the command line's main, with Job.result wrapped to say which process answered
     wrapper = textwrap.dedent("""
         import os, sys
@@ -174,7 +175,7 @@ def test_run_works_in_the_child_the_same_as_in_process(fmu_dir, tmp_path):
     for no_helper in ("", "1"):
         out = tmp_path / f"o{no_helper}"
         env = dict(os.environ, PIPO_COSIM_NO_HELPER=no_helper, PIPO_COSIM_NO_DRAWER="")
-        proc = subprocess.run([sys.executable, "-c", wrapper, "run", "sdof-paper", "--stop-time", "0.5",
+        proc = subprocess.run([sys.executable, "-c", wrapper, "run", "sdof-paper", "--stop-time", "5",
                                "--out", str(out)], capture_output=True, text=True, timeout=300, env=env)
         assert proc.returncode == 0, proc.stderr
         summary = json.loads((out / "summary.json").read_text())
@@ -185,8 +186,9 @@ def test_run_works_in_the_child_the_same_as_in_process(fmu_dir, tmp_path):
         said.append((proc.stderr.count("answered by the child"), proc.stderr.count("drawn ahead: True"),
                      proc.stderr.count("drawn ahead: False")))
     # the theory, the controlled and the free reference, the plot (inked on the frame the
-    # child drew while the loop stepped, a job whose result is not asked for)
-    assert said == [(4, 1, 0), (0, 0, 1)]
+    # child drew while the loop stepped, a job whose result is not asked for), the last
+    # rows of results.csv (5001 rows: more than HELPER_ROWS)
+    assert said == [(5, 1, 0), (0, 0, 1)]
     assert files[0] == files[1] and files[0][0][:8] == b"\x89PNG\r\n\x1a\n"
     assert "reference" in files[0][2] and files[0][2]["theory"]["verdict"]
 
@@ -253,6 +255,38 @@ def _late_drawing(late, then: str) -> subprocess.CompletedProcess:
         time.sleep(2.0)
     """)
 
+
+
+@two_cores
+def test_results_csv_formatted_in_two_processes_is_the_same_file(tmp_path):
+    """write_csv with a helper: the child formats the last rows (``HELPER_SHARE``) while the
+    parent formats the first; with a helper that has failed, all are formatted here. The
+    file is the same in every case, byte for byte."""
+    out = _python(f"""
+        import numpy as np
+        from pathlib import Path
+        from orchestrator.cosim import results
+        from orchestrator.cosim.helper import Helper
+        out = Path({str(tmp_path)!r})
+        t = np.arange(10001) * 1e-3
+        signals = {{"a.x": np.sin(7 * t), "b.y": np.cos(t) * 1e-7, "c.z": np.exp(-t)}}
+        results.write_csv(out / "here.csv", t, signals)
+        h = Helper.start()
+        jobs = []
+        plain = h.submit
+        h.submit = lambda fn, *a: jobs.append((fn.__name__, len(a[0]))) or plain(fn, *a)
+        results.write_csv(out / "split.csv", t, signals, helper=h)
+        h.close()
+        results.write_csv(out / "failed.csv", t, signals, helper=h)
+        print(jobs)
+    """)
+    assert out.returncode == 0, out.stderr
+    from orchestrator.cosim.results import HELPER_SHARE
+    tail = int(HELPER_SHARE * 10001)
+    assert out.stdout.strip() == str([("csv_text", tail), ("csv_text", tail)])
+    here = (tmp_path / "here.csv").read_bytes()
+    assert here.count(b"\n") == 10002
+    assert (tmp_path / "split.csv").read_bytes() == here and (tmp_path / "failed.csv").read_bytes() == here
 
 def test_a_result_never_taken_is_not_drawn(tmp_path):
     """close() after submit, without result() (the command failed while writing its files):

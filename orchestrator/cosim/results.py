@@ -34,17 +34,41 @@ def fmt(value, spec: str = ".4f", missing: str = "n/a") -> str:
     return missing if value is None else format(value, spec)
 
 
-def write_csv(path: Path, time, signals: dict, header_lines=()) -> None:
+HELPER_SHARE = 0.25         # of the rows a helper formats, after inking the plot (0.13-0.19 s for mdof-paper)
+HELPER_ROWS = 4096          # fewer rows are all formatted here
+
+
+def write_csv(path: Path, time, signals: dict, header_lines=(), helper=None) -> None:
     """``time`` then one column per signal, 17 significant digits (reads back bit for bit);
-    ``header_lines`` (each starting with ``#``) go before the column names."""
+    ``header_lines`` (each starting with ``#``) go before the column names. ``helper`` (a
+    ``helper.Helper``): the last ``HELPER_SHARE`` of the rows are formatted there while
+    the first are formatted here (formatting is 0.8 us a value); here if that fails. The
+    file is the same either way."""
     names = list(signals)
     data = np.column_stack([time] + [signals[n] for n in names]) if len(time) else np.empty((0, len(names) + 1))
+    split = len(data) - int(HELPER_SHARE * len(data)) if helper is not None and len(data) >= HELPER_ROWS else len(data)
+    tail = helper.submit(csv_text, data[split:]) if split < len(data) else None
 
     def write(fh):
         fh.writelines(f"{line}\n" for line in header_lines)
         fh.write(",".join(["time"] + names) + "\n")
-        fh.writelines(csv_rows(data))
+        fh.writelines(csv_rows(data[:split]))
+        if tail is not None:
+            fh.write(_taken(tail, data[split:]))
     atomic_write(path, write)
+
+
+def csv_text(data) -> str:
+    """``csv_rows`` of ``data`` as one string (a helper's job)."""
+    return "".join(csv_rows(data))
+
+
+def _taken(job, data) -> str:
+    from .helper import HelperFailed
+    try:
+        return job.result()
+    except HelperFailed:
+        return csv_text(data)
 
 
 def csv_rows(data, block: int = 2048):

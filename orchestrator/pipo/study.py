@@ -112,8 +112,8 @@ class Result:
         """results.csv and summary.json in ``out_dir`` (made if missing), and plot.png
         unless ``plot`` is false; returns a note when no plot was drawn. ``record``: the
         columns of results.csv, "both", "outputs" or "inputs" (``cosim.results.recorded``).
-        ``helper`` (a ``cosim.helper.Helper``): the plot is drawn there while the files are
-        written, and here if that fails."""
+        ``helper`` (a ``cosim.helper.Helper``): the plot is drawn there, then the last rows
+        of results.csv formatted, while the first are written here (here if that fails)."""
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
         inputs = [c.dst for c in self.scenario.connections] if self.scenario is not None else []
@@ -122,7 +122,7 @@ class Result:
             from .plots import plot_result
             drawing = helper.submit(plot_result, self, out_dir / "plot.png", signals)
         with phase("files"):
-            write_csv(out_dir / "results.csv", self.time, recorded(self.signals, inputs, record))
+            write_csv(out_dir / "results.csv", self.time, recorded(self.signals, inputs, record), helper=helper)
             write_summary(out_dir / "summary.json", self.summary)
         if not plot:
             return "no plot: --no-plot"
