@@ -11,7 +11,6 @@ windyroad/JUnit-Schema, ``JUnit.xsd``): a ``testsuites`` root; each ``testsuite`
 from __future__ import annotations
 
 import datetime as _dt
-import socket
 from dataclasses import dataclass, field
 from xml.etree import ElementTree as ET
 
@@ -69,6 +68,7 @@ def _suite(parent, index: int, suite: Suite, package: str, host: str) -> None:
 
 
 def junit_document(suites, package: str = "pipo-cosim") -> ET.Element:
+    import socket            # here: a run that writes no report does not pay for the import
     host = _token(socket.gethostname() or "localhost")
     root = ET.Element("testsuites")
     for i, suite in enumerate(suites):

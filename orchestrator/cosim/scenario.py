@@ -11,7 +11,6 @@ has no default: a scenario without it has no analysis signal.
 """
 from __future__ import annotations
 
-import difflib
 import fnmatch
 import json
 import math
@@ -120,11 +119,12 @@ def closest(name: str, candidates) -> str:
     A candidate that extends the name ('x1' -> 'x1_start') comes first; otherwise the most
     similar (difflib's ratio, at least 0.5), and among equally similar ones the one of the
     same length, then the earlier ('xl' -> 'x1', not 'x2')."""
+    import difflib           # here: only a misspelt name pays for the import
     name, cands = str(name), [str(c) for c in candidates]
     longer = [c for c in cands if len(name) >= 2 and c.startswith(name + "_")]
     if longer:
         return f" (did you mean '{min(longer, key=len)}'?)"
-    best, pick = 0.5, None
+    pick = None
     for i, c in enumerate(cands):
         score = (difflib.SequenceMatcher(None, name, c).ratio(), len(c) == len(name), -i)
         if score[0] >= 0.5 and (pick is None or score > pick[0]):
