@@ -121,31 +121,7 @@ def _complete_model_description(fmu: Path) -> None:
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
         for info, data in out:
             zf.writestr(info.filename, data)
-        for name, data in _bytecode(entries):
-            zf.writestr(name, data)
     tmp.replace(fmu)
-
-
-def _bytecode(entries) -> list:
-    """(archive name, bytes) of a compiled ``__pycache__`` file for every Python source
-    under resources/, checked against its source's hash (PEP 552), not its time stamp, so
-    that it holds after extraction: an instance then does not compile its modules on every
-    run (about 40 ms for a run of three FMUs). Only an interpreter of this version
-    (``sys.implementation.cache_tag``) uses them; another compiles the sources as before."""
-    import importlib.util
-    import py_compile
-    out = []
-    with tempfile.TemporaryDirectory(prefix="pipo_pyc_") as tmp:
-        src, cfile = Path(tmp) / "source.py", Path(tmp) / "compiled.pyc"
-        for info, data in entries:
-            name = info.filename
-            if not (name.startswith("resources/") and name.endswith(".py")):
-                continue
-            src.write_bytes(data)
-            py_compile.compile(str(src), cfile=str(cfile), dfile=name, doraise=True,
-                               invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH)
-            out.append((importlib.util.cache_from_source(name), cfile.read_bytes()))
-    return out
 
 
 def build_fmus(out_dir=REPO_FMU_DIR, dofs=DEFAULT_DOFS, names=None, package: str | None = None,

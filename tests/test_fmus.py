@@ -195,23 +195,3 @@ def test_fmu_descriptions_carry_units_and_experiment(fmu_paths):
         assert math.isclose(float(loaded.variables["k2"].start), 100.0)
     finally:
         loaded.close()
-
-
-def test_fmu_modules_come_compiled_and_checked_against_their_sources(fmu_paths):
-    """Every Python source under resources/ has its compiled file beside it (PEP 552, checked
-    against the source's hash, so it still holds after extraction, whatever the files'
-    times), for this interpreter's version: an instance imports without compiling."""
-    import importlib.util
-    import zipfile
-    for path in fmu_paths.values():
-        with zipfile.ZipFile(path) as zf:
-            names = set(zf.namelist())
-            sources = [n for n in names if n.startswith("resources/") and n.endswith(".py")]
-            assert sources, path
-            for name in sources:
-                compiled = importlib.util.cache_from_source(name)
-                assert compiled in names, (path.name, name)
-                pyc = zf.read(compiled)
-                assert pyc[:4] == importlib.util.MAGIC_NUMBER
-                assert int.from_bytes(pyc[4:8], "little") == 0b11          # hash-based, checked
-                assert pyc[8:16] == importlib.util.source_hash(zf.read(name)), (path.name, name)
