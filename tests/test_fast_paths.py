@@ -146,10 +146,11 @@ def test_help_and_list_import_no_numpy_fmpy_or_matplotlib(argv):
     what `bench` measures; this keeps the imports from coming back)."""
     import subprocess
     import sys
-    code = ("import sys, runpy; sys.argv = ['pipo-cosim'] + %r\n"
-            "try:\n    runpy.run_module('orchestrator.cli', run_name='__main__')\n"
-            "except SystemExit:\n    pass\n"
-            "print(sorted(m for m in ('numpy', 'fmpy', 'scipy', 'matplotlib') if m in sys.modules))" % argv)
+    # printed by an exit handler: the command ends its process itself (``cli._leave``)
+    code = ("import atexit, sys, runpy; sys.argv = ['pipo-cosim'] + %r\n"
+            "atexit.register(lambda: print(sorted(m for m in ('numpy', 'fmpy', 'scipy', 'matplotlib')"
+            " if m in sys.modules)))\n"
+            "runpy.run_module('orchestrator.cli', run_name='__main__')\n" % argv)
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.stdout.strip().splitlines()[-1] == "[]", done.stdout + done.stderr
 
