@@ -631,12 +631,17 @@ def main(argv=None) -> int:
     from .cosim import interrupts
     previous = interrupts.install()
     try:
-        code = _command(args)
+        return _command(args)
     finally:
         interrupts.restore(previous)
-    if _process_command:
-        _leave(code)
-    return code
+
+
+def entry() -> None:
+    """The ``pipo-cosim`` command (and ``python -m orchestrator.cli``): ``main``, then the
+    process ends (``_leave``)."""
+    code = main()
+    _leave(code)
+    sys.exit(code)
 
 
 def _command(args) -> int:
@@ -673,23 +678,31 @@ def _command(args) -> int:
 
 
 def _leave(code: int) -> None:
-    """End the process the command was started for once its work is done: flush stdout
-    and stderr, run the exit handlers (``atexit``: the FMU libraries' release, temporary
-    directories), then ``os._exit``, which skips the interpreter's teardown of every
-    module and object (a tenth of a second after a run, and it writes nothing: every file
-    a command writes is closed and renamed into place before, ``cosim.results``). Not
-    while another thread runs: the normal exit waits for it."""
+    """End the process once the command's work is done: run the exit handlers (``atexit``:
+    the FMU libraries' release, temporary directories), flush stdout and stderr and the C
+    library's streams (what a native FMU printed), then ``os._exit``, which skips the
+    interpreter's teardown of every module and object (a tenth of a second after a run;
+    it writes nothing: the commands close every file they write). Not while another
+    thread runs: the normal exit waits for it. A stdout that cannot be flushed gives the
+    status a normal exit would: 141 for a reader that left, else 120."""
     import atexit
     import threading
     if threading.active_count() > 1:
         return
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError):
-            if stream is sys.stdout:
-                _drop_stdout()
     atexit._run_exitfuncs()
+    try:
+        sys.stdout.flush()
+    except (OSError, ValueError):
+        gone = _stdout_gone()
+        _drop_stdout()
+        code = code or (141 if gone else 120)
+    try:
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        pass
+    if "ctypes" in sys.modules:
+        import ctypes
+        ctypes.CDLL(None).fflush(None)
     os._exit(code)
 
 
@@ -715,4 +728,4 @@ def _drop_stdout() -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

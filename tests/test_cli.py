@@ -251,30 +251,41 @@ def test_a_reader_that_leaves_ends_the_command_silently():
 
 
 def test_the_command_leaves_without_the_teardown_yet_loses_nothing(tmp_path):
-    """The process a command was started for ends through ``os._exit`` once its work is done
-    (``cli._leave``): what it printed is all there in a pipe, the exit handlers ran (a
-    handler registered by the command writes its file), and the status is the command's."""
-    marker = tmp_path / "atexit-ran"
+    """The ``pipo-cosim`` entry point ends its process through ``os._exit`` once the command
+    is done (``cli._leave``): the exit handlers ran, and what the command and a handler
+    printed is all in a pipe (a buffered one: PYTHONUNBUFFERED is not set); the status is
+    the command's. A program that calls ``main`` itself goes on after it."""
     script = ("import atexit, sys\n"
-              "from orchestrator.cli import main\n"
-              f"atexit.register(lambda: open({str(marker)!r}, 'w').write('ran'))\n"
+              "from orchestrator import cli\n"
+              "atexit.register(lambda: print('the exit handler ran'))\n"
               "sys.argv = ['pipo-cosim', *sys.argv[1:]]\n"
-              "main()\n"
-              "print('after main: not reached')\n")
-    done = subprocess.run([sys.executable, "-c", script, "list"], capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0 and "sdof-paper" in done.stdout and "not reached" not in done.stdout
-    assert marker.read_text() == "ran"
-    bad = subprocess.run([sys.executable, "-c", script, "run", "no-such-scenario"], capture_output=True, text=True,
-                         timeout=120)
+              "if sys.argv[1] == 'main':\n"
+              "    print('main returned', cli.main(['list']) == 0)\n"
+              "else:\n"
+              "    cli.entry()\n"
+              "print('after the entry point')\n")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+
+    def command(*args):
+        return subprocess.run([sys.executable, "-c", script, *args], capture_output=True, text=True, timeout=120,
+                              env=env)
+    done = command("list")
+    lines = done.stdout.splitlines()
+    assert done.returncode == 0 and lines[-1] == "the exit handler ran", done.stdout + done.stderr
+    assert any(line.startswith("sdof-switch-on ") for line in lines) and "after the entry point" not in done.stdout
+    bad = command("run", "no-such-scenario")
     assert bad.returncode == 2 and "no built-in scenario 'no-such-scenario'" in bad.stderr
+    assert bad.stdout.splitlines()[-1] == "the exit handler ran"
+    own = command("main")
+    assert own.returncode == 0 and own.stdout.splitlines()[-2:] == ["main returned True", "after the entry point"]
 
 
 def test_another_thread_gets_the_normal_exit(monkeypatch):
     """While a thread of the command still runs, ``_leave`` returns, so the interpreter's
-    exit waits for it as usual."""
+    exit waits for it as usual; alone, it runs the exit handlers and ends the process."""
+    import atexit
     import threading
     from orchestrator import cli
-    import atexit
     left = []
     monkeypatch.setattr(cli.os, "_exit", left.append)
     monkeypatch.setattr(atexit, "_run_exitfuncs", lambda: left.append("handlers"))   # keep pytest's own
@@ -287,5 +298,6 @@ def test_another_thread_gets_the_normal_exit(monkeypatch):
         stop.set()
         worker.join()
     assert left == []
+    monkeypatch.setattr(threading, "active_count", lambda: 1)       # pytest's own threads aside
     cli._leave(3)
     assert left == ["handlers", 3]

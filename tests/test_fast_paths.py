@@ -2,6 +2,7 @@
 fmi2GetReal / fmi2SetReal answered from tables instead of pythonfmu's generic walk."""
 from __future__ import annotations
 
+import os
 import random
 import types
 
@@ -151,7 +152,8 @@ def test_help_and_list_import_no_numpy_fmpy_or_matplotlib(argv):
             "atexit.register(lambda: print(sorted(m for m in ('numpy', 'fmpy', 'scipy', 'matplotlib')"
             " if m in sys.modules)))\n"
             "runpy.run_module('orchestrator.cli', run_name='__main__')\n" % argv)
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}      # stdout buffered, as usual
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert done.stdout.strip().splitlines()[-1] == "[]", done.stdout + done.stderr
 
 

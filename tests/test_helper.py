@@ -167,9 +167,9 @@ def test_run_works_in_the_child_the_same_as_in_process(fmu_dir, tmp_path):
             print(f"inked on a frame drawn ahead: {used}", file=sys.stderr, flush=True)
             return used
         plot_draw.render = render
-        from orchestrator.cli import main
+        from orchestrator.cli import entry
         sys.argv[0] = "pipo-cosim"
-        sys.exit(main())
+        entry()
     """)
     files, said = [], []
     for no_helper in ("", "1"):
@@ -215,7 +215,7 @@ def test_run_warns_of_an_unstable_loop_from_the_childs_theory(fmu_dir, tmp_path)
             return plain_flush(self)
         helper.Job.result, cli._VerdictWarning.__call__, cli._VerdictWarning.flush = result, call, flush
         sys.argv[0] = "pipo-cosim"
-        sys.exit(cli.main())
+        cli.entry()
     """)
     said = []
     for no_helper in ("", "1"):
@@ -287,6 +287,7 @@ def test_results_csv_formatted_in_two_processes_is_the_same_file(tmp_path):
     here = (tmp_path / "here.csv").read_bytes()
     assert here.count(b"\n") == 10002
     assert (tmp_path / "split.csv").read_bytes() == here and (tmp_path / "failed.csv").read_bytes() == here
+
 
 def test_a_result_never_taken_is_not_drawn(tmp_path):
     """close() after submit, without result() (the command failed while writing its files):

@@ -98,3 +98,19 @@ def test_a_log_axis_starts_at_a_decade():
     p.curves.append(plot_draw.Curve(t, 3e-3 * np.exp(-8 * t), "co-simulation", plots.COSIM))
     (lk,) = plot_draw.looks([p])
     assert lk.ylim == pytest.approx((1e-3, 6.0))    # mm: the least value 1.0e-3 mm (3 e^-8) floored to its decade
+
+
+def test_a_reference_the_run_clips_keeps_the_runs_own_axis():
+    """An unstable continuous loop: the reference grows to e^5 while the co-simulation
+    decays. Its stand-in (co-simulation replaced by the reference) would span the growth
+    and flatten the run; the run keeps its own axis, the reference clipped to it and the
+    title saying so (CLIP)."""
+    decay = lambda t: 1e-3 * np.exp(-2 * t) * np.cos(20 * t)      # noqa: E731
+    grow = lambda t: 1e-3 * np.exp(5 * t) * np.cos(20 * t)        # noqa: E731
+    run = [_panel(decay, grow)]
+    stand_in = [_panel(grow, grow)]
+    chosen = plot_draw.choose(run, stand_in)
+    assert chosen == plot_draw.looks(run)
+    assert chosen[0].ylim[1] < 2.0                                  # mm: the run's swing, not e^5 mm
+    _, lay, heading = plot_draw.layout(run, stand_in, "title")
+    assert heading == "title\n" + plot_draw.CLIPPED_NOTE and lay.heading_lines == 2

@@ -69,7 +69,8 @@ def save_canvas(fig, path: Path) -> None:
     from PIL import Image
     path = Path(path)
     part = path.with_name(path.name + ".part")
-    Image.fromarray(np.asarray(fig.canvas.buffer_rgba())).save(part, format="png", compress_level=PNG_COMPRESS_LEVEL)
+    Image.fromarray(np.asarray(fig.canvas.buffer_rgba())).save(part, format="png", compress_level=PNG_COMPRESS_LEVEL,
+                                                             dpi=(fig.dpi, fig.dpi))
     os.replace(part, path)
 
 

@@ -3,8 +3,10 @@
 What a run's summary needs beside the co-simulation depends on the scenario alone: the
 linear analysis (``summary.theory_of``, with the warnings it gives) and the continuous
 reference on the run's output grid, controlled and without control. ``Ahead`` hands them
-to a ``cosim.helper.Helper`` before the loop starts, then the modules the plot needs, so
-that the second core does them while the first steps the FMUs. Each answer is the one
+to a ``cosim.helper.Helper`` before the loop starts, then the modules the plot needs and
+the plot's frame (``plots.frame_ahead``: drawn from the references, kept in the helper for
+the plot made there after the run), so that the second core does them while the first
+steps the FMUs. Each answer is the one
 the process would compute itself, from the same system as it was when the helper was
 forked; where the helper fails, or the run ended on another grid (it failed, diverged or
 was interrupted), or the reference needs the run's own signals (ground motion recorded
@@ -25,7 +27,8 @@ _NOT_YET = object()          # no theory in hand yet
 
 
 class Ahead:
-    """The system's theory and references, asked of ``helper`` (or None: made here)."""
+    """The system's theory and references, asked of ``helper`` (or None: made here), and,
+    with ``plot_path``, the frame of the plot to be written there."""
 
     def __init__(self, system, helper, theory: bool = True, reference: bool = True, plot: bool = True,
                  plot_path=None):

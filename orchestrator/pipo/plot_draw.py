@@ -6,7 +6,7 @@
   for mdof-paper).
 - the **ink**: the curves, drawn onto the frame in their z-order, and the title.
 
-A ``Layout`` is what the frame shows: per panel the y label, scale, y limits and legend
+A ``Layout`` is what the frame shows (all of it, once ``settled``: every axis has fixed limits): per panel the y label, scale, y limits and legend
 entries, the time axes' limits, the title's line count and the margins. The y limits are
 those of the run's *stand-in* (``plots.stand_in``: each co-simulated curve replaced by the
 continuous reference it should follow) whenever every co-simulated curve fits in them
@@ -110,7 +110,7 @@ def scale(panel: Panel, lim) -> tuple:
 
 def _positive_floor(panel: Panel, top: float, factor: float) -> float:
     """A log axis's bottom: the decade at or below the smallest positive value of the
-    curves that set it, at most seven decades below the top."""
+    curves that set it, or at or below seven decades under the top if that is higher."""
     least = min((float(np.nanmin(np.where(c.y > 0, c.y, np.nan))) * factor for c in panel.curves
                  if c.sets_limits and np.any(c.y > 0)), default=top * LOG_SPAN)
     return _decade(max(top * LOG_SPAN, least))
@@ -168,22 +168,36 @@ def _decade(value: float) -> float:
 
 
 def _same_panels(panels: list, guess: list) -> bool:
-    return len(panels) == len(guess) and all(
-        (p.name, p.metres, p.log, p.own_time, [(c.label, c.sets_limits) for c in p.curves]) ==
-        (g.name, g.metres, g.log, g.own_time, [(c.label, c.sets_limits) for c in g.curves]) for p, g in zip(panels, guess))
+    def shape(p):
+        return p.name, p.metres, p.log, p.own_time, [(c.label, c.style, c.sets_limits) for c in p.curves]
+    return len(panels) == len(guess) and all(shape(p) == shape(g) for p, g in zip(panels, guess))
+
+
+def _no_wider(theirs: Look, own: Look) -> bool:
+    """The stand-in's axis spans at most ``1 + 2 PAD`` times the run's own (in the curves'
+    units; the tops of log axes): a reference that the run's axis clips (beyond ``CLIP``)
+    must not flatten the run on the stand-in's."""
+    if theirs.ylim is None or own.ylim is None:
+        return False
+    if theirs.log:
+        return theirs.ylim[1] / theirs.factor <= (1 + 2 * PAD) * own.ylim[1] / own.factor
+    span = (theirs.ylim[1] - theirs.ylim[0]) / theirs.factor
+    return span <= (1 + 2 * PAD) * (own.ylim[1] - own.ylim[0]) / own.factor
 
 
 def choose(panels: list, guess: list | None) -> list:
     """The looks of ``panels`` (in drawing order): the stand-in's ``guess`` (its panels,
-    same order) where the run has the same panels on the same time axes and every curve
-    that sets an axis fits in the stand-in's limits (on a log axis of the widest span, what
-    falls below it is cut either way), else the run's own."""
+    same order) where the run has the same panels on the same time axes, every curve that
+    sets an axis fits in the stand-in's limits (on a log axis of the widest span, what falls
+    below it is cut either way) and no stand-in axis is much wider than the run's own
+    (``_no_wider``); else the run's own."""
     own = looks(panels)
     if guess is None or not _same_panels(panels, guess):
         return own
     theirs = looks(guess)
     same_time = all(a.xlim == b.xlim for a, b in zip(own, theirs))
-    return theirs if same_time and all(_fits(p, lk) for p, lk in zip(panels, theirs)) else own
+    close = all(_fits(p, lk) and _no_wider(lk, mine) for p, lk, mine in zip(panels, theirs, own))
+    return theirs if same_time and close else own
 
 
 def clipped(panels: list, chosen: list) -> bool:

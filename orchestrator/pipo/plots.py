@@ -17,7 +17,10 @@ Panels, top to bottom, sharing the time axis:
 The title gives the status (complete, interrupted at t, diverged at t) and the run's key
 numbers. Axis limits come from the co-simulation and the uncontrolled response: a
 reference that grows past ``CLIP`` times them (an unstable continuous loop) is clipped to
-the axis rather than flattening everything else. ``signals`` (``run --plot``) draws
+the axis rather than flattening everything else. Where the run's stand-in (``stand_in``:
+the co-simulation replaced by the reference) has nearly the same axes and the run fits in
+them, its limits are drawn instead, so that the frame drawn before the run ends is the
+run's (``plot_draw``). ``signals`` (``run --plot``) draws
 chosen signals instead, one panel each, with their reference and uncontrolled curves.
 """
 from __future__ import annotations
@@ -260,8 +263,6 @@ def chosen_panels(result, patterns) -> tuple:
     if len(names) > MAX_CHOSEN:
         note = f"--plot: {len(names)} signals match; the first {MAX_CHOSEN} are drawn"
     return panels, note
-
-
 
 
 def stand_in(result):
