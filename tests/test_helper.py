@@ -187,7 +187,7 @@ def test_run_works_in_the_child_the_same_as_in_process(fmu_dir, tmp_path):
                      proc.stderr.count("drawn ahead: False")))
     # the theory, the controlled and the free reference, the plot (inked on the frame the
     # child drew while the loop stepped, a job whose result is not asked for), the last
-    # rows of results.csv (5001 rows: more than HELPER_ROWS)
+    # rows of results.csv (5001 rows of 17 columns: more than HELPER_VALUES)
     assert said == [(5, 1, 0), (0, 0, 1)]
     assert files[0] == files[1] and files[0][0][:8] == b"\x89PNG\r\n\x1a\n"
     assert "reference" in files[0][2] and files[0][2]["theory"]["verdict"]

@@ -35,7 +35,7 @@ def fmt(value, spec: str = ".4f", missing: str = "n/a") -> str:
 
 
 HELPER_SHARE = 0.25         # of the rows a helper formats, after inking the plot (0.13-0.19 s for mdof-paper)
-HELPER_ROWS = 4096          # fewer rows are all formatted here
+HELPER_VALUES = 32768       # fewer values (rows times columns, about 25 ms of formatting) are all formatted here
 
 
 def write_csv(path: Path, time, signals: dict, header_lines=(), helper=None) -> None:
@@ -46,7 +46,8 @@ def write_csv(path: Path, time, signals: dict, header_lines=(), helper=None) -> 
     file is the same either way."""
     names = list(signals)
     data = np.column_stack([time] + [signals[n] for n in names]) if len(time) else np.empty((0, len(names) + 1))
-    split = len(data) - int(HELPER_SHARE * len(data)) if helper is not None and len(data) >= HELPER_ROWS else len(data)
+    shared = helper is not None and data.size >= HELPER_VALUES
+    split = len(data) - int(HELPER_SHARE * len(data)) if shared else len(data)
     tail = helper.submit(csv_text, data[split:]) if split < len(data) else None
 
     def write(fh):
