@@ -6,15 +6,16 @@
   for mdof-paper).
 - the **ink**: the curves, drawn onto the frame in their z-order, and the title.
 
-A ``Layout`` is what the frame shows (all of it, once ``settled``: every axis has fixed limits): per panel the y label, scale, y limits and legend
-entries, the time axes' limits, the title's line count and the margins. The y limits are
-those of the run's *stand-in* (``plots.stand_in``: each co-simulated curve replaced by the
-continuous reference it should follow) whenever every co-simulated curve fits in them
-(``choose``), else the run's own. The frame of a stand-in made before the run, from the
-references alone, is then the run's frame whenever the co-simulation follows its
-reference; ``render`` draws on a frame only when its layout is the run's, so the picture
-is the same, byte for byte, whether the frame was drawn ahead on the helper process or
-here after the run.
+A ``Layout`` is what the frame shows (all of it once ``settled``: every axis has fixed
+limits): per panel the y label, scale, y limits and legend entries, the time axes'
+limits, the title's line count and the margins. The y limits are those of the run's
+*stand-in* (``plots.stand_in``: each co-simulated curve replaced by the continuous
+reference it should follow) wherever its axes are no wider than the run's own and every
+co-simulated curve fits in them (``choose``), else the run's own. The frame of a stand-in
+made before the run, from the references alone, is then the run's frame whenever the
+co-simulation follows its reference; ``render`` draws on a frame only when its layout is
+the run's, so the picture is the same, byte for byte, whether the frame was drawn ahead
+on the helper process or here after the run.
 """
 from __future__ import annotations
 
@@ -95,7 +96,8 @@ def limits(panel: Panel):
     lo, hi = min(v.min() for v in values), max(v.max() for v in values)
     for c in panel.curves:          # a reference within reach widens the axis; beyond CLIP it is clipped
         finite = c.y[np.isfinite(c.y)]
-        if not c.sets_limits and len(finite) and max(abs(finite.min()), abs(finite.max())) <= CLIP * max(abs(lo), abs(hi)):
+        within = len(finite) and max(abs(finite.min()), abs(finite.max())) <= CLIP * max(abs(lo), abs(hi))
+        if not c.sets_limits and within:
             lo, hi = min(lo, finite.min()), max(hi, finite.max())
     return lo, hi
 

@@ -293,7 +293,8 @@ class _Run:
 
 def _pipo(result) -> bool:
     s = result.summary
-    return "damping_ratio" in s and result.scenario is not None and s.get("analysis", {}).get("signal") in result.signals
+    analysed = s.get("analysis", {}).get("signal")
+    return "damping_ratio" in s and result.scenario is not None and analysed in result.signals
 
 
 def _pipo_layout(result, heading: str) -> tuple:
