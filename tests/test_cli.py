@@ -277,7 +277,8 @@ def test_the_command_leaves_without_the_teardown_yet_loses_nothing(tmp_path):
     assert bad.returncode == 2 and "no built-in scenario 'no-such-scenario'" in bad.stderr
     assert bad.stdout.splitlines()[-1] == "the exit handler ran"
     own = command("main")
-    assert own.returncode == 0 and own.stdout.splitlines()[-2:] == ["main returned True", "after the entry point"]
+    assert own.returncode == 0 and own.stdout.splitlines()[-3:] == ["main returned True", "after the entry point",
+                                                                    "the exit handler ran"]
 
 
 def test_another_thread_gets_the_normal_exit(monkeypatch):
