@@ -3,6 +3,7 @@ the run ends, from the references alone, gives the picture drawn after it, byte 
 and is used only when its layout is the run's."""
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -56,8 +57,7 @@ def test_a_run_that_leaves_its_references_axis_gets_a_frame_of_its_own(sdof_run,
     it, so the run's own limits are drawn, on a new frame; the picture is still the one
     drawn without a frame ahead."""
     result, system = sdof_run
-    wild = plots._Run(result.time, dict(result.signals, **{"plant.x1": 1.5 * result.signals["plant.x1"]}),
-                      result.reference, result.summary, result.scenario, result.uncontrolled)
+    wild = dataclasses.replace(result, signals=dict(result.signals, **{"plant.x1": 1.5 * result.signals["plant.x1"]}))
     _, lay, _ = plots._pipo_layout(wild, plots.title(wild))
     _, calm, _ = plots._pipo_layout(result, plots.title(result))
     assert lay.looks[0].ylim != calm.looks[0].ylim

@@ -232,7 +232,8 @@ def layout(panels: list, guess: list | None, heading: str) -> tuple:
     chosen = choose(panels, ordered(guess) if guess is not None else None)
     if clipped(panels, chosen):
         heading += "\n" + CLIPPED_NOTE
-    return panels, Layout(tuple(chosen), heading.count("\n") + 1, margins(panels, heading.count("\n") + 1)), heading
+    lines = heading.count("\n") + 1
+    return panels, Layout(tuple(chosen), lines, margins(panels, lines)), heading
 
 
 def figure(panels: list, lay: Layout, show: bool = True):

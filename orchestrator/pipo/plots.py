@@ -25,6 +25,7 @@ chosen signals instead, one panel each, with their reference and uncontrolled cu
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -280,15 +281,7 @@ def stand_in(result):
         cmd = _source(scn, f"{u.split('.', 1)[0]}.u_cmd") if u is not None else None
         if cmd is not None and cmd in ref:
             signals[u] = ref[cmd]
-    return _Run(result.time, signals, ref, result.summary, result.scenario, result.uncontrolled)
-
-
-class _Run:
-    """What the panels read of a Result."""
-
-    def __init__(self, time, signals, reference, summary, scenario, uncontrolled):
-        self.time, self.signals, self.reference = time, signals, reference
-        self.summary, self.scenario, self.uncontrolled = summary, scenario, uncontrolled
+    return dataclasses.replace(result, signals=signals)
 
 
 def _pipo(result) -> bool:
