@@ -5,6 +5,13 @@ sources (``pipo_model_<digest>``) and an entry script with a unique module name,
 different versions never share helper code inside one interpreter. The modelDescription is
 completed after pythonfmu writes it (``InitialUnknowns`` for the calculated outputs), so
 ``fmpy validate`` reports no problem.
+
+The package travels as one archive, ``resources/pipo_model_<digest>.zip``, which the entry
+script puts first on ``sys.path``: each module as its source and as bytecode compiled at build
+time (unchecked-hash .pyc, PEP 552), which an interpreter of the same version imports
+without compiling and any other takes the source of (zipimport skips a .pyc of another
+magic number). An FMU is then 18 files to extract, not 29, and its modules are not compiled
+in every fresh extraction folder: the package imports in 11 ms in place of 35 ms.
 """
 from __future__ import annotations
 
@@ -19,24 +26,40 @@ from xml.etree import ElementTree as ET
 HERE = Path(__file__).resolve().parent
 REPO_FMU_DIR = HERE.parent / "fmus"
 BUNDLED = ["__init__.py", "errors.py", "linalg.py", "plant.py", "pipo.py", "servo.py", "ideal.py",
-           "spectral.py", "excitation.py", "fmu/__init__.py", "fmu/native_exit.py", "fmu/wrappers.py"]
+           "spectral.py", "excitation.py", "fmu/__init__.py", "fmu/digest.py", "fmu/native_exit.py",
+           "fmu/wrappers.py"]
 DEFAULT_DOFS = (1, 2, 3)
 MAX_DOFS = 10
 FIXED_NAMES = ("PIPOController", "ServoActuator", "IdealActuator", "Excitation")
 
 SCRIPT = '''"""{name} FMU entry point, written by pipo-cosim's build (components/build.py)."""
 import ctypes as _ctypes
+import os as _os
+import sys as _sys
 
 # pythonfmu 0.7's loader (findClass) runs this file once per fmi2Instantiate and then calls
 # Py_DECREF on the borrowed dict of this module; without this reference the module's
 # globals are freed after the first instance and the next instantiation fails or crashes.
 _ctypes.pythonapi.Py_IncRef(_ctypes.py_object(globals()))
 
+# The resources folder of the FMU being instantiated: pythonfmu puts it first on sys.path
+# before it runs this file; from the second instantiation in a process on, it runs the file
+# in the module of the first, whose __file__ is that FMU's (maybe removed since).
+_resources = _sys.path[0] if _sys.path and _os.path.isfile(_os.path.join(_sys.path[0], "{module}.py")) \
+    else _os.path.dirname(_os.path.abspath(__file__))
+
+# the helper package, source and bytecode, in one archive there (build.py), first on
+# sys.path, where an archive of an FMU already removed is dropped (a zip importer of a
+# deleted file fails the import instead of passing it on, as a missing folder would)
+_archive = _os.path.join(_resources, "{package}.zip")
+_sys.path[:] = [_p for _p in _sys.path if _p != _archive and not (_p.endswith(".zip") and not _os.path.exists(_p))]
+_sys.path.insert(0, _archive)
+
 from {package}.fmu import native_exit as _native_exit, wrappers as _wrappers  # noqa: E402
 
 # Registers the library's own state release to run before its C++ static destructors at
 # exit (pythonfmu's exit-time use-after-free; see native_exit), in any host process.
-_native_exit.guard_library(__file__, "{name}")
+_native_exit.guard_library(_os.path.join(_resources, "{module}.py"), "{name}")
 
 {name} = _wrappers.make_slave_class("{name}", _wrappers.spec_for("{name}"), "{digest}", __name__)
 '''
@@ -56,7 +79,7 @@ def fmu_names(dofs=DEFAULT_DOFS) -> list:
 
 def stage_package(dest: Path, package: str | None = None, source_dir: Path = HERE):
     """Copy the bundled modules into ``dest/<package>``; return (package dir, digest)."""
-    from .fmu.wrappers import package_digest
+    from .fmu.digest import package_digest
     tmp = dest / "_staging"
     for rel in BUNDLED:
         target = tmp / rel
@@ -77,9 +100,9 @@ def source_digest() -> str:
     while no bundled source changes size or modification time, so a system of several FMUs
     stages and hashes the sources once, not once per FMU."""
     key = tuple((rel, st.st_size, st.st_mtime_ns) for rel, st in ((rel, (HERE / rel).stat()) for rel in BUNDLED))
-    if key not in _DIGESTS:
-        with tempfile.TemporaryDirectory(prefix="pipo_digest_") as tmp:
-            _DIGESTS[key] = stage_package(Path(tmp))[1]
+    if key not in _DIGESTS:       # what ``stage_package`` would find in its copy of the files
+        from .fmu.digest import digest
+        _DIGESTS[key] = digest((rel, (HERE / rel).read_bytes()) for rel in BUNDLED)
     return _DIGESTS[key]
 
 
@@ -100,11 +123,31 @@ def stale_fmus(out_dir: Path = REPO_FMU_DIR, names=None) -> list:
     return [n for n in names if fmu_version(Path(out_dir) / f"{n}.fmu") != current]
 
 
-def _complete_model_description(fmu: Path) -> None:
-    """Add ModelStructure/InitialUnknowns (every calculated output) to a built FMU."""
+def package_archive(pkg_dir: Path) -> bytes:
+    """The zip archive of the package folder ``pkg_dir`` (entries ``NAME/...``, stored): each
+    .py file and its unchecked-hash bytecode as ``module.pyc`` beside it (where zipimport
+    looks), compiled by this interpreter."""
+    import io
+    import py_compile
+    buf = io.BytesIO()
+    with tempfile.TemporaryDirectory(prefix="pipo_pyc_") as tmp, zipfile.ZipFile(buf, "w", zipfile.ZIP_STORED) as zf:
+        for path in sorted(pkg_dir.rglob("*.py")):
+            rel = f"{pkg_dir.name}/{path.relative_to(pkg_dir).as_posix()}"
+            zf.writestr(rel, path.read_bytes())
+            cfile = Path(tmp) / "module.pyc"
+            py_compile.compile(str(path), cfile=str(cfile), dfile=rel, doraise=True,
+                               invalidation_mode=py_compile.PycInvalidationMode.UNCHECKED_HASH)
+            zf.writestr(rel[:-3] + ".pyc", cfile.read_bytes())
+    return buf.getvalue()
+
+
+def _complete_model_description(fmu: Path, package: str, archive: bytes) -> None:
+    """Add ModelStructure/InitialUnknowns (every calculated output) to a built FMU, and put
+    its helper package's folder in ``resources/`` as the one ``archive``."""
     with zipfile.ZipFile(fmu) as zf:
-        entries = [(info, zf.read(info.filename)) for info in zf.infolist()]
-    out = []
+        entries = [(info, zf.read(info.filename)) for info in zf.infolist()
+                   if not info.filename.startswith(f"resources/{package}/")]
+    out = [(zipfile.ZipInfo(f"resources/{package}.zip", date_time=entries[0][0].date_time), archive)]
     for info, data in entries:
         if info.filename == "modelDescription.xml":
             root = ET.fromstring(data)
@@ -119,7 +162,7 @@ def _complete_model_description(fmu: Path) -> None:
         out.append((info, data))
     tmp = fmu.with_suffix(".fmu.part")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
-        for info, data in out:
+        for info, data in sorted(out, key=lambda e: e[0].filename):
             zf.writestr(info.filename, data)
     tmp.replace(fmu)
 
@@ -143,11 +186,12 @@ def build_fmus(out_dir=REPO_FMU_DIR, dofs=DEFAULT_DOFS, names=None, package: str
     with tempfile.TemporaryDirectory(prefix="pipo_build_") as tmp:
         stage = Path(tmp)
         pkg_dir, digest = stage_package(stage, package, source_dir)
+        archive = package_archive(pkg_dir)
         saved_path = list(sys.path)
         try:
             for name in names:
                 script = stage / f"pipo_{name.lower()}_{digest[:10]}.py"
-                script.write_text(SCRIPT.format(name=name, package=pkg_dir.name, digest=digest))
+                script.write_text(SCRIPT.format(name=name, package=pkg_dir.name, digest=digest, module=script.stem))
                 target = out_dir / f"{name}.fmu"
                 part = out_dir / f"{name}.fmu.build"
                 try:
@@ -155,7 +199,7 @@ def build_fmus(out_dir=REPO_FMU_DIR, dofs=DEFAULT_DOFS, names=None, package: str
                 except Exception as exc:  # pythonfmu raises bare exceptions
                     raise BuildError(f"building {name} failed: {exc}") from exc
                 produced = part.with_suffix(".fmu")
-                _complete_model_description(produced)
+                _complete_model_description(produced, pkg_dir.name, archive)
                 produced.replace(target)
                 built.append(target)
                 if log:

@@ -171,7 +171,7 @@ class ShearChain:
         w = state + f
         self.acc = [sum(map(mul, row, w)) for row in self._acc_rows]
 
-    def compiled_step(self, h: float, attributes: tuple | None = None):
+    def compiled_step(self, h: float, attributes: tuple | None = None, bound: tuple | None = None):
         """``step`` for a step of ``h`` s as one function of plain floats, made once per
         step size: ``f(x_1..x_n, v_1..v_n, u, du, d_1..d_n, xg, vg)`` returns the tuple
         ``(x_1..x_n, v_1..v_n, a_1..a_n)`` after the step (m, m/s, m/s^2).
@@ -188,13 +188,20 @@ class ShearChain:
 
         ``attributes``: (names of the 3n + 4 arguments, names of the 3n results) of an
         object's attributes; the function is then ``f(obj)``, reading its arguments from
-        ``obj`` and writing the results to it, one statement each (no call, no tuple)."""
+        ``obj`` and writing the results to it, one statement each (no call, no tuple).
+
+        ``bound`` (``(obj, other)``, with ``attributes``): the function is ``f(t, dt)`` (s, s)
+        on that object, the form of an FMU's doStep: for ``dt == h`` it steps ``obj`` and
+        returns True; for another step it returns ``other(t, dt)``, and if the step raises
+        (before it writes anything) ``other(t, dt, exception)``."""
         cache = self._cache.setdefault("compiled", {})
-        key = (h, attributes)
+        if bound is not None and attributes is None:
+            raise ValueError("bound: a step bound to an object needs the attributes it reads and writes")
+        key = (h, attributes, None if bound is None else id(bound[0]))     # one ``other`` per object
         fn = cache.get(key)
         if fn is None:
             fn = cache[key] = _compile_step(self.n, self.discretisation(h), self._acc_rows, self.k[0], self.c[0], h,
-                                            attributes)
+                                            attributes, bound)
         return fn
 
     @property
@@ -217,7 +224,7 @@ def _weighted_sum(row, names, zero=()) -> str:
     return " + ".join(["0.0"] + terms)
 
 
-def _compile_step(n: int, s_rows, acc_rows, k0: float, c0: float, h: float, attributes=None):
+def _compile_step(n: int, s_rows, acc_rows, k0: float, c0: float, h: float, attributes=None, bound=None):
     """The function of ``ShearChain.compiled_step``, written out and compiled."""
     xs = [f"x{i}" for i in range(n)]
     vs = [f"v{i}" for i in range(n)]
@@ -257,5 +264,10 @@ def _compile_step(n: int, s_rows, acc_rows, k0: float, c0: float, h: float, attr
     else:
         lines += [f"    obj.{a} = {y}" for a, y in zip(attributes[1], new + acc)]
     namespace: dict = {}
+    if bound is not None:           # the body one level in, under the step-size check and a try
+        lines = (["def plant_step(t, dt):", f"    if dt != {h!r}:", "        return other(t, dt)", "    try:"]
+                 + ["    " + line for line in lines[1:]]
+                 + ["    except BaseException as exc:", "        return other(t, dt, exc)", "    return True"])
+        namespace.update(obj=bound[0], other=bound[1])
     exec(compile("\n".join(lines), f"<plant step, {n} floors, h = {h!r} s>", "exec"), namespace)
     return namespace["plant_step"]

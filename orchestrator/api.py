@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .interop.ssp import READERS
+from .interop import READERS
 from .pipo import study
 from .pipo.study import Result, summarize  # noqa: F401  (the API's result type)
 

@@ -46,6 +46,97 @@ def test_compiled_step_is_the_plain_step_bit_for_bit(n):
     assert fast.compiled_step(1e-4) is fast.compiled_step(1e-4)      # compiled once per step size
 
 
+def test_the_bound_step_is_the_attribute_step_and_hands_other_steps_on():
+    """``compiled_step(h, attributes, (obj, other))``: a doStep-shaped function that, for a
+    step of h, changes obj's attributes as the attribute form does and returns True; for
+    another step size, or when the arithmetic raises, it returns ``other(t, dt)`` and
+    leaves obj as it was."""
+    n = 3
+    m, k, c = plant_defaults(n)
+    names = tuple(f"p{j}" for j in range(3 * n + 4)), tuple(f"r{j}" for j in range(3 * n))
+    chain = ShearChain(m, k, c, [0.0] * n, [0.0] * n)
+    one, two = types.SimpleNamespace(), types.SimpleNamespace()
+    for j, name in enumerate(names[0]):
+        setattr(one, name, 1e-3 * (j + 1))
+        setattr(two, name, 1e-3 * (j + 1))
+    passed = []
+    bound = chain.compiled_step(1e-3, names, (two, lambda t, dt, *exc: passed.append((t, dt, *exc)) or "other"))
+    chain.compiled_step(1e-3, names)(one)
+    assert bound(0.5, 1e-3) is True and passed == []
+    assert [getattr(two, r).hex() for r in names[1]] == [getattr(one, r).hex() for r in names[1]]
+    before = dict(vars(two))
+    assert bound(0.6, 2e-3) == "other" and passed == [(0.6, 2e-3)]
+    two.p0 = "not a number"
+    before["p0"] = "not a number"
+    assert bound(0.7, 1e-3) == "other" and passed[-1][:2] == (0.7, 1e-3)
+    assert isinstance(passed[-1][2], TypeError)
+    assert vars(two) == before                       # nothing written by the step that raised
+    with pytest.raises(ValueError, match="attributes"):
+        chain.compiled_step(1e-3, None, (two, None))
+
+
+def test_the_plant_fmu_steps_through_its_own_do_step_after_two_steps(fmu_paths, tmp_path):
+    """The plant slave's doStep: classic for a new step size, then its bound compiled step
+    installed on the instance; another step size goes back through the class; a failure
+    and terminate take it away. The states are the model's, bit for bit, throughout."""
+    from components.fmu.wrappers import make_slave_class, plant_spec
+    slave = make_slave_class("Plant3DOF", plant_spec(3))(instance_name="p", resources=str(tmp_path))
+    slave.x1_start = 0.01
+    slave.setup_experiment(0.0)
+    slave.exit_initialization_mode()
+    model = ShearChain(*plant_defaults(3), [0.01, 0.0, 0.0], [0.0] * 3)
+    own = []
+    for i, h in enumerate([1e-3, 1e-3, 1e-3, 1e-3, 5e-4, 5e-4, 5e-4, 1e-3]):
+        slave.u, slave.du = 1e-4 * i, 1e-3
+        assert slave.do_step(0.0, h) is True
+        model.step(h, 1e-4 * i, 1e-3, [0.0] * 3)
+        own.append("do_step" in vars(slave))
+        assert [slave.x1, slave.x2, slave.x3, slave.v1, slave.v2, slave.v3] == model.state
+    assert own == [False, True, True, True, False, True, True, False]
+    slave.do_step(0.0, 1e-3)
+    assert "do_step" in vars(slave)
+    slave.terminate()
+    assert "do_step" not in vars(slave)
+    slave.do_step(0.0, 1e-3)
+    slave.v2 = None                                  # the next step raises inside the bound step
+    assert slave.do_step(0.0, 1e-3) is False
+    assert slave.failed and "do_step" not in vars(slave)
+    assert "doStep failed" in slave.log_queue[-1].msg
+
+
+class _Interrupting(float):
+    """A float whose product raises KeyboardInterrupt (Ctrl-C inside the model's arithmetic)."""
+
+    def __mul__(self, other):
+        raise KeyboardInterrupt
+
+    __rmul__ = __mul__
+
+
+def test_an_interrupt_in_the_plants_own_do_step_is_raised_where_the_class_would(tmp_path):
+    """Ctrl-C inside the bound compiled step: raised again from the class's do_step, so the
+    orchestrator's guard, which wraps that method, holds it for the host (the step returns
+    True); the state untouched and the instance not failed. Without the guard (a class
+    made before it) the interrupt leaves do_step as it would from the class's own step."""
+    from components.fmu.wrappers import make_slave_class, plant_spec
+    from orchestrator.cosim import fmu_access
+    fmu_access.install_pythonfmu_guard()
+    slave = make_slave_class("Plant1DOF", plant_spec(1))(instance_name="p", resources=str(tmp_path))
+    slave.setup_experiment(0.0)
+    slave.exit_initialization_mode()
+    slave.do_step(0.0, 1e-3)
+    slave.do_step(1e-3, 1e-3)
+    assert "do_step" in vars(slave)
+    slave.x1, before = _Interrupting(0.01), (slave.v1, slave.a1)
+    assert slave.do_step(2e-3, 1e-3) is True
+    assert fmu_access._PENDING_INTERRUPT[0] is True
+    fmu_access._PENDING_INTERRUPT[0] = False
+    assert (slave.v1, slave.a1) == before and not slave.failed
+    unguarded = type(slave).do_step.__wrapped__          # the class's own method, as in another host
+    with pytest.raises(KeyboardInterrupt):
+        unguarded(slave, 2e-3, 1e-3, KeyboardInterrupt())
+
+
 class _Fmu:
     """One instance through fmpy's own FMI 2 wrappers (another host than the orchestrator's
     call layer; fmpy prints what the FMU logs)."""

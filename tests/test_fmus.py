@@ -149,6 +149,82 @@ def test_repeated_instantiation_in_one_process(fmu_paths):
         loaded.close()
 
 
+def test_the_helper_package_travels_as_one_archive_of_source_and_bytecode(fmu_paths):
+    """resources/ holds the package as one zip (each module's .py and its unchecked-hash
+    .pyc, PEP 552) and no loose copy; the entry script puts it on sys.path."""
+    import zipfile
+    with zipfile.ZipFile(fmu_paths["Plant1DOF"]) as zf:
+        names = zf.namelist()
+        archive = [n for n in names if n.startswith("resources/pipo_model_") and n.endswith(".zip")]
+        assert len(archive) == 1 and not any(n.startswith(archive[0][:-4] + "/") for n in names)
+        package = archive[0][len("resources/"):-4]
+        with zipfile.ZipFile(__import__("io").BytesIO(zf.read(archive[0]))) as inner:
+            members = set(inner.namelist())
+    sources = {n for n in members if n.endswith(".py")}
+    assert {f"{package}/{rel}" for rel in build.BUNDLED} == sources
+    for rel in sources:
+        assert rel[:-3] + ".pyc" in members
+        # flags word (bytes 4-8) = 1: hash-based, not checked against the source
+    with zipfile.ZipFile(fmu_paths["Plant1DOF"]) as zf, \
+            zipfile.ZipFile(__import__("io").BytesIO(zf.read(archive[0]))) as inner:
+        pyc = inner.read(f"{package}/plant.pyc")
+    import importlib.util
+    assert pyc[:4] == importlib.util.MAGIC_NUMBER and int.from_bytes(pyc[4:8], "little") == 1
+
+
+def test_bytecode_of_another_interpreter_falls_back_to_the_source(fmu_paths, tmp_path):
+    """An FMU whose bundled .pyc files carry another magic number (an interpreter of
+    another version): zipimport takes the sources beside them, and the FMU runs."""
+    import io
+    import zipfile
+    src = fmu_paths["IdealActuator"]
+    out = tmp_path / "IdealActuator.fmu"
+    with zipfile.ZipFile(src) as zf, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as new:
+        for info in zf.infolist():
+            data = zf.read(info.filename)
+            if info.filename.startswith("resources/pipo_model_") and info.filename.endswith(".zip"):
+                package = info.filename[len("resources/"):-4]
+                buf = io.BytesIO()
+                with zipfile.ZipFile(io.BytesIO(data)) as inner, zipfile.ZipFile(buf, "w") as rewritten:
+                    for member in inner.infolist():
+                        body = inner.read(member.filename)
+                        if member.filename.endswith(".pyc"):
+                            body = b"\x00\x00\r\n" + body[4:]        # no interpreter's magic number
+                        rewritten.writestr(member.filename, body)
+                data = buf.getvalue()
+            new.writestr(info.filename, data)
+    saved = {m: sys.modules.pop(m) for m in list(sys.modules) if m.startswith(package)}
+    loaded = open_fmu(out)
+    try:
+        assert run_instance(loaded, "act", {}, 1e-3, 3, inputs=[], outputs=("u",)).shape == (3, 1)
+        assert sys.modules[f"{package}.ideal"].__file__.endswith(".py")       # from the source
+    finally:
+        loaded.close()
+        for m in [m for m in sys.modules if m.startswith(package)]:
+            del sys.modules[m]
+        sys.modules.update(saved)
+
+
+def test_an_fmu_instantiates_after_the_first_archive_is_gone(fmu_paths, tmp_path):
+    """The package imported from one FMU's archive, that FMU closed (its folder removed)
+    and the package's modules dropped (as an in-process build does): the next FMU imports
+    the package again from its own archive, not from the deleted one (a zip importer of a
+    missing file fails the import where a missing folder would pass it on)."""
+    first = open_fmu(fmu_paths["Plant1DOF"])
+    try:
+        run_instance(first, "plant", {}, 1e-3, 2)
+    finally:
+        first.close()
+    package = next(m for m in sys.modules if m.startswith("pipo_model_") and "." not in m)
+    saved = {m: sys.modules.pop(m) for m in list(sys.modules) if m.startswith(package)}
+    second = open_fmu(fmu_paths["IdealActuator"])
+    try:
+        assert run_instance(second, "act", {}, 1e-3, 3, inputs=[], outputs=("u",)).shape == (3, 1)
+    finally:
+        second.close()
+        sys.modules.update(saved)
+
+
 def test_mixed_up_helper_code_is_detected(tmp_path):
     """Two FMUs whose helper packages share a name but differ: the second refuses to run."""
     src = tmp_path / "src"

@@ -13,6 +13,14 @@ advances it and leaves the outputs published. The class factory turns that table
   host's memory (a later crash in the garbage collector), so errors are logged instead;
 - never lets an exception escape ``doStep``: the traceback is logged at error level and the
   step returns ``fmi2Discard``; every later ``doStep`` fails the same way without running;
+- lets a model's ``step`` return its own doStep for the steps that follow (a callable of
+  the time and the step size, s, returning True or passing other cases back to the class's
+  ``do_step``, with the exception if one was raised): pythonfmu then calls that directly,
+  without the class's checks and its call of ``step`` (the plant's compiled step, one
+  Python frame in place of three or four). An exception is then handled as before; a
+  KeyboardInterrupt is raised again in the class's ``do_step``, where a host's wrapper of
+  that method (the orchestrator's guard) holds it. A failure or a retune takes it away,
+  and ``terminate`` too (it refers to the instance);
 - checks that the bundled helper code it imported is the code it was built with (a digest
   of the helper package), so two FMUs whose helpers clash in one interpreter are detected;
 - keeps the experiment's start time from ``setupExperiment`` as ``experiment_start`` (s),
@@ -26,7 +34,6 @@ advances it and leaves the outputs published. The class factory turns that table
 """
 from __future__ import annotations
 
-import hashlib
 import operator
 import os
 import traceback
@@ -38,29 +45,17 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variabil
 
 from .. import excitation, ideal, pipo, plant, servo
 from ..errors import ParameterError
+from .digest import package_digest
 
 Var = namedtuple("Var", "name kind causality variability start description")
 _KINDS = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 _PACKAGE_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def package_digest(root: str = _PACKAGE_DIR) -> str:
-    """SHA-256 over the relative paths and contents of the helper package's .py files."""
-    h = hashlib.sha256()
-    for dirpath, dirnames, filenames in os.walk(root):
-        dirnames[:] = sorted(d for d in dirnames if d != "__pycache__")
-        for name in sorted(f for f in filenames if f.endswith(".py")):
-            path = os.path.join(dirpath, name)
-            h.update(os.path.relpath(path, root).replace(os.sep, "/").encode())
-            with open(path, "rb") as fh:
-                h.update(fh.read())
-    return h.hexdigest()
-
-
 # Digest of the helper code as imported, taken once when this module is first imported: every
 # model module is imported above, so this is the code in memory even if the folder it was
 # loaded from (an FMU's extraction folder) is later deleted.
-LOADED_DIGEST = package_digest()
+LOADED_DIGEST = package_digest(_PACKAGE_DIR)
 
 
 def param(name, start, description, kind="Real", variability="fixed"):
@@ -94,7 +89,7 @@ def _real_tables(variables, tunable) -> tuple:
             return lambda slave, values: None
         body = f"    {', '.join('slave.' + names[vr] for vr in vrs)}, = values"
         if any(names[vr] in tunable for vr in vrs):
-            body += "\n    slave.needs_retune = True"
+            body += "\n    slave.needs_retune = True\n    slave.__dict__.pop('do_step', None)"
         namespace: dict = {}
         exec(f"def set_reals(slave, values):\n{body}\n", namespace)
         return namespace["set_reals"]
@@ -136,6 +131,7 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
 
     def fail(self, message):
         self.failed = True
+        self.__dict__.pop("do_step", None)
         self.log(message, Fmi2Status.error)
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
@@ -153,14 +149,20 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
         except Exception:
             self.fail(f"{self.instance_name} ({class_name}): initialisation failed:\n{traceback.format_exc()}")
 
-    def do_step(self, current_time, step_size):
+    def do_step(self, current_time, step_size, raised=None):
+        if raised is not None and not isinstance(raised, Exception):
+            raise raised       # an interrupt in the model's own doStep: here, where a host's guard expects it
         if self.failed or self.model is None:
             return False
         try:
             if self.needs_retune:
                 self.needs_retune = False
                 retune(self)
-            step(self, current_time, step_size)
+            own = step(self, current_time, step_size)
+            if own is None or self.failed:
+                self.__dict__.pop("do_step", None)
+            else:
+                self.do_step = own        # found on the instance before the class: pythonfmu calls it next time
             return True
         except ParameterError as exc:
             self.fail(f"{self.instance_name} ({class_name}) at t = {current_time!r} s: invalid parameters: {exc}")
@@ -168,6 +170,10 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
             self.fail(f"{self.instance_name} ({class_name}) at t = {current_time!r} s: doStep failed:\n"
                       f"{traceback.format_exc()}")
         return False
+
+    def terminate(self):
+        self.__dict__.pop("do_step", None)
+        Fmi2Slave.terminate(self)
 
     def get_real(self, vrs):
         try:
@@ -191,7 +197,8 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
 
     namespace = dict(
         __init__=__init__, fail=fail, setup_experiment=setup_experiment,
-        exit_initialization_mode=exit_initialization_mode, do_step=do_step, get_real=get_real, set_real=set_real,
+        exit_initialization_mode=exit_initialization_mode, do_step=do_step, terminate=terminate,
+        get_real=get_real, set_real=set_real,
         description=spec.description, author="pipo-cosim", version=(expected_digest or "dev")[:12],
         default_experiment=DefaultExperiment(*spec.experiment),
         __module__=module,
@@ -203,6 +210,7 @@ def _retuning_setter(slave, name):
     def setter(value):
         setattr(slave, name, value)
         slave.needs_retune = True
+        slave.__dict__.pop("do_step", None)
     return setter
 
 
@@ -255,9 +263,12 @@ def plant_spec(n: int) -> Spec:
     attributes = (tuple(state + ["u", "du"] + force_names + ["xg", "vg"]), tuple(state + [f"a{i}" for i in floors]))
 
     def step(s, t, h):
-        if h != s.plant_h:
+        if h != s.plant_h:          # a new step size: compiled for it
             s.plant_h, s.plant_step = h, s.model.compiled_step(h, attributes)
-        s.plant_step(s)
+            s.plant_step(s)
+            return None
+        s.plant_step(s)             # the second step of this size: the same step, bound, from now on
+        return s.model.compiled_step(h, attributes, (s, type(s).do_step.__get__(s)))
 
     out_names = [(f"x{i}", f"v{i}", f"a{i}") for i in floors]
 

@@ -69,8 +69,11 @@ def save_canvas(fig, path: Path) -> None:
     from PIL import Image
     path = Path(path)
     part = path.with_name(path.name + ".part")
-    Image.fromarray(np.asarray(fig.canvas.buffer_rgba())).save(part, format="png", compress_level=PNG_COMPRESS_LEVEL,
-                                                             dpi=(fig.dpi, fig.dpi))
+    rgba = np.asarray(fig.canvas.buffer_rgba())
+    image = Image.fromarray(rgba)
+    if rgba[..., 3].min() == 255:       # opaque: RGB, a quarter less to filter and compress (15 ms of 70)
+        image = image.convert("RGB")
+    image.save(part, format="png", compress_level=PNG_COMPRESS_LEVEL, dpi=(fig.dpi, fig.dpi))
     os.replace(part, path)
 
 

@@ -86,6 +86,20 @@ class Job:
             self._helper._cancel(self.number)
 
 
+PIPE_BYTES = 1 << 20      # the work pipe's buffer (Linux's limit for any user): a job this big is sent without waiting
+
+
+def _widen(fd: int) -> None:
+    """Give the pipe of ``fd`` a ``PIPE_BYTES`` buffer where Linux allows (64 KiB otherwise):
+    the parent's write of a job then waits for the child only beyond that size, not on
+    every 64 KiB while the child's reader thread waits for its interpreter lock."""
+    try:
+        import fcntl
+        fcntl.fcntl(fd, getattr(fcntl, "F_SETPIPE_SZ", 1031), PIPE_BYTES)
+    except OSError:
+        pass
+
+
 class Helper:
     def __init__(self, pid: int, to_child: int, from_child: int, shared: tuple):
         self.pid = pid
@@ -109,6 +123,7 @@ class Helper:
             return None
         work_r, work_w = os.pipe()
         done_r, done_w = os.pipe()
+        _widen(work_w)
         sys.stdout.flush()
         sys.stderr.flush()
         parent = os.getpid()

@@ -74,13 +74,51 @@ def _taken(job, data) -> str:
 
 def csv_rows(data, block: int = 2048):
     """The rows of a 2-D array as CSV text, 17 significant digits (``%.17g``, what
-    ``numpy.savetxt`` writes, character for character), a block of rows per ``%``."""
+    ``numpy.savetxt`` writes, character for character): a block of rows per ``%``, or
+    column by column when enough columns repeat another or hold one value (``_by_column``)."""
     if data.shape[1] == 0:
+        return
+    if len(data) >= block and _repeats(data) >= REPEATS_BY_COLUMN:
+        yield _by_column(data)
         return
     row = ",".join(["%.17g"] * data.shape[1]) + "\n"
     for i in range(0, len(data), block):
         part = data[i:i + block]
         yield (row * len(part)) % tuple(part.ravel().tolist())
+
+
+REPEATS_BY_COLUMN = 3      # columns to skip formatting (0.8 us a value) that pay for joining rows of strings (1.4 us a row)
+
+
+def _repeats(data) -> int:
+    """How many of ``data``'s columns equal an earlier column or hold one value throughout."""
+    seen, repeats = set(), 0
+    for col in data.T:
+        key = col.tobytes()
+        repeats += key in seen or _one_value(col)
+        seen.add(key)
+    return repeats
+
+
+def _one_value(col) -> bool:
+    """Whether every entry of ``col`` has the same bits (0.0 and -0.0 differ)."""
+    bits = col.view(np.uint64)
+    return bool((bits == bits[0]).all())
+
+
+def _by_column(data) -> str:
+    """``data`` as CSV text, each distinct column formatted once (a repeated one, or one of
+    a single value, costs nothing more), then joined row by row."""
+    n, done, columns = len(data), {}, []
+    for col in data.T:
+        key = col.tobytes()
+        if key not in done:
+            if _one_value(col):
+                done[key] = ["%.17g" % col[0]] * n
+            else:
+                done[key] = (("%.17g\n" * n) % tuple(col.tolist())).split("\n")[:n]
+        columns.append(done[key])
+    return "\n".join(map(",".join, zip(*columns))) + "\n"
 
 
 RECORD = ("both", "outputs", "inputs")

@@ -301,4 +301,3 @@ def read_ssp(path) -> dict:
     return doc
 
 
-READERS = {".ssp": read_ssp, ".ssd": read_ssp}    # scenario readers by suffix, for ``pipo.study.read_document``

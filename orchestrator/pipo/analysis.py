@@ -89,11 +89,37 @@ def leading_singular(a, k: int, seed: int = 0) -> tuple:
     if 2 * k >= min(a.shape):
         _, sing, vh = np.linalg.svd(a, full_matrices=False)
         return sing, vh
-    sketch = a @ np.random.default_rng(seed).standard_normal((a.shape[1], k))
+    sketch = a @ gaussian((a.shape[1], k), seed)
     q = np.linalg.qr(sketch)[0]
     q = np.linalg.qr(a @ np.linalg.qr(a.T @ q)[0])[0]     # one power iteration, re-orthonormalised
     _, sing, vh = np.linalg.svd(q.T @ a, full_matrices=False)
     return sing, vh
+
+
+def median(x) -> float:
+    """The median of ``x`` (the mean of the middle two of an even count), as ``np.median``
+    gives it, without the import of ``numpy.ma`` that ``np.median`` makes (20 ms)."""
+    x = np.asarray(x, float).ravel()
+    if not len(x):
+        return math.nan
+    half = len(x) // 2
+    part = np.partition(x, [half - 1, half] if len(x) % 2 == 0 else [half])
+    return float(part[half] if len(x) % 2 else (part[half - 1] + part[half]) / 2.0)
+
+
+def gaussian(shape: tuple, seed: int = 0) -> np.ndarray:
+    """Standard normal numbers, reproducible from ``seed``: SplitMix64 (Steele, Lea and
+    Flood, OOPSLA 2014) on the entries' indices, two 53-bit uniforms to each normal by the
+    Box-Muller transform. Vectorised, without ``numpy.random`` (its import is 10 ms of a
+    run's time to answer)."""
+    count = int(np.prod(shape))
+    with np.errstate(over="ignore"):
+        z = (np.arange(2 * count, dtype=np.uint64) + np.uint64(seed + 1)) * np.uint64(0x9E3779B97F4A7C15)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        z ^= z >> np.uint64(31)
+    u = ((z >> np.uint64(11)).astype(float) + 0.5) * 2.0 ** -53          # in (0, 1)
+    return (np.sqrt(-2.0 * np.log(u[:count])) * np.cos(2.0 * math.pi * u[count:])).reshape(shape)
 
 
 def modal_fit(t, x, start: float = 0.0, n_modes: int | None = None, max_modes: int = 8,
@@ -123,7 +149,7 @@ def modal_fit(t, x, start: float = 0.0, n_modes: int | None = None, max_modes: i
     if not np.all(np.isfinite(y)):      # LAPACK may never return on a NaN: none is given to it
         out["method"] = "modal fit: the response is not finite"
         return out
-    dt = float(np.median(np.diff(t)))
+    dt = median(np.diff(t))
     n = len(y)
     pencil = n // 3
     rows = n - pencil
@@ -183,7 +209,9 @@ def _vandermonde(z, n: int) -> tuple:
     grows = np.abs(z) > 1.0
     with np.errstate(over="ignore", under="ignore", invalid="ignore", divide="ignore"):
         inv = np.where(grows, 1.0 / np.where(z == 0, 1.0, z), z)
-        vander = np.where(grows[None, :], inv[None, :] ** (n - 1 - k), z[None, :] ** k)
+        base = np.where(grows, inv, z)                         # each column a power of its base
+        power = np.where(grows[None, :], n - 1 - k, k)
+        vander = np.where(base[None, :] == 0, power == 0, np.exp(power * np.log(base)[None, :]))
         scale = np.where(grows, inv ** (n - 1), 1.0)
     return vander, scale
 

@@ -4,7 +4,11 @@
   drawn with the curves hidden; it depends on the panels' ``Layout`` alone, not on the
   curves' data. It is most of a plot's cost (0.22 of 0.27 s for sdof-paper, 0.35 of 0.42 s
   for mdof-paper).
-- the **ink**: the curves, drawn onto the frame in their z-order, and the title.
+- the **ink**: the curves, drawn onto the frame in their z-order, and the title. A curve
+  of more than four points per pixel column is drawn through the first, lowest, highest
+  and last of each column's points (``columns``: the M4 reduction of Jugel et al., "M4: A
+  Visualization-Oriented Time Series Data Aggregation", PVLDB 7(10), 2014), which draws
+  the same extent in every column; a Figure returned to the caller keeps every point.
 
 A ``Layout`` is what the frame shows (all of it once ``settled``: every axis has fixed
 limits): per panel the y label, scale, y limits and legend entries, the time axes'
@@ -284,12 +288,31 @@ def frame(panels: list, lay: Layout):
     return fig
 
 
+def columns(t, y, lo: float, hi: float, width: int) -> tuple:
+    """(t, y) cut to the first, lowest, highest and last point of each of ``width`` pixel
+    columns spanning ``lo``..``hi`` (s), in time order; points outside the span are kept.
+    Unchanged when that would not halve it, when t is not sorted, or y has NaN (a gap)."""
+    t, y = np.asarray(t, float), np.asarray(y, float)
+    if len(t) <= 8 * width or hi <= lo or not np.all(np.isfinite(y)) or np.any(np.diff(t) < 0):
+        return t, y
+    col = np.floor((t - lo) * (width / (hi - lo)))
+    col = np.where((col >= 0) & (col < width), col, -1 - np.arange(len(t)))   # outside: a column each
+    starts = np.concatenate(([0], np.flatnonzero(np.diff(col)) + 1))         # of each run of one column
+    runs = np.diff(np.append(starts, len(t)))
+    keep = (y == np.repeat(np.minimum.reduceat(y, starts), runs)) | (y == np.repeat(np.maximum.reduceat(y, starts), runs))
+    keep[starts] = keep[starts + runs - 1] = True                       # first and last
+    return t[keep], y[keep]
+
+
 def ink(fig, panels: list, lay: Layout, heading: str) -> None:
-    """Draw ``panels``' curves (in each axes' z-order) and the title onto a frame."""
+    """Draw ``panels``' curves (in each axes' z-order, ``columns`` of them) and the title
+    onto a frame."""
     for ax, panel, lk in zip(fig.axes, panels, lay.looks):
         lines = ax.get_lines()
+        lo, hi = ax.get_xlim()
+        width = max(1, math.ceil(ax.bbox.width))
         for line, c in zip(lines, panel.curves):
-            line.set_data(c.t, _drawn(c.y, lk))
+            line.set_data(*columns(c.t, _drawn(c.y, lk), lo, hi, width))
             line.set_visible(True)
         for line in sorted(lines, key=lambda a: a.get_zorder()):
             ax.draw_artist(line)

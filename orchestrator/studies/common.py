@@ -1,7 +1,7 @@
 """What every study command uses: scenarios in any format (built-in, TOML, SSP)."""
 from __future__ import annotations
 
-from ..interop.ssp import READERS
+from ..interop import READERS
 from ..pipo import study
 from ..pipo.study import open_system, simulate  # noqa: F401  (re-exported for the studies)
 
