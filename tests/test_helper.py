@@ -319,3 +319,25 @@ def test_no_child_when_fork_fails():
         print(helper.Helper.start(), len(os.listdir("/proc/self/fd")) == before)
     """)
     assert out.stdout.split() == ["None", "True"], out.stderr
+
+
+def test_csv_by_columns_is_the_row_formatting_character_for_character():
+    """results.csv's text when columns repeat or hold one value (formatted once each):
+    the same characters as ``%.17g`` row by row, -0.0, NaN and infinities included."""
+    import numpy as np
+    from orchestrator.cosim import results
+    rng = np.random.default_rng(5)
+    data = rng.standard_normal((5000, 9)) * 10.0 ** rng.integers(-12, 12, (5000, 9))
+    data[:, 3] = data[:, 1]                      # an input recorded beside the output it copies
+    data[:, 4] = 0.0
+    data[:, 5] = -0.0
+    data[:, 6] = data[:, 2]
+    data[7, 6], data[8, 7], data[9, 8] = np.nan, np.inf, -np.inf
+    data[::2, 8] = -0.0                          # -0.0 and 0.0 differ: not one value
+    data[1::2, 8] = 0.0
+    row = ",".join(["%.17g"] * data.shape[1]) + "\n"
+    expected = (row * len(data)) % tuple(data.ravel().tolist())
+    assert results._repeats(data) >= results.REPEATS_BY_COLUMN
+    assert "".join(results.csv_rows(data)) == expected
+    assert "".join(results.csv_rows(data[:, [0, 1, 2]])) == (",".join(["%.17g"] * 3) + "\n") * len(data) \
+        % tuple(data[:, [0, 1, 2]].ravel().tolist())

@@ -114,3 +114,26 @@ def test_a_reference_the_run_clips_keeps_the_runs_own_axis():
     assert chosen[0].ylim[1] < 2.0                                  # mm: the run's swing, not e^5 mm
     _, lay, heading = plot_draw.layout(run, stand_in, "title")
     assert heading == "title\n" + plot_draw.CLIPPED_NOTE and lay.heading_lines == 2
+
+
+def test_ink_keeps_each_pixel_columns_first_lowest_highest_and_last_point():
+    """``plot_draw.columns`` (M4): per pixel column the first, lowest, highest and last
+    sample of the curve survive, in time order, so the column's drawn extent is the full
+    curve's; points outside the axis are kept; a curve with a NaN (a gap) or of few points
+    per column is left whole."""
+    t = np.linspace(0.0, 10.0, 20001)
+    y = np.sin(7.0 * t) * np.exp(-0.1 * t) + 0.01 * np.cos(313.0 * t)
+    ct, cy = plot_draw.columns(t, y, 1.0, 9.0, 400)
+    assert np.all(np.diff(ct) > 0) and np.sum((ct >= 1.0) & (ct < 9.0)) <= 4 * 400
+    col = np.floor((t - 1.0) * (400 / 8.0))
+    inside = (col >= 0) & (col < 400)
+    assert set(t[~inside]) <= set(ct)                               # outside the axis: every point
+    kept = dict(zip(ct, cy))
+    for c in range(400):
+        seg = np.flatnonzero(col == c)
+        for k in (seg[0], seg[-1], seg[np.argmin(y[seg])], seg[np.argmax(y[seg])]):
+            assert kept.get(t[k]) == y[k]
+    gap = y.copy()
+    gap[100] = np.nan
+    assert len(plot_draw.columns(t, gap, 1.0, 9.0, 400)[0]) == len(t)
+    assert len(plot_draw.columns(t, y, 1.0, 9.0, 4000)[0]) == len(t)

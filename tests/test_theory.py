@@ -178,3 +178,20 @@ def test_non_finite_responses_are_refused_before_lapack():
         sine_amplitude(t, x, 3.0)
     fit = modal_fit(t, x)
     assert fit["modes"] == [] and "not finite" in fit["method"]
+
+
+def test_the_fits_median_and_normal_numbers():
+    """``analysis.median`` is ``np.median`` (odd and even counts); ``analysis.gaussian`` is
+    reproducible from its seed, differs between seeds and has the normal law's moments
+    (mean 0, variance 1, 0.27 % beyond 3 sigma) over 200 000 numbers."""
+    import numpy as np
+    from orchestrator.pipo import analysis
+    rng = np.random.default_rng(1)
+    for n in (1, 2, 7, 10, 1001):
+        x = rng.standard_normal(n)
+        assert analysis.median(x) == float(np.median(x))
+    g = analysis.gaussian((400, 500), seed=3)
+    assert g.shape == (400, 500) and np.array_equal(g, analysis.gaussian((400, 500), seed=3))
+    assert not np.array_equal(g, analysis.gaussian((400, 500), seed=4))
+    assert abs(g.mean()) < 0.01 and abs(g.var() - 1.0) < 0.01
+    assert abs(np.mean(np.abs(g) > 3.0) - 0.0027) < 0.0006
