@@ -76,31 +76,34 @@ def test_the_bound_step_is_the_attribute_step_and_hands_other_steps_on():
 
 
 def test_the_plant_fmu_steps_through_its_own_do_step_after_two_steps(fmu_paths, tmp_path):
-    """The plant slave's doStep: classic for a new step size, then its bound compiled step
-    installed on the instance; another step size goes back through the class; a failure
-    and terminate take it away. The states are the model's, bit for bit, throughout."""
+    """The plant slave's doStep: the class's for a new step size, then its bound compiled
+    step installed on the instance (replaced after two steps of another size, which go
+    through the class's meanwhile); a failure and terminate put the class's back. The
+    states are the model's, bit for bit, throughout."""
     from components.fmu.wrappers import make_slave_class, plant_spec
     slave = make_slave_class("Plant3DOF", plant_spec(3))(instance_name="p", resources=str(tmp_path))
     slave.x1_start = 0.01
     slave.setup_experiment(0.0)
     slave.exit_initialization_mode()
     model = ShearChain(*plant_defaults(3), [0.01, 0.0, 0.0], [0.0] * 3)
-    own = []
-    for i, h in enumerate([1e-3, 1e-3, 1e-3, 1e-3, 5e-4, 5e-4, 5e-4, 1e-3]):
+    installed = []
+    for i, h in enumerate([1e-3, 1e-3, 1e-3, 1e-3, 5e-4, 5e-4, 5e-4, 1e-3, 1e-3]):
         slave.u, slave.du = 1e-4 * i, 1e-3
         assert slave.do_step(0.0, h) is True
         model.step(h, 1e-4 * i, 1e-3, [0.0] * 3)
-        own.append("do_step" in vars(slave))
+        installed.append(slave.do_step)
         assert [slave.x1, slave.x2, slave.x3, slave.v1, slave.v2, slave.v3] == model.state
-    assert own == [False, True, True, True, False, True, True, False]
-    slave.do_step(0.0, 1e-3)
-    assert "do_step" in vars(slave)
+    own = [f is not slave.class_step for f in installed]
+    assert own == [False] + [True] * 8
+    first, second = installed[1], installed[5]
+    assert installed[2] is installed[3] is installed[4] is first          # 5e-4's first step: through the class
+    assert second is not first and installed[6] is installed[7] is second and installed[8] is first
     slave.terminate()
-    assert "do_step" not in vars(slave)
+    assert slave.do_step == slave.class_step
     slave.do_step(0.0, 1e-3)
     slave.v2 = None                                  # the next step raises inside the bound step
     assert slave.do_step(0.0, 1e-3) is False
-    assert slave.failed and "do_step" not in vars(slave)
+    assert slave.failed and slave.do_step == slave.class_step
     assert "doStep failed" in slave.log_queue[-1].msg
 
 
@@ -126,7 +129,7 @@ def test_an_interrupt_in_the_plants_own_do_step_is_raised_where_the_class_would(
     slave.exit_initialization_mode()
     slave.do_step(0.0, 1e-3)
     slave.do_step(1e-3, 1e-3)
-    assert "do_step" in vars(slave)
+    assert slave.do_step != slave.class_step
     slave.x1, before = _Interrupting(0.01), (slave.v1, slave.a1)
     assert slave.do_step(2e-3, 1e-3) is True
     assert fmu_access._PENDING_INTERRUPT[0] is True

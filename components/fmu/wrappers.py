@@ -19,8 +19,8 @@ advances it and leaves the outputs published. The class factory turns that table
   without the class's checks and its call of ``step`` (the plant's compiled step, one
   Python frame in place of three or four). An exception is then handled as before; a
   KeyboardInterrupt is raised again in the class's ``do_step``, where a host's wrapper of
-  that method (the orchestrator's guard) holds it. A failure or a retune takes it away,
-  and ``terminate`` too (it refers to the instance);
+  that method (the orchestrator's guard) holds it. A failure, a retune and ``terminate``
+  put the class's back (``class_step``, bound in ``__init__``);
 - checks that the bundled helper code it imported is the code it was built with (a digest
   of the helper package), so two FMUs whose helpers clash in one interpreter are detected;
 - keeps the experiment's start time from ``setupExperiment`` as ``experiment_start`` (s),
@@ -89,7 +89,7 @@ def _real_tables(variables, tunable) -> tuple:
             return lambda slave, values: None
         body = f"    {', '.join('slave.' + names[vr] for vr in vrs)}, = values"
         if any(names[vr] in tunable for vr in vrs):
-            body += "\n    slave.needs_retune = True\n    slave.__dict__.pop('do_step', None)"
+            body += "\n    slave.needs_retune = True\n    slave.do_step = slave.class_step"
         namespace: dict = {}
         exec(f"def set_reals(slave, values):\n{body}\n", namespace)
         return namespace["set_reals"]
@@ -117,6 +117,11 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
         self.experiment_start = 0.0
         self.failed = False
         self.needs_retune = False
+        # the doStep pythonfmu finds on the instance: the class's, bound once (a model's own
+        # takes its place); every attribute made here, none added later: an instance whose
+        # attributes change set, or whose __dict__ is read, leaves CPython's inline-values
+        # layout, and every attribute access of its model code gets slower (0.9 us a step)
+        self.class_step = self.do_step = type(self).do_step.__get__(self)
         for v in spec.variables:
             setattr(self, v.name, v.start)
             kwargs_v = dict(causality=getattr(Fmi2Causality, v.causality),
@@ -131,7 +136,7 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
 
     def fail(self, message):
         self.failed = True
-        self.__dict__.pop("do_step", None)
+        self.do_step = self.class_step
         self.log(message, Fmi2Status.error)
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
@@ -159,10 +164,8 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
                 self.needs_retune = False
                 retune(self)
             own = step(self, current_time, step_size)
-            if own is None or self.failed:
-                self.__dict__.pop("do_step", None)
-            else:
-                self.do_step = own        # found on the instance before the class: pythonfmu calls it next time
+            if own is not None and not self.failed:
+                self.do_step = own        # pythonfmu calls it from the next step on
             return True
         except ParameterError as exc:
             self.fail(f"{self.instance_name} ({class_name}) at t = {current_time!r} s: invalid parameters: {exc}")
@@ -172,7 +175,7 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
         return False
 
     def terminate(self):
-        self.__dict__.pop("do_step", None)
+        self.do_step = self.class_step
         Fmi2Slave.terminate(self)
 
     def get_real(self, vrs):
@@ -210,7 +213,7 @@ def _retuning_setter(slave, name):
     def setter(value):
         setattr(slave, name, value)
         slave.needs_retune = True
-        slave.__dict__.pop("do_step", None)
+        slave.do_step = slave.class_step
     return setter
 
 
@@ -268,7 +271,7 @@ def plant_spec(n: int) -> Spec:
             s.plant_step(s)
             return None
         s.plant_step(s)             # the second step of this size: the same step, bound, from now on
-        return s.model.compiled_step(h, attributes, (s, type(s).do_step.__get__(s)))
+        return s.model.compiled_step(h, attributes, (s, s.class_step))
 
     out_names = [(f"x{i}", f"v{i}", f"a{i}") for i in floors]
 
