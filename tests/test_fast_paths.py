@@ -320,3 +320,25 @@ def test_run_records_where_its_time_went(fmu_dir, tmp_path, capsys):
     assert all(timing[f"{p}_s"] > 0 for p in ("setup", "loop", "reference", "analysis", "theory", "files", "plot"))
     assert sum(timing[f"{p}_s"] for p in PHASES) <= timing["total_s"]
     assert capsys.readouterr().out.strip().splitlines()[-1].startswith(f"time           {timing['total_s']:.2f} s in all")
+
+
+def test_a_host_can_wrap_the_models_own_do_step(tmp_path):
+    """``wrap_own_step`` (a class attribute): what the class installs as the instance's
+    doStep passes through it, so a host timing the FMU's Python (the bench's clock) sees
+    the own steps as well as the class's."""
+    from components.fmu.wrappers import make_slave_class, plant_spec
+    cls = make_slave_class("Plant1DOF", plant_spec(1))
+    counted = []
+
+    def wrap(own):
+        def counting(*args):
+            counted.append(args)
+            return own(*args)
+        return counting
+    cls.wrap_own_step = staticmethod(wrap)
+    slave = cls(instance_name="p", resources=str(tmp_path))
+    slave.setup_experiment(0.0)
+    slave.exit_initialization_mode()
+    for k in range(5):
+        assert slave.do_step(k * 1e-3, 1e-3) is True
+    assert counted == [(k * 1e-3, 1e-3) for k in range(2, 5)]       # the first two through the class

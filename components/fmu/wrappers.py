@@ -165,7 +165,7 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
                 retune(self)
             own = step(self, current_time, step_size)
             if own is not None and not self.failed:
-                self.do_step = own        # pythonfmu calls it from the next step on
+                self.do_step = self.wrap_own_step(own)      # pythonfmu calls it from the next step on
             return True
         except ParameterError as exc:
             self.fail(f"{self.instance_name} ({class_name}) at t = {current_time!r} s: invalid parameters: {exc}")
@@ -204,6 +204,8 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
         get_real=get_real, set_real=set_real,
         description=spec.description, author="pipo-cosim", version=(expected_digest or "dev")[:12],
         default_experiment=DefaultExperiment(*spec.experiment),
+        # a host that times the FMU's Python (``pipo-cosim bench``) puts its wrapper here
+        wrap_own_step=staticmethod(lambda own: own),
         __module__=module,
     )
     return type(class_name, (Fmi2Slave,), namespace)
