@@ -44,15 +44,19 @@ _ctypes.pythonapi.Py_IncRef(_ctypes.py_object(globals()))
 
 # The resources folder of the FMU being instantiated: pythonfmu puts it first on sys.path
 # before it runs this file; from the second instantiation in a process on, it runs the file
-# in the module of the first, whose __file__ is that FMU's (maybe removed since).
-_resources = _sys.path[0] if _sys.path and _os.path.isfile(_os.path.join(_sys.path[0], "{module}.py")) \
+# in the module of the first, whose __file__ is that FMU's (maybe removed since), with
+# locals of its own (so no comprehension here: its scope would see the first run's names).
+_first = _sys.path[0] if _sys.path else None
+_resources = _first if isinstance(_first, str) and _os.path.isfile(_os.path.join(_first, "{module}.py")) \
     else _os.path.dirname(_os.path.abspath(__file__))
 
-# the helper package, source and bytecode, in one archive there (build.py), first on
-# sys.path, where an archive of an FMU already removed is dropped (a zip importer of a
-# deleted file fails the import instead of passing it on, as a missing folder would)
+# the helper package, source and bytecode, in one archive there (build.py), put first on
+# sys.path once: found before the archive of an FMU already removed (whose zip importer
+# fails an import of a name it listed, where a missing folder passes it on), which goes
 _archive = _os.path.join(_resources, "{package}.zip")
-_sys.path[:] = [_p for _p in _sys.path if _p != _archive and not (_p.endswith(".zip") and not _os.path.exists(_p))]
+for _p in list(_sys.path):
+    if isinstance(_p, str) and _p.endswith(".zip") and (_p == _archive or not _os.path.exists(_p)):
+        _sys.path.remove(_p)
 _sys.path.insert(0, _archive)
 
 from {package}.fmu import native_exit as _native_exit, wrappers as _wrappers  # noqa: E402

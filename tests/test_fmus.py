@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import ast
 import math
+import os
 import shutil
 import sys
 from pathlib import Path
@@ -206,22 +207,35 @@ def test_bytecode_of_another_interpreter_falls_back_to_the_source(fmu_paths, tmp
 
 
 def test_an_fmu_instantiates_after_the_first_archive_is_gone(fmu_paths, tmp_path):
-    """The package imported from one FMU's archive, that FMU closed (its folder removed)
-    and the package's modules dropped (as an in-process build does): the next FMU imports
-    the package again from its own archive, not from the deleted one (a zip importer of a
-    missing file fails the import where a missing folder would pass it on)."""
+    """The same FMU opened again in a new folder after the first was closed (removed) and
+    the package's modules dropped (as an in-process build does): pythonfmu runs the entry
+    file in the first instance's module, whose __file__ names the removed folder. The entry
+    script takes its own folder from sys.path, imports the package again from its own
+    archive, registers its own library's release (``native_exit``), and leaves sys.path with
+    no archive that is gone and this one once."""
     first = open_fmu(fmu_paths["Plant1DOF"])
     try:
         run_instance(first, "plant", {}, 1e-3, 2)
     finally:
         first.close()
     package = next(m for m in sys.modules if m.startswith("pipo_model_") and "." not in m)
+    native_exit = sys.modules[f"{package}.fmu.native_exit"]
     saved = {m: sys.modules.pop(m) for m in list(sys.modules) if m.startswith(package)}
-    second = open_fmu(fmu_paths["IdealActuator"])
+    second = open_fmu(fmu_paths["Plant1DOF"])
     try:
-        assert run_instance(second, "act", {}, 1e-3, 3, inputs=[], outputs=("u",)).shape == (3, 1)
+        for k in range(2):        # twice in the same folder: its archive is on sys.path once
+            assert run_instance(second, f"plant{k}", {}, 1e-3, 3).shape == (3, 1)
+        archive = os.path.join(second.unzip_dir, "resources", f"{package}.zip")
+        archives = [p for p in sys.path if isinstance(p, str) and p.endswith(".zip")]
+        assert archives.count(archive) == 1 and all(os.path.exists(p) for p in archives)
+        reloaded = sys.modules[f"{package}.fmu.native_exit"]
+        assert reloaded is not native_exit and reloaded.__file__.startswith(archive)
+        binary = os.path.join(second.unzip_dir, "binaries", "linux64", "Plant1DOF.so")
+        assert binary in reloaded._OFFSETS                     # guard_library was given this folder
     finally:
         second.close()
+        for m in [m for m in sys.modules if m.startswith(package)]:
+            del sys.modules[m]
         sys.modules.update(saved)
 
 

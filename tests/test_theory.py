@@ -192,6 +192,23 @@ def test_the_fits_median_and_normal_numbers():
         assert analysis.median(x) == float(np.median(x))
     g = analysis.gaussian((400, 500), seed=3)
     assert g.shape == (400, 500) and np.array_equal(g, analysis.gaussian((400, 500), seed=3))
-    assert not np.array_equal(g, analysis.gaussian((400, 500), seed=4))
+    other = analysis.gaussian((400, 500), seed=4).ravel()
+    flat = g.ravel()
+    for shift in (0, 1, 2):                      # another seed: not the same stream, nor shifted
+        assert abs(np.corrcoef(flat[shift:], other[:len(other) - shift])[0, 1]) < 0.01
+        assert abs(np.corrcoef(other[shift:], flat[:len(flat) - shift])[0, 1]) < 0.01
     assert abs(g.mean()) < 0.01 and abs(g.var() - 1.0) < 0.01
     assert abs(np.mean(np.abs(g) > 3.0) - 0.0027) < 0.0006
+
+
+def test_modal_fit_of_real_poles_one_of_them_negative():
+    """All poles real, one negative (a sign flip every sample, as a sampled loop at its
+    Nyquist frequency): eigvals gives a real array, whose log of the negative pole the fit
+    takes in complex; x[k] = 0.5 0.99^k + 0.3 (-0.97)^k is recovered (misfit below 1e-9)."""
+    import numpy as np
+    from orchestrator.pipo.analysis import modal_fit
+    k = np.arange(600)
+    x = 0.5 * 0.99 ** k + 0.3 * (-0.97) ** k
+    fit = modal_fit(k * 1e-3, x)
+    assert "not finite" not in fit["method"] and fit["residual"] < 1e-9
+    assert sorted(round(m["amplitude"], 9) for m in fit["modes"]) == [0.3, 0.5]

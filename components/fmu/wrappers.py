@@ -17,9 +17,11 @@ advances it and leaves the outputs published. The class factory turns that table
   the time and the step size, s, returning True or passing other cases back to the class's
   ``do_step``, with the exception if one was raised): pythonfmu then calls that directly,
   without the class's checks and its call of ``step`` (the plant's compiled step, one
-  Python frame in place of three or four). An exception is then handled as before; a
-  KeyboardInterrupt is raised again in the class's ``do_step``, where a host's wrapper of
-  that method (the orchestrator's guard) holds it. A failure, a retune and ``terminate``
+  Python frame in place of three or four). An exception sends the step back through the
+  class's ``do_step``, which runs it again (the own step writes nothing before it has
+  finished) and logs the failure if it fails again; a KeyboardInterrupt is raised again in
+  the class's ``do_step``, where a host's wrapper of that method (the orchestrator's
+  guard) holds it. A failure, a retune and ``terminate``
   put the class's back (``class_step``, bound in ``__init__``);
 - checks that the bundled helper code it imported is the code it was built with (a digest
   of the helper package), so two FMUs whose helpers clash in one interpreter are detected;
@@ -118,9 +120,9 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
         self.failed = False
         self.needs_retune = False
         # the doStep pythonfmu finds on the instance: the class's, bound once (a model's own
-        # takes its place); every attribute made here, none added later: an instance whose
-        # attributes change set, or whose __dict__ is read, leaves CPython's inline-values
-        # layout, and every attribute access of its model code gets slower (0.9 us a step)
+        # takes its place), made here and then only assigned: an instance whose __dict__ is
+        # read or popped leaves CPython's inline-values layout, and every attribute access
+        # of its model code gets slower (0.9 us a step of the ideal actuator)
         self.class_step = self.do_step = type(self).do_step.__get__(self)
         for v in spec.variables:
             setattr(self, v.name, v.start)

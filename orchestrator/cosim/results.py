@@ -102,7 +102,7 @@ def _repeats(data) -> int:
 
 def _one_value(col) -> bool:
     """Whether every entry of ``col`` has the same bits (0.0 and -0.0 differ)."""
-    bits = col.view(np.uint64)
+    bits = col.view(f"u{col.itemsize}")
     return bool((bits == bits[0]).all())
 
 

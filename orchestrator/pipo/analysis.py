@@ -83,8 +83,10 @@ def leading_singular(a, k: int, seed: int = 0) -> tuple:
     A free response of m modes has a Hankel matrix of numerical rank 2m, so with k above
     2m the leading singular vectors are those of the full SVD to rounding. On the built-in
     scenarios the fitted frequencies, damping ratios and shares agree with the full SVD's
-    to 1e-12 relative for the linear loops and to 1e-6 for the experiments (whose dead band
-    leaves more significant singular values than are kept), at a fifth to a tenth of the cost."""
+    to 2e-12 relative for the linear loops, and for the experiments (whose dead band leaves
+    more significant singular values than are kept) to about 1e-5 on the modes of 5 % share
+    or more (``gaussian``'s matrix: 7e-6 sdof-experiment, 1.3e-5 mdof-experiment; numpy's
+    generator gave 1.5e-5 and 1.2e-5), at a fifth to a tenth of the cost."""
     a = np.asarray(a, float)
     if 2 * k >= min(a.shape):
         _, sing, vh = np.linalg.svd(a, full_matrices=False)
@@ -109,17 +111,23 @@ def median(x) -> float:
 
 def gaussian(shape: tuple, seed: int = 0) -> np.ndarray:
     """Standard normal numbers, reproducible from ``seed``: SplitMix64 (Steele, Lea and
-    Flood, OOPSLA 2014) on the entries' indices, two 53-bit uniforms to each normal by the
-    Box-Muller transform. Vectorised, without ``numpy.random`` (its import is 10 ms of a
+    Flood, OOPSLA 2014) from a state mixed from ``seed``, two 53-bit uniforms to each
+    normal by the Box-Muller transform. Vectorised, without ``numpy.random`` (its import is 10 ms of a
     run's time to answer)."""
     count = int(np.prod(shape))
     with np.errstate(over="ignore"):
-        z = (np.arange(2 * count, dtype=np.uint64) + np.uint64(seed + 1)) * np.uint64(0x9E3779B97F4A7C15)
+        start = _mix(np.array([seed], dtype=np.uint64))[0]                 # seeds far apart in the sequence
+        z = _mix(start + (np.arange(1, 2 * count + 1, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15)))
+    u = ((z >> np.uint64(11)).astype(float) + 0.5) * 2.0 ** -53          # in (0, 1]: log(u) finite
+    return (np.sqrt(-2.0 * np.log(u[:count])) * np.cos(2.0 * math.pi * u[count:])).reshape(shape)
+
+
+def _mix(z):
+    """SplitMix64's output function of 64-bit states (uint64 array)."""
+    with np.errstate(over="ignore"):
         z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
         z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-        z ^= z >> np.uint64(31)
-    u = ((z >> np.uint64(11)).astype(float) + 0.5) * 2.0 ** -53          # in (0, 1)
-    return (np.sqrt(-2.0 * np.log(u[:count])) * np.cos(2.0 * math.pi * u[count:])).reshape(shape)
+        return z ^ (z >> np.uint64(31))
 
 
 def modal_fit(t, x, start: float = 0.0, n_modes: int | None = None, max_modes: int = 8,
@@ -164,7 +172,7 @@ def modal_fit(t, x, start: float = 0.0, n_modes: int | None = None, max_modes: i
         order = 2 * n_modes
     order = max(1, min(order, pencil))
     v = vh[:order].conj().T
-    z = np.linalg.eigvals(np.linalg.pinv(v[:-1]) @ v[1:])
+    z = np.linalg.eigvals(np.linalg.pinv(v[:-1]) @ v[1:]).astype(complex)    # real when every pole is: log(-x) needs complex
     vander, scale = _vandermonde(z, n)
     if not np.all(np.isfinite(vander)):
         out["method"] = "modal fit: the poles found are not finite"   # LAPACK may never return on a NaN
@@ -177,14 +185,14 @@ def modal_fit(t, x, start: float = 0.0, n_modes: int | None = None, max_modes: i
     residual = float(np.sqrt(np.mean((fit - y) ** 2)) / rms) if rms > 0 else 0.0
     lam = np.log(z) / dt
     modes = []
-    for li, ai in zip(lam, amps):
+    for zi, li, ai in zip(z, lam, amps):
         if li.imag < 0:
             continue
         mag = abs(li)
-        if li.imag > 0:
+        if zi.imag != 0.0:
             amplitude = 2.0 * abs(ai)      # a conjugate pair
         else:
-            amplitude = abs(ai)
+            amplitude = abs(ai)            # a real pole (a negative one oscillates at the Nyquist frequency)
         modes.append({"frequency_hz": mag / (2 * math.pi), "damped_hz": li.imag / (2 * math.pi),
                       "damping_ratio": float(-li.real / mag) if mag > 0 else 0.0,
                       "amplitude": float(amplitude), "oscillating": bool(li.imag > 0)})
