@@ -21,8 +21,8 @@ advances it and leaves the outputs published. The class factory turns that table
   class's ``do_step``, which runs it again (the own step writes nothing before it has
   finished) and logs the failure if it fails again; a KeyboardInterrupt is raised again in
   the class's ``do_step``, where a host's wrapper of that method (the orchestrator's
-  guard) holds it. A failure, a retune and ``terminate``
-  put the class's back (``class_step``, bound in ``__init__``);
+  guard) holds it. A failure, a retune and ``terminate`` put the class's back
+  (``class_step``, bound in ``__init__``);
 - checks that the bundled helper code it imported is the code it was built with (a digest
   of the helper package), so two FMUs whose helpers clash in one interpreter are detected;
 - keeps the experiment's start time from ``setupExperiment`` as ``experiment_start`` (s),
