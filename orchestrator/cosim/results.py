@@ -78,9 +78,11 @@ def csv_rows(data, block: int = 2048):
     column by column when enough columns repeat another or hold one value (``_by_column``)."""
     if data.shape[1] == 0:
         return
-    if len(data) >= block and _repeats(data) >= REPEATS_BY_COLUMN:
-        yield _by_column(data)
-        return
+    if len(data) >= block:
+        kinds = _column_kinds(data)
+        if _repeated(kinds) >= REPEATS_BY_COLUMN:
+            yield _by_column(data, kinds)
+            return
     row = ",".join(["%.17g"] * data.shape[1]) + "\n"
     for i in range(0, len(data), block):
         part = data[i:i + block]
@@ -90,14 +92,21 @@ def csv_rows(data, block: int = 2048):
 REPEATS_BY_COLUMN = 3      # columns to skip formatting (0.8 us a value) that pay for joining rows of strings (1.4 us a row)
 
 
+def _column_kinds(data) -> list:
+    """Per column of ``data``: (its bytes, whether it holds one value throughout). Columns
+    with the same bytes repeat each other."""
+    return [(col.tobytes(), _one_value(col)) for col in data.T]
+
+
 def _repeats(data) -> int:
     """How many of ``data``'s columns equal an earlier column or hold one value throughout."""
-    seen, repeats = set(), 0
-    for col in data.T:
-        key = col.tobytes()
-        repeats += key in seen or _one_value(col)
-        seen.add(key)
-    return repeats
+    return _repeated(_column_kinds(data))
+
+
+def _repeated(kinds) -> int:
+    """``_repeats`` from the ``_column_kinds``: the repeats, and each distinct one-value column."""
+    distinct = set(kinds)
+    return len(kinds) - len(distinct) + sum(one for _, one in distinct)
 
 
 def _one_value(col) -> bool:
@@ -106,14 +115,14 @@ def _one_value(col) -> bool:
     return bool((bits == bits[0]).all())
 
 
-def _by_column(data) -> str:
+def _by_column(data, kinds) -> str:
     """``data`` as CSV text, each distinct column formatted once (a repeated one, or one of
-    a single value, costs nothing more), then joined row by row."""
+    a single value, costs nothing more), then joined row by row; ``kinds`` its
+    ``_column_kinds``."""
     n, done, columns = len(data), {}, []
-    for col in data.T:
-        key = col.tobytes()
+    for col, (key, one) in zip(data.T, kinds):
         if key not in done:
-            if _one_value(col):
+            if one:
                 done[key] = ["%.17g" % col[0]] * n
             else:
                 done[key] = (("%.17g\n" * n) % tuple(col.tolist())).split("\n")[:n]

@@ -202,28 +202,17 @@ class _FmuClock:
             own = cls.__dict__.get("wrap_own_step")     # this project's slaves: a model's own doStep, timed too
             if own is not None:
                 self._saved.append((cls, "wrap_own_step", own))
-                timed = self._timed_own
-                cls.wrap_own_step = staticmethod(lambda step: timed(step))
+                timed = self._timed
+                cls.wrap_own_step = staticmethod(lambda step: timed(step, "do_step"))
         return self
 
-    def _timed_own(self, step):
+    def _timed(self, fn, kind):
         seconds, clock = self.seconds, time.perf_counter
 
         def timed(*args):
             t0 = clock()
             try:
-                return step(*args)
-            finally:
-                seconds["do_step"] += clock() - t0
-        return timed
-
-    def _timed(self, fn, kind):
-        seconds, clock = self.seconds, time.perf_counter
-
-        def timed(slave, *args):
-            t0 = clock()
-            try:
-                return fn(slave, *args)
+                return fn(*args)
             finally:
                 seconds[kind] += clock() - t0
         return timed
