@@ -13,6 +13,7 @@ import time
 
 import pytest
 
+from orchestrator.cosim import native
 from orchestrator.cosim.helper import Helper
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the helper forks on Linux only")
@@ -147,7 +148,7 @@ two_cores = pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2 if hasattr(os, "
 @two_cores
 def test_run_works_in_the_child_the_same_as_in_process(fmu_dir, tmp_path):
     """`run` as a command asks the child for the theory, the two references, the plot's
-    frame, the plot and the last rows of results.csv; with PIPO_COSIM_NO_HELPER it makes
+    frame, the plot and (without the compiled helpers) the last rows of results.csv; with PIPO_COSIM_NO_HELPER it makes
     them in its own process: results.csv, plot.png and summary.json (but for the times)
     are identical, byte for byte."""
     # the command line's main, with Job.result wrapped to say which process answered
@@ -187,8 +188,9 @@ def test_run_works_in_the_child_the_same_as_in_process(fmu_dir, tmp_path):
                      proc.stderr.count("drawn ahead: False")))
     # the theory, the controlled and the free reference, the plot (inked on the frame the
     # child drew while the loop stepped, a job whose result is not asked for), the last
-    # rows of results.csv (5001 rows of 17 columns: more than HELPER_VALUES)
-    assert said == [(5, 1, 0), (0, 0, 1)]
+    # rows of results.csv (5001 rows of 17 columns: more than HELPER_VALUES) when they are
+    # formatted in pure Python (compiled, they are all formatted in the command's process)
+    assert said == [(4 + (native.csv_text is None), 1, 0), (0, 0, 1)]
     assert files[0] == files[1] and files[0][0][:8] == b"\x89PNG\r\n\x1a\n"
     assert "reference" in files[0][2] and files[0][2]["theory"]["verdict"]
 
@@ -261,8 +263,11 @@ def _late_drawing(late, then: str) -> subprocess.CompletedProcess:
 def test_results_csv_formatted_in_two_processes_is_the_same_file(tmp_path):
     """write_csv with a helper: the child formats the last rows (``HELPER_SHARE``) while the
     parent formats the first; with a helper that has failed, all are formatted here. The
-    file is the same in every case, byte for byte."""
+    file is the same in every case, byte for byte. (The formatting in pure Python: compiled,
+    it is quick enough to do all of it here.)"""
     out = _python(f"""
+        import os
+        os.environ["PIPO_COSIM_NO_NATIVE"] = "1"
         import numpy as np
         from pathlib import Path
         from orchestrator.cosim import results

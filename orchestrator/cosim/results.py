@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import native
+
 
 def atomic_write(path: Path, write, binary: bool = False) -> None:
     """Write ``path`` through ``write(fh)`` into ``path.part``, then rename it into place."""
@@ -41,12 +43,12 @@ HELPER_VALUES = 32768       # fewer values (rows times columns, about 25 ms of f
 def write_csv(path: Path, time, signals: dict, header_lines=(), helper=None) -> None:
     """``time`` then one column per signal, 17 significant digits (reads back bit for bit);
     ``header_lines`` (each starting with ``#``) go before the column names. ``helper`` (a
-    ``helper.Helper``): the last ``HELPER_SHARE`` of the rows are formatted there while
-    the first are formatted here (formatting is 0.8 us a value); here if that fails. The
-    file is the same either way."""
+    ``helper.Helper``), when the formatting is in pure Python (0.8 us a value, against 0.1
+    compiled): the last ``HELPER_SHARE`` of the rows are formatted there while the first are
+    formatted here; here if that fails. The file is the same either way."""
     names = list(signals)
     data = np.column_stack([time] + [signals[n] for n in names]) if len(time) else np.empty((0, len(names) + 1))
-    shared = helper is not None and data.size >= HELPER_VALUES
+    shared = helper is not None and native.csv_text is None and data.size >= HELPER_VALUES
     split = len(data) - int(HELPER_SHARE * len(data)) if shared else len(data)
     tail = helper.submit(csv_text, data[split:]) if split < len(data) else None
 
@@ -74,10 +76,24 @@ def _taken(job, data) -> str:
 
 def csv_rows(data, block: int = 2048):
     """The rows of a 2-D array as CSV text, 17 significant digits (``%.17g``, what
-    ``numpy.savetxt`` writes, character for character): a block of rows per ``%``, or
-    column by column when enough columns repeat another or hold one value (``_by_column``)."""
+    ``numpy.savetxt`` writes, character for character): compiled (``native.csv_text``)
+    where it was built, else a block of rows per ``%``, or column by column when enough
+    columns repeat another or hold one value (``_by_column``)."""
     if data.shape[1] == 0:
         return
+    if native.csv_text is not None:
+        rows = max(1, NATIVE_VALUES // data.shape[1])
+        for i in range(0, len(data), rows):
+            yield native.csv_text(np.ascontiguousarray(data[i:i + rows], dtype=np.float64))
+        return
+    yield from python_csv_rows(data, block)
+
+
+NATIVE_VALUES = 1 << 18    # values per compiled call: a few MB of text at a time
+
+
+def python_csv_rows(data, block: int = 2048):
+    """``csv_rows`` in pure Python (the compiled version's twin)."""
     if len(data) >= block:
         kinds = _column_kinds(data)
         if _repeated(kinds) >= REPEATS_BY_COLUMN:
