@@ -1,5 +1,6 @@
 /* Compiled helpers of the master, each with a pure-Python twin it must match exactly
- * (``orchestrator/cosim/native.py`` loads this module when it was built and says so).
+ * (``orchestrator/cosim/native.py`` loads this module when it was built and says so); the
+ * stepping loop is in _loop.c.
  *
  * csv_text(rows): a C-contiguous 2-D float64 buffer as CSV rows, every value as Python's
  * "%.17g" % value writes it (17 significant digits, so it reads back bit for bit). Values
@@ -194,9 +195,18 @@ static PyObject *csv_text(PyObject *self, PyObject *arg)
     return text;
 }
 
+/* the stepping loop (_loop.c) */
+PyObject *loop_new(PyObject *self, PyObject *args);
+PyObject *loop_run(PyObject *self, PyObject *args);
+PyObject *loop_state(PyObject *self, PyObject *capsule);
+
 static PyMethodDef methods[] = {
     {"csv_text", csv_text, METH_O,
      "csv_text(rows) -> str: a C-contiguous 2-D float64 array as CSV rows, each value as \"%.17g\" writes it."},
+    {"loop_new", loop_new, METH_VARARGS, "loop_new(spec, initial, record_ticks, masks, pending, bound, lazy): "
+     "a stepping loop (orchestrator/cosim/compiled_loop.py)."},
+    {"loop_run", loop_run, METH_VARARGS, "loop_run(loop, max_macro, max_rows) -> (code, rows, macro steps, tick)."},
+    {"loop_state", loop_state, METH_O, "loop_state(loop) -> dict: the loop's state."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -37,7 +37,7 @@ from collections import deque
 from itertools import repeat
 from dataclasses import dataclass, field
 
-from . import interrupts
+from . import compiled_loop, interrupts
 from .reads import ReadPlan
 
 
@@ -91,8 +91,12 @@ class Stepper:
 
     ``record`` is a list of ``(label, "out"|"in", node index, position)``; the values are
     sampled at the ticks in ``record_ticks`` and handed to ``sink(tick, values)``.
-    ``lazy=False`` sets every input and fetches every output on every step.
+    ``lazy=False`` sets every input and fetches every output on every step. ``row_bound``
+    (optional): rows with a value beyond it, or not finite, are handed to the sink as soon as
+    they are made (the run's recorder stops there; ``compiled_loop``).
     """
+
+    row_bound = None
 
     def __init__(self, nodes, links, stop: int, ticks_per_second: int, gauss_seidel=False, order=None,
                  record=(), record_ticks=(), sink=None, lazy=True):
@@ -300,7 +304,11 @@ class Stepper:
                                                                     else ()) + at_end)))
         self._rec_pos = 0
         self._rec_plan = self._record_plan()
-        self._loop(plan, progress)
+        self.compiled = compiled_loop.why_not(self) is None
+        if self.compiled:          # the same calls and values, stepped in compiled code
+            compiled_loop.run(self, reads, progress)
+        else:
+            self._loop(plan, progress)
         self.time = stop
         if self.sink is not None:
             self._record(stop + 1)

@@ -1,0 +1,622 @@
+/* The stepping loop of ``algorithm.Stepper`` in compiled code, for the schedules it can
+ * take (``compiled_loop.py`` decides and builds it): FMU instances exchanging Real ports
+ * through their fmi2SetReal / fmi2DoStep / fmi2GetReal, no events, no jitter. It makes the
+ * calls the Python loop makes, in the same order and with the same values, bit for bit
+ * (tests/test_compiled_loop.py): the same tick arithmetic, the same lazy sets (skipped when
+ * the values equal the last ones set and none is zero, or, for one contiguous slice, when
+ * it is the same publication), the same fetch masks (``reads.ReadPlan``), the same record
+ * rows.
+ *
+ * A producer's fetched publications are kept in a ring (``Ring``); every reader (an input
+ * group of a consumer, or the recorder) holds a ``Cursor`` on it: the publication it read
+ * last, stamped by the end of the producer's step or, on a Gauss-Seidel connection that
+ * runs with the order, by its start. ``loop_run`` steps until its budget of macro steps or
+ * rows is spent, a row is not finite or beyond the bound (the Python recorder stops there),
+ * an FMI call returns Error or worse, or an interrupt is pending (pythonfmu's guard holds
+ * it in a list); ``loop_state`` gives the state for the Python side to take over.
+ *
+ * The layout of ``spec`` (int64) is written by ``compiled_loop.build`` and read here in
+ * the same order; see there.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+typedef int (*fmi_set_real)(void *, const unsigned int *, size_t, const double *);
+typedef int (*fmi_do_step)(void *, double, double, int);
+typedef int (*fmi_get_real)(void *, const unsigned int *, size_t, double *);
+
+enum { DONE = 0, BUDGET = 1, FAILED = 2, INTERRUPTED = 3, OVERFLOW = 4 };
+enum { CALL_SET = 0, CALL_STEP = 1, CALL_GET = 2 };
+
+typedef struct {
+    int n_out;
+    int64_t mask;                  /* capacity - 1, the capacity a power of two */
+    int64_t newest;                /* sequence number of the newest publication */
+    int64_t *stamp_end, *stamp_start;
+    double *values;                /* capacity x n_out */
+} Ring;
+
+typedef struct {
+    int ring, use_start;
+    int64_t delay, head;           /* head: the publication read last */
+} Cursor;
+
+typedef struct {
+    int cursor, n_picks;
+    int64_t *picks;                /* (input position, output position) pairs */
+} Group;
+
+typedef struct {
+    void *comp;
+    fmi_set_real set_real;
+    fmi_do_step do_step;
+    fmi_get_real get_real;
+    int n_in, n_out, n_groups;
+    unsigned int *vr_in, *vr_out;
+    int64_t step, offset;
+    double h;
+    Group *groups;
+    int contiguous, c_cursor;      /* one group, a slice [c_a, c_b) of the producer's outputs */
+    int64_t c_a, c_b;
+    const unsigned char *fetch;    /* one flag per step; NULL: fetch after every step */
+    Py_ssize_t n_fetch;
+    /* state */
+    int64_t nxt, steps, sets, gets, last_head;
+    int has_last_set;
+    double last_time;              /* s: the time of its last fmi2DoStep, NAN before */
+    double *applied, *last_set, *values;
+} Node;
+
+typedef struct {
+    int cursor, node;              /* cursor >= 0: outputs from it; else node's applied inputs */
+    int n_picks;
+    int64_t *picks;                /* (slot, position) pairs */
+} RecEntry;
+
+typedef struct {
+    int n_nodes, n_cursors, n_rec, n_record, lazy;
+    int64_t stop, tps, n_ticks;
+    double bound;                  /* a row beyond it, or not finite, ends a batch */
+    Ring *rings;                   /* one per node (its own publications) */
+    Cursor *cursors;
+    Node *nodes;
+    int *order;
+    RecEntry *rec;
+    const int64_t *record_ticks;
+    /* state */
+    int64_t t, last_macro, rec_pos, count;
+    int failed_node, failed_call, failed_status;
+    PyObject *owned;               /* the spec, masks, ticks and pending list, kept alive */
+    PyObject *pending;             /* [bool]: an interrupt held by pythonfmu's guard */
+    Py_buffer spec_view, ticks_view, initial_view;
+    int64_t *mem_i;
+    double *mem_d;
+} Loop;
+
+static const char *CAPSULE = "pipo_cosim.loop";
+
+static void loop_free(PyObject *capsule)
+{
+    Loop *L = PyCapsule_GetPointer(capsule, CAPSULE);
+    if (L == NULL)
+        return;
+    if (L->rings) {
+        for (int i = 0; i < L->n_nodes; i++) {
+            PyMem_Free(L->rings[i].stamp_end);
+            PyMem_Free(L->rings[i].stamp_start);
+            PyMem_Free(L->rings[i].values);
+        }
+    }
+    if (L->nodes) {
+        for (int i = 0; i < L->n_nodes; i++) {
+            PyMem_Free(L->nodes[i].groups);
+            PyMem_Free(L->nodes[i].applied);
+            PyMem_Free(L->nodes[i].last_set);
+            PyMem_Free(L->nodes[i].values);
+            PyMem_Free(L->nodes[i].vr_in);
+            PyMem_Free(L->nodes[i].vr_out);
+        }
+    }
+    PyMem_Free(L->rings);
+    PyMem_Free(L->cursors);
+    PyMem_Free(L->nodes);
+    PyMem_Free(L->order);
+    PyMem_Free(L->rec);
+    if (L->spec_view.obj)
+        PyBuffer_Release(&L->spec_view);
+    if (L->ticks_view.obj)
+        PyBuffer_Release(&L->ticks_view);
+    if (L->initial_view.obj)
+        PyBuffer_Release(&L->initial_view);
+    Py_XDECREF(L->owned);
+    Py_XDECREF(L->pending);
+    PyMem_Free(L);
+}
+
+/* Reading the spec: a position in it and its end. */
+typedef struct {
+    const int64_t *p, *end;
+    int bad;
+} Reader;
+
+static int64_t next_int(Reader *r)
+{
+    if (r->p >= r->end) {
+        r->bad = 1;
+        return 0;
+    }
+    return *r->p++;
+}
+
+static void *zalloc(size_t n)
+{
+    void *p = PyMem_Calloc(n ? n : 1, 1);
+    return p;
+}
+
+/* loop_new(spec: int64 buffer, initial: float64 buffer (every node's initial outputs, in node
+ * order), record_ticks: int64 buffer, masks: list (bytes or None per node), pending: list,
+ * bound: float, lazy: bool) -> capsule */
+PyObject *loop_new(PyObject *self, PyObject *args)
+{
+    PyObject *spec, *initial, *ticks, *masks, *pending;
+    double bound;
+    int lazy;
+    if (!PyArg_ParseTuple(args, "OOOO!O!dp", &spec, &initial, &ticks, &PyList_Type, &masks, &PyList_Type,
+                          &pending, &bound, &lazy))
+        return NULL;
+    Loop *L = zalloc(sizeof(Loop));
+    if (L == NULL)
+        return PyErr_NoMemory();
+    PyObject *capsule = PyCapsule_New(L, CAPSULE, loop_free);
+    if (capsule == NULL) {
+        PyMem_Free(L);
+        return NULL;
+    }
+    L->owned = Py_BuildValue("(OOOO)", spec, initial, ticks, masks);
+    L->pending = pending;
+    Py_INCREF(pending);
+    if (L->owned == NULL || PyObject_GetBuffer(spec, &L->spec_view, PyBUF_C_CONTIGUOUS) < 0 ||
+        PyObject_GetBuffer(ticks, &L->ticks_view, PyBUF_C_CONTIGUOUS) < 0 ||
+        PyObject_GetBuffer(initial, &L->initial_view, PyBUF_C_CONTIGUOUS) < 0) {
+        Py_DECREF(capsule);
+        return NULL;
+    }
+    Reader r = {L->spec_view.buf, (const int64_t *)L->spec_view.buf + L->spec_view.len / 8, 0};
+    const double *init = L->initial_view.buf;
+    Py_ssize_t n_init = L->initial_view.len / 8, used_init = 0;
+    L->record_ticks = L->ticks_view.buf;
+    L->n_ticks = L->ticks_view.len / 8;
+    L->bound = bound;
+    L->lazy = lazy;
+    L->n_nodes = (int)next_int(&r);
+    L->n_cursors = (int)next_int(&r);
+    L->n_rec = (int)next_int(&r);
+    L->n_record = (int)next_int(&r);
+    L->stop = next_int(&r);
+    L->tps = next_int(&r);
+    if (r.bad || L->n_nodes <= 0 || L->n_cursors < 0 || L->n_rec < 0 || PyList_GET_SIZE(masks) != L->n_nodes)
+        goto bad;
+    L->rings = zalloc(sizeof(Ring) * L->n_nodes);
+    L->nodes = zalloc(sizeof(Node) * L->n_nodes);
+    L->cursors = zalloc(sizeof(Cursor) * (L->n_cursors ? L->n_cursors : 1));
+    L->order = zalloc(sizeof(int) * L->n_nodes);
+    L->rec = zalloc(sizeof(RecEntry) * (L->n_rec ? L->n_rec : 1));
+    if (!L->rings || !L->nodes || !L->cursors || !L->order || !L->rec)
+        goto nomem;
+    for (int c = 0; c < L->n_cursors; c++) {
+        L->cursors[c].ring = (int)next_int(&r);
+        L->cursors[c].use_start = (int)next_int(&r);
+        L->cursors[c].delay = next_int(&r);
+        L->cursors[c].head = 0;
+        if (L->cursors[c].ring < 0 || L->cursors[c].ring >= L->n_nodes)
+            goto bad;
+    }
+    for (int i = 0; i < L->n_nodes; i++) {
+        Node *n = &L->nodes[i];
+        Ring *g = &L->rings[i];
+        n->comp = (void *)(intptr_t)next_int(&r);
+        n->set_real = (fmi_set_real)(intptr_t)next_int(&r);
+        n->do_step = (fmi_do_step)(intptr_t)next_int(&r);
+        n->get_real = (fmi_get_real)(intptr_t)next_int(&r);
+        n->n_in = (int)next_int(&r);
+        n->n_out = (int)next_int(&r);
+        n->step = next_int(&r);
+        n->offset = next_int(&r);
+        int64_t capacity = next_int(&r);
+        n->contiguous = (int)next_int(&r);
+        n->c_cursor = (int)next_int(&r);
+        n->c_a = next_int(&r);
+        n->c_b = next_int(&r);
+        n->n_groups = (int)next_int(&r);
+        if (r.bad || n->n_in < 0 || n->n_out < 0 || n->step <= 0 || capacity < 2 || (capacity & (capacity - 1)) ||
+            n->n_groups < 0)
+            goto bad;
+        n->h = (double)n->step / (double)L->tps;
+        n->vr_in = zalloc(sizeof(unsigned int) * n->n_in);
+        n->vr_out = zalloc(sizeof(unsigned int) * n->n_out);
+        n->applied = zalloc(sizeof(double) * n->n_in);
+        n->last_set = zalloc(sizeof(double) * n->n_in);
+        n->values = zalloc(sizeof(double) * n->n_in);
+        n->groups = zalloc(sizeof(Group) * n->n_groups);
+        g->n_out = n->n_out;
+        g->mask = capacity - 1;
+        g->stamp_end = zalloc(sizeof(int64_t) * capacity);
+        g->stamp_start = zalloc(sizeof(int64_t) * capacity);
+        g->values = zalloc(sizeof(double) * capacity * (n->n_out ? n->n_out : 1));
+        if (!n->vr_in || !n->vr_out || !n->applied || !n->last_set || !n->values || !n->groups || !g->stamp_end ||
+            !g->stamp_start || !g->values)
+            goto nomem;
+        for (int k = 0; k < n->n_in; k++)
+            n->vr_in[k] = (unsigned int)next_int(&r);
+        for (int k = 0; k < n->n_out; k++)
+            n->vr_out[k] = (unsigned int)next_int(&r);
+        for (int k = 0; k < n->n_groups; k++) {
+            Group *gr = &n->groups[k];
+            gr->cursor = (int)next_int(&r);
+            gr->n_picks = (int)next_int(&r);
+            if (r.bad || gr->cursor < 0 || gr->cursor >= L->n_cursors || gr->n_picks < 0 ||
+                r.end - r.p < 2 * (int64_t)gr->n_picks)
+                goto bad;
+            gr->picks = (int64_t *)r.p;
+            r.p += 2 * gr->n_picks;
+            for (int q = 0; q < gr->n_picks; q++)     /* output positions: checked below */
+                if (gr->picks[2 * q] < 0 || gr->picks[2 * q] >= n->n_in || gr->picks[2 * q + 1] < 0)
+                    goto bad;
+        }
+        if (n->contiguous && (n->c_cursor < 0 || n->c_cursor >= L->n_cursors || n->c_a < 0 || n->c_b < n->c_a ||
+                              n->c_b - n->c_a != n->n_in))
+            goto bad;
+        /* the initial publication: sequence 0, stamped before any tick */
+        if (used_init + n->n_out > n_init)
+            goto bad;
+        g->stamp_end[0] = g->stamp_start[0] = -((int64_t)1 << 62);
+        memcpy(g->values, init + used_init, sizeof(double) * n->n_out);
+        used_init += n->n_out;
+        g->newest = 0;
+        PyObject *m = PyList_GET_ITEM(masks, i);
+        if (m != Py_None) {
+            if (!PyBytes_Check(m))
+                goto bad;
+            n->fetch = (const unsigned char *)PyBytes_AS_STRING(m);
+            n->n_fetch = PyBytes_GET_SIZE(m);
+        }
+        n->last_time = NAN;
+        n->last_head = -1;
+    }
+    for (int i = 0; i < L->n_nodes; i++) {
+        L->order[i] = (int)next_int(&r);
+        if (L->order[i] < 0 || L->order[i] >= L->n_nodes)
+            goto bad;
+    }
+    for (int e = 0; e < L->n_rec; e++) {
+        RecEntry *x = &L->rec[e];
+        x->cursor = (int)next_int(&r);
+        x->node = (int)next_int(&r);
+        x->n_picks = (int)next_int(&r);
+        if (r.bad || x->cursor >= L->n_cursors || x->node < 0 || x->node >= L->n_nodes || x->n_picks < 0 ||
+            r.end - r.p < 2 * (int64_t)x->n_picks)
+            goto bad;
+        x->picks = (int64_t *)r.p;
+        r.p += 2 * x->n_picks;
+        int width = x->cursor >= 0 ? L->nodes[L->cursors[x->cursor].ring].n_out : L->nodes[x->node].n_in;
+        for (int q = 0; q < x->n_picks; q++)
+            if (x->picks[2 * q] < 0 || x->picks[2 * q] >= L->n_record || x->picks[2 * q + 1] < 0 ||
+                x->picks[2 * q + 1] >= width)
+                goto bad;
+    }
+    for (int i = 0; i < L->n_nodes; i++)   /* group picks read the producer's outputs: check now */
+        for (int k = 0; k < L->nodes[i].n_groups; k++) {
+            Group *gr = &L->nodes[i].groups[k];
+            for (int q = 0; q < gr->n_picks; q++)
+                if (gr->picks[2 * q + 1] >= L->nodes[L->cursors[gr->cursor].ring].n_out)
+                    goto bad;
+        }
+    if (r.bad || r.p != r.end)
+        goto bad;
+    return capsule;
+bad:
+    Py_DECREF(capsule);
+    PyErr_SetString(PyExc_ValueError, "loop_new: a malformed loop specification");
+    return NULL;
+nomem:
+    Py_DECREF(capsule);
+    return PyErr_NoMemory();
+}
+
+/* The publication a cursor reads at ``limit``: the newest whose stamp is <= limit. */
+static inline int64_t advance(Loop *L, Cursor *c, int64_t limit)
+{
+    Ring *g = &L->rings[c->ring];
+    const int64_t *stamp = c->use_start ? g->stamp_start : g->stamp_end;
+    while (c->head < g->newest && stamp[(c->head + 1) & g->mask] <= limit)
+        c->head++;
+    return c->head;
+}
+
+static inline const double *published(Loop *L, int ring, int64_t seq)
+{
+    Ring *g = &L->rings[ring];
+    return g->values + (size_t)(seq & g->mask) * (size_t)(g->n_out ? g->n_out : 1);
+}
+
+static inline int interrupt_pending(Loop *L)
+{
+    return PyList_GET_SIZE(L->pending) > 0 && PyObject_IsTrue(PyList_GET_ITEM(L->pending, 0)) == 1;
+}
+
+/* A new publication of node i would overwrite one a cursor still reads. */
+static int ring_full(Loop *L, int i)
+{
+    Ring *g = &L->rings[i];
+    int64_t seq = g->newest + 1;
+    for (int c = 0; c < L->n_cursors; c++)
+        if (L->cursors[c].ring == i && seq - L->cursors[c].head > g->mask)
+            return 1;
+    return 0;
+}
+
+static int fail(Loop *L, int node, int call, int status)
+{
+    L->failed_node = node;
+    L->failed_call = call;
+    L->failed_status = status;
+    return status < 0 ? INTERRUPTED : FAILED;
+}
+
+/* Node i's inputs at tick t, set when the Python loop would set them. */
+static int gather_and_set(Loop *L, int i, Node *n, int64_t t)
+{
+    double *values = n->values;
+    if (n->contiguous) {
+        Cursor *c = &L->cursors[n->c_cursor];
+        int64_t head = advance(L, c, t - c->delay);
+        if (head == n->last_head && n->has_last_set && L->lazy)
+            return 0;                      /* the publication set last time */
+        memcpy(values, published(L, c->ring, head) + n->c_a, sizeof(double) * n->n_in);
+        n->last_head = head;
+    } else {
+        memset(values, 0, sizeof(double) * n->n_in);
+        for (int k = 0; k < n->n_groups; k++) {
+            Group *gr = &n->groups[k];
+            Cursor *c = &L->cursors[gr->cursor];
+            const double *o = published(L, c->ring, advance(L, c, t - c->delay));
+            for (int q = 0; q < gr->n_picks; q++)
+                values[gr->picks[2 * q]] = o[gr->picks[2 * q + 1]];
+        }
+    }
+    memcpy(n->applied, values, sizeof(double) * n->n_in);
+    int differ = !n->has_last_set || !L->lazy;
+    for (int k = 0; k < n->n_in && !differ; k++)   /* equal and non-zero: the same bits */
+        differ = values[k] != n->last_set[k] || values[k] == 0.0;
+    if (!differ)
+        return 0;
+    if (n->n_in == 0)
+        return 0;
+    int status = n->set_real(n->comp, n->vr_in, (size_t)n->n_in, values);
+    if (interrupt_pending(L))
+        return fail(L, i, CALL_SET, -1);
+    if (status > 1)
+        return fail(L, i, CALL_SET, status);
+    memcpy(n->last_set, values, sizeof(double) * n->n_in);
+    n->has_last_set = 1;
+    n->sets++;
+    return 0;
+}
+
+static int step_node(Loop *L, int i, Node *n, int64_t t)
+{
+    if (n->n_in) {
+        int code = gather_and_set(L, i, n, t);
+        if (code)
+            return code;
+    }
+    int64_t t_end;
+    double h;
+    if (t >= n->offset) {                  /* on the node's grid */
+        t_end = t + n->step;
+        if (t_end > L->stop) {
+            t_end = L->stop;
+            h = (double)(t_end - t) / (double)L->tps;
+        } else {
+            h = n->h;
+        }
+    } else {
+        t_end = n->offset < L->stop ? n->offset : L->stop;
+        h = (double)(t_end - t) / (double)L->tps;
+    }
+    double ts = (double)t / (double)L->tps;
+    n->last_time = ts;
+    int status = n->do_step(n->comp, ts, h, 1);
+    if (interrupt_pending(L))
+        return fail(L, i, CALL_STEP, -1);
+    if (status > 1)
+        return fail(L, i, CALL_STEP, status);
+    int64_t k = n->steps++;
+    if (n->fetch != NULL && (k >= n->n_fetch || !n->fetch[k])) {
+        n->nxt = t_end;                    /* nobody reads this publication */
+        return 0;
+    }
+    if (ring_full(L, i)) {
+        L->failed_node = i;
+        return OVERFLOW;
+    }
+    Ring *g = &L->rings[i];
+    int64_t seq = g->newest + 1;
+    double *slot = g->values + (size_t)(seq & g->mask) * (size_t)(g->n_out ? g->n_out : 1);
+    if (n->n_out) {
+        status = n->get_real(n->comp, n->vr_out, (size_t)n->n_out, slot);
+        if (interrupt_pending(L))
+            return fail(L, i, CALL_GET, -1);
+        if (status > 1)
+            return fail(L, i, CALL_GET, status);
+        n->gets++;
+    }
+    g->stamp_end[seq & g->mask] = t_end;
+    g->stamp_start[seq & g->mask] = t;
+    g->newest = seq;
+    n->nxt = t_end;
+    return 0;
+}
+
+/* The rows of the record ticks before ``upto`` appended to ``rows`` as (tick, [values]);
+ * 1 when one of them is not finite or beyond the bound, -1 on a Python error. */
+static int record(Loop *L, int64_t upto, PyObject *rows)
+{
+    int flagged = 0;
+    while (L->rec_pos < L->n_ticks && L->record_ticks[L->rec_pos] < upto) {
+        int64_t tick = L->record_ticks[L->rec_pos];
+        PyObject *values = PyList_New(L->n_record);
+        if (values == NULL)
+            return -1;
+        for (int s = 0; s < L->n_record; s++) {
+            Py_INCREF(Py_None);
+            PyList_SET_ITEM(values, s, Py_None);
+        }
+        for (int e = 0; e < L->n_rec; e++) {
+            RecEntry *x = &L->rec[e];
+            const double *src;
+            if (x->cursor >= 0) {
+                Cursor *c = &L->cursors[x->cursor];
+                src = published(L, c->ring, advance(L, c, tick));
+            } else {
+                src = L->nodes[x->node].applied;
+            }
+            for (int q = 0; q < x->n_picks; q++) {
+                double v = src[x->picks[2 * q + 1]];
+                if (!isfinite(v) || fabs(v) > L->bound)
+                    flagged = 1;
+                PyObject *f = PyFloat_FromDouble(v);
+                if (f == NULL) {
+                    Py_DECREF(values);
+                    return -1;
+                }
+                Py_SETREF(PyList_GET_ITEM(values, x->picks[2 * q]), f);
+            }
+        }
+        PyObject *row = Py_BuildValue("(LN)", (long long)tick, values);
+        if (row == NULL || PyList_Append(rows, row) < 0) {
+            Py_XDECREF(row);
+            return -1;
+        }
+        Py_DECREF(row);
+        L->rec_pos++;
+    }
+    return flagged;
+}
+
+/* loop_run(loop, max_macro, max_rows) -> (code, rows, macro steps so far, tick): step until
+ * done (code 0), the budget is spent or a row ends the batch (1), a call failed (2), an
+ * interrupt is pending (3) or a ring would overflow (4); rows: [(tick, [values])] recorded
+ * meanwhile. */
+PyObject *loop_run(PyObject *self, PyObject *args)
+{
+    PyObject *capsule;
+    long long max_macro, max_rows;
+    if (!PyArg_ParseTuple(args, "OLL", &capsule, &max_macro, &max_rows))
+        return NULL;
+    Loop *L = PyCapsule_GetPointer(capsule, CAPSULE);
+    if (L == NULL)
+        return NULL;
+    PyObject *rows = PyList_New(0);
+    if (rows == NULL)
+        return NULL;
+    int code = BUDGET;
+    long long macro = 0;
+    while (1) {
+        if (L->t >= L->stop) {
+            code = DONE;
+            break;
+        }
+        if (macro >= max_macro || PyList_GET_SIZE(rows) >= max_rows)
+            break;
+        int64_t t = L->t, t_new = INT64_MAX;
+        int stopped = 0;
+        for (int r = 0; r < L->n_nodes && !stopped; r++) {
+            int i = L->order[r];
+            Node *n = &L->nodes[i];
+            if (n->nxt != t)
+                continue;
+            stopped = step_node(L, i, n, t);
+        }
+        if (stopped) {
+            L->last_macro = t;
+            code = stopped;
+            break;
+        }
+        for (int i = 0; i < L->n_nodes; i++)
+            if (L->nodes[i].nxt < t_new)
+                t_new = L->nodes[i].nxt;
+        L->last_macro = t;
+        L->t = t_new;
+        L->count++;
+        macro++;
+        int flagged = record(L, t_new, rows);
+        if (flagged < 0) {
+            Py_DECREF(rows);
+            return NULL;
+        }
+        if (flagged)
+            break;
+    }
+    return Py_BuildValue("(iNLL)", code, rows, (long long)L->count, (long long)L->t);
+}
+
+/* loop_state(loop) -> dict: what the Python side needs to take over (see compiled_loop). */
+PyObject *loop_state(PyObject *self, PyObject *capsule)
+{
+    Loop *L = PyCapsule_GetPointer(capsule, CAPSULE);
+    if (L == NULL)
+        return NULL;
+    PyObject *nodes = PyList_New(L->n_nodes), *cursors = PyList_New(L->n_cursors);
+    if (nodes == NULL || cursors == NULL)
+        goto error;
+    for (int i = 0; i < L->n_nodes; i++) {
+        Node *n = &L->nodes[i];
+        PyObject *applied = PyList_New(n->n_in);
+        if (applied == NULL)
+            goto error;
+        for (int k = 0; k < n->n_in; k++)
+            PyList_SET_ITEM(applied, k, PyFloat_FromDouble(n->applied[k]));
+        PyObject *item = Py_BuildValue("{sLsLsLsLsdsN}", "nxt", (long long)n->nxt, "steps", (long long)n->steps,
+                                       "sets", (long long)n->sets, "gets", (long long)n->gets, "last_time",
+                                       n->last_time, "applied", applied);
+        if (item == NULL)
+            goto error;
+        PyList_SET_ITEM(nodes, i, item);
+    }
+    for (int c = 0; c < L->n_cursors; c++) {   /* each cursor's queue: its head and what follows */
+        Cursor *cu = &L->cursors[c];
+        Ring *g = &L->rings[cu->ring];
+        PyObject *queue = PyList_New(0);
+        if (queue == NULL)
+            goto error;
+        PyList_SET_ITEM(cursors, c, queue);
+        for (int64_t seq = cu->head; seq <= g->newest; seq++) {
+            const double *o = published(L, cu->ring, seq);
+            PyObject *values = PyList_New(g->n_out);
+            if (values == NULL)
+                goto error;
+            for (int k = 0; k < g->n_out; k++)
+                PyList_SET_ITEM(values, k, PyFloat_FromDouble(o[k]));
+            int64_t stamp = cu->use_start ? g->stamp_start[seq & g->mask] : g->stamp_end[seq & g->mask];
+            PyObject *entry = Py_BuildValue("(LLN)", (long long)seq, (long long)stamp, values);
+            if (entry == NULL || PyList_Append(queue, entry) < 0) {
+                Py_XDECREF(entry);
+                goto error;
+            }
+            Py_DECREF(entry);
+        }
+    }
+    return Py_BuildValue("{sLsLsLsLsisisisNsN}", "t", (long long)L->t, "last_macro", (long long)L->last_macro,
+                         "rec_pos", (long long)L->rec_pos, "count", (long long)L->count, "failed_node",
+                         L->failed_node, "failed_call", L->failed_call, "failed_status", L->failed_status, "nodes",
+                         nodes, "cursors", cursors);
+error:
+    Py_XDECREF(nodes);
+    Py_XDECREF(cursors);
+    return NULL;
+}

@@ -1,0 +1,219 @@
+"""``Stepper``'s loop in compiled code (``_loop.c``), where the schedule allows it.
+
+It takes FMU instances (``fmu_access.FmuInstance``) exchanging only Real ports, with no
+events and no jitter: the schedules of the paper's scenarios and of most foreign systems.
+It makes the calls the Python loop (``Stepper._loop``) makes, in the same order with the
+same values (checked bit for bit, call for call, by tests/test_compiled_loop.py), without
+the interpreter's cost per call: the master's own logic and the ctypes layer, about two
+thirds of its time per macro step on the paper's schedules.
+
+The C loop steps until a budget is spent and hands back the record rows it made; they go to
+the sink here, in order. When it stops early (a call returned Error or worse, an interrupt
+is pending, a row is not finite or beyond the bound) or at the end, its state is taken over
+by the ``Stepper`` (``_take_over``): step counts, the next point of every node, the inputs
+applied, every queue of publications and the record position, so that ``record_stop`` and
+the errors are those of the Python loop. ``ENABLED = False`` (or ``PIPO_COSIM_NO_NATIVE``)
+keeps every run in Python.
+
+The specification handed to ``_native.loop_new`` is a flat int64 array, read in this order:
+``n_nodes, n_cursors, n_rec, n_record, stop, ticks_per_second``; per cursor ``ring,
+use_start, delay``; per node ``component, fmi2SetReal, fmi2DoStep, fmi2GetReal, n_in,
+n_out, step, offset, ring capacity, contiguous, its cursor, a, b, n_groups``, the value
+references in and out, then per group ``cursor, n_picks`` and its ``(input, output)``
+position pairs; the order; per record entry ``cursor (-1: the node's applied inputs),
+node, n_picks`` and its ``(slot, position)`` pairs.
+"""
+from __future__ import annotations
+
+import ctypes
+import math
+
+import numpy as np
+
+from . import fmu_access, interrupts, native
+from .reads import n_points
+
+ENABLED = True
+_DONE, _BUDGET, _FAILED, _INTERRUPTED, _OVERFLOW = range(5)
+_FUNCTION = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
+_MACRO_BUDGET = 2000          # macro steps per call at most: progress and Ctrl-C are seen between calls
+_ROW_BUDGET = 256             # record rows per call at most
+
+
+def why_not(stepper) -> str | None:
+    """Why ``stepper`` must run in Python (None: it can run compiled)."""
+    if not ENABLED or native._native is None:
+        return "the compiled loop is off or not built"
+    for node in stepper.nodes:
+        slave = node.slave
+        if type(slave) is not fmu_access.FmuInstance:
+            return f"{node.name} is not an FMU instance"
+        if node.events or node.jitter:
+            return f"{node.name} has events or jitter"
+        if slave.state != fmu_access.INITIALISED or slave._in_n != len(node.inputs) or \
+                slave._out_n != len(node.outputs):
+            return f"{node.name} exchanges non-Real ports or is not initialised"
+    return None
+
+
+def _capacity(step: int, spans) -> int:
+    """Publications a ring of a node stepping ``step`` ticks keeps: a power of two above the
+    most its slowest reader lags (``spans``: per reader, the ticks it may lag by)."""
+    lag = max([span // step for span in spans], default=0) + 8
+    return 1 << max(3, lag.bit_length())
+
+
+def _record_gap(stepper) -> int:
+    """The longest stretch (ticks) between the recorder's reads of a history."""
+    ticks = [0] + list(stepper.record_ticks) + [stepper.stop]
+    return max(b - a for a, b in zip(ticks, ticks[1:]))
+
+
+def _cursors(stepper):
+    """One cursor per queue of publications: ``{id(queue): index}`` and the cursors
+    ``(ring, use_start, delay, queue)``, inputs first, then the recorded histories."""
+    delay_of = {id(q): d for groups in stepper.in_groups for q, d, _ in groups}
+    index, cursors = {}, []
+    for p, groups in enumerate(stepper.out_groups):
+        for q, use_start in groups:
+            index[id(q)] = len(cursors)
+            cursors.append((p, int(use_start), delay_of[id(q)], q))
+    for p, hist in enumerate(stepper.history):
+        if hist is not None:
+            index[id(hist)] = len(cursors)
+            cursors.append((p, 0, 0, hist))
+    return index, cursors
+
+
+def build(stepper, reads):
+    """The C loop for ``stepper`` (see the module docstring for its specification) and the
+    cursors' queues, in cursor order."""
+    nodes = stepper.nodes
+    index, cursors = _cursors(stepper)
+    spans = [[] for _ in nodes]          # per producer: how far (ticks) each reader may lag
+    gap = _record_gap(stepper)
+    for ring, _, _, q in cursors:
+        if q is stepper.history[ring]:
+            spans[ring].append(gap + nodes[ring].step)
+    for dst, groups in enumerate(stepper.in_groups):
+        for q, delay, _ in groups:
+            ring = cursors[index[id(q)]][0]
+            spans[ring].append(delay + max(nodes[dst].step, nodes[dst].offset) + 2 * nodes[ring].step)
+    spec = [len(nodes), len(cursors), len(stepper._rec_plan), len(stepper.record), stepper.stop, stepper.tps]
+    for ring, use_start, delay, _ in cursors:
+        spec += [ring, use_start, delay]
+    masks, initial = [], []
+    for i, node in enumerate(nodes):
+        inst = node.slave
+        groups = stepper.in_groups[i]
+        contiguous = _contiguous(node, groups)
+        spec += [inst._c, _address(inst._lib_set_real), _address(inst._lib_do_step), _address(inst._lib_get_real),
+                 len(node.inputs), len(node.outputs), node.step, node.offset, _capacity(node.step, spans[i])]
+        spec += [1, index[id(groups[0][0])], contiguous[0], contiguous[1]] if contiguous else [0, -1, 0, 0]
+        spec.append(len(groups))
+        spec += list(inst._in_vr)[:len(node.inputs)] + list(inst._out_vr)[:len(node.outputs)]
+        for q, _, picks in groups:
+            spec += [index[id(q)], len(picks)]
+            for pair in picks:
+                spec += list(pair)
+        initial += [float(v) for v in node.initial_outputs]
+        use_mask = stepper.lazy and reads.applies(i)
+        masks.append(bytes(reads.needed(i, 0, n_points(node.step, node.offset, stepper.stop))) if use_mask else None)
+    spec += list(stepper.order)
+    for q, idx, picks, _ in stepper._rec_plan:
+        spec += [index[id(q)] if q is not None else -1, idx, len(picks)]
+        for pair in picks:
+            spec += list(pair)
+    bound = getattr(stepper, "row_bound", None)
+    loop = native._native.loop_new(np.array(spec, dtype=np.int64), np.array(initial, dtype=np.float64),
+                                   np.array(stepper.record_ticks, dtype=np.int64), masks,
+                                   fmu_access._PENDING_INTERRUPT, math.inf if bound is None else float(bound),
+                                   stepper.lazy)
+    return loop, [q for *_, q in cursors]
+
+
+def _contiguous(node, groups):
+    """``(a, b)`` when node's inputs 0..n-1 are outputs a..b-1 of one producer (as ``Stepper.run``
+    decides), else None."""
+    if len(groups) != 1:
+        return None
+    _, _, picks = groups[0]
+    dst, src = [d for d, _ in picks], [s for _, s in picks]
+    if dst == list(range(len(node.inputs))) and src == list(range(src[0], src[0] + len(src))):
+        return src[0], src[0] + len(src)
+    return None
+
+
+def _address(fn) -> int:
+    return ctypes.cast(fn, ctypes.c_void_p).value
+
+
+def run(stepper, reads, progress=None) -> None:
+    """Step ``stepper`` to its stop time in compiled code; exceptions as the Python loop
+    raises them, with its state taken over first. ``progress(fraction)`` every 2000 macro
+    steps, as in Python."""
+    loop, queues = build(stepper, reads)
+    run_loop, sink, stop = native._native.loop_run, stepper.sink, stepper.stop
+    count = 0
+    while True:
+        if interrupts.requested:               # Ctrl-C or SIGTERM under the CLI: between steps
+            state = _take_over(stepper, loop, queues)
+            stepper.time, stepper._raised_in = state["t"], -1
+            raise KeyboardInterrupt
+        code, rows, done, t = run_loop(loop, _MACRO_BUDGET - count % _MACRO_BUDGET, _ROW_BUDGET)
+        if rows and sink is not None:
+            _sink_rows(stepper, loop, queues, sink, rows)
+        if progress is not None and done // _MACRO_BUDGET > count // _MACRO_BUDGET:
+            progress(t / stop)
+        count = done
+        if code == _DONE:
+            _take_over(stepper, loop, queues)
+            return
+        if code != _BUDGET:
+            _stopped(stepper, loop, queues, code)
+
+
+def _sink_rows(stepper, loop, queues, sink, rows) -> None:
+    """The rows to the sink; if it raises (a divergence), the state is the Python loop's there."""
+    for k, (tick, values) in enumerate(rows):
+        try:
+            sink(tick, values)
+        except BaseException:
+            state = _take_over(stepper, loop, queues)
+            stepper._rec_pos = state["rec_pos"] - len(rows) + k
+            stepper.time, stepper._raised_in = state["last_macro"], -1
+            raise
+
+
+def _stopped(stepper, loop, queues, code) -> None:
+    """Raise what the Python loop raises where the C loop stopped."""
+    state = _take_over(stepper, loop, queues)
+    stepper.time = state["last_macro"]
+    i = state["failed_node"]
+    stepper._raised_in = i
+    if code == _OVERFLOW:
+        raise RuntimeError(f"compiled loop: the publication ring of {stepper.nodes[i].name} overflowed")
+    if code == _INTERRUPTED:
+        fmu_access._raise_pending_interrupt()
+        raise KeyboardInterrupt
+    slave = stepper.nodes[i].slave
+    slave._check(_FUNCTION[state["failed_call"]], state["failed_status"])
+    raise RuntimeError(f"compiled loop: {stepper.nodes[i].name}'s status {state['failed_status']} raised nothing")
+
+
+def _take_over(stepper, loop, queues) -> dict:
+    """The C loop's state into ``stepper`` (and the instances' times); returns it."""
+    state = native._native.loop_state(loop)
+    stepper._nxt = [n["nxt"] for n in state["nodes"]]
+    for i, n in enumerate(state["nodes"]):
+        stepper.steps[i] = n["steps"]
+        stepper.applied[i] = n["applied"]
+        if not math.isnan(n["last_time"]):
+            stepper.nodes[i].slave.time = n["last_time"]
+    stepper.calls_made = [(n["sets"], n["steps"], n["gets"]) for n in state["nodes"]]
+    for q, entries in zip(queues, state["cursors"]):
+        q.clear()
+        q.extend((stamp, values) for _, stamp, values in entries)
+    stepper._rec_pos = state["rec_pos"]
+    return state
+

@@ -1,0 +1,146 @@
+"""The compiled stepping loop (orchestrator/cosim/_loop.c, compiled_loop.py) against the
+Python loop (``Stepper._loop``), the reference: the same record rows bit for bit, the same
+step counts, the same error, the same point reached and the same rows kept after a stop.
+
+The FMU is ``tests/data/mixer`` (C): its outputs change with every value it was set and
+count every fmi2SetReal, fmi2DoStep and fmi2GetReal it had, so a call made, skipped or
+reordered, or a value taken from the wrong publication, shows in the recorded rows.
+Schedules are drawn at random (hypothesis): step sizes, offsets, delays, Jacobi or
+Gauss-Seidel in any order, record intervals, a failing step, a request to end, an interrupt
+held inside a call.
+"""
+from __future__ import annotations
+
+from collections import deque
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from c_fmu import build_c_fmu
+from orchestrator.cosim import compiled_loop, fmu_access, native
+from orchestrator.cosim.algorithm import Link, Node, Stepper
+from orchestrator.cosim.errors import EndRequested, FmuCallError
+
+pytestmark = pytest.mark.skipif(native._native is None, reason=native.describe())
+
+TPS = 1000                                          # ticks per second: 1 ms
+OUTPUTS = ["y0", "y1", "sets", "steps", "gets"]
+
+
+@pytest.fixture(scope="module")
+def mixer(tmp_path_factory):
+    path = build_c_fmu("mixer", "Mixer", tmp_path_factory.mktemp("mixer"))
+    loaded = fmu_access.open_fmu(path)
+    yield loaded
+    loaded.close()
+
+
+@st.composite
+def schedules(draw):
+    n = draw(st.integers(1, 3))
+    steps = [draw(st.sampled_from([1, 2, 3, 5, 10])) for _ in range(n)]
+    offsets = [draw(st.integers(0, s - 1)) if draw(st.booleans()) else 0 for s in steps]
+    links = []
+    for dst in range(n):
+        for pos in range(draw(st.integers(0, 2))):
+            links.append(Link(draw(st.integers(0, n - 1)), draw(st.integers(0, len(OUTPUTS) - 1)), dst, pos,
+                              draw(st.sampled_from([0, 0, 1, 3, 10]))))
+    gauss_seidel = draw(st.booleans())
+    order = draw(st.permutations(range(n)))
+    stop = draw(st.integers(1, 60))
+    record_step = draw(st.sampled_from([1, 2, 7, 50]))
+    stop_kind = draw(st.sampled_from([None, None, "fail_at", "end_at", "log_at"]))
+    stop_at = (draw(st.integers(0, n - 1)), draw(st.integers(0, stop))) if stop_kind else None
+    return steps, offsets, links, gauss_seidel, order, stop, record_step, stop_kind, stop_at
+
+
+class _Interrupting(deque):
+    """An instance's message log whose "log_at reached" is a Ctrl-C held by pythonfmu's
+    guard inside the call (what ``install_pythonfmu_guard`` does)."""
+
+    def append(self, message):
+        super().append(message)
+        if "log_at reached" in message:
+            fmu_access._PENDING_INTERRUPT[0] = True
+
+
+def run(loaded, schedule, compiled: bool, lazy: bool = True) -> dict:
+    """One run of ``schedule`` on fresh instances; what it recorded and how it ended."""
+    steps, offsets, links, gauss_seidel, order, stop, record_step, stop_kind, stop_at = schedule
+    n = len(steps)
+    insts = []
+    try:
+        nodes = []
+        for i in range(n):
+            inst = fmu_access.FmuInstance(f"m{i}", loaded)
+            insts.append(inst)
+            inst.instantiate()
+            inst.messages = _Interrupting(maxlen=50)
+            params = {"ident": float(i + 1)}
+            if stop_at is not None and stop_at[0] == i:
+                params[stop_kind] = stop_at[1] / TPS
+            inst.initialize(params, 0.0, stop / TPS)
+            inputs = [f"u{p}" for p in range(sum(1 for ln in links if ln.dst == i))]
+            inst.bind(inputs, OUTPUTS)
+            nodes.append(Node(f"m{i}", inst, steps[i], offsets[i], inputs, OUTPUTS, list(inst.get_outputs())))
+        record = [(f"m{i}.{name}", "out", i, p) for i in range(n) for p, name in enumerate(OUTPUTS)]
+        record += [(f"m{i}.{name}", "in", i, p) for i, node in enumerate(nodes) for p, name in enumerate(node.inputs)]
+        rows = []
+        stepper = Stepper(nodes, links, stop, TPS, gauss_seidel, order, record, list(range(0, stop + 1, record_step)),
+                          sink=lambda tick, values: rows.append((tick, list(values))), lazy=lazy)
+        before = compiled_loop.ENABLED
+        compiled_loop.ENABLED = compiled
+        ended = None
+        try:
+            stepper.run()
+        except (FmuCallError, EndRequested, KeyboardInterrupt) as exc:
+            ended = (type(exc).__name__, str(exc), stepper.time)
+            stepper.record_stop()
+        finally:
+            compiled_loop.ENABLED = before
+            fmu_access._PENDING_INTERRUPT[0] = False
+        return {"rows": rows, "steps": list(stepper.steps), "ended": ended, "compiled": stepper.compiled,
+                "states": [inst.state for inst in insts]}
+    finally:
+        for inst in insts:
+            inst.close()
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(schedule=schedules())
+def test_the_compiled_loop_makes_the_python_loops_calls_and_rows(mixer, schedule):
+    python = run(mixer, schedule, compiled=False)
+    compiled = run(mixer, schedule, compiled=True)
+    assert compiled["compiled"] and not python["compiled"]
+    assert compiled == dict(python, compiled=True)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(schedule=schedules())
+def test_the_eager_compiled_loop_is_the_eager_python_loop(mixer, schedule):
+    """``lazy=False``: every input set and every output fetched on every step, both ways."""
+    python = run(mixer, schedule, compiled=False, lazy=False)
+    compiled = run(mixer, schedule, compiled=True, lazy=False)
+    assert compiled == dict(python, compiled=True)
+
+
+def test_a_failing_step_stops_both_loops_at_the_same_point_with_the_same_error(mixer):
+    schedule = ([1, 3], [0, 1], [Link(1, 0, 0, 0), Link(0, 1, 1, 0, 3)], False, [0, 1], 40, 2, "fail_at", (1, 22))
+    python, compiled = run(mixer, schedule, False), run(mixer, schedule, True)
+    assert python["ended"][0] == "FmuCallError" and "fmi2DoStep" in python["ended"][1]
+    assert compiled == dict(python, compiled=True) and compiled["states"][1] == fmu_access.FAILED
+
+
+def test_an_interrupt_held_inside_a_call_stops_both_loops_alike(mixer):
+    schedule = ([2, 5], [0, 0], [Link(1, 0, 0, 0), Link(0, 0, 1, 0), Link(0, 4, 1, 1)], True, [1, 0], 50, 1,
+                "log_at", (0, 17))
+    python, compiled = run(mixer, schedule, False), run(mixer, schedule, True)
+    assert python["ended"][0] == "KeyboardInterrupt" and python["rows"]
+    assert compiled == dict(python, compiled=True)
+
+
+def test_runs_that_need_python_are_told_why():
+    node = Node("x", object(), 1)
+    stepper = Stepper([node], [], 5, TPS)
+    assert "is not an FMU instance" in compiled_loop.why_not(stepper)
