@@ -9,21 +9,28 @@ import pytest
 
 from orchestrator import load_scenario
 from orchestrator.api import System
+from orchestrator.cosim import compiled_loop, native
 from orchestrator.cosim.run import run
 
 DATA = Path(__file__).parent / "data"
 CASES = json.loads((DATA / "slow_path.json").read_text())
 
 
+@pytest.mark.parametrize("loop", ["compiled", "python"])
 @pytest.mark.parametrize("key", sorted(CASES))
-def test_results_equal_the_stored_slow_path(fmu_dir, key):
+def test_results_equal_the_stored_slow_path(fmu_dir, key, loop, monkeypatch):
     """tests/data/slow_path.npz was written by the master before its hot loop was optimised
-    (commit "Bad input and faults ..."): every recorded value must be identical."""
+    (commit "Bad input and faults ..."): every recorded value must be identical, with the
+    loop in compiled code (``compiled_loop``) and in Python."""
+    if loop == "compiled" and native._native is None:
+        pytest.skip(native.describe())
+    monkeypatch.setattr(compiled_loop, "ENABLED", loop == "compiled")
     stored = np.load(DATA / "slow_path.npz")
     case = dict(CASES[key])
     name = case.pop("name")
     with System(load_scenario(name, **case)) as system:     # the master alone
         res = run(system)
+    assert res.extra["loop"] == ("python" if key == "jitter" else loop)     # jitter: always in Python
     assert np.array_equal(res.time, stored[f"{key}.time"])
     for sig in ("plant.x1", "actuator.u", "controller.u_cmd"):
         assert np.array_equal(res.signals[sig], stored[f"{key}.{sig}"]), sig
@@ -33,8 +40,10 @@ def test_bench_case_runs_and_reports(fmu_dir, tmp_path):
     from orchestrator.studies.bench import system_case, write_reports
     case = system_case("smoke", "sdof-paper", reps=1, stop=0.2, masters=False, log=None)
     assert case["macro_steps"] == 2000 and case["do_steps"] == 2000 + 200 + 2000
-    for key in ("orchestrator", "floor", "floor-same-calls", "reference"):
+    for key in ("orchestrator", "floor", "floor-same-calls", "reference") + \
+            (("floor-same-calls-compiled",) if native._native is not None else ()):
         assert case[key]["wall_s"] > 0 and case[key]["us_per_macro_step"] > 0
+    assert "orchestrator-python" not in case          # with masters only
     # the traced orchestrator steps every instance as scheduled and skips calls the floor makes
     calls = case["calls"]["orchestrator"]
     assert calls["do_step"] == case["do_steps"]
@@ -90,3 +99,22 @@ def test_import_seconds_sums_the_top_level_imports():
            "import time:      1000 |      40000 |     numpy._core\n"
            "import time:      5000 |      50000 | numpy\n")
     assert import_seconds(log) == 0.0503
+
+
+def test_the_compiled_floor_replays_every_traced_call(fmu_dir):
+    """``replay_tape`` keeps every traced call in order; ``replay_calls`` makes them all on
+    fresh instances (the count it returns) and refuses a tape that does not fit the FMUs."""
+    if native._native is None:
+        pytest.skip(native.describe())
+    from orchestrator.studies.bench import _floor_compiled, orchestrator_calls, replay_tape
+    scn = load_scenario("sdof-paper", stop_time=0.05, algorithm="jacobi")
+    trace = orchestrator_calls(scn)
+    ops, values = replay_tape(trace)
+    assert len(ops) == 3 * len(trace) and list(ops[:3]) == [{"set_inputs": 0, "do_step": 1, "get_outputs": 2}[
+        trace[0][1]], trace[0][0], 0]
+    steps = [k for k in range(len(trace)) if trace[k][1] == "do_step"]
+    assert [values[ops[3 * k + 2]:ops[3 * k + 2] + 2].tolist() for k in steps[:3]] == \
+        [list(trace[k][2]) for k in steps[:3]]
+    assert _floor_compiled(scn, (ops, values)) > 0
+    with pytest.raises(ValueError, match="malformed"):
+        native._native.replay_calls(np.array([1, 0, 0, 0, 0, 5, 5], dtype=np.int64), ops, values)

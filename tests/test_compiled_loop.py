@@ -6,8 +6,8 @@ The FMU is ``tests/data/mixer`` (C): its outputs change with every value it was 
 count every fmi2SetReal, fmi2DoStep and fmi2GetReal it had, so a call made, skipped or
 reordered, or a value taken from the wrong publication, shows in the recorded rows.
 Schedules are drawn at random (hypothesis): step sizes, offsets, delays, Jacobi or
-Gauss-Seidel in any order, record intervals, a failing step, a request to end, an interrupt
-held inside a call.
+Gauss-Seidel in any order, record intervals, events on a connected input and on a parameter,
+a failing step, a request to end, an interrupt held inside a call.
 """
 from __future__ import annotations
 
@@ -52,7 +52,9 @@ def schedules(draw):
     record_step = draw(st.sampled_from([1, 2, 7, 50]))
     stop_kind = draw(st.sampled_from([None, None, "fail_at", "end_at", "log_at"]))
     stop_at = (draw(st.integers(0, n - 1)), draw(st.integers(0, stop))) if stop_kind else None
-    return steps, offsets, links, gauss_seidel, order, stop, record_step, stop_kind, stop_at
+    events = sorted(draw(st.lists(st.tuples(st.integers(0, n - 1), st.integers(0, stop), st.sampled_from(["u0", "ident"]),
+                                            st.sampled_from([0.0, 2.5, -1.0])), max_size=4)))
+    return steps, offsets, links, gauss_seidel, order, stop, record_step, stop_kind, stop_at, events
 
 
 class _Interrupting(deque):
@@ -67,7 +69,8 @@ class _Interrupting(deque):
 
 def run(loaded, schedule, compiled: bool, lazy: bool = True) -> dict:
     """One run of ``schedule`` on fresh instances; what it recorded and how it ended."""
-    steps, offsets, links, gauss_seidel, order, stop, record_step, stop_kind, stop_at = schedule
+    steps, offsets, links, gauss_seidel, order, stop, record_step, stop_kind, stop_at = schedule[:9]
+    events = schedule[9] if len(schedule) > 9 else []
     n = len(steps)
     insts = []
     try:
@@ -83,7 +86,8 @@ def run(loaded, schedule, compiled: bool, lazy: bool = True) -> dict:
             inst.initialize(params, 0.0, stop / TPS)
             inputs = [f"u{p}" for p in range(sum(1 for ln in links if ln.dst == i))]
             inst.bind(inputs, OUTPUTS)
-            nodes.append(Node(f"m{i}", inst, steps[i], offsets[i], inputs, OUTPUTS, list(inst.get_outputs())))
+            nodes.append(Node(f"m{i}", inst, steps[i], offsets[i], inputs, OUTPUTS, list(inst.get_outputs()),
+                              [(tick, var, value) for node, tick, var, value in events if node == i]))
         record = [(f"m{i}.{name}", "out", i, p) for i in range(n) for p, name in enumerate(OUTPUTS)]
         record += [(f"m{i}.{name}", "in", i, p) for i, node in enumerate(nodes) for p, name in enumerate(node.inputs)]
         rows = []
@@ -137,6 +141,15 @@ def test_an_interrupt_held_inside_a_call_stops_both_loops_alike(mixer):
                 "log_at", (0, 17))
     python, compiled = run(mixer, schedule, False), run(mixer, schedule, True)
     assert python["ended"][0] == "KeyboardInterrupt" and python["rows"]
+    assert compiled == dict(python, compiled=True)
+
+
+def test_an_event_that_fails_stops_both_loops_alike(mixer):
+    """An event on a variable the FMU refuses (fmi2SetReal of an output: fmi2Error)."""
+    schedule = ([1, 2], [0, 0], [Link(1, 0, 0, 0), Link(0, 0, 1, 0)], False, [0, 1], 20, 1, None, None,
+                [(0, 3, "u0", 1.0), (1, 6, "y0", 2.0)])
+    python, compiled = run(mixer, schedule, False), run(mixer, schedule, True)
+    assert python["ended"][0] == "FmuCallError" and "fmi2SetReal" in python["ended"][1]
     assert compiled == dict(python, compiled=True)
 
 

@@ -1,6 +1,6 @@
 /* The stepping loop of ``algorithm.Stepper`` in compiled code, for the schedules it can
  * take (``compiled_loop.py`` decides and builds it): FMU instances exchanging Real ports
- * through their fmi2SetReal / fmi2DoStep / fmi2GetReal, no events, no jitter. It makes the
+ * through their fmi2SetReal / fmi2DoStep / fmi2GetReal, without jitter. It makes the
  * calls the Python loop makes, in the same order and with the same values, bit for bit
  * (tests/test_compiled_loop.py): the same tick arithmetic, the same lazy sets (skipped when
  * the values equal the last ones set and none is zero, or, for one contiguous slice, when
@@ -12,8 +12,10 @@
  * last, stamped by the end of the producer's step or, on a Gauss-Seidel connection that
  * runs with the order, by its start. ``loop_run`` steps until its budget of macro steps or
  * rows is spent, a row is not finite or beyond the bound (the Python recorder stops there),
- * an FMI call returns Error or worse, or an interrupt is pending (pythonfmu's guard holds
- * it in a list); ``loop_state`` gives the state for the Python side to take over.
+ * an FMI call returns Error or worse, an interrupt is pending (pythonfmu's guard holds it
+ * in a list), or a node has events due (the Python side applies them with fmi2SetXxx by
+ * name, ``loop_events_applied``, and the loop goes on from that node); ``loop_state`` gives
+ * the state for the Python side to take over.
  *
  * The layout of ``spec`` (int64) is written by ``compiled_loop.build`` and read here in
  * the same order; see there.
@@ -28,7 +30,7 @@ typedef int (*fmi_set_real)(void *, const unsigned int *, size_t, const double *
 typedef int (*fmi_do_step)(void *, double, double, int);
 typedef int (*fmi_get_real)(void *, const unsigned int *, size_t, double *);
 
-enum { DONE = 0, BUDGET = 1, FAILED = 2, INTERRUPTED = 3, OVERFLOW = 4 };
+enum { DONE = 0, BUDGET = 1, FAILED = 2, INTERRUPTED = 3, OVERFLOW = 4, EVENT = 5 };
 enum { CALL_SET = 0, CALL_STEP = 1, CALL_GET = 2 };
 
 typedef struct {
@@ -63,6 +65,8 @@ typedef struct {
     int64_t c_a, c_b;
     const unsigned char *fetch;    /* one flag per step; NULL: fetch after every step */
     Py_ssize_t n_fetch;
+    const int64_t *ev_ticks;       /* the ticks of its events, sorted (applied by the Python side) */
+    int64_t n_ev, ev_pos;
     /* state */
     int64_t nxt, steps, sets, gets, last_head;
     int has_last_set;
@@ -88,6 +92,7 @@ typedef struct {
     const int64_t *record_ticks;
     /* state */
     int64_t t, last_macro, rec_pos, count;
+    int resume, event_node;        /* resume: the position in the order to go on from in tick t */
     int failed_node, failed_call, failed_status;
     PyObject *owned;               /* the spec, masks, ticks and pending list, kept alive */
     PyObject *pending;             /* [bool]: an interrupt held by pythonfmu's guard */
@@ -232,6 +237,11 @@ PyObject *loop_new(PyObject *self, PyObject *args)
         n->c_a = next_int(&r);
         n->c_b = next_int(&r);
         n->n_groups = (int)next_int(&r);
+        n->n_ev = next_int(&r);
+        if (r.bad || n->n_ev < 0 || r.end - r.p < n->n_ev)
+            goto bad;
+        n->ev_ticks = r.p;
+        r.p += n->n_ev;
         if (r.bad || n->n_in < 0 || n->n_out < 0 || n->step <= 0 || capacity < 2 || (capacity & (capacity - 1)) ||
             n->n_groups < 0)
             goto bad;
@@ -409,6 +419,10 @@ static int gather_and_set(Loop *L, int i, Node *n, int64_t t)
 
 static int step_node(Loop *L, int i, Node *n, int64_t t)
 {
+    if (n->ev_pos < n->n_ev && n->ev_ticks[n->ev_pos] <= t) {
+        L->event_node = i;                 /* its events first: the Python side applies them */
+        return EVENT;
+    }
     if (n->n_in) {
         int code = gather_and_set(L, i, n, t);
         if (code)
@@ -534,19 +548,23 @@ PyObject *loop_run(PyObject *self, PyObject *args)
         if (macro >= max_macro || PyList_GET_SIZE(rows) >= max_rows)
             break;
         int64_t t = L->t, t_new = INT64_MAX;
-        int stopped = 0;
-        for (int r = 0; r < L->n_nodes && !stopped; r++) {
+        int stopped = 0, r = L->resume;
+        for (; r < L->n_nodes; r++) {
             int i = L->order[r];
             Node *n = &L->nodes[i];
             if (n->nxt != t)
                 continue;
             stopped = step_node(L, i, n, t);
+            if (stopped)
+                break;
         }
         if (stopped) {
             L->last_macro = t;
+            L->resume = stopped == EVENT ? r : 0;
             code = stopped;
             break;
         }
+        L->resume = 0;
         for (int i = 0; i < L->n_nodes; i++)
             if (L->nodes[i].nxt < t_new)
                 t_new = L->nodes[i].nxt;
@@ -563,6 +581,38 @@ PyObject *loop_run(PyObject *self, PyObject *args)
             break;
     }
     return Py_BuildValue("(iNLL)", code, rows, (long long)L->count, (long long)L->t);
+}
+
+/* loop_event(loop) -> (node, its first event not applied, the time of its last step in s or
+ * NAN): where loop_run stopped with code 5. */
+PyObject *loop_event(PyObject *self, PyObject *capsule)
+{
+    Loop *L = PyCapsule_GetPointer(capsule, CAPSULE);
+    if (L == NULL)
+        return NULL;
+    Node *n = &L->nodes[L->event_node];
+    return Py_BuildValue("(iLd)", L->event_node, (long long)n->ev_pos, n->last_time);
+}
+
+/* loop_events_applied(loop, node, position): the Python side applied node's events up to
+ * ``position``; its inputs are set again at its step (as after any event). */
+PyObject *loop_events_applied(PyObject *self, PyObject *args)
+{
+    PyObject *capsule;
+    int i;
+    long long position;
+    if (!PyArg_ParseTuple(args, "OiL", &capsule, &i, &position))
+        return NULL;
+    Loop *L = PyCapsule_GetPointer(capsule, CAPSULE);
+    if (L == NULL)
+        return NULL;
+    if (i < 0 || i >= L->n_nodes || position < L->nodes[i].ev_pos || position > L->nodes[i].n_ev) {
+        PyErr_SetString(PyExc_ValueError, "loop_events_applied: no such node or event");
+        return NULL;
+    }
+    L->nodes[i].ev_pos = position;
+    L->nodes[i].has_last_set = 0;
+    Py_RETURN_NONE;
 }
 
 /* loop_state(loop) -> dict: what the Python side needs to take over (see compiled_loop). */
@@ -619,4 +669,98 @@ error:
     Py_XDECREF(nodes);
     Py_XDECREF(cursors);
     return NULL;
+}
+
+/* replay_calls(spec, ops, values) -> calls made: the per-step calls of a traced run, made
+ * from compiled code with nothing else (the benchmark's compiled same-calls floor). spec
+ * (int64): n_nodes, then per node component, fmi2SetReal, fmi2DoStep, fmi2GetReal, n_in,
+ * n_out, the value references in and out; ops (int64): (kind 0 set / 1 step / 2 get, node,
+ * index into values) triples; values (float64): the inputs of each set, (t, h) of each step. */
+PyObject *replay_calls(PyObject *self, PyObject *args)
+{
+    Py_buffer spec, ops, values;
+    if (!PyArg_ParseTuple(args, "y*y*y*", &spec, &ops, &values))
+        return NULL;
+    PyObject *result = NULL;
+    const int64_t *s = spec.buf, *s_end = s + spec.len / 8;
+    const int64_t *o = ops.buf;
+    const double *v = values.buf;
+    Py_ssize_t n_ops = ops.len / 24, n_values = values.len / 8;
+    int n = s < s_end ? (int)*s++ : 0;
+    Node *nodes = zalloc(sizeof(Node) * (n > 0 ? n : 1));
+    double *scratch = NULL;
+    int widest = 1;
+    if (nodes == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    for (int i = 0; i < n; i++) {
+        if (s_end - s < 6)
+            goto bad;
+        nodes[i].comp = (void *)(intptr_t)*s++;
+        nodes[i].set_real = (fmi_set_real)(intptr_t)*s++;
+        nodes[i].do_step = (fmi_do_step)(intptr_t)*s++;
+        nodes[i].get_real = (fmi_get_real)(intptr_t)*s++;
+        nodes[i].n_in = (int)*s++;
+        nodes[i].n_out = (int)*s++;
+        if (nodes[i].n_in < 0 || nodes[i].n_out < 0 || s_end - s < nodes[i].n_in + nodes[i].n_out)
+            goto bad;
+        nodes[i].vr_in = zalloc(sizeof(unsigned int) * nodes[i].n_in);
+        nodes[i].vr_out = zalloc(sizeof(unsigned int) * nodes[i].n_out);
+        if (!nodes[i].vr_in || !nodes[i].vr_out) {
+            PyErr_NoMemory();
+            goto done;
+        }
+        for (int k = 0; k < nodes[i].n_in; k++)
+            nodes[i].vr_in[k] = (unsigned int)*s++;
+        for (int k = 0; k < nodes[i].n_out; k++)
+            nodes[i].vr_out[k] = (unsigned int)*s++;
+        if (nodes[i].n_out > widest)
+            widest = nodes[i].n_out;
+    }
+    scratch = zalloc(sizeof(double) * widest);
+    if (scratch == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    for (Py_ssize_t k = 0; k < n_ops; k++) {
+        int64_t kind = o[3 * k], i = o[3 * k + 1], at = o[3 * k + 2];
+        if (i < 0 || i >= n || at < 0)
+            goto bad;
+        Node *nd = &nodes[i];
+        int status;
+        if (kind == CALL_SET) {
+            if (at + nd->n_in > n_values)
+                goto bad;
+            status = nd->set_real(nd->comp, nd->vr_in, (size_t)nd->n_in, v + at);
+        } else if (kind == CALL_STEP) {
+            if (at + 2 > n_values)
+                goto bad;
+            status = nd->do_step(nd->comp, v[at], v[at + 1], 1);
+        } else {
+            status = nd->get_real(nd->comp, nd->vr_out, (size_t)nd->n_out, scratch);
+        }
+        if (status > 1) {
+            PyErr_Format(PyExc_RuntimeError, "replay_calls: call %zd (kind %d, node %d) returned status %d", k,
+                         (int)kind, (int)i, status);
+            goto done;
+        }
+    }
+    result = PyLong_FromSsize_t(n_ops);
+    goto done;
+bad:
+    PyErr_SetString(PyExc_ValueError, "replay_calls: a malformed specification");
+done:
+    if (nodes) {
+        for (int i = 0; i < n; i++) {
+            PyMem_Free(nodes[i].vr_in);
+            PyMem_Free(nodes[i].vr_out);
+        }
+    }
+    PyMem_Free(nodes);
+    PyMem_Free(scratch);
+    PyBuffer_Release(&spec);
+    PyBuffer_Release(&ops);
+    PyBuffer_Release(&values);
+    return result;
 }

@@ -199,6 +199,9 @@ static PyObject *csv_text(PyObject *self, PyObject *arg)
 PyObject *loop_new(PyObject *self, PyObject *args);
 PyObject *loop_run(PyObject *self, PyObject *args);
 PyObject *loop_state(PyObject *self, PyObject *capsule);
+PyObject *replay_calls(PyObject *self, PyObject *args);
+PyObject *loop_event(PyObject *self, PyObject *capsule);
+PyObject *loop_events_applied(PyObject *self, PyObject *args);
 
 static PyMethodDef methods[] = {
     {"csv_text", csv_text, METH_O,
@@ -207,6 +210,10 @@ static PyMethodDef methods[] = {
      "a stepping loop (orchestrator/cosim/compiled_loop.py)."},
     {"loop_run", loop_run, METH_VARARGS, "loop_run(loop, max_macro, max_rows) -> (code, rows, macro steps, tick)."},
     {"loop_state", loop_state, METH_O, "loop_state(loop) -> dict: the loop's state."},
+    {"loop_event", loop_event, METH_O, "loop_event(loop) -> (node, first event not applied, time of its last step)."},
+    {"loop_events_applied", loop_events_applied, METH_VARARGS, "loop_events_applied(loop, node, position)."},
+    {"replay_calls", replay_calls, METH_VARARGS, "replay_calls(spec, ops, values) -> calls made (the benchmark's "
+     "compiled same-calls floor)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -1,7 +1,9 @@
 """``Stepper``'s loop in compiled code (``_loop.c``), where the schedule allows it.
 
-It takes FMU instances (``fmu_access.FmuInstance``) exchanging only Real ports, with no
-events and no jitter: the schedules of the paper's scenarios and of most foreign systems.
+It takes FMU instances (``fmu_access.FmuInstance``) exchanging only Real ports, without
+jitter: the schedules of the paper's scenarios and of most foreign systems. A node's events
+are applied here, by name, when the C loop reaches them (it stops before the node's step
+and goes on from there).
 It makes the calls the Python loop (``Stepper._loop``) makes, in the same order with the
 same values (checked bit for bit, call for call, by tests/test_compiled_loop.py), without
 the interpreter's cost per call: the master's own logic and the ctypes layer, about two
@@ -12,14 +14,14 @@ the sink here, in order. When it stops early (a call returned Error or worse, an
 is pending, a row is not finite or beyond the bound) or at the end, its state is taken over
 by the ``Stepper`` (``_take_over``): step counts, the next point of every node, the inputs
 applied, every queue of publications and the record position, so that ``record_stop`` and
-the errors are those of the Python loop. ``ENABLED = False`` (or ``PIPO_COSIM_NO_NATIVE``)
-keeps every run in Python.
+the errors are those of the Python loop. ``ENABLED = False`` (``PIPO_COSIM_PYTHON_LOOP`` set,
+or ``PIPO_COSIM_NO_NATIVE`` for every compiled helper) keeps every run in Python.
 
 The specification handed to ``_native.loop_new`` is a flat int64 array, read in this order:
 ``n_nodes, n_cursors, n_rec, n_record, stop, ticks_per_second``; per cursor ``ring,
 use_start, delay``; per node ``component, fmi2SetReal, fmi2DoStep, fmi2GetReal, n_in,
-n_out, step, offset, ring capacity, contiguous, its cursor, a, b, n_groups``, the value
-references in and out, then per group ``cursor, n_picks`` and its ``(input, output)``
+n_out, step, offset, ring capacity, contiguous, its cursor, a, b, n_groups, n_events``, the
+ticks of its events, the value references in and out, then per group ``cursor, n_picks`` and its ``(input, output)``
 position pairs; the order; per record entry ``cursor (-1: the node's applied inputs),
 node, n_picks`` and its ``(slot, position)`` pairs.
 """
@@ -27,14 +29,15 @@ from __future__ import annotations
 
 import ctypes
 import math
+import os
 
 import numpy as np
 
 from . import fmu_access, interrupts, native
 from .reads import n_points
 
-ENABLED = True
-_DONE, _BUDGET, _FAILED, _INTERRUPTED, _OVERFLOW = range(5)
+ENABLED = not os.environ.get("PIPO_COSIM_PYTHON_LOOP")   # set: every run in the Python loop
+_DONE, _BUDGET, _FAILED, _INTERRUPTED, _OVERFLOW, _EVENT = range(6)
 _FUNCTION = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
 _MACRO_BUDGET = 2000          # macro steps per call at most: progress and Ctrl-C are seen between calls
 _ROW_BUDGET = 256             # record rows per call at most
@@ -48,8 +51,8 @@ def why_not(stepper) -> str | None:
         slave = node.slave
         if type(slave) is not fmu_access.FmuInstance:
             return f"{node.name} is not an FMU instance"
-        if node.events or node.jitter:
-            return f"{node.name} has events or jitter"
+        if node.jitter:
+            return f"{node.name} has jitter"
         if slave.state != fmu_access.INITIALISED or slave._in_n != len(node.inputs) or \
                 slave._out_n != len(node.outputs):
             return f"{node.name} exchanges non-Real ports or is not initialised"
@@ -107,10 +110,10 @@ def build(stepper, reads):
         inst = node.slave
         groups = stepper.in_groups[i]
         contiguous = _contiguous(node, groups)
-        spec += [inst._c, _address(inst._lib_set_real), _address(inst._lib_do_step), _address(inst._lib_get_real),
+        spec += [inst._c, address(inst._lib_set_real), address(inst._lib_do_step), address(inst._lib_get_real),
                  len(node.inputs), len(node.outputs), node.step, node.offset, _capacity(node.step, spans[i])]
         spec += [1, index[id(groups[0][0])], contiguous[0], contiguous[1]] if contiguous else [0, -1, 0, 0]
-        spec.append(len(groups))
+        spec += [len(groups), len(node.events)] + [tick for tick, _, _ in node.events]
         spec += list(inst._in_vr)[:len(node.inputs)] + list(inst._out_vr)[:len(node.outputs)]
         for q, _, picks in groups:
             spec += [index[id(q)], len(picks)]
@@ -144,7 +147,8 @@ def _contiguous(node, groups):
     return None
 
 
-def _address(fn) -> int:
+def address(fn) -> int:
+    """A ctypes function's address (for the C side to call)."""
     return ctypes.cast(fn, ctypes.c_void_p).value
 
 
@@ -169,8 +173,29 @@ def run(stepper, reads, progress=None) -> None:
         if code == _DONE:
             _take_over(stepper, loop, queues)
             return
-        if code != _BUDGET:
+        if code == _EVENT:
+            _apply_events(stepper, loop, queues, t)
+        elif code != _BUDGET:
             _stopped(stepper, loop, queues, code)
+
+
+def _apply_events(stepper, loop, queues, t: int) -> None:
+    """A node's events due at tick ``t`` (all with ticks up to it), by name, as the Python
+    loop applies them before the node's step; a failure there raises as it does there."""
+    i, k, last_time = native._native.loop_event(loop)
+    node = stepper.nodes[i]
+    if not math.isnan(last_time):
+        node.slave.time = last_time            # as the Python loop's instance has it: in its messages
+    try:
+        while k < len(node.events) and node.events[k][0] <= t:
+            _, var, value = node.events[k]
+            node.slave.set_value(var, value)
+            k += 1
+    except BaseException:
+        state = _take_over(stepper, loop, queues)
+        stepper.time, stepper._raised_in = state["last_macro"], i
+        raise
+    native._native.loop_events_applied(loop, i, k)
 
 
 def _sink_rows(stepper, loop, queues, sink, rows) -> None:

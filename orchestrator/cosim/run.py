@@ -197,6 +197,8 @@ def run(system, progress=None, tee=None) -> Run:
             _record_stop(stepper)
     finally:
         close_instances(instances)
+    if stepper is not None:
+        extra["loop"] = "compiled" if getattr(stepper, "compiled", False) else "python"   # compiled_loop
     labels = [r[0] for r in system.record]
     steps = dict(zip(system.names, stepper.steps)) if stepper else {n: 0 for n in system.names}
     t = np.array([system.tb.seconds(k) for k in ticks])

@@ -38,6 +38,8 @@ import numpy as np
 
 from components.build import ensure_built
 
+from ..cosim import compiled_loop, native
+from ..cosim.compiled_loop import address
 from ..cosim.run import initial_exchange, run as cosim_run, start_instances
 from ..pipo.builtin import fmu_dir
 from . import bench_targets, call_layer, end_to_end, fmu_cost
@@ -102,6 +104,39 @@ def _floor_loop(system, t_setup, flags=None) -> float:
         for inst in insts:
             inst.close()
     return time.perf_counter() - t_setup
+
+
+def _floor_compiled(scn, tape) -> float:
+    """Wall time (s) of ``_floor``'s set-up and then the traced calls (``replay_tape``) made
+    from compiled code with nothing else (``_native.replay_calls``): the same-calls floor of
+    the compiled loop."""
+    t_setup = time.perf_counter()
+    with System(scn, build=False) as system:
+        insts = _instances(system)
+        try:
+            spec = [len(insts)]
+            for inst in insts:
+                spec += [inst._c, address(inst._lib_set_real), address(inst._lib_do_step),
+                         address(inst._lib_get_real), inst._in_n, inst._out_n]
+                spec += list(inst._in_vr)[:inst._in_n] + list(inst._out_vr)[:inst._out_n]
+            native._native.replay_calls(np.array(spec, dtype=np.int64), *tape)
+        finally:
+            for inst in insts:
+                inst.close()
+    return time.perf_counter() - t_setup
+
+
+def replay_tape(trace) -> tuple:
+    """The traced per-step calls as ``_native.replay_calls`` takes them: (kind, instance,
+    index into the values) triples and the values (each set's inputs, each step's t and h)."""
+    kinds = {"set_inputs": 0, "do_step": 1, "get_outputs": 2}
+    ops, values = [], []
+    for i, name, args in trace:
+        if name not in kinds:
+            raise ValueError(f"replay_tape: a traced {name} call cannot be replayed")
+        ops += [kinds[name], i, len(values)]
+        values += args[0] if name == "set_inputs" else list(args)
+    return np.array(ops, dtype=np.int64), np.array(values, dtype=np.float64)
 
 
 def call_flags(trace, n_nodes: int) -> tuple:
@@ -291,11 +326,16 @@ def _one_core(fn, *args) -> float:
         pin_all(cores)
 
 
-def _orchestrator(scn) -> float:
-    t0 = time.perf_counter()
-    with System(scn, build=False) as system:  # built once before: like the floors, no staleness check
-        res = cosim_run(system)
-    wall = time.perf_counter() - t0
+def _orchestrator(scn, compiled: bool = True) -> float:
+    """Wall time (s) of a run, its loop compiled (``compiled_loop``) or in Python."""
+    before, compiled_loop.ENABLED = compiled_loop.ENABLED, compiled
+    try:
+        t0 = time.perf_counter()
+        with System(scn, build=False) as system:  # built once before: like the floors, no staleness check
+            res = cosim_run(system)
+        wall = time.perf_counter() - t0
+    finally:
+        compiled_loop.ENABLED = before
     if res.status != "complete":
         raise RuntimeError(res.error)
     return wall
@@ -334,12 +374,19 @@ def system_case(name: str, scenario: str, reps: int, stop: float, masters=True, 
     trace = orchestrator_calls(scn)
     calls = {name: sum(1 for _, n, _ in trace if n == name) for name in ("set_inputs", "do_step", "get_outputs")}
     flags = call_flags(trace, len(scn.instances))
+    tape = replay_tape(trace) if native._native is not None else None
     del trace
-    runners = {"orchestrator": lambda: _orchestrator(scn),
-               "floor": lambda: _floor(scn),
-               "floor-same-calls": lambda: _floor(scn, flags),
-               "reference": lambda: _reference(scn)}
+    runners = {"orchestrator": lambda: _orchestrator(scn)}
+    if masters:
+        runners["orchestrator-python"] = lambda: _orchestrator(scn, compiled=False)
+    runners.update({"floor": lambda: _floor(scn),
+                    "floor-same-calls": lambda: _floor(scn, flags)})
     missing = {}
+    if tape is not None:
+        runners["floor-same-calls-compiled"] = lambda: _floor_compiled(scn, tape)
+    else:
+        missing["floor-same-calls-compiled"] = "not built: the compiled helpers (a C compiler at install time)"
+    runners["reference"] = lambda: _reference(scn)
     if masters:
         if _available("libcosimpy"):
             runners["libcosim"] = lambda: _libcosim(ssp, stop)
@@ -365,6 +412,12 @@ def system_case(name: str, scenario: str, reps: int, stop: float, masters=True, 
         out["time_split"] = time_split(scn, flags, ssp if masters else None, base_s, stop, log=log)
     out["orchestrator_over_floor"] = out["orchestrator"]["wall_s"] / out["floor"]["wall_s"]
     out["orchestrator_over_floor_same_calls"] = out["orchestrator"]["wall_s"] / out["floor-same-calls"]["wall_s"]
+    if "floor-same-calls-compiled" in out:
+        out["orchestrator_over_floor_same_calls_compiled"] = \
+            out["orchestrator"]["wall_s"] / out["floor-same-calls-compiled"]["wall_s"]
+    if "orchestrator-python" in out:
+        out["python_loop_over_floor_same_calls"] = \
+            out["orchestrator-python"]["wall_s"] / out["floor-same-calls"]["wall_s"]
     for m in ("libcosim", "ecos", "libcosim-1core", "ecos-1core"):
         if m in out:
             out[f"orchestrator_over_{m}"] = out["orchestrator"]["wall_s"] / out[m]["wall_s"]
@@ -508,8 +561,8 @@ def write_reports(out: Path, report: dict) -> None:
              "|---|---|---|---|---|---|---|"]
     for s in report["systems"]:
         orch = s["orchestrator"]["wall_s"]
-        for key in ("orchestrator", "floor", "floor-same-calls", "libcosim", "libcosim-1core", "ecos", "ecos-1core",
-                    "reference"):
+        for key in ("orchestrator", "orchestrator-python", "floor", "floor-same-calls", "floor-same-calls-compiled",
+                    "libcosim", "libcosim-1core", "ecos", "ecos-1core", "reference"):
             if key not in s:
                 continue
             r = s[key]

@@ -28,9 +28,13 @@ def targets(report: dict) -> list:
         for r in fmus:
             rows.append(_row(f"{r['fmu']} {label} at most {limit:g}x the empty FMU's", r[f"{kind}_ratio"], limit))
     systems = list(report.get("systems", [])) + [s for group in (report.get("scaling") or {}).values() for s in group]
-    for s in systems:
-        rows.append(_row(f"orchestrator at most 1.15x its same-calls floor: {s['system']}",
-                         s.get("orchestrator_over_floor_same_calls"), 1.15))
+    for s in systems:      # the compiled loop against the same calls made from compiled code
+        if "orchestrator_over_floor_same_calls_compiled" in s:
+            rows.append(_row(f"orchestrator at most 1.15x its same-calls floor (compiled): {s['system']}",
+                             s["orchestrator_over_floor_same_calls_compiled"], 1.15))
+        else:
+            rows.append(_row(f"orchestrator at most 1.15x its same-calls floor: {s['system']}",
+                             s.get("orchestrator_over_floor_same_calls"), 1.15))
     single = next((s for s in report.get("systems", []) if "single-rate" in s["system"]), None)
     rows.append(_row("single-rate at most 1.0x Ecos pinned to one core",
                      single and single.get("orchestrator_over_ecos-1core"), 1.0))
