@@ -225,7 +225,7 @@ def test_modal_fit_starts_after_the_last_excitation_event(fmu_dir, tmp_path):
 
 def test_an_interrupted_run_is_not_judged(fmu_dir, tmp_path):
     out = tmp_path / "o"
-    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", "sdof-paper", "--stop-time", "60",
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", "sdof-paper", "--stop-time", "600",
                              "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=dict(os.environ))
     time.sleep(8)
@@ -234,7 +234,7 @@ def test_an_interrupted_run_is_not_judged(fmu_dir, tmp_path):
     assert proc.returncode == 130, err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "interrupted" and summary["stable"] is None
-    cut = f"interrupted at {summary['simulated_until']:.3g} s of 60 s"
+    cut = f"interrupted at {summary['simulated_until']:.3g} s of 600 s"
     lines = stdout.splitlines()
     assert any(ln.startswith(f"stable         not judged ({cut});") for ln in lines), stdout
     assert any(ln.endswith(f"max |error| vs reference not computed ({cut})") for ln in lines), stdout

@@ -10,9 +10,10 @@
  * A producer's fetched publications are kept in a ring (``Ring``); every reader (an input
  * group of a consumer, or the recorder) holds a ``Cursor`` on it: the publication it read
  * last, stamped by the end of the producer's step or, on a Gauss-Seidel connection that
- * runs with the order, by its start. ``loop_run`` steps until its budget of macro steps or
- * rows is spent, a row is not finite or beyond the bound (the Python recorder stops there),
- * an FMI call returns Error or worse, an interrupt is pending (pythonfmu's guard holds it
+ * runs with the order, by its start. Record rows go to the sink as they are made (from here,
+ * as the Python loop hands them over; an exception it raises, a divergence, stops the loop
+ * there). ``loop_run`` steps until its budget of macro steps or time is spent, a signal
+ * handler raises (checked every macro step), an FMI call returns Error or worse, an interrupt is pending (pythonfmu's guard holds it
  * in a list), or a node has events due (the Python side applies them with fmi2SetXxx by
  * name, ``loop_events_applied``, and the loop goes on from that node); ``loop_state`` gives
  * the state for the Python side to take over.
@@ -25,6 +26,7 @@
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
+#include <time.h>
 
 typedef int (*fmi_set_real)(void *, const unsigned int *, size_t, const double *);
 typedef int (*fmi_do_step)(void *, double, double, int);
@@ -83,7 +85,7 @@ typedef struct {
 typedef struct {
     int n_nodes, n_cursors, n_rec, n_record, lazy;
     int64_t stop, tps, n_ticks;
-    double bound;                  /* a row beyond it, or not finite, ends a batch */
+    PyObject *sink;                /* sink(tick, values) for every record row, or None */
     Ring *rings;                   /* one per node (its own publications) */
     Cursor *cursors;
     Node *nodes;
@@ -93,6 +95,7 @@ typedef struct {
     /* state */
     int64_t t, last_macro, rec_pos, count;
     int resume, event_node;        /* resume: the position in the order to go on from in tick t */
+    int64_t raised_at;             /* the tick the Python loop would stop at, after an exception */
     int failed_node, failed_call, failed_status;
     PyObject *owned;               /* the spec, masks, ticks and pending list, kept alive */
     PyObject *pending;             /* [bool]: an interrupt held by pythonfmu's guard */
@@ -164,14 +167,13 @@ static void *zalloc(size_t n)
 
 /* loop_new(spec: int64 buffer, initial: float64 buffer (every node's initial outputs, in node
  * order), record_ticks: int64 buffer, masks: list (bytes or None per node), pending: list,
- * bound: float, lazy: bool) -> capsule */
+ * sink: callable or None, lazy: bool) -> capsule */
 PyObject *loop_new(PyObject *self, PyObject *args)
 {
-    PyObject *spec, *initial, *ticks, *masks, *pending;
-    double bound;
+    PyObject *spec, *initial, *ticks, *masks, *pending, *sink;
     int lazy;
-    if (!PyArg_ParseTuple(args, "OOOO!O!dp", &spec, &initial, &ticks, &PyList_Type, &masks, &PyList_Type,
-                          &pending, &bound, &lazy))
+    if (!PyArg_ParseTuple(args, "OOOO!O!Op", &spec, &initial, &ticks, &PyList_Type, &masks, &PyList_Type,
+                          &pending, &sink, &lazy))
         return NULL;
     Loop *L = zalloc(sizeof(Loop));
     if (L == NULL)
@@ -181,7 +183,8 @@ PyObject *loop_new(PyObject *self, PyObject *args)
         PyMem_Free(L);
         return NULL;
     }
-    L->owned = Py_BuildValue("(OOOO)", spec, initial, ticks, masks);
+    L->owned = Py_BuildValue("(OOOOO)", spec, initial, ticks, masks, sink);
+    L->sink = sink;
     L->pending = pending;
     Py_INCREF(pending);
     if (L->owned == NULL || PyObject_GetBuffer(spec, &L->spec_view, PyBUF_C_CONTIGUOUS) < 0 ||
@@ -195,7 +198,6 @@ PyObject *loop_new(PyObject *self, PyObject *args)
     Py_ssize_t n_init = L->initial_view.len / 8, used_init = 0;
     L->record_ticks = L->ticks_view.buf;
     L->n_ticks = L->ticks_view.len / 8;
-    L->bound = bound;
     L->lazy = lazy;
     L->n_nodes = (int)next_int(&r);
     L->n_cursors = (int)next_int(&r);
@@ -476,13 +478,16 @@ static int step_node(Loop *L, int i, Node *n, int64_t t)
     return 0;
 }
 
-/* The rows of the record ticks before ``upto`` appended to ``rows`` as (tick, [values]);
- * 1 when one of them is not finite or beyond the bound, -1 on a Python error. */
-static int record(Loop *L, int64_t upto, PyObject *rows)
+/* The rows of the record ticks before ``upto`` to the sink, as (tick, [values]); -1 when it
+ * raised (the row it raised on is not counted, as in the Python loop). */
+static int record(Loop *L, int64_t upto)
 {
-    int flagged = 0;
     while (L->rec_pos < L->n_ticks && L->record_ticks[L->rec_pos] < upto) {
         int64_t tick = L->record_ticks[L->rec_pos];
+        if (L->sink == Py_None) {
+            L->rec_pos++;
+            continue;
+        }
         PyObject *values = PyList_New(L->n_record);
         if (values == NULL)
             return -1;
@@ -500,10 +505,7 @@ static int record(Loop *L, int64_t upto, PyObject *rows)
                 src = L->nodes[x->node].applied;
             }
             for (int q = 0; q < x->n_picks; q++) {
-                double v = src[x->picks[2 * q + 1]];
-                if (!isfinite(v) || fabs(v) > L->bound)
-                    flagged = 1;
-                PyObject *f = PyFloat_FromDouble(v);
+                PyObject *f = PyFloat_FromDouble(src[x->picks[2 * q + 1]]);
                 if (f == NULL) {
                     Py_DECREF(values);
                     return -1;
@@ -511,42 +513,54 @@ static int record(Loop *L, int64_t upto, PyObject *rows)
                 Py_SETREF(PyList_GET_ITEM(values, x->picks[2 * q]), f);
             }
         }
-        PyObject *row = Py_BuildValue("(LN)", (long long)tick, values);
-        if (row == NULL || PyList_Append(rows, row) < 0) {
-            Py_XDECREF(row);
+        PyObject *t = PyLong_FromLongLong((long long)tick);
+        PyObject *done = t ? PyObject_CallFunctionObjArgs(L->sink, t, values, NULL) : NULL;
+        Py_XDECREF(t);
+        Py_DECREF(values);
+        if (done == NULL)
             return -1;
-        }
-        Py_DECREF(row);
+        Py_DECREF(done);
         L->rec_pos++;
     }
-    return flagged;
+    return 0;
 }
 
-/* loop_run(loop, max_macro, max_rows) -> (code, rows, macro steps so far, tick): step until
- * done (code 0), the budget is spent or a row ends the batch (1), a call failed (2), an
- * interrupt is pending (3) or a ring would overflow (4); rows: [(tick, [values])] recorded
- * meanwhile. */
+static double seconds_now(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* loop_run(loop, max_macro, max_seconds) -> (code, macro steps so far, tick): step until done
+ * (code 0), the budget is spent (1), a call failed (2), an interrupt is pending (3), a ring
+ * would overflow (4) or a node has events due (5). An exception from the sink or a signal
+ * handler propagates (``raised_at`` in loop_state: the tick to stop at). */
 PyObject *loop_run(PyObject *self, PyObject *args)
 {
     PyObject *capsule;
-    long long max_macro, max_rows;
-    if (!PyArg_ParseTuple(args, "OLL", &capsule, &max_macro, &max_rows))
+    long long max_macro;
+    double max_seconds;
+    if (!PyArg_ParseTuple(args, "OLd", &capsule, &max_macro, &max_seconds))
         return NULL;
     Loop *L = PyCapsule_GetPointer(capsule, CAPSULE);
     if (L == NULL)
         return NULL;
-    PyObject *rows = PyList_New(0);
-    if (rows == NULL)
-        return NULL;
     int code = BUDGET;
     long long macro = 0;
+    double until = seconds_now() + max_seconds;
+    L->raised_at = -1;
     while (1) {
         if (L->t >= L->stop) {
             code = DONE;
             break;
         }
-        if (macro >= max_macro || PyList_GET_SIZE(rows) >= max_rows)
+        if (macro >= max_macro || ((macro & 15) == 15 && seconds_now() > until))
             break;
+        if (L->resume == 0 && PyErr_CheckSignals() < 0) {   /* a handler raised: between steps */
+            L->raised_at = L->t;
+            return NULL;
+        }
         int64_t t = L->t, t_new = INT64_MAX;
         int stopped = 0, r = L->resume;
         for (; r < L->n_nodes; r++) {
@@ -572,15 +586,12 @@ PyObject *loop_run(PyObject *self, PyObject *args)
         L->t = t_new;
         L->count++;
         macro++;
-        int flagged = record(L, t_new, rows);
-        if (flagged < 0) {
-            Py_DECREF(rows);
+        if (record(L, t_new) < 0) {
+            L->raised_at = t;
             return NULL;
         }
-        if (flagged)
-            break;
     }
-    return Py_BuildValue("(iNLL)", code, rows, (long long)L->count, (long long)L->t);
+    return Py_BuildValue("(iLL)", code, (long long)L->count, (long long)L->t);
 }
 
 /* loop_event(loop) -> (node, its first event not applied, the time of its last step in s or
@@ -661,8 +672,9 @@ PyObject *loop_state(PyObject *self, PyObject *capsule)
             Py_DECREF(entry);
         }
     }
-    return Py_BuildValue("{sLsLsLsLsisisisNsN}", "t", (long long)L->t, "last_macro", (long long)L->last_macro,
-                         "rec_pos", (long long)L->rec_pos, "count", (long long)L->count, "failed_node",
+    return Py_BuildValue("{sLsLsLsLsLsisisisNsN}", "t", (long long)L->t, "last_macro", (long long)L->last_macro,
+                         "raised_at", (long long)L->raised_at, "rec_pos", (long long)L->rec_pos, "count",
+                         (long long)L->count, "failed_node",
                          L->failed_node, "failed_call", L->failed_call, "failed_status", L->failed_status, "nodes",
                          nodes, "cursors", cursors);
 error:

@@ -206,9 +206,9 @@ PyObject *loop_events_applied(PyObject *self, PyObject *args);
 static PyMethodDef methods[] = {
     {"csv_text", csv_text, METH_O,
      "csv_text(rows) -> str: a C-contiguous 2-D float64 array as CSV rows, each value as \"%.17g\" writes it."},
-    {"loop_new", loop_new, METH_VARARGS, "loop_new(spec, initial, record_ticks, masks, pending, bound, lazy): "
+    {"loop_new", loop_new, METH_VARARGS, "loop_new(spec, initial, record_ticks, masks, pending, sink, lazy): "
      "a stepping loop (orchestrator/cosim/compiled_loop.py)."},
-    {"loop_run", loop_run, METH_VARARGS, "loop_run(loop, max_macro, max_rows) -> (code, rows, macro steps, tick)."},
+    {"loop_run", loop_run, METH_VARARGS, "loop_run(loop, max_macro, max_seconds) -> (code, macro steps, tick)."},
     {"loop_state", loop_state, METH_O, "loop_state(loop) -> dict: the loop's state."},
     {"loop_event", loop_event, METH_O, "loop_event(loop) -> (node, first event not applied, time of its last step)."},
     {"loop_events_applied", loop_events_applied, METH_VARARGS, "loop_events_applied(loop, node, position)."},

@@ -91,12 +91,8 @@ class Stepper:
 
     ``record`` is a list of ``(label, "out"|"in", node index, position)``; the values are
     sampled at the ticks in ``record_ticks`` and handed to ``sink(tick, values)``.
-    ``lazy=False`` sets every input and fetches every output on every step. ``row_bound``
-    (optional): rows with a value beyond it, or not finite, are handed to the sink as soon as
-    they are made (the run's recorder stops there; ``compiled_loop``).
+    ``lazy=False`` sets every input and fetches every output on every step.
     """
-
-    row_bound = None
 
     def __init__(self, nodes, links, stop: int, ticks_per_second: int, gauss_seidel=False, order=None,
                  record=(), record_ticks=(), sink=None, lazy=True):

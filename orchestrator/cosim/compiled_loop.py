@@ -9,10 +9,10 @@ same values (checked bit for bit, call for call, by tests/test_compiled_loop.py)
 the interpreter's cost per call: the master's own logic and the ctypes layer, about two
 thirds of its time per macro step on the paper's schedules.
 
-The C loop steps until a budget is spent and hands back the record rows it made; they go to
-the sink here, in order. When it stops early (a call returned Error or worse, an interrupt
-is pending, a row is not finite or beyond the bound) or at the end, its state is taken over
-by the ``Stepper`` (``_take_over``): step counts, the next point of every node, the inputs
+The C loop steps until a budget of macro steps or time is spent, handing each record row to
+the sink as the Python loop does. When it stops early (a call returned Error or worse, an
+interrupt is pending, the sink or a signal handler raised) or at the end, its state is taken
+over by the ``Stepper`` (``_take_over``): step counts, the next point of every node, the inputs
 applied, every queue of publications and the record position, so that ``record_stop`` and
 the errors are those of the Python loop. ``ENABLED = False`` (``PIPO_COSIM_PYTHON_LOOP`` set,
 or ``PIPO_COSIM_NO_NATIVE`` for every compiled helper) keeps every run in Python.
@@ -39,8 +39,8 @@ from .reads import n_points
 ENABLED = not os.environ.get("PIPO_COSIM_PYTHON_LOOP")   # set: every run in the Python loop
 _DONE, _BUDGET, _FAILED, _INTERRUPTED, _OVERFLOW, _EVENT = range(6)
 _FUNCTION = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
-_MACRO_BUDGET = 2000          # macro steps per call at most: progress and Ctrl-C are seen between calls
-_ROW_BUDGET = 256             # record rows per call at most
+_MACRO_BUDGET = 2000          # macro steps per call at most: progress is reported between calls
+_SECONDS_BUDGET = 0.02        # s per call at most: a Ctrl-C under the CLI is seen between calls
 
 
 def why_not(stepper) -> str | None:
@@ -127,11 +127,9 @@ def build(stepper, reads):
         spec += [index[id(q)] if q is not None else -1, idx, len(picks)]
         for pair in picks:
             spec += list(pair)
-    bound = getattr(stepper, "row_bound", None)
     loop = native._native.loop_new(np.array(spec, dtype=np.int64), np.array(initial, dtype=np.float64),
                                    np.array(stepper.record_ticks, dtype=np.int64), masks,
-                                   fmu_access._PENDING_INTERRUPT, math.inf if bound is None else float(bound),
-                                   stepper.lazy)
+                                   fmu_access._PENDING_INTERRUPT, stepper.sink, stepper.lazy)
     return loop, [q for *_, q in cursors]
 
 
@@ -154,74 +152,71 @@ def address(fn) -> int:
 
 def run(stepper, reads, progress=None) -> None:
     """Step ``stepper`` to its stop time in compiled code; exceptions as the Python loop
-    raises them, with its state taken over first. ``progress(fraction)`` every 2000 macro
-    steps, as in Python."""
+    raises them, with its state taken over first (``stopped``: where it stopped, when the
+    code that raises knows better than the C loop). ``progress(fraction)`` every 2000
+    macro steps, as in Python."""
     loop, queues = build(stepper, reads)
-    run_loop, sink, stop = native._native.loop_run, stepper.sink, stepper.stop
+    stopped: dict = {}
+    try:
+        _step_all(stepper, loop, queues, progress, stopped)
+    except BaseException:
+        state = _take_over(stepper, loop, queues)
+        if stopped:                                # an FMI call, an event or a ring
+            stepper.time, stepper._raised_in = state["last_macro"], stopped["node"]
+        else:                                      # the sink, a signal handler, Ctrl-C: between steps
+            stepper.time = state["raised_at"] if state["raised_at"] >= 0 else state["t"]
+            stepper._raised_in = -1
+        raise
+    _take_over(stepper, loop, queues)
+
+
+def _step_all(stepper, loop, queues, progress, stopped: dict) -> None:
+    run_loop, stop = native._native.loop_run, stepper.stop
     count = 0
     while True:
         if interrupts.requested:               # Ctrl-C or SIGTERM under the CLI: between steps
-            state = _take_over(stepper, loop, queues)
-            stepper.time, stepper._raised_in = state["t"], -1
             raise KeyboardInterrupt
-        code, rows, done, t = run_loop(loop, _MACRO_BUDGET - count % _MACRO_BUDGET, _ROW_BUDGET)
-        if rows and sink is not None:
-            _sink_rows(stepper, loop, queues, sink, rows)
+        code, done, t = run_loop(loop, _MACRO_BUDGET - count % _MACRO_BUDGET, _SECONDS_BUDGET)
         if progress is not None and done // _MACRO_BUDGET > count // _MACRO_BUDGET:
             progress(t / stop)
         count = done
         if code == _DONE:
-            _take_over(stepper, loop, queues)
             return
         if code == _EVENT:
-            _apply_events(stepper, loop, queues, t)
+            _apply_events(stepper, loop, t, stopped)
         elif code != _BUDGET:
-            _stopped(stepper, loop, queues, code)
+            _raise_stop(stepper, loop, code, stopped)
 
 
-def _apply_events(stepper, loop, queues, t: int) -> None:
+def _apply_events(stepper, loop, t: int, stopped: dict) -> None:
     """A node's events due at tick ``t`` (all with ticks up to it), by name, as the Python
     loop applies them before the node's step; a failure there raises as it does there."""
     i, k, last_time = native._native.loop_event(loop)
     node = stepper.nodes[i]
     if not math.isnan(last_time):
         node.slave.time = last_time            # as the Python loop's instance has it: in its messages
-    try:
-        while k < len(node.events) and node.events[k][0] <= t:
-            _, var, value = node.events[k]
-            node.slave.set_value(var, value)
-            k += 1
-    except BaseException:
-        state = _take_over(stepper, loop, queues)
-        stepper.time, stepper._raised_in = state["last_macro"], i
-        raise
+    stopped["node"] = i
+    while k < len(node.events) and node.events[k][0] <= t:
+        _, var, value = node.events[k]
+        node.slave.set_value(var, value)
+        k += 1
+    stopped.clear()
     native._native.loop_events_applied(loop, i, k)
 
 
-def _sink_rows(stepper, loop, queues, sink, rows) -> None:
-    """The rows to the sink; if it raises (a divergence), the state is the Python loop's there."""
-    for k, (tick, values) in enumerate(rows):
-        try:
-            sink(tick, values)
-        except BaseException:
-            state = _take_over(stepper, loop, queues)
-            stepper._rec_pos = state["rec_pos"] - len(rows) + k
-            stepper.time, stepper._raised_in = state["last_macro"], -1
-            raise
-
-
-def _stopped(stepper, loop, queues, code) -> None:
+def _raise_stop(stepper, loop, code: int, stopped: dict) -> None:
     """Raise what the Python loop raises where the C loop stopped."""
-    state = _take_over(stepper, loop, queues)
-    stepper.time = state["last_macro"]
+    state = native._native.loop_state(loop)
     i = state["failed_node"]
-    stepper._raised_in = i
+    stopped["node"] = i
     if code == _OVERFLOW:
         raise RuntimeError(f"compiled loop: the publication ring of {stepper.nodes[i].name} overflowed")
     if code == _INTERRUPTED:
         fmu_access._raise_pending_interrupt()
         raise KeyboardInterrupt
     slave = stepper.nodes[i].slave
+    if not math.isnan(state["nodes"][i]["last_time"]):
+        slave.time = state["nodes"][i]["last_time"]
     slave._check(_FUNCTION[state["failed_call"]], state["failed_status"])
     raise RuntimeError(f"compiled loop: {stepper.nodes[i].name}'s status {state['failed_status']} raised nothing")
 

@@ -180,7 +180,6 @@ def run(system, progress=None, tee=None) -> Run:
             _attach(system, instances)
             stepper = Stepper(system.nodes, system.links, system.stop, system.tb.ticks_per_second,
                               system.gauss_seidel, system.order, system.record, system.record_ticks, sink)
-            stepper.row_bound = system.scn.max_abs
             _step(stepper, progress)
         except InputError:
             raise
