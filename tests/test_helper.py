@@ -222,7 +222,7 @@ def test_run_warns_of_an_unstable_loop_from_the_childs_theory(fmu_dir, tmp_path)
     said = []
     for no_helper in ("", "1"):
         env = dict(os.environ, PIPO_COSIM_NO_HELPER=no_helper, PIPO_COSIM_NO_DRAWER="")
-        proc = subprocess.run([sys.executable, "-c", wrapper, "run", "sdof-paper", "--stop-time", "5",
+        proc = subprocess.run([sys.executable, "-c", wrapper, "run", "sdof-paper", "--stop-time", "40",
                                "--delay", "controller.x=0.12", "--no-plot", "--out", str(tmp_path / f"o{no_helper}")],
                               capture_output=True, text=True, timeout=300, env=env)
         assert proc.returncode == 0, proc.stderr
