@@ -299,6 +299,54 @@ def open_fmu(path, where: str | None = None) -> LoadedFmu:
     return LoadedFmu(path, md, unzip_dir)
 
 
+class KeptFmu(LoadedFmu):
+    """A ``LoadedFmu`` of ``FmuCache``: ``close`` keeps it extracted, ``remove`` removes it."""
+
+    def close(self) -> None:
+        pass
+
+    def remove(self) -> None:
+        LoadedFmu.close(self)
+
+
+class FmuCache:
+    """FMU files opened once per process and kept extracted: ``open`` returns the same
+    ``KeptFmu`` for a file unchanged since (its resolved path, size and modification time),
+    so a sweep's points, run one after another in a worker, extract each FMU once (about
+    8 ms an FMU) and instantiate it from the same folder, as other hosts do. A file that
+    changed is opened again and its old extraction removed; all are removed at exit (or by
+    ``clear``)."""
+
+    def __init__(self):
+        self._kept: dict = {}           # resolved path -> (size, mtime, KeptFmu)
+        atexit.register(self.clear)
+
+    def open(self, path, where: str | None = None) -> LoadedFmu:
+        try:
+            resolved = str(Path(path).resolve())
+            st = os.stat(resolved)
+        except OSError:
+            return open_fmu(path, where)            # the one clear line about the file
+        stamp = (st.st_size, st.st_mtime_ns)
+        entry = self._kept.get(resolved)
+        if entry is not None and entry[:2] == stamp and os.path.isdir(entry[2].unzip_dir):
+            return entry[2]
+        loaded = open_fmu(path, where)
+        if entry is not None:
+            entry[2].remove()
+        kept = KeptFmu(loaded.path, loaded.md, loaded.unzip_dir)
+        self._kept[resolved] = stamp + (kept,)
+        return kept
+
+    def clear(self) -> None:
+        for *_, kept in self._kept.values():
+            kept.remove()
+        self._kept.clear()
+
+
+KEPT_FMUS = FmuCache()
+
+
 # The life of an instance, as FMI 2.0's co-simulation state machine (section 4.2.4) allows
 # calls: set-up, then initialisation mode, then step mode; a step the FMU ended with
 # fmi2Discard and fmi2Terminated = true leaves it TERMINATED (fmi2Terminate, then free); an

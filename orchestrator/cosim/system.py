@@ -244,10 +244,13 @@ class System:
     ``resolve(spec, base_dir) -> Path`` finds an instance's FMU file (default: a path);
     ``checks``: callables ``(scn, loaded) -> [problem, ...]`` run before the port checks
     (a study's contracts, its rewriting of parameter values), so that every problem of the
-    scenario is reported together. Close with ``close`` (or use ``with``)."""
+    scenario is reported together. ``opener(path, where) -> LoadedFmu``: how a file is
+    opened (``fmu_access.open_fmu``; ``KEPT_FMUS.open`` keeps it extracted for the next
+    system). Close with ``close`` (or use ``with``)."""
 
-    def __init__(self, scn, resolve=resolve_path, checks=()):
+    def __init__(self, scn, resolve=resolve_path, checks=(), opener=open_fmu):
         install_pythonfmu_guard()
+        self._opener = opener
         self.scn = scn
         self._stack = ExitStack()
         self._loop_delays: dict = {}
@@ -283,7 +286,7 @@ class System:
             try:
                 path = resolve(inst.fmu, scn.base_dir())
                 if path not in by_path:
-                    by_path[path] = open_fmu(path, f"instances.{name}.fmu")
+                    by_path[path] = self._opener(path, f"instances.{name}.fmu")
                     self._stack.callback(by_path[path].close)
                 self.paths[name] = path
                 self.loaded[name] = by_path[path]

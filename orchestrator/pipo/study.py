@@ -17,6 +17,7 @@ from components.pipo import N_MODES
 
 from ..cosim import interrupts
 from ..cosim.errors import InputError
+from ..cosim.fmu_access import KEPT_FMUS, open_fmu
 from ..cosim.overrides import attributed_error, scenario_with_overrides
 from ..cosim.results import recorded, run_facts, write_csv, write_summary
 from ..cosim.run import run as cosim_run
@@ -37,9 +38,13 @@ CHECKS = (default_analysis_signal, resolve_mode_references, check_actuators, che
 CHECKS += (check_expectations,)     # last: the measures and signals expectations name
 
 
-def open_system(scn, build: bool = True, log=None) -> System:
+def open_system(scn, build: bool = True, log=None, keep: bool = False) -> System:
+    """The scenario resolved against its FMUs (building the built-in ones if ``build``),
+    with the study's checks; ``keep``: the FMUs stay extracted for the next system of this
+    process (``fmu_access.KEPT_FMUS``: a sweep's points)."""
     try:
-        return System(scn, resolve=fmu_resolver(build, log), checks=CHECKS)
+        return System(scn, resolve=fmu_resolver(build, log), checks=CHECKS,
+                      opener=KEPT_FMUS.open if keep else open_fmu)
     except InputError as exc:      # problems of overridden keys named by their overrides
         raise attributed_error(exc, scn.origins, exc.where) from None
 

@@ -111,10 +111,12 @@ def small_problems():
     return threadpool_limits(1, user_api="blas")
 
 
-def theory_of(system) -> dict | None:
+def theory_of(system, margins: bool = True) -> dict | None:
+    """``theory.analyze_system`` of a system (``margins``: with the margins), timed as the
+    theory phase; an error entry where the linear analysis is not possible."""
     try:
         with phase("theory"), small_problems(), np.errstate(all="ignore"):
-            return analyze_system(system)
+            return analyze_system(system, margins=margins)
     except Exception as exc:   # degenerate parameters (no stiffness, ...): the run's results still stand
         return {"error": f"linear analysis not possible: {type(exc).__name__}: {exc}"}
 

@@ -192,11 +192,12 @@ def loop_parts(system) -> tuple:
     return model, sl, why
 
 
-def analyze_system(system, parts=None) -> dict | None:
+def analyze_system(system, parts=None, margins: bool = True) -> dict | None:
     """The report of a ``System`` (None when it has no plant and PIPO controller): the
     continuous analysis, the sampled loop, and the verdict and margins for the loop as
     scheduled (top-level ``stable``), the ideal continuous verdict under ``continuous``.
-    ``parts``: ``loop_parts(system)`` when already made."""
+    ``parts``: ``loop_parts(system)`` when already made; ``margins=False`` leaves out the
+    gain and delay margins (``margin_entries``), which a sweep point's row does not show."""
     model, sl, why = parts or loop_parts(system)
     if model is None:
         return None
@@ -206,7 +207,8 @@ def analyze_system(system, parts=None) -> dict | None:
     cont = {"stable": report["stable"], "max_real_part": report["max_real_part"],
             "least_damping": min((m["damping_ratio"] for m in report["closed_loop_modes"]), default=None)}
     report.update(stable=verdict.stable, continuous=cont, verdict=verdict.to_dict())
-    report.update(margin_entries(model, sl, verdict, cont["stable"]))
+    if margins:
+        report.update(margin_entries(model, sl, verdict, cont["stable"]))
     return report
 
 

@@ -17,7 +17,9 @@ from pathlib import Path
 
 from ..cosim import interrupts
 from ..cosim.errors import InputError
-from .common import load_scenario, simulate
+from ..cosim.timing import phase
+from ..pipo.summary import theory_of
+from .common import load_scenario, open_system, simulate
 from .pool import run_in_pool
 
 _ONE_AT_A_TIME = threading.Lock()   # pythonfmu FMUs share one interpreter: one co-simulation per process
@@ -38,7 +40,7 @@ def _run_point(scenario: str, overrides: dict, key: str) -> dict:
     row = {"point": key}
     t0 = time.perf_counter()
     try:
-        result = simulate(load_scenario(scenario, **overrides), build=False, reference=False)
+        result = _simulate_point(load_scenario(scenario, **overrides))
         s = result.summary
         row.update(status=s["status"], error=s.get("error") or "", damping_ratio=s["damping_ratio"],
                    modal_damping=(s.get("modal_fit") or {}).get("dominant_damping"), stable=s["stable"],
@@ -58,6 +60,18 @@ def _run_point(scenario: str, overrides: dict, key: str) -> dict:
     except Exception as exc:   # a bug or a crashed FMU: a row, never a lost sweep
         row.update(status="failed", error=f"{type(exc).__name__}: {exc}", wall_time_s=time.perf_counter() - t0)
     return row
+
+
+def _simulate_point(scn):
+    """A point's run, without the reference, with the theory its row shows (the margins
+    left out: ``theory_of(margins=False)``), its FMUs kept extracted for the next point."""
+    with phase("setup"):
+        system = open_system(scn, build=False, keep=True)
+    try:
+        return simulate(scn, build=False, reference=False, system=system, theory=theory_of(system, margins=False))
+    finally:
+        with phase("setup"):
+            system.close()
 
 
 def _least(modes):
