@@ -429,3 +429,50 @@ def test_instance_names_must_be_identifiers_all_refused_at_once():
     rule = "is not an identifier: use letters, digits and '_', not starting with a digit"
     assert err.value.problems == [f"instances.{name}: instance name '{name}' {rule} (it is referred to as "
                                   "'instance.variable')" for name in ("a.b", "1st", "with-dash")]
+
+
+def test_kept_fmus_are_extracted_once_and_again_when_the_file_changes(fmu_paths, tmp_path):
+    """``FmuCache``: the same extraction for an unchanged file (closing it keeps it), a new
+    one for a changed file with the old removed, none left after ``clear``."""
+    import shutil
+    from orchestrator.cosim.fmu_access import FmuCache
+    path = tmp_path / "IdealActuator.fmu"
+    shutil.copy(fmu_paths["IdealActuator"], path)
+    cache = FmuCache()
+    first = cache.open(path)
+    first.close()
+    assert cache.open(path) is first and Path(first.unzip_dir).is_dir()
+    path.write_bytes(fmu_paths["IdealActuator"].read_bytes() + b"")        # rewritten: a new modification time
+    import os
+    os.utime(path, ns=(1, 1))
+    second = cache.open(path)
+    assert second is not first and not Path(first.unzip_dir).exists() and Path(second.unzip_dir).is_dir()
+    cache.clear()
+    assert not Path(second.unzip_dir).exists()
+    with pytest.raises(InputError, match="does not exist"):
+        cache.open(tmp_path / "missing.fmu")
+
+
+def test_sweep_points_reuse_their_fmus_and_give_the_same_rows(fmu_dir):
+    """Two points run one after another in a process open each FMU once; their rows are
+    those of points run on freshly extracted FMUs (the first point's row, again)."""
+    from orchestrator.cosim import fmu_access
+    from orchestrator.studies.sweep_exec import run_point
+    fmu_access.KEPT_FMUS.clear()
+    opened = []
+    plain = fmu_access.open_fmu
+
+    def counting(path, where=None):
+        opened.append(Path(path).name)
+        return plain(path, where)
+    fmu_access.open_fmu, before = counting, fmu_access.open_fmu
+    try:
+        point = {"stop_time": "0.5", "set": {"controller.g1": "0.1"}}
+        rows = [run_point("sdof-paper", point, "a"), run_point("sdof-paper", point, "b")]
+    finally:
+        fmu_access.open_fmu = before
+        fmu_access.KEPT_FMUS.clear()
+    assert sorted(opened) == ["IdealActuator.fmu", "PIPOController.fmu", "Plant1DOF.fmu"]
+    same = {k: v for k, v in rows[0].items() if k not in ("point", "wall_time_s")}
+    assert same == {k: v for k, v in rows[1].items() if k not in ("point", "wall_time_s")}
+    assert rows[0]["status"] == "complete" and rows[0]["delay_margin_s"] is not None

@@ -55,11 +55,33 @@ def test_every_bad_axis_is_reported_at_once(fmu_dir):
     assert "has no parameter 'gain'" in "\n".join(err.value.problems)
 
 
+_LEFT_BY_POOL: dict = {}          # pool_sweep: what its workers left in their temporary folder
+
+
 @pytest.fixture(scope="module")
 def pool_sweep(fmu_dir, tmp_path_factory):
+    """Four points on two workers, which extract into a temporary folder of their own."""
     out = tmp_path_factory.mktemp("sweep")
+    private = tmp_path_factory.mktemp("sweep_tmp")
     spec = _spec(("controller.step_size", "1e-3,1e-2"), ("delay(controller.x)", "0,0.01"))
-    return out, run_sweep(spec, out, workers=2, log=None)
+    saved = os.environ.get("TMPDIR")
+    os.environ["TMPDIR"] = str(private)             # the spawned workers' temporary folder
+    try:
+        rows = run_sweep(spec, out, workers=2, log=None)
+    finally:
+        if saved is None:
+            os.environ.pop("TMPDIR")
+        else:
+            os.environ["TMPDIR"] = saved
+    _LEFT_BY_POOL["extracted"] = sorted(p.name for p in private.glob("pipo_fmu_*"))
+    return out, rows
+
+
+def test_pool_workers_remove_the_fmus_they_kept_extracted_at_their_end(pool_sweep):
+    """A worker keeps its FMUs extracted from point to point (``fmu_access.FmuCache``) and
+    removes them when it ends."""
+    assert len(pool_sweep[1]) == 4
+    assert _LEFT_BY_POOL["extracted"] == []
 
 
 def test_pool_sweep_table_and_plots(pool_sweep):

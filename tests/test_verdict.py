@@ -148,3 +148,16 @@ def test_tustin_condition_refused_before_anything_steps(fmu_dir, tmp_path, capsy
     assert "omega1 T < pi" in err and err.count("\n") == 1
     assert not (tmp_path / "results.csv").exists()
     assert math.pi / WN < 0.2
+
+
+def test_the_theory_without_margins_is_the_theory_less_its_margins(fmu_dir):
+    """``analyze_system(margins=False)`` (a sweep point's theory): every other entry the same."""
+    from orchestrator.api import System, load_scenario
+    from orchestrator.pipo.theory import analyze_system
+    from orchestrator.pipo.verdict import MARGIN_KEYS
+    with System(load_scenario("sdof-paper", set={"controller.g1": 0.1})) as system:
+        full, short = analyze_system(system), analyze_system(system, margins=False)
+    dropped = set(MARGIN_KEYS) | {"margins_note"}
+    assert dropped <= set(full) and not dropped & set(short)
+    assert json.dumps({k: v for k, v in full.items() if k not in dropped}, sort_keys=True, default=str) == \
+        json.dumps(short, sort_keys=True, default=str)

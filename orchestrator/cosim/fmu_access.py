@@ -314,14 +314,24 @@ class FmuCache:
     ``KeptFmu`` for a file unchanged since (its resolved path, size and modification time),
     so a sweep's points, run one after another in a worker, extract each FMU once (about
     8 ms an FMU) and instantiate it from the same folder, as other hosts do. A file that
-    changed is opened again and its old extraction removed; all are removed at exit (or by
-    ``clear``)."""
+    changed is opened again and its old extraction removed; all are removed at exit, a sweep
+    worker's too (or by ``clear``)."""
 
     def __init__(self):
         self._kept: dict = {}           # resolved path -> (size, mtime, KeptFmu)
-        atexit.register(self.clear)
+        self._at_exit = False
+
+    def _remove_at_exit(self) -> None:
+        """At the interpreter's exit, and at a forked multiprocessing worker's (which ends
+        by ``os._exit`` after multiprocessing's finalizers, without the atexit handlers)."""
+        if not self._at_exit:
+            self._at_exit = True
+            atexit.register(self.clear)
+            from multiprocessing import util
+            util.Finalize(self, self.clear, exitpriority=0)
 
     def open(self, path, where: str | None = None) -> LoadedFmu:
+        self._remove_at_exit()
         try:
             resolved = str(Path(path).resolve())
             st = os.stat(resolved)
