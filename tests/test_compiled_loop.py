@@ -11,6 +11,8 @@ a failing step, a request to end, an interrupt held inside a call.
 """
 from __future__ import annotations
 
+import math
+import struct
 from collections import deque
 
 import pytest
@@ -18,7 +20,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from c_fmu import build_c_fmu
-from orchestrator.cosim import compiled_loop, fmu_access, native
+from orchestrator.cosim import compiled_loop, fmu_access, interrupts, native
 from orchestrator.cosim.algorithm import Link, Node, Stepper
 from orchestrator.cosim.errors import EndRequested, FmuCallError
 
@@ -28,11 +30,16 @@ TPS = 1000                                          # ticks per second: 1 ms
 OUTPUTS = ["y0", "y1", "sets", "steps", "gets"]
 
 
-@pytest.fixture(scope="module")
+MIXER: list = []      # the open FMU, for the tests that take no fixture argument
+
+
+@pytest.fixture(scope="module", autouse=True)
 def mixer(tmp_path_factory):
     path = build_c_fmu("mixer", "Mixer", tmp_path_factory.mktemp("mixer"))
     loaded = fmu_access.open_fmu(path)
+    MIXER[:] = [loaded]
     yield loaded
+    MIXER.clear()
     loaded.close()
 
 
@@ -57,6 +64,11 @@ def schedules(draw):
     return steps, offsets, links, gauss_seidel, order, stop, record_step, stop_kind, stop_at, events
 
 
+def bits(values) -> list:
+    """The values' bit patterns (so NaNs compare, and -0.0 differs from 0.0)."""
+    return [struct.unpack("<Q", struct.pack("<d", v))[0] for v in values]
+
+
 class _Interrupting(deque):
     """An instance's message log whose "log_at reached" is a Ctrl-C held by pythonfmu's
     guard inside the call (what ``install_pythonfmu_guard`` does)."""
@@ -67,8 +79,12 @@ class _Interrupting(deque):
             fmu_access._PENDING_INTERRUPT[0] = True
 
 
-def run(loaded, schedule, compiled: bool, lazy: bool = True) -> dict:
-    """One run of ``schedule`` on fresh instances; what it recorded and how it ended."""
+def run(loaded, schedule, compiled: bool, lazy: bool = True, params=None, progress=None, sink=True,
+        request_at=None) -> dict:
+    """One run of ``schedule`` on fresh instances; what it recorded and how it ended.
+    ``params``: {node: {parameter: value}}; ``sink=False``: no recorder; ``request_at``: the
+    tick at whose row a stop is requested (``interrupts.requested``, as the command line's
+    signal handler does)."""
     steps, offsets, links, gauss_seidel, order, stop, record_step, stop_kind, stop_at = schedule[:9]
     events = schedule[9] if len(schedule) > 9 else []
     n = len(steps)
@@ -80,10 +96,10 @@ def run(loaded, schedule, compiled: bool, lazy: bool = True) -> dict:
             insts.append(inst)
             inst.instantiate()
             inst.messages = _Interrupting(maxlen=50)
-            params = {"ident": float(i + 1)}
+            values = {"ident": float(i + 1), **(params or {}).get(i, {})}
             if stop_at is not None and stop_at[0] == i:
-                params[stop_kind] = stop_at[1] / TPS
-            inst.initialize(params, 0.0, stop / TPS)
+                values[stop_kind] = stop_at[1] / TPS
+            inst.initialize(values, 0.0, stop / TPS)
             inputs = [f"u{p}" for p in range(sum(1 for ln in links if ln.dst == i))]
             inst.bind(inputs, OUTPUTS)
             nodes.append(Node(f"m{i}", inst, steps[i], offsets[i], inputs, OUTPUTS, list(inst.get_outputs()),
@@ -91,20 +107,26 @@ def run(loaded, schedule, compiled: bool, lazy: bool = True) -> dict:
         record = [(f"m{i}.{name}", "out", i, p) for i in range(n) for p, name in enumerate(OUTPUTS)]
         record += [(f"m{i}.{name}", "in", i, p) for i, node in enumerate(nodes) for p, name in enumerate(node.inputs)]
         rows = []
+
+        def keep(tick, values):
+            if tick == request_at:
+                interrupts.requested = True
+            rows.append((tick, list(values)))      # (compared by their bits: NaN too, see ``bits``)
         stepper = Stepper(nodes, links, stop, TPS, gauss_seidel, order, record, list(range(0, stop + 1, record_step)),
-                          sink=lambda tick, values: rows.append((tick, list(values))), lazy=lazy)
+                          sink=keep if sink else None, lazy=lazy)
         before = compiled_loop.ENABLED
         compiled_loop.ENABLED = compiled
         ended = None
         try:
-            stepper.run()
+            stepper.run(progress)
         except (FmuCallError, EndRequested, KeyboardInterrupt) as exc:
-            ended = (type(exc).__name__, str(exc), stepper.time)
+            ended = (type(exc).__name__, str(exc), stepper.time, stepper._raised_in)
             stepper.record_stop()
         finally:
             compiled_loop.ENABLED = before
             fmu_access._PENDING_INTERRUPT[0] = False
-        return {"rows": rows, "steps": list(stepper.steps), "ended": ended, "compiled": stepper.compiled,
+            interrupts.requested = False
+        return {"rows": [(tick, bits(values)) for tick, values in rows], "steps": list(stepper.steps), "ended": ended, "compiled": stepper.compiled,
                 "states": [inst.state for inst in insts]}
     finally:
         for inst in insts:
@@ -151,6 +173,48 @@ def test_an_event_that_fails_stops_both_loops_alike(mixer):
     python, compiled = run(mixer, schedule, False), run(mixer, schedule, True)
     assert python["ended"][0] == "FmuCallError" and "fmi2SetReal" in python["ended"][1]
     assert compiled == dict(python, compiled=True)
+
+
+def test_a_nan_set_again_only_when_it_is_another_publications():
+    """Inputs gathered from one output twice (not one slice) of a slower producer whose
+    outputs are NaN: the Python loop's list comparison finds the same float objects equal
+    and skips the set; a NaN of a new publication is set. The C loop decides the same."""
+    schedule = ([5, 1], [0, 0], [Link(0, 0, 1, 0), Link(0, 0, 1, 1)], False, [0, 1], 20, 1, None, None)
+    python = run(MIXER[0], schedule, False, params={0: {"ident": math.nan}})
+    compiled = run(MIXER[0], schedule, True, params={0: {"ident": math.nan}})
+    assert compiled == dict(python, compiled=True)
+    sets = struct.unpack("<d", struct.pack("<Q", python["rows"][-1][1][len(OUTPUTS) + OUTPUTS.index("sets")]))[0]
+    assert 0 < sets < 20                                # node 1's sets: some skipped, not all
+
+
+@pytest.mark.parametrize("events", [[], [(1, 5, "ident", 7.0)]])
+def test_a_stop_request_is_seen_at_the_next_step_as_in_python(events):
+    """``interrupts.requested`` set while a row is recorded (the CLI's Ctrl-C): both loops
+    stop before the next macro step, on a long run, also where a node's events come first."""
+    schedule = ([1, 1], [0, 0], [Link(0, 0, 1, 0)], False, [0, 1], 100000, 1, None, None, events)
+    python = run(MIXER[0], schedule, False, request_at=4)
+    compiled = run(MIXER[0], schedule, True, request_at=4)
+    assert python["ended"][0] == "KeyboardInterrupt" and python["steps"] == [5, 5]
+    assert compiled == dict(python, compiled=True)
+
+
+def test_a_progress_callback_that_raises_stops_both_loops_alike():
+    def boom(fraction):
+        raise KeyboardInterrupt
+    schedule = ([1, 1], [0, 0], [], False, [0, 1], 5000, 4999, None, None)
+    python, compiled = run(MIXER[0], schedule, False, progress=boom), run(MIXER[0], schedule, True, progress=boom)
+    assert python["ended"][3] == -1 and python["steps"] == [2000, 2000]
+    assert compiled == dict(python, compiled=True)
+
+
+def test_no_sink_and_a_delay_longer_than_the_run():
+    """Without a recorder nothing is kept for it; a delay of 2**60 ticks keeps no more than
+    the run publishes (the ring is sized by both)."""
+    for schedule in (([1, 1], [0, 0], [Link(0, 0, 1, 0)], False, [0, 1], 60, 2, None, None),
+                     ([1, 1], [0, 0], [Link(0, 0, 1, 0, 2 ** 60)], False, [0, 1], 10, 1, None, None)):
+        python, compiled = run(MIXER[0], schedule, False, sink=False), run(MIXER[0], schedule, True, sink=False)
+        assert compiled == dict(python, compiled=True)
+    assert compiled_loop._capacity(1, [2 ** 60], steps=10) == 16
 
 
 def test_runs_that_need_python_are_told_why():

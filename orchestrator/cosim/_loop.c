@@ -32,7 +32,7 @@ typedef int (*fmi_set_real)(void *, const unsigned int *, size_t, const double *
 typedef int (*fmi_do_step)(void *, double, double, int);
 typedef int (*fmi_get_real)(void *, const unsigned int *, size_t, double *);
 
-enum { DONE = 0, BUDGET = 1, FAILED = 2, INTERRUPTED = 3, OVERFLOW = 4, EVENT = 5 };
+enum { DONE = 0, BUDGET = 1, FAILED = 2, INTERRUPTED = 3, OVERFLOW = 4, EVENT = 5, REQUESTED = 6 };
 enum { CALL_SET = 0, CALL_STEP = 1, CALL_GET = 2 };
 
 typedef struct {
@@ -69,11 +69,13 @@ typedef struct {
     Py_ssize_t n_fetch;
     const int64_t *ev_ticks;       /* the ticks of its events, sorted (applied by the Python side) */
     int64_t n_ev, ev_pos;
+    int release_gil;               /* not a pythonfmu FMU: its calls are made without the interpreter lock */
     /* state */
     int64_t nxt, steps, sets, gets, last_head;
     int has_last_set;
     double last_time;              /* s: the time of its last fmi2DoStep, NAN before */
     double *applied, *last_set, *values;
+    int64_t *source, *last_source; /* per input: the publication and output it came from (see differs) */
 } Node;
 
 typedef struct {
@@ -86,6 +88,8 @@ typedef struct {
     int n_nodes, n_cursors, n_rec, n_record, lazy;
     int64_t stop, tps, n_ticks;
     PyObject *sink;                /* sink(tick, values) for every record row, or None */
+    PyObject *requests;            /* the module whose ``requested`` is a stop request (cosim.interrupts) */
+    PyObject *requested_name;
     Ring *rings;                   /* one per node (its own publications) */
     Cursor *cursors;
     Node *nodes;
@@ -126,6 +130,8 @@ static void loop_free(PyObject *capsule)
             PyMem_Free(L->nodes[i].values);
             PyMem_Free(L->nodes[i].vr_in);
             PyMem_Free(L->nodes[i].vr_out);
+            PyMem_Free(L->nodes[i].source);
+            PyMem_Free(L->nodes[i].last_source);
         }
     }
     PyMem_Free(L->rings);
@@ -141,6 +147,8 @@ static void loop_free(PyObject *capsule)
         PyBuffer_Release(&L->initial_view);
     Py_XDECREF(L->owned);
     Py_XDECREF(L->pending);
+    Py_XDECREF(L->requests);
+    Py_XDECREF(L->requested_name);
     PyMem_Free(L);
 }
 
@@ -165,15 +173,32 @@ static void *zalloc(size_t n)
     return p;
 }
 
+/* A C-contiguous buffer of 8-byte items of the format given ("q" int64, "d" float64). */
+static int get_buffer(PyObject *obj, Py_buffer *view, const char *format)
+{
+    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
+        return -1;
+    const char *f = view->format ? view->format : "B";
+    if (*f == '<' || *f == '=' || *f == '@')
+        f++;
+    if (view->itemsize != 8 || (strcmp(f, format) != 0 && !(format[0] == 'q' && strcmp(f, "l") == 0))) {
+        PyBuffer_Release(view);
+        view->obj = NULL;
+        PyErr_Format(PyExc_TypeError, "loop_new: a buffer of %s expected", format[0] == 'd' ? "float64" : "int64");
+        return -1;
+    }
+    return 0;
+}
+
 /* loop_new(spec: int64 buffer, initial: float64 buffer (every node's initial outputs, in node
- * order), record_ticks: int64 buffer, masks: list (bytes or None per node), pending: list,
- * sink: callable or None, lazy: bool) -> capsule */
+ * order), record_ticks: int64 buffer, masks: tuple (bytes or None per node), pending: list,
+ * sink: callable or None, lazy: bool, requests: module, python_fmus: tuple of bools) -> capsule */
 PyObject *loop_new(PyObject *self, PyObject *args)
 {
-    PyObject *spec, *initial, *ticks, *masks, *pending, *sink;
+    PyObject *spec, *initial, *ticks, *masks, *pending, *sink, *requests, *python_fmus;
     int lazy;
-    if (!PyArg_ParseTuple(args, "OOOO!O!Op", &spec, &initial, &ticks, &PyList_Type, &masks, &PyList_Type,
-                          &pending, &sink, &lazy))
+    if (!PyArg_ParseTuple(args, "OOOO!O!OpOO!", &spec, &initial, &ticks, &PyTuple_Type, &masks, &PyList_Type,
+                          &pending, &sink, &lazy, &requests, &PyTuple_Type, &python_fmus))
         return NULL;
     Loop *L = zalloc(sizeof(Loop));
     if (L == NULL)
@@ -187,9 +212,11 @@ PyObject *loop_new(PyObject *self, PyObject *args)
     L->sink = sink;
     L->pending = pending;
     Py_INCREF(pending);
-    if (L->owned == NULL || PyObject_GetBuffer(spec, &L->spec_view, PyBUF_C_CONTIGUOUS) < 0 ||
-        PyObject_GetBuffer(ticks, &L->ticks_view, PyBUF_C_CONTIGUOUS) < 0 ||
-        PyObject_GetBuffer(initial, &L->initial_view, PyBUF_C_CONTIGUOUS) < 0) {
+    L->requests = requests;
+    Py_INCREF(requests);
+    L->requested_name = PyUnicode_InternFromString("requested");
+    if (L->owned == NULL || L->requested_name == NULL || get_buffer(spec, &L->spec_view, "q") < 0 ||
+        get_buffer(ticks, &L->ticks_view, "q") < 0 || get_buffer(initial, &L->initial_view, "d") < 0) {
         Py_DECREF(capsule);
         return NULL;
     }
@@ -205,7 +232,8 @@ PyObject *loop_new(PyObject *self, PyObject *args)
     L->n_record = (int)next_int(&r);
     L->stop = next_int(&r);
     L->tps = next_int(&r);
-    if (r.bad || L->n_nodes <= 0 || L->n_cursors < 0 || L->n_rec < 0 || PyList_GET_SIZE(masks) != L->n_nodes)
+    if (r.bad || L->n_nodes <= 0 || L->n_cursors < 0 || L->n_rec < 0 || L->n_record < 0 || L->tps <= 0 ||
+        L->stop < 0 || PyTuple_GET_SIZE(masks) != L->n_nodes || PyTuple_GET_SIZE(python_fmus) != L->n_nodes)
         goto bad;
     L->rings = zalloc(sizeof(Ring) * L->n_nodes);
     L->nodes = zalloc(sizeof(Node) * L->n_nodes);
@@ -244,22 +272,27 @@ PyObject *loop_new(PyObject *self, PyObject *args)
             goto bad;
         n->ev_ticks = r.p;
         r.p += n->n_ev;
-        if (r.bad || n->n_in < 0 || n->n_out < 0 || n->step <= 0 || capacity < 2 || (capacity & (capacity - 1)) ||
-            n->n_groups < 0)
+        if (r.bad || n->n_in < 0 || n->n_out < 0 || n->n_in > (1 << 20) || n->n_out > (1 << 20) || n->step <= 0 ||
+            capacity < 2 || (capacity & (capacity - 1)) || n->n_groups < 0 ||
+            (uint64_t)capacity > (uint64_t)PY_SSIZE_T_MAX / (sizeof(double) * (size_t)(n->n_out + 2)))
             goto bad;
+        n->release_gil = !PyObject_IsTrue(PyTuple_GET_ITEM(python_fmus, i));
         n->h = (double)n->step / (double)L->tps;
         n->vr_in = zalloc(sizeof(unsigned int) * n->n_in);
         n->vr_out = zalloc(sizeof(unsigned int) * n->n_out);
         n->applied = zalloc(sizeof(double) * n->n_in);
         n->last_set = zalloc(sizeof(double) * n->n_in);
         n->values = zalloc(sizeof(double) * n->n_in);
+        n->source = zalloc(sizeof(int64_t) * 3 * n->n_in);
+        n->last_source = zalloc(sizeof(int64_t) * 3 * n->n_in);
         n->groups = zalloc(sizeof(Group) * n->n_groups);
         g->n_out = n->n_out;
         g->mask = capacity - 1;
         g->stamp_end = zalloc(sizeof(int64_t) * capacity);
         g->stamp_start = zalloc(sizeof(int64_t) * capacity);
         g->values = zalloc(sizeof(double) * capacity * (n->n_out ? n->n_out : 1));
-        if (!n->vr_in || !n->vr_out || !n->applied || !n->last_set || !n->values || !n->groups || !g->stamp_end ||
+        if (!n->vr_in || !n->vr_out || !n->applied || !n->last_set || !n->values || !n->source || !n->last_source ||
+            !n->groups || !g->stamp_end ||
             !g->stamp_start || !g->values)
             goto nomem;
         for (int k = 0; k < n->n_in; k++)
@@ -289,7 +322,7 @@ PyObject *loop_new(PyObject *self, PyObject *args)
         memcpy(g->values, init + used_init, sizeof(double) * n->n_out);
         used_init += n->n_out;
         g->newest = 0;
-        PyObject *m = PyList_GET_ITEM(masks, i);
+        PyObject *m = PyTuple_GET_ITEM(masks, i);
         if (m != Py_None) {
             if (!PyBytes_Check(m))
                 goto bad;
@@ -320,14 +353,18 @@ PyObject *loop_new(PyObject *self, PyObject *args)
                 x->picks[2 * q + 1] >= width)
                 goto bad;
     }
-    for (int i = 0; i < L->n_nodes; i++)   /* group picks read the producer's outputs: check now */
-        for (int k = 0; k < L->nodes[i].n_groups; k++) {
-            Group *gr = &L->nodes[i].groups[k];
+    for (int i = 0; i < L->n_nodes; i++) {  /* what reads a producer's outputs: checked now */
+        Node *n = &L->nodes[i];
+        for (int k = 0; k < n->n_groups; k++) {
+            Group *gr = &n->groups[k];
             for (int q = 0; q < gr->n_picks; q++)
                 if (gr->picks[2 * q + 1] >= L->nodes[L->cursors[gr->cursor].ring].n_out)
                     goto bad;
         }
-    if (r.bad || r.p != r.end)
+        if (n->contiguous && n->c_b > L->nodes[L->cursors[n->c_cursor].ring].n_out)
+            goto bad;
+    }
+    if (r.bad || r.p != r.end || used_init != n_init)
         goto bad;
     return capsule;
 bad:
@@ -371,49 +408,114 @@ static int ring_full(Loop *L, int i)
     return 0;
 }
 
-static int fail(Loop *L, int node, int call, int status)
+static int fail(Loop *L, int node, int call, int status, int interrupted)
 {
     L->failed_node = node;
     L->failed_call = call;
     L->failed_status = status;
-    return status < 0 ? INTERRUPTED : FAILED;
+    return interrupted ? INTERRUPTED : FAILED;
+}
+
+/* A status the Python loop raises for: above Warning, or none FMI defines (below OK). */
+static inline int bad_status(int status)
+{
+    return status > 1 || status < 0;
+}
+
+static int call_set(Node *n, const double *values)
+{
+    if (!n->release_gil)
+        return n->set_real(n->comp, n->vr_in, (size_t)n->n_in, values);
+    int status;
+    Py_BEGIN_ALLOW_THREADS
+    status = n->set_real(n->comp, n->vr_in, (size_t)n->n_in, values);
+    Py_END_ALLOW_THREADS
+    return status;
+}
+
+static int call_step(Node *n, double t, double h)
+{
+    if (!n->release_gil)
+        return n->do_step(n->comp, t, h, 1);
+    int status;
+    Py_BEGIN_ALLOW_THREADS
+    status = n->do_step(n->comp, t, h, 1);
+    Py_END_ALLOW_THREADS
+    return status;
+}
+
+static int call_get(Node *n, double *out)
+{
+    if (!n->release_gil)
+        return n->get_real(n->comp, n->vr_out, (size_t)n->n_out, out);
+    int status;
+    Py_BEGIN_ALLOW_THREADS
+    status = n->get_real(n->comp, n->vr_out, (size_t)n->n_out, out);
+    Py_END_ALLOW_THREADS
+    return status;
+}
+
+/* Whether input k differs from what was set last, as the Python loop's ``values !=
+ * last_set`` decides: equal values are the same, and a NaN is the same only as itself (the
+ * same float object there: the same output of the same publication). */
+static inline int differs(const Node *n, int k)
+{
+    double v = n->values[k], w = n->last_set[k];
+    if (v == w)
+        return 0;
+    if (v == v || w == w)                  /* not both NaN */
+        return 1;
+    const int64_t *a = n->source + 3 * k, *b = n->last_source + 3 * k;
+    return a[0] != b[0] || a[1] != b[1] || a[2] != b[2];
 }
 
 /* Node i's inputs at tick t, set when the Python loop would set them. */
 static int gather_and_set(Loop *L, int i, Node *n, int64_t t)
 {
     double *values = n->values;
+    int64_t *source = n->source;
     if (n->contiguous) {
         Cursor *c = &L->cursors[n->c_cursor];
         int64_t head = advance(L, c, t - c->delay);
         if (head == n->last_head && n->has_last_set && L->lazy)
             return 0;                      /* the publication set last time */
         memcpy(values, published(L, c->ring, head) + n->c_a, sizeof(double) * n->n_in);
+        for (int k = 0; k < n->n_in; k++) {
+            source[3 * k] = c->ring;
+            source[3 * k + 1] = head;
+            source[3 * k + 2] = n->c_a + k;
+        }
         n->last_head = head;
     } else {
         memset(values, 0, sizeof(double) * n->n_in);
+        memset(source, 0xff, sizeof(int64_t) * 3 * n->n_in);
         for (int k = 0; k < n->n_groups; k++) {
             Group *gr = &n->groups[k];
             Cursor *c = &L->cursors[gr->cursor];
-            const double *o = published(L, c->ring, advance(L, c, t - c->delay));
-            for (int q = 0; q < gr->n_picks; q++)
-                values[gr->picks[2 * q]] = o[gr->picks[2 * q + 1]];
+            int64_t head = advance(L, c, t - c->delay);
+            const double *o = published(L, c->ring, head);
+            for (int q = 0; q < gr->n_picks; q++) {
+                int64_t d = gr->picks[2 * q];
+                values[d] = o[gr->picks[2 * q + 1]];
+                source[3 * d] = c->ring;
+                source[3 * d + 1] = head;
+                source[3 * d + 2] = gr->picks[2 * q + 1];
+            }
         }
     }
     memcpy(n->applied, values, sizeof(double) * n->n_in);
     int differ = !n->has_last_set || !L->lazy;
-    for (int k = 0; k < n->n_in && !differ; k++)   /* equal and non-zero: the same bits */
-        differ = values[k] != n->last_set[k] || values[k] == 0.0;
+    for (int k = 0; k < n->n_in && !differ; k++)   /* equal and non-zero: the same values */
+        differ = differs(n, k) || values[k] == 0.0;
     if (!differ)
         return 0;
-    if (n->n_in == 0)
-        return 0;
-    int status = n->set_real(n->comp, n->vr_in, (size_t)n->n_in, values);
+    int status = call_set(n, values);
     if (interrupt_pending(L))
-        return fail(L, i, CALL_SET, -1);
-    if (status > 1)
-        return fail(L, i, CALL_SET, status);
+        return fail(L, i, CALL_SET, status, 1);
+    if (bad_status(status))
+        return fail(L, i, CALL_SET, status, 0);
     memcpy(n->last_set, values, sizeof(double) * n->n_in);
+    memcpy(n->last_source, source, sizeof(int64_t) * 3 * n->n_in);
     n->has_last_set = 1;
     n->sets++;
     return 0;
@@ -446,11 +548,11 @@ static int step_node(Loop *L, int i, Node *n, int64_t t)
     }
     double ts = (double)t / (double)L->tps;
     n->last_time = ts;
-    int status = n->do_step(n->comp, ts, h, 1);
+    int status = call_step(n, ts, h);
     if (interrupt_pending(L))
-        return fail(L, i, CALL_STEP, -1);
-    if (status > 1)
-        return fail(L, i, CALL_STEP, status);
+        return fail(L, i, CALL_STEP, status, 1);
+    if (bad_status(status))
+        return fail(L, i, CALL_STEP, status, 0);
     int64_t k = n->steps++;
     if (n->fetch != NULL && (k >= n->n_fetch || !n->fetch[k])) {
         n->nxt = t_end;                    /* nobody reads this publication */
@@ -464,11 +566,11 @@ static int step_node(Loop *L, int i, Node *n, int64_t t)
     int64_t seq = g->newest + 1;
     double *slot = g->values + (size_t)(seq & g->mask) * (size_t)(g->n_out ? g->n_out : 1);
     if (n->n_out) {
-        status = n->get_real(n->comp, n->vr_out, (size_t)n->n_out, slot);
+        status = call_get(n, slot);
         if (interrupt_pending(L))
-            return fail(L, i, CALL_GET, -1);
-        if (status > 1)
-            return fail(L, i, CALL_GET, status);
+            return fail(L, i, CALL_GET, status, 1);
+        if (bad_status(status))
+            return fail(L, i, CALL_GET, status, 0);
         n->gets++;
     }
     g->stamp_end[seq & g->mask] = t_end;
@@ -534,7 +636,7 @@ static double seconds_now(void)
 
 /* loop_run(loop, max_macro, max_seconds) -> (code, macro steps so far, tick): step until done
  * (code 0), the budget is spent (1), a call failed (2), an interrupt is pending (3), a ring
- * would overflow (4) or a node has events due (5). An exception from the sink or a signal
+ * would overflow (4), a node has events due (5) or a stop was requested (6, between steps). An exception from the sink or a signal
  * handler propagates (``raised_at`` in loop_state: the tick to stop at). */
 PyObject *loop_run(PyObject *self, PyObject *args)
 {
@@ -557,9 +659,22 @@ PyObject *loop_run(PyObject *self, PyObject *args)
         }
         if (macro >= max_macro || ((macro & 15) == 15 && seconds_now() > until))
             break;
-        if (L->resume == 0 && PyErr_CheckSignals() < 0) {   /* a handler raised: between steps */
-            L->raised_at = L->t;
-            return NULL;
+        if (L->resume == 0) {              /* between steps: signal handlers, then a stop request */
+            if (PyErr_CheckSignals() < 0) {
+                L->raised_at = L->t;
+                return NULL;
+            }
+            PyObject *flag = PyObject_GetAttr(L->requests, L->requested_name);
+            int requested = flag ? PyObject_IsTrue(flag) : -1;
+            Py_XDECREF(flag);
+            if (requested < 0) {
+                L->raised_at = L->t;
+                return NULL;
+            }
+            if (requested) {
+                code = REQUESTED;
+                break;
+            }
         }
         int64_t t = L->t, t_new = INT64_MAX;
         int stopped = 0, r = L->resume;
@@ -715,7 +830,8 @@ PyObject *replay_calls(PyObject *self, PyObject *args)
         nodes[i].get_real = (fmi_get_real)(intptr_t)*s++;
         nodes[i].n_in = (int)*s++;
         nodes[i].n_out = (int)*s++;
-        if (nodes[i].n_in < 0 || nodes[i].n_out < 0 || s_end - s < nodes[i].n_in + nodes[i].n_out)
+        if (nodes[i].n_in < 0 || nodes[i].n_out < 0 || nodes[i].n_in > (1 << 20) || nodes[i].n_out > (1 << 20) ||
+            s_end - s < (int64_t)nodes[i].n_in + nodes[i].n_out)
             goto bad;
         nodes[i].vr_in = zalloc(sizeof(unsigned int) * nodes[i].n_in);
         nodes[i].vr_out = zalloc(sizeof(unsigned int) * nodes[i].n_out);
@@ -741,18 +857,20 @@ PyObject *replay_calls(PyObject *self, PyObject *args)
             goto bad;
         Node *nd = &nodes[i];
         int status;
-        if (kind == CALL_SET) {
-            if (at + nd->n_in > n_values)
+        if (kind == CALL_SET) {            /* none for no Real inputs, as FmuInstance makes none */
+            if (at > n_values - nd->n_in)
                 goto bad;
-            status = nd->set_real(nd->comp, nd->vr_in, (size_t)nd->n_in, v + at);
+            status = nd->n_in ? nd->set_real(nd->comp, nd->vr_in, (size_t)nd->n_in, v + at) : 0;
         } else if (kind == CALL_STEP) {
-            if (at + 2 > n_values)
+            if (at > n_values - 2)
                 goto bad;
             status = nd->do_step(nd->comp, v[at], v[at + 1], 1);
+        } else if (kind == CALL_GET) {
+            status = nd->n_out ? nd->get_real(nd->comp, nd->vr_out, (size_t)nd->n_out, scratch) : 0;
         } else {
-            status = nd->get_real(nd->comp, nd->vr_out, (size_t)nd->n_out, scratch);
+            goto bad;
         }
-        if (status > 1) {
+        if (status > 1 || status < 0) {
             PyErr_Format(PyExc_RuntimeError, "replay_calls: call %zd (kind %d, node %d) returned status %d", k,
                          (int)kind, (int)i, status);
             goto done;

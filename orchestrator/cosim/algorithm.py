@@ -389,6 +389,7 @@ class Stepper:
                         for q in e.at_start:
                             q.append(published)
                     nxt[i] = t_end
+                i = -1                                 # between steps again
                 t_new = min(nxt)
                 if next_record < t_new:
                     self._record(t_new)

@@ -10,8 +10,11 @@ the interpreter's cost per call: the master's own logic and the ctypes layer, ab
 thirds of its time per macro step on the paper's schedules.
 
 The C loop steps until a budget of macro steps or time is spent, handing each record row to
-the sink as the Python loop does. When it stops early (a call returned Error or worse, an
-interrupt is pending, the sink or a signal handler raised) or at the end, its state is taken
+the sink as the Python loop does, and checks the signal handlers and ``interrupts.requested``
+between steps as the Python loop does. An FMU that is not pythonfmu's is called without the
+interpreter lock (as ctypes calls it), a pythonfmu FMU with it (it takes it anyway). When it
+stops early (a call returned Error or worse, an interrupt is pending, the sink or a signal
+handler raised, a stop was requested) or at the end, its state is taken
 over by the ``Stepper`` (``_take_over``): step counts, the next point of every node, the inputs
 applied, every queue of publications and the record position, so that ``record_stop`` and
 the errors are those of the Python loop. ``ENABLED = False`` (``PIPO_COSIM_PYTHON_LOOP`` set,
@@ -34,19 +37,22 @@ import os
 import numpy as np
 
 from . import fmu_access, interrupts, native
-from .reads import n_points
+from .reads import BLOCK, n_points
 
 ENABLED = not os.environ.get("PIPO_COSIM_PYTHON_LOOP")   # set: every run in the Python loop
-_DONE, _BUDGET, _FAILED, _INTERRUPTED, _OVERFLOW, _EVENT = range(6)
+_DONE, _BUDGET, _FAILED, _INTERRUPTED, _OVERFLOW, _EVENT, _REQUESTED = range(7)
+_EXACT_TICKS = 1 << 53        # ticks and ticks per second below it: t / tps rounds once in C too
 _FUNCTION = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
 _MACRO_BUDGET = 2000          # macro steps per call at most: progress is reported between calls
-_SECONDS_BUDGET = 0.02        # s per call at most: a Ctrl-C under the CLI is seen between calls
+_SECONDS_BUDGET = 0.02        # s per call at most (checked every 16 macro steps)
 
 
 def why_not(stepper) -> str | None:
     """Why ``stepper`` must run in Python (None: it can run compiled)."""
     if not ENABLED or native._native is None:
         return "the compiled loop is off or not built"
+    if stepper.stop >= _EXACT_TICKS or stepper.tps >= _EXACT_TICKS:
+        return "its clock has 2**53 ticks or more (seconds would round differently in C)"
     for node in stepper.nodes:
         slave = node.slave
         if type(slave) is not fmu_access.FmuInstance:
@@ -59,10 +65,11 @@ def why_not(stepper) -> str | None:
     return None
 
 
-def _capacity(step: int, spans) -> int:
+def _capacity(step: int, spans, steps: int) -> int:
     """Publications a ring of a node stepping ``step`` ticks keeps: a power of two above the
-    most its slowest reader lags (``spans``: per reader, the ticks it may lag by)."""
-    lag = max([span // step for span in spans], default=0) + 8
+    most its slowest reader lags (``spans``: per reader, the ticks it may lag by), and never
+    above what it can publish in the run (``steps``, and the initial publication)."""
+    lag = min(max([span // step for span in spans], default=0) + 8, steps + 2)
     return 1 << max(3, lag.bit_length())
 
 
@@ -74,14 +81,15 @@ def _record_gap(stepper) -> int:
 
 def _cursors(stepper):
     """One cursor per queue of publications: ``{id(queue): index}`` and the cursors
-    ``(ring, use_start, delay, queue)``, inputs first, then the recorded histories."""
+    ``(ring, use_start, delay, queue)``, inputs first, then the recorded histories (none
+    without a sink: nothing is recorded then)."""
     delay_of = {id(q): d for groups in stepper.in_groups for q, d, _ in groups}
     index, cursors = {}, []
     for p, groups in enumerate(stepper.out_groups):
         for q, use_start in groups:
             index[id(q)] = len(cursors)
             cursors.append((p, int(use_start), delay_of[id(q)], q))
-    for p, hist in enumerate(stepper.history):
+    for p, hist in enumerate(stepper.history if stepper.sink is not None else ()):
         if hist is not None:
             index[id(hist)] = len(cursors)
             cursors.append((p, 0, 0, hist))
@@ -102,7 +110,8 @@ def build(stepper, reads):
         for q, delay, _ in groups:
             ring = cursors[index[id(q)]][0]
             spans[ring].append(delay + max(nodes[dst].step, nodes[dst].offset) + 2 * nodes[ring].step)
-    spec = [len(nodes), len(cursors), len(stepper._rec_plan), len(stepper.record), stepper.stop, stepper.tps]
+    rec_plan = stepper._rec_plan if stepper.sink is not None else []
+    spec = [len(nodes), len(cursors), len(rec_plan), len(stepper.record), stepper.stop, stepper.tps]
     for ring, use_start, delay, _ in cursors:
         spec += [ring, use_start, delay]
     masks, initial = [], []
@@ -110,8 +119,9 @@ def build(stepper, reads):
         inst = node.slave
         groups = stepper.in_groups[i]
         contiguous = _contiguous(node, groups)
+        steps = n_points(node.step, node.offset, stepper.stop)
         spec += [inst._c, address(inst._lib_set_real), address(inst._lib_do_step), address(inst._lib_get_real),
-                 len(node.inputs), len(node.outputs), node.step, node.offset, _capacity(node.step, spans[i])]
+                 len(node.inputs), len(node.outputs), node.step, node.offset, _capacity(node.step, spans[i], steps)]
         spec += [1, index[id(groups[0][0])], contiguous[0], contiguous[1]] if contiguous else [0, -1, 0, 0]
         spec += [len(groups), len(node.events)] + [tick for tick, _, _ in node.events]
         spec += list(inst._in_vr)[:len(node.inputs)] + list(inst._out_vr)[:len(node.outputs)]
@@ -120,17 +130,24 @@ def build(stepper, reads):
             for pair in picks:
                 spec += list(pair)
         initial += [float(v) for v in node.initial_outputs]
-        use_mask = stepper.lazy and reads.applies(i)
-        masks.append(bytes(reads.needed(i, 0, n_points(node.step, node.offset, stepper.stop))) if use_mask else None)
+        masks.append(_mask(reads, i, steps) if stepper.lazy and reads.applies(i) else None)
     spec += list(stepper.order)
-    for q, idx, picks, _ in stepper._rec_plan:
+    for q, idx, picks, _ in rec_plan:
         spec += [index[id(q)] if q is not None else -1, idx, len(picks)]
         for pair in picks:
             spec += list(pair)
+    ticks = stepper.record_ticks if stepper.sink is not None else []
     loop = native._native.loop_new(np.array(spec, dtype=np.int64), np.array(initial, dtype=np.float64),
-                                   np.array(stepper.record_ticks, dtype=np.int64), masks,
-                                   fmu_access._PENDING_INTERRUPT, stepper.sink, stepper.lazy)
+                                   np.array(ticks, dtype=np.int64), tuple(masks), fmu_access._PENDING_INTERRUPT,
+                                   stepper.sink, stepper.lazy, interrupts,
+                                   tuple(node.slave._python_fmu for node in nodes))
     return loop, [q for *_, q in cursors]
+
+
+def _mask(reads, i: int, steps: int) -> bytes:
+    """Node i's fetch flags, one byte a step, made block by block (``reads.BLOCK`` steps at a
+    time, as the Python loop reads them: the temporaries stay small on long runs)."""
+    return b"".join(bytes(reads.needed(i, k, k + BLOCK)) for k in range(0, steps, BLOCK))
 
 
 def _contiguous(node, groups):
@@ -173,15 +190,15 @@ def run(stepper, reads, progress=None) -> None:
 def _step_all(stepper, loop, queues, progress, stopped: dict) -> None:
     run_loop, stop = native._native.loop_run, stepper.stop
     count = 0
-    while True:
-        if interrupts.requested:               # Ctrl-C or SIGTERM under the CLI: between steps
-            raise KeyboardInterrupt
+    while True:       # the C loop checks the stop request (Ctrl-C, SIGTERM under the CLI) between steps
         code, done, t = run_loop(loop, _MACRO_BUDGET - count % _MACRO_BUDGET, _SECONDS_BUDGET)
         if progress is not None and done // _MACRO_BUDGET > count // _MACRO_BUDGET:
             progress(t / stop)
         count = done
         if code == _DONE:
             return
+        if code == _REQUESTED:
+            raise KeyboardInterrupt
         if code == _EVENT:
             _apply_events(stepper, loop, t, stopped)
         elif code != _BUDGET:
