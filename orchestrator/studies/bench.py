@@ -467,7 +467,7 @@ def run_bench(out: Path, reps: int = 5, stop: float = 10.0, quick: bool = False,
         write_reports(out, report)
     short = max(1.0, stop / 5)
     log("scaling:")
-    few = max(2, reps // 2)
+    few = reps                 # the scaling cases are short (a fifth of the run): as many repetitions
     groups = {"floors": [(f"{n} floor(s)", "mdof-paper" if n == 3 else "sdof-paper", _floors(n)) for n in (1, 3, 10)],
               "pipo_modes": [(f"{m} PIPO mode(s)", "mdof-paper", {"steps": {"plant": 1e-4, "actuator": 1e-4},
                                                                  "set": _modes(m)}) for m in (1, 2, 3, 4)],
@@ -588,12 +588,16 @@ def write_reports(out: Path, report: dict) -> None:
             for who, c in s["calls"].items():
                 lines.append(f"| {s['system']} | {who} | {c['set_inputs']} | {c['do_step']} | {c['get_outputs']} |")
     lines += ["", "| scaling | case | orchestrator us / macro step | floor us / macro step | same-calls floor us / macro "
-              "step | orchestrator / floor | orchestrator / same-calls floor |", "|---|---|---|---|---|---|---|"]
+              "step | compiled same-calls floor us / macro step | orchestrator / floor | orchestrator / same-calls floor "
+              "| orchestrator / compiled same-calls floor |", "|---|---|---|---|---|---|---|---|---|"]
     for group, cases in report["scaling"].items():
         for s in cases:
+            compiled = s.get("floor-same-calls-compiled")
             lines.append(f"| {group} | {s['system']} | {s['orchestrator']['us_per_macro_step']:.1f} | "
                          f"{s['floor']['us_per_macro_step']:.1f} | {s['floor-same-calls']['us_per_macro_step']:.1f} | "
-                         f"{s['orchestrator_over_floor']:.2f} | {s['orchestrator_over_floor_same_calls']:.2f} |")
+                         f"{_fmt(compiled and compiled['us_per_macro_step'], '.1f')} | "
+                         f"{s['orchestrator_over_floor']:.2f} | {s['orchestrator_over_floor_same_calls']:.2f} | "
+                         f"{_fmt(s.get('orchestrator_over_floor_same_calls_compiled'), '.2f')} |")
     sw = report.get("sweep")
     if sw is None:
         (out / "bench.md").write_text("\n".join(lines + ["", "(sweep throughput: not measured yet)", ""]))
