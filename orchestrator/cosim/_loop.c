@@ -71,7 +71,7 @@ typedef struct {
     int64_t n_ev, ev_pos;
     int release_gil;               /* not a pythonfmu FMU: its calls are made without the interpreter lock */
     /* state */
-    int64_t nxt, steps, sets, gets, last_head;
+    int64_t nxt, steps, last_head;
     int has_last_set;
     double last_time;              /* s: the time of its last fmi2DoStep, NAN before */
     double *applied, *last_set, *values;
@@ -517,7 +517,6 @@ static int gather_and_set(Loop *L, int i, Node *n, int64_t t)
     memcpy(n->last_set, values, sizeof(double) * n->n_in);
     memcpy(n->last_source, source, sizeof(int64_t) * 3 * n->n_in);
     n->has_last_set = 1;
-    n->sets++;
     return 0;
 }
 
@@ -571,7 +570,6 @@ static int step_node(Loop *L, int i, Node *n, int64_t t)
             return fail(L, i, CALL_GET, status, 1);
         if (bad_status(status))
             return fail(L, i, CALL_GET, status, 0);
-        n->gets++;
     }
     g->stamp_end[seq & g->mask] = t_end;
     g->stamp_start[seq & g->mask] = t;
@@ -757,9 +755,8 @@ PyObject *loop_state(PyObject *self, PyObject *capsule)
             goto error;
         for (int k = 0; k < n->n_in; k++)
             PyList_SET_ITEM(applied, k, PyFloat_FromDouble(n->applied[k]));
-        PyObject *item = Py_BuildValue("{sLsLsLsLsdsN}", "nxt", (long long)n->nxt, "steps", (long long)n->steps,
-                                       "sets", (long long)n->sets, "gets", (long long)n->gets, "last_time",
-                                       n->last_time, "applied", applied);
+        PyObject *item = Py_BuildValue("{sLsLsdsN}", "nxt", (long long)n->nxt, "steps", (long long)n->steps,
+                                       "last_time", n->last_time, "applied", applied);
         if (item == NULL)
             goto error;
         PyList_SET_ITEM(nodes, i, item);

@@ -302,7 +302,7 @@ class Stepper:
         self._rec_plan = self._record_plan()
         self.compiled = compiled_loop.why_not(self) is None
         if self.compiled:          # the same calls and values, stepped in compiled code
-            compiled_loop.run(self, reads, progress)
+            compiled_loop.run(self, reads, plan, progress)
         else:
             self._loop(plan, progress)
         self.time = stop

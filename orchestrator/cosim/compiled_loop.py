@@ -96,46 +96,27 @@ def _cursors(stepper):
     return index, cursors
 
 
-def build(stepper, reads):
+def build(stepper, reads, plan):
     """The C loop for ``stepper`` (see the module docstring for its specification) and the
-    cursors' queues, in cursor order."""
+    cursors' queues, in cursor order; ``plan``: ``Stepper.run``'s entries (their
+    ``contiguous`` slices)."""
     nodes = stepper.nodes
     index, cursors = _cursors(stepper)
-    spans = [[] for _ in nodes]          # per producer: how far (ticks) each reader may lag
-    gap = _record_gap(stepper)
-    for ring, _, _, q in cursors:
-        if q is stepper.history[ring]:
-            spans[ring].append(gap + nodes[ring].step)
-    for dst, groups in enumerate(stepper.in_groups):
-        for q, delay, _ in groups:
-            ring = cursors[index[id(q)]][0]
-            spans[ring].append(delay + max(nodes[dst].step, nodes[dst].offset) + 2 * nodes[ring].step)
+    spans = _spans(stepper, index, cursors)
+    contiguous = {e.i: e.contiguous for e in plan}
     rec_plan = stepper._rec_plan if stepper.sink is not None else []
     spec = [len(nodes), len(cursors), len(rec_plan), len(stepper.record), stepper.stop, stepper.tps]
     for ring, use_start, delay, _ in cursors:
         spec += [ring, use_start, delay]
     masks, initial = [], []
     for i, node in enumerate(nodes):
-        inst = node.slave
-        groups = stepper.in_groups[i]
-        contiguous = _contiguous(node, groups)
         steps = n_points(node.step, node.offset, stepper.stop)
-        spec += [inst._c, address(inst._lib_set_real), address(inst._lib_do_step), address(inst._lib_get_real),
-                 len(node.inputs), len(node.outputs), node.step, node.offset, _capacity(node.step, spans[i], steps)]
-        spec += [1, index[id(groups[0][0])], contiguous[0], contiguous[1]] if contiguous else [0, -1, 0, 0]
-        spec += [len(groups), len(node.events)] + [tick for tick, _, _ in node.events]
-        spec += list(inst._in_vr)[:len(node.inputs)] + list(inst._out_vr)[:len(node.outputs)]
-        for q, _, picks in groups:
-            spec += [index[id(q)], len(picks)]
-            for pair in picks:
-                spec += list(pair)
+        spec += _node_spec(stepper, i, index, contiguous[i], _capacity(node.step, spans[i], steps))
         initial += [float(v) for v in node.initial_outputs]
         masks.append(_mask(reads, i, steps) if stepper.lazy and reads.applies(i) else None)
     spec += list(stepper.order)
     for q, idx, picks, _ in rec_plan:
-        spec += [index[id(q)] if q is not None else -1, idx, len(picks)]
-        for pair in picks:
-            spec += list(pair)
+        spec += [index[id(q)] if q is not None else -1, idx, len(picks)] + [v for pair in picks for v in pair]
     ticks = stepper.record_ticks if stepper.sink is not None else []
     loop = native._native.loop_new(np.array(spec, dtype=np.int64), np.array(initial, dtype=np.float64),
                                    np.array(ticks, dtype=np.int64), tuple(masks), fmu_access._PENDING_INTERRUPT,
@@ -144,22 +125,43 @@ def build(stepper, reads):
     return loop, [q for *_, q in cursors]
 
 
+def _spans(stepper, index, cursors) -> list:
+    """Per producer: how far (ticks) each of its readers may lag behind its publications."""
+    nodes = stepper.nodes
+    spans = [[] for _ in nodes]
+    gap = _record_gap(stepper)
+    for ring, _, _, q in cursors:
+        if q is stepper.history[ring]:
+            spans[ring].append(gap + nodes[ring].step)
+    for dst, groups in enumerate(stepper.in_groups):
+        for q, delay, _ in groups:
+            ring = cursors[index[id(q)]][0]
+            spans[ring].append(delay + max(nodes[dst].step, nodes[dst].offset) + 2 * nodes[ring].step)
+    return spans
+
+
+def calls_of(inst) -> list:
+    """An instance's component and its fmi2SetReal, fmi2DoStep, fmi2GetReal addresses."""
+    return [inst._c, address(inst._lib_set_real), address(inst._lib_do_step), address(inst._lib_get_real)]
+
+
+def _node_spec(stepper, i: int, index, contiguous, capacity: int) -> list:
+    """Node i's part of the specification (``contiguous``: its Entry's (queue, delay, a, b))."""
+    node = stepper.nodes[i]
+    inst, groups = node.slave, stepper.in_groups[i]
+    spec = calls_of(inst) + [len(node.inputs), len(node.outputs), node.step, node.offset, capacity]
+    spec += [1, index[id(contiguous[0])], contiguous[2], contiguous[3]] if contiguous else [0, -1, 0, 0]
+    spec += [len(groups), len(node.events)] + [tick for tick, _, _ in node.events]
+    spec += list(inst._in_vr)[:len(node.inputs)] + list(inst._out_vr)[:len(node.outputs)]
+    for q, _, picks in groups:
+        spec += [index[id(q)], len(picks)] + [v for pair in picks for v in pair]
+    return spec
+
+
 def _mask(reads, i: int, steps: int) -> bytes:
     """Node i's fetch flags, one byte a step, made block by block (``reads.BLOCK`` steps at a
     time, as the Python loop reads them: the temporaries stay small on long runs)."""
     return b"".join(bytes(reads.needed(i, k, k + BLOCK)) for k in range(0, steps, BLOCK))
-
-
-def _contiguous(node, groups):
-    """``(a, b)`` when node's inputs 0..n-1 are outputs a..b-1 of one producer (as ``Stepper.run``
-    decides), else None."""
-    if len(groups) != 1:
-        return None
-    _, _, picks = groups[0]
-    dst, src = [d for d, _ in picks], [s for _, s in picks]
-    if dst == list(range(len(node.inputs))) and src == list(range(src[0], src[0] + len(src))):
-        return src[0], src[0] + len(src)
-    return None
 
 
 def address(fn) -> int:
@@ -167,12 +169,12 @@ def address(fn) -> int:
     return ctypes.cast(fn, ctypes.c_void_p).value
 
 
-def run(stepper, reads, progress=None) -> None:
+def run(stepper, reads, plan, progress=None) -> None:
     """Step ``stepper`` to its stop time in compiled code; exceptions as the Python loop
     raises them, with its state taken over first (``stopped``: where it stopped, when the
     code that raises knows better than the C loop). ``progress(fraction)`` every 2000
     macro steps, as in Python."""
-    loop, queues = build(stepper, reads)
+    loop, queues = build(stepper, reads, plan)
     stopped: dict = {}
     try:
         _step_all(stepper, loop, queues, progress, stopped)
@@ -247,7 +249,6 @@ def _take_over(stepper, loop, queues) -> dict:
         stepper.applied[i] = n["applied"]
         if not math.isnan(n["last_time"]):
             stepper.nodes[i].slave.time = n["last_time"]
-    stepper.calls_made = [(n["sets"], n["steps"], n["gets"]) for n in state["nodes"]]
     for q, entries in zip(queues, state["cursors"]):
         q.clear()
         q.extend((stamp, values) for _, stamp, values in entries)

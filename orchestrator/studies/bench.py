@@ -39,7 +39,7 @@ import numpy as np
 from components.build import ensure_built
 
 from ..cosim import compiled_loop, native
-from ..cosim.compiled_loop import address
+from ..cosim.compiled_loop import calls_of
 from ..cosim.run import initial_exchange, run as cosim_run, start_instances
 from ..pipo.builtin import fmu_dir
 from . import bench_targets, call_layer, end_to_end, fmu_cost
@@ -116,8 +116,7 @@ def _floor_compiled(scn, tape) -> float:
         try:
             spec = [len(insts)]
             for inst in insts:
-                spec += [inst._c, address(inst._lib_set_real), address(inst._lib_do_step),
-                         address(inst._lib_get_real), inst._in_n, inst._out_n]
+                spec += calls_of(inst) + [inst._in_n, inst._out_n]
                 spec += list(inst._in_vr)[:inst._in_n] + list(inst._out_vr)[:inst._out_n]
             native._native.replay_calls(np.array(spec, dtype=np.int64), *tape)
         finally:
