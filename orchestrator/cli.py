@@ -300,20 +300,19 @@ def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
             from .isolate import simulate_isolated
             theory = _warn_before_run(system, args.warn_damping)
             run = functools.partial(simulate_isolated, scn, progress=bar, theory=theory)
-            if helper is not None and not args.no_plot:
-                from .cosim.helper import preload
-                from .pipo.ahead import PLOT_MODULES
-                helper.submit(preload, *PLOT_MODULES)
         else:
             from .pipo.ahead import Ahead
             from .pipo.theory import gain_warnings
             _warn(gain_warnings(system))
-            framed = not (args.no_plot or args.plot or args.compare_uncontrolled)      # the run plot, as expected
-            ahead = Ahead(system, helper, plot=not args.no_plot, plot_path=out / "plot.png" if framed else None)
+            ahead = Ahead(system, helper)
             warning = _VerdictWarning(ahead, args.warn_damping, bar)
             run = functools.partial(simulate, scn, progress=warning, system=system, ahead=ahead)
             if ahead.theory_ready():      # made here, or already in: before the first step
                 warning.flush()
+        if helper is not None and not args.no_plot:       # the plot's modules, after the helper's other work
+            from .cosim.helper import preload
+            from .cosim.raster import MODULES
+            helper.submit(preload, *MODULES)
     if scn.applied:
         from .cosim.overrides import echo
         print(f"overrides      {echo(scn.applied)}")

@@ -29,7 +29,7 @@ from orchestrator.cosim import interrupts
 from orchestrator.cosim.algorithm import Link, Node, Stepper
 from orchestrator.cosim.errors import EndRequested, FmuCallError, InputError
 from orchestrator.cosim.fmu_access import FmuInstance, install_pythonfmu_guard, open_fmu
-from orchestrator.cosim.figures import MAX_SIGNALS
+from orchestrator.cosim.raster import MAX_SIGNALS
 from orchestrator.cosim.system import check_system
 
 DATA = Path(__file__).parent / "data"

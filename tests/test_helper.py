@@ -147,10 +147,10 @@ two_cores = pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2 if hasattr(os, "
 
 @two_cores
 def test_run_works_in_the_child_the_same_as_in_process(fmu_dir, tmp_path):
-    """`run` as a command asks the child for the theory, the two references, the plot's
-    frame, the plot and (without the compiled helpers) the last rows of results.csv; with PIPO_COSIM_NO_HELPER it makes
-    them in its own process: results.csv, plot.png and summary.json (but for the times)
-    are identical, byte for byte."""
+    """`run` as a command asks the child for the theory, the two references, the plot and
+    (without the compiled helpers) the last rows of results.csv; with PIPO_COSIM_NO_HELPER
+    it makes them in its own process: results.csv, plot.png and summary.json (but for the
+    times) are identical, byte for byte."""
     # the command line's main, with Job.result wrapped to say which process answered
     wrapper = textwrap.dedent("""
         import os, sys
@@ -161,13 +161,6 @@ def test_run_works_in_the_child_the_same_as_in_process(fmu_dir, tmp_path):
             print("answered by the child", file=sys.stderr)
             return value
         helper.Job.result = result
-        import orchestrator.pipo.plot_draw as plot_draw
-        plain_render = plot_draw.render
-        def render(*args):
-            used = plain_render(*args)
-            print(f"inked on a frame drawn ahead: {used}", file=sys.stderr, flush=True)
-            return used
-        plot_draw.render = render
         from orchestrator.cli import entry
         sys.argv[0] = "pipo-cosim"
         entry()
@@ -184,13 +177,11 @@ def test_run_works_in_the_child_the_same_as_in_process(fmu_dir, tmp_path):
         for key in ("timing", "wall_time_s", "expectations"):
             summary.pop(key)
         files.append(((out / "plot.png").read_bytes(), (out / "results.csv").read_bytes(), summary))
-        said.append((proc.stderr.count("answered by the child"), proc.stderr.count("drawn ahead: True"),
-                     proc.stderr.count("drawn ahead: False")))
-    # the theory, the controlled and the free reference, the plot (inked on the frame the
-    # child drew while the loop stepped, a job whose result is not asked for), the last
-    # rows of results.csv (5001 rows of 17 columns: more than HELPER_VALUES) when they are
+        said.append(proc.stderr.count("answered by the child"))
+    # the theory, the controlled and the free reference, the plot, the last rows of
+    # results.csv (5001 rows of 17 columns: more than HELPER_VALUES) when they are
     # formatted in pure Python (compiled, they are all formatted in the command's process)
-    assert said == [(4 + (native.csv_text is None), 1, 0), (0, 0, 1)]
+    assert said == [4 + (native.csv_text is None), 0]
     assert files[0] == files[1] and files[0][0][:8] == b"\x89PNG\r\n\x1a\n"
     assert "reference" in files[0][2] and files[0][2]["theory"]["verdict"]
 

@@ -1,73 +1,57 @@
-"""The run plot drawn in two stages (orchestrator/pipo/plot_draw.py): a frame drawn before
-the run ends, from the references alone, gives the picture drawn after it, byte for byte,
-and is used only when its layout is the run's."""
+"""The run plot's layout and picture (orchestrator/pipo/plot_draw.py): the axes each panel
+gets, the M4 reduction of its curves, and the PNG drawn from them."""
 from __future__ import annotations
-
-import dataclasses
-from pathlib import Path
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from orchestrator import load_scenario, simulate
-from orchestrator.api import System
+from orchestrator.cosim import raster
 from orchestrator.pipo import plot_draw, plots
-from orchestrator.pipo.ahead import expected_result
 
 
 @pytest.fixture(scope="module")
-def sdof_run(fmu_dir):
-    """sdof-paper for 3 s, in this process: its Result and its System."""
-    scn = load_scenario("sdof-paper", stop_time=3.0)
-    result = simulate(scn)
-    system = System(load_scenario("sdof-paper", stop_time=3.0))
-    yield result, system
-    system.close()
+def sdof_result(fmu_dir):
+    """sdof-paper for 3 s, in this process."""
+    return simulate(load_scenario("sdof-paper", stop_time=3.0))
 
 
-def _frames_drawn(monkeypatch) -> list:
-    drawn = []
-    plain = plot_draw.frame
+def test_the_run_plot_is_a_png_of_the_layouts_size_with_every_panel_drawn(sdof_result, tmp_path):
+    """The PNG is the figure's size at DPI; in each panel's box there are the
+    co-simulation's blue (C0) and the reference's black, and the first panel's curve
+    reaches the top of its y range (the axis is the curve's own, padded by PAD)."""
+    result = sdof_result
+    panels, lay, heading = plot_draw.layout(plots.pipo_panels(result), plots.title(result))
+    assert plots.plot_result(result, tmp_path / "plot.png") is None
+    image = np.asarray(Image.open(tmp_path / "plot.png").convert("RGB")).astype(int)
+    width, height = plot_draw.size(panels)
+    assert image.shape == (round(height * raster.DPI), round(width * raster.DPI), 3)
+    boxes = raster.Figure([None] * len(panels), (width, height), lay.margins).boxes(scale=1)
+    blue = np.array(raster.rgb("C0"))
+    for box in boxes:
+        inside = image[round(box.top) + 3:round(box.bottom) - 3, round(box.left) + 3:round(box.right) - 3]
+        assert (np.abs(inside - blue).sum(axis=2) < 60).any()
+        assert (inside.sum(axis=2) < 60).any()
+    first = boxes[0]
+    lo, hi = lay.looks[0].ylim
+    peak = max(c.y.max() for c in panels[0].curves if c.sets_limits) * lay.looks[0].factor
+    row = first.top + (hi - peak) / (hi - lo) * first.height        # where the peak is drawn (px)
+    band = image[round(row) - 3:round(row) + 4, round(first.left) + 3:round(first.right) - 3]
+    assert (np.abs(band - blue).sum(axis=2) < 60).any()
+    above = image[round(first.top) + 3:round(row) - 6, round(first.left) + 3:round(first.right) - 3]
+    assert not (np.abs(above - blue).sum(axis=2) < 60).any()         # nothing of the run above its peak
 
-    def frame(panels, lay):
-        drawn.append(lay)
-        return plain(panels, lay)
-    monkeypatch.setattr(plot_draw, "frame", frame)
-    return drawn
 
-
-def _ahead(result, system, path: Path) -> bool:
-    """What the helper does while the loop steps: the frame of the expected run."""
-    return plots.frame_ahead(expected_result(system, result.time, result.reference, result.uncontrolled), path)
-
-
-def test_a_frame_drawn_ahead_gives_the_picture_drawn_after(sdof_run, tmp_path, monkeypatch):
-    result, system = sdof_run
-    drawn = _frames_drawn(monkeypatch)
-    plots.plot_result(result, tmp_path / "after.png")
-    assert len(drawn) == 1
-    assert _ahead(result, system, tmp_path / "ahead.png") and len(drawn) == 2
-    plots.plot_result(result, tmp_path / "ahead.png")
-    assert len(drawn) == 2                         # the run was inked on the frame drawn ahead
-    assert (tmp_path / "ahead.png").read_bytes() == (tmp_path / "after.png").read_bytes()
-
-
-def test_a_run_that_leaves_its_references_axis_gets_a_frame_of_its_own(sdof_run, tmp_path, monkeypatch):
-    """The co-simulation 1.5 times the reference's swing: the stand-in's limits would cut
-    it, so the run's own limits are drawn, on a new frame; the picture is still the one
-    drawn without a frame ahead."""
-    result, system = sdof_run
-    wild = dataclasses.replace(result, signals=dict(result.signals, **{"plant.x1": 1.5 * result.signals["plant.x1"]}))
-    _, lay, _ = plots._pipo_layout(wild, plots.title(wild))
-    _, calm, _ = plots._pipo_layout(result, plots.title(result))
-    assert lay.looks[0].ylim != calm.looks[0].ylim
-    plots.plot_result(wild, tmp_path / "after.png")
-    drawn = _frames_drawn(monkeypatch)
-    assert _ahead(result, system, tmp_path / "ahead.png")
-    plots.plot_result(wild, tmp_path / "ahead.png")
-    assert len(drawn) == 2 and drawn[0] != drawn[1]
-    assert (tmp_path / "ahead.png").read_bytes() == (tmp_path / "after.png").read_bytes()
-    assert str(tmp_path / "ahead.png") not in plots._AHEAD        # the unused frame is not kept
+def test_a_run_that_is_not_a_pipo_loop_gets_its_signals_plotted(tmp_path):
+    t = np.linspace(0.0, 2.0, 2001)
+    signals = {"a.x": np.sin(3 * t), "a.v": 3 * np.cos(3 * t), "b.y": t ** 2}
+    assert raster.plot_signals(tmp_path / "p.png", t, signals, "a run") is None
+    image = Image.open(tmp_path / "p.png")
+    assert image.size == (round(12 * raster.DPI), round((1.3 + 1.8 * 2) * raster.DPI))
+    many = {f"a.s{k}": t for k in range(raster.MAX_SIGNALS + 1)}
+    assert "more than" in raster.plot_signals(tmp_path / "q.png", t, many, "a run")
+    assert not (tmp_path / "q.png").exists()
 
 
 def _panel(y, ref=None):
@@ -77,19 +61,6 @@ def _panel(y, ref=None):
     if ref is not None:
         p.curves.append(plot_draw.Curve(t, ref(t), "continuous reference", plots.REFERENCE, sets_limits=False))
     return p
-
-
-def test_the_stand_ins_limits_are_kept_while_the_run_fits_in_them():
-    """A run 5 % above its stand-in stays inside the stand-in's axis (padded by PAD = 8 %
-    of the range); 20 % above, it gets its own."""
-    sine = lambda t: 1e-3 * np.sin(2 * np.pi * t)     # noqa: E731
-    stand_in = [_panel(sine, sine)]
-    close = plot_draw.choose([_panel(lambda t: 1.05 * sine(t), sine)], stand_in)
-    far = plot_draw.choose([_panel(lambda t: 1.2 * sine(t), sine)], stand_in)
-    assert close == plot_draw.looks(stand_in)
-    assert far == plot_draw.looks([_panel(lambda t: 1.2 * sine(t), sine)])
-    lo, hi = far[0].ylim                          # mm: 1.2 mm swing, padded by 8 % of 2.4 mm
-    assert (lo, hi) == pytest.approx((-1.2 - 0.192, 1.2 + 0.192), rel=1e-3)
 
 
 def test_a_log_axis_starts_at_a_decade():
@@ -102,18 +73,21 @@ def test_a_log_axis_starts_at_a_decade():
 
 def test_a_reference_the_run_clips_keeps_the_runs_own_axis():
     """An unstable continuous loop: the reference grows to e^5 while the co-simulation
-    decays. Its stand-in (co-simulation replaced by the reference) would span the growth
-    and flatten the run; the run keeps its own axis, the reference clipped to it and the
-    title saying so (CLIP)."""
+    decays. The run keeps its own axis, the reference clipped to it and the title saying
+    so (CLIP)."""
     decay = lambda t: 1e-3 * np.exp(-2 * t) * np.cos(20 * t)      # noqa: E731
     grow = lambda t: 1e-3 * np.exp(5 * t) * np.cos(20 * t)        # noqa: E731
     run = [_panel(decay, grow)]
-    stand_in = [_panel(grow, grow)]
-    chosen = plot_draw.choose(run, stand_in)
-    assert chosen == plot_draw.looks(run)
-    assert chosen[0].ylim[1] < 2.0                                  # mm: the run's swing, not e^5 mm
-    _, lay, heading = plot_draw.layout(run, stand_in, "title")
+    _, lay, heading = plot_draw.layout(run, "title")
+    assert lay.looks[0].ylim[1] < 2.0                               # mm: the run's swing, not e^5 mm
     assert heading == "title\n" + plot_draw.CLIPPED_NOTE and lay.heading_lines == 2
+
+
+def test_a_panel_is_padded_by_pad_of_its_range():
+    """A 1.2 mm swing: the axis spans it and PAD = 8 % of its 2.4 mm range on each side."""
+    sine = lambda t: 1.2e-3 * np.sin(2 * np.pi * t)     # noqa: E731
+    (lk,) = plot_draw.looks([_panel(sine, sine)])
+    assert lk.ylim == pytest.approx((-1.2 - 0.192, 1.2 + 0.192), rel=1e-3)
 
 
 def test_ink_keeps_each_pixel_columns_first_lowest_highest_and_last_point():

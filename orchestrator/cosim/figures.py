@@ -1,7 +1,8 @@
-"""Figures: one way to make and save them, and the plot of a run's recorded signals.
+"""Figures of matplotlib: one way to make and save them, and the fixed layouts (``Margins``)
+that they and ``raster``'s figures share.
 
 matplotlib is imported only here and only when a figure is drawn (the Agg backend, no
-pyplot), so nothing that does not draw pays for it.
+pyplot), so nothing that does not draw pays for it. A run's plot is drawn by ``raster``.
 """
 from __future__ import annotations
 
@@ -9,9 +10,6 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
-MAX_SIGNALS = 12            # a run with more recorded signals gets no signal plot
 PNG_COMPRESS_LEVEL = 3      # zlib level: Pillow's default 6 costs about 10 % of drawing a run plot for a 6 % smaller file
 DPI = 110                   # of the PNG files, and of the figure itself: the layout is computed once, at this size
 
@@ -61,39 +59,3 @@ def save_figure(fig, path: Path, dpi: int = DPI, margins: "Margins | None" = Non
         TightLayoutEngine().execute(fig)
     fig.savefig(part, dpi=dpi, format="png", pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     os.replace(part, path)
-
-
-def save_canvas(fig, path: Path) -> None:
-    """Write what has been drawn on ``fig``'s Agg canvas as a PNG, atomically (``NAME.part``
-    renamed into place), without drawing the figure again as ``savefig`` does."""
-    from PIL import Image
-    path = Path(path)
-    part = path.with_name(path.name + ".part")
-    rgba = np.asarray(fig.canvas.buffer_rgba())
-    image = Image.fromarray(rgba)
-    if rgba[..., 3].min() == 255:       # opaque: RGB, a quarter less to filter and compress (15 ms of 70)
-        image = image.convert("RGB")
-    image.save(part, format="png", compress_level=PNG_COMPRESS_LEVEL, dpi=(fig.dpi, fig.dpi))
-    os.replace(part, path)
-
-
-def plot_signals(path: Path, time, signals: dict, title: str) -> str | None:
-    """Every recorded signal against time, one panel per instance; a note instead when
-    there are more than ``MAX_SIGNALS`` signals or nothing to plot."""
-    if len(time) < 2 or not signals:
-        return "no plot: nothing recorded to plot"
-    if len(signals) > MAX_SIGNALS:
-        return f"no plot: {len(signals)} recorded signals (more than {MAX_SIGNALS}); see results.csv"
-    groups: dict = {}
-    for name in signals:
-        groups.setdefault(name.split(".", 1)[0], []).append(name)
-    fig, axes = new_figure(len(groups), 1, size=(9, 2.2 + 1.8 * len(groups)), sharex=True, squeeze=False)
-    for ax, (instance, names) in zip(axes[:, 0], groups.items()):
-        for name in names:
-            ax.plot(time, signals[name], label=name)
-        ax.set_ylabel(instance)
-        ax.legend(loc="upper right", fontsize=8)
-    axes[0, 0].set_title(title)
-    axes[-1, 0].set_xlabel("time (s)")
-    save_figure(fig, path)
-    return None

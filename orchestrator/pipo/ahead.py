@@ -3,10 +3,8 @@
 What a run's summary needs beside the co-simulation depends on the scenario alone: the
 linear analysis (``summary.theory_of``, with the warnings it gives) and the continuous
 reference on the run's output grid, controlled and without control. ``Ahead`` hands them
-to a ``cosim.helper.Helper`` before the loop starts, then the modules the plot needs and
-the plot's frame (``plots.frame_ahead``: drawn from the references, kept in the helper for
-the plot made there after the run), so that the second core does them while the first
-steps the FMUs. Each answer is the one
+to a ``cosim.helper.Helper`` before the loop starts, so that the second core works them
+out while the first steps the FMUs. Each answer is the one
 the process would compute itself, from the same system as it was when the helper was
 forked; where the helper fails, or the run ended on another grid (it failed, diverged or
 was interrupted), or the reference needs the run's own signals (ground motion recorded
@@ -16,27 +14,23 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..cosim.helper import HelperFailed, preload
+from ..cosim.helper import HelperFailed
 from ..cosim.timing import phase
 from .excitation import ground_from_run
-from .roles import find_roles, plant_dofs, plant_instances
+from .roles import find_roles, plant_instances
 from .summary import reference_signals, small_problems, theory_of
 
-PLOT_MODULES = ("matplotlib.figure", "matplotlib.backends.backend_agg", "matplotlib.ticker")
 _NOT_YET = object()          # no theory in hand yet
 
 
 class Ahead:
-    """The system's theory and references, asked of ``helper`` (or None: made here), and,
-    with ``plot_path``, the frame of the plot to be written there."""
+    """The system's theory and references, asked of ``helper`` (or None: made here)."""
 
-    def __init__(self, system, helper, theory: bool = True, reference: bool = True, plot: bool = True,
-                 plot_path=None):
+    def __init__(self, system, helper, theory: bool = True, reference: bool = True):
         self.system = system
         self._theory = None            # the helper's job, until its answer is taken
         self._theory_value = _NOT_YET
         self._refs: dict = {}
-        self._frame = None             # the helper's job drawing the plot's frame for ``plot_path``
         if helper is None:             # made here, before the loop (its warnings come before stepping)
             if theory:
                 self._theory_value = theory_of(system)
@@ -47,10 +41,6 @@ class Ahead:
         if reference and self._reference_ahead():
             for controlled in (True, False):
                 self._refs[controlled] = helper.submit(_reference, system, self.grid, controlled)
-        if plot:
-            helper.submit(preload, *PLOT_MODULES)
-        if plot and plot_path is not None and self._refs:
-            self._frame = helper.submit(_frame, system, self.grid, str(plot_path))
 
     def _reference_ahead(self) -> bool:
         system = self.system
@@ -87,51 +77,17 @@ class Ahead:
                 pass
         elif job is not None:
             job.cancel()
-            self._drop_frame()
         return reference_signals(self.system, t, signals, controlled)
 
     def finish(self) -> None:
         """The run is summarised: the references not asked for (an interrupted run) are
-        not worked out, nor the plot's frame they were for, so that the plot comes sooner."""
-        if self._refs:
-            self._drop_frame()
+        not worked out, so that the plot comes sooner."""
         for job in self._refs.values():
             job.cancel()
         self._refs.clear()
-
-    def _drop_frame(self) -> None:
-        if self._frame is not None:
-            self._frame.cancel()
-            self._frame = None
-
-
-_MADE: dict = {}            # controlled -> the reference made by ``_reference`` in this process (the helper)
 
 
 def _reference(system, t, controlled: bool):
     """``reference_signals`` as a run makes it: BLAS on one thread (the loop has the other core)."""
     with small_problems():
-        _MADE[controlled] = reference_signals(system, t, None, controlled)
-    return _MADE[controlled]
-
-
-def _frame(system, t, path: str) -> bool:
-    """Draw the frame of the plot ``path`` for the run expected on ``t`` (s): from the
-    references made before it (``plots.frame_ahead``, which keeps it for the plot)."""
-    from .plots import frame_ahead
-    return frame_ahead(expected_result(system, t, _MADE.get(True), _MADE.get(False)), path)
-
-
-def expected_result(system, t, reference, free):
-    """What the panels of the plot read of a run that has not ended: its time ``t`` (s), no
-    signal, the references, and the summary's parts that the scenario fixes (the analysed
-    signal and its start, the plant instances, the uncontrolled response's source)."""
-    from .study import LINEAR_UNCONTROLLED, Result, attach_uncontrolled
-    scn = system.scn
-    summary = {"analysis": {"signal": scn.analysis_signal, "start": float(scn.analysis_start)}, "damping_ratio": None,
-               "floors": {p: {} for p in plant_instances(system.loaded)}}
-    result = Result(t, {}, reference, summary, {}, scenario=scn)
-    roles = find_roles(scn, system.loaded)
-    if free is not None and roles.plant is not None:
-        attach_uncontrolled(result, free, LINEAR_UNCONTROLLED, plant_dofs(system.loaded[roles.plant]))
-    return result
+        return reference_signals(system, t, None, controlled)

@@ -17,21 +17,19 @@ Panels, top to bottom, sharing the time axis:
 The title gives the status (complete, interrupted at t, diverged at t) and the run's key
 numbers. Axis limits come from the co-simulation and the uncontrolled response: a
 reference that grows past ``CLIP`` times them (an unstable continuous loop) is clipped to
-the axis rather than flattening everything else. Where the run's stand-in (``stand_in``:
-the co-simulation replaced by the reference) has nearly the same axes and the run fits in
-them, its limits are drawn instead, so that the frame drawn before the run ends is the
-run's (``plot_draw``). ``signals`` (``run --plot``) draws
-chosen signals instead, one panel each, with their reference and uncontrolled curves.
+the axis rather than flattening everything else (``plot_draw``). ``signals``
+(``run --plot``) draws chosen signals instead, one panel each, with their reference and
+uncontrolled curves; a run that is not a PIPO loop gets every recorded signal
+(``cosim.raster.plot_signals``).
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 from pathlib import Path
 
 import numpy as np
 
-from ..cosim.figures import plot_signals
+from ..cosim.raster import plot_signals
 from ..cosim.scenario import match_signals
 from . import plot_draw
 from .excitation import EXCITATION
@@ -266,35 +264,10 @@ def chosen_panels(result, patterns) -> tuple:
     return panels, note
 
 
-def stand_in(result):
-    """The run as the continuous reference has it: a copy of ``result`` whose co-simulated
-    signals are replaced by the reference's of the same name, the actuator's ``u`` by the
-    reference's command (an ideal actuator); the others stay. None without a reference."""
-    ref = result.reference
-    if ref is None:
-        return None
-    signals = dict(result.signals)
-    signals.update({k: v for k, v in ref.items() if k != "time"})
-    scn = result.scenario
-    for plant in (result.summary.get("floors") or {}):
-        u = _source(scn, f"{plant}.u")
-        cmd = _source(scn, f"{u.split('.', 1)[0]}.u_cmd") if u is not None else None
-        if cmd is not None and cmd in ref:
-            signals[u] = ref[cmd]
-    return dataclasses.replace(result, signals=signals)
-
-
 def _pipo(result) -> bool:
     s = result.summary
     analysed = s.get("analysis", {}).get("signal")
     return "damping_ratio" in s and result.scenario is not None and analysed in result.signals
-
-
-def _pipo_layout(result, heading: str) -> tuple:
-    """(panels, Layout, heading) of a PIPO run's plot (``plot_draw.layout``, its stand-in's
-    limits where the co-simulation fits in them)."""
-    guess = stand_in(result)
-    return plot_draw.layout(pipo_panels(result), pipo_panels(guess) if guess is not None else None, heading)
 
 
 def plot_result(result, path=None, signals=None):
@@ -313,35 +286,12 @@ def plot_result(result, path=None, signals=None):
         panels, note = chosen_panels(result, signals)
         if not panels:
             return note or "no plot: nothing to draw"
-        panels, lay, heading = plot_draw.layout(panels, None, f"{s.get('scenario')}: {_status(s)}")
+        panels, lay, heading = plot_draw.layout(panels, f"{s.get('scenario')}: {_status(s)}")
     else:
-        panels, lay, heading = _pipo_layout(result, title(result))
+        panels, lay, heading = plot_draw.layout(pipo_panels(result), title(result))
     if path is None:
         fig = plot_draw.figure(panels, lay)
         fig.axes[0].set_title(heading, fontsize=10)
         return fig
-    plot_draw.render(panels, lay, heading, Path(path), _AHEAD.pop(str(path), None))
+    plot_draw.render(panels, lay, heading, Path(path))
     return note
-
-
-# ------------------------------------------------------------------ the frame drawn before the run ends
-
-_AHEAD: dict = {}           # str(path) -> (Layout, frame): frames drawn ahead in this process (the helper)
-
-
-def frame_ahead(result, path) -> bool:
-    """Draw the frame of ``result``'s stand-in (a run that has not ended: its time grid,
-    the references, the summary's fixed parts, ``result.signals`` maybe empty) and keep it
-    for the plot of ``path``; ``plot_result`` uses it if the run's layout is the same.
-    False when there is nothing to draw ahead."""
-    guess = stand_in(result)
-    if guess is None or not _pipo(guess):
-        return False
-    panels = pipo_panels(guess)
-    if not panels:
-        return False
-    panels, lay, _ = plot_draw.layout(panels, panels, "\n")     # a title of two lines, as ``title`` writes
-    if not lay.settled:
-        return False
-    _AHEAD[str(path)] = (lay, plot_draw.frame(panels, lay))
-    return True

@@ -1,0 +1,412 @@
+"""A figure of stacked line plots drawn with Pillow and written as a PNG.
+
+A run's plot is drawn here, not with matplotlib: importing matplotlib and drawing a
+figure of six panels costs about 1.1 s, more than the post-processing of a run, where
+this draws and writes the same panels in about 0.15 s. What it draws: rows of ``Axes``
+sharing the figure's width, each with its curves (``Line``: colour, width, solid, dashed
+or dotted), a linear or log y axis with ticks, grid and labels, an x axis whose tick
+labels it shows where asked, and a legend to the right; a title above the first row.
+
+Everything is drawn at ``SCALE`` times the size and reduced by a box filter, so lines and
+text are anti-aliased. Sizes are in points (1/72 in) as in matplotlib, the colours and
+dash patterns are matplotlib's defaults (facts from its documentation: the "tab10" cycle,
+dashes of 3.7 and 1.6 line widths, dots of 1 and 1.65), and the text is its DejaVu Sans
+where matplotlib is installed (Pillow's own font otherwise). The layout is fixed by the
+caller (``figures.Margins``): no text is measured to place the axes.
+"""
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .figures import DPI, PNG_COMPRESS_LEVEL, Margins
+
+MODULES = ("PIL.Image", "PIL.ImageDraw", "PIL.ImageFont", "PIL.PngImagePlugin")   # what drawing imports
+SCALE = 2                     # drawn at twice the size, then reduced: anti-aliasing
+TICK_PT, TICK_PAD_PT, LABEL_PAD_PT, TITLE_PAD_PT = 3.5, 3.5, 4.0, 6.0
+FONT_PT, LEGEND_PT = 10.0, 7.0
+SPINE_PT, GRID_PT = 0.8, 0.3
+GRID_RGB = (208, 208, 208)    # matplotlib's grid colour (#b0b0b0) at alpha 0.6 on white
+CYCLE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22",
+         "#17becf")           # matplotlib's default colour cycle ("tab10"), C0..C9
+DASHES = {"-": None, "--": (3.7, 1.6), ":": (1.0, 1.65), "-.": (6.4, 1.6, 1.0, 1.6)}   # in line widths
+MINUS = "\u2212"
+PX_LIMIT = 1e5                # pixel coordinates beyond this are clipped to it (far outside any axes)
+
+
+@dataclass
+class Line:
+    """A curve: ``x``, ``y`` in data units; ``width`` in points; ``dash`` a key of DASHES."""
+    x: np.ndarray
+    y: np.ndarray
+    color: str = "C0"
+    width: float = 1.5
+    dash: str = "-"
+    zorder: float = 2.0
+    label: str | None = None
+
+
+@dataclass
+class Axes:
+    """One row: its lines, limits (data units), labels, and whether its x tick labels show."""
+    lines: list
+    xlim: tuple
+    ylim: tuple
+    log_y: bool = False
+    ylabel: str = ""
+    xlabel: str = ""
+    x_tick_labels: bool = True
+    legend: bool = True
+
+
+def rgb(color) -> tuple:
+    """(r, g, b) 0-255 of a matplotlib colour string: "C0".."C9", "k" and the other
+    one-letter names, a grey level "0.55", or "#rrggbb"."""
+    named = {"k": "#000000", "w": "#ffffff", "r": "#ff0000", "g": "#008000", "b": "#0000ff", "c": "#00bfbf",
+             "m": "#bf00bf", "y": "#bfbf00"}
+    text = str(color)
+    if len(text) == 2 and text[0] == "C" and text[1].isdigit():
+        text = CYCLE[int(text[1])]
+    text = named.get(text, text)
+    if text.startswith("#") and len(text) == 7:
+        return tuple(int(text[i:i + 2], 16) for i in (1, 3, 5))
+    level = float(text)                  # a grey level
+    if not 0.0 <= level <= 1.0:
+        raise ValueError(f"not a colour: {color!r}")
+    return (round(level * 255),) * 3
+
+
+def _font_file() -> str | None:
+    """matplotlib's DejaVu Sans, found without importing matplotlib; None without it."""
+    spec = importlib.util.find_spec("matplotlib")
+    for place in (spec.submodule_search_locations or []) if spec else []:
+        path = Path(place) / "mpl-data" / "fonts" / "ttf" / "DejaVuSans.ttf"
+        if path.is_file():
+            return str(path)
+    return None
+
+
+class _Painter:
+    """The canvas at ``SCALE``: sizes in points converted to its pixels, fonts by size."""
+
+    def __init__(self, size_in: tuple, dpi: int):
+        from PIL import Image, ImageDraw
+        self.dpi = dpi
+        self.px_per_pt = dpi / 72.0 * SCALE
+        self.width, self.height = (round(v * dpi * SCALE) for v in size_in)
+        self.image = Image.new("RGB", (self.width, self.height), "white")
+        self.draw = ImageDraw.Draw(self.image)
+        self._fonts: dict = {}
+        self._file = _font_file()
+
+    def px(self, points: float) -> float:
+        return points * self.px_per_pt
+
+    def font(self, points: float):
+        if points not in self._fonts:
+            from PIL import ImageFont
+            size = self.px(points)
+            self._fonts[points] = ImageFont.truetype(self._file, size) if self._file else ImageFont.load_default(size)
+        return self._fonts[points]
+
+    def text(self, xy, text: str, points: float, anchor: str, fill=(0, 0, 0)) -> None:
+        self.draw.text(xy, text, font=self.font(points), anchor=anchor, fill=fill)
+
+    def text_width(self, text: str, points: float) -> float:
+        return self.font(points).getlength(text)
+
+    def vertical_text(self, xy, text: str, points: float) -> None:
+        """``text`` turned a quarter anticlockwise, centred at ``xy``."""
+        from PIL import Image, ImageDraw
+        font = self.font(points)
+        left, top, right, bottom = font.getbbox(text)
+        strip = Image.new("L", (max(1, math.ceil(right - left)), max(1, math.ceil(bottom - top))), 0)
+        ImageDraw.Draw(strip).text((-left, -top), text, font=font, fill=255)
+        strip = strip.rotate(90, expand=True)
+        at = (round(xy[0] - strip.width / 2), round(xy[1] - strip.height / 2))
+        self.image.paste((0, 0, 0), (*at, at[0] + strip.width, at[1] + strip.height), strip)
+
+    def save(self, path: Path, compress_level: int = PNG_COMPRESS_LEVEL) -> None:
+        """Reduce to the figure's size and write the PNG atomically (``NAME.part`` renamed)."""
+        path = Path(path)
+        part = path.with_name(path.name + ".part")
+        self.image.reduce(SCALE).save(part, format="png", compress_level=compress_level, dpi=(self.dpi, self.dpi))
+        os.replace(part, path)
+
+
+# ---------------------------------------------------------------------------- ticks
+
+def linear_ticks(lo: float, hi: float, most: int) -> list:
+    """Values in ``lo``..``hi`` at a step of 1, 2, 2.5 or 5 times a power of ten, the
+    smallest step that gives at most ``most`` of them."""
+    if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
+        return []
+    raw = (hi - lo) / max(1, most - 1)
+    power = 10.0 ** math.floor(math.log10(raw))
+    for mult in (1.0, 2.0, 2.5, 5.0, 10.0, 20.0):
+        step = mult * power
+        first, last = math.ceil(lo / step - 1e-9), math.floor(hi / step + 1e-9)
+        if last - first + 1 <= most:
+            return [k * step for k in range(first, last + 1)]
+    return [lo, hi]
+
+
+def log_ticks(lo: float, hi: float, most: int = 8) -> list:
+    """The decades in ``lo``..``hi`` (> 0), every n-th where more than ``most``."""
+    if not (lo > 0 and hi > lo):
+        return []
+    first, last = math.ceil(math.log10(lo) - 1e-9), math.floor(math.log10(hi) + 1e-9)
+    every = max(1, math.ceil((last - first + 1) / most))
+    return [10.0 ** k for k in range(first, last + 1) if (k - first) % every == 0]
+
+
+def tick_labels(values: list, log: bool = False) -> list:
+    """Labels of tick ``values``: as few decimals as tell them apart exactly (a linear
+    axis; scientific notation below 1e-4 or from 1e5), decades as 0.01 .. 1000 or 1e-05."""
+    if log:
+        return [_signed(f"{v:g}" if 1e-3 <= v <= 1e3 else f"{v:.0e}") for v in values]
+    if not values:
+        return []
+    big = max(abs(v) for v in values)
+    step = min((b - a for a, b in zip(values, values[1:])), default=big) or big
+    if big >= 1e5 or (0 < big and step < 1e-4):
+        return [_signed("0" if v == 0 else f"{v:.3g}") for v in values]
+    for decimals in range(0, 8):
+        if all(abs(round(v, decimals) - v) <= 1e-6 * step for v in values):
+            break
+    return [_signed(f"{0.0 if abs(v) < 1e-9 * step else v:.{decimals}f}") for v in values]
+
+
+def _signed(text: str) -> str:
+    return text.replace("-", MINUS)
+
+
+# ---------------------------------------------------------------------------- curves
+
+def _to_px(values, lo: float, hi: float, start: float, span: float, log: bool, flip: bool):
+    v = np.asarray(values, float)
+    if log:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            v = np.where(v > 0, np.log10(np.where(v > 0, v, 1.0)), np.nan)
+        lo, hi = math.log10(lo), math.log10(hi)
+    frac = (v - lo) / (hi - lo)
+    out = start + (1.0 - frac if flip else frac) * span
+    return np.clip(out, -PX_LIMIT, PX_LIMIT)
+
+
+def _runs(x, y) -> list:
+    """The stretches of finite points of a curve: [(x, y), ...], two points or more each."""
+    finite = np.isfinite(x) & np.isfinite(y)
+    if finite.all():
+        return [(x, y)] if len(x) > 1 else []
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], finite.view(np.int8), [0]))))
+    return [(x[a:b], y[a:b]) for a, b in zip(edges[::2], edges[1::2]) if b - a > 1]
+
+
+def dashed(x, y, pattern: tuple) -> tuple:
+    """A polyline (px) cut by a dash ``pattern`` (on, off, ... in px): (x, y, pieces) with
+    the dashes' ends inserted among the points, and each drawn piece as a (first, last)
+    index pair into them, from the start of a dash to its end along the line."""
+    s = np.concatenate(([0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))))
+    period = float(sum(pattern))
+    if s[-1] <= 0 or period <= 0:
+        return x, y, []
+    offsets = np.cumsum((0.0,) + tuple(pattern))[:-1]              # where each on and off part starts
+    periods = np.arange(math.ceil(s[-1] / period) + 1) * period
+    bounds = (periods[:, None] + offsets[None, :]).ravel()
+    at = np.union1d(s, bounds[bounds < s[-1]])
+    mids = (at[:-1] + at[1:]) / 2
+    on = (np.searchsorted(offsets, np.mod(mids, period), side="right") - 1) % 2 == 0
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], on.view(np.int8), [0]))))
+    return np.interp(at, s, x), np.interp(at, s, y), list(zip(edges[::2].tolist(), edges[1::2].tolist()))
+
+
+def _stroke(draw, x, y, color: tuple, width_px: float, dash) -> None:
+    width = max(1, round(width_px))
+    if dash is None:
+        pieces = [(0, len(x) - 1)]
+    else:
+        x, y, pieces = dashed(x, y, tuple(d * width_px for d in dash))
+    flat = np.empty(2 * len(x))
+    flat[0::2], flat[1::2] = x, y
+    flat = flat.tolist()
+    for first, last in pieces:
+        draw.line(flat[2 * first:2 * last + 2], fill=color, width=width)
+
+
+# ---------------------------------------------------------------------------- the figure
+
+@dataclass
+class _Box:
+    left: float
+    top: float
+    width: float
+    height: float
+
+    @property
+    def right(self) -> float:
+        return self.left + self.width
+
+    @property
+    def bottom(self) -> float:
+        return self.top + self.height
+
+
+@dataclass
+class Figure:
+    """Rows of ``axes`` on a figure of ``size`` (in), laid out by ``margins``, with a
+    ``title`` (lines separated by newlines) above the first row."""
+    axes: list
+    size: tuple
+    margins: Margins
+    title: str = ""
+    dpi: int = DPI
+
+    def boxes(self, scale: int = SCALE) -> list:
+        """Each row's axes box in pixels of the figure drawn at ``scale`` (1: the PNG's)."""
+        px = self.dpi * scale
+        m = self.margins
+        left, right = m.left * px, (self.size[0] - m.right) * px
+        top, bottom = m.top * px, (self.size[1] - m.bottom) * px
+        n = len(self.axes)
+        row = (bottom - top) / (n + (n - 1) * m.hspace)
+        return [_Box(left, top + k * row * (1 + m.hspace), right - left, row) for k in range(n)]
+
+    def save(self, path: Path) -> None:
+        """Draw the figure and write it to ``path`` (PNG)."""
+        p = _Painter(self.size, self.dpi)
+        boxes = self.boxes()
+        for ax, box in zip(self.axes, boxes):
+            _draw_axes(p, ax, box)
+        if self.title and boxes:
+            p.draw.multiline_text((boxes[0].left + boxes[0].width / 2, boxes[0].top - p.px(TITLE_PAD_PT)), self.title,
+                                  font=p.font(FONT_PT), anchor="md", align="center", fill=(0, 0, 0))
+        p.save(path)
+
+
+def _draw_axes(p: _Painter, ax: Axes, box: _Box) -> None:
+    from PIL import Image, ImageDraw
+    layer = Image.new("RGB", (max(1, round(box.width)), max(1, round(box.height))), "white")
+    draw = ImageDraw.Draw(layer)
+    most_x = max(3, int(box.width / p.px(60)))
+    most_y = max(3, int(box.height / p.px(28)))
+    xt = [v for v in linear_ticks(*ax.xlim, most_x)]
+    yt = log_ticks(*ax.ylim) if ax.log_y else linear_ticks(*ax.ylim, most_y)
+    xs = _to_px(xt, *ax.xlim, 0.0, layer.width, False, False)
+    ys = _to_px(yt, *ax.ylim, 0.0, layer.height, ax.log_y, True)
+    grid = max(1, round(p.px(GRID_PT)))
+    for x in xs:
+        draw.line([x, 0, x, layer.height], fill=GRID_RGB, width=grid)
+    for y in ys:
+        draw.line([0, y, layer.width, y], fill=GRID_RGB, width=grid)
+    for line in sorted(ax.lines, key=lambda ln: ln.zorder):
+        lx = _to_px(line.x, *ax.xlim, 0.0, layer.width, False, False)
+        ly = _to_px(line.y, *ax.ylim, 0.0, layer.height, ax.log_y, True)
+        for rx, ry in _runs(lx, ly):
+            _stroke(draw, rx, ry, rgb(line.color), p.px(line.width), DASHES.get(line.dash))
+    p.image.paste(layer, (round(box.left), round(box.top)))
+    _spines_and_ticks(p, ax, box, xt, yt, xs, ys)
+    if ax.legend:
+        _legend(p, ax, box)
+
+
+def _spines_and_ticks(p: _Painter, ax: Axes, box: _Box, xt, yt, xs, ys) -> None:
+    d, black = p.draw, (0, 0, 0)
+    spine, tick = max(1, round(p.px(SPINE_PT))), p.px(TICK_PT)
+    d.rectangle([round(box.left), round(box.top), round(box.right), round(box.bottom)], outline=black, width=spine)
+    for x in xs:
+        d.line([box.left + x, box.bottom, box.left + x, box.bottom + tick], fill=black, width=spine)
+    for y in ys:
+        d.line([box.left - tick, box.top + y, box.left, box.top + y], fill=black, width=spine)
+    pad = tick + p.px(TICK_PAD_PT)
+    below = box.bottom + pad
+    if ax.x_tick_labels:
+        for x, label in zip(xs, tick_labels(xt)):
+            p.text((box.left + x, below), label, FONT_PT, "mt")
+        below += p.px(FONT_PT * 1.2)
+    widest = 0.0
+    for y, label in zip(ys, tick_labels(yt, ax.log_y)):
+        p.text((box.left - pad, box.top + y), label, FONT_PT, "rm")
+        widest = max(widest, p.text_width(label, FONT_PT))
+    if ax.ylabel:
+        p.vertical_text((box.left - pad - widest - p.px(LABEL_PAD_PT) - p.px(FONT_PT) / 2,
+                         box.top + box.height / 2), ax.ylabel, FONT_PT)
+    if ax.xlabel:
+        p.text((box.left + box.width / 2, below + p.px(LABEL_PAD_PT)), ax.xlabel, FONT_PT, "mt")
+
+
+def _legend(p: _Painter, ax: Axes, box: _Box) -> None:
+    """The labelled lines, top down, to the right of ``box`` (matplotlib's legend spacing:
+    a border of 0.4, lines of 2 and a gap of 0.8 font sizes, rows 0.5 apart)."""
+    em = p.px(LEGEND_PT)
+    x = box.right + 0.01 * box.width + 0.4 * em
+    y = box.top + 0.4 * em + em / 2
+    for line in ax.lines:
+        if not line.label:
+            continue
+        sx = np.array([x, x + 2.0 * em])
+        _stroke(p.draw, sx, np.array([y, y]), rgb(line.color), p.px(line.width), DASHES.get(line.dash))
+        p.text((x + 2.8 * em, y), line.label, LEGEND_PT, "lm")
+        y += 1.5 * em
+
+
+def data_limits(lines: list, log: bool = False, margin: float = 0.05) -> tuple | None:
+    """(low, high) of ``lines``' finite y (positive on a log axis), widened by ``margin`` of
+    the span on each side (of the decades on a log axis); None without a value."""
+    values = [np.asarray(ln.y, float) for ln in lines]
+    values = [v[np.isfinite(v) & ((v > 0) if log else True)] for v in values]
+    values = [v for v in values if len(v)]
+    if not values:
+        return None
+    lo, hi = min(v.min() for v in values), max(v.max() for v in values)
+    if log:
+        a, b = math.log10(lo), math.log10(hi)
+        pad = margin * (b - a) if b > a else 0.5
+        return 10.0 ** (a - pad), 10.0 ** (b + pad)
+    pad = margin * (hi - lo) if hi > lo else max(abs(hi), 1.0) * margin
+    return lo - pad, hi + pad
+
+
+# ---------------------------------------------------------------------------- a run's recorded signals
+
+MAX_SIGNALS = 12              # a run with more recorded signals gets no signal plot
+LEGEND_CHAR_IN = 0.055        # width of an average character of a 7-point legend label (DejaVu Sans), in
+
+
+def plot_signals(path: Path, time, signals: dict, title: str) -> str | None:
+    """Every recorded signal against ``time`` (s), one row per instance, written to
+    ``path``; a note instead when there are more than ``MAX_SIGNALS`` signals or nothing
+    to plot."""
+    if len(time) < 2 or not signals:
+        return "no plot: nothing recorded to plot"
+    if len(signals) > MAX_SIGNALS:
+        return f"no plot: {len(signals)} recorded signals (more than {MAX_SIGNALS}); see results.csv"
+    groups: dict = {}
+    for name in signals:
+        groups.setdefault(name.split(".", 1)[0], []).append(name)
+    t = np.asarray(time, float)
+    span = t[-1] - t[0]
+    xlim = (t[0] - 0.05 * span, t[-1] + 0.05 * span)            # matplotlib's default margins
+    rows = []
+    for k, (instance, names) in enumerate(groups.items()):
+        lines = [Line(t, np.asarray(signals[n], float), f"C{j % len(CYCLE)}", label=n) for j, n in enumerate(names)]
+        last = k == len(groups) - 1
+        rows.append(Axes(lines, xlim, data_limits(lines) or (-1.0, 1.0), ylabel=instance,
+                         xlabel="time (s)" if last else "", x_tick_labels=last))
+    Figure(rows, (12.0, 1.3 + 1.8 * len(groups)), margins(max(map(len, signals)), title.count("\n") + 1), title).save(path)
+    return None
+
+
+def margins(longest_label: int, heading_lines: int, hspace: float = 0.1) -> Margins:
+    """The layout of a figure of rows with legends on their right: room for the longest
+    legend label (characters), the title's lines and the axis labels. The values are
+    matplotlib's tight layout's on the run plots of the built-in scenarios (0.77-0.79 in
+    left, 2.55 in right for a 37-character label, 0.52 in top for two lines, 0.58 in
+    bottom), given without measuring any text."""
+    return Margins(left=0.85, right=0.55 + LEGEND_CHAR_IN * longest_label, top=0.12 + 0.2 * heading_lines,
+                   bottom=0.58, hspace=hspace)

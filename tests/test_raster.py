@@ -1,0 +1,106 @@
+"""The raster figure (orchestrator/cosim/raster.py): ticks, their labels, dashes, colours,
+and what a drawn figure holds where."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from orchestrator.cosim import raster
+from orchestrator.cosim.figures import Margins
+
+
+@pytest.mark.parametrize("lo, hi, most", [(0.0, 20.0, 9), (-0.7, 0.31, 6), (1e-6, 3.3e-6, 5), (-1234.0, 987.0, 7),
+                                          (0.0, 1.0, 3), (12.5, 12.6, 6)])
+def test_linear_ticks_are_round_steps_inside_the_range(lo, hi, most):
+    ticks = raster.linear_ticks(lo, hi, most)
+    assert 2 <= len(ticks) <= most
+    assert lo - 1e-12 * abs(hi - lo) <= ticks[0] and ticks[-1] <= hi + 1e-12 * abs(hi - lo)
+    step = ticks[1] - ticks[0]
+    assert np.allclose(np.diff(ticks), step)
+    mantissa = step / 10.0 ** math.floor(math.log10(step))
+    assert min(abs(mantissa - m) for m in (1.0, 2.0, 2.5, 5.0)) < 1e-9
+    finer = [m for m in (1.0, 2.0, 2.5, 5.0, 10.0) if m * 10.0 ** math.floor(math.log10(step)) < step * (1 - 1e-9)]
+    for m in finer:                                   # the smallest step that fits: any finer gives too many
+        s = m * 10.0 ** math.floor(math.log10(step))
+        assert math.floor(hi / s + 1e-9) - math.ceil(lo / s - 1e-9) + 1 > most
+
+
+def test_tick_labels_have_the_decimals_the_step_needs_and_a_true_minus():
+    assert raster.tick_labels([0.0, 2.5, 5.0, 7.5]) == ["0.0", "2.5", "5.0", "7.5"]
+    assert raster.tick_labels([-50.0, 0.0, 50.0]) == ["\u221250", "0", "50"]
+    assert raster.tick_labels([-0.2, -0.1, 0.0, 0.1]) == ["\u22120.2", "\u22120.1", "0.0", "0.1"]
+    assert raster.tick_labels([1e-5, 2e-5]) == ["1e\u221205", "2e\u221205"]
+    assert raster.tick_labels([0.01, 0.1, 1.0, 10.0, 1e5], log=True) == ["0.01", "0.1", "1", "10", "1e+05"]
+    assert raster.log_ticks(0.003, 200.0) == [0.01, 0.1, 1.0, 10.0, 100.0]
+    assert len(raster.log_ticks(1e-12, 1.0, most=8)) <= 8
+
+
+def test_dashes_cover_their_share_of_the_line():
+    """A straight line of 1000 px under (on 10, off 5): 67 dashes of 10 px (the last cut at
+    the end), 2/3 of the length drawn, each dash starting a period after the last."""
+    x = np.linspace(0.0, 1000.0, 7)
+    y = np.zeros_like(x)
+    px, py, pieces = raster.dashed(x, y, (10.0, 5.0))
+    lengths = [px[b] - px[a] for a, b in pieces]
+    assert len(pieces) == 67 and np.allclose(lengths[:-1], 10.0) and lengths[-1] == pytest.approx(10.0)
+    assert np.allclose([px[a] for a, _ in pieces], 15.0 * np.arange(67))
+    assert sum(lengths) == pytest.approx(1000 * 2 / 3, abs=10)
+
+
+def test_colours_are_matplotlibs():
+    assert raster.rgb("C0") == (0x1F, 0x77, 0xB4)
+    assert raster.rgb("C3") == (0xD6, 0x27, 0x28)
+    assert raster.rgb("k") == (0, 0, 0)
+    assert raster.rgb("0.55") == (140, 140, 140)
+    with pytest.raises(ValueError):
+        raster.rgb("1.5")
+
+
+def _figure(lines, ylim=(-1.0, 1.0), log=False):
+    axes = raster.Axes(lines, (0.0, 1.0), ylim, log_y=log, ylabel="y (mm)", xlabel="time (s)")
+    return raster.Figure([axes], (6.0, 3.0), Margins(left=0.8, right=1.5, top=0.4, bottom=0.6), "a title")
+
+
+def test_a_line_is_drawn_where_its_values_are_and_clipped_to_its_axes(tmp_path):
+    """y = 0.5 on (-1, 1) is drawn a quarter down the axes box, in its colour; a line at
+    y = 3 (above the axis) leaves nothing in the box nor above it."""
+    t = np.linspace(0.0, 1.0, 50)
+    fig = _figure([raster.Line(t, np.full_like(t, 0.5), "C3", 1.0), raster.Line(t, np.full_like(t, 3.0), "C2", 1.0)])
+    fig.save(tmp_path / "f.png")
+    image = np.asarray(Image.open(tmp_path / "f.png").convert("RGB")).astype(int)
+    assert image.shape == (330, 660, 3)
+    (box,) = fig.boxes(scale=1)
+    red, green = np.array(raster.rgb("C3")), np.array(raster.rgb("C2"))
+    rows = np.flatnonzero((np.abs(image[:, round(box.left + box.width / 2)] - red).sum(axis=1) < 90))
+    assert len(rows) and abs(rows.mean() - (box.top + box.height / 4)) < 1.5
+    inside_and_above = image[:round(box.bottom), round(box.left):round(box.right)]
+    assert not (np.abs(inside_and_above - green).sum(axis=2) < 90).any()
+
+
+def test_a_log_axis_puts_each_decade_at_its_share_of_the_height(tmp_path):
+    """y = 1 on a log axis from 0.01 to 100 is drawn halfway down."""
+    t = np.linspace(0.0, 1.0, 50)
+    fig = _figure([raster.Line(t, np.ones_like(t), "C0", 1.0)], ylim=(0.01, 100.0), log=True)
+    fig.save(tmp_path / "f.png")
+    image = np.asarray(Image.open(tmp_path / "f.png").convert("RGB")).astype(int)
+    (box,) = fig.boxes(scale=1)
+    rows = np.flatnonzero((np.abs(image[:, round(box.left + box.width / 3)] - np.array(raster.rgb("C0"))).sum(axis=1)
+                           < 90))
+    assert len(rows) and abs(rows.mean() - (box.top + box.height / 2)) < 1.5
+
+
+def test_gaps_and_values_far_off_the_axis_are_drawn_without_error(tmp_path):
+    t = np.linspace(0.0, 1.0, 200)
+    y = np.sin(20 * t)
+    y[50:60] = np.nan
+    y[100] = 1e300
+    y[101] = -np.inf
+    fig = _figure([raster.Line(t, y, "C0", 1.4, ":"), raster.Line(t, -y, "0.55", 1.0, "--", label="dashed")])
+    fig.save(tmp_path / "f.png")
+    assert Image.open(tmp_path / "f.png").size == (660, 330)
+    y[100] = 0.0
+    assert raster.data_limits([raster.Line(t, y)]) == pytest.approx((-1.1, 1.1), rel=1e-3)   # NaN and inf left out
+    assert raster.data_limits([raster.Line(t, np.full_like(t, np.nan))]) is None
