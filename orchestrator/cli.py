@@ -312,7 +312,7 @@ def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
         if helper is not None and not args.no_plot:       # the plot's modules, after the helper's other work
             from .cosim.helper import preload
             from .cosim.raster import MODULES
-            helper.submit(preload, *MODULES)
+            helper.submit(preload, "orchestrator.pipo.plots", *MODULES)
     if scn.applied:
         from .cosim.overrides import echo
         print(f"overrides      {echo(scn.applied)}")
