@@ -104,3 +104,17 @@ def test_gaps_and_values_far_off_the_axis_are_drawn_without_error(tmp_path):
     y[100] = 0.0
     assert raster.data_limits([raster.Line(t, y)]) == pytest.approx((-1.1, 1.1), rel=1e-3)   # NaN and inf left out
     assert raster.data_limits([raster.Line(t, np.full_like(t, np.nan))]) is None
+
+
+def test_the_png_writer_is_lossless_and_carries_the_resolution(tmp_path):
+    """Pillow (an independent PNG decoder) reads back every pixel of a random image and of
+    one with long runs of equal rows, and the figure's resolution in dots per inch."""
+    rng = np.random.default_rng(7)
+    noisy = rng.integers(0, 256, size=(37, 53, 3), dtype=np.uint8)
+    flat = np.repeat(np.repeat(rng.integers(0, 256, size=(5, 1, 3), dtype=np.uint8), 9, axis=0), 40, axis=1)
+    for image in (noisy, flat):
+        path = tmp_path / "i.png"
+        path.write_bytes(raster.png_bytes(image, 110))
+        back = Image.open(path)
+        assert back.mode == "RGB" and np.array_equal(np.asarray(back), image)
+        assert back.info["dpi"] == pytest.approx((110, 110), abs=0.01)

@@ -19,6 +19,8 @@ from __future__ import annotations
 import importlib.util
 import math
 import os
+import struct
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -131,11 +133,12 @@ class _Painter:
         at = (round(xy[0] - strip.width / 2), round(xy[1] - strip.height / 2))
         self.image.paste((0, 0, 0), (*at, at[0] + strip.width, at[1] + strip.height), strip)
 
-    def save(self, path: Path, compress_level: int = PNG_COMPRESS_LEVEL) -> None:
-        """Reduce to the figure's size and write the PNG atomically (``NAME.part`` renamed)."""
+    def save(self, path: Path) -> None:
+        """Reduce to the figure's size and write the PNG (``png_bytes``) atomically
+        (``NAME.part`` renamed)."""
         path = Path(path)
         part = path.with_name(path.name + ".part")
-        self.image.reduce(SCALE).save(part, format="png", compress_level=compress_level, dpi=(self.dpi, self.dpi))
+        part.write_bytes(png_bytes(np.asarray(self.image.reduce(SCALE)), self.dpi))
         os.replace(part, path)
 
 
@@ -410,3 +413,30 @@ def margins(longest_label: int, heading_lines: int, hspace: float = 0.1) -> Marg
     bottom), given without measuring any text."""
     return Margins(left=0.85, right=0.55 + LEGEND_CHAR_IN * longest_label, top=0.12 + 0.2 * heading_lines,
                    bottom=0.58, hspace=hspace)
+
+
+# ---------------------------------------------------------------------------- PNG
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _chunk(kind: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+
+def png_bytes(rgb_rows: np.ndarray, dpi: int, level: int = PNG_COMPRESS_LEVEL) -> bytes:
+    """A PNG (ISO/IEC 15948) of an (h, w, 3) uint8 image: 8-bit RGB, every row with the
+    "Up" filter (its difference from the row above: a plot's rows mostly repeat), zlib at
+    ``level``, and its resolution (pHYs, pixels per metre). Pillow's encoder tries every
+    filter on every row: three times the time for twice the size on a run plot."""
+    image = np.ascontiguousarray(rgb_rows, dtype=np.uint8)
+    h, w, _ = image.shape
+    rows = image.reshape(h, 3 * w)
+    filtered = np.empty((h, 3 * w + 1), np.uint8)
+    filtered[:, 0] = 2                                   # filter type 2, "Up"
+    filtered[0, 1:] = rows[0]                            # the row above the first is zeros
+    np.subtract(rows[1:], rows[:-1], out=filtered[1:, 1:])   # modulo 256, as the standard's filter
+    per_metre = round(dpi / 0.0254)
+    return (PNG_SIGNATURE + _chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
+            + _chunk(b"pHYs", struct.pack(">IIB", per_metre, per_metre, 1))
+            + _chunk(b"IDAT", zlib.compress(filtered.tobytes(), level)) + _chunk(b"IEND", b""))
