@@ -90,7 +90,7 @@ def test_a_panel_is_padded_by_pad_of_its_range():
     assert lk.ylim == pytest.approx((-1.2 - 0.192, 1.2 + 0.192), rel=1e-3)
 
 
-def test_ink_keeps_each_pixel_columns_first_lowest_highest_and_last_point():
+def test_columns_keep_each_pixel_columns_first_lowest_highest_and_last_point():
     """``plot_draw.columns`` (M4): per pixel column the first, lowest, highest and last
     sample of the curve survive, in time order, so the column's drawn extent is the full
     curve's; points outside the axis are kept; a curve with a NaN (a gap) or of few points
@@ -111,3 +111,33 @@ def test_ink_keeps_each_pixel_columns_first_lowest_highest_and_last_point():
     gap[100] = np.nan
     assert len(plot_draw.columns(t, gap, 1.0, 9.0, 400)[0]) == len(t)
     assert len(plot_draw.columns(t, y, 1.0, 9.0, 4000)[0]) == len(t)
+
+
+def test_a_plot_that_cannot_be_drawn_is_a_note_not_an_error(sdof_result, tmp_path, monkeypatch):
+    def broken(*args):
+        raise ValueError("no room")
+    monkeypatch.setattr(plot_draw, "render", broken)
+    note = plots.plot_result(sdof_result, tmp_path / "plot.png")
+    assert note == "no plot: it could not be drawn (ValueError: no room)"
+
+
+def test_the_run_plot_imports_no_matplotlib(fmu_dir, tmp_path):
+    """The point of drawing with Pillow: a run's plot costs no matplotlib import (a new
+    process, so that no other test has imported it)."""
+    import subprocess
+    import sys
+    code = ("import sys; from orchestrator import load_scenario, simulate; from orchestrator.pipo import plots; "
+            "r = simulate(load_scenario('sdof-paper', stop_time=0.5)); "
+            f"assert plots.plot_result(r, {str(tmp_path / 'p.png')!r}) is None; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'matplotlib'))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"
+    assert (tmp_path / "p.png").stat().st_size > 1000
+
+
+def test_a_figure_without_a_path_is_still_matplotlibs(sdof_result):
+    fig = plots.plot_result(sdof_result)
+    panels, _, heading = plot_draw.layout(plots.pipo_panels(sdof_result), plots.title(sdof_result))
+    assert type(fig).__name__ == "Figure" and len(fig.axes) == len(panels)
+    assert fig.axes[0].get_title() == heading

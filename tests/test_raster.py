@@ -118,3 +118,64 @@ def test_the_png_writer_is_lossless_and_carries_the_resolution(tmp_path):
         back = Image.open(path)
         assert back.mode == "RGB" and np.array_equal(np.asarray(back), image)
         assert back.info["dpi"] == pytest.approx((110, 110), abs=0.01)
+
+
+def test_a_segment_is_cut_where_it_crosses_the_box_and_dropped_outside():
+    """Liang-Barsky: (-10, 5) -> (10, 5) in the box 0..4 x 0..10 keeps 0..4 at y = 5; a
+    polyline that leaves and comes back gives two parts; one wholly outside, none."""
+    (part,) = raster.clipped(np.array([-10.0, 10.0]), np.array([5.0, 5.0]), (0.0, 0.0, 4.0, 10.0))
+    assert np.allclose(part[0], [0.0, 4.0]) and np.allclose(part[1], [5.0, 5.0])
+    x = np.array([1.0, 2.0, 2.0, 3.0])
+    y = np.array([5.0, 5.0, 50.0, 5.0])
+    parts = raster.clipped(x, y, (0.0, 0.0, 4.0, 10.0))
+    assert len(parts) == 2
+    assert np.allclose(parts[0][0], [1.0, 2.0, 2.0]) and np.allclose(parts[0][1], [5.0, 5.0, 10.0])
+    assert np.allclose(parts[1][0], [2.0 + 40.0 / 45.0, 3.0]) and np.allclose(parts[1][1], [10.0, 5.0])
+    assert raster.clipped(np.array([5.0, 9.0]), np.array([-1.0, -3.0]), (0.0, 0.0, 4.0, 10.0)) == []
+
+
+def test_a_dotted_curve_far_off_its_axis_is_dashed_only_where_it_shows(tmp_path, monkeypatch):
+    """A reference growing to e^5 on an axis of +-1 (what an unstable continuous loop
+    draws): only the part inside the axes is cut into dots, so their number is bounded by
+    the box, not by the curve's swing off it (without clipping: millions)."""
+    t = np.linspace(0.0, 1.0, 10001)
+    dots = []
+    plain = raster.dashed
+
+    def counting(x, y, pattern):
+        out = plain(x, y, pattern)
+        dots.append(len(out[2]))
+        return out
+    monkeypatch.setattr(raster, "dashed", counting)
+    _figure([raster.Line(t, np.exp(5 * t) * np.cos(200 * t), "k", 0.8, ":")]).save(tmp_path / "f.png")
+    assert 0 < sum(dots) < 20000
+
+
+@pytest.mark.parametrize("ylim, log, y", [
+    (None, False, np.zeros(50)),                             # no limits given, a flat curve
+    ((2.0, 2.0), False, np.full(50, 2.0)),                   # zero width
+    ((0.0, 10.0), True, np.linspace(0.0, 10.0, 50)),         # a log axis from zero
+    ((-np.inf, np.inf), False, np.linspace(-1.0, 1.0, 50)),  # not finite
+    (None, False, np.array([-8.7e307, 8.7e307] * 25)),       # a span beyond the largest float
+    (None, True, np.full(50, np.nan)),                       # nothing to draw
+])
+def test_degenerate_axes_are_drawn_not_raised(tmp_path, ylim, log, y):
+    t = np.linspace(0.0, 1.0, 50)
+    _figure([raster.Line(t, y, "C0", 1.0, label="x" * 200)], ylim=ylim, log=log).save(tmp_path / "f.png")
+    assert Image.open(tmp_path / "f.png").size == (660, 330)
+    lone = raster.Axes([raster.Line(np.array([3.0]), np.array([1.0]))], (3.0, 3.0), None)
+    raster.Figure([lone], (6.0, 3.0), raster.margins(10, 1, width_in=6.0)).save(tmp_path / "g.png")
+
+
+@pytest.mark.parametrize("lo, hi", [(101321.7, 101328.3), (1.2e-5, 1.3e-5), (12.5, 12.5001), (-3e-9, 7e-9),
+                                    (0.0, 1e9)])
+def test_tick_labels_tell_every_tick_apart(lo, hi):
+    ticks = raster.linear_ticks(lo, hi, 7)
+    labels = raster.tick_labels(ticks)
+    assert len(ticks) >= 2 and len(set(labels)) == len(labels)
+
+
+def test_a_legend_label_too_long_for_the_figure_is_cut():
+    m = raster.margins(400, 1, width_in=12.0)
+    assert m.right == pytest.approx(raster.MAX_LEGEND_SHARE * 12.0)
+    assert raster.margins(10, 1).right == pytest.approx(0.55 + raster.LEGEND_CHAR_IN * 10)

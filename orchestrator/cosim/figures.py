@@ -10,7 +10,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-PNG_COMPRESS_LEVEL = 3      # zlib level: Pillow's default 6 costs about 10 % of drawing a run plot for a 6 % smaller file
+PNG_COMPRESS_LEVEL = 3      # zlib level of the PNG files: 6, zlib's default, takes 2.7 times as long for a 14 % smaller run plot
 DPI = 110                   # of the PNG files, and of the figure itself: the layout is computed once, at this size
 
 

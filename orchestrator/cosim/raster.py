@@ -1,18 +1,21 @@
 """A figure of stacked line plots drawn with Pillow and written as a PNG.
 
-A run's plot is drawn here, not with matplotlib: importing matplotlib and drawing a
-figure of six panels costs about 1.1 s, more than the post-processing of a run, where
-this draws and writes the same panels in about 0.15 s. What it draws: rows of ``Axes``
-sharing the figure's width, each with its curves (``Line``: colour, width, solid, dashed
-or dotted), a linear or log y axis with ticks, grid and labels, an x axis whose tick
-labels it shows where asked, and a legend to the right; a title above the first row.
+The plot of a run is drawn here, not with matplotlib: importing matplotlib and drawing a
+figure of five panels cost about 1.1 s, more than the rest of a run's post-processing,
+where this draws and writes the same panels in about 0.14 s. What it draws: rows of
+``Axes`` sharing the figure's width, each with its curves (``Line``: colour, width, solid,
+dashed or dotted), a linear or log y axis with ticks, grid and labels, an x axis whose
+tick labels it shows where asked, and a legend to the right; a title above the first row.
 
 Everything is drawn at ``SCALE`` times the size and reduced by a box filter, so lines and
 text are anti-aliased. Sizes are in points (1/72 in) as in matplotlib, the colours and
 dash patterns are matplotlib's defaults (facts from its documentation: the "tab10" cycle,
 dashes of 3.7 and 1.6 line widths, dots of 1 and 1.65), and the text is its DejaVu Sans
 where matplotlib is installed (Pillow's own font otherwise). The layout is fixed by the
-caller (``figures.Margins``): no text is measured to place the axes.
+caller (``figures.Margins``): no text is measured to place the axes. Lines are cut to
+their axes (``clipped``) before they are dashed; limits that cannot be drawn (not
+finite, of zero width, not positive on a log axis) are replaced (``_sane``); values that
+are not finite are gaps. The PNG is written by ``png_bytes``.
 """
 from __future__ import annotations
 
@@ -28,7 +31,7 @@ import numpy as np
 
 from .figures import DPI, PNG_COMPRESS_LEVEL, Margins
 
-MODULES = ("PIL.Image", "PIL.ImageDraw", "PIL.ImageFont", "PIL.PngImagePlugin")   # what drawing imports
+MODULES = ("PIL.Image", "PIL.ImageDraw", "PIL.ImageFont")   # what drawing imports
 SCALE = 2                     # drawn at twice the size, then reduced: anti-aliasing
 TICK_PT, TICK_PAD_PT, LABEL_PAD_PT, TITLE_PAD_PT = 3.5, 3.5, 4.0, 6.0
 FONT_PT, LEGEND_PT = 10.0, 7.0
@@ -37,8 +40,10 @@ GRID_RGB = (208, 208, 208)    # matplotlib's grid colour (#b0b0b0) at alpha 0.6 
 CYCLE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22",
          "#17becf")           # matplotlib's default colour cycle ("tab10"), C0..C9
 DASHES = {"-": None, "--": (3.7, 1.6), ":": (1.0, 1.65), "-.": (6.4, 1.6, 1.0, 1.6)}   # in line widths
+DASH_NAMES = {"solid": "-", "dashed": "--", "dotted": ":", "dashdot": "-."}
 MINUS = "\u2212"
-PX_LIMIT = 1e5                # pixel coordinates beyond this are clipped to it (far outside any axes)
+PX_LIMIT = 1e12               # pixel coordinates beyond this are clipped to it (far outside any axes)
+MAX_LEGEND_SHARE = 0.4        # of the figure's width, at most, for the legends (longer labels are cut)
 
 
 @dataclass
@@ -70,14 +75,20 @@ def rgb(color) -> tuple:
     """(r, g, b) 0-255 of a matplotlib colour string: "C0".."C9", "k" and the other
     one-letter names, a grey level "0.55", or "#rrggbb"."""
     named = {"k": "#000000", "w": "#ffffff", "r": "#ff0000", "g": "#008000", "b": "#0000ff", "c": "#00bfbf",
-             "m": "#bf00bf", "y": "#bfbf00"}
+             "m": "#bf00bf", "y": "#bfbf00", "black": "#000000", "white": "#ffffff", "red": "#ff0000",
+             "green": "#008000", "blue": "#0000ff", "grey": "#808080", "gray": "#808080"}
+    named.update({f"tab:{n}": c for n, c in zip(("blue", "orange", "green", "red", "purple", "brown", "pink", "gray",
+                                                  "olive", "cyan"), CYCLE)})
     text = str(color)
-    if len(text) == 2 and text[0] == "C" and text[1].isdigit():
-        text = CYCLE[int(text[1])]
+    if len(text) >= 2 and text[0] == "C" and text[1:].isdigit():
+        text = CYCLE[int(text[1:]) % len(CYCLE)]
     text = named.get(text, text)
     if text.startswith("#") and len(text) == 7:
         return tuple(int(text[i:i + 2], 16) for i in (1, 3, 5))
-    level = float(text)                  # a grey level
+    try:
+        level = float(text)              # a grey level
+    except ValueError:
+        level = math.nan
     if not 0.0 <= level <= 1.0:
         raise ValueError(f"not a colour: {color!r}")
     return (round(level * 255),) * 3
@@ -149,7 +160,9 @@ def linear_ticks(lo: float, hi: float, most: int) -> list:
     smallest step that gives at most ``most`` of them."""
     if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
         return []
-    raw = (hi - lo) / max(1, most - 1)
+    raw = (hi / 2 - lo / 2) / max(1, most - 1) * 2          # halves first: a span beyond the largest float
+    if not math.isfinite(raw) or raw <= 0:
+        return []
     power = 10.0 ** math.floor(math.log10(raw))
     for mult in (1.0, 2.0, 2.5, 5.0, 10.0, 20.0):
         step = mult * power
@@ -160,25 +173,32 @@ def linear_ticks(lo: float, hi: float, most: int) -> list:
 
 
 def log_ticks(lo: float, hi: float, most: int = 8) -> list:
-    """The decades in ``lo``..``hi`` (> 0), every n-th where more than ``most``."""
-    if not (lo > 0 and hi > lo):
+    """The decades in ``lo``..``hi`` (> 0), every n-th where more than ``most``; within less
+    than two decades, 1, 2 and 5 times each power of ten."""
+    if not (0 < lo < hi and math.isfinite(hi)):
         return []
     first, last = math.ceil(math.log10(lo) - 1e-9), math.floor(math.log10(hi) + 1e-9)
+    if last - first < 1:
+        return [m * 10.0 ** k for k in range(first - 1, last + 1) for m in (1.0, 2.0, 5.0)
+                if lo * (1 - 1e-9) <= m * 10.0 ** k <= hi * (1 + 1e-9)]
     every = max(1, math.ceil((last - first + 1) / most))
     return [10.0 ** k for k in range(first, last + 1) if (k - first) % every == 0]
 
 
 def tick_labels(values: list, log: bool = False) -> list:
-    """Labels of tick ``values``: as few decimals as tell them apart exactly (a linear
-    axis; scientific notation below 1e-4 or from 1e5), decades as 0.01 .. 1000 or 1e-05."""
+    """Labels of tick ``values`` that tell them apart: on a linear axis as few decimals as
+    give each exactly, or, below 1e-4 or from 1e5, scientific notation with as many digits
+    as the step needs; decades as 0.01 .. 1000 or 1e-05 (2 and 5 times them where a log axis
+    has those too)."""
     if log:
         return [_signed(f"{v:g}" if 1e-3 <= v <= 1e3 else f"{v:.0e}") for v in values]
     if not values:
         return []
     big = max(abs(v) for v in values)
-    step = min((b - a for a, b in zip(values, values[1:])), default=big) or big
+    step = min((b - a for a, b in zip(values, values[1:])), default=big) or big or 1.0
     if big >= 1e5 or (0 < big and step < 1e-4):
-        return [_signed("0" if v == 0 else f"{v:.3g}") for v in values]
+        digits = max(1, math.ceil(math.log10(big / step) - 1e-9) + 1)
+        return [_signed("0" if abs(v) < 1e-9 * step else f"{v:.{digits}g}") for v in values]
     for decimals in range(0, 8):
         if all(abs(round(v, decimals) - v) <= 1e-6 * step for v in values):
             break
@@ -192,14 +212,33 @@ def _signed(text: str) -> str:
 # ---------------------------------------------------------------------------- curves
 
 def _to_px(values, lo: float, hi: float, start: float, span: float, log: bool, flip: bool):
+    """Pixel positions of ``values`` on an axis ``lo``..``hi`` (sane limits: ``_sane``);
+    a value that is not finite (or not positive on a log axis) is NaN: a gap."""
     v = np.asarray(values, float)
-    if log:
-        with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        if log:
             v = np.where(v > 0, np.log10(np.where(v > 0, v, 1.0)), np.nan)
-        lo, hi = math.log10(lo), math.log10(hi)
-    frac = (v - lo) / (hi - lo)
-    out = start + (1.0 - frac if flip else frac) * span
-    return np.clip(out, -PX_LIMIT, PX_LIMIT)
+            lo, hi = math.log10(lo), math.log10(hi)
+        v = np.where(np.isfinite(v), v, np.nan)
+        frac = (v / 2 - lo / 2) / (hi / 2 - lo / 2)
+        out = start + (1.0 - frac if flip else frac) * span
+    return np.clip(out, -PX_LIMIT, PX_LIMIT)                 # NaN stays NaN
+
+
+def _sane(lim, log: bool, values: list) -> tuple:
+    """Limits an axis can draw: ``lim`` where it is finite (positive on a log axis), else
+    those of ``values`` (arrays: ``value_limits``); a range of zero width widened as
+    matplotlib does (5 % each side, or 1 around zero); (-1, 1) or (0.1, 10) without data."""
+    ok = lim is not None and all(math.isfinite(v) for v in lim) and (min(lim) > 0 or not log)
+    lo, hi = lim if ok else (value_limits(values, log) or ((0.1, 10.0) if log else (-1.0, 1.0)))
+    if hi < lo:
+        lo, hi = hi, lo
+    if hi / 2 - lo / 2 <= 0.5e-12 * max(abs(lo), abs(hi)):      # halves: a span beyond the largest float
+        if log:
+            return lo / 2, lo * 2
+        pad = 0.05 * abs(lo) if lo else 1.0
+        return lo - pad, hi + pad
+    return float(lo), float(hi)
 
 
 def _runs(x, y) -> list:
@@ -209,6 +248,34 @@ def _runs(x, y) -> list:
         return [(x, y)] if len(x) > 1 else []
     edges = np.flatnonzero(np.diff(np.concatenate(([0], finite.view(np.int8), [0]))))
     return [(x[a:b], y[a:b]) for a, b in zip(edges[::2], edges[1::2]) if b - a > 1]
+
+
+def clipped(x, y, box: tuple) -> list:
+    """The parts of a polyline (finite px) inside ``box`` (x0, y0, x1, y1): [(x, y), ...],
+    each segment cut where it crosses the box (Liang and Barsky, "A new concept and method
+    for line clipping", ACM TOG 3(1), 1984), the segments outside dropped."""
+    x0, y0, x1, y1 = box
+    ax, ay, dx, dy = x[:-1], y[:-1], np.diff(x), np.diff(y)
+    enter, leave = np.zeros(len(dx)), np.ones(len(dx))
+    visible = np.ones(len(dx), bool)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for p, q in ((-dx, ax - x0), (dx, x1 - ax), (-dy, ay - y0), (dy, y1 - ay)):
+            t = q / p
+            enter = np.where(p < 0, np.maximum(enter, t), enter)
+            leave = np.where(p > 0, np.minimum(leave, t), leave)
+            visible &= ~((p == 0) & (q < 0))
+    visible &= enter <= leave
+    if visible.all() and not enter.any() and (leave == 1).all():
+        return [(x, y)]
+    idx = np.flatnonzero(visible)
+    if not len(idx):
+        return []
+    sx, sy = ax[idx] + enter[idx] * dx[idx], ay[idx] + enter[idx] * dy[idx]
+    ex, ey = ax[idx] + leave[idx] * dx[idx], ay[idx] + leave[idx] * dy[idx]
+    joined = (np.diff(idx) == 1) & (leave[idx[:-1]] == 1) & (enter[idx[1:]] == 0)   # one run goes on
+    starts = np.concatenate(([0], np.flatnonzero(~joined) + 1))
+    ends = np.append(starts[1:], len(idx))
+    return [(np.concatenate(([sx[a]], ex[a:b])), np.concatenate(([sy[a]], ey[a:b]))) for a, b in zip(starts, ends)]
 
 
 def dashed(x, y, pattern: tuple) -> tuple:
@@ -278,6 +345,9 @@ class Figure:
         top, bottom = m.top * px, (self.size[1] - m.bottom) * px
         n = len(self.axes)
         row = (bottom - top) / (n + (n - 1) * m.hspace)
+        if right - left < 1 or row < 1:
+            raise ValueError(f"a figure of {self.size[0]:g} x {self.size[1]:g} in has no room for its axes "
+                             f"inside its margins")
         return [_Box(left, top + k * row * (1 + m.hspace), right - left, row) for k in range(n)]
 
     def save(self, path: Path) -> None:
@@ -296,26 +366,33 @@ def _draw_axes(p: _Painter, ax: Axes, box: _Box) -> None:
     from PIL import Image, ImageDraw
     layer = Image.new("RGB", (max(1, round(box.width)), max(1, round(box.height))), "white")
     draw = ImageDraw.Draw(layer)
-    most_x = max(3, int(box.width / p.px(60)))
-    most_y = max(3, int(box.height / p.px(28)))
-    xt = [v for v in linear_ticks(*ax.xlim, most_x)]
-    yt = log_ticks(*ax.ylim) if ax.log_y else linear_ticks(*ax.ylim, most_y)
-    xs = _to_px(xt, *ax.xlim, 0.0, layer.width, False, False)
-    ys = _to_px(yt, *ax.ylim, 0.0, layer.height, ax.log_y, True)
+    xlim = _sane(ax.xlim, False, [ln.x for ln in ax.lines])
+    ylim = _sane(ax.ylim, ax.log_y, [ln.y for ln in ax.lines])
+    xt = linear_ticks(*xlim, max(3, int(box.width / p.px(60))))
+    yt = log_ticks(*ylim) if ax.log_y else linear_ticks(*ylim, max(3, int(box.height / p.px(28))))
+    xs = _to_px(xt, *xlim, 0.0, layer.width, False, False)
+    ys = _to_px(yt, *ylim, 0.0, layer.height, ax.log_y, True)
     grid = max(1, round(p.px(GRID_PT)))
     for x in xs:
         draw.line([x, 0, x, layer.height], fill=GRID_RGB, width=grid)
     for y in ys:
         draw.line([0, y, layer.width, y], fill=GRID_RGB, width=grid)
     for line in sorted(ax.lines, key=lambda ln: ln.zorder):
-        lx = _to_px(line.x, *ax.xlim, 0.0, layer.width, False, False)
-        ly = _to_px(line.y, *ax.ylim, 0.0, layer.height, ax.log_y, True)
+        width = p.px(line.width)
+        lx = _to_px(line.x, *xlim, 0.0, layer.width, False, False)
+        ly = _to_px(line.y, *ylim, 0.0, layer.height, ax.log_y, True)
+        inside = (-width, -width, layer.width + width, layer.height + width)
         for rx, ry in _runs(lx, ly):
-            _stroke(draw, rx, ry, rgb(line.color), p.px(line.width), DASHES.get(line.dash))
+            for cx, cy in clipped(rx, ry, inside):
+                _stroke(draw, cx, cy, rgb(line.color), width, _dash(line.dash))
     p.image.paste(layer, (round(box.left), round(box.top)))
     _spines_and_ticks(p, ax, box, xt, yt, xs, ys)
     if ax.legend:
         _legend(p, ax, box)
+
+
+def _dash(style: str):
+    return DASHES.get(DASH_NAMES.get(style, style))
 
 
 def _spines_and_ticks(p: _Painter, ax: Axes, box: _Box, xt, yt, xs, ys) -> None:
@@ -337,42 +414,60 @@ def _spines_and_ticks(p: _Painter, ax: Axes, box: _Box, xt, yt, xs, ys) -> None:
         p.text((box.left - pad, box.top + y), label, FONT_PT, "rm")
         widest = max(widest, p.text_width(label, FONT_PT))
     if ax.ylabel:
-        p.vertical_text((box.left - pad - widest - p.px(LABEL_PAD_PT) - p.px(FONT_PT) / 2,
-                         box.top + box.height / 2), ax.ylabel, FONT_PT)
+        centre = max(box.left - pad - widest - p.px(LABEL_PAD_PT) - p.px(FONT_PT) / 2, p.px(FONT_PT) * 0.7)
+        p.vertical_text((centre, box.top + box.height / 2), ax.ylabel, FONT_PT)
     if ax.xlabel:
         p.text((box.left + box.width / 2, below + p.px(LABEL_PAD_PT)), ax.xlabel, FONT_PT, "mt")
 
 
 def _legend(p: _Painter, ax: Axes, box: _Box) -> None:
     """The labelled lines, top down, to the right of ``box`` (matplotlib's legend spacing:
-    a border of 0.4, lines of 2 and a gap of 0.8 font sizes, rows 0.5 apart)."""
+    a border of 0.4, lines of 2 and a gap of 0.8 font sizes, rows 0.5 apart); a label
+    longer than the room left is cut, with an ellipsis."""
     em = p.px(LEGEND_PT)
     x = box.right + 0.01 * box.width + 0.4 * em
     y = box.top + 0.4 * em + em / 2
+    room = p.width - (x + 2.8 * em) - 0.2 * em
     for line in ax.lines:
         if not line.label:
             continue
         sx = np.array([x, x + 2.0 * em])
-        _stroke(p.draw, sx, np.array([y, y]), rgb(line.color), p.px(line.width), DASHES.get(line.dash))
-        p.text((x + 2.8 * em, y), line.label, LEGEND_PT, "lm")
+        _stroke(p.draw, sx, np.array([y, y]), rgb(line.color), p.px(line.width), _dash(line.dash))
+        p.text((x + 2.8 * em, y), _fitted(p, line.label, room), LEGEND_PT, "lm")
         y += 1.5 * em
 
 
+def _fitted(p: _Painter, label: str, room: float) -> str:
+    if p.text_width(label, LEGEND_PT) <= room:
+        return label
+    keep = len(label)
+    while keep > 1 and p.text_width(label[:keep] + "\u2026", LEGEND_PT) > room:
+        keep = max(1, int(keep * 0.8)) if keep > 40 else keep - 1
+    return label[:keep] + "\u2026"
+
+
 def data_limits(lines: list, log: bool = False, margin: float = 0.05) -> tuple | None:
-    """(low, high) of ``lines``' finite y (positive on a log axis), widened by ``margin`` of
-    the span on each side (of the decades on a log axis); None without a value."""
-    values = [np.asarray(ln.y, float) for ln in lines]
+    """``value_limits`` of ``lines``' y."""
+    return value_limits([ln.y for ln in lines], log, margin)
+
+
+def value_limits(arrays: list, log: bool = False, margin: float = 0.05) -> tuple | None:
+    """(low, high) of the finite values of ``arrays`` (positive on a log axis), widened by
+    ``margin`` of the span on each side (of the decades on a log axis); None without a
+    value."""
+    values = [np.asarray(a, float) for a in arrays]
     values = [v[np.isfinite(v) & ((v > 0) if log else True)] for v in values]
     values = [v for v in values if len(v)]
     if not values:
         return None
-    lo, hi = min(v.min() for v in values), max(v.max() for v in values)
+    lo, hi = float(min(v.min() for v in values)), float(max(v.max() for v in values))
     if log:
         a, b = math.log10(lo), math.log10(hi)
         pad = margin * (b - a) if b > a else 0.5
         return 10.0 ** (a - pad), 10.0 ** (b + pad)
-    pad = margin * (hi - lo) if hi > lo else max(abs(hi), 1.0) * margin
-    return lo - pad, hi + pad
+    span = hi / 2 - lo / 2                    # halves: a span beyond the largest float
+    pad = 2 * margin * span if span > 0 else max(abs(hi), 1.0) * margin
+    return max(lo - pad, -np.finfo(float).max), min(hi + pad, np.finfo(float).max)
 
 
 # ---------------------------------------------------------------------------- a run's recorded signals
@@ -405,14 +500,15 @@ def plot_signals(path: Path, time, signals: dict, title: str) -> str | None:
     return None
 
 
-def margins(longest_label: int, heading_lines: int, hspace: float = 0.1) -> Margins:
-    """The layout of a figure of rows with legends on their right: room for the longest
-    legend label (characters), the title's lines and the axis labels. The values are
-    matplotlib's tight layout's on the run plots of the built-in scenarios (0.77-0.79 in
-    left, 2.55 in right for a 37-character label, 0.52 in top for two lines, 0.58 in
-    bottom), given without measuring any text."""
-    return Margins(left=0.85, right=0.55 + LEGEND_CHAR_IN * longest_label, top=0.12 + 0.2 * heading_lines,
-                   bottom=0.58, hspace=hspace)
+def margins(longest_label: int, heading_lines: int, hspace: float = 0.1, width_in: float = 12.0) -> Margins:
+    """The layout of a figure ``width_in`` wide of rows with legends on their right: room
+    for the longest legend label (characters; at most ``MAX_LEGEND_SHARE`` of the width,
+    a longer label is cut), the title's lines and the axis labels. The values are those of
+    matplotlib's tight layout on figures of this kind (0.77-0.79 in left, 2.55 in right for
+    a 37-character label, 0.52 in top for two lines, 0.58 in bottom), given without
+    measuring any text."""
+    right = min(0.55 + LEGEND_CHAR_IN * longest_label, MAX_LEGEND_SHARE * width_in)
+    return Margins(left=0.85, right=right, top=0.12 + 0.2 * heading_lines, bottom=0.58, hspace=hspace)
 
 
 # ---------------------------------------------------------------------------- PNG

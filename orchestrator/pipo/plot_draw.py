@@ -52,20 +52,20 @@ class Panel:
 
 @dataclass(frozen=True)
 class Look:
-    """A panel's axes as the frame draws them (values in drawn units: ``factor`` times the
+    """A panel's axes as the plot draws them (values in drawn units: ``factor`` times the
     curves' own, m -> mm or um)."""
     label: str
     factor: float
     log: bool
     own_time: bool
-    ylim: tuple | None            # None: matplotlib's autoscale (no finite value to bound the axis)
+    ylim: tuple | None            # None: no finite value bounds the axis (the drawing finds limits of its own)
     xlim: tuple
     legend: tuple                 # (label, style) of each curve
 
 
 @dataclass(frozen=True)
 class Layout:
-    """What a frame shows: its panels' looks (in drawing order), the title's line count
+    """What a plot shows: its panels' looks (in drawing order), the title's line count
     and the margins (in)."""
     looks: tuple
     heading_lines: int
@@ -159,7 +159,8 @@ def margins(panels: list, heading_lines: int) -> Margins:
     """The run plot's layout (``raster.margins``), with room between rows for a zoom
     panel's own time axis."""
     longest = max((len(c.label) for p in panels for c in p.curves), default=10)
-    return raster.margins(longest, heading_lines, hspace=0.34 if any(p.own_time for p in panels) else 0.1)
+    return raster.margins(longest, heading_lines, hspace=0.34 if any(p.own_time for p in panels) else 0.1,
+                          width_in=size(panels)[0])
 
 
 def layout(panels: list, heading: str) -> tuple:
@@ -239,13 +240,14 @@ def time_label(look: Look) -> str:
 def _raster_axes(panel: Panel, lk: Look, width_px: int, bottom: bool) -> raster.Axes:
     """``panel`` as ``lk`` draws it: its curves cut to ``width_px`` columns (``columns``)."""
     lines = []
-    for c in panel.curves:
+    for k, c in enumerate(panel.curves):
         t, y = columns(c.t, _drawn(c.y, lk), lk.xlim[0], lk.xlim[1], width_px)
-        lines.append(raster.Line(t, y, c.style.get("color", "C0"), c.style.get("lw", 1.5), c.style.get("ls", "-"),
-                                 c.style.get("zorder", 2.0), c.label))
-    ylim = lk.ylim or raster.data_limits(lines, lk.log) or (-1.0, 1.0)
-    shows_time = lk.own_time or bottom
-    return raster.Axes(lines, lk.xlim, ylim, lk.log, lk.label, time_label(lk) if shows_time else "", shows_time)
+        style = c.style
+        lines.append(raster.Line(t, y, style.get("color", style.get("c", f"C{k}")),
+                                 style.get("lw", style.get("linewidth", 1.5)),
+                                 style.get("ls", style.get("linestyle", "-")), style.get("zorder", 2.0), c.label))
+    shows_time = lk.own_time or bottom      # no ylim (no finite value): raster finds limits of its own
+    return raster.Axes(lines, lk.xlim, lk.ylim, lk.log, lk.label, time_label(lk) if shows_time else "", shows_time)
 
 
 def render(panels: list, lay: Layout, heading: str, path: Path) -> None:

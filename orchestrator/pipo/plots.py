@@ -272,7 +272,18 @@ def _pipo(result) -> bool:
 
 def plot_result(result, path=None, signals=None):
     """Draw a run (module docstring). With ``path``: write the PNG and return a note (None
-    when drawn); without: return the Figure (or the note when there is nothing to draw)."""
+    when drawn; a plot that cannot be drawn is a note too, never an exception that would
+    lose the run's other files); without: return the Figure (or the note when there is
+    nothing to draw)."""
+    if path is None:
+        return _drawn(result, None, signals)
+    try:
+        return _drawn(result, Path(path), signals)
+    except Exception as exc:        # the run's results stand without their picture
+        return f"no plot: it could not be drawn ({type(exc).__name__}: {exc})"
+
+
+def _drawn(result, path, signals):
     s = result.summary
     if len(result.time) < 2:
         return "no plot: nothing recorded to plot"
@@ -293,5 +304,5 @@ def plot_result(result, path=None, signals=None):
         fig = plot_draw.figure(panels, lay)
         fig.axes[0].set_title(heading, fontsize=10)
         return fig
-    plot_draw.render(panels, lay, heading, Path(path))
+    plot_draw.render(panels, lay, heading, path)
     return note
