@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from orchestrator.cosim import raster
+from orchestrator.cosim import png, raster
 from orchestrator.cosim.figures import Margins
 
 
@@ -114,7 +114,7 @@ def test_the_png_writer_is_lossless_and_carries_the_resolution(tmp_path):
     flat = np.repeat(np.repeat(rng.integers(0, 256, size=(5, 1, 3), dtype=np.uint8), 9, axis=0), 40, axis=1)
     for image in (noisy, flat):
         path = tmp_path / "i.png"
-        path.write_bytes(raster.png_bytes(image, 110))
+        path.write_bytes(png.png_bytes(image, 110))
         back = Image.open(path)
         assert back.mode == "RGB" and np.array_equal(np.asarray(back), image)
         assert back.info["dpi"] == pytest.approx((110, 110), abs=0.01)

@@ -15,21 +15,20 @@ where matplotlib is installed (Pillow's own font otherwise). The layout is fixed
 caller (``figures.Margins``): no text is measured to place the axes. Lines are cut to
 their axes (``clipped``) before they are dashed; limits that cannot be drawn (not
 finite, of zero width, not positive on a log axis) are replaced (``_sane``); values that
-are not finite are gaps. The PNG is written by ``png_bytes``.
+are not finite are gaps. The PNG is written by ``png.png_bytes``.
 """
 from __future__ import annotations
 
 import importlib.util
 import math
 import os
-import struct
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .figures import DPI, PNG_COMPRESS_LEVEL, Margins
+from .figures import DPI, Margins
+from .png import png_bytes
 
 MODULES = ("PIL.Image", "PIL.ImageDraw", "PIL.ImageFont")   # what drawing imports
 SCALE = 2                     # drawn at twice the size, then reduced: anti-aliasing
@@ -48,7 +47,8 @@ MAX_LEGEND_SHARE = 0.4        # of the figure's width, at most, for the legends 
 
 @dataclass
 class Line:
-    """A curve: ``x``, ``y`` in data units; ``width`` in points; ``dash`` a key of DASHES."""
+    """A curve: ``x``, ``y`` in data units; ``width`` in points; ``dash`` a key of DASHES
+    or of DASH_NAMES (another draws solid)."""
     x: np.ndarray
     y: np.ndarray
     color: str = "C0"
@@ -60,10 +60,11 @@ class Line:
 
 @dataclass
 class Axes:
-    """One row: its lines, limits (data units), labels, and whether its x tick labels show."""
+    """One row: its lines, limits (data units; None or limits that cannot be drawn: the
+    lines' own), labels, and whether its x tick labels show."""
     lines: list
-    xlim: tuple
-    ylim: tuple
+    xlim: tuple | None
+    ylim: tuple | None
     log_y: bool = False
     ylabel: str = ""
     xlabel: str = ""
@@ -71,18 +72,20 @@ class Axes:
     legend: bool = True
 
 
+NAMED = {"k": "#000000", "w": "#ffffff", "r": "#ff0000", "g": "#008000", "b": "#0000ff", "c": "#00bfbf",
+         "m": "#bf00bf", "y": "#bfbf00", "black": "#000000", "white": "#ffffff", "red": "#ff0000", "green": "#008000",
+         "blue": "#0000ff", "grey": "#808080", "gray": "#808080",
+         **{f"tab:{n}": c for n, c in zip(("blue", "orange", "green", "red", "purple", "brown", "pink", "gray", "olive",
+                                           "cyan"), CYCLE)}}     # matplotlib's one-letter, basic and "tab:" names
+
+
 def rgb(color) -> tuple:
-    """(r, g, b) 0-255 of a matplotlib colour string: "C0".."C9", "k" and the other
-    one-letter names, a grey level "0.55", or "#rrggbb"."""
-    named = {"k": "#000000", "w": "#ffffff", "r": "#ff0000", "g": "#008000", "b": "#0000ff", "c": "#00bfbf",
-             "m": "#bf00bf", "y": "#bfbf00", "black": "#000000", "white": "#ffffff", "red": "#ff0000",
-             "green": "#008000", "blue": "#0000ff", "grey": "#808080", "gray": "#808080"}
-    named.update({f"tab:{n}": c for n, c in zip(("blue", "orange", "green", "red", "purple", "brown", "pink", "gray",
-                                                  "olive", "cyan"), CYCLE)})
+    """(r, g, b) 0-255 of a matplotlib colour string: "C0", "C1", ... (the cycle), a name
+    of ``NAMED``, a grey level "0.55", or "#rrggbb"; ValueError for anything else."""
     text = str(color)
     if len(text) >= 2 and text[0] == "C" and text[1:].isdigit():
         text = CYCLE[int(text[1:]) % len(CYCLE)]
-    text = named.get(text, text)
+    text = NAMED.get(text, text)
     if text.startswith("#") and len(text) == 7:
         return tuple(int(text[i:i + 2], 16) for i in (1, 3, 5))
     try:
@@ -509,30 +512,3 @@ def margins(longest_label: int, heading_lines: int, hspace: float = 0.1, width_i
     measuring any text."""
     right = min(0.55 + LEGEND_CHAR_IN * longest_label, MAX_LEGEND_SHARE * width_in)
     return Margins(left=0.85, right=right, top=0.12 + 0.2 * heading_lines, bottom=0.58, hspace=hspace)
-
-
-# ---------------------------------------------------------------------------- PNG
-
-PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-
-
-def _chunk(kind: bytes, data: bytes) -> bytes:
-    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
-
-
-def png_bytes(rgb_rows: np.ndarray, dpi: int, level: int = PNG_COMPRESS_LEVEL) -> bytes:
-    """A PNG (ISO/IEC 15948) of an (h, w, 3) uint8 image: 8-bit RGB, every row with the
-    "Up" filter (its difference from the row above: a plot's rows mostly repeat), zlib at
-    ``level``, and its resolution (pHYs, pixels per metre). Pillow's encoder tries every
-    filter on every row: three times the time for twice the size on a run plot."""
-    image = np.ascontiguousarray(rgb_rows, dtype=np.uint8)
-    h, w, _ = image.shape
-    rows = image.reshape(h, 3 * w)
-    filtered = np.empty((h, 3 * w + 1), np.uint8)
-    filtered[:, 0] = 2                                   # filter type 2, "Up"
-    filtered[0, 1:] = rows[0]                            # the row above the first is zeros
-    np.subtract(rows[1:], rows[:-1], out=filtered[1:, 1:])   # modulo 256, as the standard's filter
-    per_metre = round(dpi / 0.0254)
-    return (PNG_SIGNATURE + _chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
-            + _chunk(b"pHYs", struct.pack(">IIB", per_metre, per_metre, 1))
-            + _chunk(b"IDAT", zlib.compress(filtered.tobytes(), level)) + _chunk(b"IEND", b""))
