@@ -124,7 +124,7 @@ class Result:
         inputs = [c.dst for c in self.scenario.connections] if self.scenario is not None else []
         drawing = None
         if plot and helper is not None:
-            drawing = helper.submit(_plot, self, out_dir / "plot.png", signals)
+            drawing = helper.submit(Result.plot, self, out_dir / "plot.png", signals)   # plots imported there
         with phase("files"):
             write_csv(out_dir / "results.csv", self.time, recorded(self.signals, inputs, record), helper=helper)
             write_summary(out_dir / "summary.json", self.summary)
@@ -138,13 +138,6 @@ class Result:
                 except HelperFailed:
                     pass          # drawn here instead
         return self.plot(out_dir / "plot.png", signals)
-
-
-def _plot(result, path, signals):
-    """``plots.plot_result``, imported where it runs (the helper): the command's process
-    does not import the plot's modules to hand the work over."""
-    from .plots import plot_result
-    return plot_result(result, path, signals)
 
 
 LINEAR_UNCONTROLLED = "linear model: the continuous plant without control (every g_i = 0)"
