@@ -2,7 +2,9 @@
  * tests/data/crashfmu) make alike: version and platform, debug logging, instantiate and
  * free through the host's allocator, the mode changes that do nothing, the Boolean and
  * String accessors of FMUs that have no such variables, and the status queries other than
- * fmi2GetBooleanStatus (fmi2LastSuccessfulTime is the instance's `time`).
+ * fmi2GetBooleanStatus (fmi2LastSuccessfulTime is the instance's `time`); with
+ * FMI2_TERMINATED_STATUS defined, fmi2GetBooleanStatus too: fmi2Terminated is the
+ * instance's `fmi2Boolean terminated`.
  *
  * Include after "fmi2_min.h" and after defining GUID and the Instance struct, whose
  * members include `fmi2CallbackFunctions cb`, `char name[64]` and `fmi2Real time`; the
@@ -107,5 +109,16 @@ EXPORT fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, f
     (void)c; (void)s; (void)value;
     return fmi2Discard;
 }
+
+#ifdef FMI2_TERMINATED_STATUS
+EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
+{
+    Instance *inst = c;
+    if (s != fmi2Terminated)
+        return fmi2Discard;
+    *value = inst->terminated;
+    return fmi2OK;
+}
+#endif
 
 #endif

@@ -30,6 +30,7 @@ typedef struct {
     fmi2Boolean terminated;
 } Instance;
 
+#define FMI2_TERMINATED_STATUS
 #include "../fmi2_common.h"
 
 static void instance_defaults(Instance *inst)
@@ -131,13 +132,3 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolea
     inst->time = t + h;
     return fmi2OK;
 }
-
-EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
-{
-    Instance *inst = c;
-    if (s != fmi2Terminated)
-        return fmi2Discard;
-    *value = inst->terminated;
-    return fmi2OK;
-}
-

@@ -28,6 +28,7 @@ typedef struct {
     fmi2Boolean terminated, logged;
 } Instance;
 
+#define FMI2_TERMINATED_STATUS
 #include "../fmi2_common.h"
 
 static void instance_defaults(Instance *inst)
@@ -110,14 +111,5 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolea
     inst->v[VR_SETS] = inst->sets;
     inst->v[VR_STEPS] = inst->steps;
     inst->v[VR_GETS] = inst->gets;
-    return fmi2OK;
-}
-
-EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
-{
-    Instance *inst = c;
-    if (s != fmi2Terminated)
-        return fmi2Discard;
-    *value = inst->terminated;
     return fmi2OK;
 }
