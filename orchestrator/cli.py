@@ -309,10 +309,9 @@ def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
             run = functools.partial(simulate, scn, progress=warning, system=system, ahead=ahead)
             if ahead.theory_ready():      # made here, or already in: before the first step
                 warning.flush()
-        if helper is not None and not args.no_plot:       # the plot's modules, after the helper's other work
-            from .cosim.helper import preload
-            from .cosim.raster import MODULES
-            helper.submit(preload, "orchestrator.pipo.plots", *MODULES)
+        if helper is not None and not args.no_plot:       # the plot's modules and fonts, after the helper's other work
+            from .cosim.helper import call
+            helper.submit(call, "orchestrator.pipo.plots:warm")
     if scn.applied:
         from .cosim.overrides import echo
         print(f"overrides      {echo(scn.applied)}")

@@ -337,3 +337,25 @@ def test_csv_by_columns_is_the_row_formatting_character_for_character():
     assert "".join(results.csv_rows(data)) == expected
     assert "".join(results.csv_rows(data[:, [0, 1, 2]])) == (",".join(["%.17g"] * 3) + "\n") * len(data) \
         % tuple(data[:, [0, 1, 2]].ravel().tolist())
+
+
+def test_work_named_by_a_string_is_imported_and_called_in_the_child():
+    """``call("module:function", *args)``: the parent hands over work without importing its
+    module (how `run` has the child ready the plot's modules and fonts while the loop steps)."""
+    out = _python("""
+        import sys
+        from orchestrator.cosim.helper import Helper, HelperFailed, call
+        d = Helper.start()
+        print(d.submit(call, "math:hypot", 3.0, 4.0).result())
+        print(d.submit(call, "orchestrator.pipo.plots:warm").result(), "orchestrator.pipo.plots" in sys.modules)
+        try:
+            d.submit(call, "math:no_such_function").result()
+        except HelperFailed as exc:
+            print("failed:", exc)
+        d.close()
+    """)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert lines[0] == "5.0"
+    assert lines[1] == "None False"          # imported and run there, not here
+    assert lines[2].startswith("failed: AttributeError")

@@ -179,3 +179,43 @@ def test_a_legend_label_too_long_for_the_figure_is_cut():
     m = raster.margins(400, 1, width_in=12.0)
     assert m.right == pytest.approx(raster.MAX_LEGEND_SHARE * 12.0)
     assert raster.margins(10, 1).right == pytest.approx(0.55 + raster.LEGEND_CHAR_IN * 10)
+
+
+def test_dash_ends_are_every_point_and_every_dash_boundary_once():
+    """``dashed`` merges the line's own points with the dash boundaries as ``np.union1d``
+    would (sorted, each value once), without importing numpy.ma."""
+    x = np.array([0.0, 3.0, 3.0, 10.0, 10.0, 25.0])
+    y = np.zeros_like(x)
+    dx, _, pieces = raster.dashed(x, y, (2.0, 3.0))
+    s = np.concatenate(([0.0], np.cumsum(np.abs(np.diff(x)))))
+    bounds = np.array([k * 5.0 + o for k in range(6) for o in (0.0, 2.0)])
+    assert dx.tolist() == np.union1d(s, bounds[bounds < s[-1]]).tolist()
+    assert pieces[0] == (0, 1) and all(b > a for a, b in pieces)
+
+
+def test_warming_up_draws_nothing_different(tmp_path):
+    """``warm`` (a helper's job before the plot) reads the fonts and runs the drawing once;
+    the figure drawn after it is the same, byte for byte, as one drawn cold in a new
+    process, and the fonts are not read again."""
+    import subprocess
+    import sys
+    import textwrap
+    code = textwrap.dedent("""
+        import sys, numpy as np
+        from orchestrator.cosim import raster
+        if sys.argv[1] == "warm":
+            raster.warm()
+            fonts = dict(raster._FONTS)
+        t = np.linspace(0, 2, 400)
+        ax = raster.Axes([raster.Line(t, np.exp(-t) * np.sin(20 * t), label="x1"),
+                          raster.Line(t, np.exp(-t), "k", 0.8, ":", label="envelope")], (0, 2), None,
+                         ylabel="x1 (m)", xlabel="time (s)")
+        raster.Figure([ax], (8.0, 3.0), raster.margins(8, 1), "a run").save(sys.argv[2])
+        if sys.argv[1] == "warm":
+            assert fonts and all(raster._FONTS[k] is v for k, v in fonts.items()), "fonts read again"
+    """)
+    for kind in ("cold", "warm"):
+        proc = subprocess.run([sys.executable, "-c", code, kind, str(tmp_path / f"{kind}.png")],
+                              capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "warm.png").read_bytes() == (tmp_path / "cold.png").read_bytes()

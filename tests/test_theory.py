@@ -212,3 +212,34 @@ def test_modal_fit_of_real_poles_one_of_them_negative():
     fit = modal_fit(k * 1e-3, x)
     assert "not finite" not in fit["method"] and fit["residual"] < 1e-9
     assert sorted(round(m["amplitude"], 9) for m in fit["modes"]) == [0.3, 0.5]
+
+
+def test_small_problems_hold_every_blas_to_one_thread_and_scan_the_libraries_once():
+    """``summary.small_problems``: inside, numpy's BLAS (and scipy's, once scipy is loaded)
+    run on one thread; after, the thread counts are back; the scan of the loaded libraries
+    is made once per state (before and after scipy), not on every block. In a new process:
+    the test session has scipy loaded already."""
+    import subprocess
+    import sys
+    import textwrap
+    code = textwrap.dedent("""
+        import numpy
+        from threadpoolctl import threadpool_info
+        from orchestrator.pipo import summary
+        def blas():
+            return sorted((i["filepath"], i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas")
+        before = blas()
+        with summary.small_problems():
+            inside = blas()
+        with summary.small_problems():
+            pass
+        print(len(summary._CONTROLLERS), all(n == 1 for _, n in inside), blas() == before)
+        import scipy.linalg
+        before = blas()
+        with summary.small_problems():
+            inside = blas()
+        print(len(summary._CONTROLLERS), len(inside) == len(before) >= 2, all(n == 1 for _, n in inside), blas() == before)
+    """)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["1", "True", "True", "2", "True", "True", "True"]

@@ -50,11 +50,12 @@ class _Shared:
         self.index = index
 
 
-def preload(*modules) -> None:
-    """A job: import ``modules`` (the child then has them ready for later work)."""
+def call(target: str, *args):
+    """A job: ``module:function`` imported and called with ``args`` (work named by a
+    string: the parent need not import the module to hand it over)."""
     import importlib
-    for name in modules:
-        importlib.import_module(name)
+    module, _, name = target.partition(":")
+    return getattr(importlib.import_module(module), name)(*args)
 
 
 class Job:

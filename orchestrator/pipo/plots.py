@@ -270,6 +270,13 @@ def _pipo(result) -> bool:
     return "damping_ratio" in s and result.scenario is not None and analysed in result.signals
 
 
+def warm() -> None:
+    """Ready this process to draw run plots (``cosim.raster.warm``): a helper's job while
+    the loop steps."""
+    from ..cosim import raster
+    raster.warm()
+
+
 def plot_result(result, path=None, signals=None):
     """Draw a run (module docstring). With ``path``: write the PNG and return a note (None
     when drawn; a plot that cannot be drawn is a note too, never an exception that would

@@ -5,6 +5,8 @@ FMUs keeps the master's facts alone.
 """
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
 from ..cosim.timing import phase
@@ -106,9 +108,16 @@ def small_problems():
     matrices of a few dozen rows, the modal fit's products): OpenBLAS's threads cost a
     hand-over per call there and gain nothing, and on a busy machine they wait for cores
     (a lone-FMU ``run`` took 7.2 s with the default threads, 1.3 s with one). threadpoolctl
-    sets it for the block and restores it after."""
-    from threadpoolctl import threadpool_limits
-    return threadpool_limits(1, user_api="blas")
+    sets it for the block and restores it after; its scan of the process's libraries (3 ms)
+    is made once per process, and again once scipy (which has a BLAS of its own) is loaded."""
+    key = "scipy" in sys.modules
+    if key not in _CONTROLLERS:
+        from threadpoolctl import ThreadpoolController
+        _CONTROLLERS[key] = ThreadpoolController()
+    return _CONTROLLERS[key].limit(limits=1, user_api="blas")
+
+
+_CONTROLLERS: dict = {}     # scipy loaded or not -> threadpoolctl's view of the BLAS libraries
 
 
 def theory_of(system, margins: bool = True) -> dict | None:
