@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from orchestrator import load_scenario, simulate
-from orchestrator.pipo.delay import _loop_at, delay_margin, delayed_roots
+from orchestrator.pipo.delay import _loop_at, delay_margin, delayed_roots, gain_crossings
 from orchestrator.pipo.linear import LoopModel
 
 WN, ZETA, ZF, G = 20.1, 0.01, 0.3, 0.1     # the paper's SDOF case (Sec. 2)
@@ -34,6 +34,22 @@ def test_delayed_roots_start_at_eq8_and_solve_the_delayed_equation():
         assert abs(np.polyval(poly, r)) < 1e-6 * abs(np.polyval(poly, 0))
     for r in delayed_roots(MODEL, 0.01):
         assert abs(1 - _loop_at(MODEL, r) * np.exp(-r * 0.01)) < 1e-9
+
+
+def test_gain_crossings_are_the_roots_of_the_loops_magnitude_equation():
+    """|L(j w)| = 1 for one floor and the ideal actuator: L = H P with P = (c s + k) / (m s^2
+    + c s + k) (eq. 1) and H = g (2 zf wn s + wn^2) / (s^2 + 2 zf wn s + wn^2) (eq. 5), so
+    the crossings are the positive w with N(j w) N(-j w) = D(j w) D(-j w), the roots of a
+    polynomial (numpy's roots); the narrowed crossings agree to 1e-12 and alternate in sense."""
+    num = np.polymul([G * 2 * ZF * WN, G * WN ** 2], [2 * ZETA * WN, WN ** 2])
+    den = np.polymul([1.0, 2 * ZF * WN, WN ** 2], [1.0, 2 * ZETA * WN, WN ** 2])
+    mirror = lambda p: p * (-1.0) ** np.arange(len(p) - 1, -1, -1)          # p(-s)
+    f = np.polysub(np.polymul(den, mirror(den)), np.polymul(num, mirror(num)))
+    roots = np.roots(f)
+    expected = sorted(r.imag for r in roots if abs(r.real) < 1e-9 * abs(r) and r.imag > 0)
+    found = gain_crossings(MODEL)
+    assert len(expected) == 2 and [d for _, d in found] == [1, -1]
+    assert np.allclose([w for w, _ in found], expected, rtol=1e-12, atol=0)
 
 
 def test_no_gain_crossing_means_no_margin():

@@ -41,25 +41,43 @@ def _loop_at(model, s: complex) -> complex:
 
 def gain_crossings(model, w_max: float | None = None, points: int = 20000) -> list:
     """[(w_c rad/s, +1 where |L(j w)| rises through 1 or -1 where it falls)] of the
-    continuous loop, by bisection on a logarithmic grid from 1e-3 to 50 times the highest
-    targeted frequency."""
+    continuous loop: the sign changes of |L| - 1 on a logarithmic grid from 1e-3 to 50
+    times the highest targeted frequency, each narrowed to a float's width (``_narrow``)."""
     if not model.modes:
         return []
     top = max(w for w, _ in model.modes)
     w_max = w_max or 50.0 * top
     w = np.geomspace(1e-3 * top, w_max, points)
     mag = np.abs(model.loop_response(w))
-    out = []
-    for i in np.nonzero(np.diff(np.sign(mag - 1.0)) != 0)[0]:
-        lo, hi = w[i], w[i + 1]
-        for _ in range(60):                     # bisection on |L| = 1
-            mid = math.sqrt(lo * hi)
-            if (abs(_loop_at(model, 1j * mid)) - 1.0) * (mag[i] - 1.0) > 0:
-                lo = mid
-            else:
-                hi = mid
-        out.append((math.sqrt(lo * hi), 1 if mag[i + 1] > mag[i] else -1))
-    return out
+    at = np.nonzero(np.diff(np.sign(mag - 1.0)) != 0)[0]
+    if not len(at):
+        return []
+    found = _narrow(model, w[at], w[at + 1], mag[at] > 1.0)
+    return [(float(wc), 1 if mag[i + 1] > mag[i] else -1) for wc, i in zip(found, at)]
+
+
+NARROW_POINTS = 32        # a bracket's sub-intervals per round of _narrow
+
+
+def _narrow(model, lo, hi, left_above) -> np.ndarray:
+    """The crossings of |L(j w)| = 1 in the brackets ``lo``..``hi`` (rad/s; |L| > 1 at
+    ``lo`` where ``left_above``), all narrowed together: each round evaluates |L| at
+    ``NARROW_POINTS`` - 1 points spaced geometrically inside every bracket, in one
+    vectorised call, and keeps the sub-interval where the side of 1 first changes; a
+    round divides the bracket's log-width by ``NARROW_POINTS`` (a bisection's five
+    halvings), until it is a few floats wide (10 rounds from the grid's spacing)."""
+    frac = np.arange(1, NARROW_POINTS) / NARROW_POINTS
+    rows = np.arange(len(lo))
+    for _ in range(60):
+        ratio = hi / lo
+        if np.all(ratio - 1.0 <= 4.0 * np.finfo(float).eps):
+            break
+        grid = lo[:, None] * ratio[:, None] ** frac[None, :]
+        changed = (np.abs(model.loop_response(grid)) > 1.0) != left_above[:, None]
+        first = np.where(changed.any(axis=1), changed.argmax(axis=1), NARROW_POINTS - 1)
+        ends = np.concatenate([lo[:, None], grid, hi[:, None]], axis=1)
+        lo, hi = ends[rows, first], ends[rows, first + 1]
+    return np.sqrt(lo * hi)
 
 
 def delay_margin(model, w_max: float | None = None, points: int = 20000) -> dict:
