@@ -634,9 +634,18 @@ def main(argv=None) -> int:
         interrupts.restore(previous)
 
 
+ONE_BLAS_THREAD = {"OPENBLAS_NUM_THREADS": "1"}
+
+
 def entry() -> None:
     """The ``pipo-cosim`` command (and ``python -m orchestrator.cli``): ``main``, then the
-    process ends (``_leave``)."""
+    process ends (``_leave``). The command's BLAS runs on one thread (``ONE_BLAS_THREAD``,
+    set before numpy loads, unless the environment sets it already): its matrix problems
+    are all small, and OpenBLAS's workers, woken each time the thread count is put back
+    after one (``pipo.summary.small_problems``), spin for about 0.1 s on the core where the
+    helper process draws the plot, which then takes a fifth longer."""
+    for name, value in ONE_BLAS_THREAD.items():
+        os.environ.setdefault(name, value)
     code = main()
     _leave(code)
     sys.exit(code)

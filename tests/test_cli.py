@@ -302,3 +302,28 @@ def test_another_thread_gets_the_normal_exit(monkeypatch):
     monkeypatch.setattr(threading, "active_count", lambda: 1)       # pytest's own threads aside
     cli._leave(3)
     assert left == ["handlers", 3]
+
+
+@pytest.mark.parametrize("preset, expected", [(None, 1), ("2", 2)])
+def test_the_command_runs_blas_on_one_thread_unless_told_otherwise(preset, expected):
+    """The command (``cli.entry``) sets OPENBLAS_NUM_THREADS=1 before numpy loads (its
+    workers' spinning took the helper's core, ``cli.ONE_BLAS_THREAD``); a value in the
+    environment wins. Seen through threadpoolctl inside the command's own process."""
+    code = (
+        "import sys\n"
+        "import orchestrator.cli as cli\n"
+        "def main():\n"
+        "    import numpy\n"
+        "    from threadpoolctl import threadpool_info\n"
+        "    print(sorted({i['num_threads'] for i in threadpool_info() if i['user_api'] == 'blas'}))\n"
+        "    return 0\n"
+        "cli.main = main\n"
+        "cli.entry()\n")
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if preset is not None:
+        env["OPENBLAS_NUM_THREADS"] = preset
+    if os.cpu_count() < 2 and expected == 2:
+        pytest.skip("one core: OpenBLAS caps its threads at the cores")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == f"[{expected}]"

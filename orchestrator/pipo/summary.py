@@ -108,7 +108,9 @@ def small_problems():
     matrices of a few dozen rows, the modal fit's products): OpenBLAS's threads cost a
     hand-over per call there and gain nothing, and on a busy machine they wait for cores
     (a lone-FMU ``run`` took 7.2 s with the default threads, 1.3 s with one). threadpoolctl
-    sets it for the block and restores it after; its scan of the process's libraries (3 ms)
+    sets it for the block and restores it after (the command line keeps one thread
+    throughout, ``cli.ONE_BLAS_THREAD``: putting the count back wakes OpenBLAS's workers,
+    which then spin for a while on another core); its scan of the process's libraries (3 ms)
     is made once per process, and again once scipy (which has a BLAS of its own) is loaded."""
     key = "scipy" in sys.modules
     if key not in _CONTROLLERS:
