@@ -243,3 +243,21 @@ def test_small_problems_hold_every_blas_to_one_thread_and_scan_the_libraries_onc
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.split() == ["1", "True", "True", "2", "True", "True", "True"]
+
+
+@pytest.mark.parametrize("floors", [1, 3, 10])
+def test_the_plants_response_from_its_second_order_form_is_the_state_space_ones(floors):
+    """``LoopModel.plant_at`` solves (s^2 M + s C + K) x = (k1 + c1 s) u e1 (eq. 11-12); the
+    first-order system (sI - A) z = B [1, s] of the same chain (``plant``) gives the same
+    x_i/u to 1e-12 on and off the imaginary axis, across the blocks it is solved in."""
+    from orchestrator.pipo.linear import solve_at
+    rng = np.random.default_rng(floors)
+    m, k, c = rng.uniform(0.5, 2.0, floors), rng.uniform(50.0, 200.0, floors), rng.uniform(0.05, 2.0, floors)
+    model = LoopModel(list(m), list(k), list(c), [10.0], [0.1], 0.3)
+    s = np.concatenate([1j * np.geomspace(0.1, 300.0, 250), rng.uniform(-5, 5, 50) + 1j * rng.uniform(0, 60, 50)])
+    a, b, _ = model.plant()
+    first_order = solve_at(s, a, b[:, 0][None, :] + s[:, None] * b[:, 1][None, :])[:, :floors].T
+    got = model.plant_at(s, block_bytes=16 * floors * floors * 7)          # blocks of 7 frequencies
+    assert got.shape == (floors, len(s))
+    assert np.allclose(got, first_order, rtol=1e-12, atol=1e-14 * np.abs(first_order).max())
+    assert np.array_equal(model.plant_responses(np.array([2.0, 3.0])), model.plant_at(1j * np.array([2.0, 3.0])))

@@ -28,8 +28,7 @@ import numpy as np
 
 def _loop_at(model, s: complex) -> complex:
     """L(s) at a complex s (same blocks as LoopModel.loop_response, continuous)."""
-    a, b, _ = model.plant()
-    p = np.linalg.solve(s * np.eye(a.shape[0]) - a, b[:, 0] + s * b[:, 1])[0]
+    p = model.plant_at(np.array([s]))[0, 0]
     h = sum(g * (2 * model.zeta_f * w * s + w * w) / (s * s + 2 * model.zeta_f * w * s + w * w) for w, g in model.modes)
     if model.actuator is None:
         act = 1.0

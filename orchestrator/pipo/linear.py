@@ -159,11 +159,30 @@ class LoopModel:
         (n floors,) + w's shape. The ground ``xg`` enters the plant exactly as ``u`` does
         (spring k1 and damper c1 act on x1 - (xg + u), ``components/plant.py``), so this is
         also each floor's response to ground motion with the actuator held (u = 0)."""
-        a, b, _ = self.plant()
-        s = 1j * np.asarray(w, float)
+        return self.plant_at(1j * np.asarray(w, float))
+
+    def plant_at(self, s, block_bytes: int = 1 << 23) -> np.ndarray:
+        """x_i/u (m/m) of every floor at the complex frequencies ``s`` (1/s, any shape), with
+        u' = s u: shape (n floors,) + s's shape. From the chain's second-order form (eq.
+        11-12), ``(s^2 M + s C + K) x = (k1 + c1 s) u e_1``: a division for one floor, else
+        one batched LAPACK solve of the n x n matrices per block of frequencies (at most
+        ``block_bytes`` of them), a quarter of the first-order system's 2n x 2n."""
+        mass, stiff, damp = self._once("_chain", lambda: tuple(np.array(a, float) for a in
+                                                               chain_matrices(self.m, self.k, self.c)))
+        s = np.asarray(s, complex)
         flat = s.ravel()
-        x = solve_at(flat, a, b[:, 0][None, :] + flat[:, None] * b[:, 1][None, :])
-        return x[:, :self.n].T.reshape((self.n,) + s.shape)
+        force = self.k[0] + self.c[0] * flat
+        if self.n == 1:
+            x = (force / ((flat * mass[0, 0] + damp[0, 0]) * flat + stiff[0, 0]))[:, None]
+        else:
+            x = np.empty((len(flat), self.n), complex)
+            rows = max(1, block_bytes // (16 * self.n * self.n))
+            for i in range(0, len(flat), rows):
+                part = flat[i:i + rows, None, None]
+                rhs = np.zeros((len(part), self.n, 1), complex)
+                rhs[:, 0, 0] = force[i:i + rows]
+                x[i:i + rows] = np.linalg.solve((part * mass + damp) * part + stiff, rhs)[..., 0]
+        return x.T.reshape((self.n,) + s.shape)
 
     def plant_response(self, w) -> np.ndarray:
         """x1/u (m/m) at s = j w (w in rad/s), with u' = s u (eq. 1 for one floor, eq. 12)."""
