@@ -306,9 +306,9 @@ def test_another_thread_gets_the_normal_exit(monkeypatch):
 
 @pytest.mark.parametrize("preset, expected", [(None, 1), ("2", 2)])
 def test_the_command_runs_blas_on_one_thread_unless_told_otherwise(preset, expected):
-    """The command (``cli.entry``) sets OPENBLAS_NUM_THREADS=1 before numpy loads (its
-    workers' spinning took the helper's core, ``cli.ONE_BLAS_THREAD``); a value in the
-    environment wins. Seen through threadpoolctl inside the command's own process."""
+    """The command (``cli.entry``) sets the BLAS thread variables to 1 before numpy loads
+    (OpenBLAS's spinning workers took the helper's core); a value in the environment wins.
+    Seen through threadpoolctl inside the command's own process."""
     code = (
         "import sys\n"
         "import orchestrator.cli as cli\n"
@@ -319,10 +319,11 @@ def test_the_command_runs_blas_on_one_thread_unless_told_otherwise(preset, expec
         "    return 0\n"
         "cli.main = main\n"
         "cli.entry()\n")
-    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    from orchestrator.cosim.blas import THREAD_VARS
+    env = {k: v for k, v in os.environ.items() if k not in THREAD_VARS}
     if preset is not None:
         env["OPENBLAS_NUM_THREADS"] = preset
-    if os.cpu_count() < 2 and expected == 2:
+    if len(os.sched_getaffinity(0)) < 2 and expected == 2:
         pytest.skip("one core: OpenBLAS caps its threads at the cores")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env)
     assert proc.returncode == 0, proc.stderr

@@ -52,6 +52,25 @@ def test_gain_crossings_are_the_roots_of_the_loops_magnitude_equation():
     assert np.allclose([w for w, _ in found], expected, rtol=1e-12, atol=0)
 
 
+def test_every_gain_crossing_of_a_chain_is_where_the_loop_magnitude_is_one():
+    """The paper's 3-DOF chain (Sec. 5) with filters on its first two modes, the servo's
+    linear model in the loop: each narrowed crossing has |L(j w)| = 1 to 1e-12, with |L| on
+    either side of 1 a hair away as its sense says, and there are as many as a grid ten
+    times finer finds; a frequency range given upside down finds none there."""
+    from orchestrator.pipo.stability import chain_natural_frequencies
+    m, k, c = [1.0] * 3, [100.0] * 3, [0.1] * 3
+    w1, w2 = chain_natural_frequencies(m, k)[:2]
+    model = LoopModel(m, k, c, [w1, w2], [0.1, 0.1], 0.3, actuator={})
+    found = gain_crossings(model)
+    fine = np.geomspace(1e-3 * w2, 50 * w2, 200000)
+    assert len(found) == np.count_nonzero(np.diff(np.abs(model.loop_response(fine)) > 1.0)) >= 2
+    for wc, sense in found:
+        assert abs(abs(_loop_at(model, 1j * wc)) - 1.0) < 1e-12
+        below, above = (abs(_loop_at(model, 1j * wc * f)) for f in (1 - 1e-9, 1 + 1e-9))
+        assert (above > 1.0 > below) if sense > 0 else (below > 1.0 > above)
+    assert gain_crossings(MODEL, w_max=1e-4 * WN) == []
+
+
 def test_no_gain_crossing_means_no_margin():
     weak = LoopModel([1.0], [WN ** 2], [2 * 0.5 * WN], [WN], [0.1], ZF)      # |L| < 1 everywhere
     assert delay_margin(weak)["tau"] == math.inf

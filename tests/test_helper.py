@@ -348,10 +348,11 @@ def test_work_named_by_a_string_is_imported_and_called_in_the_child():
         d = Helper.start()
         print(d.submit(call, "math:hypot", 3.0, 4.0).result())
         print(d.submit(call, "orchestrator.pipo.plots:warm").result(), "orchestrator.pipo.plots" in sys.modules)
-        try:
-            d.submit(call, "math:no_such_function").result()
-        except HelperFailed as exc:
-            print("failed:", exc)
+        for target in ("math:no_such_function", "math"):
+            try:
+                d.submit(call, target).result()
+            except HelperFailed as exc:
+                print("failed:", exc)
         d.close()
     """)
     assert out.returncode == 0, out.stderr
@@ -359,3 +360,4 @@ def test_work_named_by_a_string_is_imported_and_called_in_the_child():
     assert lines[0] == "5.0"
     assert lines[1] == "None False"          # imported and run there, not here
     assert lines[2].startswith("failed: AttributeError")
+    assert lines[3] == "failed: ValueError: 'math' names no function: expected 'module:function'"

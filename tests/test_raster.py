@@ -212,7 +212,8 @@ def test_warming_up_draws_nothing_different(tmp_path):
                          ylabel="x1 (m)", xlabel="time (s)")
         raster.Figure([ax], (8.0, 3.0), raster.margins(8, 1), "a run").save(sys.argv[2])
         if sys.argv[1] == "warm":
-            assert fonts and all(raster._FONTS[k] is v for k, v in fonts.items()), "fonts read again"
+            assert fonts and set(raster._FONTS) == set(fonts), "the figure needed fonts the warm-up did not read"
+            assert all(raster._FONTS[k] is v for k, v in fonts.items()), "fonts read again"
     """)
     for kind in ("cold", "warm"):
         proc = subprocess.run([sys.executable, "-c", code, kind, str(tmp_path / f"{kind}.png")],

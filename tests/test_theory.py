@@ -215,13 +215,16 @@ def test_modal_fit_of_real_poles_one_of_them_negative():
 
 
 def test_small_problems_hold_every_blas_to_one_thread_and_scan_the_libraries_once():
-    """``summary.small_problems``: inside, numpy's BLAS (and scipy's, once scipy is loaded)
-    run on one thread; after, the thread counts are back; the scan of the loaded libraries
-    is made once per state (before and after scipy), not on every block. In a new process:
-    the test session has scipy loaded already."""
+    """``summary.small_problems``: inside, every loaded BLAS (numpy's, and scipy's once
+    scipy.linalg has loaded it) runs on one thread; after, the thread counts are back; the
+    loaded libraries are scanned once per set of BLAS libraries, not on every block. In a
+    new process with two BLAS threads (the test session has scipy loaded already)."""
+    import os
     import subprocess
     import sys
     import textwrap
+    if len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("one usable core: OpenBLAS runs one thread whatever it is asked")
     code = textwrap.dedent("""
         import numpy
         from threadpoolctl import threadpool_info
@@ -233,16 +236,20 @@ def test_small_problems_hold_every_blas_to_one_thread_and_scan_the_libraries_onc
             inside = blas()
         with summary.small_problems():
             pass
-        print(len(summary._CONTROLLERS), all(n == 1 for _, n in inside), blas() == before)
+        print(len(summary._CONTROLLERS), all(n > 1 for _, n in before), all(n == 1 for _, n in inside),
+              blas() == before)
         import scipy.linalg
+        grew = len(blas()) > len(before)
         before = blas()
         with summary.small_problems():
             inside = blas()
-        print(len(summary._CONTROLLERS), len(inside) == len(before) >= 2, all(n == 1 for _, n in inside), blas() == before)
+        print(len(summary._CONTROLLERS) == 1 + grew, len(inside) == len(before),
+              all(n == 1 for _, n in inside), blas() == before)
     """)
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="2")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.split() == ["1", "True", "True", "2", "True", "True", "True"]
+    assert proc.stdout.split() == ["1", "True", "True", "True", "True", "True", "True", "True"]
 
 
 @pytest.mark.parametrize("floors", [1, 3, 10])
@@ -258,6 +265,19 @@ def test_the_plants_response_from_its_second_order_form_is_the_state_space_ones(
     a, b, _ = model.plant()
     first_order = solve_at(s, a, b[:, 0][None, :] + s[:, None] * b[:, 1][None, :])[:, :floors].T
     got = model.plant_at(s, block_bytes=16 * floors * floors * 7)          # blocks of 7 frequencies
+    assert np.array_equal(got, model.plant_at(s))                           # the blocks change nothing
     assert got.shape == (floors, len(s))
     assert np.allclose(got, first_order, rtol=1e-12, atol=1e-14 * np.abs(first_order).max())
-    assert np.array_equal(model.plant_responses(np.array([2.0, 3.0])), model.plant_at(1j * np.array([2.0, 3.0])))
+    grid = s[:60].reshape(3, 20)                                             # any shape, as _narrow asks
+    assert np.array_equal(model.plant_at(grid), got[:, :60].reshape(floors, 3, 20))
+    assert model.plant_at(np.zeros(0, complex)).shape == (floors, 0)
+
+
+def test_a_frequency_at_an_exact_pole_is_refused_for_one_floor_as_for_several():
+    """At a pole of the chain (s = 0 with a floor held by no spring) ``plant_at`` raises
+    numpy's LinAlgError for one floor as LAPACK does for several, so that the callers'
+    ``except`` turns it into an error entry rather than infinities in summary.json."""
+    from numpy.linalg import LinAlgError
+    for m, k, c in (([1.0], [0.0], [0.0]), ([1.0, 1.0], [4.0, 0.0], [0.1, 0.0])):
+        with pytest.raises(LinAlgError):
+            LoopModel(m, k, c, [10.0], [0.1], 0.3).plant_at(np.array([0.0, 1j]))

@@ -55,6 +55,8 @@ def call(target: str, *args):
     string: the parent need not import the module to hand it over)."""
     import importlib
     module, _, name = target.partition(":")
+    if not name:
+        raise ValueError(f"{target!r} names no function: expected 'module:function'")
     return getattr(importlib.import_module(module), name)(*args)
 
 

@@ -40,19 +40,19 @@ def _loop_at(model, s: complex) -> complex:
 
 def gain_crossings(model, w_max: float | None = None, points: int = 20000) -> list:
     """[(w_c rad/s, +1 where |L(j w)| rises through 1 or -1 where it falls)] of the
-    continuous loop: the sign changes of |L| - 1 on a logarithmic grid from 1e-3 to 50
-    times the highest targeted frequency, each narrowed to a float's width (``_narrow``)."""
+    continuous loop: where |L| > 1 starts or stops holding on a logarithmic grid between
+    1e-3 and 50 times the highest targeted frequency (``w_max`` in place of the latter),
+    each crossing narrowed to a few floats' width (``_narrow``)."""
     if not model.modes:
         return []
     top = max(w for w, _ in model.modes)
-    w_max = w_max or 50.0 * top
-    w = np.geomspace(1e-3 * top, w_max, points)
-    mag = np.abs(model.loop_response(w))
-    at = np.nonzero(np.diff(np.sign(mag - 1.0)) != 0)[0]
+    w = np.geomspace(*sorted((1e-3 * top, w_max or 50.0 * top)), points)
+    above = np.abs(model.loop_response(w)) > 1.0
+    at = np.flatnonzero(above[1:] != above[:-1])
     if not len(at):
         return []
-    found = _narrow(model, w[at], w[at + 1], mag[at] > 1.0)
-    return [(float(wc), 1 if mag[i + 1] > mag[i] else -1) for wc, i in zip(found, at)]
+    found = _narrow(model, w[at], w[at + 1], above[at])
+    return [(float(wc), 1 if above[i + 1] else -1) for wc, i in zip(found, at)]
 
 
 NARROW_POINTS = 32        # a bracket's sub-intervals per round of _narrow
@@ -63,8 +63,8 @@ def _narrow(model, lo, hi, left_above) -> np.ndarray:
     ``lo`` where ``left_above``), all narrowed together: each round evaluates |L| at
     ``NARROW_POINTS`` - 1 points spaced geometrically inside every bracket, in one
     vectorised call, and keeps the sub-interval where the side of 1 first changes; a
-    round divides the bracket's log-width by ``NARROW_POINTS`` (a bisection's five
-    halvings), until it is a few floats wide (10 rounds from the grid's spacing)."""
+    round divides the bracket's log-width by ``NARROW_POINTS`` (log2 of it halvings of a
+    bisection), until it is a few floats wide (8 rounds from the default grid's spacing)."""
     frac = np.arange(1, NARROW_POINTS) / NARROW_POINTS
     rows = np.arange(len(lo))
     for _ in range(60):

@@ -30,6 +30,7 @@ from components.plant import chain_matrices
 
 from .roles import SERVO, find_roles, plant_numbers, value as _value
 
+SOLVE_BLOCK_BYTES = 1 << 23     # of matrices per batched solve: a block of frequencies fits in the caches
 SERVO_DEFAULTS = None  # filled lazily from components.servo.Servo()
 
 
@@ -71,9 +72,14 @@ class LoopModel:
         """(A, B, Bd): z = [x; x'] (m, m/s), inputs [u (m), du (m/s)], forces d (N); built once."""
         return self._once("_plant_blocks", self._build_plant)
 
+    def chain(self):
+        """(M, K, C): the chain's mass (kg), stiffness (N/m) and damping (N s/m) matrices,
+        eq. (11)-(12); built once."""
+        return self._once("_chain", lambda: tuple(np.array(a, float) for a in chain_matrices(self.m, self.k, self.c)))
+
     def _build_plant(self):
         n = self.n
-        mass, stiff, damp = (np.array(a, float) for a in chain_matrices(self.m, self.k, self.c))
+        mass, stiff, damp = self.chain()
         minv = np.diag(1.0 / np.diag(mass))
         a = np.block([[np.zeros((n, n)), np.eye(n)], [-minv @ stiff, -minv @ damp]])
         b = np.zeros((2 * n, 2))
@@ -161,19 +167,22 @@ class LoopModel:
         also each floor's response to ground motion with the actuator held (u = 0)."""
         return self.plant_at(1j * np.asarray(w, float))
 
-    def plant_at(self, s, block_bytes: int = 1 << 23) -> np.ndarray:
+    def plant_at(self, s, block_bytes: int = SOLVE_BLOCK_BYTES) -> np.ndarray:
         """x_i/u (m/m) of every floor at the complex frequencies ``s`` (1/s, any shape), with
         u' = s u: shape (n floors,) + s's shape. From the chain's second-order form (eq.
         11-12), ``(s^2 M + s C + K) x = (k1 + c1 s) u e_1``: a division for one floor, else
         one batched LAPACK solve of the n x n matrices per block of frequencies (at most
-        ``block_bytes`` of them), a quarter of the first-order system's 2n x 2n."""
-        mass, stiff, damp = self._once("_chain", lambda: tuple(np.array(a, float) for a in
-                                                               chain_matrices(self.m, self.k, self.c)))
+        ``block_bytes`` of them), a quarter of the first-order system's 2n x 2n. At a pole
+        (a singular matrix) numpy's LinAlgError, for one floor as LAPACK gives it for more."""
+        mass, stiff, damp = self.chain()
         s = np.asarray(s, complex)
         flat = s.ravel()
         force = self.k[0] + self.c[0] * flat
         if self.n == 1:
-            x = (force / ((flat * mass[0, 0] + damp[0, 0]) * flat + stiff[0, 0]))[:, None]
+            den = (flat * mass[0, 0] + damp[0, 0]) * flat + stiff[0, 0]
+            if np.any(den == 0):
+                raise np.linalg.LinAlgError("Singular matrix")
+            x = (force / den)[:, None]
         else:
             x = np.empty((len(flat), self.n), complex)
             rows = max(1, block_bytes // (16 * self.n * self.n))
@@ -266,7 +275,7 @@ class LoopModel:
         return x[:, 0].reshape(s.shape)
 
 
-def solve_at(s, a, rhs, block_bytes: int = 1 << 23) -> np.ndarray:
+def solve_at(s, a, rhs, block_bytes: int = SOLVE_BLOCK_BYTES) -> np.ndarray:
     """x_k with (s_k I - a) x_k = rhs_k for every complex s_k of the flat array ``s``
     (``rhs``: one row per s_k): shape (len(s), n). One batched LAPACK solve per block of
     frequencies (at most ``block_bytes`` of matrices), each matrix by the same ``gesv`` as a

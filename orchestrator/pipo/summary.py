@@ -103,23 +103,34 @@ def transmissibility_summary(system, t, signals: dict) -> dict | None:
     return out or None
 
 
+_CONTROLLERS: dict = {}     # the BLAS libraries loaded -> threadpoolctl's view of them
+
+
 def small_problems():
     """BLAS on one thread while the study solves its small matrix problems (eigenvalues of
     matrices of a few dozen rows, the modal fit's products): OpenBLAS's threads cost a
     hand-over per call there and gain nothing, and on a busy machine they wait for cores
     (a lone-FMU ``run`` took 7.2 s with the default threads, 1.3 s with one). threadpoolctl
-    sets it for the block and restores it after (the command line keeps one thread
-    throughout, ``cli.ONE_BLAS_THREAD``: putting the count back wakes OpenBLAS's workers,
-    which then spin for a while on another core); its scan of the process's libraries (3 ms)
-    is made once per process, and again once scipy (which has a BLAS of its own) is loaded."""
-    key = "scipy" in sys.modules
+    sets it for the block and restores it after (the command line runs on one thread
+    throughout: ``cli.entry`` says why). Its scan of the process's libraries (3 ms) is made
+    once for each set of BLAS libraries loaded (``_blas_libraries``): again once scipy's
+    own is."""
+    key = _blas_libraries()
     if key not in _CONTROLLERS:
         from threadpoolctl import ThreadpoolController
         _CONTROLLERS[key] = ThreadpoolController()
     return _CONTROLLERS[key].limit(limits=1, user_api="blas")
 
 
-_CONTROLLERS: dict = {}     # scipy loaded or not -> threadpoolctl's view of the BLAS libraries
+def _blas_libraries() -> frozenset:
+    """The files of the BLAS libraries mapped into this process (Linux's
+    /proc/self/maps, a fraction of a millisecond); elsewhere, which of scipy's modules that
+    load one are imported."""
+    try:
+        with open("/proc/self/maps", encoding="utf-8", errors="replace") as maps:
+            return frozenset(line.rsplit(None, 1)[-1] for line in maps if "blas" in line.lower())
+    except OSError:
+        return frozenset(name for name in ("scipy.linalg", "scipy.special", "scipy.sparse") if name in sys.modules)
 
 
 def theory_of(system, margins: bool = True) -> dict | None:

@@ -10,8 +10,7 @@ from __future__ import annotations
 import os
 
 from ..cosim import interrupts
-
-_BLAS_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+from ..cosim.blas import THREAD_VARS as _BLAS_THREADS
 
 
 def run_in_pool(tasks, workers: int, finish, died) -> None:
