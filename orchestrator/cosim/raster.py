@@ -22,7 +22,6 @@ from __future__ import annotations
 import functools
 import importlib.util
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,6 +29,7 @@ import numpy as np
 
 from .figures import DPI, Margins
 from .png import png_bytes
+from .results import atomic_write
 
 SCALE = 2                     # drawn at twice the size, then reduced: anti-aliasing
 TICK_PT, TICK_PAD_PT, LABEL_PAD_PT, TITLE_PAD_PT = 3.5, 3.5, 4.0, 6.0
@@ -158,11 +158,9 @@ class _Painter:
         return png_bytes(np.asarray(self.image.reduce(SCALE)), self.dpi)
 
     def save(self, path: Path) -> None:
-        """``png()`` written atomically (``NAME.part`` renamed)."""
-        path = Path(path)
-        part = path.with_name(path.name + ".part")
-        part.write_bytes(self.png())
-        os.replace(part, path)
+        """``png()`` written atomically (``results.atomic_write``)."""
+        data = self.png()
+        atomic_write(path, lambda fh: fh.write(data), binary=True)
 
 
 # ---------------------------------------------------------------------------- ticks
