@@ -705,13 +705,12 @@ def entry() -> None:
     """The ``pipo-cosim`` command (and ``python -m orchestrator.cli``): ``main``, then the
     process ends (``_leave``). The command's BLAS runs on one thread (each of
     ``cosim.blas.THREAD_VARS`` set to 1 before numpy loads, unless the environment sets it
-    already): its matrix problems are all small, and OpenBLAS's workers, woken each time
+    already: ``cosim.blas.one_thread_throughout``): its matrix problems are all small, and OpenBLAS's workers, woken each time
     the thread count is put back after one (``pipo.summary.small_problems``), spin for
     about 0.1 s on the other core, where the helper process works (its plot took a fifth
     longer, the loop beside it 3 % longer)."""
-    from .cosim.blas import THREAD_VARS
-    for name in THREAD_VARS:
-        os.environ.setdefault(name, "1")
+    from .cosim.blas import one_thread_throughout
+    one_thread_throughout()
     code = main()
     _leave(code)
     sys.exit(code)

@@ -317,6 +317,33 @@ def test_another_thread_gets_the_normal_exit(monkeypatch):
     assert left == ["handlers", 3]
 
 
+@pytest.mark.parametrize("preset, loaded, pinned", [(None, False, True), ("2", False, False), (None, True, False)])
+def test_blas_is_known_to_be_on_one_thread_only_when_set_before_it_loads(preset, loaded, pinned):
+    """``blas.one_thread_throughout``: the variables set to 1 before numpy loads make
+    ``on_one_thread`` true, and ``summary.small_problems`` then does nothing (no
+    threadpoolctl import); a value of 2 in the environment, or numpy already loaded, keep
+    it false and threadpoolctl in charge of each block; a second call after numpy loads
+    keeps what the first found."""
+    code = (
+        "import sys\n"
+        + ("import numpy\n" if loaded else "")
+        + "from orchestrator.cosim import blas\n"
+        "first = blas.one_thread_throughout()\n"
+        "import numpy\n"
+        "from orchestrator.pipo import summary\n"
+        "again = blas.one_thread_throughout()\n"
+        "with summary.small_problems():\n"
+        "    pass\n"
+        "print(first, again, blas.on_one_thread(), 'threadpoolctl' in sys.modules)\n")
+    from orchestrator.cosim.blas import THREAD_VARS
+    env = {k: v for k, v in os.environ.items() if k not in THREAD_VARS}
+    if preset is not None:
+        env["OPENBLAS_NUM_THREADS"] = preset
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == [str(pinned)] * 3 + [str(not pinned)]
+
+
 @pytest.mark.parametrize("preset, expected", [(None, 1), ("2", 2)])
 def test_the_command_runs_blas_on_one_thread_unless_told_otherwise(preset, expected):
     """The command (``cli.entry``) sets the BLAS thread variables to 1 before numpy loads

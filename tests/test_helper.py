@@ -361,3 +361,41 @@ def test_work_named_by_a_string_is_imported_and_called_in_the_child():
     assert lines[1] == "None False"          # imported and run there, not here
     assert lines[2].startswith("failed: AttributeError")
     assert lines[3] == "failed: ValueError: 'math' names no function: expected 'module:function'"
+
+
+def test_large_arrays_go_both_ways_through_shared_memory_and_come_back_bit_for_bit():
+    """``shared_arrays``: an array of 64 KiB or more, contiguous or not (a column of a
+    record), reaches the child as a view of the parent's region, not a copy in the pickle
+    (the job's pickle stays small); the child's large results come back as views of its
+    region; an array that already lies in a region is sent by its place there, with no
+    new copy; small arrays, arrays of objects and anything once a region is full travel
+    in the pickle as before; every value is the one sent, bit for bit."""
+    out = _python("""
+        import numpy as np
+        from orchestrator.cosim import helper as h, shared_arrays as sa
+        d = h.Helper.start()
+        regions = d._regions
+        rng = np.arange(200_000, dtype=np.float64) * np.pi
+        record = rng.reshape(-1, 4)                      # a column of it is not contiguous
+        column = record[:, 2]
+        sent = h._dumps((sum, (column,)), regions, 0)
+        print(len(sent) < 1000, regions.regions[0].used >= column.nbytes)
+        back = d.submit(np.copy, column).result()         # a new array of the child's: its region
+        print(np.array_equal(back, column), regions.regions[1].offset_of(back) is not None)
+        used = regions.regions[0].used
+        again = d.submit(np.sum, back).result()           # back to the child by its place: no copy
+        print(again == column.sum(), regions.regions[0].used == used)
+        small, objects = np.arange(10.0), np.array([None] * 20_000, dtype=object)
+        print(regions.regions[0].offset_of(small), len(h._dumps(objects, regions, 0)) > 20_000)
+        full = sa.Regions.make(size=1 << 17)              # room for one array of 100 KB, not two
+        a, b = np.ones(12_800), np.full(12_800, 2.0)
+        data = full.dumps((a, b), 0)
+        import pickle
+        x, y = pickle.loads(data)
+        print(full.regions[0].offset_of(x) is not None, full.regions[0].offset_of(y) is None,
+              np.array_equal(x, a), np.array_equal(y, b))
+        d.close()
+        print(regions.token in sa._OPEN, np.array_equal(back, column))
+    """)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["True"] * 4 + ["True", "True"] + ["None", "True"] + ["True"] * 4 + ["False", "True"]

@@ -165,6 +165,34 @@ def test_the_png_writer_is_lossless_and_carries_the_resolution(tmp_path):
         assert back.info["dpi"] == pytest.approx((110, 110), abs=0.01)
 
 
+@pytest.mark.parametrize("pieces", [1, 2, 3, 5])
+def test_the_image_data_compressed_in_pieces_on_threads_is_one_zlib_stream(pieces):
+    """``png.deflate``: parts compressed at once and joined (each but the last flushed to a
+    byte boundary) give a zlib stream that zlib itself (an independent decoder) reads back
+    as the data, with its checksum; data under a piece's worth is one part."""
+    import zlib
+    rng = np.random.default_rng(3)
+    data = (np.repeat(rng.integers(0, 256, size=(300, 1), dtype=np.uint8), 12_000, axis=1)
+            + rng.integers(0, 3, size=(300, 12_000), dtype=np.uint8)).tobytes()      # 3.6 MB
+    stream = png.deflate(memoryview(data), 3, pieces)
+    assert zlib.decompress(stream) == data
+    assert int.from_bytes(stream[-4:], "big") == zlib.adler32(data)
+    small = b"abc" * 1000
+    assert png.deflate(memoryview(small), 3, pieces) == zlib.compress(small, 3)
+
+
+def test_a_large_image_written_in_pieces_reads_back_pixel_for_pixel(tmp_path, monkeypatch):
+    """An image whose data is compressed in two parts is one valid PNG: Pillow reads back
+    every pixel."""
+    monkeypatch.setattr(png, "_PIECE_BYTES", 1 << 12)
+    rng = np.random.default_rng(11)
+    image = np.repeat(rng.integers(0, 256, size=(400, 1, 3), dtype=np.uint8), 300, axis=1)
+    image[::7] = rng.integers(0, 256, size=image[::7].shape, dtype=np.uint8)
+    path = tmp_path / "big.png"
+    path.write_bytes(png.png_bytes(image, 110))
+    assert np.array_equal(np.asarray(Image.open(path)), image)
+
+
 def test_a_segment_is_cut_where_it_crosses_the_box_and_dropped_outside():
     """Liang-Barsky: (-10, 5) -> (10, 5) in the box 0..4 x 0..10 keeps 0..4 at y = 5; a
     polyline that leaves and comes back gives two parts; one wholly outside, none."""

@@ -6,7 +6,8 @@ co-simulates. ``submit(fn, *args)`` hands it ``fn(*args)`` (pickled through a pi
 returns a ``Job`` at once; ``Job.ready()`` says without waiting whether its result is in,
 ``Job.result()`` waits for it. Objects named in ``Helper.start(shared=...)`` are not
 pickled: the child has them already, as they were at the fork (a ``submit`` argument that
-*is* one of them is sent as its index). A ``run`` gives it the linear analysis and the
+*is* one of them is sent as its index). Large numpy arrays, both ways, go through memory
+the two processes share (``shared_arrays``), not the pipe. A ``run`` gives it the linear analysis and the
 continuous reference before the loop and the plot after it.
 
 The child holds no FMU's state and calls no FMU (none is instantiated when it is forked);
@@ -104,9 +105,10 @@ def _widen(fd: int) -> None:
 
 
 class Helper:
-    def __init__(self, pid: int, to_child: int, from_child: int, shared: tuple):
+    def __init__(self, pid: int, to_child: int, from_child: int, shared: tuple, regions=None):
         self.pid = pid
         self.shared = shared
+        self._regions = regions      # shared_arrays.Regions, or None: every array in the pickle
         self._to_child = to_child
         self._from_child = from_child
         self._sent = 0               # jobs sent, numbered from 0
@@ -124,6 +126,8 @@ class Helper:
         if not (hasattr(os, "fork") and sys.platform.startswith("linux")) or _disabled() \
                 or _usable_cores() < 2 or threading.active_count() > 1:
             return None
+        from .shared_arrays import Regions
+        regions = Regions.make()
         work_r, work_w = os.pipe()
         done_r, done_w = os.pipe()
         _widen(work_w)
@@ -139,10 +143,10 @@ class Helper:
         if pid == 0:                                   # the child: never returns
             os.close(work_w)
             os.close(done_r)
-            _child(work_r, done_w, tuple(shared), parent)
+            _child(work_r, done_w, tuple(shared), parent, regions)
         os.close(work_r)
         os.close(done_w)
-        return cls(pid, work_w, done_r, tuple(shared))
+        return cls(pid, work_w, done_r, tuple(shared), regions)
 
     def submit(self, fn, *args) -> Job:
         """Give the child ``fn(*args)`` (a module-level function and picklable arguments,
@@ -151,7 +155,7 @@ class Helper:
             return Job(self, -1, self._error or "the helper process was closed")
         args = tuple(self._stand_in(a) for a in args)
         try:
-            data = _JOB + pickle.dumps((fn, args), protocol=pickle.HIGHEST_PROTOCOL)
+            data = _JOB + _dumps((fn, args), self._regions, 0)
         except Exception as exc:       # this job stays here; the child goes on with the others
             return Job(self, -1, f"the work cannot be sent to the helper process ({type(exc).__name__}: {exc})")
         if not self._send(data):
@@ -253,6 +257,9 @@ class Helper:
         self._to_child = self._from_child = None
         if self._error is None:
             self._error = "the helper process was closed"
+        if self._regions is not None:   # its pages freed once no array here views them
+            self._regions.close()
+            self._regions = None
         try:
             os.waitpid(self.pid, 0)
         except ChildProcessError:
@@ -320,7 +327,14 @@ def _write_frames(fd: int, results: queue.Queue) -> None:
             _write_all(pipe.fileno(), _FRAME.pack(len(data)) + data)
 
 
-def _run_job(data: bytes, shared: tuple) -> bytes:
+def _dumps(obj, regions, side: int) -> bytes:
+    """``obj`` pickled, its large arrays through ``regions`` (``side``: 0 the parent, 1 the child)."""
+    if regions is None:
+        return pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    return regions.dumps(obj, side)
+
+
+def _run_job(data: bytes, shared: tuple, regions=None) -> bytes:
     try:
         fn, args = pickle.loads(memoryview(data)[1:])
         args = [shared[a.index] if isinstance(a, _Shared) else a for a in args]
@@ -328,12 +342,12 @@ def _run_job(data: bytes, shared: tuple) -> bytes:
     except Exception as exc:
         out = (False, f"{type(exc).__name__}: {exc}")
     try:
-        return pickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL)
+        return _dumps(out, regions, 1)
     except Exception as exc:
         return pickle.dumps((False, f"the result cannot be sent back ({type(exc).__name__}: {exc})"))
 
 
-def _child(work_r: int, done_w: int, shared: tuple, parent: int) -> None:
+def _child(work_r: int, done_w: int, shared: tuple, parent: int, regions=None) -> None:
     code = 0
     try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -352,7 +366,7 @@ def _child(work_r: int, done_w: int, shared: tuple, parent: int) -> None:
             if item is None:                           # the parent closed: no more work
                 break
             number, data = item
-            results.put(_SKIPPED if number in cancelled else _run_job(data, shared))
+            results.put(_SKIPPED if number in cancelled else _run_job(data, shared, regions))
         results.put(None)
         writer.join()
     except BaseException:

@@ -5,10 +5,12 @@ FMUs keeps the master's facts alone.
 """
 from __future__ import annotations
 
+import contextlib
 import sys
 
 import numpy as np
 
+from ..cosim.blas import on_one_thread
 from ..cosim.timing import phase
 from .analysis import dominant_damping, fit_window_end, log_decrement, modal_fit, sine_amplitude
 from .excitation import ground_motion, sine_drive, source_of
@@ -112,9 +114,12 @@ def small_problems():
     hand-over per call there and gain nothing, and on a busy machine they wait for cores
     (a lone-FMU ``run`` took 7.2 s with the default threads, 1.3 s with one). threadpoolctl
     sets it for the block and restores it after (the command line runs on one thread
-    throughout: ``cli.entry`` says why). Its scan of the process's libraries (3 ms) is made
-    once for each set of BLAS libraries loaded (``_blas_libraries``): again once scipy's
-    own is."""
+    throughout: ``cli.entry`` says why, and there, ``cosim.blas.on_one_thread``, nothing is
+    done: threadpoolctl's import and first scan were 10-18 ms of the command's time after
+    its loop). Its scan of the process's libraries (3 ms) is made once for each set of BLAS
+    libraries loaded (``_blas_libraries``): again once scipy's own is."""
+    if on_one_thread():
+        return contextlib.nullcontext()
     key = _blas_libraries()
     if key not in _CONTROLLERS:
         from threadpoolctl import ThreadpoolController

@@ -10,7 +10,14 @@ from __future__ import annotations
 import os
 
 from ..cosim import interrupts
-from ..cosim.blas import THREAD_VARS as _BLAS_THREADS
+from ..cosim.blas import THREAD_VARS as _BLAS_THREADS, one_thread_throughout
+
+
+def _worker_start() -> None:
+    """A worker's first act: Ctrl-C ignored (``interrupts.ignore_in_worker``), and BLAS on
+    one thread for its life, recorded before numpy loads (``blas.one_thread_throughout``)."""
+    interrupts.ignore_in_worker()
+    one_thread_throughout()
 
 
 def run_in_pool(tasks, workers: int, finish, died) -> None:
@@ -24,7 +31,7 @@ def run_in_pool(tasks, workers: int, finish, died) -> None:
     # lives, since it starts its processes on demand
     saved = {k: os.environ.get(k) for k in _BLAS_THREADS}
     os.environ.update({k: "1" for k in _BLAS_THREADS})
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=interrupts.ignore_in_worker)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_start)
     try:
         futures = {pool.submit(fn, *args): tag for tag, fn, args in tasks}
         pending = set(futures)
