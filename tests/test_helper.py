@@ -368,7 +368,7 @@ def test_large_arrays_go_both_ways_through_shared_memory_and_come_back_bit_for_b
     record), reaches the child as a view of the parent's region, not a copy in the pickle
     (the job's pickle stays small); the child's large results come back as views of its
     region; an array that already lies in a region is sent by its place there, with no
-    new copy; small arrays, arrays of objects and anything once a region is full travel
+    new copy (a reversed view too); small arrays, arrays of objects and anything once a region is full travel
     in the pickle as before; every value is the one sent, bit for bit."""
     out = _python("""
         import numpy as np
@@ -385,6 +385,8 @@ def test_large_arrays_go_both_ways_through_shared_memory_and_come_back_bit_for_b
         used = regions.regions[0].used
         again = d.submit(np.sum, back).result()           # back to the child by its place: no copy
         print(again == column.sum(), regions.regions[0].used == used)
+        rev = d.submit(np.copy, back[::-1]).result()      # by its place, with a negative stride
+        print(np.array_equal(rev, column[::-1]), regions.regions[0].used == used)
         small, objects = np.arange(10.0), np.array([None] * 20_000, dtype=object)
         print(regions.regions[0].offset_of(small), len(h._dumps(objects, regions, 0)) > 20_000)
         full = sa.Regions.make(size=1 << 17)              # room for one array of 100 KB, not two
@@ -398,4 +400,4 @@ def test_large_arrays_go_both_ways_through_shared_memory_and_come_back_bit_for_b
         print(regions.token in sa._OPEN, np.array_equal(back, column))
     """)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == ["True"] * 4 + ["True", "True"] + ["None", "True"] + ["True"] * 4 + ["False", "True"]
+    assert out.stdout.split() == ["True"] * 8 + ["None", "True"] + ["True"] * 4 + ["False", "True"]

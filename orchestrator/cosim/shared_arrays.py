@@ -22,7 +22,6 @@ import mmap
 import pickle
 
 import numpy as np
-from numpy.lib.array_utils import byte_bounds
 
 MIN_BYTES = 1 << 16            # smaller arrays travel in the pickle itself
 REGION_BYTES = 1 << 28         # 256 MiB of address space for each side
@@ -37,7 +36,7 @@ class Region:
     def __init__(self, size: int):
         self.map = mmap.mmap(-1, size)                  # MAP_SHARED | MAP_ANONYMOUS
         self.bytes = np.frombuffer(self.map, np.uint8)
-        self.start = self.bytes.ctypes.data
+        self.start = self.bytes.__array_interface__["data"][0]
         self.size = size
         self.used = 0
 
@@ -45,9 +44,15 @@ class Region:
         """Where ``a``'s memory begins in this region (None: it is not all in it)."""
         if a.size == 0:
             return None
-        low, high = byte_bounds(a)
+        first = a.__array_interface__["data"][0]
+        low, high = first, first + a.itemsize
+        for n, stride in zip(a.shape, a.strides):
+            if stride < 0:
+                low += (n - 1) * stride
+            else:
+                high += (n - 1) * stride
         if self.start <= low and high <= self.start + self.size:
-            return a.ctypes.data - self.start
+            return first - self.start
         return None
 
     def take(self, nbytes: int) -> int | None:
