@@ -16,7 +16,7 @@ from orchestrator import load_scenario
 from orchestrator.api import System
 from orchestrator.cli import main
 from orchestrator.cosim.errors import InputError
-from orchestrator.cosim.timebase import MAX_TICKS_PER_SECOND, clock_for, describe, read_time
+from orchestrator.cosim.timebase import MAX_TICKS_PER_SECOND, TimeBase, clock_for, describe, read_time
 
 LONG_DELAY = "0.0071428571428571435"        # 0.05 / 7 as a binary float prints
 LONG_STEP = "0.00133333333333"              # 1/750 typed as a decimal
@@ -124,3 +124,23 @@ def test_snapped_times_reach_the_schedule(fmu_dir):
     with System(load_scenario("sdof-paper", delays={"controller.x": LONG_DELAY}, stop_time="0.1")) as system:
         link = next(ln for ln in system.links if system.names[ln.dst] == "controller")
         assert system.tb.fraction(link.delay) == Fraction(7143, 10 ** 6)
+
+
+@pytest.mark.parametrize("times", [[Fraction(1, 2000)], [Fraction(1, 700), Fraction(1, 3000)],
+                                   [Fraction(1, 10**15)], [Fraction(7, 10**9), Fraction(1, 3)]])
+def test_seconds_of_a_sequence_are_the_seconds_of_each_tick_bit_for_bit(times):
+    """``TimeBase.seconds_of`` (one vectorised division) gives the float64 values that
+    ``seconds`` gives tick by tick (Python's int division, rounded once), to the bit: random
+    ticks below 2**53, the ends of that range, and ticks past it or past 64 bits (then tick
+    by tick)."""
+    import random
+
+    import numpy as np
+    tb = TimeBase(times)
+    rng = random.Random(5)
+    ticks = sorted(rng.randrange(0, 1 << 53) for _ in range(5000)) + [0, 1, (1 << 53) - 1]
+    for seq in (ticks, list(range(0, 40001, 20)), [(1 << 53) + 1, 3], [1 << 70, 5], []):
+        got = tb.seconds_of(seq)
+        want = np.array([tb.seconds(k) for k in seq], dtype=np.float64)
+        assert got.dtype == np.float64 and got.shape == (len(seq),)
+        assert got.view(np.uint64).tolist() == want.view(np.uint64).tolist()

@@ -75,8 +75,8 @@ def _capacity(step: int, spans, steps: int) -> int:
 
 def _record_gap(stepper) -> int:
     """The longest stretch (ticks) between the recorder's reads of a history."""
-    ticks = [0] + list(stepper.record_ticks) + [stepper.stop]
-    return max(b - a for a, b in zip(ticks, ticks[1:]))
+    ticks = np.concatenate(([0], np.asarray(stepper.record_ticks, dtype=np.int64), [stepper.stop]))
+    return int(np.diff(ticks).max())
 
 
 def _cursors(stepper):

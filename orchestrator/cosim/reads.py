@@ -59,7 +59,7 @@ class ReadPlan:
         for ln in links:
             self.readers[ln.src].append((ln.dst, ln.delay, gauss_seidel and rank[ln.src] < rank[ln.dst]))
         self.recorded = set(record_nodes)
-        self.record_ticks = np.asarray(sorted(set(record_ticks)), dtype=np.int64)
+        self.record_ticks = np.unique(np.asarray(record_ticks, dtype=np.int64))     # sorted, each once
         longest = max([stop] + [ln.delay for ln in links])
         self.exact = 2 * longest < _MAX_TICK and not any(n.jitter for n in nodes)
 

@@ -200,7 +200,7 @@ def run(system, progress=None, tee=None) -> Run:
         extra["loop"] = "compiled" if getattr(stepper, "compiled", False) else "python"   # compiled_loop
     labels = [r[0] for r in system.record]
     steps = dict(zip(system.names, stepper.steps)) if stepper else {n: 0 for n in system.names}
-    t = np.array([system.tb.seconds(k) for k in ticks])
+    t = system.tb.seconds_of(ticks)
     data = np.array(rows, float).reshape(len(rows), len(labels))
     return Run(t, {label: data[:, j] for j, label in enumerate(labels)}, steps, status, error,
                _time.perf_counter() - wall0, extra)

@@ -28,6 +28,8 @@ from dataclasses import dataclass
 from decimal import Decimal, localcontext
 from fractions import Fraction
 
+_EXACT = 1 << 53          # integers below it are doubles exactly
+
 MAX_TICKS_PER_SECOND = 10 ** 15
 DEFAULT_RESOLUTION = Fraction(1, 10 ** 6)   # s: delays, offsets and jitter without [simulation] time_resolution
 SUGGEST_RELATIVE = 1e-9                     # a decimal this close to a simple fraction gets it suggested
@@ -192,6 +194,22 @@ class TimeBase:
 
     def seconds(self, ticks: int) -> float:
         return ticks / self.ticks_per_second
+
+    def seconds_of(self, ticks):
+        """``seconds`` of every tick of a sequence, as a float64 array: one vectorised
+        division where the ticks and the clock are below 2**53 (then each is a double
+        exactly, and the quotient is rounded once, as Python's int division rounds it: the
+        same values bit for bit), else tick by tick."""
+        import numpy as np
+        tps = self.ticks_per_second
+        if len(ticks) and tps < _EXACT:
+            try:
+                exact = np.asarray(ticks, dtype=np.int64)
+            except OverflowError:          # a tick beyond 64 bits
+                exact = None
+            if exact is not None and -_EXACT < int(exact.min()) and int(exact.max()) < _EXACT:
+                return exact.astype(np.float64) / float(tps)
+        return np.array([k / tps for k in ticks], dtype=np.float64)
 
     def fraction(self, ticks: int) -> Fraction:
         return Fraction(ticks, self.ticks_per_second)

@@ -35,7 +35,7 @@ class Ahead:
             if theory:
                 self._theory_value = theory_of(system)
             return
-        self.grid = np.array([system.tb.seconds(k) for k in system.record_ticks])   # the run's output times (s)
+        self.grid = system.tb.seconds_of(system.record_ticks)   # the run's output times (s)
         if theory:
             self._theory = helper.submit(theory_of, system)
         if reference and self._reference_ahead():
