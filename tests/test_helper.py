@@ -19,10 +19,15 @@ from orchestrator.cosim.helper import Helper
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the helper forks on Linux only")
 
 
+two_cores = pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2 if hasattr(os, "sched_getaffinity") else True,
+                               reason="no helper process with a single usable core")
+
+
 def _python(code: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, timeout=120)
 
 
+@two_cores
 def test_functions_run_in_the_child_in_order_and_their_results_come_back():
     out = _python("""
         import os, time
@@ -139,10 +144,6 @@ def test_no_child_where_other_threads_run():
         print(Helper.start())
     """)
     assert out.stdout.strip() == "None", out.stderr
-
-
-two_cores = pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2 if hasattr(os, "sched_getaffinity") else True,
-                               reason="no helper process with a single usable core")
 
 
 @two_cores
@@ -363,14 +364,18 @@ def test_work_named_by_a_string_is_imported_and_called_in_the_child():
     assert lines[3] == "failed: ValueError: 'math' names no function: expected 'module:function'"
 
 
+@two_cores
 def test_large_arrays_go_both_ways_through_shared_memory_and_come_back_bit_for_bit():
     """``shared_arrays``: an array of 64 KiB or more, contiguous or not (a column of a
     record), reaches the child as a view of the parent's region, not a copy in the pickle
     (the job's pickle stays small); the child's large results come back as views of its
-    region; an array that already lies in a region is sent by its place there, with no
-    new copy (a reversed view too); small arrays, arrays of objects and anything once a region is full travel
-    in the pickle as before; every value is the one sent, bit for bit."""
+    region, writeable (a copy made for the hand-over alone); an array that already lies in
+    a region is sent by its place there (a reversed view too), with no new copy, and is
+    read-only where it arrives; a structured dtype keeps its fields; small arrays, arrays
+    of objects and anything once a region is full travel in the pickle as before; every
+    value is the one sent, bit for bit, and a view stays readable after ``close``."""
     out = _python("""
+        import pickle
         import numpy as np
         from orchestrator.cosim import helper as h, shared_arrays as sa
         d = h.Helper.start()
@@ -381,23 +386,29 @@ def test_large_arrays_go_both_ways_through_shared_memory_and_come_back_bit_for_b
         sent = h._dumps((sum, (column,)), regions, 0)
         print(len(sent) < 1000, regions.regions[0].used >= column.nbytes)
         back = d.submit(np.copy, column).result()         # a new array of the child's: its region
-        print(np.array_equal(back, column), regions.regions[1].offset_of(back) is not None)
+        print(np.array_equal(back, column), regions.regions[1].offset_of(back) is not None, back.flags.writeable)
         used = regions.regions[0].used
         again = d.submit(np.sum, back).result()           # back to the child by its place: no copy
         print(again == column.sum(), regions.regions[0].used == used)
         rev = d.submit(np.copy, back[::-1]).result()      # by its place, with a negative stride
         print(np.array_equal(rev, column[::-1]), regions.regions[0].used == used)
+        same = pickle.loads(h._dumps(back, regions, 0))   # arrives read-only: another view holds it
+        print(same.flags.writeable, np.shares_memory(same, back))
+        rows = np.zeros(10_000, dtype=[("a", "f8"), ("b", "i4")])
+        rows["a"], rows["b"] = np.arange(10_000) / 3, np.arange(10_000)
+        kept = pickle.loads(h._dumps(rows, regions, 0))
+        print(kept.dtype == rows.dtype, np.array_equal(kept, rows))
         small, objects = np.arange(10.0), np.array([None] * 20_000, dtype=object)
-        print(regions.regions[0].offset_of(small), len(h._dumps(objects, regions, 0)) > 20_000)
+        used = regions.regions[0].used
+        print(np.array_equal(pickle.loads(h._dumps(small, regions, 0)), small), regions.regions[0].used == used,
+              len(h._dumps(objects, regions, 0)) > 20_000)
         full = sa.Regions.make(size=1 << 17)              # room for one array of 100 KB, not two
         a, b = np.ones(12_800), np.full(12_800, 2.0)
-        data = full.dumps((a, b), 0)
-        import pickle
-        x, y = pickle.loads(data)
+        x, y = pickle.loads(full.dumps((a, b), 0))
         print(full.regions[0].offset_of(x) is not None, full.regions[0].offset_of(y) is None,
               np.array_equal(x, a), np.array_equal(y, b))
         d.close()
         print(regions.token in sa._OPEN, np.array_equal(back, column))
     """)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == ["True"] * 8 + ["None", "True"] + ["True"] * 4 + ["False", "True"]
+    assert out.stdout.split() == ["True"] * 9 + ["False", "True"] + ["True"] * 9 + ["False", "True"]

@@ -144,3 +144,5 @@ def test_seconds_of_a_sequence_are_the_seconds_of_each_tick_bit_for_bit(times):
         want = np.array([tb.seconds(k) for k in seq], dtype=np.float64)
         assert got.dtype == np.float64 and got.shape == (len(seq),)
         assert got.view(np.uint64).tolist() == want.view(np.uint64).tolist()
+    for odd in ([1.5, 2.25], np.array([(1 << 64) - 5], dtype=np.uint64)):     # not int64 ticks: one by one
+        assert tb.seconds_of(odd).tolist() == [tb.seconds(k) for k in odd]

@@ -5,8 +5,7 @@ imported, in the process or for the processes it starts.
 ``one_thread_throughout`` sets them to 1 (where the environment does not set them) for a
 process that has loaded no BLAS yet, and records whether every BLAS it will load then runs
 on one thread for its whole life (``on_one_thread``): the command line's process, and the
-helper forked from it, whose block-wise limits (``pipo.summary.small_problems``) are then
-not needed."""
+helper forked from it, where a caller's limits on a block of work are then not needed."""
 import os
 import sys
 

@@ -7,7 +7,9 @@ returns a ``Job`` at once; ``Job.ready()`` says without waiting whether its resu
 ``Job.result()`` waits for it. Objects named in ``Helper.start(shared=...)`` are not
 pickled: the child has them already, as they were at the fork (a ``submit`` argument that
 *is* one of them is sent as its index). Large numpy arrays, both ways, go through memory
-the two processes share (``shared_arrays``), not the pipe. A ``run`` gives it the linear analysis and the
+the two processes share (``shared_arrays``), not the pipe: one that came from the other
+process is handed back as a read-only view of the same memory, so it must not be changed
+until the work on it is done. A ``run`` gives it the linear analysis and the
 continuous reference before the loop and the plot after it.
 
 The child holds no FMU's state and calls no FMU (none is instantiated when it is forked);
@@ -139,6 +141,8 @@ class Helper:
         except OSError:                                # no process to be had: work here
             for fd in (work_r, work_w, done_r, done_w):
                 os.close(fd)
+            if regions is not None:
+                regions.close()
             return None
         if pid == 0:                                   # the child: never returns
             os.close(work_w)

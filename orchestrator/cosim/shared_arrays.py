@@ -6,13 +6,18 @@ memory lies in either region as its place there (region, offset, shape, strides,
 and copies any other large array into the writer's own region first (bump allocation,
 never reused: a command hands over a few large arrays, and every view handed out stays
 valid for the life of both processes). The reader rebuilds each as a view of the same
-memory (``_view``): no copy, and none through the pipe. Small arrays (under ``MIN_BYTES``),
-arrays of Python objects, and any array once a region is full are pickled as usual.
+memory (``_view``): no copy, and none through the pipe. A copy made for the hand-over is
+the receiver's alone (writeable); an array sent by its place is memory another view may
+hold, so the receiver's view of it is read-only, and the sender must leave it unchanged
+until the work is done (as any array shared between threads). Small arrays (under
+``MIN_BYTES``), arrays of Python objects, and any array once a region is full are pickled
+as usual.
 
 On the paper's three-floor run this is the hand-over of the result to the helper for its
 plot: 6.6 MB pickled and piped (about 20 ms of the command's time after its loop) become a
 copy into the region of 1-2 ms. The pages are the kernel's shared memory: they are made
-when first written and freed when both processes have ended.
+when first written, and freed once the child has ended and no view of them is left here
+(``Regions.close`` drops this process's own reference).
 """
 from __future__ import annotations
 
@@ -103,18 +108,21 @@ class _Pickler(pickle.Pickler):
             return NotImplemented
         for k, region in enumerate(self.shared.regions):
             offset = region.offset_of(obj)
-            if offset is not None:
-                return _view, (self.shared.token, k, offset, obj.shape, obj.strides, obj.dtype.str)
+            if offset is not None:        # memory another view may hold: the receiver's is read-only
+                return _view, (self.shared.token, k, offset, obj.shape, obj.strides, obj.dtype, False)
         own = self.shared.regions[self.side]
         offset = own.take(obj.nbytes)
         if offset is None:
             return NotImplemented
         copy = np.ndarray(obj.shape, obj.dtype, buffer=own.map, offset=offset)
         copy[...] = obj
-        return _view, (self.shared.token, self.side, offset, copy.shape, copy.strides, copy.dtype.str)
+        return _view, (self.shared.token, self.side, offset, copy.shape, copy.strides, copy.dtype, True)
 
 
-def _view(token: int, side: int, offset: int, shape: tuple, strides: tuple, dtype: str) -> np.ndarray:
-    """The array at ``offset`` of region ``side`` of the helper ``token`` (unpickling)."""
+def _view(token: int, side: int, offset: int, shape: tuple, strides: tuple, dtype, writeable: bool) -> np.ndarray:
+    """The array at ``offset`` of region ``side`` of the helper ``token`` (unpickling):
+    writeable when it is a copy made for this hand-over alone."""
     region = _OPEN[token].regions[side]
-    return np.ndarray(shape, np.dtype(dtype), buffer=region.map, offset=offset, strides=strides)
+    view = np.ndarray(shape, dtype, buffer=region.map, offset=offset, strides=strides)
+    view.flags.writeable = writeable
+    return view

@@ -196,18 +196,15 @@ class TimeBase:
         return ticks / self.ticks_per_second
 
     def seconds_of(self, ticks):
-        """``seconds`` of every tick of a sequence, as a float64 array: one vectorised
-        division where the ticks and the clock are below 2**53 (then each is a double
-        exactly, and the quotient is rounded once, as Python's int division rounds it: the
-        same values bit for bit), else tick by tick."""
+        """``seconds`` of every tick of a sequence (integers), as a float64 array: one
+        vectorised division where the ticks and the clock are below 2**53 in size (then each
+        is a double exactly, and the quotient is rounded once, as Python's int division
+        rounds it: the same values bit for bit), else tick by tick."""
         import numpy as np
         tps = self.ticks_per_second
         if len(ticks) and tps < _EXACT:
-            try:
-                exact = np.asarray(ticks, dtype=np.int64)
-            except OverflowError:          # a tick beyond 64 bits
-                exact = None
-            if exact is not None and -_EXACT < int(exact.min()) and int(exact.max()) < _EXACT:
+            exact = np.asarray(ticks)      # integers within 64 bits: a signed integer array
+            if exact.dtype.kind == "i" and -_EXACT < int(exact.min()) and int(exact.max()) < _EXACT:
                 return exact.astype(np.float64) / float(tps)
         return np.array([k / tps for k in ticks], dtype=np.float64)
 
