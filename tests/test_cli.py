@@ -317,6 +317,27 @@ def test_another_thread_gets_the_normal_exit(monkeypatch):
     assert left == ["handlers", 3]
 
 
+def test_run_loads_no_module_it_has_no_use_for(fmu_dir, tmp_path):
+    """The command's own process, through a whole ``run``, never imports numpy.ma (numpy's
+    ``unique`` and ``median`` would: 15-20 ms), numpy.random (10 ms) or threadpoolctl
+    (BLAS is on one thread from the start), nor any drawing module (the helper draws)."""
+    if len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("one usable core: no helper process, the plot is drawn in the command's own")
+    code = (
+        "import atexit, sys\n"
+        "def left():\n"
+        "    names = ('numpy.ma', 'numpy.random', 'threadpoolctl', 'PIL', 'matplotlib', 'orchestrator.cosim.raster')\n"
+        "    print(sorted(n for n in names if n in sys.modules))\n"
+        "atexit.register(left)\n"
+        "import orchestrator.cli as cli\n"
+        f"sys.argv = ['pipo-cosim', 'run', 'sdof-paper', '--stop-time', '1', '--out', {str(tmp_path / 'o')!r}]\n"
+        "cli.entry()\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == "[]"
+    assert (tmp_path / "o" / "plot.png").is_file()
+
+
 @pytest.mark.parametrize("preset, loaded, pinned", [(None, False, True), ("2", False, False), (None, True, False)])
 def test_blas_is_known_to_be_on_one_thread_only_when_set_before_it_loads(preset, loaded, pinned):
     """``blas.one_thread_throughout``: the variables set to 1 before numpy loads make
