@@ -338,6 +338,16 @@ def test_run_loads_no_module_it_has_no_use_for(fmu_dir, tmp_path):
     assert (tmp_path / "o" / "plot.png").is_file()
 
 
+def _python_with_blas_threads(code: str, preset):
+    """``code`` in a new interpreter whose environment sets no BLAS thread variable, or
+    OPENBLAS_NUM_THREADS to ``preset``."""
+    from orchestrator.cosim.blas import THREAD_VARS
+    env = {k: v for k, v in os.environ.items() if k not in THREAD_VARS}
+    if preset is not None:
+        env["OPENBLAS_NUM_THREADS"] = preset
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env)
+
+
 @pytest.mark.parametrize("preset, loaded, pinned", [(None, False, True), ("2", False, False), (None, True, False)])
 def test_blas_is_known_to_be_on_one_thread_only_when_set_before_it_loads(preset, loaded, pinned):
     """``blas.one_thread_throughout``: the variables set to 1 before numpy loads make
@@ -356,11 +366,7 @@ def test_blas_is_known_to_be_on_one_thread_only_when_set_before_it_loads(preset,
         "with summary.small_problems():\n"
         "    pass\n"
         "print(first, again, blas.on_one_thread(), 'threadpoolctl' in sys.modules)\n")
-    from orchestrator.cosim.blas import THREAD_VARS
-    env = {k: v for k, v in os.environ.items() if k not in THREAD_VARS}
-    if preset is not None:
-        env["OPENBLAS_NUM_THREADS"] = preset
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env)
+    proc = _python_with_blas_threads(code, preset)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.split() == [str(pinned)] * 3 + [str(not pinned)]
 
@@ -380,12 +386,8 @@ def test_the_command_runs_blas_on_one_thread_unless_told_otherwise(preset, expec
         "    return 0\n"
         "cli.main = main\n"
         "cli.entry()\n")
-    from orchestrator.cosim.blas import THREAD_VARS
-    env = {k: v for k, v in os.environ.items() if k not in THREAD_VARS}
-    if preset is not None:
-        env["OPENBLAS_NUM_THREADS"] = preset
     if len(os.sched_getaffinity(0)) < 2 and expected == 2:
         pytest.skip("one core: OpenBLAS caps its threads at the cores")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env)
+    proc = _python_with_blas_threads(code, preset)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == f"[{expected}]"

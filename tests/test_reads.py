@@ -148,9 +148,9 @@ def test_jitter_fetches_every_step():
 @settings(max_examples=200, deadline=None)
 @given(st.lists(st.integers(min_value=-(1 << 62), max_value=1 << 62), max_size=60))
 def test_the_plans_record_ticks_are_sorted_each_once_as_sorted_set_gives_them(ticks):
-    """``reads._sorted_once`` (``np.unique`` without its numpy.ma import) is
+    """``sets.sorted_once`` (``np.unique`` without its numpy.ma import) is
     ``sorted(set(ticks))``: duplicates, any order, none or one."""
     import numpy as np
 
-    from orchestrator.cosim.reads import _sorted_once
-    assert _sorted_once(np.asarray(ticks, dtype=np.int64)).tolist() == sorted(set(ticks))
+    from orchestrator.cosim.sets import sorted_once
+    assert sorted_once(np.asarray(ticks, dtype=np.int64)).tolist() == sorted(set(ticks))

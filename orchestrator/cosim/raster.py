@@ -29,6 +29,7 @@ import numpy as np
 
 from .figures import DPI, Margins
 from .png import png_bytes
+from .sets import sorted_once
 from .results import atomic_write
 
 SCALE = 2                     # drawn at twice the size, then reduced: anti-aliasing
@@ -299,8 +300,7 @@ def dashed(x, y, pattern: tuple) -> tuple:
     offsets = np.cumsum((0.0,) + tuple(pattern))[:-1]              # where each on and off part starts
     periods = np.arange(math.ceil(s[-1] / period) + 1) * period
     bounds = (periods[:, None] + offsets[None, :]).ravel()
-    at = np.sort(np.concatenate((s, bounds[bounds < s[-1]])))
-    at = at[np.concatenate(([True], at[1:] != at[:-1]))]           # np.union1d's values, without its numpy.ma import
+    at = sorted_once(np.concatenate((s, bounds[bounds < s[-1]])))   # np.union1d's values
     mids = (at[:-1] + at[1:]) / 2
     on = (np.searchsorted(offsets, np.mod(mids, period), side="right") - 1) % 2 == 0
     edges = np.flatnonzero(np.diff(np.concatenate(([0], on.view(np.int8), [0]))))

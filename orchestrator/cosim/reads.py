@@ -22,6 +22,8 @@ from itertools import chain, count
 
 import numpy as np
 
+from .sets import sorted_once
+
 BLOCK = 1 << 15            # steps per computed block
 _MAX_TICK = 1 << 62
 
@@ -48,15 +50,6 @@ def _first_point_at_or_after(step: int, offset: int, x: np.ndarray) -> np.ndarra
     return np.where(x <= 0, 0, -((-x) // step) * step)
 
 
-def _sorted_once(ticks: np.ndarray) -> np.ndarray:
-    """The ticks sorted, each once (``np.unique``'s answer without its import of
-    ``numpy.ma``, 15 ms of a run's set-up)."""
-    ticks = np.sort(ticks)
-    if len(ticks) < 2:
-        return ticks
-    return ticks[np.concatenate(([True], ticks[1:] != ticks[:-1]))]
-
-
 class ReadPlan:
     """Read masks of every node's publications, block by block."""
 
@@ -68,7 +61,7 @@ class ReadPlan:
         for ln in links:
             self.readers[ln.src].append((ln.dst, ln.delay, gauss_seidel and rank[ln.src] < rank[ln.dst]))
         self.recorded = set(record_nodes)
-        self.record_ticks = _sorted_once(np.asarray(record_ticks, dtype=np.int64))
+        self.record_ticks = sorted_once(np.asarray(record_ticks, dtype=np.int64))
         longest = max([stop] + [ln.delay for ln in links])
         self.exact = 2 * longest < _MAX_TICK and not any(n.jitter for n in nodes)
 
