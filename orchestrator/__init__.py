@@ -1,13 +1,14 @@
-"""pipo-cosim orchestrator: a general multi-rate FMI 2.0 co-simulation master on fmpy, with
-the PIPO study on top.
+"""pipo-cosim orchestrator: a general multi-rate FMI 2.0 co-simulation master, with the PIPO
+study on top.
 
 Layers, each a sub-package; imports run only downwards (tests/test_layers.py checks them):
 
 - ``cosim``: the general master: scenario schema (``scenario``), exact clock (``timebase``),
-  FMU calls (``fmu_access``, the only module that calls FMUs), port checks and the plan
+  FMU calls (``fmu_access``, the only module that calls FMUs, through the C API as ``fmi2``
+  declares it; model descriptions read by ``model_description``), port checks and the plan
   (``system``), stepping (``algorithm``, ``reads``), schedule probes (``probes``,
   ``loopdelay``), one run (``run``), result files and figures (``results``, ``figures``),
-  overrides, interrupts, errors. Imports the standard library, numpy and fmpy only.
+  overrides, interrupts, errors. Imports the standard library and numpy only.
 - ``pipo``: the PIPO study: roles of its FMUs, built-in FMUs and scenarios, targets, the
   linear model, stability, delay, the sampled loop, the scipy reference, damping estimates,
   the theory report, the run summary and plot. Imports ``cosim`` and ``components``.

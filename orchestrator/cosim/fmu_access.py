@@ -1,7 +1,7 @@
 """The one place that talks to FMUs.
 
 ``open_fmu`` checks an FMU file and extracts it safely into a temporary folder;
-``FmuInstance`` instantiates it through fmpy, checks the status of every call, and turns a
+``FmuInstance`` instantiates it (through the C API as ``fmi2`` declares it), checks the status of every call, and turns a
 failure into an ``FmuCallError`` naming the instance, the FMI function, the simulation time
 and the FMU's own last logged message. After an Error or Fatal status an instance receives
 no further call except ``fmi2FreeInstance``. Everything instantiated or extracted is freed
@@ -29,11 +29,7 @@ import zipfile
 from collections import deque
 from pathlib import Path, PurePosixPath
 
-from fmpy import platform as fmpy_platform, read_model_description
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-from fmpy import calloc, free
-
+from . import fmi2, model_description
 from .errors import EndRequested, FmuCallError, InputError
 
 STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
@@ -190,7 +186,6 @@ class _PythonFmuLibraries:
 
 
 _PYTHONFMU_LIBRARIES = _PythonFmuLibraries()
-_SHARED_SUFFIX = {"linux64": ".so", "win64": ".dll", "darwin64": ".dylib"}
 
 
 def start_value(var):
@@ -226,7 +221,7 @@ def parameter_value(loaded, params: dict, name: str):
 
 
 class LoadedFmu:
-    """An FMU file, checked and extracted: ``path``, ``md`` (fmpy model description),
+    """An FMU file, checked and extracted: ``path``, ``md`` (``model_description.ModelDescription``),
     ``variables`` (name -> ModelVariable) and ``unzip_dir``. Remove with ``close``."""
 
     def __init__(self, path: Path, md, unzip_dir: str):
@@ -260,12 +255,30 @@ def open_fmu(path, where: str | None = None) -> LoadedFmu:
         raise InputError(f"{str(path)!r} is not an FMU (not a zip archive)", where)
     try:
         with zipfile.ZipFile(path) as zf:
-            if "modelDescription.xml" not in zf.namelist():
+            names = set(zf.namelist())
+            if "modelDescription.xml" not in names:
                 raise InputError(f"{str(path)!r} has no modelDescription.xml", where)
-            raw = zf.read("modelDescription.xml")
+            md = _description(path, zf.read("modelDescription.xml"), where)
+            binary = f"binaries/{fmi2.PLATFORM}/{md.coSimulation.modelIdentifier}{fmi2.SUFFIX}"
+            if binary not in names:
+                platforms = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2})
+                raise InputError(f"{str(path)!r} has no binary for this platform ({binary}); it has: "
+                                 f"{', '.join(platforms) or 'none'}", where)
+            unzip_dir = tempfile.mkdtemp(prefix="pipo_fmu_")
+            try:
+                safe_extract(zf, unzip_dir, where)
+            except BaseException:
+                shutil.rmtree(unzip_dir, ignore_errors=True)
+                raise
     except zipfile.BadZipFile as exc:
         raise InputError(f"{str(path)!r} is a damaged zip archive ({exc})", where) from None
-    try:   # version and kind first: fmpy's own parser fails obscurely on other FMI versions
+    return LoadedFmu(path, md, unzip_dir)
+
+
+def _description(path: Path, raw: bytes, where: str):
+    """The model description of the FMU at ``path`` (``raw``: its XML), FMI 2.0
+    co-simulation, or the InputError saying why not."""
+    try:   # version and kind first: their own messages
         root = ET.fromstring(raw)
     except ET.ParseError as exc:
         raise InputError(f"{str(path)!r} has a broken modelDescription.xml: {exc}", where) from None
@@ -276,27 +289,9 @@ def open_fmu(path, where: str | None = None) -> LoadedFmu:
     if root.find("CoSimulation") is None:
         raise InputError(f"{str(path)!r} does not support co-simulation (model exchange only)", where)
     try:
-        md = read_model_description(str(path), validate=False)
-    except Exception as exc:  # fmpy raises plain exceptions for XML and schema problems
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise InputError(f"{str(path)!r} has a broken modelDescription.xml: {first}", where) from None
-    if not md.fmiVersion.startswith("2."):
-        raise InputError(f"{str(path)!r} is FMI {md.fmiVersion}; pipo-cosim runs FMI 2.0 co-simulation FMUs", where)
-    if md.coSimulation is None:
-        raise InputError(f"{str(path)!r} does not support co-simulation (model exchange only)", where)
-    binary = f"binaries/{fmpy_platform}/{md.coSimulation.modelIdentifier}{_SHARED_SUFFIX.get(fmpy_platform, '.so')}"
-    with zipfile.ZipFile(path) as zf:
-        if binary not in zf.namelist():
-            platforms = sorted({n.split("/")[1] for n in zf.namelist() if n.startswith("binaries/") and n.count("/") >= 2})
-            raise InputError(f"{str(path)!r} has no binary for this platform ({binary}); it has: "
-                             f"{', '.join(platforms) or 'none'}", where)
-        unzip_dir = tempfile.mkdtemp(prefix="pipo_fmu_")
-        try:
-            safe_extract(zf, unzip_dir, where)
-        except BaseException:
-            shutil.rmtree(unzip_dir, ignore_errors=True)
-            raise
-    return LoadedFmu(path, md, unzip_dir)
+        return model_description.from_element(root)
+    except model_description.ModelDescriptionError as exc:
+        raise InputError(f"{str(path)!r} has a broken modelDescription.xml: {exc}", where) from None
 
 
 class KeptFmu(LoadedFmu):
@@ -419,9 +414,12 @@ class FmuInstance:
     def instantiate(self) -> None:
         if self.state != CREATED:
             raise self._refusal("fmi2Instantiate")
-        md = self.loaded.md
-        self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self.loaded.unzip_dir,
-                              modelIdentifier=self.loaded.model_identifier, instanceName=self.name)
+        loaded = self.loaded
+        try:
+            self._fmu = fmi2.open_library(fmi2.library_path(loaded.unzip_dir, loaded.model_identifier))
+        except (OSError, LookupError) as exc:
+            self.state = FREED
+            raise FmuCallError(self.name, "fmi2Instantiate", f"not loaded: {exc}", None, self.messages) from None
 
         def logger(env, instance, status, category, message):
             text = message.decode("utf-8", "replace") if message else ""
@@ -430,23 +428,21 @@ class FmuInstance:
             if status >= 3:
                 self.error_logged = True
 
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        self._callbacks = cb
-        try:
-            self._fmu.instantiate(callbacks=cb, loggingOn=True)
-        except Exception:
+        self._callbacks = fmi2.callbacks(logger)
+        resources = Path(os.path.abspath(loaded.unzip_dir), "resources").as_uri()
+        component = self._fmu.function("fmi2Instantiate")(
+            self.name.encode("utf-8"), fmi2.fmi2CoSimulation, loaded.md.guid.encode("utf-8"),
+            resources.encode("utf-8"), ctypes.byref(self._callbacks), 0, 1)
+        if not component:
             self.state = FREED
-            self._fmu.freeLibrary()
+            self._fmu.unload()
             self._fmu = None
-            raise FmuCallError(self.name, "fmi2Instantiate", "NULL", None, self.messages) from None
+            raise FmuCallError(self.name, "fmi2Instantiate", "NULL", None, self.messages)
         self.state = INSTANTIATED
-        self._c = self._fmu.component
+        self._c = component
         self._bind_hot_path()
         if self._python_fmu:
-            _PYTHONFMU_LIBRARIES.opened(self._fmu.dll._name, self._fmu.dll)
+            _PYTHONFMU_LIBRARIES.opened(self._fmu.path, self._fmu.dll)
 
     def _bind_hot_path(self) -> None:
         """Function pointers for the per-step calls without per-call argument conversion
@@ -457,7 +453,7 @@ class FmuInstance:
         python_fmu = os.path.isfile(os.path.join(self.loaded.unzip_dir, "resources", "slavemodule.txt"))
         self._python_fmu = python_fmu
         loader = ctypes.PyDLL if python_fmu else ctypes.CDLL
-        lib = self._lib = loader(self._fmu.dll._name, handle=self._fmu.dll._handle)
+        lib = self._lib = loader(self._fmu.path, handle=self._fmu.handle)
         self._lib_do_step, self._lib_set_real, self._lib_get_real = lib.fmi2DoStep, lib.fmi2SetReal, lib.fmi2GetReal
         for fn in (self._lib_do_step, self._lib_set_real, self._lib_get_real):
             fn.restype = ctypes.c_int
@@ -497,7 +493,7 @@ class FmuInstance:
         if self.state not in _ALLOWED[kind or function]:
             raise self._refusal(function)
         before = self.n_logged
-        status = getattr(self._fmu.dll, function)(self._c, *args)
+        status = self._fmu.function(function)(self._c, *args)
         _raise_pending_interrupt()
         self._check(function, status)
         new = min(self.n_logged - before, len(self.messages))
@@ -630,23 +626,23 @@ class FmuInstance:
     def close(self) -> None:
         """Terminate (when initialised, or when the FMU asked to end) and free the
         instance; never raises."""
-        fmu, self._fmu = self._fmu, None
-        if fmu is None:
+        lib, self._fmu = self._fmu, None
+        if lib is None:
             return
         try:
             if self.state in (INITIALISED, TERMINATED):
-                fmu.dll.fmi2Terminate(self._c)
+                lib.function("fmi2Terminate")(self._c)
         except Exception:
             pass
         self._enter(FREED)
         try:
-            fmu.fmi2FreeInstance(fmu.component)
+            lib.function("fmi2FreeInstance")(self._c)
         except Exception:
             pass
         if self._python_fmu:
-            _PYTHONFMU_LIBRARIES.closing(fmu.dll._name)
+            _PYTHONFMU_LIBRARIES.closing(lib.path)
         try:
-            fmu.freeLibrary()
+            lib.unload()
         except Exception:
             pass
 
