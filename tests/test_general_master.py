@@ -431,24 +431,38 @@ def test_instance_names_must_be_identifiers_all_refused_at_once():
                                   "'instance.variable')" for name in ("a.b", "1st", "with-dash")]
 
 
-def test_kept_fmus_are_extracted_once_and_again_when_the_file_changes(fmu_paths, tmp_path):
-    """``FmuCache``: the same extraction for an unchanged file (closing it keeps it), a new
-    one for a changed file with the old removed, none left after ``clear``."""
+@pytest.mark.parametrize("shared", [False, True])
+def test_kept_fmus_are_extracted_once_and_again_when_the_file_changes(fmu_paths, tmp_path, monkeypatch, shared):
+    """``FmuCache``: the same instance for an unchanged file (closing it keeps it), a new
+    one for a rewritten file; extracted for this process (the cache off): the old folder
+    removed then, none left after ``clear``; in the cache (``cosim.extracted``): the same
+    folder for the same bytes, another for other bytes, all left for other processes."""
+    import os
     import shutil
+    import zipfile
+    from orchestrator.cosim import fmu_access
     from orchestrator.cosim.fmu_access import FmuCache
+    monkeypatch.setattr(fmu_access, "SHARED", shared)
     path = tmp_path / "IdealActuator.fmu"
     shutil.copy(fmu_paths["IdealActuator"], path)
     cache = FmuCache()
     first = cache.open(path)
     first.close()
-    assert cache.open(path) is first and Path(first.unzip_dir).is_dir()
+    assert cache.open(path) is first and Path(first.unzip_dir).is_dir() and first.shared == shared
     path.write_bytes(fmu_paths["IdealActuator"].read_bytes() + b"")        # rewritten: a new modification time
-    import os
     os.utime(path, ns=(1, 1))
     second = cache.open(path)
-    assert second is not first and not Path(first.unzip_dir).exists() and Path(second.unzip_dir).is_dir()
+    assert second is not first and Path(second.unzip_dir).is_dir()
+    assert Path(first.unzip_dir).exists() == shared and (second.unzip_dir == first.unzip_dir) == shared
+    with zipfile.ZipFile(fmu_paths["IdealActuator"]) as zin, zipfile.ZipFile(path, "w") as zout:
+        for item in zin.infolist():
+            zout.writestr(item, zin.read(item))
+        zout.writestr("documentation/changed.txt", "other bytes")
+    os.utime(path, ns=(2, 2))
+    third = cache.open(path)
+    assert third.unzip_dir != second.unzip_dir and Path(second.unzip_dir).exists() == shared
     cache.clear()
-    assert not Path(second.unzip_dir).exists()
+    assert Path(third.unzip_dir).exists() == shared
     with pytest.raises(InputError, match="does not exist"):
         cache.open(tmp_path / "missing.fmu")
 

@@ -29,7 +29,7 @@ import zipfile
 from collections import deque
 from pathlib import Path, PurePosixPath
 
-from . import fmi2, model_description
+from . import extracted, fmi2, model_description
 from .errors import EndRequested, FmuCallError, InputError
 
 STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
@@ -222,15 +222,18 @@ def parameter_value(loaded, params: dict, name: str):
 
 class LoadedFmu:
     """An FMU file, checked and extracted: ``path``, ``md`` (``model_description.ModelDescription``),
-    ``variables`` (name -> ModelVariable) and ``unzip_dir``. Remove with ``close``."""
+    ``variables`` (name -> ScalarVariable) and ``unzip_dir``, a folder of the cache's
+    (``shared``: there for every process, ``extracted``) or of this process's own. ``close``
+    removes a folder of its own."""
 
-    def __init__(self, path: Path, md, unzip_dir: str):
-        self.path, self.md, self.unzip_dir = path, md, unzip_dir
+    def __init__(self, path: Path, md, unzip_dir: str, shared: bool = False):
+        self.path, self.md, self.unzip_dir, self.shared = path, md, unzip_dir, shared
         self.variables = {v.name: v for v in md.modelVariables}
         self.model_identifier = md.coSimulation.modelIdentifier
 
     def close(self) -> None:
-        shutil.rmtree(self.unzip_dir, ignore_errors=True)
+        if not self.shared:
+            shutil.rmtree(self.unzip_dir, ignore_errors=True)
 
 
 def safe_extract(zf: zipfile.ZipFile, dest: str, where: str) -> None:
@@ -264,15 +267,31 @@ def open_fmu(path, where: str | None = None) -> LoadedFmu:
                 platforms = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2})
                 raise InputError(f"{str(path)!r} has no binary for this platform ({binary}); it has: "
                                  f"{', '.join(platforms) or 'none'}", where)
-            unzip_dir = tempfile.mkdtemp(prefix="pipo_fmu_")
-            try:
-                safe_extract(zf, unzip_dir, where)
-            except BaseException:
-                shutil.rmtree(unzip_dir, ignore_errors=True)
-                raise
+            folder = _extract(zf, path, binary, where)
     except zipfile.BadZipFile as exc:
         raise InputError(f"{str(path)!r} is a damaged zip archive ({exc})", where) from None
-    return LoadedFmu(path, md, unzip_dir)
+    return LoadedFmu(path, md, str(folder), shared=isinstance(folder, Path))
+
+
+SHARED = os.environ.get("PIPO_COSIM_FMU_CACHE", "on").lower() not in ("off", "0", "no", "false")
+
+
+def _extract(zf: zipfile.ZipFile, path: Path, binary: str, where: str):
+    """The FMU extracted: the cache's folder (a Path, ``extracted``: kept for every
+    process) unless ``PIPO_COSIM_FMU_CACHE`` is off or the cache cannot be written, else a
+    temporary folder of this process's own (a str, removed by ``close``)."""
+    if SHARED:
+        folder = extracted.extracted(path, "extracted-fmus", binary, lambda dest: safe_extract(zf, dest, where),
+                                     with_path=True)
+        if folder is not None:
+            return folder
+    unzip_dir = tempfile.mkdtemp(prefix="pipo_fmu_")
+    try:
+        safe_extract(zf, unzip_dir, where)
+    except BaseException:
+        shutil.rmtree(unzip_dir, ignore_errors=True)
+        raise
+    return unzip_dir
 
 
 def _description(path: Path, raw: bytes, where: str):
@@ -339,7 +358,7 @@ class FmuCache:
         loaded = open_fmu(path, where)
         if entry is not None:
             entry[2].remove()
-        kept = KeptFmu(loaded.path, loaded.md, loaded.unzip_dir)
+        kept = KeptFmu(loaded.path, loaded.md, loaded.unzip_dir, loaded.shared)
         self._kept[resolved] = stamp + (kept,)
         return kept
 

@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from ..cosim.errors import InputError, SimulationError
+from ..cosim.extracted import cache_root
 from .ecos_csv import read_ecos_csv
 from .master_names import DEFAULT_MASTER, MASTERS  # noqa: F401  (their one home)
 
@@ -92,7 +93,7 @@ def ecos_binary() -> Path:
                 p.chmod(p.stat().st_mode | stat.S_IXUSR | stat.S_IXGRP | stat.S_IXOTH)
         return exe
     except OSError:
-        cache = Path.home() / ".cache" / "pipo-cosim" / "ecos"
+        cache = cache_root() / "ecos"
         if cache.exists():
             shutil.rmtree(cache)
         shutil.copytree(folder, cache)

@@ -26,7 +26,7 @@ digest.
 """
 from __future__ import annotations
 
-import hashlib
+import atexit
 import math
 import os
 import shutil
@@ -37,6 +37,7 @@ from fractions import Fraction
 from pathlib import Path
 
 from ..cosim.errors import InputError
+from ..cosim.extracted import extracted
 from ..cosim.fmu_access import safe_extract
 from ..cosim.scenario import KEYS, parse_toml, scenario_document, to_toml
 from .ssv import NS, SSV_SOURCE, add_parameter_set, q, read_parameter_set, ssv_file, xs_double
@@ -182,23 +183,18 @@ def export_ssp(system, out_path) -> list:
 
 
 def _extract(path: Path) -> Path:
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
-    root = Path(os.environ.get("PIPO_COSIM_CACHE", Path.home() / ".cache" / "pipo-cosim")) / "ssp" / digest
-    if not (root / "SystemStructure.ssd").is_file():
-        root.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix="ssp-", dir=root.parent))
-        try:
-            with zipfile.ZipFile(path) as zf:
-                safe_extract(zf, str(tmp), str(path))
-            try:
-                os.replace(tmp, root)
-            except OSError:
-                pass               # another process put the same archive in place first
-        except zipfile.BadZipFile:
-            raise InputError(f"{path}: not an SSP archive (not a zip file)") from None
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
-    return root
+    """The SSP archive extracted once for every process (``cosim.extracted``), or into a
+    temporary folder removed at exit when the cache cannot be written."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            folder = extracted(path, "ssp", "SystemStructure.ssd", lambda dest: safe_extract(zf, dest, str(path)))
+            if folder is None:
+                folder = Path(tempfile.mkdtemp(prefix="pipo_ssp_"))
+                atexit.register(shutil.rmtree, folder, True)
+                safe_extract(zf, str(folder), str(path))
+    except zipfile.BadZipFile:
+        raise InputError(f"{path}: not an SSP archive (not a zip file)") from None
+    return folder
 
 
 def _annotation_toml(system: ET.Element, where: str) -> dict:

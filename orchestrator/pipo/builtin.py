@@ -18,13 +18,15 @@ SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
 
 def fmu_dir() -> Path:
-    """Where built FMUs live: $PIPO_COSIM_FMU_DIR, the checkout's fmus/, or a user cache."""
+    """Where built FMUs live: $PIPO_COSIM_FMU_DIR, the checkout's fmus/, or the cache folder's
+    ``fmus`` (``cosim.extracted.cache_root``)."""
     env = os.environ.get("PIPO_COSIM_FMU_DIR")
     if env:
         return Path(env)
     if (builder.REPO_FMU_DIR.parent / "pyproject.toml").is_file():
         return builder.REPO_FMU_DIR
-    return Path.home() / ".cache" / "pipo-cosim" / "fmus"
+    from ..cosim.extracted import cache_root
+    return cache_root() / "fmus"
 
 
 def is_fmu_path(spec: str) -> bool:

@@ -1,0 +1,94 @@
+"""Archives extracted once for every process of every command (FMUs, SSP archives).
+
+pipo-cosim's cache folder (``cache_root``: ``$PIPO_COSIM_CACHE``, else
+``~/.cache/pipo-cosim``) holds under ``<kind>/<digest>`` each archive extracted, named by
+the SHA-256 of its bytes (for FMUs, of its resolved path too: two copies of one FMU stay
+two libraries in a process, as two extractions were before): a changed file gets a folder
+of its own, an unchanged one, opened again by any process, is not extracted again (the
+FMUs of a run: 0.025 s, and their removal at its end). A folder is extracted into a temporary sibling and renamed into place
+whole, so one that is there is complete; when two processes extract the same archive at
+once, the first rename wins and the other's copy is removed. Each use touches the folder;
+beyond ``KEEP`` folders of a kind, those unused for ``IDLE_S`` are removed when a new one
+is made. libcosim's persistent file cache keeps unpacked FMUs the same way.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+KEEP = 64                  # folders of a kind kept without regard to their age
+IDLE_S = 86400.0           # s unused after which a folder beyond KEEP is removed
+
+
+def cache_root() -> Path:
+    """pipo-cosim's cache folder: ``$PIPO_COSIM_CACHE``, else ``~/.cache/pipo-cosim``."""
+    env = os.environ.get("PIPO_COSIM_CACHE")
+    return Path(env) if env else Path.home() / ".cache" / "pipo-cosim"
+
+
+def digest_of(path: Path, with_path: bool = False, length: int = 16) -> str:
+    """The first ``length`` hex digits of the SHA-256 of the file's bytes (after its
+    resolved path, ``with_path``)."""
+    h = hashlib.sha256()
+    if with_path:
+        h.update(os.fsencode(os.path.realpath(path)) + b"\0")
+    with open(path, "rb") as fh:
+        h.update(fh.read())
+    return h.hexdigest()[:length]
+
+
+def extracted(path: Path, kind: str, complete: str, extract, with_path: bool = False) -> Path | None:
+    """The folder ``cache_root()/kind/<digest_of(path, with_path)>`` holding the archive
+    at ``path`` as ``extract(folder)`` writes it; one already there is used when it holds
+    ``complete`` (a relative path). None when the cache folder cannot be written (the
+    caller extracts elsewhere); what ``extract`` raises (a refused archive) is raised,
+    nothing left."""
+    folder = cache_root() / kind / digest_of(path, with_path)
+    if (folder / complete).exists():
+        _touch(folder)
+        return folder
+    try:
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}-", dir=folder.parent))
+    except OSError:
+        return None
+    try:
+        extract(str(tmp))
+        if folder.exists() and not (folder / complete).exists():   # an incomplete one left by hand
+            shutil.rmtree(folder, ignore_errors=True)
+        try:
+            os.replace(tmp, folder)
+        except OSError:
+            pass               # another process put the same archive in place first
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    if not (folder / complete).exists():
+        return None
+    prune(folder.parent, keep=folder.name)
+    return folder
+
+
+def _touch(folder: Path) -> None:
+    try:
+        os.utime(folder)
+    except OSError:
+        pass
+
+
+def prune(parent: Path, keep: str = "") -> None:
+    """Beyond the ``KEEP`` most recently used folders of ``parent``, remove those unused
+    for ``IDLE_S`` (never ``keep``, nor a folder being extracted)."""
+    try:
+        entries = [(e.stat().st_mtime, e) for e in os.scandir(parent)
+                   if e.is_dir(follow_symlinks=False) and not e.name.startswith(".") and e.name != keep]
+    except OSError:
+        return
+    entries.sort(key=lambda pair: pair[0], reverse=True)
+    now = time.time()
+    for mtime, entry in entries[KEEP - 1:]:
+        if now - mtime > IDLE_S:
+            shutil.rmtree(entry.path, ignore_errors=True)
