@@ -80,7 +80,8 @@ def test_two_processes_extracting_at_once_share_the_first_folder(fmu_paths, cach
     """The other process's rename lands between this one's extraction and its own rename:
     its folder is used, this one's copy removed."""
     path = fmu_paths["IdealActuator"]
-    final = cache / extracted.digest_of(path, with_path=True)
+    with zipfile.ZipFile(path) as zf:
+        final = cache / extracted.zip_key(path, zf)
     real = fmu_access.safe_extract
 
     def racing(zf, dest, where):

@@ -1,11 +1,13 @@
 """Archives extracted once for every process of every command (FMUs, SSP archives).
 
 pipo-cosim's cache folder (``cache_root``: ``$PIPO_COSIM_CACHE``, else
-``~/.cache/pipo-cosim``) holds under ``<kind>/<digest>`` each archive extracted, named by
-the SHA-256 of its bytes (for FMUs, of its resolved path too: two copies of one FMU stay
-two libraries in a process, as two extractions were before): a changed file gets a folder
-of its own, an unchanged one, opened again by any process, is not extracted again (the
-FMUs of a run: 0.025 s, and their removal at its end). A folder is extracted into a temporary sibling and renamed into place
+``~/.cache/pipo-cosim``) holds under ``<kind>/<key>`` each archive extracted, named by its
+content: the SHA-256 of its bytes (``digest_of``: SSP archives), or for an FMU its resolved
+path and the CRC-32 and size of every member as its zip directory lists them
+(``zip_key``: no file read again, and two copies of one FMU stay two libraries in a
+process, as two extractions were before). A changed file gets a folder of its own, an
+unchanged one, opened again by any process, is not extracted again (the FMUs of a run:
+0.025 s, and their removal at its end). A folder is extracted into a temporary sibling and renamed into place
 whole, so one that is there is complete; when two processes extract the same archive at
 once, the first rename wins and the other's copy is removed. Each use touches the folder;
 beyond ``KEEP`` folders of a kind, those unused for ``IDLE_S`` are removed when a new one
@@ -13,11 +15,11 @@ is made. libcosim's persistent file cache keeps unpacked FMUs the same way.
 """
 from __future__ import annotations
 
-import hashlib
 import os
 import shutil
 import tempfile
 import time
+import zlib
 from pathlib import Path
 
 KEEP = 64                  # folders of a kind kept without regard to their age
@@ -30,24 +32,27 @@ def cache_root() -> Path:
     return Path(env) if env else Path.home() / ".cache" / "pipo-cosim"
 
 
-def digest_of(path: Path, with_path: bool = False, length: int = 16) -> str:
-    """The first ``length`` hex digits of the SHA-256 of the file's bytes (after its
-    resolved path, ``with_path``)."""
-    h = hashlib.sha256()
-    if with_path:
-        h.update(os.fsencode(os.path.realpath(path)) + b"\0")
+def digest_of(path: Path, length: int = 16) -> str:
+    """The first ``length`` hex digits of the SHA-256 of the file's bytes."""
+    import hashlib                # SSP archives only: an FMU is named by its zip directory (zip_key)
     with open(path, "rb") as fh:
-        h.update(fh.read())
-    return h.hexdigest()[:length]
+        return hashlib.sha256(fh.read()).hexdigest()[:length]
 
 
-def extracted(path: Path, kind: str, complete: str, extract, with_path: bool = False) -> Path | None:
-    """The folder ``cache_root()/kind/<digest_of(path, with_path)>`` holding the archive
-    at ``path`` as ``extract(folder)`` writes it; one already there is used when it holds
-    ``complete`` (a relative path). None when the cache folder cannot be written (the
-    caller extracts elsewhere); what ``extract`` raises (a refused archive) is raised,
-    nothing left."""
-    folder = cache_root() / kind / digest_of(path, with_path)
+def zip_key(path: Path, zf) -> str:
+    """16 hex digits naming the zip archive ``zf`` opened from ``path``: two checksums
+    (CRC-32, Adler-32) of its resolved path and of each member's name, CRC-32 and sizes."""
+    listed = "\0".join([os.path.realpath(path)] + [f"{i.filename}\0{i.CRC:08x}\0{i.file_size}\0{i.compress_size}"
+                                                   for i in zf.infolist()]).encode("utf-8", "surrogateescape")
+    return f"{zlib.crc32(listed):08x}{zlib.adler32(listed):08x}"
+
+
+def extracted(path: Path, kind: str, key: str, complete: str, extract) -> Path | None:
+    """The folder ``cache_root()/kind/key`` holding the archive at ``path`` as
+    ``extract(folder)`` writes it; one already there is used when it holds ``complete``
+    (a relative path). None when the cache folder cannot be written (the caller extracts
+    elsewhere); what ``extract`` raises (a refused archive) is raised, nothing left."""
+    folder = cache_root() / kind / key
     if (folder / complete).exists():
         _touch(folder)
         return folder

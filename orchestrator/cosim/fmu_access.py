@@ -281,8 +281,8 @@ def _extract(zf: zipfile.ZipFile, path: Path, binary: str, where: str):
     process) unless ``PIPO_COSIM_FMU_CACHE`` is off or the cache cannot be written, else a
     temporary folder of this process's own (a str, removed by ``close``)."""
     if SHARED:
-        folder = extracted.extracted(path, "extracted-fmus", binary, lambda dest: safe_extract(zf, dest, where),
-                                     with_path=True)
+        folder = extracted.extracted(path, "extracted-fmus", extracted.zip_key(path, zf), binary,
+                                     lambda dest: safe_extract(zf, dest, where))
         if folder is not None:
             return folder
     unzip_dir = tempfile.mkdtemp(prefix="pipo_fmu_")

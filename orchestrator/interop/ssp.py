@@ -37,7 +37,7 @@ from fractions import Fraction
 from pathlib import Path
 
 from ..cosim.errors import InputError
-from ..cosim.extracted import extracted
+from ..cosim.extracted import digest_of, extracted
 from ..cosim.fmu_access import safe_extract
 from ..cosim.scenario import KEYS, parse_toml, scenario_document, to_toml
 from .ssv import NS, SSV_SOURCE, add_parameter_set, q, read_parameter_set, ssv_file, xs_double
@@ -187,7 +187,8 @@ def _extract(path: Path) -> Path:
     temporary folder removed at exit when the cache cannot be written."""
     try:
         with zipfile.ZipFile(path) as zf:
-            folder = extracted(path, "ssp", "SystemStructure.ssd", lambda dest: safe_extract(zf, dest, str(path)))
+            folder = extracted(path, "ssp", digest_of(path), "SystemStructure.ssd",
+                               lambda dest: safe_extract(zf, dest, str(path)))
             if folder is None:
                 folder = Path(tempfile.mkdtemp(prefix="pipo_ssp_"))
                 atexit.register(shutil.rmtree, folder, True)
