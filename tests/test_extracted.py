@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.cosim import extracted, fmu_access
+from orchestrator.cosim import extracted, fmi2, fmu_access
 from orchestrator.cosim.errors import InputError
 from orchestrator.cosim.fmu_access import open_fmu
 
@@ -21,12 +21,12 @@ from orchestrator.cosim.fmu_access import open_fmu
 def cache(tmp_path, monkeypatch):
     folder = tmp_path / "cache"
     monkeypatch.setenv("PIPO_COSIM_CACHE", str(folder))
-    monkeypatch.setattr(fmu_access, "SHARED", True)
+    monkeypatch.setenv("PIPO_COSIM_FMU_CACHE", "on")
     return folder / "extracted-fmus"
 
 
 def _binary(loaded) -> Path:
-    return Path(loaded.unzip_dir, "binaries", "linux64", f"{loaded.model_identifier}.so")
+    return Path(fmi2.library_path(loaded.unzip_dir, loaded.model_identifier))
 
 
 def test_an_fmu_is_extracted_once_per_file_and_content_and_left_by_close(fmu_paths, cache, tmp_path):
@@ -53,12 +53,12 @@ def test_an_fmu_is_extracted_once_per_file_and_content_and_left_by_close(fmu_pat
 
 def test_off_or_unwritable_the_fmu_is_extracted_for_this_process_and_removed(fmu_paths, cache, tmp_path,
                                                                               monkeypatch):
-    monkeypatch.setattr(fmu_access, "SHARED", False)
+    monkeypatch.setenv("PIPO_COSIM_FMU_CACHE", "off")
     own = open_fmu(fmu_paths["IdealActuator"])
     assert not own.shared and _binary(own).is_file() and not cache.exists()
     own.close()
     assert not Path(own.unzip_dir).exists()
-    monkeypatch.setattr(fmu_access, "SHARED", True)
+    monkeypatch.setenv("PIPO_COSIM_FMU_CACHE", "on")
     blocked = tmp_path / "a-file"
     blocked.write_text("not a folder")
     monkeypatch.setenv("PIPO_COSIM_CACHE", str(blocked))        # its folders cannot be made
@@ -123,5 +123,67 @@ def test_folders_beyond_keep_are_removed_when_unused_for_a_day(fmu_paths, cache)
 def test_the_cache_folder_is_the_environments(monkeypatch, tmp_path):
     monkeypatch.setenv("PIPO_COSIM_CACHE", str(tmp_path / "c"))
     assert extracted.cache_root() == tmp_path / "c"
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("PIPO_COSIM_CACHE", "relative")
+    assert extracted.cache_root() == tmp_path / "relative"      # absolute: FMU folders stay valid after a chdir
     monkeypatch.delenv("PIPO_COSIM_CACHE")
     assert extracted.cache_root() == Path.home() / ".cache" / "pipo-cosim"
+
+
+def test_a_cache_hit_of_a_kept_fmu_touches_its_folder(fmu_paths, cache):
+    """``FmuCache`` (a sweep worker's) marks the folder as used at each point, so that
+    another process's pruning counts it as in use."""
+    kept = fmu_access.FmuCache()
+    try:
+        first = kept.open(fmu_paths["IdealActuator"])
+        os.utime(first.unzip_dir, (1, 1))
+        assert kept.open(fmu_paths["IdealActuator"]) is first
+        assert time.time() - os.stat(first.unzip_dir).st_mtime < 60
+    finally:
+        kept.clear()
+    assert Path(first.unzip_dir).is_dir()                       # the cache's: left for other processes
+
+
+def test_a_folder_is_removed_whole_and_temporaries_of_a_killed_process_go(fmu_paths, cache, monkeypatch):
+    """Pruning renames a folder out of place before removing it (an interrupted removal
+    leaves no folder that looks complete), and removes temporary folders older than
+    ``STALE_S``, never a fresh one (a process extracting now)."""
+    cache.mkdir(parents=True)
+    old = time.time() - 2 * extracted.IDLE_S
+    for k in range(extracted.KEEP + 1):
+        folder = cache / f"old{k:03d}"
+        (folder / "binaries").mkdir(parents=True)
+        os.utime(folder, (old + k, old + k))
+    stale, fresh = cache / ".dead-extraction", cache / ".live-extraction"
+    stale.mkdir()
+    fresh.mkdir()
+    os.utime(stale, (old, old))
+    renamed = []
+    real = os.replace
+
+    def watching(src, dst):
+        renamed.append((Path(src).name, Path(dst).name))
+        return real(src, dst)
+    monkeypatch.setattr(extracted.os, "replace", watching)
+    loaded = open_fmu(fmu_paths["IdealActuator"])
+    names = {p.name for p in cache.iterdir()}
+    assert "old000" not in names and ("old000", f".old000-removed-{os.getpid()}") in renamed
+    assert ".dead-extraction" not in names and ".live-extraction" in names
+    assert Path(loaded.unzip_dir).name in names
+
+
+def test_a_full_disk_while_extracting_falls_back_to_a_folder_of_the_process(fmu_paths, cache, monkeypatch):
+    real = fmu_access.safe_extract
+    calls = []
+
+    def full(zf, dest, where):
+        calls.append(dest)
+        if len(calls) == 1:                                    # the cache's attempt
+            raise OSError(28, "No space left on device")
+        return real(zf, dest, where)
+    monkeypatch.setattr(fmu_access, "safe_extract", full)
+    loaded = open_fmu(fmu_paths["IdealActuator"])
+    assert not loaded.shared and _binary(loaded).is_file() and len(calls) == 2
+    assert [p.name for p in cache.iterdir()] == []              # its temporary removed
+    loaded.close()
+    assert not Path(loaded.unzip_dir).exists()

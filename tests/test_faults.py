@@ -60,12 +60,22 @@ def one_error_line(capsys_or_text):
 @pytest.fixture
 def private_tmp(tmp_path, monkeypatch):
     """A temporary folder of this test's own for FMU extraction (this process and its
-    children), so that other processes' extractions cannot change what is counted."""
+    children), so that other processes' extractions cannot change what is counted; FMUs
+    extracted there, not into the cache folder (``PIPO_COSIM_FMU_CACHE=off``), so that what
+    is left behind is counted; the cache folder is checked too (``cache_leftovers``)."""
     folder = tmp_path / "tmp"
     folder.mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(folder))
     monkeypatch.setenv("TMPDIR", str(folder))
+    monkeypatch.setenv("PIPO_COSIM_FMU_CACHE", "off")
     return folder
+
+
+def cache_leftovers() -> list:
+    """Temporary folders in the FMU cache (``cosim.extracted``: names starting with ".")."""
+    from orchestrator.cosim.extracted import cache_root
+    root = cache_root() / "extracted-fmus"
+    return sorted(p.name for p in root.iterdir() if p.name.startswith(".")) if root.is_dir() else []
 
 
 def temp_fmu_dirs() -> set:
@@ -165,6 +175,12 @@ def test_broken_fmus_are_refused_and_nothing_escapes(fmu_paths, tmp_path, capsys
     assert not (tmp_path / "pipo-escaped.txt").exists() and not Path("/tmp/pipo-absolute.txt").exists()
     assert not list(Path(tempfile.gettempdir()).glob("pipo-escaped.txt"))
     assert temp_fmu_dirs() == before
+    os.environ["PIPO_COSIM_FMU_CACHE"] = "on"        # the same through the cache folder (private_tmp restores it)
+    for name, (expected, path) in broken_fmus(fmu_paths, tmp_path / "corpus2").items():
+        with pytest.raises(InputError, match=expected):
+            open_fmu(path)
+    assert cache_leftovers() == [] and temp_fmu_dirs() == before
+    assert not (tmp_path / "pipo-escaped.txt").exists()
 
 
 # ------------------------------------------------------------------ the system

@@ -206,13 +206,15 @@ def test_bytecode_of_another_interpreter_falls_back_to_the_source(fmu_paths, tmp
         sys.modules.update(saved)
 
 
-def test_an_fmu_instantiates_after_the_first_archive_is_gone(fmu_paths, tmp_path):
-    """The same FMU opened again in a new folder after the first was closed (removed) and
+def test_an_fmu_instantiates_after_the_first_archive_is_gone(fmu_paths, tmp_path, monkeypatch):
+    """The same FMU opened again in a new folder after the first was closed (removed: each
+    a temporary folder of this process's own, the cache off) and
     the package's modules dropped (as an in-process build does): pythonfmu runs the entry
     file in the first instance's module, whose __file__ names the removed folder. The entry
     script takes its own folder from sys.path, imports the package again from its own
     archive, registers its own library's release (``native_exit``), and leaves sys.path with
     no archive that is gone and this one once."""
+    monkeypatch.setenv("PIPO_COSIM_FMU_CACHE", "off")
     first = open_fmu(fmu_paths["Plant1DOF"])
     try:
         run_instance(first, "plant", {}, 1e-3, 2)
@@ -222,6 +224,7 @@ def test_an_fmu_instantiates_after_the_first_archive_is_gone(fmu_paths, tmp_path
     native_exit = sys.modules[f"{package}.fmu.native_exit"]
     saved = {m: sys.modules.pop(m) for m in list(sys.modules) if m.startswith(package)}
     second = open_fmu(fmu_paths["Plant1DOF"])
+    assert second.unzip_dir != first.unzip_dir and not os.path.exists(first.unzip_dir)
     try:
         for k in range(2):        # twice in the same folder: its archive is on sys.path once
             assert run_instance(second, f"plant{k}", {}, 1e-3, 3).shape == (3, 1)

@@ -442,7 +442,7 @@ def test_kept_fmus_are_extracted_once_and_again_when_the_file_changes(fmu_paths,
     import zipfile
     from orchestrator.cosim import fmu_access
     from orchestrator.cosim.fmu_access import FmuCache
-    monkeypatch.setattr(fmu_access, "SHARED", shared)
+    monkeypatch.setenv("PIPO_COSIM_FMU_CACHE", "on" if shared else "off")
     path = tmp_path / "IdealActuator.fmu"
     shutil.copy(fmu_paths["IdealActuator"], path)
     cache = FmuCache()

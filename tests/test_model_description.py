@@ -5,6 +5,8 @@ kind of broken description, and a library without the functions a run calls refu
 from __future__ import annotations
 
 import _ctypes
+import os
+import subprocess
 import sys
 import zipfile
 from pathlib import Path
@@ -149,7 +151,7 @@ def test_a_broken_description_is_one_line_naming_what_is_wrong(edit, expected):
 @pytest.mark.skipif(sys.platform != "linux", reason="the archive below is laid out for linux64")
 def test_a_library_without_the_functions_of_a_run_is_refused_naming_them(fmu_paths, tmp_path):
     """An FMU whose binary lacks fmi2DoStep and the rest: fmi2Instantiate fails with one
-    message naming what is missing, and nothing is left loaded or extracted."""
+    message naming what is missing, and the library is unloaded at once."""
     empty = tmp_path / "Rich.so"
     empty.write_bytes(Path(_ctypes.__file__).read_bytes())      # a shared library, not an FMU's
     fmu = tmp_path / "Rich.fmu"
@@ -162,7 +164,7 @@ def test_a_library_without_the_functions_of_a_run_is_refused_naming_them(fmu_pat
         with pytest.raises(FmuCallError) as err:
             inst.instantiate()
         assert "does not export fmi2Instantiate, fmi2FreeInstance" in str(err.value) and "fmi2DoStep" in str(err.value)
-        assert inst.dead
+        assert inst.dead and not _mapped(fmi2.library_path(loaded.unzip_dir, "Rich"))
     finally:
         inst.close()
         loaded.close()
@@ -174,3 +176,57 @@ def test_the_platform_folder_and_suffix_are_fmi_2s():
     if sys.platform in expected:
         assert (fmi2.PLATFORM, fmi2.SUFFIX) == expected[sys.platform]
     assert fmi2.library_path("/x", "M") == str(Path("/x", "binaries", fmi2.PLATFORM, "M" + fmi2.SUFFIX))
+
+
+def _mapped(path: str) -> bool:
+    """Whether the shared library at ``path`` is loaded into this process."""
+    with open("/proc/self/maps") as fh:
+        return any(line.rstrip().endswith(os.path.realpath(path)) for line in fh)
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="the C FMU is laid out for linux64")
+def test_an_instantiation_that_returns_null_unloads_the_library(tmp_path):
+    """fmi2Instantiate returning NULL (the C FMU refuses a GUID that is not its own, as FMI
+    2.0 section 2.1.5 asks): FmuCallError "NULL", the instance dead, its library unloaded
+    and closing it afterwards calls nothing."""
+    from c_fmu import build_c_fmu
+    good = build_c_fmu("mixer", "Mixer", tmp_path)
+    wrong = tmp_path / "wrong-guid.fmu"
+    with zipfile.ZipFile(good) as zin, zipfile.ZipFile(wrong, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item)
+            if item.filename == "modelDescription.xml":
+                data = data.replace(b'guid="{6f1d', b'guid="{0000')
+            zout.writestr(item, data)
+    loaded = open_fmu(wrong)
+    inst = FmuInstance("m", loaded)
+    try:
+        with pytest.raises(FmuCallError, match="fmi2Instantiate returned NULL|fmi2Instantiate.*NULL"):
+            inst.instantiate()
+        assert inst.dead and not _mapped(fmi2.library_path(loaded.unzip_dir, "Mixer"))
+        inst.close()
+        assert inst.state == "freed"
+    finally:
+        loaded.close()
+    ok = FmuInstance("m", open_fmu(good))        # and the right GUID instantiates from the same binding
+    try:
+        ok.instantiate()
+        assert ok.state == "instantiated" and _mapped(fmi2.library_path(ok.loaded.unzip_dir, "Mixer"))
+    finally:
+        ok.close()
+    assert not _mapped(fmi2.library_path(ok.loaded.unzip_dir, "Mixer"))
+
+
+def test_the_master_imports_no_fmpy_attrs_or_lxml(fmu_paths):
+    """Opening, instantiating and stepping an FMU, and the master's modules themselves,
+    load none of them (0.06 s of a command's start)."""
+    code = ("import sys\n"
+            "from orchestrator.cosim import fmu_access, run, system, compiled_loop, scenario, results\n"
+            f"loaded = fmu_access.open_fmu({str(fmu_paths['IdealActuator'])!r})\n"
+            "inst = fmu_access.FmuInstance('a', loaded)\n"
+            "inst.instantiate(); inst.initialize({}, 0.0, 1.0); inst.bind(['u_cmd'], ['u']); inst.do_step(0.0, 0.1)\n"
+            "inst.close(); loaded.close()\n"
+            "print(sorted(m for m in ('fmpy', 'attrs', 'attr', 'lxml') if m in sys.modules))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == "[]"

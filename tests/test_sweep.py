@@ -64,15 +64,17 @@ def pool_sweep(fmu_dir, tmp_path_factory):
     out = tmp_path_factory.mktemp("sweep")
     private = tmp_path_factory.mktemp("sweep_tmp")
     spec = _spec(("controller.step_size", "1e-3,1e-2"), ("delay(controller.x)", "0,0.01"))
-    saved = os.environ.get("TMPDIR")
-    os.environ["TMPDIR"] = str(private)             # the spawned workers' temporary folder
+    saved = {k: os.environ.get(k) for k in ("TMPDIR", "PIPO_COSIM_FMU_CACHE")}
+    os.environ["TMPDIR"] = str(private)             # the spawned workers' temporary folder,
+    os.environ["PIPO_COSIM_FMU_CACHE"] = "off"      # where they extract (not the cache folder)
     try:
         rows = run_sweep(spec, out, workers=2, log=None)
     finally:
-        if saved is None:
-            os.environ.pop("TMPDIR")
-        else:
-            os.environ["TMPDIR"] = saved
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
     _LEFT_BY_POOL["extracted"] = sorted(p.name for p in private.glob("pipo_fmu_*"))
     return out, rows
 

@@ -61,8 +61,10 @@ PROTOTYPES = {       # name: (result, argument types); fmi2Instantiate returns t
 REQUIRED = ("fmi2Instantiate", "fmi2FreeInstance", "fmi2SetupExperiment", "fmi2EnterInitializationMode",
             "fmi2ExitInitializationMode", "fmi2Terminate", "fmi2SetReal", "fmi2GetReal", "fmi2DoStep")
 
-PLATFORM = {"linux": "linux64", "win32": "win64", "darwin": "darwin64"}.get(sys.platform, sys.platform)
-SUFFIX = {"linux64": ".so", "win64": ".dll", "darwin64": ".dylib"}.get(PLATFORM, ".so")
+# FMI 2.0, section 2.1.7: binaries/<platform><bits>/<modelIdentifier><suffix>
+_BITS = "64" if ctypes.sizeof(c_void_p) == 8 else "32"
+PLATFORM = {"linux": "linux", "win32": "win", "darwin": "darwin"}.get(sys.platform, sys.platform) + _BITS
+SUFFIX = {"linux": ".so", "win": ".dll", "darwin": ".dylib"}.get(PLATFORM[:-2], ".so")
 
 
 def library_path(unzip_dir: str, model_identifier: str) -> str:

@@ -1,11 +1,15 @@
 """The one place that talks to FMUs.
 
-``open_fmu`` checks an FMU file and extracts it safely into a temporary folder;
-``FmuInstance`` instantiates it (through the C API as ``fmi2`` declares it), checks the status of every call, and turns a
-failure into an ``FmuCallError`` naming the instance, the FMI function, the simulation time
-and the FMU's own last logged message. After an Error or Fatal status an instance receives
-no further call except ``fmi2FreeInstance``. Everything instantiated or extracted is freed
-or removed by ``close`` (use ``with``).
+``open_fmu`` checks an FMU file and extracts it safely, once for every process, into the
+cache folder (``extracted``; into a temporary folder of this process's own when the cache
+is off or cannot be written); ``FmuInstance`` instantiates it (through the C API as
+``fmi2`` declares it), checks the status of every call, and turns a failure into an
+``FmuCallError`` naming the instance, the FMI function, the simulation time and the FMU's
+own last logged message. After an Error or Fatal status an instance receives no further
+call except ``fmi2FreeInstance``. Everything instantiated is freed by ``close``, and a
+temporary folder removed (use ``with``). One FMU file opened twice in a process is one
+extraction and one loaded library (two copies of a file at two paths are two), as in
+other hosts.
 
 The hot path (``set_inputs``, ``do_step``, ``get_outputs``) calls the FMU's C functions
 directly with preallocated ctypes arrays; Integer, Enumeration and Boolean ports have their
@@ -273,14 +277,17 @@ def open_fmu(path, where: str | None = None) -> LoadedFmu:
     return LoadedFmu(path, md, str(folder), shared=isinstance(folder, Path))
 
 
-SHARED = os.environ.get("PIPO_COSIM_FMU_CACHE", "on").lower() not in ("off", "0", "no", "false")
+def shared_extraction() -> bool:
+    """Whether FMUs go to the cache folder: ``PIPO_COSIM_FMU_CACHE`` is not off (read at
+    each opening)."""
+    return os.environ.get("PIPO_COSIM_FMU_CACHE", "on").strip().lower() not in ("off", "0", "no", "false")
 
 
 def _extract(zf: zipfile.ZipFile, path: Path, binary: str, where: str):
     """The FMU extracted: the cache's folder (a Path, ``extracted``: kept for every
     process) unless ``PIPO_COSIM_FMU_CACHE`` is off or the cache cannot be written, else a
     temporary folder of this process's own (a str, removed by ``close``)."""
-    if SHARED:
+    if shared_extraction():
         folder = extracted.extracted(path, "extracted-fmus", extracted.zip_key(path, zf), binary,
                                      lambda dest: safe_extract(zf, dest, where))
         if folder is not None:
@@ -324,12 +331,13 @@ class KeptFmu(LoadedFmu):
 
 
 class FmuCache:
-    """FMU files opened once per process and kept extracted: ``open`` returns the same
-    ``KeptFmu`` for a file unchanged since (its resolved path, size and modification time),
-    so a sweep's points, run one after another in a worker, extract each FMU once (about
-    8 ms an FMU) and instantiate it from the same folder, as other hosts do. A file that
-    changed is opened again and its old extraction removed; all are removed at exit, a sweep
-    worker's too (or by ``clear``)."""
+    """FMU files opened once per process and kept: ``open`` returns the same ``KeptFmu``
+    for a file unchanged since (its resolved path, size and modification time), so a
+    sweep's points, run one after another in a worker, open each FMU once and instantiate
+    it from the same folder, as other hosts do; each hit touches a cache folder
+    (``extracted.touch``), so that it counts as in use. A file that changed is opened
+    again; a temporary folder of this process's own (the cache off) is removed then, and
+    all of them at exit, a sweep worker's too (or by ``clear``)."""
 
     def __init__(self):
         self._kept: dict = {}           # resolved path -> (size, mtime, KeptFmu)
@@ -354,6 +362,8 @@ class FmuCache:
         stamp = (st.st_size, st.st_mtime_ns)
         entry = self._kept.get(resolved)
         if entry is not None and entry[:2] == stamp and os.path.isdir(entry[2].unzip_dir):
+            if entry[2].shared:
+                extracted.touch(Path(entry[2].unzip_dir))
             return entry[2]
         loaded = open_fmu(path, where)
         if entry is not None:
@@ -405,7 +415,7 @@ class FmuInstance:
         self._fmu = None
         self._python_fmu = False
         self._callbacks = None
-        self._cp, self._in_n, self._out_n = None, 0, 0
+        self._c, self._cp, self._in_n, self._out_n = None, None, 0, 0
         self._t, self._h, self._true = ctypes.c_double(), ctypes.c_double(), ctypes.c_int(1)
         self._refuse_hot_path()
 
@@ -449,16 +459,15 @@ class FmuInstance:
 
         self._callbacks = fmi2.callbacks(logger)
         resources = Path(os.path.abspath(loaded.unzip_dir), "resources").as_uri()
-        component = self._fmu.function("fmi2Instantiate")(
+        self._c = self._fmu.function("fmi2Instantiate")(        # kept at once: close() frees it
             self.name.encode("utf-8"), fmi2.fmi2CoSimulation, loaded.md.guid.encode("utf-8"),
             resources.encode("utf-8"), ctypes.byref(self._callbacks), 0, 1)
-        if not component:
+        if not self._c:
             self.state = FREED
             self._fmu.unload()
             self._fmu = None
             raise FmuCallError(self.name, "fmi2Instantiate", "NULL", None, self.messages)
         self.state = INSTANTIATED
-        self._c = component
         self._bind_hot_path()
         if self._python_fmu:
             _PYTHONFMU_LIBRARIES.opened(self._fmu.path, self._fmu.dll)
@@ -655,7 +664,8 @@ class FmuInstance:
             pass
         self._enter(FREED)
         try:
-            lib.function("fmi2FreeInstance")(self._c)
+            if self._c:
+                lib.function("fmi2FreeInstance")(self._c)
         except Exception:
             pass
         if self._python_fmu:

@@ -37,7 +37,7 @@ def fmu_resolver(build: bool = True, log=None):
     """``resolve(spec, base_dir) -> Path`` for ``cosim.System``: built FMUs by model name."""
     def resolve(spec: str, base_dir: Path) -> Path:
         if is_fmu_path(spec):
-            from ..cosim.system import resolve_path     # here: `list` reads scenarios without fmpy
+            from ..cosim.system import resolve_path     # here: `list` reads scenarios without the master
             return resolve_path(spec, base_dir)
         known = builder.known_names()
         if spec not in known:
