@@ -440,7 +440,6 @@ def test_kept_fmus_are_extracted_once_and_again_when_the_file_changes(fmu_paths,
     import os
     import shutil
     import zipfile
-    from orchestrator.cosim import fmu_access
     from orchestrator.cosim.fmu_access import FmuCache
     monkeypatch.setenv("PIPO_COSIM_FMU_CACHE", "on" if shared else "off")
     path = tmp_path / "IdealActuator.fmu"

@@ -271,10 +271,10 @@ def open_fmu(path, where: str | None = None) -> LoadedFmu:
                 platforms = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2})
                 raise InputError(f"{str(path)!r} has no binary for this platform ({binary}); it has: "
                                  f"{', '.join(platforms) or 'none'}", where)
-            folder = _extract(zf, path, binary, where)
+            folder, shared = _extract(zf, path, binary, where)
     except zipfile.BadZipFile as exc:
         raise InputError(f"{str(path)!r} is a damaged zip archive ({exc})", where) from None
-    return LoadedFmu(path, md, str(folder), shared=isinstance(folder, Path))
+    return LoadedFmu(path, md, folder, shared)
 
 
 def shared_extraction() -> bool:
@@ -283,22 +283,22 @@ def shared_extraction() -> bool:
     return os.environ.get("PIPO_COSIM_FMU_CACHE", "on").strip().lower() not in ("off", "0", "no", "false")
 
 
-def _extract(zf: zipfile.ZipFile, path: Path, binary: str, where: str):
-    """The FMU extracted: the cache's folder (a Path, ``extracted``: kept for every
-    process) unless ``PIPO_COSIM_FMU_CACHE`` is off or the cache cannot be written, else a
-    temporary folder of this process's own (a str, removed by ``close``)."""
+def _extract(zf: zipfile.ZipFile, path: Path, binary: str, where: str) -> tuple:
+    """(folder, shared): the FMU extracted into the cache's folder (``extracted``: kept for
+    every process) unless ``PIPO_COSIM_FMU_CACHE`` is off or the cache cannot be written,
+    else into a temporary folder of this process's own (removed by ``close``)."""
     if shared_extraction():
         folder = extracted.extracted(path, "extracted-fmus", extracted.zip_key(path, zf), binary,
                                      lambda dest: safe_extract(zf, dest, where))
         if folder is not None:
-            return folder
+            return str(folder), True
     unzip_dir = tempfile.mkdtemp(prefix="pipo_fmu_")
     try:
         safe_extract(zf, unzip_dir, where)
     except BaseException:
         shutil.rmtree(unzip_dir, ignore_errors=True)
         raise
-    return unzip_dir
+    return unzip_dir, False
 
 
 def _description(path: Path, raw: bytes, where: str):
