@@ -141,3 +141,27 @@ def test_a_figure_without_a_path_is_still_matplotlibs(sdof_result):
     panels, _, heading = plot_draw.layout(plots.pipo_panels(sdof_result), plots.title(sdof_result))
     assert type(fig).__name__ == "Figure" and len(fig.axes) == len(panels)
     assert fig.axes[0].get_title() == heading
+
+
+def test_warming_up_for_a_run_plot_draws_nothing_different_and_writes_nothing(fmu_dir, tmp_path):
+    """``plots.warm`` (the helper's job while the loop steps) draws a run plot's panels at
+    its size and keeps nothing of them: the run's plot drawn after it is the same, byte for
+    byte, as one drawn cold in a new process, and the warm-up wrote no file."""
+    import os
+    import subprocess
+    import sys
+    code = ("import sys, os; from orchestrator import load_scenario, simulate; from orchestrator.pipo import plots; "
+            "r = simulate(load_scenario('sdof-paper', stop_time=1.0)); "
+            "before = sorted(os.listdir('.'))\n"
+            "if sys.argv[1] == 'warm':\n"
+            "    plots.warm()\n"
+            "assert sorted(os.listdir('.')) == before, 'the warm-up wrote a file'\n"
+            "assert plots.plot_result(r, sys.argv[2]) is None")
+    for kind in ("cold", "warm"):
+        work = tmp_path / kind
+        work.mkdir()
+        done = subprocess.run([sys.executable, "-c", code, kind, str(tmp_path / f"{kind}.png")], cwd=work,
+                              capture_output=True, text=True, timeout=300, env=dict(os.environ))
+        assert done.returncode == 0, done.stderr
+        assert os.listdir(work) == []
+    assert (tmp_path / "warm.png").read_bytes() == (tmp_path / "cold.png").read_bytes()

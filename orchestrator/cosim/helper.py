@@ -354,6 +354,8 @@ def _run_job(data: bytes, shared: tuple, regions=None) -> bytes:
 def _child(work_r: int, done_w: int, shared: tuple, parent: int, regions=None) -> None:
     code = 0
     try:
+        import gc
+        gc.freeze()           # the collector here leaves the parent's objects alone: no copy of their pages
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         _die_with(parent)

@@ -252,9 +252,14 @@ def _raster_axes(panel: Panel, lk: Look, width_px: int, bottom: bool) -> raster.
 
 def render(panels: list, lay: Layout, heading: str, path: Path) -> None:
     """Write the PNG of ``panels`` (drawing order) laid out as ``lay`` to ``path``."""
+    raster_figure(panels, lay, heading).save(path)
+
+
+def raster_figure(panels: list, lay: Layout, heading: str) -> raster.Figure:
+    """The ``raster.Figure`` of ``panels`` (drawing order) laid out as ``lay``."""
     fig_size = size(panels)
     width_px = math.ceil((fig_size[0] - lay.margins.left - lay.margins.right) * raster.DPI * raster.SCALE)
     timed = [k for k, lk in enumerate(lay.looks) if not lk.own_time]
     last = timed[-1] if timed else -1
     axes = [_raster_axes(p, lk, width_px, k == last) for k, (p, lk) in enumerate(zip(panels, lay.looks))]
-    raster.Figure(axes, fig_size, lay.margins, heading).save(path)
+    return raster.Figure(axes, fig_size, lay.margins, heading)

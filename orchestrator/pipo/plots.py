@@ -270,11 +270,28 @@ def _pipo(result) -> bool:
     return "damping_ratio" in s and result.scenario is not None and analysed in result.signals
 
 
+WARM_POINTS = 10_001        # per curve of the figure ``warm`` draws: a paper run's output grid
+
+
 def warm() -> None:
-    """Ready this process to draw run plots (``cosim.raster.warm``): a helper's job while
-    the loop steps."""
+    """Ready this process to draw run plots, a helper's job while the loop steps: the
+    raster's marks (``cosim.raster.warm``), then a figure of a run plot's panels at its
+    size (a decaying response with its reference and uncontrolled curves, an excitation,
+    the actuator's displacement and command, a log envelope), its PNG made and thrown
+    away, so that the run's own plot runs code already run (0.01-0.02 s less)."""
     from ..cosim import raster
     raster.warm()
+    t = np.linspace(0.0, 10.0, WARM_POINTS)
+    decay = np.exp(-0.3 * t) * np.cos(2 * math.pi * t)
+    response = plot_draw.Panel("plant.x1", [Curve(t, 1e-3 * decay, "co-simulation", COSIM),
+                                            Curve(t, 1e-3 * decay, "continuous reference", REFERENCE, False),
+                                            Curve(t, 1e-3 * np.cos(2 * math.pi * t), "uncontrolled", UNCONTROLLED)])
+    excitation = plot_draw.Panel("ground.y", [Curve(t, 1e-4 * np.sin(7 * t), "ground", EXCITE)])
+    actuator = plot_draw.Panel("actuator.u", [Curve(t, 2e-4 * decay, "actuator u", COSIM),
+                                              Curve(t, 2e-4 * decay, "command u_cmd", COMMAND)])
+    envelope = plot_draw.Panel("|x1| from t on", [Curve(t, 1e-3 * np.exp(-0.3 * t), "envelope", COSIM)], log=True)
+    panels, lay, heading = plot_draw.layout([response, excitation, actuator, envelope], "warm\nup")
+    plot_draw.raster_figure(panels, lay, heading).png()
 
 
 def plot_result(result, path=None, signals=None):
