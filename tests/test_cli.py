@@ -11,7 +11,6 @@ import re
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -23,6 +22,7 @@ from orchestrator.cli_help import EXAMPLES
 from orchestrator.cosim.scenario import closest
 from orchestrator.pipo.analysis import dominant_damping, fit_window_end, modal_fit
 from orchestrator.studies.sweep_grid import SWEEP_DIR
+from stepping import STOP_S, start_stepping
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
@@ -238,16 +238,14 @@ def test_modal_fit_starts_after_the_last_excitation_event(fmu_dir, tmp_path):
 
 def test_an_interrupted_run_is_not_judged(fmu_dir, tmp_path):
     out = tmp_path / "o"
-    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", "sdof-paper", "--stop-time", "600",
-                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=dict(os.environ))
-    time.sleep(8)
+    proc, head = start_stepping(["sdof-paper", "--out", str(out)])
     proc.send_signal(signal.SIGINT)
     stdout, err = proc.communicate(timeout=120)
+    stdout = "".join(head) + stdout
     assert proc.returncode == 130, err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "interrupted" and summary["stable"] is None
-    cut = f"interrupted at {summary['simulated_until']:.3g} s of 600 s"
+    cut = f"interrupted at {summary['simulated_until']:.3g} s of {STOP_S} s"
     lines = stdout.splitlines()
     assert any(ln.startswith(f"stable         not judged ({cut});") for ln in lines), stdout
     assert any(ln.endswith(f"max |error| vs reference not computed ({cut})") for ln in lines), stdout

@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -29,6 +28,7 @@ from orchestrator.cli import main
 from orchestrator.cosim.errors import InputError
 from orchestrator.cosim.fmu_access import open_fmu
 from orchestrator.cosim.scenario import KEYS, scenario_from_dict
+from stepping import STOP_S, start_stepping
 
 DATA = Path(__file__).parent / "data"
 
@@ -306,16 +306,13 @@ def _wait_for(path: Path, timeout=120):
 def test_sigterm_during_a_run_keeps_the_results(fmu_dir, tmp_path, private_tmp):
     before = temp_fmu_dirs()
     out = tmp_path / "o"
-    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", "mdof-experiment", "--stop-time", "60",
-                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=dict(os.environ))
-    time.sleep(6)
+    proc, _ = start_stepping(["mdof-experiment", "--out", str(out)])
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "interrupted" and summary["incomplete"] is True
-    assert 0 < summary["simulated_until"] < 60
+    assert 0 < summary["simulated_until"] < float(STOP_S)
     rows = (out / "results.csv").read_text().strip().splitlines()
     assert len(rows) > 100
     assert not list(out.glob("*.part"))

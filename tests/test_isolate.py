@@ -11,11 +11,8 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import resource
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -25,6 +22,7 @@ import pytest
 from orchestrator.cli import main
 
 from c_fmu import build_c_fmu
+from stepping import STOP_S, start_stepping
 
 CRASH_SRC = Path(__file__).parent / "data" / "crashfmu"
 CRASH_TIME, OUTPUT_INTERVAL, STEP = 0.5, 0.01, 1e-3
@@ -160,18 +158,17 @@ def isolated_child(parent: int, timeout=60.0) -> int:
 def test_sigterm_reaches_the_isolated_run(tmp_path, fmu_dir):
     """SIGTERM to the parent is passed on: the child stops between steps, the rows so far are written."""
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", "sdof-paper", "--stop-time", "60",
-                             "--out", str(out), "--isolate"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    proc, head = start_stepping(["sdof-paper", "--out", str(out), "--isolate"])
     try:
         isolated_child(proc.pid)
         time.sleep(4.0)                 # its start-up done, it is stepping
         proc.send_signal(signal.SIGTERM)
         stdout, stderr = proc.communicate(timeout=120)
+        stdout = "".join(head) + stdout
     finally:
         proc.kill()
     assert proc.returncode == 130, stdout + stderr
     s = summary_of(out)
     assert s["status"] == "interrupted" and s["incomplete"] is True
     t = read_results(out)[1][:, 0]
-    assert 0 < t[-1] < 60, stdout
+    assert 0 < t[-1] < float(STOP_S), stdout

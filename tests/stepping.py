@@ -1,0 +1,34 @@
+"""A ``pipo-cosim run`` in a new process, signalled once it is stepping: for the tests of
+what a signal does to a run. They must not depend on how fast the machine is: the run is
+long enough (``STOP_S``) never to end by itself first, and the signal waits for the line
+``run`` prints just before its first step, not for a fixed time."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+
+STOP_S = "600"            # simulated s: minutes of stepping on any machine, ended by the signal
+SETTLE_S = 1.0            # after the first step: rows recorded, the helper's work begun
+
+
+def start_stepping(args: list, env=None, timeout: float = 120.0) -> tuple:
+    """``python -m orchestrator.cli run ARGS --stop-time STOP_S`` started and read up to its
+    ``overrides`` line (printed once the run is set up, right before it steps), then
+    ``SETTLE_S`` more: (the process, the lines of stdout read so far)."""
+    env = dict(os.environ if env is None else env, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", *args, "--stop-time", STOP_S],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    lines, deadline = [], time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            proc.kill()
+            raise AssertionError("the run ended before it stepped:\n" + "".join(lines) + proc.stderr.read())
+        lines.append(line)
+        if line.startswith("overrides"):
+            time.sleep(SETTLE_S)
+            return proc, lines
+    proc.kill()
+    raise AssertionError("the run did not start stepping in time:\n" + "".join(lines))
