@@ -156,6 +156,56 @@ def test_loop_delay_formula_for_the_default_schedule():
     assert loop_delay(nodes, links, 0, 10000, 40000, True, [0, 1, 2]) == pytest.approx((H - h) / 2)
 
 
+def _mean_age_over(nodes, links, gs, horizon, steady, monkeypatch):
+    """The loop delay (s) with the probe stepped over ``horizon`` ticks, averaged from ``steady`` on."""
+    from orchestrator.cosim import loopdelay, probes
+    monkeypatch.setattr(probes, "probe_span", lambda *args: (horizon, steady))
+    monkeypatch.setattr(probes, "_MEMO", {})
+    return loopdelay._loop_delay(nodes, links, 0, 10000, 10 ** 9, gs, [0, 1, 2])
+
+
+@pytest.mark.parametrize("gs", [False, True])
+@pytest.mark.parametrize("hp,hc,ha,delay", [(1, 10, 1, 0), (1, 10, 1, 25), (3, 7, 2, 0), (3, 7, 1, 4)])
+def test_the_loop_delay_probe_averages_whole_periods_of_the_schedule(hp, hc, ha, delay, gs, monkeypatch):
+    """A schedule without jitter repeats itself every lcm(steps) ticks: the probe settles,
+    then averages whole periods (STEADY_PERIODS and a stamp's passage round the loop), far
+    fewer steps than the long horizon
+    (100 longest steps, its second half), and gives the mean over a thousand periods (the
+    steady mean, computed here by stepping that long): to rounding where the long horizon's
+    second half holds whole periods too (steps 1 and 10), and at least as close as the long
+    horizon where it cuts one (steps 3, 7 and 2: 350 ticks, 8.3 periods of 42)."""
+    from orchestrator.cosim import probes
+    f = lambda t, i: [t]  # noqa: E731
+    nodes, links = loop_nodes(hp, hc, ha, f, delay)
+    period = math.lcm(hp, hc, ha)
+    horizon, steady = probes.probe_span(nodes, links, 10 ** 9, 100)
+    assert (horizon - steady) % period == 0 and horizon - steady >= probes.STEADY_PERIODS * period
+    assert steady % period == 0
+    assert horizon < 100 * max(hp, hc, ha, delay)
+    exact = loop_delay(nodes, links, 0, 10000, 10 ** 9, gs, [0, 1, 2])
+    long_run = 1000 * period
+    truth = _mean_age_over(*loop_nodes(hp, hc, ha, f, delay), gs, steady + long_run, steady, monkeypatch)
+    old_horizon = 100 * max(hp, hc, ha, delay)
+    old = _mean_age_over(*loop_nodes(hp, hc, ha, f, delay), gs, old_horizon, old_horizon / 2, monkeypatch)
+    assert exact == pytest.approx(truth, rel=1e-12, abs=1e-15)
+    if (old_horizon // 2) % period == 0:
+        assert old == pytest.approx(truth, rel=1e-12, abs=1e-15)
+    else:
+        assert abs(exact - truth) <= abs(old - truth)
+
+
+def test_a_jittered_or_short_schedule_keeps_the_long_probe():
+    """With jitter there is no period, and a stop time shorter than the settling and the
+    periods leaves nothing to gain: the probe steps 100 longest steps (at most the stop
+    time) and averages their second half, as before."""
+    from orchestrator.cosim import probes
+    nodes, links = loop_nodes(1, 10, 1, lambda t, i: [t])
+    nodes[1].jitter = 2
+    assert probes.probe_span(nodes, links, 10 ** 9, 100) == (1000, 500.0)
+    nodes[1].jitter = 0
+    assert probes.probe_span(nodes, links, 25, 100) == (25, 12.5)
+
+
 def test_events_apply_at_the_instance_s_next_point():
     node = Node("n", Mock(), 10, 0, [], ["y"], [0.0], events=[(15, "g1", 0.2), (20, "g1", 0.3)])
     applied = []

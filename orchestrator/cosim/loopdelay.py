@@ -58,10 +58,11 @@ def _loop_delay(nodes, links, origin, ticks_per_second, stop, gauss_seidel, orde
     inputs = loop_inputs(links, origin)
     if not inputs:
         return None
-    slaves, horizon = run_probe(nodes, links, origin, stop, ticks_per_second, gauss_seidel, order,
-                                lambda i, n, is_origin: _StampSlave(len(n.inputs), len(n.outputs), is_origin, inputs),
-                                horizon_steps=100)
-    steady = [a for t, a in slaves[origin].ages if t >= 0.5 * horizon / ticks_per_second]
+    slaves, steady_from = run_probe(nodes, links, origin, stop, ticks_per_second, gauss_seidel, order,
+                                    lambda i, n, is_origin: _StampSlave(len(n.inputs), len(n.outputs), is_origin,
+                                                                        inputs),
+                                    horizon_steps=100)
+    steady = [a for t, a in slaves[origin].ages if t >= steady_from / ticks_per_second]
     if not steady:
         return None
     return math.fsum(steady) / len(steady)

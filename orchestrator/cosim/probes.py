@@ -2,9 +2,20 @@
 
 A probe asks what the schedule itself does to a signal on its way around a loop (delays,
 holds, the master's lag), independent of any model. ``run_probe`` gives every node a mock
-slave from ``make(node index, node, is_origin)`` and steps the real ``Stepper`` over a
-horizon of ``horizon_steps`` times the longest step or delay (at most the stop time);
-the mocks keep what they saw.
+slave from ``make(node index, node, is_origin)`` and steps the real ``Stepper`` over the
+span ``probe_span`` gives; the mocks keep what they saw, and what they saw from the tick
+it returns on is the schedule's steady state:
+
+- a schedule without jitter repeats itself every ``period`` ticks (the least common
+  multiple of the steps) once every node has passed its offset; what a stamp meets on its
+  way round the loop is then the same in every period. The probe settles for twice the
+  time a stamp takes to pass every node and link once (each step, each delay, the largest
+  offset), then runs ``STEADY_PERIODS`` periods and once more that passage, so that what
+  was sent in the steady stretch has come back, all in whole periods: a mean over them is
+  the steady mean itself, with no part of a period over- or under-counted;
+- a jittered schedule, one whose period is too long for that, or a stop time too short
+  for it: ``horizon_steps`` times the longest step or delay (at most the stop time), the
+  second half of it.
 
 A probe's answer depends on the schedule alone, so ``memo`` keeps the answers of the
 latest schedules in this process: a sweep over gains, or a run's theory and its summary,
@@ -12,7 +23,11 @@ probe a schedule once.
 """
 from __future__ import annotations
 
+import math
+
 from .algorithm import Node, Stepper
+
+STEADY_PERIODS = 2        # whole periods of a regular schedule in its steady stretch
 
 
 def loop_inputs(links, origin: int, through_loop: bool = True) -> list:
@@ -29,18 +44,35 @@ def loop_inputs(links, origin: int, through_loop: bool = True) -> list:
     return sorted({ln.dst_pos for ln in links if ln.dst == origin and (not through_loop or ln.src in reach)})
 
 
-def run_probe(nodes, links, origin: int, stop: int, ticks_per_second: int, gauss_seidel: bool, order,
-              make, horizon_steps: int) -> tuple:
-    """(mock slaves, horizon in ticks) after stepping the schedule with mocks."""
+def probe_span(nodes, links, stop: int, horizon_steps: int) -> tuple:
+    """(horizon, steady) in ticks: how far to step the schedule, and from which tick on what
+    the mocks see is the steady state (the module docstring; half the horizon, which may
+    fall between two ticks, where the schedule's period does not serve)."""
     longest = max(max(n.step for n in nodes), max((ln.delay for ln in links), default=0))
     horizon = min(stop, horizon_steps * longest)
+    if any(n.jitter for n in nodes):
+        return horizon, horizon / 2
+    period = math.lcm(*(n.step for n in nodes))
+    around = max(n.offset for n in nodes) + sum(n.step for n in nodes) + sum(ln.delay for ln in links)
+    settle = -(-2 * around // period) * period
+    span = settle + STEADY_PERIODS * period + -(-around // period) * period
+    if span > horizon:
+        return horizon, horizon / 2
+    return span, settle
+
+
+def run_probe(nodes, links, origin: int, stop: int, ticks_per_second: int, gauss_seidel: bool, order,
+              make, horizon_steps: int) -> tuple:
+    """(mock slaves, the tick their steady state starts) after stepping the schedule with
+    mocks over ``probe_span``."""
+    horizon, steady = probe_span(nodes, links, stop, horizon_steps)
     mocks = []
     for i, n in enumerate(nodes):
         mock = make(i, n, i == origin)
         mocks.append(Node(n.name, mock, n.step, n.offset, n.inputs, n.outputs, list(mock.out), [],
                           n.jitter, n.jitter_seed))
     Stepper(mocks, links, horizon, ticks_per_second, gauss_seidel, order).run()
-    return [m.slave for m in mocks], horizon
+    return [m.slave for m in mocks], steady
 
 
 _MEMO: dict = {}

@@ -99,11 +99,11 @@ def _arrival_latency(system, origin: int) -> float | None:
     inputs = loop_inputs(system.links, origin, through_loop=False)
     if not inputs:
         return None
-    slaves, horizon = run_probe(system.nodes, system.links, origin, system.stop, system.tb.ticks_per_second,
-                                system.gauss_seidel, system.order,
-                                lambda i, n, is_origin: _ArrivalSlave(len(n.outputs), is_origin, inputs),
-                                horizon_steps=200)
-    late = [(s, t) for s, t in slaves[origin].arrivals.items() if s >= 0.5 * horizon / system.tb.ticks_per_second]
+    slaves, steady_from = run_probe(system.nodes, system.links, origin, system.stop, system.tb.ticks_per_second,
+                                    system.gauss_seidel, system.order,
+                                    lambda i, n, is_origin: _ArrivalSlave(len(n.outputs), is_origin, inputs),
+                                    horizon_steps=200)
+    late = [(s, t) for s, t in slaves[origin].arrivals.items() if s >= steady_from / system.tb.ticks_per_second]
     if not late:
         return None
     counts = Counter(round(t - s, 12) for s, t in late)
