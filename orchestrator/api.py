@@ -35,7 +35,7 @@ def System(scn, build=True, log=None):
 
 
 def simulate(scn, progress=None, build=True, log=None, tee=None, uncontrolled=False, theory=True,
-             system=None, ahead=None) -> Result:
+             system=None, ahead=None, drawing=None) -> Result:
     """Run a checked scenario. Faults and interrupts end the run early but keep what was
     recorded: ``summary["status"]`` is then "failed" or "interrupted" with ``error``.
     ``tee(sink, system)``: a recorder to use in place of the run's own (it must call that
@@ -44,17 +44,20 @@ def simulate(scn, progress=None, build=True, log=None, tee=None, uncontrolled=Fa
     linear model's is kept). ``theory``: the linear analysis already made for this run
     (``pipo.summary.theory_of``), kept in the summary instead of making it again. ``system``:
     the scenario's ``System``, already open, to run on (it stays open). ``ahead``: its
-    theory and references asked of a helper process before the run (``pipo.ahead.Ahead``)."""
+    theory and references asked of a helper process before the run (``pipo.ahead.Ahead``).
+    ``drawing(result)``: called once the result holds all its plot reads, before the modal
+    fit (``pipo.study.EarlyPlot`` hands the plot to a helper process then)."""
     return study.simulate(scn, progress, build, log, tee, uncontrolled=uncontrolled, theory=theory, system=system,
-                          ahead=ahead)
+                          ahead=ahead, drawing=drawing)
 
 
 def write_all(out_dir: Path, result: Result, scn, plot: bool = True, signals=None, record: str = "both",
-              helper=None) -> str | None:
+              helper=None, drawing=None) -> str | None:
     """results.csv and summary.json always; plot.png when there is something to plot
     (``Result.save``; ``signals``: glob patterns of the signals to draw; ``record``: the
-    columns of results.csv; ``helper``: a helper process to draw in). Returns a note when
-    no plot was drawn."""
+    columns of results.csv; ``helper``: a helper process to draw in; ``drawing``: its job
+    already drawing the plot, ``pipo.study.EarlyPlot.job``). Returns a note when no plot
+    was drawn."""
     if result.scenario is None:
         result.scenario = scn
-    return result.save(Path(out_dir), plot=plot, signals=signals, record=record, helper=helper)
+    return result.save(Path(out_dir), plot=plot, signals=signals, record=record, helper=helper, drawing=drawing)

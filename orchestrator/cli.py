@@ -303,7 +303,7 @@ def _run(args, phases) -> int:
 
 def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
     bar = _Progress() if sys.stderr.isatty() else None
-    ahead = warning = None
+    ahead = warning = early = None
     out = Path(args.out) if args.out else Path("runs") / f"{scn.name}-{_now('%Y%m%d-%H%M%S-%f')}"
     with phases.phase("setup"):
         if args.isolate:          # the run in a child process: a native crash becomes status "crashed"
@@ -316,7 +316,10 @@ def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
             _warn(gain_warnings(system))
             ahead = Ahead(system, helper)
             warning = _VerdictWarning(ahead, args.warn_damping, bar)
-            run = functools.partial(simulate, scn, progress=warning, system=system, ahead=ahead)
+            if helper is not None and not args.no_plot and not args.compare_uncontrolled:
+                from .pipo.study import EarlyPlot   # the plot begun on the helper before the modal fit
+                early = EarlyPlot(helper, out, args.plot)
+            run = functools.partial(simulate, scn, progress=warning, system=system, ahead=ahead, drawing=early)
             if ahead.theory_ready():      # made here, or already in: before the first step
                 warning.flush()
         if helper is not None and not args.no_plot:       # the plot's modules and fonts, after the helper's other work
@@ -337,7 +340,8 @@ def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
             bar.close()
     from .studies.scenario_tests import run_report
     report = run_report(result, scn, args.save_golden)   # before summary.json: the golden it writes is assessed
-    note = write_all(out, result, scn, record=args.record, plot=not args.no_plot, signals=args.plot, helper=helper)
+    note = write_all(out, result, scn, record=args.record, plot=not args.no_plot, signals=args.plot, helper=helper,
+                     drawing=early.job if early is not None else None)
     s = result.summary
     s["timing"] = phases.report()
     if (out / "summary.json").is_file():       # again, with the time of everything before it

@@ -165,3 +165,28 @@ def test_warming_up_for_a_run_plot_draws_nothing_different_and_writes_nothing(fm
         assert done.returncode == 0, done.stderr
         assert os.listdir(work) == []
     assert (tmp_path / "warm.png").read_bytes() == (tmp_path / "cold.png").read_bytes()
+
+
+def test_the_plot_is_handed_over_before_the_modal_fit_and_draws_the_same(fmu_dir, tmp_path):
+    """``simulate(drawing=...)`` (``run``'s helper gets the plot then): the hook has a copy of
+    the result holding the uncontrolled response, without the modal fit and the
+    expectations, made next; its plot is the final result's plot byte for byte, and the
+    final summary is the one made without the hook, keys in the same order."""
+    seen = []
+
+    def drawing(early):
+        seen.append((early.summary.get("modal_fit"), "expectations" in early.summary,
+                     "uncontrolled" in early.summary))
+        assert plots.plot_result(early, tmp_path / "early.png") is None
+
+    scn = load_scenario("sdof-paper", stop_time=2.0)
+    late = simulate(scn, drawing=drawing)
+    plain = simulate(scn)
+    assert seen == [(None, False, True)]
+    assert late.summary["modal_fit"]["modes"] and late.summary["expectations"]
+    assert plots.plot_result(late, tmp_path / "late.png") is None
+    assert (tmp_path / "early.png").read_bytes() == (tmp_path / "late.png").read_bytes()
+    strip = ("wall_time_s", "expectations")
+    assert list(late.summary) == list(plain.summary)
+    assert {k: v for k, v in late.summary.items() if k not in strip} == \
+        {k: v for k, v in plain.summary.items() if k not in strip}

@@ -8,6 +8,7 @@ the default analysis signal of a PIPO system (its plant's ``x1``), ``"mode:N"`` 
 from __future__ import annotations
 
 import copy
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,7 +30,7 @@ from .checks import check_sample_periods
 from .excitation import resolve_files
 from .roles import CONTROLLER, check_actuators, default_analysis_signal, find_roles, loop_delay_of  # noqa: F401
 from .roles import plant_dofs
-from .summary import floor_table, pipo_summary, reference_signals, small_problems
+from .summary import floor_table, modal_fit_summary, pipo_summary, reference_signals, small_problems
 from .measures import assess_run, check_expectations
 from .targets import resolve_mode_references
 
@@ -113,17 +114,22 @@ class Result:
         with phase("plot"):
             return plot_result(self, path, signals)
 
-    def save(self, out_dir, plot: bool = True, signals=None, record: str = "both", helper=None) -> str | None:
+    def save(self, out_dir, plot: bool = True, signals=None, record: str = "both", helper=None,
+             drawing=None) -> str | None:
         """results.csv and summary.json in ``out_dir`` (made if missing), and plot.png
         unless ``plot`` is false; returns a note when no plot was drawn. ``record``: the
         columns of results.csv, "both", "outputs" or "inputs" (``cosim.results.recorded``).
         ``helper`` (a ``cosim.helper.Helper``): the plot is drawn there, then the last rows
-        of results.csv formatted, while the first are written here (here if that fails)."""
+        of results.csv formatted, while the first are written here (here if that fails).
+        ``drawing``: the helper's job already drawing this result's plot into ``out_dir``
+        (``EarlyPlot``), waited for instead of asking for another."""
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
         inputs = [c.dst for c in self.scenario.connections] if self.scenario is not None else []
-        drawing = None
-        if plot and helper is not None:
+        if not plot and drawing is not None:
+            drawing.cancel()
+            drawing = None
+        if plot and helper is not None and drawing is None:
             drawing = helper.submit(Result.plot, self, out_dir / "plot.png", signals)   # plots imported there
         with phase("files"):
             write_csv(out_dir / "results.csv", self.time, recorded(self.signals, inputs, record), helper=helper)
@@ -143,29 +149,54 @@ class Result:
 LINEAR_UNCONTROLLED = "linear model: the continuous plant without control (every g_i = 0)"
 
 
-def summarize(system, run, reference: bool = True, theory=True, ahead=None) -> Result:
+class EarlyPlot:
+    """A ``summarize(drawing=...)`` that hands the plot of a run to ``helper`` (a
+    ``cosim.helper.Helper``) as soon as the result holds what the plot reads: the helper
+    draws it into ``out_dir / "plot.png"`` while this process makes the modal fit, the
+    expectations and the files. ``job`` is then the helper's work (for ``Result.save``)."""
+
+    def __init__(self, helper, out_dir, signals=None):
+        self.helper, self.out_dir, self.signals, self.job = helper, Path(out_dir), signals, None
+
+    def __call__(self, result) -> None:
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.job = self.helper.submit(Result.plot, result, self.out_dir / "plot.png", self.signals)
+
+
+def summarize(system, run, reference: bool = True, theory=True, ahead=None, drawing=None) -> Result:
     """The Result of a finished co-simulation: the master's facts, and the study's where
     it recognises the system (the continuous reference and the uncontrolled response only
     if asked, for a PIPO loop, and when the run was not interrupted; ``theory``: the
     analysis made before the run, to share, see ``summary.pipo_summary``; ``ahead``: an
-    ``ahead.Ahead`` that has the theory and the references worked out already)."""
+    ``ahead.Ahead`` that has the theory and the references worked out already).
+    ``drawing(result)``: called as soon as the Result holds all that its plot reads, before
+    the modal fit and the expectations (``run`` hands the plot to its helper process then);
+    the result it is given is a copy, without those two."""
     loop = reference and not run.interrupted and roles_of(system).loop
     if ahead is not None and theory is True:
         theory = ahead.theory()
     with phase("reference"), small_problems():
         ref = _reference(system, run, ahead, True) if loop else None
     summary = run_facts(system.scn, system, run)
-    summary.update(pipo_summary(system, run, ref, theory))
-    if system.scn.expectations:
-        summary["expectations"] = assess_run(system.scn, run.time, run.signals, summary, ref, system.paths)
+    summary.update(pipo_summary(system, run, ref, theory, fit=drawing is None))
     result = Result(run.time, run.signals, ref, summary, run.steps, scenario=system.scn)
+    free = None
     if loop:
         with phase("reference"), small_problems():
             free = _reference(system, run, ahead, False)
-        if free is not None:
-            attach_uncontrolled(result, free, LINEAR_UNCONTROLLED, plant_dofs(system.loaded[roles_of(system).plant]))
     if ahead is not None:
         ahead.finish()
+    early = dataclasses.replace(result, summary=dict(summary))
+    if free is not None:
+        attach_uncontrolled(early, free, LINEAR_UNCONTROLLED, plant_dofs(system.loaded[roles_of(system).plant]))
+    if drawing is not None:
+        drawing(early)
+        if summary.get("modal_fit", False) is None:
+            summary["modal_fit"] = modal_fit_summary(system, run)
+    if system.scn.expectations:
+        summary["expectations"] = assess_run(system.scn, run.time, run.signals, summary, ref, system.paths)
+    if early.uncontrolled is not None:          # last in summary.json, as the expectations cannot see it
+        result.uncontrolled, summary["uncontrolled"] = early.uncontrolled, early.summary["uncontrolled"]
     return result
 
 
@@ -204,13 +235,13 @@ def compare_uncontrolled(result: Result, other: Result) -> None:
 
 
 def simulate(scn, progress=None, build=True, log=None, tee=None, reference: bool = True,
-             uncontrolled: bool = False, theory=True, system=None, ahead=None) -> Result:
+             uncontrolled: bool = False, theory=True, system=None, ahead=None, drawing=None) -> Result:
     """Co-simulate a checked scenario and summarise it (see ``summarize``); an interrupted
     run is summarised too, with the request held meanwhile. ``uncontrolled``: also
     co-simulate it without control and compare (``compare_uncontrolled``). ``system``: the
     scenario already opened (``open_system``), run on and left open; else it is opened and
     closed here. ``ahead``: the summary's theory and references, asked for before the run
-    (``ahead.Ahead``, of ``system``)."""
+    (``ahead.Ahead``, of ``system``). ``drawing``: see ``summarize``."""
     own = system is None
     if own:
         with phase("setup"):
@@ -219,7 +250,7 @@ def simulate(scn, progress=None, build=True, log=None, tee=None, reference: bool
         with phase("loop"):
             run = cosim_run(system, progress, tee)
         with interrupts.held():
-            result = summarize(system, run, reference, theory, ahead)
+            result = summarize(system, run, reference, theory, ahead, drawing)
     finally:
         if own:
             with phase("setup"):

@@ -159,26 +159,51 @@ def last_excitation(scn, plant: str | None) -> tuple:
     return float(end), what
 
 
-def _estimates(scn, t, x, plant=None) -> tuple:
-    """The decrement from ``analysis.start``; the modal fit from there too, or from the end
-    of the last excitation event where that is later (a fit across a pulse fits the pulse)."""
+def _decrement(scn, t, x) -> dict:
+    """The logarithmic decrement of the analysis signal from ``analysis.start``."""
     with phase("analysis"), small_problems():
-        return _decrement_and_fit(scn, t, x, plant)
+        if x is None or len(t) <= 3:
+            return {"damping_ratio": None, "method": "no data"}
+        return log_decrement(t, x, float(scn.analysis_start), scn.analysis_peak_floor)
 
 
-def _decrement_and_fit(scn, t, x, plant) -> tuple:
-    start, floor = float(scn.analysis_start), scn.analysis_peak_floor
-    usable = x is not None and len(t) > 3
-    dec = log_decrement(t, x, start, floor) if usable else {"damping_ratio": None, "method": "no data"}
-    end, what = last_excitation(scn, plant)
-    fit_start = max(start, end) if end is not None else start
-    fit = modal_fit(t, x, fit_start, stop=fit_window_end(t, x, fit_start, floor)) \
-        if usable and np.all(np.isfinite(x)) and fit_start < t[-1] else {"modes": [], "method": "no data"}
-    fit["start"] = fit_start
-    if fit_start > start:
-        fit["method"] = (f"{fit['method']}; the fit starts at {fit_start:g} s, after the last excitation event "
-                         f"({what}), not at analysis.start = {start:g} s")
-    return dec, fit
+def _fit(scn, t, x, plant) -> dict:
+    """The modal fit from ``analysis.start``, or from the end of the last excitation event
+    where that is later (a fit across a pulse fits the pulse)."""
+    with phase("analysis"), small_problems():
+        start, floor = float(scn.analysis_start), scn.analysis_peak_floor
+        usable = x is not None and len(t) > 3
+        end, what = last_excitation(scn, plant)
+        fit_start = max(start, end) if end is not None else start
+        fit = modal_fit(t, x, fit_start, stop=fit_window_end(t, x, fit_start, floor)) \
+            if usable and np.all(np.isfinite(x)) and fit_start < t[-1] else {"modes": [], "method": "no data"}
+        fit["start"] = fit_start
+        if fit_start > start:
+            fit["method"] = (f"{fit['method']}; the fit starts at {fit_start:g} s, after the last excitation event "
+                             f"({what}), not at analysis.start = {start:g} s")
+        return fit
+
+
+def _fit_entry(fit: dict) -> dict:
+    """summary.json's ``modal_fit``: the method, window, residual and the oscillating modes."""
+    return {"method": fit.get("method"), "start": fit.get("start"), "residual": fit.get("residual"),
+            "dominant_damping": dominant_damping(fit),
+            "modes": [m for m in fit.get("modes", []) if m["oscillating"]][:6]}
+
+
+FORCED_FIT = {"modes": [], "method": "forced response"}
+
+
+def modal_fit_summary(system, run) -> dict | None:
+    """summary.json's ``modal_fit`` of a run of a PIPO system (None for another system), as
+    ``pipo_summary`` gives it: for ``pipo_summary(..., fit=False)``, to be made later."""
+    scn = system.scn
+    roles = find_roles(scn, system.loaded)
+    if not roles.any or not scn.analysis_signal:
+        return None
+    if roles.plant is not None and is_driven(system, roles.plant):
+        return _fit_entry(dict(FORCED_FIT))
+    return _fit_entry(_fit(scn, run.time, run.signals.get(scn.analysis_signal), roles.plant))
 
 
 def _reference_summary(scn, reference, x, forced: bool = False) -> dict | None:
@@ -217,9 +242,11 @@ def _decays(status, t, x, start, dec) -> bool:
     return stable
 
 
-def pipo_summary(system, run, reference=None, theory=True) -> dict:
+def pipo_summary(system, run, reference=None, theory=True, fit: bool = True) -> dict:
     """The study's keys of summary.json for a run of a PIPO system ({} for another system);
-    ``theory``: the analysis already made for this run (``theory_of``), True to make it, False for none."""
+    ``theory``: the analysis already made for this run (``theory_of``), True to make it, False
+    for none; ``fit`` false: ``modal_fit`` is None, for ``modal_fit_summary`` to fill in
+    (nothing else depends on it: a run's plot can be drawn meanwhile)."""
     scn = system.scn
     roles = find_roles(scn, system.loaded)
     if not roles.any or not scn.analysis_signal:
@@ -230,18 +257,17 @@ def pipo_summary(system, run, reference=None, theory=True) -> dict:
     if driven:       # a forced response: no free decay to estimate damping from
         dec = {"damping_ratio": None, "method": "forced response (ground motion or a force input): no free decay; "
                "see floors and transmissibility"}
-        fit = {"modes": [], "method": "forced response"}
+        fitted = _fit_entry(dict(FORCED_FIT))
     else:
-        dec, fit = _estimates(scn, t, x, roles.plant)
+        dec = _decrement(scn, t, x)
+        fitted = _fit_entry(_fit(scn, t, x, roles.plant)) if fit else None
     mask = t >= start
     return {
         "loop_delay_s": loop_delay_of(system),
         "analysis": {"signal": scn.analysis_signal, "start": start, "method": dec.get("method"),
                      "peaks_used": dec.get("peaks_used")},
         "damping_ratio": dec.get("damping_ratio"),
-        "modal_fit": {"method": fit.get("method"), "start": fit.get("start"), "residual": fit.get("residual"),
-                      "dominant_damping": dominant_damping(fit),
-                      "modes": [m for m in fit.get("modes", []) if m["oscillating"]][:6]},
+        "modal_fit": fitted,
         "theory": (theory if isinstance(theory, dict) else theory_of(system)) if theory else None,
         "peak_abs": float(np.max(np.abs(x[mask]))) if x is not None and mask.any() else None,
         "stable": None if run.interrupted else      # not judged: the response was cut short
