@@ -89,7 +89,7 @@ def csv_rows(data, block: int = 2048):
     yield from python_csv_rows(data, block)
 
 
-NATIVE_VALUES = 1 << 18    # values per compiled call: a few MB of text at a time
+NATIVE_VALUES = 1 << 14    # values per compiled call: about half a megabyte of text, written while the cache holds it
 
 
 def python_csv_rows(data, block: int = 2048):
