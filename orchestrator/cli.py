@@ -6,8 +6,10 @@ errors are one line (``--verbose`` adds details)."""
 from __future__ import annotations
 
 import argparse
+import datetime as _dt
 import functools
 import os
+import textwrap
 import sys
 import time
 import traceback
@@ -56,18 +58,6 @@ def _jitter(args) -> dict:
 
 def _fmt_time(seconds) -> str:
     return f"{float(seconds) * 1e3:.4g} ms"
-
-
-def _now(fmt: str) -> str:
-    """The local time now as ``fmt`` (``datetime.strftime``) says, for a default output
-    folder's name (datetime imported here: a command that is given ``--out`` never needs it)."""
-    import datetime
-    return datetime.datetime.now().strftime(fmt)
-
-
-def _shorten(text: str, width: int) -> str:
-    import textwrap
-    return textwrap.shorten(text, width, placeholder=" ...")
 
 
 def describe(system) -> str:
@@ -126,7 +116,7 @@ def cmd_list(args) -> int:
     for name in names:                    # TOML files: no FMU, numpy or SSP reader needed
         doc = read_scenario_file(scenario_source(name))
         first = " ".join(str(doc.get("description", "")).split())
-        print(f"{name:<{max(map(len, names))}}  {_shorten(first, 100)}")
+        print(f"{name:<{max(map(len, names))}}  {textwrap.shorten(first, 100, placeholder=' ...')}")
     return 0
 
 
@@ -172,7 +162,7 @@ def cmd_frequency(args) -> int:
     from .pipo.frequency import frequency_command
     from .pipo.verdict import format_verdict
     scn = _load(args)
-    out = Path(args.out) if args.out else Path("runs") / f"frequency-{scn.name}-{_now('%Y%m%d-%H%M%S')}"
+    out = Path(args.out) if args.out else Path("runs") / f"frequency-{scn.name}-{_dt.datetime.now():%Y%m%d-%H%M%S}"
     with System(scn, log=print) as system:
         report, written = frequency_command(system, out)
         if report is not None and args.cosim:     # co-simulated points on the transmissibility plot
@@ -290,7 +280,7 @@ def _run(args, phases) -> int:
             print(describe(system))
             # the helper process, forked before any FMU is instantiated: the theory and the
             # references while the loop runs (not under --isolate, whose run is in a process of
-            # its own), then the plot while the files are written
+            # its own), then the plot while the modal fit is made and the files are written
             if _process_command:
                 helper = Helper.start(shared=(system,))
         return _run_on(args, phases, scn, system, simulate, write_all, helper)
@@ -304,7 +294,7 @@ def _run(args, phases) -> int:
 def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
     bar = _Progress() if sys.stderr.isatty() else None
     ahead = warning = early = None
-    out = Path(args.out) if args.out else Path("runs") / f"{scn.name}-{_now('%Y%m%d-%H%M%S-%f')}"
+    out = Path(args.out) if args.out else Path("runs") / f"{scn.name}-{_dt.datetime.now():%Y%m%d-%H%M%S-%f}"
     with phases.phase("setup"):
         if args.isolate:          # the run in a child process: a native crash becomes status "crashed"
             from .isolate import simulate_isolated
@@ -324,7 +314,9 @@ def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
                 warning.flush()
         if helper is not None and not args.no_plot:       # the plot's modules and fonts, after the helper's other work
             from .cosim.helper import call
-            helper.submit(call, "orchestrator.pipo.plots:warm")
+            warming = helper.submit(call, "orchestrator.pipo.plots:warm")
+            if early is not None:
+                early.warming = warming
     if scn.applied:
         from .cosim.overrides import echo
         print(f"overrides      {echo(scn.applied)}")
@@ -393,7 +385,7 @@ def _print_pipo_summary(s: dict, scn) -> None:
 
 def cmd_paper(args) -> int:
     from .studies.paper import make_paper
-    out = Path(args.out) if args.out else Path("runs") / f"paper-{_now('%Y%m%d-%H%M%S')}"
+    out = Path(args.out) if args.out else Path("runs") / f"paper-{_dt.datetime.now():%Y%m%d-%H%M%S}"
     print(f"pipo-cosim paper: writing to {out}")
     try:
         if args.isolate:
@@ -414,7 +406,7 @@ def cmd_sweep(args) -> int:
     from .studies.sweep import run_sweep, spec_from_options
     fixed = _overrides(args)
     spec = spec_from_options(args.scenario, args.file, args.grid, fixed.pop("stop_time"), fixed)
-    out = Path(args.out) if args.out else Path("runs") / f"sweep-{Path(spec.scenario).stem}-{_now('%Y%m%d-%H%M%S')}"
+    out = Path(args.out) if args.out else Path("runs") / f"sweep-{Path(spec.scenario).stem}-{_dt.datetime.now():%Y%m%d-%H%M%S}"
     try:
         rows = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, strict_times=args.strict_times,
                          force_new=args.force_new, warn=lambda w: print(w, file=sys.stderr), tune=args.tune)
@@ -464,7 +456,7 @@ def cmd_crosscheck(args) -> int:
 
 def cmd_bench(args) -> int:
     from .studies.bench import run_bench
-    out = Path(args.out) if args.out else Path("runs") / f"bench-{_now('%Y%m%d-%H%M%S')}"
+    out = Path(args.out) if args.out else Path("runs") / f"bench-{_dt.datetime.now():%Y%m%d-%H%M%S}"
     run_bench(out, reps=args.reps, stop=float(args.stop_time), quick=args.quick)
     print(f"written {out}/bench.json, bench.md")
     print((out / "bench.md").read_text())

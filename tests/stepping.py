@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import threading
 import time
 
 STOP_S = "600"            # simulated s: minutes of stepping on any machine, ended by the signal
@@ -16,19 +17,25 @@ SETTLE_S = 1.0            # after the first step: rows recorded, the helper's wo
 def start_stepping(args: list, env=None, timeout: float = 120.0) -> tuple:
     """``python -m orchestrator.cli run ARGS --stop-time STOP_S`` started and read up to its
     ``overrides`` line (printed once the run is set up, right before it steps), then
-    ``SETTLE_S`` more: (the process, the lines of stdout read so far)."""
+    ``SETTLE_S`` more: (the process, the lines of stdout read so far). The run prints
+    nothing more while it steps, so nothing is left in the pipe's reader for
+    ``communicate`` to miss. The caller kills the process when it is done with it."""
     env = dict(os.environ if env is None else env, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", *args, "--stop-time", STOP_S],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    lines, deadline = [], time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if not line:
-            proc.kill()
-            raise AssertionError("the run ended before it stepped:\n" + "".join(lines) + proc.stderr.read())
-        lines.append(line)
-        if line.startswith("overrides"):
-            time.sleep(SETTLE_S)
-            return proc, lines
-    proc.kill()
-    raise AssertionError("the run did not start stepping in time:\n" + "".join(lines))
+    lines = []
+    timer = threading.Timer(timeout, proc.kill)       # a run that hangs silently ends the wait too
+    timer.start()
+    try:
+        for line in proc.stdout:
+            lines.append(line)
+            if line.startswith("overrides"):
+                break
+    finally:
+        timer.cancel()
+    if not lines or not lines[-1].startswith("overrides"):
+        proc.kill()
+        proc.wait()
+        raise AssertionError("the run ended or hung before it stepped:\n" + "".join(lines) + proc.stderr.read())
+    time.sleep(SETTLE_S)
+    return proc, lines

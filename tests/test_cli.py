@@ -239,8 +239,11 @@ def test_modal_fit_starts_after_the_last_excitation_event(fmu_dir, tmp_path):
 def test_an_interrupted_run_is_not_judged(fmu_dir, tmp_path):
     out = tmp_path / "o"
     proc, head = start_stepping(["sdof-paper", "--out", str(out)])
-    proc.send_signal(signal.SIGINT)
-    stdout, err = proc.communicate(timeout=120)
+    try:
+        proc.send_signal(signal.SIGINT)
+        stdout, err = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
     stdout = "".join(head) + stdout
     assert proc.returncode == 130, err
     summary = json.loads((out / "summary.json").read_text())

@@ -307,8 +307,11 @@ def test_sigterm_during_a_run_keeps_the_results(fmu_dir, tmp_path, private_tmp):
     before = temp_fmu_dirs()
     out = tmp_path / "o"
     proc, _ = start_stepping(["mdof-experiment", "--out", str(out)])
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=120)
+    try:
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
     assert proc.returncode == 130, err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "interrupted" and summary["incomplete"] is True

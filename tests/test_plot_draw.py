@@ -190,3 +190,56 @@ def test_the_plot_is_handed_over_before_the_modal_fit_and_draws_the_same(fmu_dir
     assert list(late.summary) == list(plain.summary)
     assert {k: v for k, v in late.summary.items() if k not in strip} == \
         {k: v for k, v in plain.summary.items() if k not in strip}
+    untimed = [[{k: v for k, v in e.items() if k != "time_s"} for e in r.summary["expectations"]] for r in (late, plain)]
+    assert untimed[0] == untimed[1]           # the one on the modal fit too: assessed after it
+    assert any(e["what"] == "modal_least_damping" for e in untimed[0])
+
+
+def test_with_a_second_co_simulation_the_plot_is_handed_over_at_the_end(fmu_dir):
+    """``uncontrolled=True``: the plot shows the co-simulation without control, made after
+    the summary, so the hook is called once that is in."""
+    seen = []
+    result = simulate(load_scenario("sdof-paper", stop_time=1.0), uncontrolled=True,
+                      drawing=lambda early: seen.append(early.summary["uncontrolled"]["source"]))
+    assert len(seen) == 1 and seen[0].startswith("co-simulation") and seen[0] == result.summary["uncontrolled"]["source"]
+
+
+class _Job:
+    def __init__(self, fails=False):
+        self.fails, self.taken, self.cancelled = fails, 0, False
+
+    def result(self):
+        from orchestrator.cosim.helper import HelperFailed
+        self.taken += 1
+        if self.fails:
+            raise HelperFailed("the helper process died")
+        return None
+
+    def cancel(self):
+        self.cancelled = True
+
+
+class _Helper:
+    """Takes submissions and draws nothing: a second plot asked of it would show."""
+
+    def __init__(self):
+        self.submitted = []
+
+    def submit(self, fn, *args):
+        self.submitted.append(getattr(fn, "__name__", fn))
+        return _Job()
+
+
+def test_a_result_saved_with_its_plot_already_handed_over(sdof_result, tmp_path):
+    """``Result.save(drawing=job)``: the job is waited for and no other plot is asked for;
+    with ``plot=False`` it is cancelled; when the helper fails the plot is drawn here."""
+    helper, job = _Helper(), _Job()
+    assert sdof_result.save(tmp_path / "a", helper=helper, drawing=job) is None
+    assert job.taken == 1 and "plot" not in helper.submitted and not (tmp_path / "a" / "plot.png").exists()
+    job = _Job()
+    assert sdof_result.save(tmp_path / "b", plot=False, helper=helper, drawing=job) == "no plot: --no-plot"
+    assert job.cancelled and job.taken == 0
+    job = _Job(fails=True)
+    assert sdof_result.save(tmp_path / "c", helper=helper, drawing=job) is None
+    assert job.taken == 1 and (tmp_path / "c" / "plot.png").stat().st_size > 1000
+    assert "plot" not in helper.submitted

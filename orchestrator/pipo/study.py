@@ -153,13 +153,21 @@ class EarlyPlot:
     """A ``summarize(drawing=...)`` that hands the plot of a run to ``helper`` (a
     ``cosim.helper.Helper``) as soon as the result holds what the plot reads: the helper
     draws it into ``out_dir / "plot.png"`` while this process makes the modal fit, the
-    expectations and the files. ``job`` is then the helper's work (for ``Result.save``)."""
+    expectations and the files. ``job`` is then the helper's work (for ``Result.save``;
+    None where the folder cannot be made: ``save`` says why). ``warming``: the helper's
+    warm-up job (``plots.warm``), skipped if it has not started by then."""
 
-    def __init__(self, helper, out_dir, signals=None):
+    def __init__(self, helper, out_dir, signals=None, warming=None):
         self.helper, self.out_dir, self.signals, self.job = helper, Path(out_dir), signals, None
+        self.warming = warming
 
     def __call__(self, result) -> None:
-        self.out_dir.mkdir(parents=True, exist_ok=True)
+        if self.warming is not None:
+            self.warming.cancel()
+        try:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            return
         self.job = self.helper.submit(Result.plot, result, self.out_dir / "plot.png", self.signals)
 
 
@@ -241,7 +249,9 @@ def simulate(scn, progress=None, build=True, log=None, tee=None, reference: bool
     co-simulate it without control and compare (``compare_uncontrolled``). ``system``: the
     scenario already opened (``open_system``), run on and left open; else it is opened and
     closed here. ``ahead``: the summary's theory and references, asked for before the run
-    (``ahead.Ahead``, of ``system``). ``drawing``: see ``summarize``."""
+    (``ahead.Ahead``, of ``system``). ``drawing``: see ``summarize``; with ``uncontrolled``,
+    called with the compared result at the end (its plot shows the second co-simulation)."""
+    early = None if uncontrolled else drawing
     own = system is None
     if own:
         with phase("setup"):
@@ -250,11 +260,13 @@ def simulate(scn, progress=None, build=True, log=None, tee=None, reference: bool
         with phase("loop"):
             run = cosim_run(system, progress, tee)
         with interrupts.held():
-            result = summarize(system, run, reference, theory, ahead, drawing)
+            result = summarize(system, run, reference, theory, ahead, early)
     finally:
         if own:
             with phase("setup"):
                 system.close()
     if uncontrolled and not run.interrupted:
         compare_uncontrolled(result, simulate(without_control(scn), build=build, log=log, reference=False))
+    if drawing is not None and early is None:
+        drawing(dataclasses.replace(result, summary=dict(result.summary)))
     return result

@@ -10,6 +10,7 @@ XML report (``cosim.junit``). Interrupted, the finished scenarios are still repo
 """
 from __future__ import annotations
 
+import datetime as _dt
 import os
 import sys
 import time
@@ -21,6 +22,7 @@ from ..cosim.assess import golden_path, missing_goldens
 from ..cosim.errors import InputError, PipoError
 from ..cosim.expectations import Bound, uses_reference
 from ..cosim.golden import write_golden
+from ..cosim.junit import Case, Suite, write_junit
 from ..cosim.scenario import parse_toml
 from ..pipo.builtin import builtin_names, fmu_dir
 from ..pipo.measures import MEASURES, assess_run
@@ -134,8 +136,7 @@ def run_target(source: str, fmus: str | None = None, update_golden: bool = False
     if fmus:
         os.environ["PIPO_COSIM_FMU_DIR"] = fmus
     t0 = time.perf_counter()
-    import datetime
-    out = {"source": source, "started": datetime.datetime.now().isoformat(timespec="seconds"), "goldens": []}
+    out = {"source": source, "started": _dt.datetime.now().isoformat(timespec="seconds"), "goldens": []}
     try:
         scn = load_scenario(source)
         result = simulate(scn, build=False, reference=uses_reference(scn.expectations))
@@ -195,7 +196,6 @@ def run_tests(paths, workers: int | None = None, update_golden: bool = False, ju
         interrupted = True
     outcomes = [_named(done[t.source], targets) for t in targets if t.source in done]
     if junit:
-        from ..cosim.junit import write_junit
         write_junit(junit, junit_suites(outcomes))
     return Report(outcomes, interrupted)
 
@@ -249,9 +249,6 @@ def failures(outcomes) -> list:
 
 
 def junit_suites(outcomes) -> list:
-    """The outcomes as JUnit suites (``cosim.junit``, imported here: ``run`` needs none of it)."""
-    import datetime
-    from ..cosim.junit import Case, Suite
     suites = []
     for o in outcomes:
         classname = f"pipo-cosim.{o['name']}"
@@ -262,7 +259,7 @@ def junit_suites(outcomes) -> list:
         else:
             cases = [Case(name, classname, 0.0, error=f"the scenario did not run: {o.get('error')}")
                      for name in o["expected"]]
-        stamp = datetime.datetime.fromisoformat(o["started"]) if o.get("started") else None
+        stamp = _dt.datetime.fromisoformat(o["started"]) if o.get("started") else None
         suites.append(Suite(o["name"], cases, o["wall_time_s"], stamp,
                             {"source": o["source"], "status": o["status"]},
                             out=f"status {o['status']}" + (f"; rewrote {', '.join(o['goldens'])}" if o["goldens"] else ""),
