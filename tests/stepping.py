@@ -39,3 +39,18 @@ def start_stepping(args: list, env=None, timeout: float = 120.0) -> tuple:
         raise AssertionError("the run ended or hung before it stepped:\n" + "".join(lines) + proc.stderr.read())
     time.sleep(SETTLE_S)
     return proc, lines
+
+
+def interrupted_run(args: list, sig, before=None) -> tuple:
+    """``start_stepping(args)``, then ``before(proc)`` if given (a wait of the caller's),
+    then the signal ``sig``: (exit status, all of stdout, stderr) once the run has ended;
+    the process is killed whatever happens."""
+    proc, head = start_stepping(args)
+    try:
+        if before is not None:
+            before(proc)
+        proc.send_signal(sig)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    return proc.returncode, "".join(head) + stdout, stderr

@@ -22,7 +22,7 @@ from orchestrator.cli_help import EXAMPLES
 from orchestrator.cosim.scenario import closest
 from orchestrator.pipo.analysis import dominant_damping, fit_window_end, modal_fit
 from orchestrator.studies.sweep_grid import SWEEP_DIR
-from stepping import STOP_S, start_stepping
+from stepping import STOP_S, interrupted_run
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
@@ -238,14 +238,8 @@ def test_modal_fit_starts_after_the_last_excitation_event(fmu_dir, tmp_path):
 
 def test_an_interrupted_run_is_not_judged(fmu_dir, tmp_path):
     out = tmp_path / "o"
-    proc, head = start_stepping(["sdof-paper", "--out", str(out)])
-    try:
-        proc.send_signal(signal.SIGINT)
-        stdout, err = proc.communicate(timeout=120)
-    finally:
-        proc.kill()
-    stdout = "".join(head) + stdout
-    assert proc.returncode == 130, err
+    code, stdout, err = interrupted_run(["sdof-paper", "--out", str(out)], signal.SIGINT)
+    assert code == 130, err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "interrupted" and summary["stable"] is None
     cut = f"interrupted at {summary['simulated_until']:.3g} s of {STOP_S} s"

@@ -28,7 +28,7 @@ from orchestrator.cli import main
 from orchestrator.cosim.errors import InputError
 from orchestrator.cosim.fmu_access import open_fmu
 from orchestrator.cosim.scenario import KEYS, scenario_from_dict
-from stepping import STOP_S, start_stepping
+from stepping import STOP_S, interrupted_run
 
 DATA = Path(__file__).parent / "data"
 
@@ -306,13 +306,8 @@ def _wait_for(path: Path, timeout=120):
 def test_sigterm_during_a_run_keeps_the_results(fmu_dir, tmp_path, private_tmp):
     before = temp_fmu_dirs()
     out = tmp_path / "o"
-    proc, _ = start_stepping(["mdof-experiment", "--out", str(out)])
-    try:
-        proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=120)
-    finally:
-        proc.kill()
-    assert proc.returncode == 130, err
+    code, _, err = interrupted_run(["mdof-experiment", "--out", str(out)], signal.SIGTERM)
+    assert code == 130, err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "interrupted" and summary["incomplete"] is True
     assert 0 < summary["simulated_until"] < float(STOP_S)

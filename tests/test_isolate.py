@@ -22,7 +22,7 @@ import pytest
 from orchestrator.cli import main
 
 from c_fmu import build_c_fmu
-from stepping import STOP_S, start_stepping
+from stepping import STOP_S, interrupted_run
 
 CRASH_SRC = Path(__file__).parent / "data" / "crashfmu"
 CRASH_TIME, OUTPUT_INTERVAL, STEP = 0.5, 0.01, 1e-3
@@ -158,16 +158,11 @@ def isolated_child(parent: int, timeout=60.0) -> int:
 def test_sigterm_reaches_the_isolated_run(tmp_path, fmu_dir):
     """SIGTERM to the parent is passed on: the child stops between steps, the rows so far are written."""
     out = tmp_path / "out"
-    proc, head = start_stepping(["sdof-paper", "--out", str(out), "--isolate"])
-    try:
+    def stepping(proc):
         isolated_child(proc.pid)
         time.sleep(4.0)                 # its start-up done, it is stepping
-        proc.send_signal(signal.SIGTERM)
-        stdout, stderr = proc.communicate(timeout=120)
-        stdout = "".join(head) + stdout
-    finally:
-        proc.kill()
-    assert proc.returncode == 130, stdout + stderr
+    code, stdout, stderr = interrupted_run(["sdof-paper", "--out", str(out), "--isolate"], signal.SIGTERM, stepping)
+    assert code == 130, stdout + stderr
     s = summary_of(out)
     assert s["status"] == "interrupted" and s["incomplete"] is True
     t = read_results(out)[1][:, 0]
