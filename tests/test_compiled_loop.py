@@ -23,6 +23,7 @@ from c_fmu import build_c_fmu
 from orchestrator.cosim import compiled_loop, fmu_access, interrupts, native
 from orchestrator.cosim.algorithm import Link, Node, Stepper
 from orchestrator.cosim.errors import EndRequested, FmuCallError
+from orchestrator.cosim.recording import DivergenceError, Recording
 
 pytestmark = pytest.mark.skipif(native._native is None, reason=native.describe())
 
@@ -79,12 +80,26 @@ class _Interrupting(deque):
             fmu_access._PENDING_INTERRUPT[0] = True
 
 
+class _Counted(Recording):
+    """A run's ``Recording`` that counts the rows handed to it as a sink (the compiled loop
+    writes the others into its arrays itself)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.calls = 0
+
+    def __call__(self, tick, values):
+        self.calls += 1
+        super().__call__(tick, values)
+
+
 def run(loaded, schedule, compiled: bool, lazy: bool = True, params=None, progress=None, sink=True,
-        request_at=None) -> dict:
+        request_at=None, recording=False, max_abs=None) -> dict:
     """One run of ``schedule`` on fresh instances; what it recorded and how it ended.
     ``params``: {node: {parameter: value}}; ``sink=False``: no recorder; ``request_at``: the
     tick at whose row a stop is requested (``interrupts.requested``, as the command line's
-    signal handler does)."""
+    signal handler does); ``recording``: the rows kept by a run's ``Recording`` (bound
+    ``max_abs``) instead of a list, its sink calls counted."""
     steps, offsets, links, gauss_seidel, order, stop, record_step, stop_kind, stop_at = schedule[:9]
     events = schedule[9] if len(schedule) > 9 else []
     n = len(steps)
@@ -112,7 +127,10 @@ def run(loaded, schedule, compiled: bool, lazy: bool = True, params=None, progre
             if tick == request_at:
                 interrupts.requested = True
             rows.append((tick, list(values)))      # (compared by their bits: NaN too, see ``bits``)
-        stepper = Stepper(nodes, links, stop, TPS, gauss_seidel, order, record, list(range(0, stop + 1, record_step)),
+        record_ticks = list(range(0, stop + 1, record_step))
+        if recording:
+            keep = _Counted([r[0] for r in record], len(record_ticks) + 1, max_abs, lambda k: k / TPS, stop)
+        stepper = Stepper(nodes, links, stop, TPS, gauss_seidel, order, record, record_ticks,
                           sink=keep if sink else None, lazy=lazy)
         before = compiled_loop.ENABLED
         compiled_loop.ENABLED = compiled
@@ -121,13 +139,23 @@ def run(loaded, schedule, compiled: bool, lazy: bool = True, params=None, progre
             stepper.run(progress)
         except (FmuCallError, EndRequested, KeyboardInterrupt) as exc:
             ended = (type(exc).__name__, str(exc), stepper.time, stepper._raised_in)
-            stepper.record_stop()
+            try:
+                stepper.record_stop()
+            except DivergenceError:                   # as cosim.run: the recording ends there
+                pass
+        except DivergenceError as exc:                # as cosim.run: no rows after it
+            ended = (type(exc).__name__, str(exc), stepper.time)
         finally:
             compiled_loop.ENABLED = before
             fmu_access._PENDING_INTERRUPT[0] = False
             interrupts.requested = False
-        return {"rows": [(tick, bits(values)) for tick, values in rows], "steps": list(stepper.steps), "ended": ended, "compiled": stepper.compiled,
-                "states": [inst.state for inst in insts]}
+        if recording:
+            rows = list(zip(keep.written_ticks().tolist(), keep.rows().tolist()))
+        out = {"rows": [(tick, bits(values)) for tick, values in rows], "steps": list(stepper.steps), "ended": ended,
+               "compiled": stepper.compiled, "states": [inst.state for inst in insts]}
+        if recording:
+            out["sink_calls"] = keep.calls
+        return out
     finally:
         for inst in insts:
             inst.close()
@@ -140,6 +168,52 @@ def test_the_compiled_loop_makes_the_python_loops_calls_and_rows(mixer, schedule
     compiled = run(mixer, schedule, compiled=True)
     assert compiled["compiled"] and not python["compiled"]
     assert compiled == dict(python, compiled=True)
+
+
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(schedule=schedules(), max_abs=st.sampled_from([None, None, 4.0, 30.0]))
+def test_the_compiled_loop_writes_into_a_recording_the_rows_python_hands_it(mixer, schedule, max_abs):
+    """A run's ``Recording`` as the sink: the compiled loop writes the rows into its arrays
+    (calling it only for a row that exceeds ``max_abs``, which raises there), and they are
+    the rows the Python loop hands it one by one, with the same end, up to the same row."""
+    python = run(mixer, schedule, compiled=False, recording=True, max_abs=max_abs)
+    compiled = run(mixer, schedule, compiled=True, recording=True, max_abs=max_abs)
+    assert python["sink_calls"] == len(python["rows"])        # Python hands over every row
+    diverged = python["ended"] is not None and python["ended"][0] == "DivergenceError"
+    at_stop = sum(1 for tick, _ in python["rows"] if tick == schedule[5])
+    if python["ended"] is None:                    # only the row at the stop, recorded after the loop
+        assert compiled["sink_calls"] == at_stop
+    elif diverged:                                 # the row that raised, or the row at the stop
+        assert compiled["sink_calls"] in (1, 1 + at_stop)
+    assert compiled == dict(python, compiled=True, sink_calls=compiled["sink_calls"])
+
+
+def test_a_recording_keeps_the_row_that_diverges_and_stops_both_loops_there(mixer):
+    """A bound that the first rows keep and a later row passes (the mixer's outputs grow):
+    the Python loop raises on that row and keeps it; the compiled loop raises there too,
+    through the sink, its only call."""
+    schedule = ([1, 2], [0, 0], [Link(1, 0, 0, 0), Link(0, 1, 1, 0)], True, [0, 1], 60, 1, None, None)
+    peaks = [max(map(abs, _floats(v))) for _, v in run(mixer, schedule, False, recording=True)["rows"]]
+    bound = max(peaks[:4])
+    first_over = next(k for k, p in enumerate(peaks) if p > bound)
+    python = run(mixer, schedule, False, recording=True, max_abs=bound)
+    compiled = run(mixer, schedule, True, recording=True, max_abs=bound)
+    assert python["ended"][0] == "DivergenceError" and f"(bound max_abs = {bound})" in python["ended"][1]
+    assert len(python["rows"]) == first_over + 1 and first_over >= 4 and python["sink_calls"] == first_over + 1
+    assert compiled["sink_calls"] == 1
+    assert compiled == dict(python, compiled=True, sink_calls=1)
+
+
+def _floats(pattern_bits) -> list:
+    return [struct.unpack("<d", struct.pack("<Q", b))[0] for b in pattern_bits]
+
+
+def test_a_recording_that_the_compiled_loop_writes_into_is_called_only_after_the_loop(mixer):
+    schedule = ([1, 3], [0, 1], [Link(1, 0, 0, 0), Link(0, 1, 1, 0, 3)], False, [1, 0], 200, 1, None, None)
+    compiled = run(mixer, schedule, True, recording=True)
+    assert compiled["compiled"] and len(compiled["rows"]) == 201
+    assert compiled["sink_calls"] == 1                      # the row at the stop, after the loop
+    assert compiled == dict(run(mixer, schedule, False, recording=True), compiled=True, sink_calls=1)
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])

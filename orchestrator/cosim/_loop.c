@@ -101,6 +101,12 @@ typedef struct {
     int resume, event_node;        /* resume: the position in the order to go on from in tick t */
     int64_t raised_at;             /* the tick the Python loop would stop at, after an exception */
     int failed_node, failed_call, failed_status;
+    /* the record rows written here (loop_record_into), else NULL: every row to the sink */
+    double *rec_data, *scratch;    /* rec_cap rows of n_record values; one row, for the sink */
+    int64_t *rec_ticks, *rec_count, rec_cap;
+    int has_bound;
+    double bound;                  /* |value| above it diverges (the scenario's max_abs) */
+    Py_buffer rec_data_view, rec_ticks_view, rec_count_view;
     PyObject *owned;               /* the spec, masks, ticks and pending list, kept alive */
     PyObject *pending;             /* [bool]: an interrupt held by pythonfmu's guard */
     Py_buffer spec_view, ticks_view, initial_view;
@@ -109,6 +115,14 @@ typedef struct {
 } Loop;
 
 static const char *CAPSULE = "pipo_cosim.loop";
+
+static void release_view(Py_buffer *view)
+{
+    if (view->obj) {
+        PyBuffer_Release(view);
+        view->obj = NULL;
+    }
+}
 
 static void loop_free(PyObject *capsule)
 {
@@ -139,6 +153,10 @@ static void loop_free(PyObject *capsule)
     PyMem_Free(L->nodes);
     PyMem_Free(L->order);
     PyMem_Free(L->rec);
+    PyMem_Free(L->scratch);
+    release_view(&L->rec_data_view);
+    release_view(&L->rec_ticks_view);
+    release_view(&L->rec_count_view);
     if (L->spec_view.obj)
         PyBuffer_Release(&L->spec_view);
     if (L->ticks_view.obj)
@@ -173,10 +191,11 @@ static void *zalloc(size_t n)
     return p;
 }
 
-/* A C-contiguous buffer of 8-byte items of the format given ("q" int64, "d" float64). */
-static int get_buffer(PyObject *obj, Py_buffer *view, const char *format)
+/* A C-contiguous buffer of 8-byte items of the format given ("q" int64, "d" float64),
+ * writable if ``flags`` has PyBUF_WRITABLE. */
+static int get_buffer_flags(PyObject *obj, Py_buffer *view, const char *format, int flags)
 {
-    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
+    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | flags) < 0)
         return -1;
     const char *f = view->format ? view->format : "B";
     if (*f == '<' || *f == '=' || *f == '@')
@@ -188,6 +207,11 @@ static int get_buffer(PyObject *obj, Py_buffer *view, const char *format)
         return -1;
     }
     return 0;
+}
+
+static int get_buffer(PyObject *obj, Py_buffer *view, const char *format)
+{
+    return get_buffer_flags(obj, view, format, 0);
 }
 
 /* loop_new(spec: int64 buffer, initial: float64 buffer (every node's initial outputs, in node
@@ -240,7 +264,8 @@ PyObject *loop_new(PyObject *self, PyObject *args)
     L->cursors = zalloc(sizeof(Cursor) * (L->n_cursors ? L->n_cursors : 1));
     L->order = zalloc(sizeof(int) * L->n_nodes);
     L->rec = zalloc(sizeof(RecEntry) * (L->n_rec ? L->n_rec : 1));
-    if (!L->rings || !L->nodes || !L->cursors || !L->order || !L->rec)
+    L->scratch = zalloc(sizeof(double) * (L->n_record ? L->n_record : 1));
+    if (!L->rings || !L->nodes || !L->cursors || !L->order || !L->rec || !L->scratch)
         goto nomem;
     for (int c = 0; c < L->n_cursors; c++) {
         L->cursors[c].ring = (int)next_int(&r);
@@ -578,8 +603,64 @@ static int step_node(Loop *L, int i, Node *n, int64_t t)
     return 0;
 }
 
-/* The rows of the record ticks before ``upto`` to the sink, as (tick, [values]); -1 when it
- * raised (the row it raised on is not counted, as in the Python loop). */
+/* The recorded values at ``tick`` into ``row`` (n_record values): each entry's outputs
+ * from its cursor's publication, or its node's applied inputs. */
+static void fill_row(Loop *L, int64_t tick, double *row)
+{
+    for (int e = 0; e < L->n_rec; e++) {
+        RecEntry *x = &L->rec[e];
+        const double *src;
+        if (x->cursor >= 0) {
+            Cursor *c = &L->cursors[x->cursor];
+            src = published(L, c->ring, advance(L, c, tick));
+        } else {
+            src = L->nodes[x->node].applied;
+        }
+        for (int q = 0; q < x->n_picks; q++)
+            row[x->picks[2 * q]] = src[x->picks[2 * q + 1]];
+    }
+}
+
+/* Whether a row may be kept without the sink: every value finite and within the bound (the
+ * sink's own test, cosim/recording.py). */
+static int row_ok(const Loop *L, const double *row)
+{
+    for (int s = 0; s < L->n_record; s++) {
+        double v = row[s];
+        if (!isfinite(v) || (L->has_bound && fabs(v) > L->bound))
+            return 0;
+    }
+    return 1;
+}
+
+/* Row ``row`` to the sink as (tick, [values]); -1 when it raised. */
+static int to_sink(Loop *L, int64_t tick, const double *row)
+{
+    PyObject *values = PyList_New(L->n_record);
+    if (values == NULL)
+        return -1;
+    for (int s = 0; s < L->n_record; s++) {
+        PyObject *f = PyFloat_FromDouble(row[s]);
+        if (f == NULL) {
+            Py_DECREF(values);
+            return -1;
+        }
+        PyList_SET_ITEM(values, s, f);
+    }
+    PyObject *t = PyLong_FromLongLong((long long)tick);
+    PyObject *done = t ? PyObject_CallFunctionObjArgs(L->sink, t, values, NULL) : NULL;
+    Py_XDECREF(t);
+    Py_DECREF(values);
+    if (done == NULL)
+        return -1;
+    Py_DECREF(done);
+    return 0;
+}
+
+/* The rows of the record ticks before ``upto``: written into the recording's buffers
+ * (loop_record_into) while they are finite and within the bound, else (and without the
+ * buffers) handed to the sink, which records the row and raises on it; -1 when it raised
+ * (the row it raised on is not counted, as in the Python loop). */
 static int record(Loop *L, int64_t upto)
 {
     while (L->rec_pos < L->n_ticks && L->record_ticks[L->rec_pos] < upto) {
@@ -588,41 +669,62 @@ static int record(Loop *L, int64_t upto)
             L->rec_pos++;
             continue;
         }
-        PyObject *values = PyList_New(L->n_record);
-        if (values == NULL)
+        int64_t n = L->rec_data ? *L->rec_count : 0;
+        int direct = L->rec_data != NULL && n >= 0 && n < L->rec_cap;
+        double *row = direct ? L->rec_data + n * L->n_record : L->scratch;
+        fill_row(L, tick, row);
+        if (direct && row_ok(L, row)) {
+            L->rec_ticks[n] = tick;
+            *L->rec_count = n + 1;
+        } else if (to_sink(L, tick, row) < 0) {
             return -1;
-        for (int s = 0; s < L->n_record; s++) {
-            Py_INCREF(Py_None);
-            PyList_SET_ITEM(values, s, Py_None);
         }
-        for (int e = 0; e < L->n_rec; e++) {
-            RecEntry *x = &L->rec[e];
-            const double *src;
-            if (x->cursor >= 0) {
-                Cursor *c = &L->cursors[x->cursor];
-                src = published(L, c->ring, advance(L, c, tick));
-            } else {
-                src = L->nodes[x->node].applied;
-            }
-            for (int q = 0; q < x->n_picks; q++) {
-                PyObject *f = PyFloat_FromDouble(src[x->picks[2 * q + 1]]);
-                if (f == NULL) {
-                    Py_DECREF(values);
-                    return -1;
-                }
-                Py_SETREF(PyList_GET_ITEM(values, x->picks[2 * q]), f);
-            }
-        }
-        PyObject *t = PyLong_FromLongLong((long long)tick);
-        PyObject *done = t ? PyObject_CallFunctionObjArgs(L->sink, t, values, NULL) : NULL;
-        Py_XDECREF(t);
-        Py_DECREF(values);
-        if (done == NULL)
-            return -1;
-        Py_DECREF(done);
         L->rec_pos++;
     }
     return 0;
+}
+
+/* loop_record_into(loop, data: float64 buffer of rows x n_record, ticks: int64 buffer of
+ * rows, count: int64 buffer of 1, bound: float or None): the loop writes its record rows
+ * there, ``count`` the rows written (by the loop and by the sink, which shares them), and
+ * calls the sink only for a row that is not finite or exceeds ``bound``. */
+PyObject *loop_record_into(PyObject *self, PyObject *args)
+{
+    PyObject *capsule, *data, *ticks, *count, *bound;
+    if (!PyArg_ParseTuple(args, "OOOOO", &capsule, &data, &ticks, &count, &bound))
+        return NULL;
+    Loop *L = PyCapsule_GetPointer(capsule, CAPSULE);
+    if (L == NULL)
+        return NULL;
+    if (L->rec_data_view.obj) {
+        PyErr_SetString(PyExc_ValueError, "loop_record_into: the loop has its buffers already");
+        return NULL;
+    }
+    double b = 0.0;
+    if (bound != Py_None && ((b = PyFloat_AsDouble(bound)) == -1.0 && PyErr_Occurred()))
+        return NULL;
+    if (get_buffer_flags(data, &L->rec_data_view, "d", PyBUF_WRITABLE) < 0)
+        return NULL;
+    if (get_buffer_flags(ticks, &L->rec_ticks_view, "q", PyBUF_WRITABLE) < 0 ||
+        get_buffer_flags(count, &L->rec_count_view, "q", PyBUF_WRITABLE) < 0)
+        goto fail;
+    Py_ssize_t rows = L->rec_ticks_view.len / 8;
+    if (L->rec_count_view.len != 8 || L->rec_data_view.len / 8 != rows * (Py_ssize_t)L->n_record) {
+        PyErr_SetString(PyExc_ValueError, "loop_record_into: the buffers do not match (rows x values, rows, 1)");
+        goto fail;
+    }
+    L->rec_data = L->rec_data_view.buf;
+    L->rec_ticks = L->rec_ticks_view.buf;
+    L->rec_count = L->rec_count_view.buf;
+    L->rec_cap = rows;
+    L->has_bound = bound != Py_None;
+    L->bound = b;
+    Py_RETURN_NONE;
+fail:
+    release_view(&L->rec_data_view);
+    release_view(&L->rec_ticks_view);
+    release_view(&L->rec_count_view);
+    return NULL;
 }
 
 static double seconds_now(void)

@@ -10,7 +10,8 @@ the interpreter's cost per call: the master's own logic and the ctypes layer, ab
 thirds of its time per macro step on the paper's schedules.
 
 The C loop steps until a budget of macro steps or time is spent, handing each record row to
-the sink as the Python loop does, and checks the signal handlers and ``interrupts.requested``
+the sink as the Python loop does (or, where the sink is a run's ``recording.Recording``,
+writing the rows into its arrays and calling it only for a row that diverges), and checks the signal handlers and ``interrupts.requested``
 between steps as the Python loop does. An FMU that is not pythonfmu's is called without the
 interpreter lock (as ctypes calls it), a pythonfmu FMU with it (it takes it anyway). When it
 stops early (a call returned Error or worse, an interrupt is pending, the sink or a signal
@@ -122,6 +123,9 @@ def build(stepper, reads, plan):
                                    np.array(ticks, dtype=np.int64), tuple(masks), fmu_access._PENDING_INTERRUPT,
                                    stepper.sink, stepper.lazy, interrupts,
                                    tuple(node.slave._python_fmu for node in nodes))
+    buffers = getattr(stepper.sink, "buffers", None)     # a Recording: its rows written from C
+    if buffers is not None and rec_plan:
+        native._native.loop_record_into(loop, *buffers)
     return loop, [q for *_, q in cursors]
 
 

@@ -15,19 +15,15 @@ depend on them: the row at t = 0 shows outputs computed from the initial inputs.
 from __future__ import annotations
 
 import gc
-import math
 import time as _time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .algorithm import Stepper
-from .errors import EndRequested, FmuCallError, InputError, PipoError, SimulationError
+from .errors import EndRequested, FmuCallError, InputError, PipoError
 from .fmu_access import FmuInstance, start_value
-
-
-class DivergenceError(SimulationError):
-    """A recorded value became non-finite or exceeded the scenario's ``max_abs``."""
+from .recording import DivergenceError, Recording
 
 
 @dataclass
@@ -132,23 +128,10 @@ def _attach(system, instances: dict) -> None:
         node.events = system.events_for(node.name, starts)
 
 
-def _recorder(system, rows: list, ticks: list):
-    """The stepper's sink: keep every row; stop on a non-finite value or past ``max_abs``."""
-    labels = [r[0] for r in system.record]
-    bound = system.scn.max_abs
-    isfinite = math.isfinite
-    seconds = system.tb.seconds
-
-    def sink(tick, values):
-        ticks.append(tick)
-        rows.append(values)
-        if all(map(isfinite, values)) and (bound is None or max(map(abs, values), default=0.0) <= bound):
-            return
-        for label, v in zip(labels, values):
-            if not math.isfinite(v) or (bound is not None and abs(v) > bound):
-                raise DivergenceError(f"run diverged: {label} = {v!r} at t = {seconds(tick):.9g} s"
-                                      + (f" (bound max_abs = {bound})" if bound is not None and math.isfinite(v) else ""))
-    return sink
+def _recording(system) -> Recording:
+    """The run's rows: room for every record tick and the row ``record_stop`` may add."""
+    return Recording([r[0] for r in system.record], len(system.record_ticks) + 1, system.scn.max_abs,
+                     system.tb.seconds, system.stop)
 
 
 def _step(stepper, progress) -> None:
@@ -168,9 +151,8 @@ def run(system, progress=None, tee=None) -> Run:
     ``tee(sink, system)`` returns a recorder to use in place of the run's own (it must call
     that one): ``run --isolate`` streams rows to its parent process with it."""
     wall0 = _time.perf_counter()
-    rows, ticks = [], []
     status, error = "complete", None
-    sink = _recorder(system, rows, ticks)
+    sink = recording = _recording(system)
     if tee is not None:
         sink = tee(sink, system)
     stepper, instances, extra = None, {}, {}
@@ -198,11 +180,10 @@ def run(system, progress=None, tee=None) -> Run:
         close_instances(instances)
     if stepper is not None:
         extra["loop"] = "compiled" if getattr(stepper, "compiled", False) else "python"   # compiled_loop
-    labels = [r[0] for r in system.record]
     steps = dict(zip(system.names, stepper.steps)) if stepper else {n: 0 for n in system.names}
-    t = system.tb.seconds_of(ticks)
-    data = np.array(rows, float).reshape(len(rows), len(labels))
-    return Run(t, {label: data[:, j] for j, label in enumerate(labels)}, steps, status, error,
+    t = system.tb.seconds_of(recording.written_ticks())
+    data = recording.rows()
+    return Run(t, {label: data[:, j] for j, label in enumerate(recording.labels)}, steps, status, error,
                _time.perf_counter() - wall0, extra)
 
 

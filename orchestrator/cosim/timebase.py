@@ -204,8 +204,10 @@ class TimeBase:
         tps = self.ticks_per_second
         if len(ticks) and tps < _EXACT:
             exact = np.asarray(ticks)      # integers within 64 bits: a signed integer array
-            if exact.dtype.kind == "i" and -_EXACT < int(exact.min()) and int(exact.max()) < _EXACT:
-                return exact.astype(np.float64) / float(tps)
+            if exact.dtype.kind == "i":
+                if -_EXACT < int(exact.min()) and int(exact.max()) < _EXACT:
+                    return exact.astype(np.float64) / float(tps)
+                ticks = exact.tolist()     # Python ints: Python's division, not numpy's
         return np.array([k / tps for k in ticks], dtype=np.float64)
 
     def fraction(self, ticks: int) -> Fraction:

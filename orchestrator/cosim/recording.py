@@ -1,0 +1,80 @@
+"""What a run records: one row of values per record tick, kept in preallocated arrays.
+
+``Recording(labels, rows, max_abs)`` holds room for ``rows`` rows (a run's record ticks and
+the row ``record_stop`` may add) of ``len(labels)`` float64 values, their ticks (int64) and
+how many are written (``count``). It is the stepper's sink: ``recording(tick, values)``
+writes the row, then raises ``DivergenceError`` if a value is not finite or exceeds
+``max_abs`` (m, or the unit of the signal; None: no bound); the row it raises on is kept.
+The compiled loop writes the rows into the same arrays itself (``buffers``,
+``_native.loop_record_into``) and calls the sink only for a row that would raise: no Python
+float, list or call per row.
+
+A clock whose ticks do not fit in 64 bits keeps them in a list (``rows`` is then only the
+initial room: the arrays grow); ``time`` gives the seconds of the rows written either way.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .errors import SimulationError
+
+_INT64_MAX = (1 << 63) - 1
+
+
+class DivergenceError(SimulationError):
+    """A recorded value became non-finite or exceeded the scenario's ``max_abs``."""
+
+
+class Recording:
+    """The rows of a run (module docstring)."""
+
+    def __init__(self, labels, rows: int, max_abs=None, seconds=None, last_tick: int = 0):
+        self.labels = list(labels)
+        self.bound = max_abs
+        self.seconds = seconds if seconds is not None else (lambda tick: tick)
+        self.data = np.empty((max(rows, 1), len(self.labels)), dtype=np.float64)
+        self.big_ticks = last_tick > _INT64_MAX          # then the ticks in a list
+        self.ticks = [] if self.big_ticks else np.empty(max(rows, 1), dtype=np.int64)
+        self.count = np.zeros(1, dtype=np.int64)
+
+    @property
+    def buffers(self):
+        """(data, ticks, count, bound) for the compiled loop to write into (None: it may
+        not, its ticks do not fit in 64 bits)."""
+        if self.big_ticks:
+            return None
+        return self.data, self.ticks, self.count, None if self.bound is None else float(self.bound)
+
+    def __call__(self, tick: int, values) -> None:
+        k = int(self.count[0])
+        if k == len(self.data):
+            self._grow()
+        self.data[k] = values
+        if self.big_ticks:
+            self.ticks.append(tick)
+        else:
+            self.ticks[k] = tick
+        self.count[0] = k + 1
+        bound = self.bound
+        if all(map(math.isfinite, values)) and (bound is None or max(map(abs, values), default=0.0) <= bound):
+            return
+        for label, v in zip(self.labels, values):
+            if not math.isfinite(v) or (bound is not None and abs(v) > bound):
+                raise DivergenceError(f"run diverged: {label} = {v!r} at t = {self.seconds(tick):.9g} s"
+                                      + (f" (bound max_abs = {bound})" if bound is not None and math.isfinite(v) else ""))
+
+    def _grow(self) -> None:
+        """Twice the room (only in Python: the compiled loop never fills its room)."""
+        self.data = np.concatenate((self.data, np.empty_like(self.data)))
+        if not self.big_ticks:
+            self.ticks = np.concatenate((self.ticks, np.empty_like(self.ticks)))
+
+    def rows(self) -> np.ndarray:
+        """The rows written, (rows, values) float64 (a view of the room)."""
+        return self.data[:int(self.count[0])]
+
+    def written_ticks(self):
+        """The ticks of the rows written (an int64 array, or a list of ints)."""
+        return self.ticks[:int(self.count[0])]

@@ -1,0 +1,69 @@
+"""A run's rows (orchestrator/cosim/recording.py): kept in preallocated arrays, the row that
+diverges kept and named, more rows than the room, ticks that do not fit in 64 bits."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from orchestrator.cosim.recording import DivergenceError, Recording
+from orchestrator.cosim.timebase import TimeBase
+
+TPS = 1000
+
+
+def test_rows_beyond_the_room_are_kept_in_order():
+    rec = Recording(["a", "b"], 2, seconds=lambda k: k / TPS)
+    for k in range(7):
+        rec(k, [float(k), -float(k)])
+    assert rec.rows().tolist() == [[float(k), -float(k)] for k in range(7)]
+    assert rec.written_ticks().tolist() == list(range(7))
+    assert rec.buffers[0].shape[0] >= 7 and rec.buffers[2][0] == 7
+
+
+@pytest.mark.parametrize("value, words", [(math.nan, ["run diverged: b = nan at t = 0.003 s"]),
+                                          (-7.5, ["run diverged: b = -7.5 at t = 0.003 s", "(bound max_abs = 5.0)"])])
+def test_the_row_that_diverges_is_kept_and_its_first_bad_value_named(value, words):
+    rec = Recording(["a", "b", "c"], 10, max_abs=5.0, seconds=lambda k: k / TPS)
+    rec(0, [1.0, 2.0, 3.0])
+    with pytest.raises(DivergenceError) as err:
+        rec(3, [1.0, value, 9.0])
+    assert all(w in str(err.value) for w in words)
+    assert rec.written_ticks().tolist() == [0, 3]
+    assert np.array_equal(rec.rows()[-1], [1.0, value, 9.0], equal_nan=True)
+
+
+def test_no_bound_lets_large_values_pass_but_not_infinite_ones():
+    rec = Recording(["a"], 3, seconds=lambda k: k / TPS)
+    rec(0, [1e300])
+    with pytest.raises(DivergenceError, match="a = inf"):
+        rec(1, [math.inf])
+
+
+def test_ticks_beyond_64_bits_are_kept_as_integers_and_their_seconds_exact():
+    """A clock of 10**15 ticks per second (the finest ``TimeBase`` makes) and a run of 10**5 s:
+    ticks past 2**63, so no buffers for the compiled loop, and each time Python's correctly
+    rounded division of the integers."""
+    tps = 10 ** 15
+    ticks = [0, 3 * 10 ** 18 + 1, 10 ** 20 - 7]
+    rec = Recording(["a"], 1, last_tick=ticks[-1])
+    for k in ticks:
+        rec(k, [0.0])
+    assert rec.buffers is None and rec.written_ticks() == ticks
+    assert _time_base(tps).seconds_of(rec.written_ticks()).tolist() == [k / tps for k in ticks]
+
+
+def test_int64_ticks_above_2_53_get_pythons_division_not_numpys():
+    """Ticks in an int64 array that a double cannot hold exactly: each divided as Python
+    divides integers (rounded once), as for a list of ints."""
+    tb = _time_base(3)
+    ticks = np.array([2 ** 53 + 1, 2 ** 60 + 3], dtype=np.int64)
+    assert tb.seconds_of(ticks).tolist() == [int(k) / 3 for k in ticks] == tb.seconds_of(ticks.tolist()).tolist()
+
+
+def _time_base(tps: int) -> TimeBase:
+    """A TimeBase of ``tps`` ticks per second (its constructor derives the clock from times)."""
+    tb = TimeBase.__new__(TimeBase)
+    tb.ticks_per_second = tps
+    return tb
