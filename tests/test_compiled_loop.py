@@ -128,10 +128,10 @@ def run(loaded, schedule, compiled: bool, lazy: bool = True, params=None, progre
                 interrupts.requested = True
             rows.append((tick, list(values)))      # (compared by their bits: NaN too, see ``bits``)
         record_ticks = list(range(0, stop + 1, record_step))
-        if recording:
-            keep = _Counted([r[0] for r in record], len(record_ticks) + 1, max_abs, lambda k: k / TPS, stop)
+        recorder = _Counted([r[0] for r in record], len(record_ticks) + 1, max_abs, lambda k: k / TPS, stop) \
+            if recording else keep
         stepper = Stepper(nodes, links, stop, TPS, gauss_seidel, order, record, record_ticks,
-                          sink=keep if sink else None, lazy=lazy)
+                          sink=recorder if sink else None, lazy=lazy)
         before = compiled_loop.ENABLED
         compiled_loop.ENABLED = compiled
         ended = None
@@ -150,11 +150,11 @@ def run(loaded, schedule, compiled: bool, lazy: bool = True, params=None, progre
             fmu_access._PENDING_INTERRUPT[0] = False
             interrupts.requested = False
         if recording:
-            rows = list(zip(keep.written_ticks().tolist(), keep.rows().tolist()))
+            rows = list(zip(recorder.written_ticks().tolist(), recorder.rows().tolist()))
         out = {"rows": [(tick, bits(values)) for tick, values in rows], "steps": list(stepper.steps), "ended": ended,
                "compiled": stepper.compiled, "states": [inst.state for inst in insts]}
         if recording:
-            out["sink_calls"] = keep.calls
+            out["sink_calls"] = recorder.calls
         return out
     finally:
         for inst in insts:
