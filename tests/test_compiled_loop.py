@@ -204,6 +204,18 @@ def test_a_recording_keeps_the_row_that_diverges_and_stops_both_loops_there(mixe
     assert compiled == dict(python, compiled=True, sink_calls=1)
 
 
+def test_a_run_that_records_more_than_the_room_goes_on_through_the_sink(mixer, monkeypatch):
+    """Room for 40 rows of a run of 201: the compiled loop writes 40, the sink the rest
+    (doubling the room), and the rows are those of the Python loop."""
+    from orchestrator.cosim import recording
+    schedule = ([1, 3], [0, 1], [Link(1, 0, 0, 0), Link(0, 1, 1, 0, 3)], False, [1, 0], 200, 1, None, None)
+    labels = 2 * len(OUTPUTS) + 2                   # both nodes' outputs and their one input each
+    monkeypatch.setattr(recording, "ROOM_BYTES", 40 * 8 * (labels + 1))
+    compiled, python = run(mixer, schedule, True, recording=True), run(mixer, schedule, False, recording=True)
+    assert compiled["sink_calls"] == 201 - 40 and len(compiled["rows"]) == 201
+    assert compiled == dict(python, compiled=True, sink_calls=161)
+
+
 def _floats(pattern_bits) -> list:
     return [struct.unpack("<d", struct.pack("<Q", b))[0] for b in pattern_bits]
 

@@ -67,3 +67,12 @@ def _time_base(tps: int) -> TimeBase:
     tb = TimeBase.__new__(TimeBase)
     tb.ticks_per_second = tps
     return tb
+
+
+def test_the_room_made_up_front_is_bounded_whatever_the_run_records():
+    """A run of 10**12 record ticks gets ROOM_BYTES of room at most, not a refusal."""
+    from orchestrator.cosim import recording
+    rec = Recording(["a", "b", "c"], 10 ** 12)
+    assert rec.data.nbytes + rec.ticks.nbytes <= recording.ROOM_BYTES
+    rec(0, [1.0, 2.0, 3.0])
+    assert rec.rows().tolist() == [[1.0, 2.0, 3.0]]

@@ -9,8 +9,10 @@ The compiled loop writes the rows into the same arrays itself (``buffers``,
 ``_native.loop_record_into``) and calls the sink only for a row that would raise: no Python
 float, list or call per row.
 
-A clock whose ticks do not fit in 64 bits keeps them in a list (``rows`` is then only the
-initial room: the arrays grow); ``time`` gives the seconds of the rows written either way.
+The room made up front is at most ``ROOM_BYTES`` (address space only: the pages are made
+as rows are written); a run that records more goes on through the sink, which doubles the
+room, once the compiled loop has filled it. A clock whose ticks do not fit in 64 bits keeps
+them in a list.
 """
 from __future__ import annotations
 
@@ -21,6 +23,7 @@ import numpy as np
 from .errors import SimulationError
 
 _INT64_MAX = (1 << 63) - 1
+ROOM_BYTES = 1 << 30           # the most room made before the first row (more as rows come)
 
 
 class DivergenceError(SimulationError):
@@ -34,9 +37,10 @@ class Recording:
         self.labels = list(labels)
         self.bound = max_abs
         self.seconds = seconds if seconds is not None else (lambda tick: tick)
-        self.data = np.empty((max(rows, 1), len(self.labels)), dtype=np.float64)
+        room = max(1, min(rows, ROOM_BYTES // (8 * (len(self.labels) + 1))))
+        self.data = np.empty((room, len(self.labels)), dtype=np.float64)
         self.big_ticks = last_tick > _INT64_MAX          # then the ticks in a list
-        self.ticks = [] if self.big_ticks else np.empty(max(rows, 1), dtype=np.int64)
+        self.ticks = [] if self.big_ticks else np.empty(room, dtype=np.int64)
         self.count = np.zeros(1, dtype=np.int64)
 
     @property
@@ -66,7 +70,7 @@ class Recording:
                                       + (f" (bound max_abs = {bound})" if bound is not None and math.isfinite(v) else ""))
 
     def _grow(self) -> None:
-        """Twice the room (only in Python: the compiled loop never fills its room)."""
+        """Twice the room (in Python: the compiled loop hands every row past its room here)."""
         self.data = np.concatenate((self.data, np.empty_like(self.data)))
         if not self.big_ticks:
             self.ticks = np.concatenate((self.ticks, np.empty_like(self.ticks)))
