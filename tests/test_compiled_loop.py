@@ -15,6 +15,7 @@ import math
 import struct
 from collections import deque
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -183,9 +184,14 @@ def test_the_compiled_loop_writes_into_a_recording_the_rows_python_hands_it(mixe
     at_stop = sum(1 for tick, _ in python["rows"] if tick == schedule[5])
     if python["ended"] is None:                    # only the row at the stop, recorded after the loop
         assert compiled["sink_calls"] == at_stop
-    elif diverged:                                 # the row that raised, or the row at the stop
-        assert compiled["sink_calls"] in (1, 1 + at_stop)
-    assert compiled == dict(python, compiled=True, sink_calls=compiled["sink_calls"])
+    elif diverged:                                 # the row that raised (in C, or the row at the stop)
+        assert compiled["sink_calls"] == 1
+    # (after another early end, record_stop hands the rows since the stop over in Python)
+    assert _without_calls(compiled) == dict(_without_calls(python), compiled=True)
+
+
+def _without_calls(outcome: dict) -> dict:
+    return {k: v for k, v in outcome.items() if k != "sink_calls"}
 
 
 def test_a_recording_keeps_the_row_that_diverges_and_stops_both_loops_there(mixer):
@@ -214,6 +220,46 @@ def test_a_run_that_records_more_than_the_room_goes_on_through_the_sink(mixer, m
     compiled, python = run(mixer, schedule, True, recording=True), run(mixer, schedule, False, recording=True)
     assert compiled["sink_calls"] == 201 - 40 and len(compiled["rows"]) == 201
     assert compiled == dict(python, compiled=True, sink_calls=161)
+
+
+def test_a_nan_recorded_by_the_compiled_loop_diverges_where_the_python_loop_does():
+    """Outputs that are NaN from the start (the mixer's ``ident`` NaN): the Python loop's
+    recording raises on the first row; the compiled loop's C check sends that row to it."""
+    schedule = ([5, 1], [0, 0], [Link(0, 0, 1, 0), Link(0, 0, 1, 1)], False, [0, 1], 20, 1, None, None)
+    python = run(MIXER[0], schedule, False, params={0: {"ident": math.nan}}, recording=True)
+    compiled = run(MIXER[0], schedule, True, params={0: {"ident": math.nan}}, recording=True)
+    assert python["ended"][0] == "DivergenceError" and "= nan at t = " in python["ended"][1]
+    assert compiled["sink_calls"] == 1 and compiled == dict(python, compiled=True, sink_calls=1)
+
+
+def test_the_recording_buffers_are_checked_before_the_loop_takes_them(monkeypatch):
+    """``loop_record_into`` refuses arrays of the wrong type, read-only ones and sizes that
+    do not match, each with one line, leaving the loop without buffers; a second set once it
+    has them; and the run then goes on with the good ones."""
+    real = native._native.loop_record_into
+    refusals = []
+
+    def checked(loop, data, ticks, count, bound):
+        frozen = data.copy()
+        frozen.flags.writeable = False
+        for bad, kind in (((np.zeros(data.shape, np.float32), ticks, count), TypeError),
+                          ((data, np.zeros(ticks.shape), count), TypeError),
+                          ((frozen, ticks, count), ValueError),          # numpy: "... is read-only"
+                          ((data[:-1], ticks, count), ValueError),
+                          ((data, ticks, np.zeros(2, np.int64)), ValueError)):
+            with pytest.raises(kind) as err:
+                real(loop, *bad, bound)
+            refusals.append(str(err.value))
+        real(loop, data, ticks, count, bound)
+        with pytest.raises(ValueError, match="has its buffers already"):
+            real(loop, data, ticks, count, bound)
+    monkeypatch.setattr(native._native, "loop_record_into", checked, raising=False)
+    schedule = ([1, 2], [0, 0], [Link(1, 0, 0, 0), Link(0, 1, 1, 0)], True, [0, 1], 30, 1, None, None)
+    compiled = run(MIXER[0], schedule, True, recording=True)
+    assert len(refusals) == 5 and all("\n" not in r and r for r in refusals)
+    assert any("loop_record_into: a buffer of float64" in r for r in refusals)
+    assert compiled["sink_calls"] == 1 and compiled == dict(run(MIXER[0], schedule, False, recording=True),
+                                                            compiled=True, sink_calls=1)
 
 
 def _floats(pattern_bits) -> list:

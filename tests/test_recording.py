@@ -69,10 +69,49 @@ def _time_base(tps: int) -> TimeBase:
     return tb
 
 
-def test_the_room_made_up_front_is_bounded_whatever_the_run_records():
-    """A run of 10**12 record ticks gets ROOM_BYTES of room at most, not a refusal."""
+def test_the_room_made_up_front_is_bounded_whatever_the_run_records(monkeypatch):
+    """A run of 10**12 record ticks gets ROOM_BYTES of room at most, and more as rows come."""
     from orchestrator.cosim import recording
+    monkeypatch.setattr(recording, "ROOM_BYTES", 1 << 20)
     rec = Recording(["a", "b", "c"], 10 ** 12)
     assert rec.data.nbytes + rec.ticks.nbytes <= recording.ROOM_BYTES
-    rec(0, [1.0, 2.0, 3.0])
-    assert rec.rows().tolist() == [[1.0, 2.0, 3.0]]
+    room = len(rec.data)
+    for k in range(room + 3):
+        rec(k, [1.0, 2.0, float(k)])
+    assert rec.rows()[:, 2].tolist() == [float(k) for k in range(room + 3)] and len(rec.data) == 2 * room
+
+
+def test_a_room_the_system_refuses_falls_back_to_a_small_one(monkeypatch):
+    """Where the address space is limited (``ulimit -v``) the room the run asks for up front
+    is refused: the recording starts smaller and grows, never a MemoryError at the start."""
+    from orchestrator.cosim import recording
+    real = np.empty
+
+    def refusing(shape, dtype=float):
+        if int(np.prod(shape)) > 4 * recording.FALLBACK_ROWS:
+            raise MemoryError
+        return real(shape, dtype)
+    monkeypatch.setattr(recording.np, "empty", refusing)
+    rec = Recording(["a", "b"], 10 ** 9)
+    assert len(rec.data) == recording.FALLBACK_ROWS
+    rec(0, [1.0, 2.0])
+    assert rec.rows().tolist() == [[1.0, 2.0]]
+
+
+@pytest.mark.parametrize("bound", [2 ** 53 + 3, 2 ** 53 + 1, 2 ** 60 + 7, 10 ** 17 + 1, 3, 12.5, 1e300,
+                                   *range(2 ** 54, 2 ** 54 + 8)])
+def test_the_compiled_loops_bound_is_the_largest_float_not_above_max_abs(bound):
+    """The float bound handed to C (``c_bound``) never lets pass a value the exact bound
+    stops: it is at most ``max_abs`` (Python's exact comparison of int and float) and the
+    next float is above it, so C's test ``|v| > bound`` flags every |v| > max_abs."""
+    from orchestrator.cosim.recording import c_bound
+    b = c_bound(bound)
+    assert isinstance(b, float) and b <= bound < math.nextafter(b, math.inf)
+
+
+def test_a_bound_beyond_every_float_is_no_bound_for_the_compiled_loop():
+    from orchestrator.cosim.recording import c_bound
+    assert c_bound(10 ** 400) is None and c_bound(None) is None and c_bound(math.inf) == math.inf
+    rec = Recording(["a"], 4, max_abs=10 ** 400)
+    rec(0, [1e308])                                       # within it: no divergence
+    assert rec.buffers[3] is None

@@ -12,7 +12,8 @@
  * last, stamped by the end of the producer's step or, on a Gauss-Seidel connection that
  * runs with the order, by its start. Record rows go to the sink as they are made (from here,
  * as the Python loop hands them over; an exception it raises, a divergence, stops the loop
- * there). ``loop_run`` steps until its budget of macro steps or time is spent, a signal
+ * there), or, given a run's arrays (``loop_record_into``), are written there, the sink
+ * called only for a row that diverges or finds the room full. ``loop_run`` steps until its budget of macro steps or time is spent, a signal
  * handler raises (checked every macro step), an FMI call returns Error or worse, an interrupt is pending (pythonfmu's guard holds it
  * in a list), or a node has events due (the Python side applies them with fmi2SetXxx by
  * name, ``loop_events_applied``, and the loop goes on from that node); ``loop_state`` gives
@@ -87,7 +88,7 @@ typedef struct {
 typedef struct {
     int n_nodes, n_cursors, n_rec, n_record, lazy;
     int64_t stop, tps, n_ticks;
-    PyObject *sink;                /* sink(tick, values) for every record row, or None */
+    PyObject *sink;                /* sink(tick, values) for the record rows (see record), or None */
     PyObject *requests;            /* the module whose ``requested`` is a stop request (cosim.interrupts) */
     PyObject *requested_name;
     Ring *rings;                   /* one per node (its own publications) */
@@ -193,7 +194,7 @@ static void *zalloc(size_t n)
 
 /* A C-contiguous buffer of 8-byte items of the format given ("q" int64, "d" float64),
  * writable if ``flags`` has PyBUF_WRITABLE. */
-static int get_buffer_flags(PyObject *obj, Py_buffer *view, const char *format, int flags)
+static int get_buffer_flags(PyObject *obj, Py_buffer *view, const char *format, int flags, const char *who)
 {
     if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | flags) < 0)
         return -1;
@@ -203,7 +204,7 @@ static int get_buffer_flags(PyObject *obj, Py_buffer *view, const char *format, 
     if (view->itemsize != 8 || (strcmp(f, format) != 0 && !(format[0] == 'q' && strcmp(f, "l") == 0))) {
         PyBuffer_Release(view);
         view->obj = NULL;
-        PyErr_Format(PyExc_TypeError, "loop_new: a buffer of %s expected", format[0] == 'd' ? "float64" : "int64");
+        PyErr_Format(PyExc_TypeError, "%s: a buffer of %s expected", who, format[0] == 'd' ? "float64" : "int64");
         return -1;
     }
     return 0;
@@ -211,7 +212,7 @@ static int get_buffer_flags(PyObject *obj, Py_buffer *view, const char *format, 
 
 static int get_buffer(PyObject *obj, Py_buffer *view, const char *format)
 {
-    return get_buffer_flags(obj, view, format, 0);
+    return get_buffer_flags(obj, view, format, 0, "loop_new");
 }
 
 /* loop_new(spec: int64 buffer, initial: float64 buffer (every node's initial outputs, in node
@@ -687,7 +688,8 @@ static int record(Loop *L, int64_t upto)
 /* loop_record_into(loop, data: float64 buffer of rows x n_record, ticks: int64 buffer of
  * rows, count: int64 buffer of 1, bound: float or None): the loop writes its record rows
  * there, ``count`` the rows written (by the loop and by the sink, which shares them), and
- * calls the sink only for a row that is not finite or exceeds ``bound``. */
+ * calls the sink only for a row that is not finite or exceeds ``bound``, and for every row
+ * once ``count`` reaches the room (the sink grows its own arrays). */
 PyObject *loop_record_into(PyObject *self, PyObject *args)
 {
     PyObject *capsule, *data, *ticks, *count, *bound;
@@ -703,10 +705,10 @@ PyObject *loop_record_into(PyObject *self, PyObject *args)
     double b = 0.0;
     if (bound != Py_None && ((b = PyFloat_AsDouble(bound)) == -1.0 && PyErr_Occurred()))
         return NULL;
-    if (get_buffer_flags(data, &L->rec_data_view, "d", PyBUF_WRITABLE) < 0)
+    if (get_buffer_flags(data, &L->rec_data_view, "d", PyBUF_WRITABLE, "loop_record_into") < 0)
         return NULL;
-    if (get_buffer_flags(ticks, &L->rec_ticks_view, "q", PyBUF_WRITABLE) < 0 ||
-        get_buffer_flags(count, &L->rec_count_view, "q", PyBUF_WRITABLE) < 0)
+    if (get_buffer_flags(ticks, &L->rec_ticks_view, "q", PyBUF_WRITABLE, "loop_record_into") < 0 ||
+        get_buffer_flags(count, &L->rec_count_view, "q", PyBUF_WRITABLE, "loop_record_into") < 0)
         goto fail;
     Py_ssize_t rows = L->rec_ticks_view.len / 8;
     if (L->rec_count_view.len != 8 || L->rec_data_view.len / 8 != rows * (Py_ssize_t)L->n_record) {

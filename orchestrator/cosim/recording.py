@@ -24,6 +24,7 @@ from .errors import SimulationError
 
 _INT64_MAX = (1 << 63) - 1
 ROOM_BYTES = 1 << 30           # the most room made before the first row (more as rows come)
+FALLBACK_ROWS = 1 << 16        # the room where the system refuses that much address space
 
 
 class DivergenceError(SimulationError):
@@ -38,7 +39,11 @@ class Recording:
         self.bound = max_abs
         self.seconds = seconds if seconds is not None else (lambda tick: tick)
         room = max(1, min(rows, ROOM_BYTES // (8 * (len(self.labels) + 1))))
-        self.data = np.empty((room, len(self.labels)), dtype=np.float64)
+        try:
+            self.data = np.empty((room, len(self.labels)), dtype=np.float64)
+        except MemoryError:      # a limit on address space: the room grows as rows come
+            room = min(room, FALLBACK_ROWS)
+            self.data = np.empty((room, len(self.labels)), dtype=np.float64)
         self.big_ticks = last_tick > _INT64_MAX          # then the ticks in a list
         self.ticks = [] if self.big_ticks else np.empty(room, dtype=np.int64)
         self.count = np.zeros(1, dtype=np.int64)
@@ -46,10 +51,10 @@ class Recording:
     @property
     def buffers(self):
         """(data, ticks, count, bound) for the compiled loop to write into (None: it may
-        not, its ticks do not fit in 64 bits)."""
+        not, its ticks do not fit in 64 bits); the bound a float (``c_bound``)."""
         if self.big_ticks:
             return None
-        return self.data, self.ticks, self.count, None if self.bound is None else float(self.bound)
+        return self.data, self.ticks, self.count, c_bound(self.bound)
 
     def __call__(self, tick: int, values) -> None:
         k = int(self.count[0])
@@ -70,10 +75,11 @@ class Recording:
                                       + (f" (bound max_abs = {bound})" if bound is not None and math.isfinite(v) else ""))
 
     def _grow(self) -> None:
-        """Twice the room (in Python: the compiled loop hands every row past its room here)."""
-        self.data = np.concatenate((self.data, np.empty_like(self.data)))
+        """Twice the room (in Python: the compiled loop hands every row past its room here);
+        the new half is not written until rows come."""
+        self.data = _doubled(self.data)
         if not self.big_ticks:
-            self.ticks = np.concatenate((self.ticks, np.empty_like(self.ticks)))
+            self.ticks = _doubled(self.ticks)
 
     def rows(self) -> np.ndarray:
         """The rows written, (rows, values) float64 (a view of the room)."""
@@ -82,3 +88,25 @@ class Recording:
     def written_ticks(self):
         """The ticks of the rows written (an int64 array, or a list of ints)."""
         return self.ticks[:int(self.count[0])]
+
+
+def _doubled(a: np.ndarray) -> np.ndarray:
+    out = np.empty((2 * len(a),) + a.shape[1:], dtype=a.dtype)
+    out[:len(a)] = a
+    return out
+
+
+def c_bound(bound) -> float | None:
+    """``max_abs`` as the compiled loop's float bound, never looser than the exact one: an
+    integer that rounds up to its float is taken one float lower (a value equal to the
+    float must still diverge), one beyond every float is no bound at all (no finite value
+    exceeds it). A stricter bound only sends a row to the sink, which judges it exactly."""
+    if bound is None:
+        return None
+    try:
+        b = float(bound)
+    except OverflowError:
+        return None
+    if isinstance(bound, int) and b > bound:
+        b = math.nextafter(b, 0.0)
+    return b

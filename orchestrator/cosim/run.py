@@ -135,8 +135,9 @@ def _recording(system) -> Recording:
 
 
 def _step(stepper, progress) -> None:
-    # the loop makes no reference cycles: without the cyclic collector's passes over the
-    # growing record (each one longer than the last) a run costs the same per step
+    # the loop makes no reference cycles: without the cyclic collector's passes over every
+    # object made since the last (in the Python loop, the rows handed to the recording) a run
+    # costs the same per step
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:

@@ -1,6 +1,7 @@
 """Damping estimates from a response: the logarithmic decrement, as the paper used."""
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -87,11 +88,11 @@ def leading_singular(a, k: int, seed: int = 0) -> tuple:
     more significant singular values than are kept) to about 1e-5 on the modes of 5 % share
     or more (``gaussian``'s matrix: 7e-6 sdof-experiment, 1.3e-5 mdof-experiment; numpy's
     generator gave 1.5e-5 and 1.2e-5), at a fifth to a tenth of the cost."""
-    a = np.asarray(a, float)
+    a = np.ascontiguousarray(a, dtype=float)      # a Hankel view copied once, not by each product
     if 2 * k >= min(a.shape):
         _, sing, vh = np.linalg.svd(a, full_matrices=False)
         return sing, vh
-    sketch = a @ gaussian((a.shape[1], k), seed)
+    sketch = a @ _test_matrix(a.shape[1], k, seed)
     q = np.linalg.qr(sketch)[0]
     q = np.linalg.qr(a @ np.linalg.qr(a.T @ q)[0])[0]     # one power iteration, re-orthonormalised
     _, sing, vh = np.linalg.svd(q.T @ a, full_matrices=False)
@@ -107,6 +108,15 @@ def median(x) -> float:
     half = len(x) // 2
     part = np.partition(x, [half - 1, half] if len(x) % 2 == 0 else [half])
     return float(part[half] if len(x) % 2 else (part[half - 1] + part[half]) / 2.0)
+
+
+@functools.lru_cache(maxsize=8)
+def _test_matrix(n: int, k: int, seed: int) -> np.ndarray:
+    """``gaussian((n, k), seed)``, made once per shape (a sweep's points fit responses of one
+    length: 0.6 ms a point), read-only."""
+    g = gaussian((n, k), seed)
+    g.flags.writeable = False
+    return g
 
 
 def gaussian(shape: tuple, seed: int = 0) -> np.ndarray:
