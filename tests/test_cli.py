@@ -316,14 +316,16 @@ def test_run_loads_no_module_it_has_no_use_for(fmu_dir, tmp_path):
     """The command's own process, through a whole ``run``, never imports numpy.ma (numpy's
     ``unique`` and ``median`` would: 15-20 ms), numpy.random (10 ms) or threadpoolctl
     (BLAS is on one thread from the start), nor any drawing module (the helper draws), nor
-    fmpy, attrs or lxml (the master reads model descriptions and calls FMUs itself: 0.06 s)."""
+    fmpy, attrs or lxml (the master reads model descriptions and calls FMUs itself: 0.06 s),
+    nor hashlib's OpenSSL (the FMUs check their bundle with the interpreter's own SHA-256,
+    and golden digests are made only for a golden expectation: 3-4 ms)."""
     if len(os.sched_getaffinity(0)) < 2:
         pytest.skip("one usable core: no helper process, the plot is drawn in the command's own")
     code = (
         "import atexit, sys\n"
         "def left():\n"
         "    names = ('numpy.ma', 'numpy.random', 'threadpoolctl', 'PIL', 'matplotlib', 'orchestrator.cosim.raster',\n"
-        "             'fmpy', 'attrs', 'lxml')\n"
+        "             'fmpy', 'attrs', 'lxml', '_hashlib')\n"
         "    print(sorted(n for n in names if n in sys.modules))\n"
         "atexit.register(left)\n"
         "import orchestrator.cli as cli\n"

@@ -29,7 +29,7 @@ def test_fmu_validates_and_simulates_alone(fmu_paths, name):
 
 
 def test_fmu_code_imports_only_the_standard_library():
-    allowed = set(sys.stdlib_module_names) | {"pythonfmu"}
+    allowed = set(sys.stdlib_module_names) | {"pythonfmu", "_sha2"}     # _sha2: Python 3.12's _sha256
     for rel in build.BUNDLED:
         tree = ast.parse((build.HERE / rel).read_text())
         for node in ast.walk(tree):
@@ -288,3 +288,17 @@ def test_fmu_descriptions_carry_units_and_experiment(fmu_paths):
         assert math.isclose(float(loaded.variables["k2"].start), 100.0)
     finally:
         loaded.close()
+
+
+def test_the_bundle_digest_is_hashlibs_sha256():
+    """The FMUs' bundle check hashes with the interpreter's own SHA-256 (no OpenSSL to load):
+    the digest is hashlib's, so FMUs built before and after agree."""
+    import hashlib
+
+    from components.fmu.digest import digest
+    items = [("pkg/b.py", b"x" * 100_000), ("pkg/a.py", b"\0\1 plant"), ("z.py", b"")]
+    h = hashlib.sha256()
+    for rel, data in sorted(items):
+        h.update(rel.encode())
+        h.update(data)
+    assert digest(items) == h.hexdigest()

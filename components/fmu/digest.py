@@ -2,13 +2,20 @@
 imported inside FMUs, and by the build without the models or pythonfmu)."""
 from __future__ import annotations
 
-import hashlib
 import os
+
+try:        # the interpreter's own SHA-256, the same digest without loading OpenSSL (hashlib's
+    from _sha256 import sha256      # first import, 3-4 ms in every process that hosts an FMU)
+except ImportError:                 # Python 3.12 and later name the module _sha2
+    try:
+        from _sha2 import sha256
+    except ImportError:             # an interpreter built without them
+        from hashlib import sha256
 
 
 def digest(items) -> str:
     """SHA-256 over ``items``, (relative path with "/", bytes) pairs, in path order."""
-    h = hashlib.sha256()
+    h = sha256()
     for rel, data in sorted(items):
         h.update(rel.encode())
         h.update(data)

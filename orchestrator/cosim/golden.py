@@ -14,7 +14,6 @@ A comparison with a golden made from another scenario or other FMUs says so firs
 from __future__ import annotations
 
 import fnmatch
-import hashlib
 import re
 import zipfile
 from dataclasses import dataclass
@@ -30,11 +29,13 @@ _VOLATILE = re.compile(rb'\s(?:guid|generationDateAndTime)="[^"]*"')
 
 
 def scenario_digest(scn) -> str:
+    import hashlib          # here: a run without a golden expectation never loads OpenSSL (3-4 ms)
     return hashlib.sha256(to_toml(scenario_document(scn)).encode("utf-8")).hexdigest()
 
 
 def fmu_digest(path) -> str:
     """SHA-256 of an FMU's content, without its per-build GUID and date."""
+    import hashlib
     h = hashlib.sha256()
     with zipfile.ZipFile(path) as z:
         for name in sorted(z.namelist()):
