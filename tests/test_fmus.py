@@ -29,7 +29,7 @@ def test_fmu_validates_and_simulates_alone(fmu_paths, name):
 
 
 def test_fmu_code_imports_only_the_standard_library():
-    allowed = set(sys.stdlib_module_names) | {"pythonfmu", "_sha2"}     # _sha2: Python 3.12's _sha256
+    allowed = set(sys.stdlib_module_names) | {"pythonfmu", "_sha256", "_sha2"}   # SHA-256 before and from 3.12
     for rel in build.BUNDLED:
         tree = ast.parse((build.HERE / rel).read_text())
         for node in ast.walk(tree):
@@ -294,8 +294,12 @@ def test_the_bundle_digest_is_hashlibs_sha256():
     """The FMUs' bundle check hashes with the interpreter's own SHA-256 (no OpenSSL to load):
     the digest is hashlib's, so FMUs built before and after agree."""
     import hashlib
+    import importlib.util
 
+    from components.fmu import digest as module
     from components.fmu.digest import digest
+    if importlib.util.find_spec("_sha256") or importlib.util.find_spec("_sha2"):
+        assert module.sha256.__module__ in ("_sha256", "_sha2")         # not hashlib's (OpenSSL)
     items = [("pkg/b.py", b"x" * 100_000), ("pkg/a.py", b"\0\1 plant"), ("z.py", b"")]
     h = hashlib.sha256()
     for rel, data in sorted(items):

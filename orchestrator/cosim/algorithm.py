@@ -90,7 +90,9 @@ class Stepper:
     """Runs nodes and links from 0 to ``stop`` ticks; see the module docstring.
 
     ``record`` is a list of ``(label, "out"|"in", node index, position)``; the values are
-    sampled at the ticks in ``record_ticks`` and handed to ``sink(tick, values)``.
+    sampled at the ticks in ``record_ticks`` and handed to ``sink(tick, values)`` (the
+    compiled loop writes them into a sink that is a run's ``recording.Recording`` itself,
+    calling it only for a row that diverges or finds the room full).
     ``lazy=False`` sets every input and fetches every output on every step.
     """
 
