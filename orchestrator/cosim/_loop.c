@@ -202,8 +202,7 @@ static int get_buffer_flags(PyObject *obj, Py_buffer *view, const char *format, 
     if (*f == '<' || *f == '=' || *f == '@')
         f++;
     if (view->itemsize != 8 || (strcmp(f, format) != 0 && !(format[0] == 'q' && strcmp(f, "l") == 0))) {
-        PyBuffer_Release(view);
-        view->obj = NULL;
+        release_view(view);
         PyErr_Format(PyExc_TypeError, "%s: a buffer of %s expected", who, format[0] == 'd' ? "float64" : "int64");
         return -1;
     }
