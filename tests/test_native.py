@@ -37,10 +37,17 @@ def cases():
     edges = [v for j in range(-25, 25) for base in (1.0, 9.9999999999999995, 5.0, 2.5)
              for v in near(base * 10.0 ** j)]
     odd = rng.integers(2 ** 52, 2 ** 53, 40000) | 1          # m / 2^j: exact decimals ending in 5 (ties)
+    # every binary exponent from below 1e-16 to above 2^52, both ends of each mantissa range
+    # among them: the exact path's first guess of the decimal exponent comes from the binary one
+    exponents = np.arange(-56, 55)
+    mantissa = rng.integers(0, 2 ** 52, (len(exponents), 400), dtype=np.uint64)
+    mantissa[:, 0], mantissa[:, 1] = 0, 2 ** 52 - 1
+    binades = (((exponents + 1023).astype(np.uint64)[:, None] << np.uint64(52)) | mantissa).view(np.float64)
     return {
         "every bit pattern": bits.view(np.float64),
         "magnitudes 1e-20 to 1e20": rng.uniform(-1, 1, (50000, 4)) * 10.0 ** rng.integers(-20, 21, (50000, 4)),
         "powers of ten and their neighbours": np.array(edges + [-v for v in edges]).reshape(-1, 1),
+        "every binade of the exact path": binades.reshape(-1, 4),
         "ties to even": np.concatenate([(odd * 2.0 ** -j).reshape(-1, 4) for j in range(1, 64, 3)]),
         "special values": np.array([[0.0, -0.0, np.inf, -np.inf, -np.nan, np.nan, 5e-324, -2.2250738585072014e-308,
                                      2.0 ** 52, 2.0 ** 52 - 0.5, 1e16, 1e17, 1e-16, 1e-4, 9.999999999999999e-5,

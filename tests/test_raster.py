@@ -269,22 +269,30 @@ def test_dash_ends_are_every_point_and_every_dash_boundary_once():
 def test_warming_up_draws_nothing_different(tmp_path):
     """``warm`` (a helper's job before the plot) reads the fonts and runs the drawing once;
     the figure drawn after it is the same, byte for byte, as one drawn cold in a new
-    process, and the fonts are not read again."""
+    process, and the fonts are not read again. After it Pillow keeps freed image memory
+    (``keep_image_memory``): a figure drawn on the blocks another figure painted and freed
+    is the same too."""
     import subprocess
     import sys
     import textwrap
     code = textwrap.dedent("""
         import sys, numpy as np
         from orchestrator.cosim import raster
+        from PIL import Image
+        t = np.linspace(0, 2, 400)
         if sys.argv[1] == "warm":
             raster.warm()
             fonts = dict(raster._FONTS)
-        t = np.linspace(0, 2, 400)
+            other = raster.Axes([raster.Line(t, np.cos(9 * t), "C3", 6.0)], (0, 2), None, ylabel="y")
+            raster.Figure([other, other], (8.0, 5.0), raster.margins(8, 1), "another").png()
+            before = Image.core.get_stats()["reused_blocks"]
         ax = raster.Axes([raster.Line(t, np.exp(-t) * np.sin(20 * t), label="x1"),
                           raster.Line(t, np.exp(-t), "k", 0.8, ":", label="envelope")], (0, 2), None,
                          ylabel="x1 (m)", xlabel="time (s)")
         raster.Figure([ax], (8.0, 3.0), raster.margins(8, 1), "a run").save(sys.argv[2])
         if sys.argv[1] == "warm":
+            assert Image.core.get_blocks_max() >= raster.KEPT_BLOCKS
+            assert Image.core.get_stats()["reused_blocks"] > before, "drawn on new memory, not on kept blocks"
             assert fonts and set(raster._FONTS) == set(fonts), "the figure needed fonts the warm-up did not read"
             assert all(raster._FONTS[k] is v for k, v in fonts.items()), "fonts read again"
     """)

@@ -6,9 +6,9 @@
  * "%.17g" % value writes it (17 significant digits, so it reads back bit for bit). Values
  * from 1e-16 up to 2**52 in magnitude take an exact integer path: the value m 2^e times
  * 10^k (k = 16 - its decimal exponent) is m 5^k shifted right by -(e + k) bits, rounded to
- * nearest with ties to even, which is a 17-digit integer. Every other value (zero, inf,
- * NaN, subnormal, very small or large) is formatted by PyOS_double_to_string, the function
- * Python's "%" itself calls.
+ * nearest with ties to even, which is a 17-digit integer. Zeros are written as they are
+ * ("0", "-0"). Every other value (inf, NaN, subnormal, very small or large) is formatted
+ * by PyOS_double_to_string, the function Python's "%" itself calls.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -21,14 +21,21 @@
 static const uint64_t TEN16 = 10000000000000000ULL;
 static const uint64_t TEN17 = 100000000000000000ULL;
 
+static unsigned __int128 POW5[33];       /* 5^k, k = 0..32 (5^32 < 2^75), filled at import */
+
+static void fill_pow5(void)
+{
+    POW5[0] = 1;
+    for (int k = 1; k <= 32; k++)
+        POW5[k] = POW5[k - 1] * 5u;
+}
+
 /* m 10^k 2^e (m < 2^53, 0 <= k <= 32) as an integer: its floor, and rounded to nearest
  * with ties to even (``rounded``); 0 when the shift would be to the left (the caller then
  * takes the general path). */
-static uint64_t scaled(uint64_t m, int e, int k, uint64_t *rounded)
+static inline uint64_t scaled(uint64_t m, int e, int k, uint64_t *rounded)
 {
-    unsigned __int128 p = m;
-    for (int i = 0; i < k; i++)
-        p *= 5u;                          /* m 5^k < 2^53 5^32 < 2^128 */
+    unsigned __int128 p = POW5[k] * m;    /* m 5^k < 2^53 5^32 < 2^128 */
     int s = -(e + k);
     if (s <= 0 || s >= 128)
         return 0;
@@ -43,7 +50,7 @@ static uint64_t scaled(uint64_t m, int e, int k, uint64_t *rounded)
 
 /* The 17 significant digits and decimal exponent of a finite |x| in the exact path's
  * range; 0 when x is outside it. */
-static int digits17(double a, uint64_t *digits, int *exponent)
+static inline int digits17(double a, uint64_t *digits, int *exponent)
 {
     uint64_t bits;
     memcpy(&bits, &a, sizeof bits);
@@ -54,7 +61,10 @@ static int digits17(double a, uint64_t *digits, int *exponent)
     int e = biased - 1075;                /* a = m 2^e */
     if (e >= 0 || a < 1e-16)
         return 0;
-    int x = (int)floor(log10(a));         /* the decimal exponent, corrected below */
+    /* floor(log10 2^(biased - 1023)) (78913 / 2^18 is log10 2 to within 2^-24; the shift
+     * of a negative product is gcc's and clang's floor): the decimal exponent of a, or one
+     * below it, corrected below */
+    int x = ((biased - 1023) * 78913) >> 18;
     for (int tries = 0; tries < 3; tries++) {
         int k = 16 - x;
         uint64_t n, floor_n;
@@ -81,13 +91,21 @@ static int digits17(double a, uint64_t *digits, int *exponent)
 
 /* "%.17g" of the exact path: fixed notation for -4 <= exponent < 17, else d.ddde[+-]XX,
  * trailing zeros of the fraction (and a bare point) removed. Returns the length. */
-static int format_exact(char *out, int negative, uint64_t n, int x)
+static const char PAIRS[201] =
+    "00010203040506070809101112131415161718192021222324252627282930313233343536373839"
+    "40414243444546474849505152535455565758596061626364656667686970717273747576777879"
+    "8081828384858687888990919293949596979899";
+
+static inline int format_exact(char *out, int negative, uint64_t n, int x)
 {
-    char d[17];
-    for (int i = 16; i >= 0; i--) {
-        d[i] = (char)('0' + n % 10);
-        n /= 10;
+    char d[18];
+    for (int i = 15; i >= 1; i -= 2) {    /* two digits at a time, d[16] d[15] first */
+        unsigned r = (unsigned)(n % 100);
+        n /= 100;
+        d[i] = PAIRS[2 * r];
+        d[i + 1] = PAIRS[2 * r + 1];
     }
+    d[0] = (char)('0' + n);               /* n < 10^17: one digit left */
     int last = 16;                        /* the last digit kept */
     char *p = out;
     if (negative)
@@ -137,10 +155,16 @@ static int format_exact(char *out, int negative, uint64_t n, int x)
 }
 
 /* One value as "%.17g" writes it; returns the length, -1 on a memory error. */
-static int format_value(char *out, double v)
+static inline int format_value(char *out, double v)
 {
     uint64_t n;
     int x;
+    if (v == 0.0) {                       /* "0", "-0" */
+        int negative = signbit(v) != 0;
+        out[0] = '-';
+        out[negative] = '0';
+        return 1 + negative;
+    }
     if (digits17(fabs(v), &n, &x))
         return format_exact(out, signbit(v) != 0, n, x);
     char *s = PyOS_double_to_string(v, 'g', 17, 0, NULL);
@@ -225,5 +249,6 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_native", "Compiled 
 
 PyMODINIT_FUNC PyInit__native(void)
 {
+    fill_pow5();
     return PyModule_Create(&module);
 }

@@ -3,7 +3,7 @@ exactly; ``None`` here where the extension was not built (no C compiler at insta
 ``PIPO_COSIM_NO_NATIVE`` is set, and the twin is used.
 
 - ``csv_text(rows)``: a C-contiguous 2-D float64 array as CSV rows, each value as
-  ``"%.17g" % value`` writes it (``results.csv_rows`` is the twin), about 0.1 us a value
+  ``"%.17g" % value`` writes it (``results.csv_rows`` is the twin), about 0.04 us a value
   against 0.8 us.
 """
 from __future__ import annotations

@@ -408,11 +408,31 @@ class Figure:
         return p
 
 
+KEPT_BLOCK_BYTES = 1 << 20     # Pillow's image memory in blocks of this size ...
+KEPT_BLOCKS = 64               # ... and this many of them kept when an image is freed (64 MiB at most)
+
+
+def keep_image_memory() -> None:
+    """Have Pillow keep the memory of the images it frees for the next (its block
+    allocator, ``KEPT_BLOCKS`` blocks of ``KEPT_BLOCK_BYTES``), in a process that draws
+    more than one figure. Pillow frees an image's memory by default, and the next
+    canvas, five megapixels at ``SCALE`` for a run plot, is new memory that the system
+    supplies page by page as it is first painted. Blocks of one size serve any image of a
+    figure's width, whatever its height: the run plot that follows ``warm``'s figure, and
+    the run plot of a three-floor chain 75 -> 68 ms (one helper's first plot after
+    ``plots.warm``)."""
+    from PIL import Image
+    if Image.core.get_blocks_max() < KEPT_BLOCKS:
+        Image.core.set_block_size(KEPT_BLOCK_BYTES)
+        Image.core.set_blocks_max(KEPT_BLOCKS)
+
+
 def warm() -> None:
     """Draw a small figure of every kind of mark and throw it away: a process that will
     draw later (a helper, while the loop steps) then has the fonts read, the modules
     imported and the code paths run once, and its first real figure costs what any other
-    does (0.02-0.04 s less)."""
+    does (0.02-0.04 s less); and it keeps Pillow's image memory (``keep_image_memory``)."""
+    keep_image_memory()
     x = np.linspace(0.0, 1.0, 64)
     lines = [Line(x, np.sin(6 * x), "C0", label="a"), Line(x, np.cos(6 * x), "k", 0.8, ":", label="b"),
              Line(x, 0.5 * x, "0.55", 1.0, "--", label="c")]

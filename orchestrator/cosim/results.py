@@ -43,7 +43,7 @@ HELPER_VALUES = 32768       # fewer values (rows times columns, about 25 ms of f
 def write_csv(path: Path, time, signals: dict, header_lines=(), helper=None) -> None:
     """``time`` then one column per signal, 17 significant digits (reads back bit for bit);
     ``header_lines`` (each starting with ``#``) go before the column names. ``helper`` (a
-    ``helper.Helper``), when the formatting is in pure Python (0.8 us a value, against 0.1
+    ``helper.Helper``), when the formatting is in pure Python (0.8 us a value, against 0.04
     compiled): the last ``HELPER_SHARE`` of the rows are formatted there while the first are
     formatted here; here if that fails. The file is the same either way."""
     names = list(signals)
