@@ -39,7 +39,7 @@ def simulate(scn, progress=None, build=True, log=None, tee=None, uncontrolled=Fa
     """Run a checked scenario. Faults and interrupts end the run early but keep what was
     recorded: ``summary["status"]`` is then "failed" or "interrupted" with ``error``.
     ``tee(sink, system)``: a recorder to use in place of the run's own (it must call that
-    one); ``run --isolate`` streams rows with it. ``uncontrolled``: also co-simulate the
+    one), to see each row as it is recorded. ``uncontrolled``: also co-simulate the
     scenario with every PIPO gain 0 and keep it as the uncontrolled response (else the
     linear model's is kept). ``theory``: the linear analysis already made for this run
     (``pipo.summary.theory_of``), kept in the summary instead of making it again. ``system``:

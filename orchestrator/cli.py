@@ -199,13 +199,14 @@ def _warn(lines) -> None:
         print(f"warning: {w}", file=sys.stderr)
 
 
-def _warn_before_run(system, warn_damping: float):
-    """The run's linear analysis, made once (the summary keeps it), and its warnings."""
-    from .pipo.summary import theory_of
+def _warn_of_theory(system, warn_damping: float, bar, report) -> None:
+    """The warnings of the run's linear analysis ``report`` (``run --isolate``: as soon as
+    the parent has it, while the child starts)."""
     from .pipo.theory import run_warnings
-    report = theory_of(system)
-    _warn(run_warnings(system, report, warn_damping))
-    return report if report is not None else False
+    lines = run_warnings(system, report, warn_damping)
+    if lines and bar is not None:
+        bar.clear()
+    _warn(lines)
 
 
 class _VerdictWarning:
@@ -298,8 +299,8 @@ def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
     with phases.phase("setup"):
         if args.isolate:          # the run in a child process: a native crash becomes status "crashed"
             from .isolate import simulate_isolated
-            theory = _warn_before_run(system, args.warn_damping)
-            run = functools.partial(simulate_isolated, scn, progress=bar, theory=theory)
+            run = functools.partial(simulate_isolated, scn, progress=bar, system=system,
+                                    warn=functools.partial(_warn_of_theory, system, args.warn_damping, bar))
         else:
             from .pipo.ahead import Ahead
             from .pipo.theory import gain_warnings

@@ -125,6 +125,54 @@ def test_isolated_run_equals_the_direct_run(tmp_path, fmu_dir):
     assert isolated == direct
 
 
+def test_the_rows_file_holds_the_loops_rows_as_they_are_recorded(fmu_dir):
+    """A run recording into a rows file (the isolated child's) is the run recording in its
+    own memory, bit for bit, and the file holds the same rows and ticks for another process."""
+    import os
+    from orchestrator.api import System, load_scenario
+    from orchestrator.cosim.rows_file import RowsFile, read_rows
+    from orchestrator.cosim.run import run
+    scn = load_scenario("mdof-paper", stop_time=0.3)
+    with System(scn, build=False) as system:
+        direct = run(system)
+    fd = os.memfd_create("test-rows") if hasattr(os, "memfd_create") else os.open(".", os.O_TMPFILE | os.O_RDWR)
+    try:
+        with System(scn, build=False) as system:
+            shared = run(system, storage=RowsFile(fd))
+            labels = [r[0] for r in system.record]
+            ticks, data = read_rows(fd)
+            assert np.array_equal(system.tb.seconds_of(ticks), direct.time)
+    finally:
+        os.close(fd)
+    assert shared.status == direct.status == "complete" and shared.extra["loop"] == direct.extra["loop"]
+    assert np.array_equal(shared.time, direct.time) and shared.steps == direct.steps
+    assert all(np.array_equal(shared.signals[k], direct.signals[k]) for k in direct.signals)
+    assert np.array_equal(data, np.column_stack([direct.signals[k] for k in labels]))
+
+
+def test_the_isolated_run_reports_progress_and_its_warnings_while_the_child_runs(fmu_dir):
+    """``simulate_isolated``: the progress comes from the child's rows (rising, up to 1),
+    and ``warn`` gets the linear analysis before the run is summarised (once)."""
+    from orchestrator.api import load_scenario
+    from orchestrator.isolate import simulate_isolated
+    seen, warned = [], []
+    result = simulate_isolated(load_scenario("sdof-paper", stop_time=0.5), progress=seen.append,
+                               warn=lambda theory: warned.append((theory, len(seen))))
+    assert result.summary["status"] == "complete"
+    assert seen and seen == sorted(seen) and 0.9 <= seen[-1] <= 1.0
+    assert len(warned) == 1 and warned[0][0] == result.summary["theory"] and warned[0][1] == 0
+
+
+def test_run_isolated_warns_as_the_direct_run_does(tmp_path, fmu_dir, capsys):
+    warnings = {}
+    for flag in ([], ["--isolate"]):
+        main(["run", "sdof-paper", "--stop-time", "0.2", "--set", "controller.g1=1.5", "--out",
+              str(tmp_path / str(bool(flag))), *flag])
+        warnings[bool(flag)] = [line for line in capsys.readouterr().err.splitlines() if line.startswith("warning:")]
+    assert len(warnings[True]) == 2 and "eq. 9" in warnings[True][0] and "UNSTABLE" in warnings[True][1]
+    assert warnings[True] == warnings[False]
+
+
 def test_paper_runs_isolated(tmp_path, fmu_dir):
     """``paper --isolate``: a case's co-simulation in the child gives the same result."""
     from orchestrator.isolate import simulate_isolated

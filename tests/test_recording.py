@@ -115,3 +115,44 @@ def test_a_bound_beyond_every_float_is_no_bound_for_the_compiled_loop():
     rec = Recording(["a"], 4, max_abs=10 ** 400)
     rec(0, [1e308])                                       # within it: no divergence
     assert rec.buffers[3] is None
+
+
+def _rows_fd():
+    import os
+    return os.memfd_create("test-rows") if hasattr(os, "memfd_create") else os.open(".", os.O_TMPFILE | os.O_RDWR)
+
+
+def test_a_recording_in_a_rows_file_is_read_back_whole_from_the_file(tmp_path):
+    """``Recording(storage=RowsFile(fd))`` (``run --isolate``'s child): the rows written,
+    their ticks and the count are in the file as they are written; ``read_rows`` copies the
+    rows below the count, ``rows_written`` tells how far; no room beyond what was asked."""
+    import os
+    from orchestrator.cosim.errors import SimulationError
+    from orchestrator.cosim.rows_file import RowsFile, read_rows, rows_written
+    fd = _rows_fd()
+    try:
+        assert read_rows(fd) == (None, None) and rows_written(fd) == (0, 0)
+        rec = Recording(["a", "b", "c"], 5, max_abs=10.0, seconds=lambda k: k / TPS, storage=RowsFile(fd))
+        for k in range(3):
+            rec(10 * k, [k, -k, 0.5 * k])
+        assert rows_written(fd) == (3, 5)
+        ticks, data = read_rows(fd)
+        assert ticks.tolist() == [0, 10, 20] and data.tolist() == [[k, -k, 0.5 * k] for k in range(3)]
+        data[0, 0] = 99.0                         # a copy: the recording's own rows are not touched
+        assert rec.rows()[0, 0] == 0.0
+        with pytest.raises(DivergenceError):       # the row that diverges is counted there too
+            rec(30, [1.0, 11.0, 0.0])
+        assert read_rows(fd)[1][-1].tolist() == [1.0, 11.0, 0.0] and rows_written(fd) == (4, 5)
+        rec(40, [0.0, 0.0, 0.0])
+        with pytest.raises(SimulationError, match="room of 5 rows is full"):
+            rec(50, [0.0, 0.0, 0.0])
+    finally:
+        os.close(fd)
+    fd = _rows_fd()
+    try:
+        big = Recording(["x"], 2, last_tick=1 << 70, storage=RowsFile(fd))   # ticks past 64 bits: not in the file
+        big(1 << 65, [2.0])
+        assert read_rows(fd)[0] is None and read_rows(fd)[1].tolist() == [[2.0]]
+        assert big.buffers is None and big.written_ticks() == [1 << 65]
+    finally:
+        os.close(fd)

@@ -675,7 +675,11 @@ static int record(Loop *L, int64_t upto)
         fill_row(L, tick, row);
         if (direct && row_ok(L, row)) {
             L->rec_ticks[n] = tick;
-            *L->rec_count = n + 1;
+            /* after the row and its tick, as the program is written (a release store: the
+             * compiler keeps them before it): another process that maps the buffers
+             * (cosim/rows_file.py) finds every row below the count whole, even one that
+             * reads them after this process was killed */
+            __atomic_store_n(L->rec_count, n + 1, __ATOMIC_RELEASE);
         } else if (to_sink(L, tick, row) < 0) {
             return -1;
         }

@@ -12,7 +12,8 @@ float, list or call per row.
 The room made up front is at most ``ROOM_BYTES`` (address space only: the pages are made
 as rows are written); a run that records more goes on through the sink, which doubles the
 room, once the compiled loop has filled it. A clock whose ticks do not fit in 64 bits keeps
-them in a list.
+them in a list. ``storage`` (a ``rows_file.RowsFile``): the arrays are made there instead,
+room for every row asked for and no more (another process reads them).
 """
 from __future__ import annotations
 
@@ -34,17 +35,22 @@ class DivergenceError(SimulationError):
 class Recording:
     """The rows of a run (module docstring)."""
 
-    def __init__(self, labels, rows: int, max_abs=None, seconds=None, last_tick: int = 0):
+    def __init__(self, labels, rows: int, max_abs=None, seconds=None, last_tick: int = 0, storage=None):
         self.labels = list(labels)
         self.bound = max_abs
         self.seconds = seconds if seconds is not None else (lambda tick: tick)
+        self.big_ticks = last_tick > _INT64_MAX          # then the ticks in a list
+        self.fixed = storage is not None
+        if storage is not None:
+            self.data, ticks, self.count = storage.arrays(max(1, rows), len(self.labels), not self.big_ticks)
+            self.ticks = [] if self.big_ticks else ticks
+            return
         room = max(1, min(rows, ROOM_BYTES // (8 * (len(self.labels) + 1))))
         try:
             self.data = np.empty((room, len(self.labels)), dtype=np.float64)
         except MemoryError:      # a limit on address space: the room grows as rows come
             room = min(room, FALLBACK_ROWS)
             self.data = np.empty((room, len(self.labels)), dtype=np.float64)
-        self.big_ticks = last_tick > _INT64_MAX          # then the ticks in a list
         self.ticks = [] if self.big_ticks else np.empty(room, dtype=np.int64)
         self.count = np.zeros(1, dtype=np.int64)
 
@@ -76,7 +82,10 @@ class Recording:
 
     def _grow(self) -> None:
         """Twice the room (in Python: the compiled loop hands every row past its room here);
-        the new half is not written until rows come."""
+        the new half is not written until rows come. A recording in ``storage`` has room
+        for every row its run can make: one more is a fault."""
+        if self.fixed:
+            raise SimulationError(f"the recording's room of {len(self.data)} rows is full")
         self.data = _doubled(self.data)
         if not self.big_ticks:
             self.ticks = _doubled(self.ticks)

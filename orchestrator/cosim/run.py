@@ -128,10 +128,10 @@ def _attach(system, instances: dict) -> None:
         node.events = system.events_for(node.name, starts)
 
 
-def _recording(system) -> Recording:
+def _recording(system, storage=None) -> Recording:
     """The run's rows: room for every record tick and the row ``record_stop`` may add."""
     return Recording([r[0] for r in system.record], len(system.record_ticks) + 1, system.scn.max_abs,
-                     system.tb.seconds, system.stop)
+                     system.tb.seconds, system.stop, storage)
 
 
 def _step(stepper, progress) -> None:
@@ -147,13 +147,15 @@ def _step(stepper, progress) -> None:
             gc.enable()
 
 
-def run(system, progress=None, tee=None) -> Run:
+def run(system, progress=None, tee=None, storage=None) -> Run:
     """Co-simulate a planned system. ``progress(fraction)`` is called as it goes;
     ``tee(sink, system)`` returns a recorder to use in place of the run's own (it must call
-    that one): ``run --isolate`` streams rows to its parent process with it."""
+    that one); ``storage`` (a ``rows_file.RowsFile``): the rows are recorded there, where
+    another process reads them (``run --isolate``'s parent), and the Run's arrays are
+    views of it."""
     wall0 = _time.perf_counter()
     status, error = "complete", None
-    sink = recording = _recording(system)
+    sink = recording = _recording(system, storage)
     if tee is not None:
         sink = tee(sink, system)
     stepper, instances, extra = None, {}, {}
