@@ -199,11 +199,11 @@ def _warn(lines) -> None:
         print(f"warning: {w}", file=sys.stderr)
 
 
-def _warn_of_theory(system, warn_damping: float, bar, report) -> None:
-    """The warnings of the run's linear analysis ``report`` (``run --isolate``: as soon as
-    the parent has it, while the child starts)."""
-    from .pipo.theory import run_warnings
-    lines = run_warnings(system, report, warn_damping)
+def _warn_of_theory(warn_damping: float, bar, report) -> None:
+    """The verdict's warnings of the run's linear analysis ``report`` (``run --isolate``: as
+    soon as the parent has it, while the child starts)."""
+    from .pipo.theory import verdict_warnings
+    lines = verdict_warnings(report, warn_damping)
     if lines and bar is not None:
         bar.clear()
     _warn(lines)
@@ -299,8 +299,10 @@ def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
     with phases.phase("setup"):
         if args.isolate:          # the run in a child process: a native crash becomes status "crashed"
             from .isolate import simulate_isolated
+            from .pipo.theory import gain_warnings
+            _warn(gain_warnings(system))
             run = functools.partial(simulate_isolated, scn, progress=bar, system=system,
-                                    warn=functools.partial(_warn_of_theory, system, args.warn_damping, bar))
+                                    warn=functools.partial(_warn_of_theory, args.warn_damping, bar))
         else:
             from .pipo.ahead import Ahead
             from .pipo.theory import gain_warnings

@@ -45,7 +45,7 @@ from .cosim.run import Run
 from .cosim.timing import phase
 
 GRACE_S = 10.0                   # after an interrupt is passed on, the child's time to stop
-POLL_S = 0.2                     # the parent's look at the child (and its progress)
+POLL_S = 0.05                    # the parent's look at the child (and its progress)
 
 
 # ------------------------------------------------------------------ the child
@@ -88,12 +88,14 @@ def _main(argv) -> None:
 
 # ------------------------------------------------------------------ the parent
 def simulate_isolated(scn, progress=None, build=True, theory=True, system=None, warn=None):
-    """``api.simulate`` with the co-simulation in a child process; a native crash gives
-    ``status = "crashed"`` with every output row recorded before it. Same arguments and
-    result as ``api.simulate``; ``system``: the scenario already open here (else opened,
-    and its FMUs built if ``build``, and closed); ``warn(theory)``: called with the linear
-    analysis as soon as this process has it, while the child starts (``run --isolate``
-    prints its warnings then)."""
+    """``api.simulate(scn, progress, build, theory=theory)`` with the co-simulation in a
+    child process, and the same Result; a native crash gives ``status = "crashed"`` with
+    every output row recorded before it. ``system``: the scenario already open here (else
+    opened, its FMUs built if ``build``, and closed); ``warn(theory)``: called with the
+    linear analysis as soon as this process has it, while the child starts (``run
+    --isolate`` prints the verdict's warnings then). In a command's timing (``cosim.timing``)
+    the child's run is the loop, less what this process does meanwhile: the theory and
+    the references, counted as theirs."""
     from .api import System
     own = system is None
     if own:
@@ -116,7 +118,7 @@ def _isolated(scn, system, progress, theory, warn):
                 ahead = _ahead(system, theory)
                 if warn is not None:
                     warn(ahead.theory() if theory is True else theory)
-                outcome, interrupted = _wait(recv, proc, rows_fd, progress)
+                outcome, interrupted = _wait(recv, proc, rows_fd, progress and _ticks_to_fraction(progress, system))
         except BaseException:           # the caller stops (KeyboardInterrupt outside the CLI): so does the child
             proc.terminate()
             raise
@@ -199,9 +201,20 @@ def _ahead(system, theory):
     return Ahead(system, _Here(), theory=theory is True)
 
 
+def _ticks_to_fraction(progress, system):
+    """``progress(fraction)`` as ``progress(count, last tick)`` of the child's rows."""
+    def at(count: int, tick) -> None:
+        if tick is not None:
+            progress(min(1.0, tick / system.stop))
+        elif count:                 # ticks past 64 bits are not in the file: rows for time
+            progress(min(1.0, count / max(1, len(system.record_ticks))))
+    return at
+
+
 def _wait(recv, proc, rows_fd: int, progress) -> tuple:
     """(the child's outcome or None, whether an interrupt was passed on to it), once its
-    pipe closes (or it is gone and the pipe drained); ``progress`` from its rows."""
+    pipe closes (or it is gone and the pipe drained); ``progress(count, tick)`` from its
+    rows (``rows_file.rows_written``)."""
     outcome, passed_on = None, None
     while True:
         if interrupts.requested and passed_on is None:
@@ -218,9 +231,7 @@ def _wait(recv, proc, rows_fd: int, progress) -> tuple:
         except (EOFError, OSError):             # closed (OSError: mid-message, the child killed)
             break
         if progress is not None:
-            count, room = rows_written(rows_fd)
-            if room:
-                progress(min(1.0, count / room))
+            progress(*rows_written(rows_fd))
     return outcome, passed_on is not None
 
 

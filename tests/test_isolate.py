@@ -151,7 +151,8 @@ def test_the_rows_file_holds_the_loops_rows_as_they_are_recorded(fmu_dir):
 
 
 def test_the_isolated_run_reports_progress_and_its_warnings_while_the_child_runs(fmu_dir):
-    """``simulate_isolated``: the progress comes from the child's rows (rising, up to 1),
+    """``simulate_isolated``: the progress comes from the child's rows (the last one's time
+    over the stop time: rising, to 1),
     and ``warn`` gets the linear analysis before the run is summarised (once)."""
     from orchestrator.api import load_scenario
     from orchestrator.isolate import simulate_isolated
@@ -159,7 +160,7 @@ def test_the_isolated_run_reports_progress_and_its_warnings_while_the_child_runs
     result = simulate_isolated(load_scenario("sdof-paper", stop_time=0.5), progress=seen.append,
                                warn=lambda theory: warned.append((theory, len(seen))))
     assert result.summary["status"] == "complete"
-    assert seen and seen == sorted(seen) and 0.9 <= seen[-1] <= 1.0
+    assert seen and seen == sorted(seen) and seen[-1] == 1.0     # the last row is at the stop time
     assert len(warned) == 1 and warned[0][0] == result.summary["theory"] and warned[0][1] == 0
 
 

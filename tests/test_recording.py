@@ -125,24 +125,25 @@ def _rows_fd():
 def test_a_recording_in_a_rows_file_is_read_back_whole_from_the_file(tmp_path):
     """``Recording(storage=RowsFile(fd))`` (``run --isolate``'s child): the rows written,
     their ticks and the count are in the file as they are written; ``read_rows`` copies the
-    rows below the count, ``rows_written`` tells how far; no room beyond what was asked."""
+    rows below the count, ``rows_written`` tells how far (the count and the last tick); no
+    room beyond what was asked."""
     import os
     from orchestrator.cosim.errors import SimulationError
     from orchestrator.cosim.rows_file import RowsFile, read_rows, rows_written
     fd = _rows_fd()
     try:
-        assert read_rows(fd) == (None, None) and rows_written(fd) == (0, 0)
+        assert read_rows(fd) == (None, None) and rows_written(fd) == (0, None)
         rec = Recording(["a", "b", "c"], 5, max_abs=10.0, seconds=lambda k: k / TPS, storage=RowsFile(fd))
         for k in range(3):
             rec(10 * k, [k, -k, 0.5 * k])
-        assert rows_written(fd) == (3, 5)
+        assert rows_written(fd) == (3, 20)                   # three rows, the last at tick 20
         ticks, data = read_rows(fd)
         assert ticks.tolist() == [0, 10, 20] and data.tolist() == [[k, -k, 0.5 * k] for k in range(3)]
         data[0, 0] = 99.0                         # a copy: the recording's own rows are not touched
         assert rec.rows()[0, 0] == 0.0
         with pytest.raises(DivergenceError):       # the row that diverges is counted there too
             rec(30, [1.0, 11.0, 0.0])
-        assert read_rows(fd)[1][-1].tolist() == [1.0, 11.0, 0.0] and rows_written(fd) == (4, 5)
+        assert read_rows(fd)[1][-1].tolist() == [1.0, 11.0, 0.0] and rows_written(fd) == (4, 30)
         rec(40, [0.0, 0.0, 0.0])
         with pytest.raises(SimulationError, match="room of 5 rows is full"):
             rec(50, [0.0, 0.0, 0.0])
@@ -154,5 +155,27 @@ def test_a_recording_in_a_rows_file_is_read_back_whole_from_the_file(tmp_path):
         big(1 << 65, [2.0])
         assert read_rows(fd)[0] is None and read_rows(fd)[1].tolist() == [[2.0]]
         assert big.buffers is None and big.written_ticks() == [1 << 65]
+    finally:
+        os.close(fd)
+
+
+def test_a_rows_file_sized_but_without_its_header_holds_no_rows_and_a_refused_room_is_one_line(tmp_path):
+    """A writer that died between sizing the file and writing its header left zeros: no
+    rows, not a fault; room the system cannot give is a SimulationError naming the size."""
+    import os
+    from orchestrator.cosim.errors import SimulationError
+    from orchestrator.cosim.rows_file import RowsFile, read_rows, rows_written
+    fd = _rows_fd()
+    try:
+        os.ftruncate(fd, 4096)
+        assert read_rows(fd) == (None, None) and rows_written(fd) == (0, None)
+    finally:
+        os.close(fd)
+    path = tmp_path / "rows"
+    path.write_bytes(b"")
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        with pytest.raises(SimulationError, match=r"no room for the run's 10 rows of 3 values .* in its rows file"):
+            RowsFile(fd).arrays(10, 3, True)
     finally:
         os.close(fd)

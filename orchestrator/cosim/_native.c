@@ -4,7 +4,7 @@
  *
  * csv_text(rows): a C-contiguous 2-D float64 buffer as CSV rows, every value as Python's
  * "%.17g" % value writes it (17 significant digits, so it reads back bit for bit). Values
- * from 1e-16 up to 2**52 in magnitude take an exact integer path: the value m 2^e times
+ * from 1e-16 up to 2**51 in magnitude take an exact integer path: the value m 2^e times
  * 10^k (k = 16 - its decimal exponent) is m 5^k shifted right by -(e + k) bits, rounded to
  * nearest with ties to even, which is a 17-digit integer. Zeros are written as they are
  * ("0", "-0"). Every other value (inf, NaN, subnormal, very small or large) is formatted
@@ -65,6 +65,8 @@ static inline int digits17(double a, uint64_t *digits, int *exponent)
      * of a negative product is gcc's and clang's floor): the decimal exponent of a, or one
      * below it, corrected below */
     int x = ((biased - 1023) * 78913) >> 18;
+    if (x < -16)                          /* a >= 1e-16: its exponent is -16 or more */
+        x = -16;
     for (int tries = 0; tries < 3; tries++) {
         int k = 16 - x;
         uint64_t n, floor_n;
@@ -89,16 +91,16 @@ static inline int digits17(double a, uint64_t *digits, int *exponent)
     return 0;
 }
 
-/* "%.17g" of the exact path: fixed notation for -4 <= exponent < 17, else d.ddde[+-]XX,
- * trailing zeros of the fraction (and a bare point) removed. Returns the length. */
-static const char PAIRS[201] =
+static const char PAIRS[201] =            /* "00" to "99" */
     "00010203040506070809101112131415161718192021222324252627282930313233343536373839"
     "40414243444546474849505152535455565758596061626364656667686970717273747576777879"
     "8081828384858687888990919293949596979899";
 
+/* "%.17g" of the exact path: fixed notation for -4 <= exponent < 17, else d.ddde[+-]XX,
+ * trailing zeros of the fraction (and a bare point) removed. Returns the length. */
 static inline int format_exact(char *out, int negative, uint64_t n, int x)
 {
-    char d[18];
+    char d[17];
     for (int i = 15; i >= 1; i -= 2) {    /* two digits at a time, d[16] d[15] first */
         unsigned r = (unsigned)(n % 100);
         n /= 100;

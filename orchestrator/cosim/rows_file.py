@@ -21,6 +21,8 @@ import os
 
 import numpy as np
 
+from .errors import SimulationError
+
 HEADER_WORDS = 4
 
 
@@ -35,8 +37,12 @@ class RowsFile:
         """(data, ticks or None, count): room for ``rows`` rows of ``width`` values in the
         file, made now (address space; the pages as rows are written)."""
         size = 8 * (HEADER_WORDS + (rows if keep_ticks else 0) + rows * width)
-        os.ftruncate(self.fd, size)
-        self._map = mm = mmap.mmap(self.fd, size)
+        try:
+            os.ftruncate(self.fd, size)
+            self._map = mm = mmap.mmap(self.fd, size)
+        except OSError as exc:      # no such address space or file (a limit, a full disk)
+            raise SimulationError(f"no room for the run's {rows} rows of {width} values "
+                                  f"({size / 2 ** 20:.0f} MiB) in its rows file: {exc.strerror or exc}") from None
         header = np.frombuffer(mm, np.int64, HEADER_WORDS)
         header[:] = (0, width, rows, int(keep_ticks))
         offset = 8 * HEADER_WORDS
@@ -50,12 +56,15 @@ class RowsFile:
 
 def read_rows(fd: int) -> tuple:
     """(ticks or None, data) of the rows written to the file ``fd``: copies, (rows,) int64
-    and (rows, width) float64; ``(None, None)`` when nothing was ever made room for there."""
+    and (rows, width) float64; ``(None, None)`` when no room was made there (the writer
+    may have died while it sized the file, before its header was written)."""
     size = os.fstat(fd).st_size
     if size < 8 * HEADER_WORDS:
         return None, None
     with mmap.mmap(fd, size, access=mmap.ACCESS_READ) as mm:
         count, width, room, keep_ticks = (int(v) for v in np.frombuffer(mm, np.int64, HEADER_WORDS))
+        if room <= 0 or width <= 0 or size < 8 * (HEADER_WORDS + (room if keep_ticks else 0) + room * width):
+            return None, None
         count = max(0, min(count, room))
         offset = 8 * HEADER_WORDS
         ticks = None
@@ -67,10 +76,13 @@ def read_rows(fd: int) -> tuple:
 
 
 def rows_written(fd: int) -> tuple:
-    """(count, room) of the file ``fd`` as it is now ((0, 0) before room is made): how far
-    a run in another process has come."""
+    """(count, the tick of the last row or None) of the file ``fd`` as it is now ((0,
+    None) before room is made, and no tick where ticks are not kept): how far a run in
+    another process has come."""
     if os.fstat(fd).st_size < 8 * HEADER_WORDS:
-        return 0, 0
-    header = os.pread(fd, 8 * 3, 0)
-    count, _, room = np.frombuffer(header, np.int64)
-    return int(count), int(room)
+        return 0, None
+    count, _, room, keep_ticks = (int(v) for v in np.frombuffer(os.pread(fd, 8 * HEADER_WORDS, 0), np.int64))
+    count = max(0, min(count, room))
+    if not count or not keep_ticks:
+        return count, None
+    return count, int(np.frombuffer(os.pread(fd, 8, 8 * (HEADER_WORDS + count - 1)), np.int64)[0])

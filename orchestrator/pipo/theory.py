@@ -141,16 +141,10 @@ def gain_warnings(system) -> list:
     return out
 
 
-def run_warnings(system, report: dict | None, warn_damping: float = 0.0) -> list:
-    """Lines to print before a run: gains outside eq. (9), and the verdict for the loop as
-    scheduled (``report`` from ``analyze_system``) when it is unstable or its least damping
-    is below ``warn_damping``."""
-    return gain_warnings(system) + verdict_warnings(report, warn_damping)
-
-
 def verdict_warnings(report: dict | None, warn_damping: float = 0.0) -> list:
-    """The verdict's lines of ``run_warnings``: an unstable loop as scheduled, or one whose
-    least damping is below ``warn_damping``."""
+    """The verdict's lines to print before or during a run (after ``gain_warnings``): an
+    unstable loop as scheduled, or one whose least damping is below ``warn_damping``
+    (``report`` from ``analyze_system``)."""
     v = (report or {}).get("verdict")
     if not v:
         return []
