@@ -337,6 +337,26 @@ def test_run_loads_no_module_it_has_no_use_for(fmu_dir, tmp_path):
     assert (tmp_path / "o" / "plot.png").is_file()
 
 
+def test_the_helpers_work_during_the_loop_loads_no_numpy_ma(fmu_dir):
+    """What the helper works out while the loop steps (``pipo.ahead``: the theory and the
+    references, controlled and not) imports no numpy.ma either: its 15 ms would be taken
+    from the loop on the other core (``np.median`` and ``np.union1d`` import it;
+    ``np.unique`` does not in numpy 2.4)."""
+    code = (
+        "import sys\n"
+        "from orchestrator.api import load_scenario, System\n"
+        "from orchestrator.pipo.summary import reference_signals, theory_of\n"
+        "for name in ('sdof-paper', 'mdof-paper', 'sdof-switch-on'):\n"
+        "    with System(load_scenario(name), build=False) as s:\n"
+        "        grid = s.tb.seconds_of(s.record_ticks)\n"
+        "        assert reference_signals(s, grid, None, True) and reference_signals(s, grid, None, False)\n"
+        "        assert theory_of(s)\n"
+        "print(sorted(m for m in sys.modules if m == 'numpy.ma' or m.startswith('numpy.ma.')))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == "[]"
+
+
 def _python_with_blas_threads(code: str, preset):
     """``code`` in a new interpreter whose environment sets no BLAS thread variable, or
     OPENBLAS_NUM_THREADS to ``preset``."""
