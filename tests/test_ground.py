@@ -285,3 +285,24 @@ def test_output_options(fmu_dir, tmp_path, capsys):
     assert main(["run", "sdof-paper", "--output-variables", "plant.q*", "--out", str(tmp_path / "bad")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--output-variables plant.q*: 'plant.q*' matches no recorded signal" in err[0]
+
+
+@pytest.mark.parametrize("name", ["mdof-earthquake", "sdof-ground-sine", "sdof-experiment-ground"])
+def test_the_references_ground_is_the_excitations_y_and_dy(fmu_dir, name):
+    """``excitation.ground_motion``: where one Excitation's y drives ``xg`` and its dy
+    ``vg`` the ground is one evaluation of its model for both, the same numbers as each
+    input read from its own output."""
+    from orchestrator.pipo.excitation import GROUND, excitation_model, ground_motion, source_of
+    scn = load_scenario(name)
+    with System(scn, build=False) as system:
+        for plant in [n for n, f in system.loaded.items() if f.md.modelName.startswith("Plant")]:
+            g = ground_motion(scn, system.loaded, plant)
+            sources = [source_of(scn, f"{plant}.{var}") for var in GROUND]
+            assert g is not None and all(src is not None for src in sources), (plant, sources)
+            for t in np.linspace(-0.5, float(scn.stop_time), 97):
+                expected = []
+                for src in sources:
+                    inst, var = src.split(".", 1)
+                    model = excitation_model(system.loaded[inst], scn.instances[inst].parameters)
+                    expected.append(model.value(t)[("y", "dy").index(var)])
+                assert tuple(g(t)) == tuple(expected), (plant, t)

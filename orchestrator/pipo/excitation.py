@@ -84,7 +84,14 @@ def ground_motion(scn, loaded: dict, plant: str, time=None, signals=None):
 
     Each input: from the Excitation model that drives it; else, when connected to another
     FMU, the recorded input (``signals`` on ``time``, linear interpolation); else its
-    constant value (the scenario's, else the FMU's start value)."""
+    constant value (the scenario's, else the FMU's start value). An Excitation's y on
+    ``xg`` and its dy on ``vg`` (its own rate, as the built-in ground scenarios connect
+    them) is one evaluation of the model for both."""
+    both = [source_of(scn, f"{plant}.{var}") for var in GROUND]
+    if both[0] is not None and both[0].endswith(".y") and both[1] == both[0][:-1] + "dy":
+        driven = _driven_by_excitation(scn, loaded, f"{plant}.xg")
+        if driven is not None:
+            return driven[0].value            # t -> (y, dy): the same numbers as each part's
     parts = []
     moving = False
     for var in GROUND:

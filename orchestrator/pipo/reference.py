@@ -246,13 +246,15 @@ def _solve_piece(loop, ramp: _Ramp, ground, d, p, a: float, b: float, ts, method
     r is constant and there is no ground motion, else ``solve_ivp``; None if it fails."""
     factor = ramp.factor
 
-    def rhs(t, y, d=d):
+    def free(t, y, d=d):
         r, rdot = factor(t)
         return loop.a0 @ y + r * (loop.a1 @ y) + rdot * (loop.a2 @ y) + loop.bd @ d
 
-    if ground is not None:
-        def rhs(t, y, d=d, free=rhs):
-            return free(t, y) + loop.bg @ ground(t)
+    def moved(t, y, d=d):           # free's sum, then the ground's term, in one call
+        r, rdot = factor(t)
+        return loop.a0 @ y + r * (loop.a1 @ y) + rdot * (loop.a2 @ y) + loop.bd @ d + loop.bg @ ground(t)
+
+    rhs = free if ground is None else moved
 
     steady = ground is None and ramp.steady(a)
     exact = exact_piece(loop.a0 + factor(a)[0] * loop.a1, loop.bd @ d, p, a, b, ts) if steady else None
