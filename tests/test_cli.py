@@ -340,8 +340,10 @@ def test_run_loads_no_module_it_has_no_use_for(fmu_dir, tmp_path):
 def test_the_helpers_work_during_the_loop_loads_no_numpy_ma(fmu_dir):
     """What the helper works out while the loop steps (``pipo.ahead``: the theory and the
     references, controlled and not) imports no numpy.ma either: its 15 ms would be taken
-    from the loop on the other core (``np.median`` and ``np.union1d`` import it;
-    ``np.unique`` does not in numpy 2.4)."""
+    from the loop on the other core (``np.median``, ``np.union1d`` and a plain
+    ``np.unique`` import it; ``np.unique(..., return_inverse=True)`` does not). A ground
+    motion's reference is integrated by scipy, whose import brings numpy.ma with it: not
+    these scenarios."""
     code = (
         "import sys\n"
         "from orchestrator.api import load_scenario, System\n"

@@ -292,6 +292,7 @@ def test_the_references_ground_is_the_excitations_y_and_dy(fmu_dir, name):
     """``excitation.ground_motion``: where one Excitation's y drives ``xg`` and its dy
     ``vg`` the ground is one evaluation of its model for both, the same numbers as each
     input read from its own output."""
+    import inspect
     from orchestrator.pipo.excitation import GROUND, excitation_model, ground_motion, source_of
     scn = load_scenario(name)
     with System(scn, build=False) as system:
@@ -299,6 +300,7 @@ def test_the_references_ground_is_the_excitations_y_and_dy(fmu_dir, name):
             g = ground_motion(scn, system.loaded, plant)
             sources = [source_of(scn, f"{plant}.{var}") for var in GROUND]
             assert g is not None and all(src is not None for src in sources), (plant, sources)
+            assert inspect.ismethod(g) and g.__name__ == "value"     # the model's own, called once
             for t in np.linspace(-0.5, float(scn.stop_time), 97):
                 expected = []
                 for src in sources:

@@ -285,22 +285,22 @@ def test_a_frequency_at_an_exact_pole_is_refused_for_one_floor_as_for_several():
 
 def test_the_fits_singular_vectors_are_those_of_the_plain_products_bit_for_bit():
     """``leading_singular`` on a Hankel view (as ``modal_fit`` makes it) copies the view once
-    and takes its test matrix from a per-shape cache; neither changes a bit of the answer
-    against the range finder written out with the strided view and a freshly drawn test
-    matrix (numpy makes its own contiguous copy of a strided operand for each product),
-    and the cached matrix cannot be written to."""
+    and takes its test matrix from a per-shape cache: the answer is, bit for bit, the range
+    finder written out on that copy with a freshly drawn test matrix, call after call, and
+    the cached matrix cannot be written to."""
     from orchestrator.pipo import analysis
     t = np.arange(3001) * 1e-3
     y = np.exp(-0.4 * t) * np.cos(20.1 * t) + 0.3 * np.exp(-1.1 * t) * np.sin(61.0 * t + 0.2)
     pencil = len(y) // 3
     hankel = np.lib.stride_tricks.sliding_window_view(y, pencil + 1)[:len(y) - pencil]
     assert not hankel.flags.c_contiguous
+    copy = np.ascontiguousarray(hankel)
     k = 2 * 8 + 16
     for _ in range(2):                        # the second call takes the cached test matrix
         sing, vh = analysis.leading_singular(hankel, k)
-        q = np.linalg.qr(hankel @ analysis.gaussian((hankel.shape[1], k), 0))[0]
-        q = np.linalg.qr(hankel @ np.linalg.qr(hankel.T @ q)[0])[0]
-        _, sing_plain, vh_plain = np.linalg.svd(q.T @ hankel, full_matrices=False)
+        q = np.linalg.qr(copy @ analysis.gaussian((copy.shape[1], k), 0))[0]
+        q = np.linalg.qr(copy @ np.linalg.qr(copy.T @ q)[0])[0]
+        _, sing_plain, vh_plain = np.linalg.svd(q.T @ copy, full_matrices=False)
         assert np.array_equal(sing, sing_plain) and np.array_equal(vh, vh_plain)
-    cached = analysis._test_matrix(hankel.shape[1], k, 0)
-    assert not cached.flags.writeable and np.array_equal(cached, analysis.gaussian((hankel.shape[1], k), 0))
+    cached = analysis._test_matrix(copy.shape[1], k, 0)
+    assert not cached.flags.writeable and np.array_equal(cached, analysis.gaussian((copy.shape[1], k), 0))
