@@ -324,17 +324,13 @@ def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
         from .cosim.overrides import echo
         print(f"overrides      {echo(scn.applied)}")
     try:
-        result = run()
-        if warning is not None:
-            warning.flush()
-        if args.compare_uncontrolled and result.summary["status"] != "interrupted":   # a second run, g_i = 0
-            from .pipo.study import compare_uncontrolled, without_control
-            compare_uncontrolled(result, simulate(without_control(scn), theory=False))
+        result, failed = _ran(run, args, scn, simulate, warning)
     finally:
         if bar:
             bar.close()
     from .studies.scenario_tests import run_report
-    report = run_report(result, scn, args.save_golden)   # before summary.json: the golden it writes is assessed
+    # before summary.json: the golden it writes is assessed (not for a run whose analysis failed)
+    report = run_report(result, scn, args.save_golden) if failed is None else []
     note = write_all(out, result, scn, record=args.record, plot=not args.no_plot, signals=args.plot, helper=helper,
                      drawing=early.job if early is not None else None)
     s = result.summary
@@ -357,7 +353,27 @@ def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
     print(describe_time(s["timing"]))
     if s["status"] == "interrupted":
         return 130
+    if failed is not None:          # the recording is written; the analysis is not
+        print(f"pipo-cosim: error: {failed} (the run's recording and the master's facts are in {out})",
+              file=sys.stderr)
+        return failed.exit_code
     return 0 if s["status"] in ("complete", "terminated") else 1     # terminated: an FMU ended the run
+
+
+def _ran(run, args, scn, simulate, warning) -> tuple:
+    """(the run's Result, None), or (the run as recorded, the ``AnalysisError``) when its
+    analysis failed: a fault after the loop keeps what the loop recorded."""
+    from .pipo.study import AnalysisError
+    try:
+        result = run()
+    except AnalysisError as exc:
+        return exc.result, exc
+    if warning is not None:
+        warning.flush()
+    if args.compare_uncontrolled and result.summary["status"] != "interrupted":   # a second run, g_i = 0
+        from .pipo.study import compare_uncontrolled, without_control
+        compare_uncontrolled(result, simulate(without_control(scn), theory=False))
+    return result, None
 
 
 def _print_pipo_summary(s: dict, scn) -> None:

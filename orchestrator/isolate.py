@@ -108,7 +108,7 @@ def simulate_isolated(scn, progress=None, build=True, theory=True, system=None, 
 
 
 def _isolated(scn, system, progress, theory, warn):
-    from .api import summarize
+    from .pipo.study import AnalysisError, summarized
     wall0 = _time.perf_counter()
     rows_fd = _rows_file()
     try:
@@ -129,7 +129,11 @@ def _isolated(scn, system, progress, theory, warn):
     finally:
         os.close(rows_fd)
     with interrupts.held():
-        result = summarize(system, run, theory=theory, ahead=ahead)
+        try:
+            result = summarized(system, run, theory=theory, ahead=ahead)
+        except AnalysisError as exc:        # a crash's facts kept with a failed analysis too
+            exc.result.summary.update(extra)
+            raise
     result.summary.update(extra)
     return result
 

@@ -382,3 +382,27 @@ def test_fuzzed_overrides_on_the_real_fmus(fmu_dir, overrides):
         return
     assert res.summary["status"] in ("complete", "diverged", "failed")
     assert not math.isnan(res.summary["simulated_until"])
+
+
+@pytest.mark.parametrize("isolate", [False, True])
+def test_a_fault_in_the_analysis_keeps_the_runs_recording(fmu_dir, tmp_path, capsys, monkeypatch, isolate):
+    """A fault of the study's code after the loop (here the modal fit raising) is one line
+    and exit status 1, and the run's results.csv (every row) and summary.json (the
+    master's facts and ``analysis_error``) are written all the same, directly or isolated
+    (where the parent summarises)."""
+    from orchestrator.pipo import summary as pipo_summary
+
+    def broken(*args, **kwargs):
+        raise ValueError("a fault in the fit")
+    monkeypatch.setattr(pipo_summary, "_fit", broken)
+    out = tmp_path / "out"
+    rc = main(["run", "sdof-paper", "--stop-time", "0.5", "--out", str(out), *(["--isolate"] if isolate else [])])
+    err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("pipo-cosim:")]
+    assert rc == 1
+    assert err == [f"pipo-cosim: error: the analysis of the run failed: ValueError: a fault in the fit "
+                   f"(the run's recording and the master's facts are in {out})"]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "complete" and s["analysis_error"].endswith("ValueError: a fault in the fit")
+    assert s["steps"]["plant"] == 5000 and "damping_ratio" not in s
+    rows = (out / "results.csv").read_text().splitlines()
+    assert len(rows) == 1 + 501 and rows[-1].startswith("0.5,")

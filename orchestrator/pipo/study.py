@@ -17,7 +17,7 @@ import numpy as np
 from components.pipo import N_MODES
 
 from ..cosim import interrupts
-from ..cosim.errors import InputError
+from ..cosim.errors import InputError, PipoError
 from ..cosim.fmu_access import KEPT_FMUS, open_fmu
 from ..cosim.overrides import attributed_error, scenario_with_overrides
 from ..cosim.results import recorded, run_facts, write_csv, write_summary
@@ -208,6 +208,34 @@ def summarize(system, run, reference: bool = True, theory=True, ahead=None, draw
     return result
 
 
+class AnalysisError(PipoError):
+    """The study's analysis of a run that was recorded failed (a fault of this project's
+    code, or a signal it cannot read): ``result`` holds the run as the master recorded it,
+    its signals and the master's facts (``cosim.results.run_facts``) with ``analysis_error``,
+    so that the caller can keep it (``run`` writes its results.csv and summary.json)."""
+
+    exit_code = 1
+
+    def __init__(self, message: str, result: "Result"):
+        super().__init__(message)
+        self.result = result
+
+
+def summarized(system, run, *args, **kwargs) -> Result:
+    """``summarize``; a fault in it other than bad input or a simulation's own error (both
+    ``PipoError``, raised as they are) becomes an ``AnalysisError`` that carries the run."""
+    try:
+        return summarize(system, run, *args, **kwargs)
+    except PipoError:
+        raise
+    except Exception as exc:
+        message = f"the analysis of the run failed: {type(exc).__name__}: {exc}"
+        summary = run_facts(system.scn, system, run)
+        summary["analysis_error"] = message
+        raise AnalysisError(message, Result(run.time, run.signals, None, summary, run.steps,
+                                            scenario=system.scn)) from exc
+
+
 def _reference(system, run, ahead, controlled: bool):
     if ahead is not None:
         return ahead.reference(run.time, run.signals, controlled)
@@ -260,7 +288,7 @@ def simulate(scn, progress=None, build=True, log=None, tee=None, reference: bool
         with phase("loop"):
             run = cosim_run(system, progress, tee)
         with interrupts.held():
-            result = summarize(system, run, reference, theory, ahead, early)
+            result = summarized(system, run, reference, theory, ahead, early)
     finally:
         if own:
             with phase("setup"):
