@@ -15,7 +15,7 @@ from pathlib import Path
 
 from .interop import READERS
 from .pipo import study
-from .pipo.study import Result, summarize  # noqa: F401  (the API's result type)
+from .pipo.study import AnalysisError, Result, summarize  # noqa: F401  (the API's result type, its fault)
 
 
 def load_scenario(name_or_path="sdof-paper", **overrides):
@@ -37,7 +37,9 @@ def System(scn, build=True, log=None):
 def simulate(scn, progress=None, build=True, log=None, tee=None, uncontrolled=False, theory=True,
              system=None, ahead=None, drawing=None) -> Result:
     """Run a checked scenario. Faults and interrupts end the run early but keep what was
-    recorded: ``summary["status"]`` is then "failed" or "interrupted" with ``error``.
+    recorded: ``summary["status"]`` is then "failed" or "interrupted" with ``error``; a
+    fault in the analysis after the loop raises ``AnalysisError``, whose ``result`` is the
+    run as recorded.
     ``tee(sink, system)``: a recorder to use in place of the run's own (it must call that
     one), to see each row as it is recorded. ``uncontrolled``: also co-simulate the
     scenario with every PIPO gain 0 and keep it as the uncontrolled response (else the

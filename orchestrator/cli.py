@@ -330,7 +330,8 @@ def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
             bar.close()
     from .studies.scenario_tests import run_report
     # before summary.json: the golden it writes is assessed (not for a run whose analysis failed)
-    report = run_report(result, scn, args.save_golden) if failed is None else []
+    report = run_report(result, scn, args.save_golden) if failed is None else \
+        (["golden         not written: the run's analysis failed"] if args.save_golden else [])
     note = write_all(out, result, scn, record=args.record, plot=not args.no_plot, signals=args.plot, helper=helper,
                      drawing=early.job if early is not None else None)
     s = result.summary
@@ -351,11 +352,14 @@ def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
         print(line)
     from .cosim.timing import describe as describe_time
     print(describe_time(s["timing"]))
-    if s["status"] == "interrupted":
-        return 130
     if failed is not None:          # the recording is written; the analysis is not
         print(f"pipo-cosim: error: {failed} (the run's recording and the master's facts are in {out})",
               file=sys.stderr)
+        if args.verbose:
+            traceback.print_exception(failed.__cause__ or failed)
+    if s["status"] == "interrupted":
+        return 130
+    if failed is not None:
         return failed.exit_code
     return 0 if s["status"] in ("complete", "terminated") else 1     # terminated: an FMU ended the run
 
@@ -367,12 +371,19 @@ def _ran(run, args, scn, simulate, warning) -> tuple:
     try:
         result = run()
     except AnalysisError as exc:
-        return exc.result, exc
+        result, failed = exc.result, exc
+    else:
+        failed = None
     if warning is not None:
         warning.flush()
+    if failed is not None:
+        return result, failed
     if args.compare_uncontrolled and result.summary["status"] != "interrupted":   # a second run, g_i = 0
         from .pipo.study import compare_uncontrolled, without_control
-        compare_uncontrolled(result, simulate(without_control(scn), theory=False))
+        try:
+            compare_uncontrolled(result, simulate(without_control(scn), theory=False))
+        except AnalysisError as exc:          # this run's files stand; the comparison's failed
+            return result, AnalysisError(f"the run without control (--compare-uncontrolled): {exc}", result)
     return result, None
 
 

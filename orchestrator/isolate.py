@@ -14,7 +14,7 @@ without its signals.
 Meanwhile the parent, which would only wait, works out what the summary needs beside the
 rows: the linear analysis and the continuous references (``pipo.ahead.Ahead``, its jobs
 done here). Then it summarises the run from the rows as ``api.simulate`` does
-(``api.summarize``): the result is the direct run's, key for key and bit for bit.
+(``pipo.study.summarized``): the result is the direct run's, key for key and bit for bit.
 
 When the child dies without its message, the run is summarised from the rows it wrote:
 ``status = "crashed"``, ``signal`` (e.g. "SIGSEGV"), ``error`` naming the signal and the
@@ -89,8 +89,8 @@ def _main(argv) -> None:
 # ------------------------------------------------------------------ the parent
 def simulate_isolated(scn, progress=None, build=True, theory=True, system=None, warn=None):
     """``api.simulate(scn, progress, build, theory=theory)`` with the co-simulation in a
-    child process, and the same Result; a native crash gives ``status = "crashed"`` with
-    every output row recorded before it. ``system``: the scenario already open here (else
+    child process, and the same Result (or ``AnalysisError``); a native crash gives
+    ``status = "crashed"`` with every output row recorded before it. ``system``: the scenario already open here (else
     opened, its FMUs built if ``build``, and closed); ``warn(theory)``: called with the
     linear analysis as soon as this process has it, while the child starts (``run
     --isolate`` prints the verdict's warnings then). In a command's timing (``cosim.timing``)

@@ -18,6 +18,7 @@ import time
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
@@ -406,3 +407,40 @@ def test_a_fault_in_the_analysis_keeps_the_runs_recording(fmu_dir, tmp_path, cap
     assert s["steps"]["plant"] == 5000 and "damping_ratio" not in s
     rows = (out / "results.csv").read_text().splitlines()
     assert len(rows) == 1 + 501 and rows[-1].startswith("0.5,")
+
+
+def test_an_analysis_fault_with_the_options_around_it(fmu_dir, tmp_path, capsys, monkeypatch):
+    """--save-golden says why no golden was written; --verbose adds the traceback; with
+    --compare-uncontrolled a fault in the second run's analysis keeps the first run's
+    files (its own analysis whole) and names the second; the error pickles whole (a pool
+    worker's)."""
+    import pickle
+    from orchestrator.pipo import study, summary as pipo_summary
+    calls = []
+    real = pipo_summary._fit
+
+    def second_fails(*args, **kwargs):
+        calls.append(1)
+        if len(calls) > 1:
+            raise ValueError("a fault in the second fit")
+        return real(*args, **kwargs)
+    monkeypatch.setattr(pipo_summary, "_fit", second_fails)
+    out = tmp_path / "cmp"
+    assert main(["run", "sdof-paper", "--stop-time", "0.5", "--out", str(out), "--compare-uncontrolled"]) == 1
+    err = capsys.readouterr().err
+    assert "the run without control (--compare-uncontrolled): the analysis of the run failed: ValueError" in err
+    s = json.loads((out / "summary.json").read_text())
+    assert "analysis_error" not in s and "damping_ratio" in s and s["modal_fit"] is not None
+
+    def broken(*args, **kwargs):
+        raise ValueError("a fault in the fit")
+    monkeypatch.setattr(pipo_summary, "_fit", broken)
+    golden = tmp_path / "g.csv"
+    assert main(["--verbose", "run", "sdof-paper", "--stop-time", "0.2", "--out", str(tmp_path / "g"),
+                 "--save-golden", str(golden)]) == 1
+    captured = capsys.readouterr()
+    assert "golden         not written: the run's analysis failed" in captured.out and not golden.exists()
+    assert "Traceback" in captured.err and "ValueError: a fault in the fit" in captured.err
+    exc = study.AnalysisError("words", study.Result(np.zeros(2), {"a.x": np.ones(2)}, None, {"status": "complete"}))
+    again = pickle.loads(pickle.dumps(exc))
+    assert str(again) == "words" and np.array_equal(again.result["a.x"], np.ones(2))

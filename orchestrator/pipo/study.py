@@ -220,20 +220,32 @@ class AnalysisError(PipoError):
         super().__init__(message)
         self.result = result
 
+    def __reduce__(self):           # pickled whole (a pool worker's exception)
+        return type(self), (str(self), self.result)
+
 
 def summarized(system, run, *args, **kwargs) -> Result:
-    """``summarize``; a fault in it other than bad input or a simulation's own error (both
-    ``PipoError``, raised as they are) becomes an ``AnalysisError`` that carries the run."""
+    """``summarize``; a fault in it other than a ``PipoError`` (bad input, a simulation's
+    own error: raised as they are) becomes an ``AnalysisError`` that carries the run."""
     try:
         return summarize(system, run, *args, **kwargs)
     except PipoError:
         raise
     except Exception as exc:
         message = f"the analysis of the run failed: {type(exc).__name__}: {exc}"
-        summary = run_facts(system.scn, system, run)
+        summary = _facts(system, run)
         summary["analysis_error"] = message
         raise AnalysisError(message, Result(run.time, run.signals, None, summary, run.steps,
                                             scenario=system.scn)) from exc
+
+
+def _facts(system, run) -> dict:
+    """``run_facts``, or the least of them where those fail too."""
+    try:
+        return run_facts(system.scn, system, run)
+    except Exception:
+        return {"scenario": system.scn.name, "status": run.status, "incomplete": run.status != "complete",
+                "error": run.error, "signals": list(run.signals), "wall_time_s": run.wall_time_s, "steps": run.steps}
 
 
 def _reference(system, run, ahead, controlled: bool):
@@ -278,7 +290,9 @@ def simulate(scn, progress=None, build=True, log=None, tee=None, reference: bool
     scenario already opened (``open_system``), run on and left open; else it is opened and
     closed here. ``ahead``: the summary's theory and references, asked for before the run
     (``ahead.Ahead``, of ``system``). ``drawing``: see ``summarize``; with ``uncontrolled``,
-    called with the compared result at the end (its plot shows the second co-simulation)."""
+    called with the compared result at the end (its plot shows the second co-simulation).
+    A fault in the analysis raises ``AnalysisError`` with the run as it was recorded (with
+    ``uncontrolled``: this run, whichever analysis failed)."""
     early = None if uncontrolled else drawing
     own = system is None
     if own:
@@ -294,7 +308,10 @@ def simulate(scn, progress=None, build=True, log=None, tee=None, reference: bool
             with phase("setup"):
                 system.close()
     if uncontrolled and not run.interrupted:
-        compare_uncontrolled(result, simulate(without_control(scn), build=build, log=log, reference=False))
+        try:
+            compare_uncontrolled(result, simulate(without_control(scn), build=build, log=log, reference=False))
+        except AnalysisError as exc:
+            raise AnalysisError(f"the run without control: {exc}", result) from exc
     if drawing is not None and early is None:
         drawing(dataclasses.replace(result, summary=dict(result.summary)))
     return result
