@@ -22,6 +22,7 @@ from orchestrator.cli_help import EXAMPLES
 from orchestrator.cosim.scenario import closest
 from orchestrator.pipo.analysis import dominant_damping, fit_window_end, modal_fit
 from orchestrator.studies.sweep_grid import SWEEP_DIR
+from new_python import last_line
 from stepping import STOP_S, interrupted_run
 
 README = Path(__file__).resolve().parents[1] / "README.md"
@@ -331,9 +332,7 @@ def test_run_loads_no_module_it_has_no_use_for(fmu_dir, tmp_path):
         "import orchestrator.cli as cli\n"
         f"sys.argv = ['pipo-cosim', 'run', 'sdof-paper', '--stop-time', '1', '--out', {str(tmp_path / 'o')!r}]\n"
         "cli.entry()\n")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180)
-    assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.strip().splitlines()[-1] == "[]"
+    assert last_line(code) == "[]"
     assert (tmp_path / "o" / "plot.png").is_file()
 
 
@@ -354,9 +353,7 @@ def test_the_helpers_work_during_the_loop_loads_no_numpy_ma(fmu_dir):
         "        assert reference_signals(s, grid, None, True) and reference_signals(s, grid, None, False)\n"
         "        assert theory_of(s)\n"
         "print(sorted(m for m in sys.modules if m == 'numpy.ma' or m.startswith('numpy.ma.')))\n")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180)
-    assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.strip().splitlines()[-1] == "[]"
+    assert last_line(code) == "[]"
 
 
 def _python_with_blas_threads(code: str, preset):

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import _ctypes
 import os
-import subprocess
 import sys
 import zipfile
 from pathlib import Path
@@ -17,6 +16,8 @@ from fmpy import read_model_description
 from orchestrator.cosim import fmi2, model_description
 from orchestrator.cosim.errors import FmuCallError
 from orchestrator.cosim.fmu_access import FmuInstance, open_fmu
+
+from new_python import last_line
 
 DATA = Path(__file__).parent / "data"
 
@@ -227,6 +228,4 @@ def test_the_master_imports_no_fmpy_attrs_or_lxml(fmu_paths):
             "inst.instantiate(); inst.initialize({}, 0.0, 1.0); inst.bind(['u_cmd'], ['u']); inst.do_step(0.0, 0.1)\n"
             "inst.close(); loaded.close()\n"
             "print(sorted(m for m in ('fmpy', 'attrs', 'attr', 'lxml') if m in sys.modules))\n")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.strip().splitlines()[-1] == "[]"
+    assert last_line(code, timeout=120) == "[]"

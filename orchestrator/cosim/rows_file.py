@@ -31,7 +31,6 @@ class RowsFile:
 
     def __init__(self, fd: int):
         self.fd = fd
-        self._map = None
 
     def arrays(self, rows: int, width: int, keep_ticks: bool) -> tuple:
         """(data, ticks or None, count): room for ``rows`` rows of ``width`` values in the
@@ -39,7 +38,7 @@ class RowsFile:
         size = 8 * (HEADER_WORDS + (rows if keep_ticks else 0) + rows * width)
         try:
             os.ftruncate(self.fd, size)
-            self._map = mm = mmap.mmap(self.fd, size)
+            mm = mmap.mmap(self.fd, size)      # kept open by the arrays made of it
         except OSError as exc:      # no such address space or file (a limit, a full disk)
             raise SimulationError(f"no room for the run's {rows} rows of {width} values "
                                   f"({size / 2 ** 20:.0f} MiB) in its rows file: {exc.strerror or exc}") from None
