@@ -50,6 +50,23 @@ def test_tune_at_60_ms_beats_the_paper_gains_meets_its_margins_and_is_confirmed(
     assert tuned["delay_margin_s"]["scheduled"] >= 0.020
 
 
+def test_the_confirmation_on_a_chain_reads_the_targeted_modes_not_the_least_damped(fmu_dir):
+    """mdof-paper: no filter targets chain mode 3, the least damped (0.015, theory), so the
+    confirmation of tune's objective (least damping of the targeted modes, 0.047) must read
+    the modal fit's targeted modes (measures.targeted_modes_damping), not its least damping."""
+    from orchestrator import load_scenario
+    from orchestrator.api import System
+    from orchestrator.pipo.theory import analyze_system
+    from orchestrator.pipo.tune_scenario import confirm
+    with System(load_scenario("mdof-paper")) as system:
+        th = analyze_system(system)
+    v = th["verdict"]
+    assert [cm["targeted"] for cm in th["chain_modes"]] == [True, True, False]
+    assert v["least_damping"] < 0.5 * v["least_targeted_damping"]
+    c = confirm("mdof-paper", v["least_targeted_damping"])
+    assert c["agrees"] and c["modal"] == pytest.approx(v["least_targeted_damping"], rel=1e-3)
+
+
 def test_a_tighter_delay_margin_costs_damping():
     """The constraint binds: asking for 70 ms more delay gives a design that tolerates it,
     with less damping than the 20 ms default allows (theory only, T = 1 ms, 60 ms latency)."""

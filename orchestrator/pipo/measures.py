@@ -129,12 +129,33 @@ def mode_damping(view, n: int):
     return zeta
 
 
+def targeted_modes_damping(view):
+    """The modal fit's least damping over the chain modes a PIPO filter targets (theory's
+    ``chain_modes[].targeted``): ``mode_damping`` of each, the counterpart of the verdict's
+    ``least_targeted_damping``; with no mode targeted, the fit's least damping
+    (``modal_least_damping``)."""
+    targeted = [cm["mode"] for cm in _theory(view).get("chain_modes") or [] if cm.get("targeted")]
+    if not targeted:
+        return modal_least_damping(view)
+    found, missing = [], []
+    for n in targeted:
+        try:
+            found.append(mode_damping(view, n))
+        except NotComputable as exc:
+            missing.append(str(exc))
+    if not found:
+        raise NotComputable("; ".join(missing))
+    return min(found)
+
+
 STUDY = [
     Measure("damping_ratio", "-", "logarithmic decrement of the analysis signal", damping_ratio),
     Measure("modal_least_damping", "-", "the modal fit's least-damped mode with >= 5 % of the amplitude "
             "(modal_fit.dominant_damping)", modal_least_damping),
     Measure("mode_damping", "-", "the modal fit's least damping among the modes of chain mode N", mode_damping,
             (("N", Arg.MODE),)),
+    Measure("modal_targeted_damping", "-", "the modal fit's least damping among the modes of the chain modes a "
+            "filter targets (what the verdict's least_targeted_damping predicts)", targeted_modes_damping),
     Measure("peak_abs", "of the analysis signal (m for x1)", "largest |analysis signal| after analysis.start",
             _summary_key("peak_abs")),
     Measure("stable", "-", "the response decays (a forced one stays bounded)", _summary_key("stable"),

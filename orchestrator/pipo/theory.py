@@ -30,7 +30,7 @@ from .linear import loop_model
 from .roles import loop_delay_of
 from .stability import (chain_natural_frequencies, is_stable, modal_table, routh_hurwitz,
                         sdof_gain_bounds)
-from .verdict import assign, format_verdict, margin_entries, scheduled_verdict
+from .verdict import assign, format_verdict, margin_entries, scheduled_verdict, targeted_chain_modes
 
 
 def sdof_characteristic(m, k, c, w, g, zeta_f) -> np.ndarray:
@@ -60,15 +60,14 @@ def analyze_model(model, scenario_name: str = "") -> dict:
     chain_hz = chain_w / (2 * math.pi)
     owners = assign(closed, chain_hz)
     open_osc = [md for md in open_modes if md.damped_hz > 0]
-    chain = []
+    chain, targeted = [], targeted_chain_modes(model)
     for j, f in enumerate(chain_hz):
         near = min(open_osc, key=lambda md: abs(md.frequency_hz - f)) if open_osc else None
         mine = [md for md, o in zip(closed, owners) if o == j]
         zc = min((md.damping_ratio for md in mine), default=None)
         zo = near.damping_ratio if near else None
-        targeted = any(abs(w - chain_w[j]) <= 0.25 * chain_w[j] for w, _ in model.modes)
         chain.append({"mode": j + 1, "natural_hz": float(f), "open_loop_damping": zo,
-                      "closed_loop_damping": zc, "targeted": targeted,
+                      "closed_loop_damping": zc, "targeted": j in targeted,
                       "gain_factor": (zc / zo) if (zc is not None and zo) else None})
     eig = np.linalg.eigvals(acl)
     report = {

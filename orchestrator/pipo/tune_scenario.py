@@ -7,8 +7,8 @@ out in full, and the co-simulation that confirms it.
   controller values and **every** parameter of every instance written out (the scenario's
   value, else the FMU's start value), FMU files by absolute path; expectations
   (``[[expect]]``) are left out, since they describe the untuned loop;
-- ``confirm``: co-simulate a scenario file and compare the modal fit's least damping with
-  the theory's for the targeted modes; agreement is within ``AGREEMENT`` (relative).
+- ``confirm``: co-simulate a scenario file and compare the modal fit's least damping of the
+  targeted modes with the theory's; agreement is within ``AGREEMENT`` (relative).
 """
 from __future__ import annotations
 
@@ -19,9 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from ..cosim.fmu_access import parameter_value
+from ..cosim.measures import NotComputable, RunView
 from ..cosim.results import atomic_text
 from ..cosim.scenario import scenario_document, to_toml
 from .builtin import is_fmu_path
+from .measures import targeted_modes_damping
 from .roles import find_roles, plant_dofs
 from .theory import loop_parts
 from .tune import Evaluator, parse_bounds, tune
@@ -74,12 +76,17 @@ def write_tuned(path: Path, system, tuning) -> Path:
 
 
 def confirm(path: Path, expected: float | None, simulate=None) -> dict:
-    """Co-simulate the scenario file ``path``; {"modal": least damping of the modal fit,
-    "theory": the run's own theory (targeted modes), "expected", "agrees", "status", "peak_u"}."""
+    """Co-simulate the scenario file ``path``; {"modal": the modal fit's least damping of
+    the targeted modes (``measures.targeted_modes_damping``: a mode no filter targets is
+    not what ``tune`` chose, nor what ``expected`` is), "theory": the run's own theory
+    (targeted modes), "expected", "agrees", "status", "peak_u"}."""
     from .study import load_scenario, simulate as study_simulate
     result = (simulate or study_simulate)(load_scenario(str(path)), reference=False)
     s = result.summary
-    modal = (s.get("modal_fit") or {}).get("dominant_damping")
+    try:
+        modal = targeted_modes_damping(RunView(result.time, result.signals, s))
+    except NotComputable:
+        modal = None
     theory = ((s.get("theory") or {}).get("verdict") or {}).get("least_targeted_damping")
     u = next((np.asarray(v) for k, v in result.signals.items() if k.endswith(".u_cmd")), None)
     agrees = modal is not None and expected is not None and abs(modal - expected) <= AGREEMENT * abs(expected)
@@ -123,7 +130,7 @@ def report_lines(tuning, constraints, confirmation=None) -> list:
         verdict = "confirmed" if c["agrees"] else f"NOT confirmed (more than {AGREEMENT:.0%} apart)"
         diff = f" ({abs(c['modal'] - c['expected']) / abs(c['expected']):.1%} apart)" if c["modal"] is not None \
             and c["expected"] else ""
-        lines.append(f"co-simulation of the tuned scenario ({c['status']}): modal fit {_num(c['modal'])} against the "
+        lines.append(f"co-simulation of the tuned scenario ({c['status']}): modal fit {_num(c['modal'])} (targeted modes) against the "
                      f"theory's {_num(c['expected'])}{diff}: {verdict}"
                      + (f"; peak |u_cmd| {c['peak_u'] * 1e3:.3g} mm" if c.get("peak_u") is not None else ""))
         if constraints.max_stroke is not None and (c.get("peak_u") or 0.0) > constraints.max_stroke:
