@@ -70,6 +70,35 @@ def test_sampled_margins_are_exact_on_the_lifted_model():
     assert radius(sl.with_latency(0.06 + math.ceil(1.02 * mg.delay / h) * h)) > 1.0
 
 
+def test_the_crossovers_refined_together_are_those_refined_one_by_one():
+    """margins_of refines every crossover in lockstep (margins._solved: one loop evaluation a
+    round for all): each search must end at the zero it finds alone (to the last bits: the
+    lifted loop's matrix product over several frequencies may round differently), in fewer
+    rounds than a third of the evaluations alone (the MDOF chain's sampled loop)."""
+    from orchestrator.pipo import margins as mg_mod
+    model = LoopModel(*MDOF, [4.45, 12.47], [0.1, 0.1], ZF, period=1e-3)
+    sl = SampledLoop(*MDOF, [(4.45, 0.1), (12.47, 0.1)], ZF, 1e-3, 5e-4, 0.02)
+    calls = []
+
+    def loop(w):
+        calls.append(len(np.atleast_1d(w)))
+        return sl.frequency_response(w)
+
+    w = mg_mod.sampled_grid(model, sl.period, 4000)
+    values = sl.frequency_response(w)
+    mag = np.abs(values) - 1.0
+    brackets = [(mg_mod._magnitude, i, mag) for i in np.nonzero(np.sign(mag[:-1]) * np.sign(mag[1:]) < 0)[0]]
+    brackets += [(mg_mod._imaginary, i, values.imag)
+                 for i in np.nonzero(np.sign(values.imag[:-1]) * np.sign(values.imag[1:]) < 0)[0][:6]]
+    searches = lambda: [(f, mg_mod._refine(w[i], w[i + 1], v[i], v[i + 1])) for f, i, v in brackets]  # noqa: E731
+    together = mg_mod._solved(loop, searches())
+    rounds = len(calls)
+    alone = [mg_mod._solved(loop, [s])[0] for s in searches()]
+    assert len(brackets) >= 6 and together == pytest.approx(alone, rel=1e-12, abs=0)
+    assert rounds < (len(calls) - rounds) / 3
+    assert max(calls[:rounds]) > 1 and set(calls[rounds:]) == {1}
+
+
 def test_transmissibility_is_g_over_one_minus_gh():
     """Eq. (1)-(5) with the base moving: x1/xg = G/(1 - G H e^{-s tau}), G = (c s + k)/(m s^2 + c s + k)."""
     tau = 0.02

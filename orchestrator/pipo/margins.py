@@ -48,17 +48,17 @@ class Margins:
                 "crossovers": self.crossovers, "phase_crossovers": self.phase_crossovers}
 
 
-def _refine(f, lo: float, hi: float, f_lo: float | None = None, f_hi: float | None = None) -> float:
-    """A zero of the real function f between lo and hi, where its signs differ: regula falsi
-    with the Illinois modification (superlinear, never leaves the bracket)."""
-    f_lo = f(lo) if f_lo is None else f_lo
-    f_hi = f(hi) if f_hi is None else f_hi
+def _refine(lo: float, hi: float, f_lo: float, f_hi: float):
+    """A zero of a real function between lo and hi, where its signs differ: regula falsi
+    with the Illinois modification (superlinear, never leaves the bracket). A generator:
+    it yields each point to evaluate and is sent the function's value there; it returns
+    the zero (``_solved`` runs many of them together)."""
     side = 0
     for _ in range(100):
         x = hi - f_hi * (hi - lo) / (f_hi - f_lo) if f_hi != f_lo else 0.5 * (lo + hi)
         if not lo < x < hi:
             x = 0.5 * (lo + hi)
-        fx = f(x)
+        fx = yield x
         if fx == 0 or hi - lo <= 1e-14 * max(abs(hi), 1e-300):
             return x
         if (fx > 0) == (f_hi > 0):
@@ -74,6 +74,29 @@ def _refine(f, lo: float, hi: float, f_lo: float | None = None, f_hi: float | No
     return 0.5 * (lo + hi)
 
 
+def _solved(loop, searches: list) -> list:
+    """The zeros of ``searches`` [(f, generator of ``_refine``)], f a real function of the
+    complex loop response, stepped in lockstep: each round evaluates ``loop`` once, at
+    every search's next point (a frequency response costs little more for ten frequencies
+    than for one). Each search takes the steps it would take alone, on values that may
+    differ from a lone frequency's in the last bits (a matrix product over several rows
+    may round differently), so each zero is the lone one to about 1e-15."""
+    zeros, pending = [None] * len(searches), {}
+    for j, (_, gen) in enumerate(searches):
+        pending[j] = next(gen)
+    while pending:
+        values = loop(np.array(list(pending.values()), float))
+        nxt = {}
+        for (j, _), lv in zip(pending.items(), values):
+            f, gen = searches[j]
+            try:
+                nxt[j] = gen.send(f(complex(lv)))
+            except StopIteration as done:
+                zeros[j] = done.value
+        pending = nxt
+    return zeros
+
+
 def _gain_of(lv: complex) -> float | None:
     """The critical gain 1/L at a point where L is real (None at a pole on the axis)."""
     if lv.real == 0.0 or not math.isfinite(abs(lv)) or abs(lv.imag) > 1e-6 * abs(lv):
@@ -81,24 +104,25 @@ def _gain_of(lv: complex) -> float | None:
     return 1.0 / lv.real
 
 
+def _magnitude(lv: complex) -> float:
+    return abs(lv) - 1.0
+
+
+def _imaginary(lv: complex) -> float:
+    return lv.imag
+
+
 def margins_of(loop, w) -> Margins:
     """Margins of a loop response: ``loop(w) -> complex L`` on an ascending grid ``w``
     (rad/s; include 0 and, for a sampled loop, the Nyquist frequency to test them).
     Of the phase crossovers between grid points, the three whose interpolated gains come
-    nearest 1 from above and the three from below are refined (a fine grid misranks none)."""
+    nearest 1 from above and the three from below are refined (a fine grid misranks none).
+    Every crossover is refined at once (``_solved``)."""
     w = np.asarray(w, float)
     values = loop(w)
-    at = lambda x: complex(loop(np.array([x]))[0])     # noqa: E731
     out = Margins()
     mag = np.abs(values) - 1.0
-    for i in np.nonzero(np.sign(mag[:-1]) * np.sign(mag[1:]) < 0)[0]:
-        wc = _refine(lambda x: abs(at(x)) - 1.0, w[i], w[i + 1], mag[i], mag[i + 1])
-        phase = math.degrees(np.angle(at(wc)))
-        lag = phase % 360.0
-        out.crossovers.append({"omega_rad_s": wc, "hz": wc / (2 * math.pi), "phase_deg": phase,
-                               "margin_deg": lag, "rising": bool(mag[i + 1] > mag[i])})
-        if wc > 0:
-            out.delay = min(out.delay, math.radians(lag) / wc)
+    gains = [i for i in np.nonzero(np.sign(mag[:-1]) * np.sign(mag[1:]) < 0)[0]]
     im = values.imag
     exact = [(w[j], None) for j in (0, len(w) - 1) if abs(im[j]) <= 1e-9 * max(abs(values[j]), 1e-300)]
     estimates = []
@@ -109,9 +133,20 @@ def margins_of(loop, w) -> Margins:
             estimates.append((1.0 / guess, i))
     ups = sorted(e for e in estimates if e[0] > 1.0)[:3]
     lows = sorted((e for e in estimates if e[0] < 1.0), reverse=True)[:3]
-    for k_est, i in exact + ups + lows:
-        wp = k_est if i is None else _refine(lambda x: at(x).imag, w[i], w[i + 1], im[i], im[i + 1])
-        k = _gain_of(at(wp))
+    phases = [i for _, i in ups + lows]
+    found = _solved(loop, [(_magnitude, _refine(w[i], w[i + 1], mag[i], mag[i + 1])) for i in gains]
+                    + [(_imaginary, _refine(w[i], w[i + 1], im[i], im[i + 1])) for i in phases])
+    crossings = [float(k) for k, _ in exact] + found[len(gains):]
+    at = loop(np.array(found[:len(gains)] + crossings, float)) if found or crossings else []
+    for i, wc, lv in zip(gains, found, at):
+        phase = math.degrees(np.angle(complex(lv)))
+        lag = phase % 360.0
+        out.crossovers.append({"omega_rad_s": wc, "hz": wc / (2 * math.pi), "phase_deg": phase,
+                               "margin_deg": lag, "rising": bool(mag[i + 1] > mag[i])})
+        if wc > 0:
+            out.delay = min(out.delay, math.radians(lag) / wc)
+    for wp, lv in zip(crossings, at[len(gains):]):
+        k = _gain_of(complex(lv))
         if k is None:
             continue
         out.phase_crossovers.append({"omega_rad_s": float(wp), "hz": float(wp) / (2 * math.pi), "gain": k})
