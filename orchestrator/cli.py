@@ -101,10 +101,37 @@ def describe(system) -> str:
     return "\n".join(lines)
 
 
+def writable(path, option: str, folder: bool = True) -> Path:
+    """``path`` as a Path, once its folder (``path`` itself, or, ``folder`` false, the folder
+    of the file ``path``) is known to be one that can be made and written: made, a file
+    made and removed in it, and the folders made removed again. Checked before any work,
+    so that a folder that cannot be written is one line naming ``option`` (exit 2), not a
+    fault after a run."""
+    path = Path(path)
+    target = path if folder else path.parent
+    made = [p for p in [target, *target.parents] if not p.exists()]
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+        if not target.is_dir():
+            raise NotADirectoryError(f"{target} is not a folder")
+        import tempfile
+        fd, probe = tempfile.mkstemp(dir=target, prefix=".pipo-cosim-probe-")    # what the writes will do
+        os.close(fd)
+        os.unlink(probe)
+        for p in made:            # made again by the command's first write: none is left by a refused one
+            p.rmdir()
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+        if exc.strerror and exc.filename and ".pipo-cosim-probe-" not in str(exc.filename):
+            reason = f"{exc.strerror}: {exc.filename}"
+        raise InputError(f"{option} {path}: cannot write there ({reason})") from None
+    return path
+
+
 def cmd_build(args) -> int:
     from components.build import build_fmus
     from .pipo.builtin import fmu_dir
-    out = Path(args.out) if args.out else fmu_dir()
+    out = writable(args.out, "--out") if args.out else fmu_dir()
     build_fmus(out, dofs=tuple(args.dofs), log=print)
     return 0
 
@@ -162,7 +189,7 @@ def cmd_frequency(args) -> int:
     from .pipo.frequency import frequency_command
     from .pipo.verdict import format_verdict
     scn = _load(args)
-    out = Path(args.out) if args.out else Path("runs") / f"frequency-{scn.name}-{_dt.datetime.now():%Y%m%d-%H%M%S}"
+    out = writable(args.out or Path("runs") / f"frequency-{scn.name}-{_dt.datetime.now():%Y%m%d-%H%M%S}", "--out")
     with System(scn, log=print) as system:
         report, written = frequency_command(system, out)
         if report is not None and args.cosim:     # co-simulated points on the transmissibility plot
@@ -183,7 +210,8 @@ def cmd_tune(args) -> int:
     scn = _load(args)
     constraints = Constraints(args.min_gain_margin, args.min_delay_margin, args.max_stroke, omega=args.tune_omega)
     with System(scn, log=print) as system:
-        lines, written = tune_command(system, constraints, Path(args.write) if args.write else None,
+        lines, written = tune_command(system, constraints, writable(args.write, "--write", folder=False) if args.write
+                                      else None,
                                       not args.no_confirm, args.bound)
     if lines is None:
         raise InputError("tune needs a Plant{n}DOF and a PIPOController with a non-zero gain", scn.name)
@@ -295,7 +323,7 @@ def _run(args, phases) -> int:
 def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
     bar = _Progress() if sys.stderr.isatty() else None
     ahead = warning = early = None
-    out = Path(args.out) if args.out else Path("runs") / f"{scn.name}-{_dt.datetime.now():%Y%m%d-%H%M%S-%f}"
+    out = writable(args.out or Path("runs") / f"{scn.name}-{_dt.datetime.now():%Y%m%d-%H%M%S-%f}", "--out")
     with phases.phase("setup"):
         if args.isolate:          # the run in a child process: a native crash becomes status "crashed"
             from .isolate import simulate_isolated
@@ -392,8 +420,8 @@ def _print_pipo_summary(s: dict, scn) -> None:
     from .pipo.summary import forced_lines
     ref = s.get("reference") or {}
     if not s.get("forced"):       # a forced response has no free decay: its floors and x1/xg instead
-        print(f"damping ratio  {num(s['damping_ratio'])}   (reference, continuous, ideal actuator: "
-              f"{num(ref.get('damping_ratio'))})")
+        ref_damping = "grows (the continuous loop is unstable)" if ref.get("grows") else num(ref.get("damping_ratio"))
+        print(f"damping ratio  {num(s['damping_ratio'])}   (reference, continuous, ideal actuator: {ref_damping})")
         fit = s.get("modal_fit") or {}
         modes = ", ".join(f"{m['damping_ratio']:.4f} at {m['frequency_hz']:.3f} Hz ({m['share']:.0%})"
                           for m in fit.get("modes", [])[:4])
@@ -407,7 +435,14 @@ def _print_pipo_summary(s: dict, scn) -> None:
     cut = f"interrupted at {s['simulated_until']:.3g} s of {s['stop_time']:g} s"
     error = f"{num(ref.get('max_abs_error'), '.3g')} m" if ref.get("max_abs_error") is not None else \
         (f"not computed ({cut})" if not judged else "n/a")
-    print(f"peak |{scn.analysis_signal}|  {num(s['peak_abs'], '.6g')} m;  max |error| vs reference {error}")
+    start = (s.get("analysis") or {}).get("start") or 0.0
+    print(f"peak |{scn.analysis_signal}|  {num(s['peak_abs'], '.6g')} m" + (f" from {start:g} s" if start else "")
+          + f";  max |error| vs reference {error}")
+    held = s.get("command_limit") or {}
+    if held.get("share"):
+        print(f"command limit  u_cmd at u_limit = {held['u_limit_m']:g} m for {held['share']:.0%} of the run, from "
+              f"{held['from_s']:.3g} s: the loop is not linear there, and neither the theory nor the reference "
+              "describes it")
     print(f"stable         {s['stable'] if judged else f'not judged ({cut})'};  loop delay "
           f"{num(s['loop_delay_s'] and s['loop_delay_s'] * 1e3, '.4g')} ms;"
           f"  wall time {s['wall_time_s']:.2f} s (the stepping loop);  steps {s['steps']}")
@@ -415,7 +450,7 @@ def _print_pipo_summary(s: dict, scn) -> None:
 
 def cmd_paper(args) -> int:
     from .studies.paper import make_paper
-    out = Path(args.out) if args.out else Path("runs") / f"paper-{_dt.datetime.now():%Y%m%d-%H%M%S}"
+    out = writable(args.out or Path("runs") / f"paper-{_dt.datetime.now():%Y%m%d-%H%M%S}", "--out")
     print(f"pipo-cosim paper: writing to {out}")
     try:
         if args.isolate:
@@ -436,7 +471,8 @@ def cmd_sweep(args) -> int:
     from .studies.sweep import run_sweep, spec_from_options
     fixed = _overrides(args)
     spec = spec_from_options(args.scenario, args.file, args.grid, fixed.pop("stop_time"), fixed)
-    out = Path(args.out) if args.out else Path("runs") / f"sweep-{Path(spec.scenario).stem}-{_dt.datetime.now():%Y%m%d-%H%M%S}"
+    out = writable(args.out or Path("runs") / f"sweep-{Path(spec.scenario).stem}-{_dt.datetime.now():%Y%m%d-%H%M%S}",
+                   "--out")
     try:
         rows = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, strict_times=args.strict_times,
                          force_new=args.force_new, warn=lambda w: print(w, file=sys.stderr), tune=args.tune)
@@ -453,6 +489,8 @@ def cmd_sweep(args) -> int:
 
 def cmd_test(args) -> int:
     from .studies.scenario_tests import failures, run_tests, table
+    if args.junit:
+        writable(args.junit, "--junit", folder=False)
     report = run_tests(args.paths, workers=args.workers, update_golden=args.update_golden, junit=args.junit)
     print(table(report.outcomes))
     for line in failures(report.outcomes):
@@ -469,7 +507,7 @@ def cmd_export_ssp(args) -> int:
     from .api import System
     from .interop.ssp import export_ssp
     with System(_load(args), log=print) as system:
-        warnings = export_ssp(system, Path(args.out))
+        warnings = export_ssp(system, writable(args.out, "--out", folder=False))
     for w in warnings:
         print(f"warning: {w}", file=sys.stderr)
     print(f"written {args.out}")
@@ -486,7 +524,7 @@ def cmd_crosscheck(args) -> int:
 
 def cmd_bench(args) -> int:
     from .studies.bench import run_bench
-    out = Path(args.out) if args.out else Path("runs") / f"bench-{_dt.datetime.now():%Y%m%d-%H%M%S}"
+    out = writable(args.out or Path("runs") / f"bench-{_dt.datetime.now():%Y%m%d-%H%M%S}", "--out")
     run_bench(out, reps=args.reps, stop=float(args.stop_time), quick=args.quick)
     print(f"written {out}/bench.json, bench.md")
     print((out / "bench.md").read_text())
@@ -588,7 +626,9 @@ def _options_run(p) -> None:
                         "'crashed' and keeps the rows recorded before it")
     p.add_argument("--record", choices=["both", "outputs", "inputs"], default="both",
                    help="columns of results.csv: every output and every connected input (default), or one kind; an "
-                        "input holds what its instance was given at its last step, so it lags its source output")
+                        "input holds what its instance was given at its last step (held between its steps); under "
+                        "Gauss-Seidel, where the producer steps first, that is the producer's output one producer step "
+                        "ahead of the row")
     p.add_argument("--save-golden", metavar="FILE",
                    help="also write the results as a golden file (with the scenario's and FMUs' digests) for "
                         "[[expect]] what = \"golden\"")

@@ -212,3 +212,17 @@ def test_events_apply_at_the_instance_s_next_point():
     node.slave.set_value = lambda name, value: applied.append((node.slave.calls[-1][0] if node.slave.calls else 0, name, value))
     Stepper([node], [], 40, 1000).run()
     assert applied == [(0.01, "g1", 0.2), (0.01, "g1", 0.3)]   # both applied at t = 20 ticks (after step at 10)
+
+
+@pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel"])
+def test_an_input_column_is_what_results_of_a_run_says(fmu_dir, algorithm):
+    """README "Results of a run": at the controller's points (every 1 ms) its input
+    controller.x is plant.x1's column at the same row under Jacobi, and plant.x1 one plant
+    step (0.1 ms) later under Gauss-Seidel, where the plant steps first; held in between."""
+    from orchestrator import load_scenario, simulate
+    r = simulate(load_scenario("sdof-paper", stop_time=0.02, algorithm=algorithm, output_interval=1e-4))
+    x1, xin = r["plant.x1"], r["controller.x"]
+    points = np.arange(0, len(r.time) - 1, 10)          # the controller's points: rows 0, 10, 20, ...
+    assert np.all(x1[points + (algorithm == "gauss-seidel")] == xin[points])
+    assert np.all(xin[points[:-1, None] + np.arange(10)] == xin[points[:-1], None])
+    assert not np.all(x1[points + (algorithm != "gauss-seidel")] == xin[points])

@@ -225,6 +225,9 @@ def test_refused_parameters_exit_2_with_the_components_words(fmu_dir, tmp_path, 
     for words in ("m1 = 0.0 kg must be > 0", "k1 = -5.0 N/m must be >= 0", "zeta_f = 0.0 must be > 0",
                   "instances.plant", "instances.controller"):
         assert words in line
+    # named by the overrides the FMUs' words name (overrides.attributed_refusals), blamed on the command line
+    assert line.startswith("pipo-cosim: error: command line: 2 problems: --set plant.m1=0, --set plant.k1=-5 "
+                           "(instances.plant): Plant1DOF refused") and "; --set controller.zeta_f=0 (instances.controller)" in line
     assert not (tmp_path / "o").exists()
 
 
@@ -444,3 +447,24 @@ def test_an_analysis_fault_with_the_options_around_it(fmu_dir, tmp_path, capsys,
     exc = study.AnalysisError("words", study.Result(np.zeros(2), {"a.x": np.ones(2)}, None, {"status": "complete"}))
     again = pickle.loads(pickle.dumps(exc))
     assert str(again) == "words" and np.array_equal(again.result["a.x"], np.ones(2))
+
+
+@pytest.mark.parametrize("args, option", [
+    (["run", "sdof-paper", "--out", "{blocked}/run"], "--out"),
+    (["frequency", "sdof-paper", "--out", "{blocked}/f"], "--out"),
+    (["tune", "sdof-paper", "--write", "{blocked}/t.toml"], "--write"),
+    (["test", "sdof-paper", "--junit", "{blocked}/j.xml"], "--junit"),
+    (["sweep", "sdof-paper", "--grid", "controller.g1=0.1,0.2", "--out", "{blocked}/s"], "--out"),
+])
+def test_an_output_that_cannot_be_written_is_refused_before_the_work(fmu_dir, tmp_path, capsys, monkeypatch,
+                                                                    args, option):
+    """A folder under a file: one line naming the option, exit 2, before anything runs
+    (no co-simulation, no search, no table)."""
+    blocked = tmp_path / "a-file"
+    blocked.write_text("")
+    from orchestrator.pipo import study
+    monkeypatch.setattr(study, "cosim_run", lambda *a, **k: pytest.fail("a run started"))
+    assert main([a.format(blocked=blocked) for a in args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith(f"pipo-cosim: error: {option} {blocked}/") and "cannot write there" in err[-1]
+    assert "Traceback" not in "\n".join(err)

@@ -306,3 +306,21 @@ def test_the_bundle_digest_is_hashlibs_sha256():
         h.update(rel.encode())
         h.update(data)
     assert digest(items) == h.hexdigest()
+
+
+def test_every_physical_variable_of_the_built_fmus_has_its_unit_read(fmu_paths):
+    """fmu_access.variable_unit reads the unit a pythonfmu FMU states in its descriptions:
+    the first parenthesised unit, wherever it stands ("(m), sampled at ..."), and never a
+    reference such as "(eq. 5)" or a remark such as "(ZOH input)"."""
+    from orchestrator.cosim.fmu_access import variable_unit
+    expected = {"PIPOController": {"omega1": "rad/s", "zeta_f": "", "discretization": "", "ma_window": "samples",
+                                   "ramp_time": "s", "u_limit": "m", "x": "m", "u_cmd": "m", "du_cmd": "m/s",
+                                   "g1": ""},
+                "Plant1DOF": {"k1": "N/m", "c1": "N s/m", "u": "m", "du": "m/s", "xg": "m", "vg": "m/s", "d1": "N",
+                              "a1": "m/s^2"}}
+    for name, units in expected.items():
+        loaded = open_fmu(fmu_paths[name])
+        try:
+            assert {v: variable_unit(loaded, loaded.variables[v]) for v in units} == units
+        finally:
+            loaded.close()

@@ -257,7 +257,8 @@ def test_jitter_run_is_reproducible(fmu_dir):
 def test_pool_sweep_pivot_names_the_sampled_theory(pool_sweep):
     out, _ = pool_sweep
     md = (out / "sweep.md").read_text()
-    assert "least damping: co-simulation (modal fit) / theory (sampled loop)" in md and "(c)" not in md
+    assert "least damping: co-simulation (modal fit) / theory (the verdict for the loop as scheduled, the sampled " \
+        "loop unless marked)" in md and "(c)" not in md and "(d)" not in md
 
 
 @pytest.fixture(scope="module")
@@ -334,7 +335,7 @@ def test_fixed_overrides_apply_to_every_point(fmu_dir, tmp_path):
     assert json.loads((tmp_path / "sweep.json").read_text())["fixed"] == {"steps": {"controller": "2 ms"}}
 
 
-def test_servo_sweep_names_the_continuous_theory_and_draws_only_what_it_has(fmu_dir, tmp_path, monkeypatch, capsys):
+def test_servo_sweep_names_the_delayed_theory_and_draws_only_what_it_has(fmu_dir, tmp_path, monkeypatch, capsys):
     from orchestrator.studies import sweep_report
     figures = {}
     real = sweep_report.save_figure
@@ -347,8 +348,9 @@ def test_servo_sweep_names_the_continuous_theory_and_draws_only_what_it_has(fmu_
                                     parse_axis("delay(controller.x)", "0,0.01", "x")], "1")
     rows = run_sweep(spec, tmp_path, workers=2, log=None)
     assert all(r["sampled_damping"] == "" and r["theory_delay_damping"] for r in rows)
+    assert {r["theory_model"] for r in rows} == {"delayed"} and all(r["theory_damping"] for r in rows)
     md = (tmp_path / "sweep.md").read_text()
-    assert md.count(" (c) |") + md.count(" (c)\n") >= 1 and "(c): theory of the continuous loop" in md
+    assert md.count(" (d) |") == 4 and "(d): the verdict of the continuous loop with a transport delay" in md
     labels = figures["damping_vs_delay.png"].axes[0].get_legend_handles_labels()[1]
     assert labels and not any("sampled" in label for label in labels)
     ax = figures["stability_map.png"].axes[0]
@@ -406,3 +408,21 @@ def test_ctrl_c_on_a_sweep_with_two_workers(fmu_dir, tmp_path):
     assert main(["sweep", "sdof-paper", "--grid", "controller.g1=0.05:0.3:8", "--stop-time", "2", "--workers", "2",
                  "--out", str(out)]) == 0
     assert len(_rows(out)) == 8
+
+
+def test_a_sweep_of_one_axis_has_its_table_and_an_unstable_point_its_theory(tmp_path):
+    """sweep.md with one axis: a row per value. A point that did not decay shows
+    "unstable" beside the verdict's damping (a growing root: negative), never a blank."""
+    from orchestrator.studies.sweep_grid import point_key
+    from orchestrator.studies.sweep_report import write_pivot
+    axis = parse_axis("delay(controller.x)", "0.01,0.12", "x")
+    spec = SweepSpec("sdof-paper", [axis], "1")
+    rows = [{"point": point_key([axis], [v]), "status": "complete", "stable": stable, "modal_damping": modal,
+             "theory_model": "sampled", "theory_damping": theory}
+            for v, stable, modal, theory in ((axis.values[0], "True", "0.0990", "0.0989"),
+                                             (axis.values[1], "False", "", "-0.0104"))]
+    write_pivot(tmp_path, spec, rows)
+    md = (tmp_path / "sweep.md").read_text()
+    assert "| delay(controller.x) | co-simulation / theory |" in md
+    assert "| 0.01 | 0.0990 / 0.0989 |" in md and "| 0.12 | unstable / -0.0104 |" in md
+    assert md.startswith("# sweep of sdof-paper\n\n2 runs;")

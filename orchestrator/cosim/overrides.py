@@ -11,6 +11,7 @@ problems found later against the FMUs.
 from __future__ import annotations
 
 import copy
+import re
 from dataclasses import dataclass, field
 
 from .errors import InputError
@@ -157,6 +158,22 @@ def attributed_error(exc: InputError, origins: dict, where: str | None) -> Input
     labels = set(origins.values())
     own = [p for p in problems if not any(p.startswith(label + ":") for label in labels)]
     return InputError(problems, where if own else "command line")
+
+
+def attributed_refusals(messages, origins: dict, where: str | None) -> InputError:
+    """An InputError of FMU refusals ("instances.X: ... refused ...: <the FMU's words>"),
+    each named by the overrides of X's parameters that the FMU's words name ("--set
+    plant.k1=-100 (instances.plant): ..."); blamed on ``where`` only when one of them names
+    no override."""
+    out, own = [], False
+    for m in messages:
+        key, _, rest = m.partition(":")
+        prefix = key + ".parameters."
+        labels = [label for k, label in origins.items()
+                  if k.startswith(prefix) and re.search(rf"\b{re.escape(k[len(prefix):])}\b", rest)]
+        own = own or not labels
+        out.append(f"{', '.join(labels)} ({key}):{rest}" if labels else m)
+    return InputError(out, where if own else "command line")
 
 
 def scenario_with_overrides(doc: dict, name: str, source=None, strict_times: bool = False,

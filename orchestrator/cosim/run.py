@@ -23,6 +23,7 @@ import numpy as np
 from .algorithm import Stepper
 from .errors import EndRequested, FmuCallError, InputError, PipoError
 from .fmu_access import FmuInstance, start_value
+from .overrides import attributed_refusals
 from .recording import DivergenceError, Recording
 
 
@@ -64,7 +65,7 @@ def start_instances(system, names=None) -> dict:
                 refused.append(f"instances.{node.name}: {system.loaded[node.name].md.modelName} refused its "
                                f"set-up in {exc.function}: {exc.own_message() or exc.status}")
         if refused:
-            raise InputError(refused, system.where)
+            raise attributed_refusals(refused, getattr(scn, "origins", None) or {}, system.where)
         for node in system.nodes:
             if node.name in instances:
                 instances[node.name].bind(node.inputs, node.outputs)

@@ -58,12 +58,13 @@ def modal_least_damping(view):
 
 
 def _verdict(th: dict, key: str):
-    """A key of the theory's verdict: at the report's top level, else in its ``verdict``
-    table (None where it gives none)."""
-    if th.get(key) is not None:
-        return th[key]
+    """A key of the theory's verdict for the loop as scheduled (its ``verdict`` table),
+    else of the report's top level (the continuous loop: a report written without the
+    verdict); None where neither gives it."""
     verdict = th.get("verdict")
-    return verdict.get(key) if isinstance(verdict, dict) else None
+    if isinstance(verdict, dict) and verdict.get(key) is not None:
+        return verdict[key]
+    return th.get(key)
 
 
 def theory_stable(view):
@@ -166,7 +167,8 @@ STUDY = [
             _summary_key("reference", "damping_ratio")),
     Measure("reference_max_abs_error", "of the analysis signal", "largest |analysis signal - reference|",
             _summary_key("reference", "max_abs_error")),
-    Measure("theory_stable", "-", "the linear analysis's verdict", theory_stable, value=Value.BOOLEAN),
+    Measure("theory_stable", "-", "the linear analysis's verdict for the loop as scheduled", theory_stable,
+            value=Value.BOOLEAN),
     Measure("theory_least_damping", "-", "the linear analysis's least damping", theory_least_damping),
     Measure("theory_mode_damping", "-", "the linear analysis's closed-loop damping of chain mode N (eq. 23-24)",
             theory_mode_damping, (("N", Arg.MODE),)),

@@ -127,6 +127,9 @@ class SampledLoop:
     ma_window: int = 1
 
     def __post_init__(self):
+        if not (self.ma_window >= 1 and int(self.ma_window) == self.ma_window):
+            raise ValueError(f"ma_window = {self.ma_window!r} is not a whole number of samples >= 1 (the controller "
+                             "refuses it)")
         n_steps = self.period / self.plant_step
         self.n_steps = int(round(n_steps))
         if abs(n_steps - self.n_steps) > 1e-9 * n_steps or self.n_steps < 1:

@@ -11,6 +11,7 @@ import sys
 import numpy as np
 
 from ..cosim.blas import on_one_thread
+from ..cosim.fmu_access import parameter_value
 from ..cosim.timing import phase
 from .analysis import dominant_damping, fit_window_end, log_decrement, modal_fit, sine_amplitude
 from .excitation import ground_motion, sine_drive, source_of
@@ -213,8 +214,10 @@ def _reference_summary(scn, reference, x, forced: bool = False) -> dict | None:
     ref_dec = {"damping_ratio": None, "method": "forced response"} if forced else \
         log_decrement(reference["time"], reference[signal], float(scn.analysis_start), scn.analysis_peak_floor)
     n = min(len(reference[signal]), len(x))
+    quarters = None if forced else _quarters(reference["time"], reference[signal], float(scn.analysis_start))
     return {"damping_ratio": ref_dec["damping_ratio"], "method": ref_dec["method"],
-            "max_abs_error": float(np.max(np.abs(reference[signal][:n] - x[:n]))) if n else None}
+            "max_abs_error": float(np.max(np.abs(reference[signal][:n] - x[:n]))) if n else None,
+            "grows": bool(quarters is None or quarters[2] > quarters[0]) if not forced else None}
 
 
 def _bounded(status, t, x, start) -> bool:
@@ -228,18 +231,51 @@ def _bounded(status, t, x, start) -> bool:
     return bool(window[-q:].max() <= 2.0 * window[:-q].max())
 
 
-def _decays(status, t, x, start, dec) -> bool:
-    """The response decays: its envelope over the last quarter of the analysis window is
-    below that over the first quarter (and the decrement, where defined, is positive)."""
+SETTLED = 1e-3       # an envelope this far below the first quarter's has decayed (noise may follow)
+STILL_FALLING = 1e-3  # the last quarter's envelope at least this much below the third's
+
+
+def _quarters(t, x, start):
+    """The largest |x| over the first, third and last quarters of the analysis window
+    (None: fewer than 8 samples, or a value not finite)."""
     mask = t >= start
-    if status != "complete" or x is None or mask.sum() < 8 or not np.all(np.isfinite(x)):
-        return False
+    if x is None or mask.sum() < 8 or not np.all(np.isfinite(x)):
+        return None
     window = np.abs(x[mask])
     q = max(1, len(window) // 4)
-    stable = bool(window[-q:].max() < window[:q].max())
+    return window[:q].max(), window[len(window) - 2 * q:len(window) - q].max(), window[-q:].max()
+
+
+def _decays(status, t, x, start, dec) -> bool:
+    """The response decays: its envelope over the last quarter of the analysis window is
+    below that over the first quarter and still falling, below the third quarter's by
+    ``STILL_FALLING`` (a limit cycle, such as a loop held at its command limit, stays
+    level), unless it has settled to ``SETTLED`` of the first; and the decrement, where
+    defined, is positive."""
+    quarters = _quarters(t, x, start) if status == "complete" else None
+    if quarters is None:
+        return False
+    first, third, last = quarters
+    stable = bool(last < first and (last <= SETTLED * first or last < (1.0 - STILL_FALLING) * third))
     if dec.get("damping_ratio") is not None:
         stable = stable and dec["damping_ratio"] > 0
     return stable
+
+
+def command_limit(system, roles, t, signals) -> dict | None:
+    """How long the controller's command was held at its limit ``u_limit`` (m): {"u_limit_m",
+    "share", "from_s"} (share of the recorded samples; from_s the first time there, s), None
+    without a controller or its recorded ``u_cmd``. At the limit the loop is not linear:
+    the theory and the reference do not describe it."""
+    ctrl = roles.controller
+    u = signals.get(f"{ctrl}.u_cmd") if ctrl is not None else None
+    limit = parameter_value(system.loaded[ctrl], system.scn.instances[ctrl].parameters, "u_limit") if u is not None \
+        else None
+    if limit is None or not len(u):
+        return None
+    held = np.abs(u) >= float(limit)
+    return {"u_limit_m": float(limit), "share": float(held.mean()),
+            "from_s": float(t[np.argmax(held)]) if held.any() else None}
 
 
 def pipo_summary(system, run, reference=None, theory=True, fit: bool = True) -> dict:
@@ -273,10 +309,16 @@ def pipo_summary(system, run, reference=None, theory=True, fit: bool = True) -> 
         "stable": None if run.interrupted else      # not judged: the response was cut short
         _bounded(run.status, t, x, start) if driven else _decays(run.status, t, x, start, dec),
         "reference": _reference_summary(scn, reference, x, driven),
+        "command_limit": command_limit(system, roles, t, run.signals),
         "forced": driven,
         "floors": floors_summary(system, t, run.signals),
         "transmissibility": transmissibility_summary(system, t, run.signals),
     }
+
+
+FORCED_LABELS = {"theory_delayed": "delayed", "theory_continuous": "continuous",
+                 "theory_sampled": "discrete controller and loop delay",   # not the lifted sampled model
+                 "theory": "linear model"}
 
 
 def forced_lines(s: dict) -> list:
@@ -296,8 +338,7 @@ def forced_lines(s: dict) -> list:
         cells = "   ".join(f"{k} {v['peak_m'] * 1e3:.4g} / {v['rms_m'] * 1e3:.4g}" for k, v in floors.items())
         lines.append(f"  {who:<28} {cells}")
     for plant, tr in (s.get("transmissibility") or {}).items():
-        theory = ", ".join(f"{tr[k][0]:.5g} {k.split('_')[1] if '_' in k else 'linear model'}"
-                           for k in ("theory_delayed", "theory_continuous", "theory_sampled", "theory") if k in tr)
+        theory = ", ".join(f"{tr[k][0]:.5g} {label}" for k, label in FORCED_LABELS.items() if k in tr)
         lines.append(f"x1/xg          {plant}: {tr['measured'][0]:.5g} at {tr['frequency_hz']:.4g} Hz "
                      f"(theory: {theory})")
     return lines

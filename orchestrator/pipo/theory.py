@@ -30,7 +30,7 @@ from .linear import loop_model
 from .roles import loop_delay_of
 from .stability import (chain_natural_frequencies, is_stable, modal_table, routh_hurwitz,
                         sdof_gain_bounds)
-from .verdict import assign, format_verdict, margin_entries, scheduled_verdict, targeted_chain_modes
+from .verdict import assign, damping_of, format_verdict, margin_entries, scheduled_verdict, targeted_chain_modes
 
 
 def sdof_characteristic(m, k, c, w, g, zeta_f) -> np.ndarray:
@@ -107,8 +107,8 @@ def analyze_model(model, scenario_name: str = "") -> dict:
         report["delay"] = {
             "margin_s": dm["tau"] if math.isfinite(dm["tau"]) else None, "crossing_rad_s": dm["omega"],
             "loop_delay_s": model.loop_delay,
-            "least_damping_at_loop_delay": (float(min(-r.real / abs(r) for r in at_delay if r.imag > 0))
-                                            if at_delay is not None and any(r.imag > 0 for r in at_delay) else None)}
+            "least_damping_at_loop_delay": (float(min(damping_of(r) for r in at_delay))     # a growing real root: -1
+                                            if at_delay is not None and len(at_delay) else None)}
     for w, g in model.modes:
         cont = complex(model.loop_response(np.array([w]))[0])
         samp = complex(model.loop_response(np.array([w]), sampled=True)[0])

@@ -199,8 +199,11 @@ def scheduled_verdict(model, sl=None, why_not_sampled: str = "") -> Verdict:
     tau, words = delayed_tau(model)
     if tau > 0 and model.modes:
         try:
-            return delayed_verdict(model, tau, f"the sampled model does not apply ({why_not_sampled}): the "
-                                   f"continuous loop with {words} as a transport delay")
+            verdict = delayed_verdict(model, tau, f"the sampled model does not apply ({why_not_sampled}): the "
+                                      f"continuous loop with {words} as a transport delay")
+            if tau > model.loop_delay:
+                verdict.measure["moving_average_delay_s"] = tau - model.loop_delay
+            return verdict
         except ValueError as exc:
             why_not_sampled = f"{why_not_sampled}; the delayed roots cannot be followed: {exc}"
     return continuous_verdict(model, f"neither the sampled model ({why_not_sampled}) nor a loop delay applies: "
@@ -284,7 +287,12 @@ def theory_lines(rep: dict) -> list:
     v = rep.get("verdict")
     if not v:
         return []
-    where = v["model"] + (f", transport delay {v['transport_delay_s'] * 1e3:.4g} ms" if "transport_delay_s" in v else "")
+    where = v["model"]
+    if "transport_delay_s" in v:
+        where += f", transport delay {v['transport_delay_s'] * 1e3:.4g} ms"
+        ma = v.get("moving_average_delay_s")
+        if ma:
+            where += f" (the loop delay {(v['transport_delay_s'] - ma) * 1e3:.4g} ms + the moving average's {ma * 1e3:.4g} ms)"
     if "latency_s" in v:
         where += f", T = {v['period_s'] * 1e3:.4g} ms, latency {v['latency_s'] * 1e3:.4g} ms"
     lines = [f"theory         {_roots_text(v['modes']) or 'no modes'}  (loop as scheduled: {where}; "

@@ -48,7 +48,10 @@ def _run_point(scenario: str, overrides: dict, key: str) -> dict:
         th = s.get("theory") or {}
         delay = th.get("delay") or {}
         samp = th.get("sampled") or {}
-        row.update(theory_stable=(th.get("continuous") or th).get("stable"), delay_margin_s=delay.get("margin_s"),
+        verdict = th.get("verdict") or {}
+        row.update(theory_model=verdict.get("model"), theory_stable=verdict.get("stable"),
+                   theory_damping=verdict.get("least_damping"),
+                   continuous_stable=(th.get("continuous") or th).get("stable"), delay_margin_s=delay.get("margin_s"),
                    theory_delay_damping=delay.get("least_damping_at_loop_delay") if delay else
                    _least(th.get("closed_loop_modes")),
                    sampled_stable=samp.get("stable"), sampled_radius=samp.get("spectral_radius"),
@@ -75,7 +78,9 @@ def _simulate_point(scn):
 
 
 def _least(modes):
-    vals = [m["damping_ratio"] for m in modes or [] if m.get("oscillating") and m.get("chain_mode")]
+    """The least damping of the continuous loop's modes of the chain and its real roots (a
+    growing one: -1)."""
+    vals = [m["damping_ratio"] for m in modes or [] if m.get("chain_mode") or not m.get("oscillating")]
     return min(vals) if vals else None
 
 

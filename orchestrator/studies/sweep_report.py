@@ -1,9 +1,10 @@
 """A sweep's report for the rows finished: ``sweep.md`` and its figures.
 
-- ``sweep.md``: over the first two swept axes (the others at their first value), each cell
-  the co-simulation's least damping (its modal fit) / the theory's, named by the model it
-  came from: the sampled loop (``sampled.py``) where it applies, else the continuous loop
-  with the run's loop delay (``delay.py``; the servo, jitter) marked "(c)".
+- ``sweep.md``: over the first two axes of more than one value (one: a column; the others
+  at their first value), each cell the co-simulation's least damping (its modal fit, or
+  "unstable") / the verdict's for the loop as scheduled, marked by the model it came from:
+  none for the sampled loop (``sampled.py``), "(d)" for the continuous loop with the run's
+  loop delay (``delay.py``; the servo, jitter), "(c)" for the continuous loop.
 - ``damping_vs_delay.png``: least damping against the loop delay, one colour per controller
   period; the legend lists only what is drawn.
 - ``stability_map.png``: over the first two swept axes, with their units.
@@ -33,11 +34,20 @@ def _short(v, prefix="") -> str:
 
 
 def theory_damping(row) -> tuple:
-    """(least damping, model): the sampled loop's where it applies, else the continuous
-    loop's at the run's loop delay."""
+    """(least damping, model): the verdict's for the loop as scheduled (``theory_damping``,
+    ``theory_model``); a row written before those columns: the sampled loop's where it
+    applies, else the continuous loop's at the run's loop delay."""
+    if row.get("theory_model"):
+        return _num(row.get("theory_damping")), row["theory_model"]
     if not math.isnan(_num(row.get("sampled_damping"))):
         return _num(row["sampled_damping"]), "sampled"
     return _num(row.get("theory_delay_damping")), "continuous"
+
+
+MARKS = {"sampled": "", "delayed": " (d)", "continuous": " (c)"}
+NOTES = {" (d)": "(d): the verdict of the continuous loop with a transport delay equal to the run's loop delay "
+                 "(the delayed model); the sampled-loop model does not cover that run (servo actuator or jitter).",
+         " (c)": "(c): the verdict of the continuous loop (no sampling or delay modelled)."}
 
 
 def _cell(r) -> str:
@@ -45,41 +55,53 @@ def _cell(r) -> str:
         return ""
     if r["status"] != "complete":
         return r["status"]
-    if r["stable"] != "True":
-        return f"unstable ({_short(r['sampled_radius'], 'radius ')})"
     value, model = theory_damping(r)
-    return f"{_short(r['modal_damping'])} / {_short(value)}" + (" (c)" if model == "continuous" else "")
+    mark = MARKS.get(model, f" ({model})")
+    if r["stable"] != "True":
+        return f"unstable / {_short(value)}{mark}"
+    return f"{_short(r['modal_damping'])} / {_short(value)}{mark}"
 
 
 def write_pivot(out: Path, spec, rows: list) -> None:
     """sweep.md (see the module's docstring)."""
     multi = [a for a in spec.axes if len(a.values) > 1]
-    lines = [f"# sweep of {spec.scenario}", "", f"{len(rows)} runs; columns as in sweep.csv "
-             "(swept values rounded there; exact in sweep.json).", ""]
-    if len(multi) >= 2:
-        ax_r, ax_c = multi[0], multi[1]
-        first = {a.name: a.values[0] for a in spec.axes}
-        by_key = {r["point"]: r for r in rows}
-
-        def row_at(rv, cv):
-            values = [rv if a is ax_r else cv if a is ax_c else first[a.name] for a in spec.axes]
-            return by_key.get(point_key(spec.axes, values))
-
-        cells = {(rv, cv): _cell(row_at(rv, cv)) for rv in ax_r.values for cv in ax_c.values}
-        others = [f"{a.name} = {display(a.values[0])}" for a in spec.axes if a not in (ax_r, ax_c)]
-        lines.append(f"least damping: co-simulation (modal fit) / theory (sampled loop); rows {ax_r.name}, "
-                     f"columns {ax_c.name}" + (f"; {', '.join(others)}" if others else ""))
-        lines.append("")
-        lines.append(f"| {ax_r.name} \\ {ax_c.name} | " + " | ".join(display(v) for v in ax_c.values) + " |")
-        lines.append("|---" * (len(ax_c.values) + 1) + "|")
-        for rv in ax_r.values:
-            lines.append(f"| {display(rv)} | " + " | ".join(cells[(rv, cv)] for cv in ax_c.values) + " |")
-        lines.append("")
-        if any(c.endswith("(c)") for c in cells.values()):
-            lines += ["(c): theory of the continuous loop with a transport delay equal to the run's loop delay "
-                      "(theory_delay_damping); the sampled-loop model does not cover that run (servo actuator or "
-                      "jitter).", ""]
+    lines = [f"# sweep of {spec.scenario}", "", f"{len(rows)} run{'s' if len(rows) != 1 else ''}; columns as in "
+             "sweep.csv (swept values rounded there; exact in sweep.json).", ""]
+    ax_r, ax_c = (multi + [None, None])[:2]
+    if ax_r is None and spec.axes:
+        ax_r = spec.axes[0]
+    if ax_r is not None:
+        lines += _table(spec, rows, ax_r, ax_c)
     atomic_text(out / "sweep.md", "\n".join(lines))
+
+
+def _table(spec, rows: list, ax_r, ax_c) -> list:
+    """The lines of the table over ``ax_r`` (rows) and ``ax_c`` (columns; None: one
+    column), the other axes at their first value, and the notes its marks need."""
+    first = {a.name: a.values[0] for a in spec.axes}
+    by_key = {r["point"]: r for r in rows}
+    col_values = ax_c.values if ax_c is not None else [None]
+
+    def row_at(rv, cv):
+        values = [rv if a is ax_r else cv if a is ax_c else first[a.name] for a in spec.axes]
+        return by_key.get(point_key(spec.axes, values))
+
+    cells = {(rv, cv): _cell(row_at(rv, cv)) for rv in ax_r.values for cv in col_values}
+    others = [f"{a.name} = {display(a.values[0])}" for a in spec.axes if a not in (ax_r, ax_c)]
+    lines = [f"least damping: co-simulation (modal fit) / theory (the verdict for the loop as scheduled, the sampled "
+             f"loop unless marked); rows {ax_r.name}" + (f", columns {ax_c.name}" if ax_c is not None else "")
+             + (f"; {', '.join(others)}" if others else ""), ""]
+    heads = [display(v) for v in col_values] if ax_c is not None else ["co-simulation / theory"]
+    corner = f"{ax_r.name} \\ {ax_c.name}" if ax_c is not None else ax_r.name
+    lines.append(f"| {corner} | " + " | ".join(heads) + " |")
+    lines.append("|---" * (len(heads) + 1) + "|")
+    for rv in ax_r.values:
+        lines.append(f"| {display(rv)} | " + " | ".join(cells[(rv, cv)] for cv in col_values) + " |")
+    lines.append("")
+    for mark, note in NOTES.items():
+        if any(c.endswith(mark) for c in cells.values()):
+            lines += [note, ""]
+    return lines
 
 
 def _axis_label(axis, units: dict) -> tuple:
@@ -119,13 +141,13 @@ def _stability_map(out: Path, ax_x, ax_y, rows: list, units: dict) -> None:
     for r in rows:
         x, y = _num(r[ax_x.column]) * sx, _num(r[ax_y.column]) * sy
         ax.plot(x, y, "s", ms=14, color="tab:green" if r.get("stable") == "True" else "tab:red", alpha=0.6)
-        th = r.get("sampled_stable")
+        th = r.get("theory_stable") if r.get("theory_model") else r.get("sampled_stable")
         if th in ("True", "False"):
             ax.plot(x, y, "o" if th == "True" else "x", ms=6, color="k")
     ax.set_xlabel(lx)
     ax.set_ylabel(ly)
-    ax.set_title("stability: squares co-simulation (green stable, red not), marks sampled theory "
-                 "(o stable, x unstable)", fontsize=8)
+    ax.set_title("stability: squares co-simulation (green stable, red not), marks the theory's verdict for the "
+                 "loop as scheduled (o stable, x unstable)", fontsize=8)
     save_figure(fig, out / "stability_map.png")
 
 
