@@ -20,7 +20,6 @@ rad/s, g_i, zeta_f; the actuator) and gives
 """
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 
 import numpy as np

@@ -545,7 +545,7 @@ def _fmt(v, f=".3f"):
 def write_reports(out: Path, report: dict) -> None:
     (out / "bench.json").write_text(json.dumps(report, indent=2))
     m = report["machine"]
-    lines = [f"# pipo-cosim bench", "",
+    lines = ["# pipo-cosim bench", "",
              f"{m['cpu']}, {m['cores']} cores, Python {m['python']}; {report['reps']} interleaved repetitions, "
              f"{report['stop_time_s']:g} s simulated; medians (min-max).", ""]
     lines += bench_targets.markdown(report)
