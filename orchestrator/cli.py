@@ -128,6 +128,17 @@ def writable(path, option: str, folder: bool = True) -> Path:
     return path
 
 
+def _workers(text: str) -> int:
+    """--workers: a whole number of worker processes, at least one."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"{n} worker processes: at least 1 (leave it out for one per core)")
+    return n
+
+
 def cmd_build(args) -> int:
     from components.build import build_fmus
     from .pipo.builtin import fmu_dir
@@ -597,7 +608,7 @@ def _options_frequency(p) -> None:
     p.add_argument("--cosim", type=int, metavar="N", help="add N co-simulated transmissibility points (stepped sine "
                    "on xg) and a chirp's H1 estimate to transmissibility.png (transmissibility_*.csv)")
     p.add_argument("--no-chirp", action="store_true", help="with --cosim: the stepped-sine points only")
-    p.add_argument("--workers", type=int, help="with --cosim: worker processes (default: one per core)")
+    p.add_argument("--workers", type=_workers, help="with --cosim: worker processes (default: one per core)")
     p.set_defaults(func=cmd_frequency)
 
 
@@ -647,7 +658,7 @@ def _options_run(p) -> None:
 def _options_test(p) -> None:
     p.add_argument("paths", nargs="*", metavar="PATH",
                    help="scenario files, folders (searched for *.toml) or built-in names (default: every built-in)")
-    p.add_argument("--workers", type=int, help="worker processes (default: one per core)")
+    p.add_argument("--workers", type=_workers, help="worker processes (default: one per core)")
     p.add_argument("--junit", metavar="FILE", help="write a JUnit XML report")
     p.add_argument("--update-golden", action="store_true",
                    help="rewrite every golden file the expectations name from its run (says which)")
@@ -684,7 +695,7 @@ def _options_sweep(p) -> None:
                                  "(default: a new folder under runs/)")
     p.add_argument("--force-new", action="store_true",
                    help="in an --out holding another sweep, keep its files under new names and start afresh")
-    p.add_argument("--workers", type=int, help="worker processes (default: one per core)")
+    p.add_argument("--workers", type=_workers, help="worker processes (default: one per core)")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on a Dask distributed cluster")
     p.add_argument("--set", action="append", metavar="INSTANCE.VARIABLE=VALUE",
                    help="a parameter or start value for every point (repeatable)")

@@ -426,3 +426,14 @@ def test_a_sweep_of_one_axis_has_its_table_and_an_unstable_point_its_theory(tmp_
     assert "| delay(controller.x) | co-simulation / theory |" in md
     assert "| 0.01 | 0.0990 / 0.0989 |" in md and "| 0.12 | unstable / -0.0104 |" in md
     assert md.startswith("# sweep of sdof-paper\n\n2 runs;")
+
+
+def test_a_range_with_two_parts_says_what_a_range_is(capsys):
+    with pytest.raises(InputError, match=r"'0\.1:0\.2' is neither a comma list nor a range: a range is "
+                                         r"START:STOP:COUNT \(three parts\)"):
+        parse_values("0.1:0.2", "--grid controller.g1")
+    assert parse_values("0.1:0.2:3", "--grid controller.g1") == pytest.approx((0.1, 0.15, 0.2))
+    with pytest.raises(SystemExit) as stop:          # argparse's own exit: before anything is read
+        main(["sweep", "--grid", "controller.g1=0.1,0.2", "--workers", "0"])
+    assert stop.value.code == 2
+    assert "--workers: 0 worker processes: at least 1" in capsys.readouterr().err
