@@ -7,6 +7,7 @@ import importlib.metadata
 import json
 import re
 import zipfile
+from pathlib import Path
 from xml.etree import ElementTree as ET
 
 import numpy as np
@@ -338,3 +339,15 @@ def test_pytest_reports_a_bad_scenario_as_a_collection_error(fmu_dir, pytester):
     result = pytester.runpytest_subprocess("bad.toml", "-p", "no:cacheprovider")
     result.assert_outcomes(errors=1)
     result.stdout.fnmatch_lines(["*bad.toml: expect[[]1[]].what: peak(plant.x9): 'plant.x9' is not a recorded signal*"])
+
+
+def test_a_folder_of_scenarios_reports_every_bad_file_at_once(fmu_dir, tmp_path, capsys):
+    """One file not TOML, one that reads but is refused: both named in one line, exit 2."""
+    from orchestrator.pipo.builtin import scenario_source
+    (tmp_path / "a.toml").write_text("[simulation\nstop_time = 1\n")
+    text = Path(scenario_source("sdof-paper")).read_text()
+    (tmp_path / "b.toml").write_text(text.replace("stop_time = 10.0", "stop_time = -1.0", 1))
+    assert "stop_time = -1.0" in (tmp_path / "b.toml").read_text()
+    assert main(["test", str(tmp_path)]) == 2
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert f"{tmp_path / 'a.toml'}: not valid TOML" in line and f"{tmp_path / 'b.toml'}: simulation.stop_time" in line

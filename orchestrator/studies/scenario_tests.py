@@ -49,28 +49,33 @@ def _has_expectations(path: Path, problems: list) -> bool:
     return isinstance(doc.get("expect"), list) and bool(doc["expect"])
 
 
-def find_targets(paths, log=print) -> list:
-    """The scenarios with expectations among ``paths`` (see the module docstring)."""
+def find_targets(paths, log=print) -> tuple:
+    """(the scenarios with expectations among ``paths`` (see the module docstring), the
+    problems of the files that could not be read: for ``check_targets`` to report with its
+    own, every bad file at once)."""
     problems, targets, skipped = [], [], []
     for text in paths or builtin_names():
         path = Path(text)
         if path.is_dir():
-            found = sorted(path.rglob("*.toml"))
-            targets += [Target(str(f)) for f in found if _has_expectations(f, problems)]
-            skipped += [str(f) for f in found if str(f) not in {t.source for t in targets}]
+            for f in sorted(path.rglob("*.toml")):
+                known = len(problems)
+                if _has_expectations(f, problems):
+                    targets.append(Target(str(f)))
+                elif len(problems) == known:           # read, and without expectations
+                    skipped.append(str(f))
         else:
             targets.append(Target(str(text)))
     if skipped and log:
         log(f"{len(skipped)} .toml file(s) without [[expect]] skipped")
-    if problems:
-        raise InputError(problems, "test")
-    return targets
+    return targets, problems
 
 
-def check_targets(targets, update_golden: bool) -> list:
-    """Load and check every target against its FMUs (building them if needed); those with
-    expectations, each with its name and expectations. One InputError for every problem."""
-    problems, kept = [], []
+def check_targets(found: tuple, update_golden: bool) -> list:
+    """Load and check every target of ``find_targets``'s (targets, problems) against its
+    FMUs (building them if needed); those with expectations, each with its name and
+    expectations. One InputError for every problem, the unreadable files' too."""
+    targets, problems = found
+    problems, kept = list(problems), []
     for t in targets:
         try:
             scn = load_scenario(t.source)
