@@ -434,8 +434,8 @@ def _print_pipo_summary(s: dict, scn) -> None:
         ref_damping = "grows (the continuous loop is unstable)" if ref.get("grows") else num(ref.get("damping_ratio"))
         print(f"damping ratio  {num(s['damping_ratio'])}   (reference, continuous, ideal actuator: {ref_damping})")
         fit = s.get("modal_fit") or {}
-        modes = ", ".join(f"{m['damping_ratio']:.4f} at {m['frequency_hz']:.3f} Hz ({m['share']:.0%})"
-                          for m in fit.get("modes", [])[:4])
+        shown = [m for m in fit.get("modes", []) if m["share"] >= 0.005][:4]   # a share that rounds to 0 %: noise
+        modes = ", ".join(f"{m['damping_ratio']:.4f} at {m['frequency_hz']:.3f} Hz ({m['share']:.0%})" for m in shown)
         print(f"modal fit      {modes or 'n/a'}")
     for line in forced_lines(s):
         print(line)

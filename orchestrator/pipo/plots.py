@@ -210,7 +210,7 @@ def title(result) -> str:
         return f"{head}\n{line}; {tail}"
     ref = (s.get("reference") or {}).get("damping_ratio")
     zeta = s.get("damping_ratio")
-    line = f"damping {zeta:.4f}" if zeta is not None else "damping n/a"
+    line = f"decrement damping {zeta:.4f}" if zeta is not None else "decrement damping n/a"   # over every mode seen
     if ref is not None:
         line += f" (continuous reference {ref:.4f})"
     start = float((s.get("analysis") or {}).get("start") or 0.0)
