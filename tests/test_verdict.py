@@ -161,3 +161,19 @@ def test_the_theory_without_margins_is_the_theory_less_its_margins(fmu_dir):
     assert dropped <= set(full) and not dropped & set(short)
     assert json.dumps({k: v for k, v in full.items() if k not in dropped}, sort_keys=True, default=str) == \
         json.dumps(short, sort_keys=True, default=str)
+
+
+def test_ground_motion_keeps_the_sampled_verdict(fmu_dir):
+    """sdof-ground-sine is sdof-paper's loop with the ground moved by an Excitation FMU: the
+    ground's inputs (xg, vg) carry nothing of x1, so the arrival latency is the loop's own
+    and the exact sampled model gives the verdict (as for sdof-paper, the same roots)."""
+    from orchestrator import load_scenario
+    from orchestrator.api import System
+    from orchestrator.pipo.theory import analyze_system
+    verdicts = []
+    for name in ("sdof-ground-sine", "sdof-paper"):
+        with System(load_scenario(name)) as system:
+            verdicts.append(analyze_system(system)["verdict"])
+    ground, paper = verdicts
+    assert ground["model"] == paper["model"] == "sampled"
+    assert ground["least_damping"] == pytest.approx(paper["least_damping"], rel=1e-12)

@@ -96,7 +96,7 @@ def arrival_latency(system) -> float | None:
 
 
 def _arrival_latency(system, origin: int) -> float | None:
-    inputs = loop_inputs(system.links, origin, through_loop=False)
+    inputs = loop_inputs(system.links, origin, through_loop=True)
     if not inputs:
         return None
     slaves, steady_from = run_probe(system.nodes, system.links, origin, system.stop, system.tb.ticks_per_second,
