@@ -74,6 +74,7 @@ def test_targets_read_the_report():
     from orchestrator.studies.bench_targets import targets
     report = {"end_to_end": {"cases": [{"case": "run sdof-paper", "over_loop": 1.25, "beyond_loop": 0.25},
                                        {"case": "run mdof-paper", "over_loop": 1.6, "beyond_loop": 0.6},
+                                       {"case": "loop alone mdof-paper", "over_loop": 1.4, "beyond_loop": 0.4},
                                        {"case": "sweep point sdof-paper", "over_loop": 1.08, "beyond_loop": 0.08}],
                              "light": {"--help": {"import_s": 0.05}}},
               "fmu_calls": [{"fmu": "Plant1DOF", "get_real_ratio": 0.9, "set_real_ratio": 1.6, "do_step_ratio": 1.9}],
@@ -87,6 +88,21 @@ def test_targets_read_the_report():
     assert met["Plant1DOF fmi2SetReal at most 1.5x the empty FMU's"] is False
     assert met["Plant1DOF fmi2DoStep at most 2x the empty FMU's"] is True
     assert met["single-rate at most 1.0x Ecos pinned to one core"] is False
+    measured = {r["target"]: r["measured"] for r in targets(report)}
+    assert measured["`run mdof-paper` at most 1.3x its stepping loop"] == "1.60x (the loop alone in a new process: 1.40x)"
+    assert measured["`run sdof-paper` at most 1.3x its stepping loop"] == "1.25x"
+
+
+def test_the_loop_alone_is_a_new_process_that_only_steps(fmu_dir):
+    """end_to_end.loop_alone_case: the floor under run's ratio, a new process that imports
+    what run imports before its loop, steps the same loop and ends: its loop time is the
+    run's, its phases import, set-up and loop only (a short run: 0.2 s simulated)."""
+    from orchestrator.studies.end_to_end import loop_alone_case
+    case = loop_alone_case("sdof-paper", 0.2)
+    assert set(case["timing"]) == {"import_s", "setup_s", "loop_s", "total_s"}
+    t = case["timing"]
+    assert 0 < t["loop_s"] < case["command_s"] and t["import_s"] + t["setup_s"] + t["loop_s"] < case["command_s"]
+    assert loop_alone_case("no-such-scenario")["error"].startswith("exit status 1")
 
 
 def test_import_seconds_sums_the_top_level_imports():

@@ -15,8 +15,11 @@ def targets(report: dict) -> list:
     rows = []
     cases = {c["case"]: c for c in (report.get("end_to_end") or {}).get("cases", []) if "error" not in c}
     for name in ("sdof-paper", "mdof-paper"):
-        c = cases.get(f"run {name}")
-        rows.append(_row(f"`run {name}` at most 1.3x its stepping loop", c and c["over_loop"], 1.3))
+        c, alone = cases.get(f"run {name}"), cases.get(f"loop alone {name}")
+        row = _row(f"`run {name}` at most 1.3x its stepping loop", c and c["over_loop"], 1.3)
+        if alone and c:        # the floor under it: the same loop in a new process, nothing after
+            row["measured"] += f" (the loop alone in a new process: {alone['over_loop']:.2f}x)"
+        rows.append(row)
     point = cases.get("sweep point sdof-paper")
     rows.append(_row("a sweep point's time beyond its loop at most 10 % of it",
                      point and 100 * point["beyond_loop"], 10.0, ".1f", "%"))

@@ -7,6 +7,10 @@ phases (a benchmark; it prints figures, it is no test).
 - ``sweep_point_case``: one point of a sweep as a sweep worker runs it
   (``sweep_exec.run_point``, in this process, FMUs built), with the same phases recorded
   around it.
+- ``loop_alone_case``: the least a ``run`` of the scenario can take in a new process: the
+  interpreter, the imports ``run`` makes before its loop (the api), the scenario read and
+  its FMUs opened, the same stepping loop, and the process's end at once: no theory,
+  analysis, files or plot. Its ratio to the loop is the floor under ``run``'s.
 - ``foreign_scenario``: a scenario of one FMU that is not this project's: Dahlquist's test
   equation (``tests/data/Dahlquist.py``, a plain pythonfmu script) built with pythonfmu,
   stepped at 0.1 ms for 10 s with nothing connected, so the study adds nothing to the run.
@@ -89,6 +93,40 @@ def run_case(scenario: str, out: Path, extra=()) -> dict:
     return {"command_s": wall, "loop_s": summary.get("wall_time_s"), "timing": summary.get("timing") or {}}
 
 
+LOOP_ALONE = """
+import json, os, sys, time
+started = time.perf_counter()
+from orchestrator.api import System, load_scenario
+from orchestrator.cosim.run import run
+imported = time.perf_counter()
+system = System(load_scenario(sys.argv[1], **json.loads(sys.argv[2])))
+ready = time.perf_counter()
+result = run(system)
+sys.stdout.write(json.dumps({"import_s": imported - started, "setup_s": ready - imported, "status": result.status,
+                             "loop_s": result.wall_time_s}) + "\\n")
+sys.stdout.flush()
+os._exit(0)
+"""
+
+
+def loop_alone_case(scenario: str, stop: float | None = None) -> dict:
+    """The floor of ``run`` (module docstring): {"command_s", "loop_s", "timing"} or {"error"}."""
+    overrides = {"stop_time": stop} if stop is not None else {}
+    t0 = time.perf_counter()
+    done = subprocess.run([sys.executable, "-c", LOOP_ALONE, str(scenario), json.dumps(overrides)],
+                          capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    wall = time.perf_counter() - t0
+    try:
+        got = json.loads(done.stdout.strip().splitlines()[-1])
+    except (IndexError, ValueError):
+        last = (done.stderr.strip().splitlines() or ["no output"])[-1]
+        return {"error": f"exit status {done.returncode}: {last}"}
+    if got["status"] != "complete":
+        return {"error": f"the run ended {got['status']}"}
+    timing = {"import_s": got["import_s"], "setup_s": got["setup_s"], "loop_s": got["loop_s"], "total_s": wall}
+    return {"command_s": wall, "loop_s": got["loop_s"], "timing": timing}
+
+
 def sweep_point_case(scenario: str, stop: float) -> dict:
     """One sweep point (``controller.g1`` = 0.1) as a worker runs it, with its phases."""
     from .sweep_exec import run_point
@@ -125,15 +163,18 @@ def summarize_case(label: str, samples: list) -> dict:
 def run_cases(reps: int, stop: float | None = None, log=print) -> dict:
     """The end-to-end cases, interleaved over ``reps`` repetitions: ``run`` on sdof-paper,
     mdof-paper (as typed: their own stop times, unless ``stop`` s is given) and the lone
-    foreign FMU (10 s, or ``stop``), and a sweep point of sdof-paper (5 s, as the sweep
-    benchmark's); plus how long ``--help`` and ``list`` take."""
+    foreign FMU (10 s, or ``stop``), the loop alone of the first two (``loop_alone_case``),
+    and a sweep point of sdof-paper (5 s, as the sweep benchmark's); plus how long
+    ``--help`` and ``list`` take."""
     extra = ("--stop-time", str(stop)) if stop is not None else ()
     compile_bytecode()
     with tempfile.TemporaryDirectory(prefix="pipo-bench-e2e-") as tmp:
         tmp = Path(tmp)
         foreign = foreign_scenario(tmp / "foreign", stop or 10.0)
         cases = {"run sdof-paper": lambda: run_case("sdof-paper", tmp / "o1", extra),
-                 "run mdof-paper": lambda: run_case("mdof-paper", tmp / "o2", extra)}
+                 "run mdof-paper": lambda: run_case("mdof-paper", tmp / "o2", extra),
+                 "loop alone sdof-paper": lambda: loop_alone_case("sdof-paper", stop),
+                 "loop alone mdof-paper": lambda: loop_alone_case("mdof-paper", stop)}
         if foreign is not None:
             cases["run lone foreign FMU"] = lambda: run_case(str(foreign), tmp / "o3")
         cases["sweep point sdof-paper"] = lambda: sweep_point_case("sdof-paper", min(stop or 5.0, 5.0))
