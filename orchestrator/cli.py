@@ -6,6 +6,7 @@ errors are one line (``--verbose`` adds details)."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime as _dt
 import functools
 import os
@@ -104,22 +105,30 @@ def describe(system) -> str:
 def writable(path, option: str, folder: bool = True) -> Path:
     """``path`` as a Path, once its folder (``path`` itself, or, ``folder`` false, the folder
     of the file ``path``) is known to be one that can be made and written: made, a file
-    made and removed in it, and the folders made removed again. Checked before any work,
-    so that a folder that cannot be written is one line naming ``option`` (exit 2), not a
-    fault after a run."""
+    made and removed in it. Checked before any work, so that a folder that cannot be written
+    is one line naming ``option`` (exit 2), not a fault after a run. The folders made are
+    removed again for an output folder (the command makes it when it writes) and where the
+    check fails; a file's folder stays (its writer expects it)."""
     path = Path(path)
     target = path if folder else path.parent
     made = [p for p in [target, *target.parents] if not p.exists()]
     try:
-        target.mkdir(parents=True, exist_ok=True)
-        if not target.is_dir():
-            raise NotADirectoryError(f"{target} is not a folder")
-        import tempfile
-        fd, probe = tempfile.mkstemp(dir=target, prefix=".pipo-cosim-probe-")    # what the writes will do
-        os.close(fd)
-        os.unlink(probe)
-        for p in made:            # made again by the command's first write: none is left by a refused one
-            p.rmdir()
+        try:
+            target.mkdir(parents=True, exist_ok=True)
+            if not target.is_dir():
+                raise NotADirectoryError(f"{target} is not a folder")
+            import tempfile
+            fd, probe = tempfile.mkstemp(dir=target, prefix=".pipo-cosim-probe-")    # what the writes will do
+            os.close(fd)
+            os.unlink(probe)
+        except OSError:
+            folder = True         # nothing will be written: none of the folders made stays
+            raise
+        finally:
+            if folder:            # an output folder is made again by the command's first write
+                for p in made:
+                    with contextlib.suppress(OSError):
+                        p.rmdir()
     except OSError as exc:
         reason = exc.strerror or str(exc)
         if exc.strerror and exc.filename and ".pipo-cosim-probe-" not in str(exc.filename):

@@ -468,3 +468,31 @@ def test_an_output_that_cannot_be_written_is_refused_before_the_work(fmu_dir, tm
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith(f"pipo-cosim: error: {option} {blocked}/") and "cannot write there" in err[-1]
     assert "Traceback" not in "\n".join(err)
+
+
+def test_a_file_output_in_a_new_folder_is_written_and_a_refused_run_leaves_no_folder(fmu_dir, tmp_path, capsys):
+    """--junit into a folder not there yet: made and kept (the report's writer expects it);
+    --out for a run refused on its input: the folders made for the check are gone again."""
+    junit = tmp_path / "new" / "deeper" / "j.xml"
+    assert main(["test", "sdof-paper", "--junit", str(junit)]) == 0
+    assert junit.is_file()
+    out = tmp_path / "runs" / "one"
+    assert main(["run", "sdof-paper", "--set", "plant.m1=0", "--out", str(out)]) == 2
+    assert not (tmp_path / "runs").exists()
+    capsys.readouterr()
+
+
+def test_a_refusal_is_named_by_the_override_the_fmus_words_name():
+    """overrides.attributed_refusals: only the FMU's own words are searched (not the
+    message's "refused its set-up in" around them), whole names only, array names too."""
+    from orchestrator.cosim.overrides import attributed_refusals
+    origins = {"instances.p.parameters.in": "--set p.in=1", "instances.p.parameters.k": "--set p.k=2",
+               "instances.p.parameters.k[1]": "--set p.k[1]=-3", "instances.q.parameters.m": "--set q.m=0"}
+    words = "k[1] = -3 must be >= 0"
+    err = attributed_refusals([("instances.p", f"instances.p: X refused its set-up in fmi2Foo: {words}", words)],
+                              origins, "file.toml")
+    assert err.where == "command line"
+    assert err.problems == [f"--set p.k[1]=-3 (instances.p): X refused its set-up in fmi2Foo: {words}"]
+    other = attributed_refusals([("instances.q", "instances.q: Y refused it: mass too small", "mass too small")],
+                                origins, "file.toml")
+    assert other.where == "file.toml" and other.problems == ["instances.q: Y refused it: mass too small"]

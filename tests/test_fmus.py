@@ -324,3 +324,14 @@ def test_every_physical_variable_of_the_built_fmus_has_its_unit_read(fmu_paths):
             assert {v: variable_unit(loaded, loaded.variables[v]) for v in units} == units
         finally:
             loaded.close()
+
+
+def test_the_servos_gains_read_their_units(fmu_paths):
+    """ServoActuator states kp in (1/s) and ki in (1/s^2): "1" over a unit is one."""
+    from orchestrator.cosim.fmu_access import variable_unit
+    loaded = open_fmu(fmu_paths["ServoActuator"])
+    try:
+        assert variable_unit(loaded, loaded.variables["kp"]) == "1/s"
+        assert variable_unit(loaded, loaded.variables["ki"]) == "1/s^2"
+    finally:
+        loaded.close()

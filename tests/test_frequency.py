@@ -72,9 +72,9 @@ def test_sampled_margins_are_exact_on_the_lifted_model():
 
 def test_the_crossovers_refined_together_are_those_refined_one_by_one():
     """margins_of refines every crossover in lockstep (margins._solved: one loop evaluation a
-    round for all): each search must end at the zero it finds alone (to the last bits: the
-    lifted loop's matrix product over several frequencies may round differently), in fewer
-    rounds than a third of the evaluations alone (the MDOF chain's sampled loop)."""
+    round for all): each search must end at the zero it finds alone, to 1e-12 (the lifted
+    loop's matrix product over several frequencies may round differently in the last bits),
+    in fewer rounds than a third of the evaluations alone (the MDOF chain's sampled loop)."""
     from orchestrator.pipo import margins as mg_mod
     model = LoopModel(*MDOF, [4.45, 12.47], [0.1, 0.1], ZF, period=1e-3)
     sl = SampledLoop(*MDOF, [(4.45, 0.1), (12.47, 0.1)], ZF, 1e-3, 5e-4, 0.02)

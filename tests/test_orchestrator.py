@@ -132,3 +132,37 @@ def test_unknown_port_and_unconnected_actuator_are_reported_together(fmu_dir, tm
     text = str(err.value)
     assert "no variable 'xx'" in text and "did you mean 'x'" in text
     assert "already connected" in text and "u_cmd' is not connected" in text
+
+
+def test_a_loop_held_at_its_command_limit_is_not_stable(fmu_dir, paper_run, capsys):
+    """g1 = 1.5, beyond eq. (9): the linear loop has a growing real root, the controller's
+    command sits at u_limit = 1 m and x1 swings between about +-2 m, a limit cycle whose
+    envelope stays level. Not stable (summary._decays), the time at the limit said
+    (command_limit), the continuous reference said to grow; sdof-paper's own run decays,
+    never touches its limit, and its reference does not grow."""
+    from orchestrator.studies.sweep_exec import _least
+    r = simulate(load_scenario("sdof-paper", set={"controller.g1": 1.5}))
+    s = r.summary
+    assert s["status"] == "complete" and s["stable"] is False
+    assert s["theory"]["verdict"]["stable"] is False and _least(s["theory"]["closed_loop_modes"]) == -1.0
+    held = s["command_limit"]
+    assert held["u_limit_m"] == 1.0 and held["share"] > 0.5 and 0 < held["from_s"] < 1.0
+    assert np.isclose(np.max(np.abs(r["controller.u_cmd"])), 1.0) and s["peak_abs"] > 1.5
+    assert s["reference"]["grows"] is True
+    p = paper_run.summary
+    assert p["stable"] is True and p["command_limit"]["share"] == 0.0 and p["command_limit"]["from_s"] is None
+    assert p["reference"]["grows"] is False
+
+
+def test_an_event_on_u_limit_is_the_limit_in_force(fmu_dir, tmp_path):
+    """command_limit judges each row by the limit in force: sdof-paper with u_limit set to
+    1 mm at 0.5 s (its command is still above that there): at the limit from there, never
+    before."""
+    scn = tmp_path / "limit.toml"
+    text = open(load_scenario("sdof-paper").source).read()
+    scn.write_text(text + '\n[[events]]\ntime = 0.5\nset = { "controller.u_limit" = 0.001 }\n')
+    r = simulate(load_scenario(scn, stop_time=2))
+    held = r.summary["command_limit"]
+    assert held["u_limit_m"] == 1.0 and held["from_s"] >= 0.5 and held["share"] > 0.0
+    assert np.all(np.abs(r["controller.u_cmd"][r.time >= 0.501]) <= 0.001)
+    assert np.max(np.abs(r["controller.u_cmd"][r.time < 0.5])) > 0.001

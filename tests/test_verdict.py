@@ -177,3 +177,21 @@ def test_ground_motion_keeps_the_sampled_verdict(fmu_dir):
     ground, paper = verdicts
     assert ground["model"] == paper["model"] == "sampled"
     assert ground["least_damping"] == pytest.approx(paper["least_damping"], rel=1e-12)
+
+
+def test_a_moving_average_is_said_in_the_transport_delay(fmu_dir):
+    """sdof-experiment: the servo keeps the sampled model out, and the delayed model's
+    transport delay is the loop delay plus the moving average's (N - 1) T / 2, which the
+    verdict keeps (moving_average_delay_s) and run's theory line names."""
+    from orchestrator import load_scenario
+    from orchestrator.api import System
+    from orchestrator.pipo.theory import analyze_system
+    from orchestrator.pipo.verdict import theory_lines
+    with System(load_scenario("sdof-experiment")) as system:
+        rep = analyze_system(system)
+        n = system.scn.instances["controller"].parameters["ma_window"]
+        period = float(system.scn.instances["controller"].step_size)
+    v = rep["verdict"]
+    assert v["model"] == "delayed" and n > 1
+    assert v["moving_average_delay_s"] == pytest.approx((n - 1) * period / 2, rel=1e-12)
+    assert "the moving average's" in theory_lines(rep)[0]

@@ -205,15 +205,15 @@ def start_value(var):
     return var.start
 
 
-_UNIT_SYMBOL = r"(?:k?g|[mkµu]?m|[mµun]?s|N|rad|deg|Hz|W|J|Pa|A|V|K|samples?)(?:\^-?\d)?"
-_UNIT_IN_TEXT = re.compile(rf"\(({_UNIT_SYMBOL}(?:[ */]{_UNIT_SYMBOL})*)\)")   # "(m)", "(N s/m)", "(m/s^2)"
+_UNIT_SYMBOL = r"(?:k?g|[mkµu]?m|[mµun]?s|N|rad|deg|Hz|W|J|Pa|samples?)(?:\^-?\d)?"
+_UNIT_IN_TEXT = re.compile(rf"\((-|(?:1(?=/)|{_UNIT_SYMBOL})(?:[ */]{_UNIT_SYMBOL})*)\)")   # "(m)", "(N s/m)", "(1/s^2)", "(-)"
 
 
 def variable_unit(loaded, var) -> str:
     """A variable's unit: its declared ``unit`` (or its type's), else the first unit its
     description gives in parentheses, as "(m/s)" (how pythonfmu FMUs, which cannot declare
-    units, state them): SI symbols (and rad, deg, Hz, samples) joined by spaces, "*" or "/",
-    so that "(eq. 5)" is not one; "" when neither says."""
+    units, state them): SI symbols (and rad, deg, Hz, samples; "1" before a "/"; "-" for
+    none) joined by spaces, "*" or "/", so that "(eq. 5)" is not one; "" when neither says."""
     unit = getattr(var, "unit", None) or getattr(getattr(var, "declaredType", None), "unit", None)
     if unit:
         return str(unit)

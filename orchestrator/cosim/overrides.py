@@ -160,19 +160,19 @@ def attributed_error(exc: InputError, origins: dict, where: str | None) -> Input
     return InputError(problems, where if own else "command line")
 
 
-def attributed_refusals(messages, origins: dict, where: str | None) -> InputError:
-    """An InputError of FMU refusals ("instances.X: ... refused ...: <the FMU's words>"),
-    each named by the overrides of X's parameters that the FMU's words name ("--set
-    plant.k1=-100 (instances.plant): ..."); blamed on ``where`` only when one of them names
-    no override."""
+def attributed_refusals(refusals, origins: dict, where: str | None) -> InputError:
+    """An InputError of FMU refusals, each ``(key, message, words)``: "instances.X", the
+    message naming it, and the FMU's own words in it. Each is named by the overrides of X's
+    parameters that the FMU's words name ("--set plant.k1=-100 (instances.plant): ...");
+    blamed on ``where`` only when one of them names no override."""
     out, own = [], False
-    for m in messages:
-        key, _, rest = m.partition(":")
+    for key, message, words in refusals:
         prefix = key + ".parameters."
         labels = [label for k, label in origins.items()
-                  if k.startswith(prefix) and re.search(rf"\b{re.escape(k[len(prefix):])}\b", rest)]
+                  if k.startswith(prefix) and re.search(rf"(?<![\w.\[]){re.escape(k[len(prefix):])}(?![\w\[])", words)]
         own = own or not labels
-        out.append(f"{', '.join(labels)} ({key}):{rest}" if labels else m)
+        rest = message[len(key):] if message.startswith(key) else ": " + message
+        out.append(f"{', '.join(labels)} ({key}){rest}" if labels else message)
     return InputError(out, where if own else "command line")
 
 

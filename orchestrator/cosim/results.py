@@ -164,7 +164,7 @@ def write_summary(path: Path, summary: dict) -> None:
 
 def signal_units(system, names) -> dict:
     """{"instance.variable": unit} of recorded signals whose unit is known
-    (``fmu_access.variable_unit``: declared, or stated at the end of the description)."""
+    (``fmu_access.variable_unit``: declared, or stated in parentheses in the description)."""
     from .fmu_access import variable_unit
     out = {}
     for name in names:

@@ -62,8 +62,10 @@ def start_instances(system, names=None) -> dict:
                 inst.instantiate()
                 inst.initialize(scn.instances[node.name].parameters, 0.0, float(scn.stop_time))
             except FmuCallError as exc:       # refused before anything ran: bad input
-                refused.append(f"instances.{node.name}: {system.loaded[node.name].md.modelName} refused its "
-                               f"set-up in {exc.function}: {exc.own_message() or exc.status}")
+                words = exc.own_message() or str(exc.status)
+                refused.append((f"instances.{node.name}", f"instances.{node.name}: "
+                                f"{system.loaded[node.name].md.modelName} refused its set-up in {exc.function}: "
+                                f"{words}", words))
         if refused:
             raise attributed_refusals(refused, getattr(scn, "origins", None) or {}, system.where)
         for node in system.nodes:

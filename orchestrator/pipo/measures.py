@@ -132,9 +132,10 @@ def mode_damping(view, n: int):
 
 def targeted_modes_damping(view):
     """The modal fit's least damping over the chain modes a PIPO filter targets (theory's
-    ``chain_modes[].targeted``): ``mode_damping`` of each, the counterpart of the verdict's
-    ``least_targeted_damping``; with no mode targeted, the fit's least damping
-    (``modal_least_damping``)."""
+    ``chain_modes[].targeted``): ``mode_damping`` of each the fit found with 5 % of the
+    amplitude (a targeted mode the response hardly shows is left out; NotComputable when
+    the fit found none), the counterpart of the verdict's ``least_targeted_damping``; with
+    no mode targeted, the fit's least damping (``modal_least_damping``)."""
     targeted = [cm["mode"] for cm in _theory(view).get("chain_modes") or [] if cm.get("targeted")]
     if not targeted:
         return modal_least_damping(view)

@@ -214,20 +214,28 @@ def _reference_summary(scn, reference, x, forced: bool = False) -> dict | None:
     ref_dec = {"damping_ratio": None, "method": "forced response"} if forced else \
         log_decrement(reference["time"], reference[signal], float(scn.analysis_start), scn.analysis_peak_floor)
     n = min(len(reference[signal]), len(x))
-    quarters = None if forced else _quarters(reference["time"], reference[signal], float(scn.analysis_start))
     return {"damping_ratio": ref_dec["damping_ratio"], "method": ref_dec["method"],
             "max_abs_error": float(np.max(np.abs(reference[signal][:n] - x[:n]))) if n else None,
-            "grows": bool(quarters is None or quarters[2] > quarters[0]) if not forced else None}
+            "grows": None if forced else _grows(reference["time"], reference[signal], float(scn.analysis_start))}
+
+
+def _window(t, x, start):
+    """(|x| over the analysis window from ``start`` s, the length of its quarter), or None
+    where the window has fewer than 8 samples or a value that is not finite."""
+    mask = t >= start
+    if x is None or mask.sum() < 8 or not np.all(np.isfinite(x)):
+        return None
+    window = np.abs(x[mask])
+    return window, max(1, len(window) // 4)
 
 
 def _bounded(status, t, x, start) -> bool:
     """A forced response is bounded: finite, and the largest |x| over the last quarter of
     the analysis window is at most twice the largest before it."""
-    mask = t >= start
-    if status != "complete" or x is None or mask.sum() < 8 or not np.all(np.isfinite(x)):
+    found = _window(t, x, start) if status == "complete" else None
+    if found is None:
         return False
-    window = np.abs(x[mask])
-    q = max(1, len(window) // 4)
+    window, q = found
     return bool(window[-q:].max() <= 2.0 * window[:-q].max())
 
 
@@ -237,12 +245,11 @@ STILL_FALLING = 1e-3  # the last quarter's envelope at least this much below the
 
 def _quarters(t, x, start):
     """The largest |x| over the first, third and last quarters of the analysis window
-    (None: fewer than 8 samples, or a value not finite)."""
-    mask = t >= start
-    if x is None or mask.sum() < 8 or not np.all(np.isfinite(x)):
+    (None: see ``_window``)."""
+    found = _window(t, x, start)
+    if found is None:
         return None
-    window = np.abs(x[mask])
-    q = max(1, len(window) // 4)
+    window, q = found
     return window[:q].max(), window[len(window) - 2 * q:len(window) - q].max(), window[-q:].max()
 
 
@@ -262,18 +269,31 @@ def _decays(status, t, x, start, dec) -> bool:
     return stable
 
 
+def _grows(t, x, start) -> bool | None:
+    """A free response grows: its last quarter's envelope above its first's (None: too
+    short or not finite to say, ``_window``)."""
+    quarters = _quarters(t, x, start)
+    return None if quarters is None else bool(quarters[2] > quarters[0])
+
+
 def command_limit(system, roles, t, signals) -> dict | None:
-    """How long the controller's command was held at its limit ``u_limit`` (m): {"u_limit_m",
-    "share", "from_s"} (share of the recorded samples; from_s the first time there, s), None
-    without a controller or its recorded ``u_cmd``. At the limit the loop is not linear:
-    the theory and the reference do not describe it."""
+    """How long the controller's command was held at its limit ``u_limit`` (m): {"u_limit_m"
+    (the scenario's; an event may change it: each row is judged by the limit in force),
+    "share" (of the recorded rows), "from_s" (the first time at it, s)}; None without a
+    controller or its recorded ``u_cmd``. At the limit the loop is not linear: the theory
+    and the reference do not describe it."""
     ctrl = roles.controller
     u = signals.get(f"{ctrl}.u_cmd") if ctrl is not None else None
     limit = parameter_value(system.loaded[ctrl], system.scn.instances[ctrl].parameters, "u_limit") if u is not None \
         else None
     if limit is None or not len(u):
         return None
-    held = np.abs(u) >= float(limit)
+    in_force = np.full(len(u), float(limit))
+    for ev in sorted(system.scn.events, key=lambda e: e.time):
+        if ev.target == f"{ctrl}.u_limit":       # from the event on; a pulse: until it ends
+            since = t >= float(ev.time)
+            in_force[since if ev.duration is None else since & (t < float(ev.time + ev.duration))] = float(ev.value)
+    held = np.abs(u) >= in_force
     return {"u_limit_m": float(limit), "share": float(held.mean()),
             "from_s": float(t[np.argmax(held)]) if held.any() else None}
 

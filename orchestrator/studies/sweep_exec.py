@@ -78,9 +78,10 @@ def _simulate_point(scn):
 
 
 def _least(modes):
-    """The least damping of the continuous loop's modes of the chain and its real roots (a
-    growing one: -1)."""
-    vals = [m["damping_ratio"] for m in modes or [] if m.get("chain_mode") or not m.get("oscillating")]
+    """The least damping of the continuous loop's roots, real ones too (a growing one: -1),
+    as ``least_damping_at_loop_delay`` counts them: the column's value where the delay
+    analysis was not made (a loop unstable without delay)."""
+    vals = [m["damping_ratio"] for m in modes or []]
     return min(vals) if vals else None
 
 

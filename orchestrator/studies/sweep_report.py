@@ -41,7 +41,7 @@ def theory_damping(row) -> tuple:
         return _num(row.get("theory_damping")), row["theory_model"]
     if not math.isnan(_num(row.get("sampled_damping"))):
         return _num(row["sampled_damping"]), "sampled"
-    return _num(row.get("theory_delay_damping")), "continuous"
+    return _num(row.get("theory_delay_damping")), "delayed"      # the continuous loop at the loop delay
 
 
 MARKS = {"sampled": "", "delayed": " (d)", "continuous": " (c)"}
