@@ -113,28 +113,29 @@ def writable(path, option: str, folder: bool = True) -> Path:
     target = path if folder else path.parent
     made = [p for p in [target, *target.parents] if not p.exists()]
     try:
-        try:
-            target.mkdir(parents=True, exist_ok=True)
-            if not target.is_dir():
-                raise NotADirectoryError(f"{target} is not a folder")
-            import tempfile
-            fd, probe = tempfile.mkstemp(dir=target, prefix=".pipo-cosim-probe-")    # what the writes will do
-            os.close(fd)
-            os.unlink(probe)
-        except OSError:
-            folder = True         # nothing will be written: none of the folders made stays
-            raise
-        finally:
-            if folder:            # an output folder is made again by the command's first write
-                for p in made:
-                    with contextlib.suppress(OSError):
-                        p.rmdir()
+        target.mkdir(parents=True, exist_ok=True)
+        if not target.is_dir():
+            raise NotADirectoryError(f"{target} is not a folder")
+        import tempfile
+        fd, probe = tempfile.mkstemp(dir=target, prefix=".pipo-cosim-probe-")    # what the writes will do
+        os.close(fd)
+        os.unlink(probe)
     except OSError as exc:
+        _remove_folders(made)
         reason = exc.strerror or str(exc)
         if exc.strerror and exc.filename and ".pipo-cosim-probe-" not in str(exc.filename):
             reason = f"{exc.strerror}: {exc.filename}"
         raise InputError(f"{option} {path}: cannot write there ({reason})") from None
+    if folder:                    # an output folder is made again by the command's first write
+        _remove_folders(made)
     return path
+
+
+def _remove_folders(made: list) -> None:
+    """The empty folders ``writable`` made, deepest first."""
+    for p in made:
+        with contextlib.suppress(OSError):
+            p.rmdir()
 
 
 def _workers(text: str) -> int:

@@ -206,7 +206,8 @@ def start_value(var):
 
 
 _UNIT_SYMBOL = r"(?:k?g|[mkµu]?m|[mµun]?s|N|rad|deg|Hz|W|J|Pa|samples?)(?:\^-?\d)?"
-_UNIT_IN_TEXT = re.compile(rf"\((-|(?:1(?=/)|{_UNIT_SYMBOL})(?:[ */]{_UNIT_SYMBOL})*)\)")   # "(m)", "(N s/m)", "(1/s^2)", "(-)"
+# "(m)", "(N s/m)", "(1/s^2)", "(-)"
+_UNIT_IN_TEXT = re.compile(rf"\((-|(?:1(?=/)|{_UNIT_SYMBOL})(?:[ */]{_UNIT_SYMBOL})*)\)")
 
 
 def variable_unit(loaded, var) -> str:

@@ -122,7 +122,7 @@ def margins_of(loop, w) -> Margins:
     values = loop(w)
     out = Margins()
     mag = np.abs(values) - 1.0
-    gains = [i for i in np.nonzero(np.sign(mag[:-1]) * np.sign(mag[1:]) < 0)[0]]
+    gains = list(np.nonzero(np.sign(mag[:-1]) * np.sign(mag[1:]) < 0)[0])
     im = values.imag
     exact = [(w[j], None) for j in (0, len(w) - 1) if abs(im[j]) <= 1e-9 * max(abs(values[j]), 1e-300)]
     estimates = []

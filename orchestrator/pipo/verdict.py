@@ -181,12 +181,13 @@ def sampled_verdict(model, sl, reason: str) -> Verdict:
 
 
 def delayed_tau(model) -> tuple:
-    """(tau s, words): the loop delay and the moving average's group delay (N - 1) T / 2."""
+    """(tau s, ma s, words): the loop delay and the moving average's group delay
+    ma = (N - 1) T / 2, and tau their sum."""
     ma = (model.ma_window - 1) * model.period / 2 if model.period and model.ma_window > 1 else 0.0
     words = f"the schedule's loop delay {model.loop_delay * 1e3:.4g} ms"
     if ma:
         words += f" and the moving average's group delay {ma * 1e3:.4g} ms ((N - 1) T / 2, N = {model.ma_window})"
-    return model.loop_delay + ma, words
+    return model.loop_delay + ma, ma, words
 
 
 def scheduled_verdict(model, sl=None, why_not_sampled: str = "") -> Verdict:
@@ -196,13 +197,13 @@ def scheduled_verdict(model, sl=None, why_not_sampled: str = "") -> Verdict:
         return sampled_verdict(model, sl, f"the exact sampled model applies (controller period "
                                f"{sl.period * 1e3:.4g} ms, {sl.n_steps} plant steps of {sl.plant_step * 1e3:.4g} ms, "
                                f"arrival latency {sl.latency * 1e3:.4g} ms)")
-    tau, words = delayed_tau(model)
+    tau, ma, words = delayed_tau(model)
     if tau > 0 and model.modes:
         try:
             verdict = delayed_verdict(model, tau, f"the sampled model does not apply ({why_not_sampled}): the "
                                       f"continuous loop with {words} as a transport delay")
-            if tau > model.loop_delay:
-                verdict.measure["moving_average_delay_s"] = tau - model.loop_delay
+            if ma:
+                verdict.measure["moving_average_delay_s"] = ma
             return verdict
         except ValueError as exc:
             why_not_sampled = f"{why_not_sampled}; the delayed roots cannot be followed: {exc}"
@@ -292,7 +293,8 @@ def theory_lines(rep: dict) -> list:
         where += f", transport delay {v['transport_delay_s'] * 1e3:.4g} ms"
         ma = v.get("moving_average_delay_s")
         if ma:
-            where += f" (the loop delay {(v['transport_delay_s'] - ma) * 1e3:.4g} ms + the moving average's {ma * 1e3:.4g} ms)"
+            where += (f" (the loop delay {(v['transport_delay_s'] - ma) * 1e3:.4g} ms + the moving average's "
+                      f"{ma * 1e3:.4g} ms)")
     if "latency_s" in v:
         where += f", T = {v['period_s'] * 1e3:.4g} ms, latency {v['latency_s'] * 1e3:.4g} ms"
     lines = [f"theory         {_roots_text(v['modes']) or 'no modes'}  (loop as scheduled: {where}; "

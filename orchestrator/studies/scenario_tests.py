@@ -70,12 +70,11 @@ def find_targets(paths, log=print) -> tuple:
     return targets, problems
 
 
-def check_targets(found: tuple, update_golden: bool) -> list:
-    """Load and check every target of ``find_targets``'s (targets, problems) against its
-    FMUs (building them if needed); those with expectations, each with its name and
-    expectations. One InputError for every problem, the unreadable files' too."""
-    targets, problems = found
-    problems, kept = list(problems), []
+def check_targets(targets, update_golden: bool, unread=()) -> list:
+    """Load and check every target against its FMUs (building them if needed); those with
+    expectations, each with its name and expectations. One InputError for every problem,
+    with ``unread``, those of the files ``find_targets`` could not read."""
+    problems, kept = list(unread), []
     for t in targets:
         try:
             scn = load_scenario(t.source)
@@ -176,7 +175,8 @@ class Report:
 
 def run_tests(paths, workers: int | None = None, update_golden: bool = False, junit=None, log=print) -> Report:
     """Run and assess every target; an interrupt stops the runs and reports those finished."""
-    targets = check_targets(find_targets(paths, log), update_golden)
+    found, unread = find_targets(paths, log)
+    targets = check_targets(found, update_golden, unread)
     fmus = str(fmu_dir())
     done: dict = {}
     workers = min(workers or os.cpu_count() or 1, len(targets))

@@ -82,9 +82,10 @@ def parse_values(text, where: str, time: bool = False, period: bool = False) -> 
             raise InputError(f"{where}: no values")
         return tuple(text)
     text = str(text).strip()
-    if text.count(":") == 2 and not text.startswith(("mode:", "delay(")):
+    colons = 0 if text.startswith(("mode:", "delay(")) else text.count(":")
+    if colons == 2:
         return _range(text, where, time, period)
-    if text.count(":") in (1, 3) and not text.startswith(("mode:", "delay(")) and "," not in text:
+    if colons in (1, 3) and "," not in text:
         raise InputError(f"{where}: {text!r} is neither a comma list nor a range: a range is START:STOP:COUNT "
                          "(three parts), such as 0.1:0.2:5")
     out = []
