@@ -77,6 +77,9 @@ class Sine:
         arg = self.omega * tau + self.phase
         return self.amplitude * math.sin(arg), self.amplitude * self.omega * math.cos(arg)
 
+    def smoothness(self):
+        return self.omega, []
+
 
 class Chirp:
     def __init__(self, amplitude, f_start, f_stop, duration, sweep, phase):
@@ -100,6 +103,9 @@ class Chirp:
         arg = theta + self.phase
         return self.amplitude * math.sin(arg), self.amplitude * TWO_PI * f * math.cos(arg)
 
+    def smoothness(self):
+        return TWO_PI * max(self.f0, self.f1), [self.duration]     # the frequency's slope ends at T
+
 
 class Pulse:
     def __init__(self, amplitude, duration):
@@ -110,6 +116,9 @@ class Pulse:
             return 0.0, 0.0
         arg = self.rate * tau
         return self.amplitude * math.sin(arg), self.amplitude * self.rate * math.cos(arg)
+
+    def smoothness(self):
+        return self.rate, [self.duration]
 
 
 class Envelope:
@@ -127,6 +136,9 @@ class Envelope:
         e = math.exp(-(tau - self.t_end) / self.t_decay)
         return e, -e / self.t_decay
 
+    def smoothness(self):
+        return max(2.0 / self.t_rise if self.t_rise > 0.0 else 0.0, 1.0 / self.t_decay), [self.t_rise, self.t_end]
+
 
 class Modulated:
     """``e(tau) x(tau)`` for an envelope e and a process x, with the product rule's rate."""
@@ -140,6 +152,11 @@ class Modulated:
             return 0.0, 0.0
         x, dx = self.process.value(tau)
         return e * x, de * x + e * dx
+
+    def smoothness(self):
+        rate_e, breaks = self.envelope.smoothness()
+        rate_x, more = self.process.smoothness()
+        return rate_e + rate_x, breaks + more
 
 
 class Table:
@@ -158,6 +175,9 @@ class Table:
             return self.values[-1], 0.0
         slope = self.slopes[i]
         return self.values[i] + slope * (tau - self.times[i]), slope
+
+    def smoothness(self):
+        return 0.0, list(self.times)          # a straight line between rows
 
 
 def read_table(path: str):
@@ -315,6 +335,15 @@ class Excitation:
             return self.offset, 0.0
         s, ds = self.shape.value(tau)
         return self.offset + s, ds
+
+    def smoothness(self):
+        """``(rate rad/s, breaks s)``: y and dy are smooth between the times ``breaks``
+        (where a kind's formula changes: the start time, a chirp's or a pulse's end, the
+        envelope's corners, a table's rows) and vary no faster than ``rate``, the highest
+        angular frequency in them (a spectral kind's top line; its cubic pieces join with a
+        continuous slope). What a caller that integrates y needs to place its steps."""
+        rate, breaks = self.shape.smoothness()
+        return rate, [self.start_time] + [self.start_time + b for b in breaks]
 
     def reset(self, t0: float = 0.0) -> None:
         """Outputs at the start time ``t0`` (s)."""

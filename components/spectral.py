@@ -145,6 +145,11 @@ class SpectralProcess:
         dy = ((6.0 * s2 - 6.0 * s) * (y0 - y1) + (3.0 * s2 - 4.0 * s + 1.0) * m0 + (3.0 * s2 - 2.0 * s) * m1) / dt
         return y, dy
 
+    def smoothness(self):
+        """``(rate rad/s, breaks)``: the top line's angular frequency, and no break (the
+        cubic pieces join with a continuous slope)."""
+        return len(self.amplitudes) * self.domega, []
+
 
 def line_count(bandwidth: float, period: float) -> int:
     """Number N of lines ``k / T0 <= bandwidth`` (Hz), k >= 1."""

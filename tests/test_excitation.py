@@ -226,6 +226,41 @@ def test_dy_is_the_derivative_of_y(name, tmp_path):
     assert np.max(np.abs(dy - fd)) < 1e-6 * np.max(np.abs(dy))
 
 
+@pytest.mark.parametrize("name", sorted(KINDS) + ["table"])
+def test_smoothness_names_every_corner(name, tmp_path):
+    """``Excitation.smoothness``: on a grid of 0.1 ms over 4 s, every step where y or dy
+    jumps (by more than five times what their rates allow: |dy| <= max|dy|, |dy'| <= rate
+    max|dy| for a signal of angular frequency up to rate, Bernstein's inequality) spans one
+    of the breaks it names."""
+    params = dict(KINDS.get(name, {}))
+    if name == "table":
+        params = dict(kind=5, file=write_csv(tmp_path, "0,0\n0.3,0.001\n0.7,-0.002\n1.6,0.0005\n"), start_time=0.1)
+    ex = Excitation(**params)
+    rate, breaks = ex.smoothness()
+    step = 1e-4
+    t = np.arange(-0.5, 4.0, step)
+    y, dy = values(ex, t)
+    top = np.max(np.abs(dy))
+    jumps = (np.abs(np.diff(y)) > 5 * top * step) | (np.abs(np.diff(dy)) > 5 * max(rate, 1.0) * top * step)
+    assert jumps.any(), name                 # each starts with one: dy is 0 before the start time
+    for i in np.flatnonzero(jumps):
+        assert any(t[i] - 1e-9 <= b <= t[i + 1] + 1e-9 for b in breaks), (name, t[i], breaks)
+
+
+def test_smoothness_of_each_kind():
+    """The rates and corners of the module docstring's formulas: a sine's 2 pi f, a chirp's
+    top frequency and end, a pulse's pi / T and end, the envelope's corners after the start
+    time and the spectral process's top line k_N 2 pi / T0."""
+    assert Excitation(kind=1, frequency=1.3, start_time=0.2).smoothness() == (2 * math.pi * 1.3, [0.2])
+    assert Excitation(kind=2, f_start=7.0, f_stop=2.0, duration=3.0).smoothness() == (2 * math.pi * 7.0, [0.0, 3.0])
+    assert Excitation(kind=6, duration=0.4, start_time=0.25).smoothness() == (math.pi / 0.4, [0.25, 0.25 + 0.4])
+    rate, breaks = Excitation(kind=4, bandwidth=10.0, record_length=20.0, t_rise=0.5, t_strong=1.0, t_decay=0.5,
+                              start_time=0.3).smoothness()
+    assert breaks == [0.3, 0.3 + 0.5, 0.3 + 1.5]
+    top_line = spectral.line_count(10.0, 20.0) * 2 * math.pi / 20.0
+    assert rate == pytest.approx(top_line + max(2 / 0.5, 1 / 0.5))
+
+
 @pytest.mark.parametrize("kind", [3, 4])
 def test_same_seed_same_signal_whatever_the_step(kind):
     """Stepped with different step sizes, the values at every common end time are identical

@@ -308,3 +308,65 @@ def test_the_references_ground_is_the_excitations_y_and_dy(fmu_dir, name):
                     model = excitation_model(system.loaded[inst], scn.instances[inst].parameters)
                     expected.append(model.value(t)[("y", "dy").index(var)])
                 assert tuple(g(t)) == tuple(expected), (plant, t)
+
+
+def _sine_driven(a, bg, c, amplitude, omega, phase):
+    """p' = a p + c + bg (A sin(W t + phase), A W cos(W t + phase)) as one linear system,
+    the sine's own state [sin, cos] appended: its exact solution is ``exact_piece``'s."""
+    size = len(a)
+    big = np.zeros((size + 2, size + 2))
+    big[:size, :size] = a
+    big[:size, size:] = bg @ np.diag([amplitude, amplitude * omega])
+    big[size:, size:] = [[0.0, omega], [-omega, 0.0]]
+    return big, np.concatenate([c, [0.0, 0.0]]), np.array([math.sin(phase), math.cos(phase)])
+
+
+@pytest.mark.parametrize("interval", [1e-3, 25e-3])
+def test_driven_piece_is_the_exact_solution_of_a_sine_driven_oscillator(interval):
+    """``reference.driven_piece`` (Gauss-Legendre on the ground's share) against the exact
+    solution of the oscillator and the sine as one linear system (``exact_piece``, itself
+    checked against the closed form): the paper's SDOF floor on its base, 3 Hz, a constant
+    force too; on 1 ms outputs (one part per interval) and 25 ms (several)."""
+    from orchestrator.pipo.reference import MAX_SUBSTEPS, driven_piece, exact_piece
+    w, z = 20.1, 0.01
+    a = np.array([[0.0, 1.0], [-w * w, -2 * z * w]])
+    bg = np.array([[0.0, 0.0], [w * w, 2 * z * w]])       # k1/m and c1/m per m and m/s of the base
+    c = np.array([0.0, 0.5])
+    amplitude, omega, phase = 1e-3, 2 * math.pi * 3.0, 0.7
+    t0, t1 = 0.25, 6.0
+    ts = np.arange(1, int((t1 - t0) / interval)) * interval + t0 + interval / 3   # first and last unlike the rest
+    big, big_c, start = _sine_driven(a, bg, c, amplitude, omega, omega * t0 + phase)
+    want, want_end = exact_piece(big, big_c, np.concatenate([[1e-3, 0.0], start]), t0, t1, ts)
+
+    def ground(t):
+        return amplitude * math.sin(omega * t + phase), amplitude * omega * math.cos(omega * t + phase)
+    got, end = driven_piece(a, c, bg, ground, np.array([1e-3, 0.0]), t0, t1, ts, omega)
+    scale = np.max(np.abs(want[:2]), axis=1)
+    assert np.max(np.abs(got - want[:2]) / scale[:, None]) < 1e-10
+    assert np.max(np.abs(end - want_end[:2]) / scale) < 1e-10
+    # a ground too fast for MAX_SUBSTEPS parts of an interval: left to the integrator
+    too_fast = MAX_SUBSTEPS * 0.25 / interval * 2
+    assert driven_piece(a, c, bg, ground, np.zeros(2), t0, t1, ts, too_fast) is None
+
+
+def test_reference_of_a_ground_that_starts_between_outputs(fmu_dir):
+    """The continuous reference of sdof-ground-sine with its sine starting at 0.1234 s, at
+    a phase of 0.7 rad (xg jumps there, between two outputs 1 ms apart): the loop at rest
+    until then, then the closed loop of eq. (23)-(24) and the sine as one linear system,
+    solved exactly (``exact_piece``). The start is a piece's end (``ground_smoothness``)."""
+    from orchestrator.pipo.excitation import excitation_model
+    from orchestrator.pipo.reference import build_closed_loop, exact_piece, simulate_reference
+    scn = load_scenario("sdof-ground-sine", stop_time="2", analysis_start="1",
+                        set={"floor.start_time": 0.1234, "floor.phase": 0.7})
+    with System(scn, build=False) as system:
+        t = system.tb.seconds_of(system.record_ticks)
+        ref = simulate_reference(system.scn, system.loaded, t)
+        sine = excitation_model(system.loaded["floor"], scn.instances["floor"].parameters)
+        loop, _, _ = build_closed_loop(system.scn, system.loaded)
+    amplitude, omega = sine.params["amplitude"], sine.shape.omega
+    big, big_c, start = _sine_driven(loop.ac, loop.bg, np.zeros(len(loop.ac)), amplitude, omega, 0.7)
+    on = t > 0.1234
+    want, _ = exact_piece(big, big_c, np.concatenate([np.zeros(len(loop.ac)), start]), 0.1234, 2.0, t[on])
+    x1 = ref["plant.x1"]
+    assert np.all(x1[~on] == 0.0)
+    assert np.max(np.abs(x1[on] - want[0])) < 1e-10 * np.max(np.abs(want[0]))

@@ -8,7 +8,8 @@
   sees, as functions of time for the continuous reference: from the model of the
   Excitation instance that drives them (``components.excitation``, the FMU's own code, a
   pure function of time), else from the recorded input (linear interpolation), else the
-  input's constant value.
+  input's constant value; ``ground_smoothness``: where it is smooth and how fast it
+  varies, for the reference's steps.
 - ``sine_drive``: the sine (frequency Hz, amplitude m) driving a plant's ``xg``, when one
   does: what a steady-state amplitude ratio is measured at.
 """
@@ -79,6 +80,32 @@ def ground_from_run(scn, loaded: dict, plant: str) -> bool:
                is None for var in GROUND)
 
 
+def _one_model(scn, loaded: dict, plant: str):
+    """The Excitation model whose y drives ``xg`` and whose dy drives ``vg``, or None."""
+    both = [source_of(scn, f"{plant}.{var}") for var in GROUND]
+    if both[0] is not None and both[0].endswith(".y") and both[1] == both[0][:-1] + "dy":
+        driven = _driven_by_excitation(scn, loaded, f"{plant}.xg")
+        if driven is not None:
+            return driven[0]
+    return None
+
+
+def _port_sources(scn, loaded: dict, plant: str, signals=None) -> list:
+    """For each ground input: ("model", Excitation model, 0 for y or 1 for dy), ("recorded",
+    input name), or ("constant", value)."""
+    out = []
+    for var in GROUND:
+        port = f"{plant}.{var}"
+        driven = _driven_by_excitation(scn, loaded, port)
+        if driven is not None:
+            out.append(("model", driven[0], ("y", "dy").index(driven[1])))
+        elif source_of(scn, port) is not None and signals is not None and port in signals:
+            out.append(("recorded", port))
+        else:
+            out.append(("constant", float(parameter_value(loaded[plant], scn.instances[plant].parameters, var) or 0.0)))
+    return out
+
+
 def ground_motion(scn, loaded: dict, plant: str, time=None, signals=None):
     """``g(t) -> (xg m, vg m/s)`` of a plant, or None when neither input moves.
 
@@ -87,32 +114,42 @@ def ground_motion(scn, loaded: dict, plant: str, time=None, signals=None):
     constant value (the scenario's, else the FMU's start value). An Excitation's y on
     ``xg`` and its dy on ``vg`` (its own rate, as the built-in ground scenarios connect
     them) is one evaluation of the model for both."""
-    both = [source_of(scn, f"{plant}.{var}") for var in GROUND]
-    if both[0] is not None and both[0].endswith(".y") and both[1] == both[0][:-1] + "dy":
-        driven = _driven_by_excitation(scn, loaded, f"{plant}.xg")
-        if driven is not None:
-            return driven[0].value            # t -> (y, dy): the same numbers as each part's
+    one = _one_model(scn, loaded, plant)
+    if one is not None:
+        return one.value            # t -> (y, dy): the same numbers as each part's
     parts = []
     moving = False
-    for var in GROUND:
-        port = f"{plant}.{var}"
-        driven = _driven_by_excitation(scn, loaded, port)
-        if driven is not None:
-            sig, which = driven
-            parts.append((lambda t, sig=sig, j=("y", "dy").index(which): sig.value(t)[j]))
+    for source in _port_sources(scn, loaded, plant, signals):
+        if source[0] == "model":
+            parts.append(lambda t, sig=source[1], j=source[2]: sig.value(t)[j])
             moving = True
-        elif source_of(scn, port) is not None and signals is not None and port in signals:
-            t_rec, v_rec = np.asarray(time, float), np.asarray(signals[port], float)
+        elif source[0] == "recorded":
+            t_rec, v_rec = np.asarray(time, float), np.asarray(signals[source[1]], float)
             parts.append(lambda t, t_rec=t_rec, v_rec=v_rec: float(np.interp(t, t_rec, v_rec)))
             moving = True
         else:
-            const = float(parameter_value(loaded[plant], scn.instances[plant].parameters, var) or 0.0)
-            parts.append(lambda t, const=const: const)
-            moving = moving or const != 0.0
+            parts.append(lambda t, const=source[1]: const)
+            moving = moving or source[1] != 0.0
     if not moving:
         return None
     xg, vg = parts
     return lambda t: (xg(t), vg(t))
+
+
+def ground_smoothness(scn, loaded: dict, plant: str, signals=None):
+    """``(rate rad/s, breaks s)`` of ``ground_motion(scn, loaded, plant, time, signals)``:
+    both inputs are smooth between the times ``breaks`` and vary no faster than ``rate``
+    (``Excitation.smoothness``). A recorded input adds neither: it is a straight line
+    between its samples, for a caller that integrates on their times ``time``."""
+    one = _one_model(scn, loaded, plant)
+    models = [one] if one is not None else \
+        [source[1] for source in _port_sources(scn, loaded, plant, signals) if source[0] == "model"]
+    rate, breaks = 0.0, set()
+    for m in models:
+        r, b = m.smoothness()
+        rate = max(rate, r)
+        breaks.update(b)
+    return rate, sorted(breaks)
 
 
 @dataclass(frozen=True)

@@ -11,11 +11,17 @@ same plant without control (every g_i = 0, the actuator held at u = 0): the unco
 response a run's plot shows beside the controlled one.
 
 Between events the loop is linear and time-invariant, so each such piece is solved exactly
-on the output grid (``exact_piece``: one matrix exponential per distinct interval). Only a
-piece with the switch-on ramp (a time-varying gain) or ground motion (an input of time) is
-integrated, with scipy's ``solve_ivp`` (DOP853, rtol 1e-10; Radau for a stiff loop), which
-is imported for those alone. The two agree to 1e-9 relative on the built-in scenarios,
-DOP853's tolerance.
+on the output grid (``exact_piece``: one matrix exponential per distinct interval). Under
+ground motion the pieces also end at the ground's corners (``excitation.ground_smoothness``:
+an Excitation's start, a pulse's end, the envelope's corners), and the ground's share of
+each interval, the integral of ``e^{A (h - s)} Bg g(t + s)``, is taken by Gauss-Legendre
+quadrature on the ground's own values (``driven_piece``), fine enough for its rate. Only a
+piece with the switch-on ramp (a time-varying gain), or a ground that is not smooth enough
+for that (a table of more than ``MAX_BREAKS`` rows), is integrated, with scipy's
+``solve_ivp`` (DOP853, rtol 1e-10; Radau for a stiff loop), which is imported for those
+alone. On the built-in ground scenarios the quadrature differs from DOP853 at rtol 1e-13 by
+at most 3e-9 of each signal's peak (mdof-earthquake; 1e-11 under a sine), where DOP853 at
+its rtol 1e-10 differs by 1e-7, and it takes a fifth of the time.
 """
 from __future__ import annotations
 
@@ -26,7 +32,7 @@ import numpy as np
 from components.pipo import N_MODES, filter_state_space, smooth_ramp
 from components.plant import chain_matrices
 
-from .excitation import ground_motion
+from .excitation import ground_motion, ground_smoothness
 from .roles import find_roles, plant_dofs, value as _param
 
 
@@ -95,33 +101,93 @@ def build_closed_loop(scn, loaded, controlled: bool = True):
     return ClosedLoop(m, k, c, omegas, gains, _param(lc, pc, "zeta_f")), plant, ctrl
 
 
+GAUSS_NODES = 3          # Gauss-Legendre nodes per step of a driven piece: exact for an input of degree 5
+STEP_RATE = 0.25         # rad: the most (rate of the input + spectral radius of the loop) x step a driven step spans
+MAX_SUBSTEPS = 16        # steps per output interval of a driven piece; beyond, the piece is integrated
+MAX_BREAKS = 64          # corners of the ground motion a reference places pieces at; beyond, it integrates
+
+
+def _intervals(t0: float, t1: float, ts, max_steps: int):
+    """The intervals from ``t0`` through the times ``ts`` to ``t1`` (s): (steps, which, lengths):
+    each interval's length, the index of its distinct length (to rounding), one length of
+    each; None when there are more than ``max_steps`` distinct lengths."""
+    steps = np.diff(np.concatenate([[t0], ts, [t1]]))
+    scale = float(steps.max()) if len(steps) and steps.max() > 0 else 1.0
+    distinct, which = np.unique(np.round(steps / scale, 12), return_inverse=True)
+    if len(distinct) > max_steps:
+        return None
+    return steps, which, [float(steps[which == k][0]) for k in range(len(distinct))]
+
+
+def _recur(maps, which, drive, p, count: int):
+    """``p <- Phi p + drive_k`` over the intervals (``maps[which[k]]`` = Phi): the states at
+    the ends of the first ``count`` intervals as columns, and the last state."""
+    out = np.empty((len(p), count))
+    y = np.asarray(p, float)
+    for k, i in enumerate(which.tolist()):
+        y = maps[i] @ y + drive[k]
+        if k < count:
+            out[:, k] = y
+    return out, y
+
+
+def _flow(a, c, h: float):
+    """(Phi, Gamma) = (e^{a h}, the response to the constant input ``c`` over ``h`` s)."""
+    from components.linalg import expm
+    size = len(c)
+    aug = np.zeros((size + 1, size + 1))
+    aug[:size, :size], aug[:size, size] = a, c
+    e = np.array(expm((aug * h).tolist()))
+    return e[:size, :size], e[:size, size]
+
+
 def exact_piece(a, c, p, t0: float, t1: float, ts, max_steps: int = 8):
-    """The solution of ``p' = a p + c`` (constant a, c) from ``p(t0) = p``: (its values at
+    """Solution of ``p' = a p + c`` from ``p`` at ``t0`` (s) to ``t1``: (states at
     the times ``ts`` in [t0, t1] as columns, p(t1)), exact to rounding: each interval is
     ``p <- Phi p + Gamma`` with ``[Phi Gamma] = expm([[a, c], [0, 0]] dt)``, one matrix
     exponential per distinct interval (``components.linalg.expm``, the plant FMU's own).
     None when the intervals between the times take more than ``max_steps`` lengths."""
-    from components.linalg import expm
-    size = len(p)
-    aug = np.zeros((size + 1, size + 1))
-    aug[:size, :size], aug[:size, size] = a, c
-    steps = np.diff(np.concatenate([[t0], ts, [t1]]))
-    scale = float(steps.max()) if len(steps) and steps.max() > 0 else 1.0
-    lengths, which = np.unique(np.round(steps / scale, 12), return_inverse=True)
-    if len(lengths) > max_steps:
+    cut = _intervals(t0, t1, ts, max_steps)
+    if cut is None:
         return None
-    maps = []
-    for k in range(len(lengths)):
-        e = np.array(expm((aug * steps[which == k][0]).tolist()))
-        maps.append((e[:size, :size], e[:size, size]))
-    out = np.empty((size, len(ts)))
-    y = np.asarray(p, float)
-    for k, i in enumerate(which.tolist()):
-        phi, gamma = maps[i]
-        y = phi @ y + gamma
-        if k < len(ts):
-            out[:, k] = y
-    return out, y
+    steps, which, lengths = cut
+    flows = [_flow(a, c, h) for h in lengths]
+    drive = np.array([g for _, g in flows])[which]
+    return _recur([phi for phi, _ in flows], which, drive, p, len(ts))
+
+
+def driven_piece(a, c, bg, ground, p, t0: float, t1: float, ts, rate: float, max_steps: int = 8):
+    """Solution of ``p' = a p + c + bg g(t)`` with ``g`` (``ground``: t -> (xg m, vg m/s))
+    smooth on [t0, t1] and varying no faster than ``rate`` rad/s: (states at ``ts`` as
+    columns, p(t1)), as ``exact_piece`` with the ground's share of each interval, the
+    integral of ``e^{a (h - s)} bg g(t + s)`` over it, by Gauss-Legendre quadrature
+    (``GAUSS_NODES`` nodes on each of S equal parts of the interval, S the least for which
+    (rate + the spectral radius of a) times a part is at most ``STEP_RATE``: its error is
+    then about 1e-10 of the ground's share). None beyond ``max_steps`` distinct intervals
+    or ``MAX_SUBSTEPS`` parts: the caller integrates the piece instead."""
+    from components.linalg import expm
+    cut = _intervals(t0, t1, ts, max_steps)
+    if cut is None:
+        return None
+    steps, which, lengths = cut
+    fastest = rate + float(np.max(np.abs(np.linalg.eigvals(a)))) if len(a) else rate
+    parts = max(1, int(np.ceil(fastest * max(lengths) / STEP_RATE)))
+    if not np.isfinite(fastest) or parts > MAX_SUBSTEPS:
+        return None
+    x, w = np.polynomial.legendre.leggauss(GAUSS_NODES)
+    fractions = ((np.arange(parts)[:, None] + (1.0 + x[None, :]) / 2.0) / parts).ravel()   # of an interval
+    weights = np.tile(w / (2.0 * parts), parts)
+    starts = np.concatenate([[t0], ts])[:len(steps)]
+    nodes = starts[:, None] + steps[:, None] * fractions[None, :]
+    g = np.array([ground(t) for t in nodes.ravel().tolist()], float).reshape(len(steps), len(fractions), 2)
+    flows, drive = [], np.empty((len(steps), len(p)))
+    for k, h in enumerate(lengths):
+        flows.append(_flow(a, c, h))
+        gains = np.stack([wq * h * np.array(expm((a * (h * (1.0 - f))).tolist())) @ bg
+                          for f, wq in zip(fractions, weights)])          # nodes x size x 2
+        sel = which == k
+        drive[sel] = np.einsum("knj,nij->ki", g[sel], gains) + flows[-1][1]
+    return _recur([phi for phi, _ in flows], which, drive, p, len(ts))
 
 
 def simulate_reference(scn, loaded, t_eval, controlled: bool = True, signals=None) -> dict | None:
@@ -144,6 +210,9 @@ def simulate_reference(scn, loaded, t_eval, controlled: bool = True, signals=Non
     ramp = _Ramp(float(_param(lc, pc, "ramp_time")), 0.0 if enabled else None)
     forces = np.array([_param(lp, pp, f"d{i}") for i in range(1, n + 1)], float)
     ground = ground_motion(scn, loaded, plant, t_eval, signals)
+    smooth = ground_smoothness(scn, loaded, plant, signals) if ground is not None else None   # recorded: on t_eval
+    if smooth is not None and len(smooth[1]) > MAX_BREAKS:
+        smooth = None
     changes = _changes(scn, plant, ctrl)
     t_eval = np.asarray(t_eval, float)
     stop = float(t_eval[-1])
@@ -153,13 +222,13 @@ def simulate_reference(scn, loaded, t_eval, controlled: bool = True, signals=Non
     state = {"enable": enabled, **{f"d{i + 1}": forces[i] for i in range(n)}}
     prior = dict(state)
     pieces, ci = [], 0
-    for a, b in zip(*_bounds(changes, stop, ramp)):
+    for a, b in zip(*_bounds(changes, stop, ramp, smooth[1] if smooth is not None else ())):
         while ci < len(changes) and changes[ci][0] <= a:       # the events due at the piece's start
             _apply_change(changes[ci], state, prior, ramp)
             ci += 1
         d = np.array([state[f"d{i + 1}"] for i in range(n)], float)
         mask = (t_eval >= a) & ((t_eval < b) | (b >= stop))
-        solved = _solve_piece(loop, ramp, ground, d, p, a, b, t_eval[mask], method)
+        solved = _solve_piece(loop, ramp, ground, d, p, a, b, t_eval[mask], method, smooth)
         if solved is None:
             return None
         (ts, ys, factors), p = solved
@@ -216,11 +285,13 @@ def _method(loop, stop: float):
     return "Radau" if rho * max(stop, 1e-9) > 2e4 else "DOP853"
 
 
-def _bounds(changes: list, stop: float, ramp: _Ramp) -> tuple:
-    """(starts, ends) of the pieces (s): split at every event, ramp end and the stop."""
+def _bounds(changes: list, stop: float, ramp: _Ramp, corners=()) -> tuple:
+    """(starts, ends) of the pieces (s): split at every event, ramp end, corner of the
+    ground motion (``corners``, s) and the stop."""
     ramp_time = ramp.ramp_time
     ramp_ends = [c[0] + ramp_time for c in changes if c[1] == "enable" and c[2]] if ramp_time > 0 else []
-    bounds = sorted({0.0, stop, *[c[0] for c in changes if c[0] < stop], *[t for t in ramp_ends if t < stop]})
+    bounds = sorted({0.0, stop, *[c[0] for c in changes if c[0] < stop], *[t for t in ramp_ends if t < stop],
+                     *[t for t in corners if 0.0 < t < stop]})
     if ramp.t_on is not None and ramp_time > 0:
         bounds = sorted(set(bounds) | {min(stop, ramp_time)})
     return bounds[:-1], bounds[1:]
@@ -241,9 +312,11 @@ def _apply_change(change, state: dict, prior: dict, ramp: _Ramp) -> None:
     state[key] = value
 
 
-def _solve_piece(loop, ramp: _Ramp, ground, d, p, a: float, b: float, ts, method: str):
-    """((ts, states on ts, r and r' on ts), state at b) of one piece [a, b] (s); exact where
-    r is constant and there is no ground motion, else ``solve_ivp``; None if it fails."""
+def _solve_piece(loop, ramp: _Ramp, ground, d, p, a: float, b: float, ts, method: str, smooth=None):
+    """((ts, states on ts, r and r' on ts), state at b) of one piece [a, b] (s); where r is
+    constant: exact without ground motion (``exact_piece``), and with a ground that is smooth
+    on the piece (``smooth``: its rate and corners, ``excitation.ground_smoothness``) by
+    ``driven_piece``; else ``solve_ivp``. None if it fails."""
     factor = ramp.factor
 
     def free(t, y, d=d):
@@ -256,9 +329,14 @@ def _solve_piece(loop, ramp: _Ramp, ground, d, p, a: float, b: float, ts, method
 
     rhs = free if ground is None else moved
 
-    steady = ground is None and ramp.steady(a)
-    exact = exact_piece(loop.a0 + factor(a)[0] * loop.a1, loop.bd @ d, p, a, b, ts) if steady else None
-    if exact is not None:        # r constant, no ground motion: the exact solution
+    exact = None
+    if ramp.steady(a):
+        a_mat = loop.a0 + factor(a)[0] * loop.a1
+        if ground is None:
+            exact = exact_piece(a_mat, loop.bd @ d, p, a, b, ts)
+        elif smooth is not None:
+            exact = driven_piece(a_mat, loop.bd @ d, loop.bg, ground, p, a, b, ts, smooth[0])
+    if exact is not None:        # r constant: the exact solution, the ground's share by quadrature
         ys, p = exact
     else:
         from scipy.integrate import solve_ivp   # only for a switch-on ramp or ground motion
