@@ -2,6 +2,7 @@
 fmi2GetReal / fmi2SetReal answered from tables instead of pythonfmu's generic walk."""
 from __future__ import annotations
 
+import json
 import os
 import random
 import types
@@ -233,6 +234,63 @@ def test_exact_piece_is_the_closed_form():
         return f / w ** 2 * (1 - np.exp(-z * w * t) * (np.cos(wd * t) + z * w / wd * np.sin(wd * t)))
     assert np.max(np.abs(ys[0] - x(ts))) < 1e-12 * f / w ** 2 * 10
     assert abs(end[0] - x(10.5)) < 1e-12 * f / w ** 2 * 10
+
+
+def test_varying_piece_is_the_closed_form():
+    """reference.varying_piece (Gauss-Legendre collocation) against closed forms: a rotation
+    at w whose decay rate a(t) = -0.5 + 0.3 sin 3t varies, p(t) = e^{int a} R(w (t - t0)) p0
+    (the two parts commute); and y' = -y + cos t from y(0) = 2, y = (cos t + sin t) / 2 +
+    1.5 e^{-t}."""
+    import numpy as np
+    from orchestrator.pipo.reference import varying_piece
+    w, t0, t1 = 9.0, 0.3, 4.0
+    ts = np.arange(1, 3700) * 1e-3 + t0 + 0.4e-3
+
+    def matrix_at(t):
+        a = -0.5 + 0.3 * np.sin(3 * t)
+        return np.array([[a, w], [-w, a]])
+    ys, end = varying_piece(matrix_at, lambda t: np.zeros(2), np.array([1.0, 0.5]), t0, t1, ts, w + 1.0)
+
+    def want(t):
+        grow = np.exp(-0.5 * (t - t0) - 0.1 * (np.cos(3 * t) - np.cos(3 * t0)))
+        c, s = np.cos(w * (t - t0)), np.sin(w * (t - t0))
+        return grow * np.array([c * 1.0 + s * 0.5, -s * 1.0 + c * 0.5])
+    assert np.max(np.abs(ys - want(ts))) < 1e-12 and np.max(np.abs(end - want(t1))) < 1e-12
+    ts = np.arange(1, 5000) * 1e-3
+    ys, end = varying_piece(lambda t: np.array([[-1.0]]), lambda t: np.array([np.cos(t)]), np.array([2.0]),
+                           0.0, 5.0, ts, 2.0)
+    assert np.max(np.abs(ys[0] - ((np.cos(ts) + np.sin(ts)) / 2 + 1.5 * np.exp(-ts)))) < 1e-13
+
+
+@pytest.mark.parametrize("name", ["sdof-experiment", "mdof-experiment"])
+def test_reference_across_the_switch_on_ramp_is_scipys(fmu_dir, name, monkeypatch):
+    """The reference of the experiments, whose controller switches on over a 0.3 s ramp
+    (a time-varying loop, solved by collocation), against scipy's DOP853 at rtol 1e-12
+    over the same pieces; no scipy.integrate is imported for it."""
+    import subprocess
+    import sys
+    code = ("import sys, json, numpy as np\n"
+            "from orchestrator.api import System, load_scenario\n"
+            "from orchestrator.pipo.reference import simulate_reference\n"
+            f"scn = load_scenario({name!r}, stop_time='2', analysis_start='1.5')\n"
+            "system = System(scn, build=False)\n"
+            "t = system.tb.seconds_of(system.record_ticks)\n"
+            "ref = simulate_reference(system.scn, system.loaded, t)\n"
+            "print(json.dumps(['scipy.integrate' in sys.modules, list(t), {k: list(v) for k, v in ref.items()}]))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    imported, t, got = json.loads(done.stdout)
+    assert not imported
+    import numpy as np
+    import scipy.integrate
+    from orchestrator.api import System, load_scenario
+    from orchestrator.pipo import reference
+    real = scipy.integrate.solve_ivp
+    monkeypatch.setattr(scipy.integrate, "solve_ivp", lambda *a, **k: real(*a, **dict(k, rtol=1e-12, atol=1e-15)))
+    monkeypatch.setattr(reference, "varying_piece", lambda *a, **k: None)
+    with System(load_scenario(name, stop_time="2", analysis_start="1.5"), build=False) as system:
+        want = reference.simulate_reference(system.scn, system.loaded, np.array(t))
+    for key, values in want.items():
+        assert np.max(np.abs(np.array(got[key]) - values)) <= 1e-10 * np.max(np.abs(values)), key
 
 
 @pytest.mark.parametrize("argv", [["--help"], ["list"]])

@@ -15,13 +15,15 @@ on the output grid (``exact_piece``: one matrix exponential per distinct interva
 ground motion the pieces also end at the ground's corners (``excitation.ground_smoothness``:
 an Excitation's start, a pulse's end, the envelope's corners), and the ground's share of
 each interval, the integral of ``e^{A (h - s)} Bg g(t + s)``, is taken by Gauss-Legendre
-quadrature on the ground's own values (``driven_piece``), fine enough for its rate. Only a
-piece with the switch-on ramp (a time-varying gain), or a ground that is not smooth enough
-for that (a table of more than ``MAX_BREAKS`` rows), is integrated, with scipy's
-``solve_ivp`` (DOP853, rtol 1e-10; Radau for a stiff loop), which is imported for those
-alone. On the built-in ground scenarios the quadrature differs from DOP853 at rtol 1e-13 by
-at most 3e-9 of each signal's peak (mdof-earthquake; 1e-11 under a sine), where DOP853 at
-its rtol 1e-10 differs by 1e-7, and it takes a fifth of the time.
+quadrature on the ground's own values (``driven_piece``), fine enough for its rate. A
+piece across the switch-on ramp (a time-varying gain) is solved on the same grid by
+three-stage Gauss-Legendre collocation (``varying_piece``, order 6). Only a stiff loop, or a ground of
+more than ``MAX_BREAKS`` corners (a long table), is integrated, with scipy's ``solve_ivp``
+(DOP853, rtol 1e-10; Radau for a stiff loop), which is imported for those alone. On the
+built-in scenarios, against DOP853 at rtol 1e-13: within 3e-9 of each signal's peak under
+the earthquake (mdof-earthquake), 1e-11 under a sine, 5e-13 across the ramp (the
+experiments), where the DOP853 at rtol 1e-10 this replaces was within 1e-7; in a fifth of
+its time, or less.
 """
 from __future__ import annotations
 
@@ -190,6 +192,49 @@ def driven_piece(a, c, bg, ground, p, t0: float, t1: float, ts, rate: float, max
     return _recur([phi for phi, _ in flows], which, drive, p, len(ts))
 
 
+# three-stage Gauss-Legendre collocation (order 6; J. C. Butcher, Math. Comp. 18 (1964)
+# 50-64; E. Hairer, G. Wanner, Solving Ordinary Differential Equations II, Table IV.5.2)
+_R15 = 15.0 ** 0.5
+GAUSS3_C = np.array([0.5 - _R15 / 10.0, 0.5, 0.5 + _R15 / 10.0])
+GAUSS3_A = np.array([[5.0 / 36.0, 2.0 / 9.0 - _R15 / 15.0, 5.0 / 36.0 - _R15 / 30.0],
+                     [5.0 / 36.0 + _R15 / 24.0, 2.0 / 9.0, 5.0 / 36.0 - _R15 / 24.0],
+                     [5.0 / 36.0 + _R15 / 30.0, 2.0 / 9.0 + _R15 / 15.0, 5.0 / 36.0]])
+GAUSS3_B = np.array([5.0 / 18.0, 4.0 / 9.0, 5.0 / 18.0])
+VARYING_STEP_RATE = 0.1   # rad: the most (rate of the loop's change + its spectral radius) x step of a varying piece
+
+
+def varying_piece(matrix_at, force_at, p, t0: float, t1: float, ts, rate: float):
+    """Solution of ``p' = M(t) p + f(t)`` (``matrix_at(t)``, ``force_at(t)``, smooth on
+    [t0, t1]) from ``p`` at ``t0`` (s): (states at ``ts`` as columns, p(t1)), by
+    three-stage Gauss-Legendre collocation (order 6, A-stable) on the intervals between
+    the times, each in S equal steps, S the least for which ``rate`` (rad/s: how fast M
+    and f change, plus M's spectral radius) times a step is at most ``VARYING_STEP_RATE``;
+    each step one linear solve of the three stages. None beyond ``MAX_SUBSTEPS`` steps per
+    interval (a stiff loop): the caller integrates the piece instead."""
+    steps = np.diff(np.concatenate([[t0], ts, [t1]]))
+    parts = max(1, int(np.ceil(rate * float(steps.max(initial=0.0)) / VARYING_STEP_RATE)))
+    if not np.isfinite(rate) or parts > MAX_SUBSTEPS:
+        return None
+    n = len(p)
+    eye = np.eye(3 * n)
+    out = np.empty((n, len(ts)))
+    y = np.asarray(p, float)
+    t = float(t0)
+    for k, step in enumerate(steps.tolist()):
+        h = step / parts
+        for part in range(parts):
+            at = t + part * h + GAUSS3_C * h
+            ms = np.stack([matrix_at(x) for x in at.tolist()])               # 3 x n x n
+            fs = np.stack([force_at(x) for x in at.tolist()])                # 3 x n
+            big = eye - h * (GAUSS3_A[:, :, None, None] * ms[None]).transpose(0, 2, 1, 3).reshape(3 * n, 3 * n)
+            stages = np.linalg.solve(big, np.tile(y, 3) + h * (GAUSS3_A @ fs).ravel()).reshape(3, n)
+            y = y + h * (GAUSS3_B @ (np.einsum("sij,sj->si", ms, stages) + fs))
+        t += step
+        if k < len(ts):
+            out[:, k] = y
+    return out, y
+
+
 def simulate_reference(scn, loaded, t_eval, controlled: bool = True, signals=None) -> dict | None:
     """Reference signals on ``t_eval`` (s): {"plant.x1": array, ..., "controller.u_cmd": ...}.
 
@@ -313,10 +358,45 @@ def _apply_change(change, state: dict, prior: dict, ramp: _Ramp) -> None:
 
 
 def _solve_piece(loop, ramp: _Ramp, ground, d, p, a: float, b: float, ts, method: str, smooth=None):
-    """((ts, states on ts, r and r' on ts), state at b) of one piece [a, b] (s); where r is
-    constant: exact without ground motion (``exact_piece``), and with a ground that is smooth
-    on the piece (``smooth``: its rate and corners, ``excitation.ground_smoothness``) by
-    ``driven_piece``; else ``solve_ivp``. None if it fails."""
+    """((ts, states on ts, r and r' on ts), state at b) of one piece [a, b] (s): on the grid
+    (``_on_grid``) where it can be, else by ``solve_ivp`` (``_integrated``). None if it fails."""
+    solved = _on_grid(loop, ramp, ground, d, p, a, b, ts, smooth)
+    if solved is None:
+        solved = _integrated(loop, ramp, ground, d, p, a, b, ts, method)
+        if solved is None:
+            return None
+    ys, p = solved
+    return (ts, ys, np.array([ramp.factor(t) for t in ts])), p
+
+
+def _on_grid(loop, ramp: _Ramp, ground, d, p, a: float, b: float, ts, smooth):
+    """(states on ts, state at b) of a piece solved on the output grid: where r is constant,
+    exactly without ground motion (``exact_piece``) and with a ground that is smooth on the
+    piece (``smooth``: its rate and corners, ``excitation.ground_smoothness``) by
+    ``driven_piece``; across the switch-on ramp by ``varying_piece``. None where these
+    refuse (a stiff loop, a ground of many corners)."""
+    force = loop.bd @ d
+    if ramp.steady(a):
+        a_mat = loop.a0 + ramp.factor(a)[0] * loop.a1
+        if ground is None:
+            return exact_piece(a_mat, force, p, a, b, ts)
+        return driven_piece(a_mat, force, loop.bg, ground, p, a, b, ts, smooth[0]) if smooth is not None else None
+    if ground is not None and smooth is None:
+        return None
+
+    def matrix_at(t):
+        r, rdot = ramp.factor(t)
+        return loop.a0 + r * loop.a1 + rdot * loop.a2
+    force_at = (lambda t: force) if ground is None else (lambda t: force + loop.bg @ ground(t))
+    fastest = float(np.max(np.abs(np.linalg.eigvals(loop.ac)))) + np.pi / ramp.ramp_time \
+        + (smooth[0] if smooth is not None else 0.0)      # the loop's, the ramp's cosine's and the ground's
+    return varying_piece(matrix_at, force_at, p, a, b, ts, fastest)
+
+
+def _integrated(loop, ramp: _Ramp, ground, d, p, a: float, b: float, ts, method: str):
+    """(states on ts, state at b) of a piece by scipy's ``solve_ivp`` (imported for this
+    alone), or None if it fails."""
+    from scipy.integrate import solve_ivp
     factor = ramp.factor
 
     def free(t, y, d=d):
@@ -327,24 +407,11 @@ def _solve_piece(loop, ramp: _Ramp, ground, d, p, a: float, b: float, ts, method
         r, rdot = factor(t)
         return loop.a0 @ y + r * (loop.a1 @ y) + rdot * (loop.a2 @ y) + loop.bd @ d + loop.bg @ ground(t)
 
-    rhs = free if ground is None else moved
-
-    exact = None
-    if ramp.steady(a):
-        a_mat = loop.a0 + factor(a)[0] * loop.a1
-        if ground is None:
-            exact = exact_piece(a_mat, loop.bd @ d, p, a, b, ts)
-        elif smooth is not None:
-            exact = driven_piece(a_mat, loop.bd @ d, loop.bg, ground, p, a, b, ts, smooth[0])
-    if exact is not None:        # r constant: the exact solution, the ground's share by quadrature
-        ys, p = exact
-    else:
-        from scipy.integrate import solve_ivp   # only for a switch-on ramp or ground motion
-        sol = solve_ivp(rhs, (a, b), p, method=method, rtol=1e-10, atol=1e-13, dense_output=True)
-        if not sol.success:
-            return None
-        ys, p = (sol.sol(ts) if len(ts) else None), sol.y[:, -1]
-    return (ts, ys, np.array([factor(t) for t in ts])), p
+    sol = solve_ivp(free if ground is None else moved, (a, b), p, method=method, rtol=1e-10, atol=1e-13,
+                    dense_output=True)
+    if not sol.success:
+        return None
+    return (sol.sol(ts) if len(ts) else None), sol.y[:, -1]
 
 
 def _reference_outputs(loop, plant: str, ctrl: str, pieces: list) -> dict:
