@@ -212,7 +212,13 @@ def cmd_frequency(args) -> int:
     scn = _load(args)
     out = writable(args.out or Path("runs") / f"frequency-{scn.name}-{_dt.datetime.now():%Y%m%d-%H%M%S}", "--out")
     with System(scn, log=print) as system:
-        report, written = frequency_command(system, out)
+        from .cosim.helper import Helper
+        helper = Helper.start() if _process_command else None     # figures drawn on the second core
+        try:
+            report, written = frequency_command(system, out, helper)
+        finally:
+            if helper is not None:
+                helper.close()
         if report is not None and args.cosim:     # co-simulated points on the transmissibility plot
             from .studies.transmissibility import add_measured
             written += add_measured(out, system, args.cosim, workers=args.workers, chirp=not args.no_chirp)

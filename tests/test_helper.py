@@ -412,3 +412,34 @@ def test_large_arrays_go_both_ways_through_shared_memory_and_come_back_bit_for_b
     """)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["True"] * 9 + ["False", "True"] + ["True"] * 9 + ["False", "True"]
+
+
+@two_cores
+def test_frequency_figures_drawn_on_the_helper_are_the_same_files(fmu_dir, tmp_path):
+    """``frequency_plots.draw_all`` with a helper: the figures it draws there and the ones
+    drawn here are the same bytes as all drawn here; with the helper closed before they
+    are waited for, the figures it did not draw are drawn here, the same again."""
+    out = _python(f"""
+        from pathlib import Path
+        from orchestrator.api import System, load_scenario
+        from orchestrator.cosim.helper import Helper
+        from orchestrator.pipo import frequency_plots
+        from orchestrator.pipo.frequency import frequency_command
+        system = System(load_scenario("mdof-paper"), build=False)
+        runs = {{}}
+        for case in ("here", "helper", "closed"):
+            out = Path({str(tmp_path)!r}) / case
+            helper = Helper.start() if case != "here" else None
+            if case == "closed":
+                helper.close()
+            drawn, draw = [], frequency_plots.draw_figure      # this process's; the child has its own
+            frequency_plots.draw_figure = lambda name, *args: (drawn.append(name), draw(name, *args))
+            _, names = frequency_command(system, out, helper)
+            frequency_plots.draw_figure = draw
+            runs[case] = {{n: (out / n).read_bytes() for n in names}}
+            print(case, len(drawn))
+        print(runs["helper"] == runs["here"], runs["closed"] == runs["here"], len(runs["here"]))
+        """)
+    assert out.returncode == 0, out.stderr
+    # here all four figures; with the helper, the one not ON_HELPER; with it closed, all four here
+    assert out.stdout.split() == ["here", "4", "helper", "1", "closed", "4", "True", "True", "8"]

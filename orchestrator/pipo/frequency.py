@@ -121,8 +121,9 @@ def write_curves_csv(path: Path, curves: dict) -> None:
     _write_table(path, header, rows)
 
 
-def write_frequency(out: Path, model, sl, report: dict, title: str) -> list:
-    """frequency.csv, margins.csv and the figures into ``out``; the names written."""
+def write_frequency(out: Path, model, sl, report: dict, title: str, helper=None) -> tuple:
+    """frequency.csv, margins.csv and the figures into ``out``: (the names written, a
+    ``wait()`` for the figures drawn on ``helper``, ``frequency_plots.draw_all``)."""
     from .frequency_plots import draw_all
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -138,12 +139,15 @@ def write_frequency(out: Path, model, sl, report: dict, title: str) -> list:
         stable["delayed"] = unstable_roots(model, model.loop_delay) == 0
     _write_table(out / "margins.csv", ["loop", "quantity", "value", "unit", "note"],
                  margin_rows(margins, v["model"], stable))
-    return ["frequency.csv", "margins.csv"] + draw_all(out, curves, margins, model, title)
+    names, wait = draw_all(out, curves, margins, model, title, helper)
+    return ["frequency.csv", "margins.csv"] + names, wait
 
 
-def frequency_command(system, out: Path) -> tuple:
+def frequency_command(system, out: Path, helper=None) -> tuple:
     """``pipo-cosim frequency``: (report, names written) for a system with a PIPO loop; the
-    report is ``theory.analyze_system``'s (its margins are the ones printed)."""
+    report is ``theory.analyze_system``'s (its margins are the ones printed). ``helper``
+    (a ``cosim.helper.Helper``): three of the figures are drawn there while this process
+    draws the others and works out the root locus."""
     from .rootlocus import write_root_locus
     from .theory import analyze_system, loop_parts
     parts = loop_parts(system)
@@ -152,6 +156,7 @@ def frequency_command(system, out: Path) -> tuple:
         return None, []
     report = analyze_system(system, parts)
     with np.errstate(all="ignore"):
-        written = write_frequency(out, model, sl, report, system.scn.name)
+        written, wait = write_frequency(out, model, sl, report, system.scn.name, helper)
         written += write_root_locus(out, model, system.scn.name)
+        wait()
     return report, written

@@ -110,12 +110,43 @@ def transmissibility_figure(curves: dict, floors: int, title: str):
     return fig, [ax for ax in axes[:, 0]], shown
 
 
-def draw_all(out: Path, curves: dict, margins: dict, model, title: str) -> list:
-    """Every figure of the module docstring into ``out``; the names written."""
+ON_HELPER = ("bode_loop.png", "nyquist.png", "transmissibility.png")   # drawn on a helper process when there is one
+
+
+def draw_figure(name: str, out: Path, curves: dict, margins: dict, model, title: str) -> None:
+    """The figure ``name`` of the module docstring into ``out``."""
     out = Path(out)
-    draw_controller(out / "bode_controller.png", curves, model, title)
-    draw_loop(out / "bode_loop.png", curves, margins, title)
-    draw_nyquist(out / "nyquist.png", curves, title)
-    fig, _, _ = transmissibility_figure(curves, model.n, title)
-    save_figure(fig, out / "transmissibility.png")
-    return ["bode_controller.png", "bode_loop.png", "nyquist.png", "transmissibility.png"]
+    if name == "bode_controller.png":
+        draw_controller(out / name, curves, model, title)
+    elif name == "bode_loop.png":
+        draw_loop(out / name, curves, margins, title)
+    elif name == "nyquist.png":
+        draw_nyquist(out / name, curves, title)
+    elif name == "transmissibility.png":
+        fig, _, _ = transmissibility_figure(curves, model.n, title)
+        save_figure(fig, out / name)
+    else:
+        raise ValueError(f"no figure {name!r}")
+
+
+def draw_all(out: Path, curves: dict, margins: dict, model, title: str, helper=None):
+    """Every figure of the module docstring into ``out``: (the names written, ``wait``).
+    With ``helper`` (a ``cosim.helper.Helper``) the figures ``ON_HELPER`` are drawn there,
+    the others here, and ``wait()`` returns once the helper's are written (any it failed
+    to draw drawn here then); without, all are drawn here and ``wait`` does nothing."""
+    from ..cosim.helper import HelperFailed, call
+    names = ["bode_controller.png", "bode_loop.png", "nyquist.png", "transmissibility.png"]
+    args = (out, curves, margins, model, title)
+    jobs = {name: helper.submit(call, f"{__name__}:draw_figure", name, *args)
+            for name in ON_HELPER} if helper is not None else {}
+    for name in names:
+        if name not in jobs:
+            draw_figure(name, *args)
+
+    def wait() -> None:
+        for name, job in jobs.items():
+            try:
+                job.result()
+            except HelperFailed:
+                draw_figure(name, *args)
+    return names, wait
