@@ -482,7 +482,7 @@ def cmd_paper(args) -> int:
     try:
         if args.isolate:
             from .isolate import simulate_isolated
-        p = make_paper(out, simulate_fn=simulate_isolated if args.isolate else None)
+        p = make_paper(out, simulate_fn=simulate_isolated if args.isolate else None, workers=args.workers)
     except KeyboardInterrupt:
         print(f"interrupted: what was finished is in {out} (paper.md lists it)", file=sys.stderr)
         raise
@@ -734,6 +734,8 @@ def _options_bench(p) -> None:
 def _options_paper(p) -> None:
     p.add_argument("--out", help="output folder (default: a new folder under runs/)")
     p.add_argument("--isolate", action="store_true", help="run each co-simulation in a child process (as run --isolate)")
+    p.add_argument("--workers", type=_workers,
+                   help="worker processes for the co-simulations (default: one per core; 1: in this process)")
     p.set_defaults(func=cmd_paper)
 
 

@@ -143,3 +143,51 @@ def test_paper_command(fmu_dir, tmp_path, capsys):
         assert names and names[0] in md
     assert json.loads((tmp_path / "status.json").read_text())["complete"] is True
     assert not list(tmp_path.glob("*.part"))
+    # every run the figures asked for is the plan's, made in the workers (one per core here)
+    from orchestrator.studies.paper import run_plan
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == sorted(run_plan())
+
+
+def test_paper_in_workers_is_the_paper_in_one_process(fmu_dir, tmp_path):
+    """``make_paper`` with its runs in two worker processes and with all in this process:
+    every file the same bytes (the figures, paper.md, paper.csv, each run's results.csv),
+    each run's summary.json the same but for its timings."""
+    from orchestrator.studies.paper import make_paper
+    made = {}
+    for workers in (2, 1):
+        out = tmp_path / f"w{workers}"
+        p = make_paper(out, log=None, workers=workers)
+        assert not p.started            # every run started in a worker was taken by a figure
+        made[workers] = {f.relative_to(out): f.read_bytes() for f in sorted(out.rglob("*")) if f.is_file()}
+    assert made[1].keys() == made[2].keys() and len(made[1]) > 40
+    for name, data in made[1].items():
+        if name.name != "summary.json":
+            assert data == made[2][name], name
+            continue
+        one, two = json.loads(data), json.loads(made[2][name])
+        for s in (one, two):
+            s.pop("wall_time_s")
+            for e in s.get("expectations", []):
+                e.pop("time_s")
+        assert one == two, name
+
+
+def test_a_stopped_paper_keeps_the_runs_its_workers_finished(fmu_dir, tmp_path, monkeypatch):
+    """A stop while the figures wait: the runs the workers finished that no figure took are
+    kept on disk (runs/KEY/summary.json), and the workers are ended."""
+    import time
+    from orchestrator.studies import paper
+    taken = []
+
+    def stopped(p):
+        first = next(iter(p.started))
+        while not p.started[first].done():
+            time.sleep(0.05)
+        taken.append(first)
+        raise KeyboardInterrupt
+    monkeypatch.setattr(paper, "_make", stopped)
+    with pytest.raises(KeyboardInterrupt):
+        paper.make_paper(tmp_path, log=None, workers=2)
+    assert taken == ["sdof-paper"]
+    assert json.loads((tmp_path / "runs" / "sdof-paper" / "summary.json").read_text())["status"] == "complete"
+    assert json.loads((tmp_path / "status.json").read_text())["complete"] is False

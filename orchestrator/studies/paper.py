@@ -6,6 +6,10 @@ next to the co-simulation's decrement and modal fit and the eigenvalue theory, w
 sentence where they differ, built from the computed numbers. Figures and run summaries are
 written as they complete, so an interrupt or a fault keeps what was done; ``paper.md`` and
 ``paper.csv`` are written at the end (or with the rows done so far on an interrupt).
+
+The co-simulations are named once (``run_plan``: a key, a scenario, its overrides). With
+more than one worker they all start at once in worker processes (``pool.Workers``), in
+the order the figures need them, while this process draws each figure as its runs come in.
 """
 from __future__ import annotations
 
@@ -14,6 +18,7 @@ import dataclasses
 import io
 import json
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,6 +28,8 @@ from ..pipo.analysis import dominant_damping, fit_window_end, log_decrement, mod
 from ..pipo.builtin import fmu_dir
 from ..pipo.roles import loop_delay_of
 from .common import load_scenario, open_system as System, simulate
+from .pool import Workers
+from ..cosim import interrupts
 from ..cosim.errors import SimulationError
 from ..cosim.figures import new_figure, save_figure
 from ..cosim.fmu_access import FmuInstance, install_pythonfmu_guard, open_fmu
@@ -62,32 +69,76 @@ class Paper:
         self.out = Path(out)
         self.log = log or (lambda *a: None)
         self.simulate = simulate_fn or simulate   # ``run --isolate``'s child-process runner, say
+        self.plan = run_plan()
         self.runs: dict = {}
+        self.started: dict = {}                   # key -> the future of a run in a worker
         self.rows: list = []
         self.figures: list = []
         (self.out / "runs").mkdir(parents=True, exist_ok=True)
 
     # ------------------------------------------------------------ runs
-    def run(self, key: str, scenario: str, **overrides):
-        """Co-simulate (once per key); keep the summary and the main signals on disk."""
+    def start_all(self, pool) -> None:
+        """Every planned run handed to ``pool`` (a ``pool.Workers``), in the plan's order."""
+        from components.build import ensure_built
+        ensure_built(fmu_dir())                  # here, once: the workers only read them
+        for key, (scenario, overrides) in self.plan.items():
+            self.started[key] = pool.submit(planned_run, scenario, overrides)
+
+    def run(self, key: str):
+        """The planned run ``key`` (``run_plan``), co-simulated once: in a worker if it was
+        started there, else here; its summary and main signals kept on disk."""
         if key in self.runs:
             return self.runs[key]
+        scenario, overrides = self.plan[key]
         scn = load_scenario(scenario, **overrides)
-        result = self.simulate(scn, build=True)
+        result = self._from_worker(key, scenario) if key in self.started else self.simulate(scn, build=True)
         if result.summary["status"] == "interrupted":
             raise KeyboardInterrupt
         if not result.complete:
             raise SimulationError(f"paper: run '{key}' ({scenario}) ended {result.summary['status']}: "
                                   f"{result.summary.get('error')}")
+        self._keep(key, result)
+        self.runs[key] = (scn, result)
+        self.log(f"  run {key:<28} damping {_f(result.summary['damping_ratio'])}  "
+                 f"({result.summary['wall_time_s']:.1f} s)")
+        return scn, result
+
+    def _keep(self, key: str, result) -> None:
+        """runs/KEY/results.csv (the floors' displacements, u and u_cmd) and summary.json."""
         folder = self.out / "runs" / key
         folder.mkdir(parents=True, exist_ok=True)
         keep = {k: v for k, v in result.signals.items() if k.startswith("plant.x") or k.endswith((".u", ".u_cmd"))}
         write_csv(folder / "results.csv", result.time, keep)
         write_summary(folder / "summary.json", result.summary)
-        self.runs[key] = (scn, result)
-        self.log(f"  run {key:<28} damping {_f(result.summary['damping_ratio'])}  "
-                 f"({result.summary['wall_time_s']:.1f} s)")
-        return scn, result
+
+    def keep_finished(self) -> list:
+        """On a stop or a fault: the runs the workers finished that no figure took yet, kept
+        on disk as ``run`` keeps them; their keys."""
+        kept = []
+        for key, future in list(self.started.items()):
+            if future.done() and not future.cancelled() and future.exception() is None:
+                result = future.result()
+                if result.complete:
+                    self._keep(key, result)
+                    kept.append(key)
+        return kept
+
+    def _from_worker(self, key: str, scenario: str):
+        """The Result of the run ``key`` started in a worker, waited for with stop requests
+        heard; a worker that died is a failed run."""
+        from concurrent.futures import TimeoutError as Pending
+        future = self.started.pop(key)
+        while True:
+            interrupts.check()
+            try:
+                return future.result(timeout=0.2)
+            except Pending:
+                continue
+            except SimulationError:
+                raise
+            except Exception as exc:            # the worker process died (a crashing FMU)
+                raise SimulationError(f"paper: run '{key}' ({scenario}): its worker process ended: "
+                                      f"{type(exc).__name__}: {exc}") from None
 
     def theory(self, scenario: str, ideal: bool = False, **overrides) -> tuple:
         """(LoopModel, report) of a scenario; ``ideal`` replaces a servo by the ideal actuator."""
@@ -149,7 +200,7 @@ class Paper:
             line, = am.loglog(w / wn, np.abs(h), label=f"g = {g:g}")
             ph.semilogx(w / wn, np.degrees(np.angle(h)), color=line.get_color())
             if g > 0:
-                _, res = self.run(f"fig4-g{g:g}", "sdof-paper", set={"controller.g1": g})
+                _, res = self.run(f"fig4-g{g:g}")
                 hm = wn ** 2 * _impulse_frf(res.time, res["plant.x1"], wm)   # v1_start = 1 m/s on 1 kg
                 am.loglog(wm / wn, np.abs(hm), "o", ms=4, color=line.get_color())
                 ph.semilogx(wm / wn, np.degrees(np.angle(hm)), "o", ms=4, color=line.get_color())
@@ -357,14 +408,26 @@ def _residual(res, after: float) -> float:
     return float(np.sqrt(np.mean(res["plant.x1"][mask] ** 2)))
 
 
-def make_paper(out: Path, log=print, simulate_fn=None) -> Paper:
+def make_paper(out: Path, log=print, simulate_fn=None, workers: int | None = None) -> Paper:
     """Run everything; see the module docstring. Returns the Paper (rows, figures).
-    ``simulate_fn(scn, build=True)``: how each case is co-simulated (default: in this
-    process; the command line passes the isolated runner for ``paper --isolate``)."""
+    ``simulate_fn(scn, build=True)``: how each case is co-simulated here (default: in this
+    process; the command line passes the isolated runner for ``paper --isolate``), where
+    ``workers`` is 1; more (default: one per core, unless ``simulate_fn`` is given): the
+    runs in that many worker processes."""
     p = Paper(out, log, simulate_fn)
+    workers = (1 if simulate_fn is not None else os.cpu_count() or 1) if workers is None else workers
     complete = False
     try:
-        _make(p)
+        if workers > 1:
+            with Workers(workers) as pool:
+                p.start_all(pool)
+                try:
+                    _make(p)
+                except BaseException:
+                    p.keep_finished()
+                    raise
+        else:
+            _make(p)
         complete = True
     finally:
         p.write_table(complete)
@@ -389,8 +452,8 @@ def _sdof_numerical(p: Paper) -> None:
     """SDOF numerical case: Fig. 2, 4, 5, 6 and the sampled loop."""
     mm = MM
     p.fig2()
-    scn, ctrl = p.run("sdof-paper", "sdof-paper")
-    _, unctrl = p.run("sdof-paper-uncontrolled", "sdof-paper", set={"controller.g1": 0.0}, stop_time=20)
+    scn, ctrl = p.run("sdof-paper")
+    _, unctrl = p.run("sdof-paper-uncontrolled")
     _, rep = p.theory("sdof-paper")
     p.case_row(PAPER_CASES[0], scn, ctrl, unctrl, rep)
     p.fig4()
@@ -399,7 +462,7 @@ def _sdof_numerical(p: Paper) -> None:
                [("x1 (mm)", [("uncontrolled", unctrl.time, unctrl["plant.x1"] * mm, "-"),
                              ("controlled (co-simulation)", ctrl.time, ctrl["plant.x1"] * mm, "-"),
                              ("controlled (reference)", ctrl.reference["time"], ctrl.reference["plant.x1"] * mm, "k--")])])
-    _, sw = p.run("sdof-switch-on", "sdof-switch-on")
+    _, sw = p.run("sdof-switch-on")
     p.fig_time("fig06_sdof_switch_on.png", "Fig. 6: controller switched on at 4 s",
                "Free vibration with the PIPO controller switched on at 4 s; dashed: continuous reference.",
                [("x1 (mm)", [("co-simulation", sw.time, sw["plant.x1"] * mm, "-"),
@@ -412,9 +475,9 @@ def _sdof_experiment(p: Paper) -> None:
     """SDOF experiment (virtual): Fig. 10, 11 and the dead band's residual."""
     mm = MM
     case = PAPER_CASES[1]
-    scn, ctrl = p.run("sdof-experiment", "sdof-experiment")
-    _, unctrl = p.run("sdof-experiment-uncontrolled", "sdof-experiment", set={"controller.g1": 0.0})
-    _, nodb = p.run("sdof-experiment-no-deadband", "sdof-experiment", set={"actuator.deadband": 0.0})
+    scn, ctrl = p.run("sdof-experiment")
+    _, unctrl = p.run("sdof-experiment-uncontrolled")
+    _, nodb = p.run("sdof-experiment-no-deadband")
     _, rep = p.theory("sdof-experiment")
     _, ideal = p.theory("sdof-experiment", ideal=True)
     t_res = float(scn.stop_time) - 2.0
@@ -436,10 +499,10 @@ def _sdof_experiment(p: Paper) -> None:
 
 def _mdof_numerical(p: Paper) -> None:
     """MDOF numerical case: Fig. 13, 14, 15."""
-    mm, no_gain = MM, NO_GAIN
+    mm = MM
     case = PAPER_CASES[2]
-    scn, ctrl = p.run("mdof-paper", "mdof-paper")
-    _, unctrl = p.run("mdof-paper-uncontrolled", "mdof-paper", set=no_gain)
+    scn, ctrl = p.run("mdof-paper")
+    _, unctrl = p.run("mdof-paper-uncontrolled")
     model_c, rep = p.theory("mdof-paper")
     model_o = dataclasses.replace(model_c, gains=[0.0] * len(model_c.gains))
     p.case_row(case, scn, ctrl, unctrl, rep)
@@ -457,24 +520,17 @@ def _mdof_numerical(p: Paper) -> None:
 
 def _mdof_experiment(p: Paper) -> None:
     """MDOF experiment (virtual): Fig. 19, 20, each mode released in its shape."""
-    mm, no_gain = MM, NO_GAIN
+    mm = MM
     case = PAPER_CASES[3]
-    scn, ctrl = p.run("mdof-experiment", "mdof-experiment")
-    _, unctrl = p.run("mdof-experiment-uncontrolled", "mdof-experiment", set=no_gain)
+    scn, ctrl = p.run("mdof-experiment")
+    _, unctrl = p.run("mdof-experiment-uncontrolled")
     _, rep = p.theory("mdof-experiment")
     _, ideal = p.theory("mdof-experiment", ideal=True)
     p.case_row(case, scn, ctrl, unctrl, rep, ideal)
-    params = scn.instances["plant"].parameters
-    m = [params["m1"], params["m2"]]
-    k = [params["k1"], params["k2"]]
-    shapes = chain_mode_shapes(m, k)
-    freqs = chain_natural_frequencies(m, k) / (2 * math.pi)
-    amplitude = float(np.max(np.abs([params["x1_start"], params["x2_start"]])))
+    freqs = chain_natural_frequencies(*_chain_of(scn)) / (2 * math.pi)
     for j, fig_no in ((0, 19), (1, 20)):
-        shape = shapes[:, j] / np.max(np.abs(shapes[:, j])) * amplitude
-        start = {"plant.x1_start": float(shape[0]), "plant.x2_start": float(shape[1])}
-        _, c_j = p.run(f"mdof-experiment-mode{j + 1}", "mdof-experiment", set=start)
-        _, u_j = p.run(f"mdof-experiment-mode{j + 1}-uncontrolled", "mdof-experiment", set={**start, **no_gain})
+        _, c_j = p.run(f"mdof-experiment-mode{j + 1}")
+        _, u_j = p.run(f"mdof-experiment-mode{j + 1}-uncontrolled")
         p.fig_time(f"fig{fig_no}_mdof_experiment_mode{j + 1}.png",
                    f"Fig. {fig_no} (virtual): mode {j + 1} ({freqs[j]:.2f} Hz) excited, controller on at 1 s",
                    f"mdof-experiment released in its mode-{j + 1} shape: floor 1, uncontrolled and controlled "
@@ -482,3 +538,48 @@ def _mdof_experiment(p: Paper) -> None:
                    f"{_f(c_j.summary['damping_ratio'], '.3f')}).",
                    [("x1 (mm)", [("uncontrolled", u_j.time, u_j["plant.x1"] * mm, "-"),
                                  ("controlled", c_j.time, c_j["plant.x1"] * mm, "-")])])
+
+
+def _chain_of(scn) -> tuple:
+    """(masses kg, stiffnesses N/m) of the two-storey plant of ``scn``."""
+    params = scn.instances["plant"].parameters
+    return [params["m1"], params["m2"]], [params["k1"], params["k2"]]
+
+
+def _mode_starts(scn) -> list:
+    """Per mode of the two-storey experiment: the initial displacements (m) that release it
+    in its shape, scaled to the scenario's largest initial displacement."""
+    params = scn.instances["plant"].parameters
+    shapes = chain_mode_shapes(*_chain_of(scn))
+    amplitude = float(np.max(np.abs([params["x1_start"], params["x2_start"]])))
+    starts = []
+    for j in range(shapes.shape[1]):
+        shape = shapes[:, j] / np.max(np.abs(shapes[:, j])) * amplitude
+        starts.append({"plant.x1_start": float(shape[0]), "plant.x2_start": float(shape[1])})
+    return starts
+
+
+def run_plan() -> dict:
+    """Every co-simulation of the paper, in the order its figures need them: key ->
+    (built-in scenario, ``load_scenario`` overrides)."""
+    off = {"controller.g1": 0.0}                  # the SDOF cases' one filter
+    plan = {"sdof-paper": ("sdof-paper", {}),
+            "sdof-paper-uncontrolled": ("sdof-paper", {"set": off, "stop_time": 20})}
+    plan.update({f"fig4-g{g:g}": ("sdof-paper", {"set": {"controller.g1": g}}) for g in FIG4_GAINS})
+    plan.update({"sdof-switch-on": ("sdof-switch-on", {}),
+                 "sdof-experiment": ("sdof-experiment", {}),
+                 "sdof-experiment-uncontrolled": ("sdof-experiment", {"set": off}),
+                 "sdof-experiment-no-deadband": ("sdof-experiment", {"set": {"actuator.deadband": 0.0}}),
+                 "mdof-paper": ("mdof-paper", {}),
+                 "mdof-paper-uncontrolled": ("mdof-paper", {"set": NO_GAIN}),
+                 "mdof-experiment": ("mdof-experiment", {}),
+                 "mdof-experiment-uncontrolled": ("mdof-experiment", {"set": NO_GAIN})})
+    for j, start in enumerate(_mode_starts(load_scenario("mdof-experiment"))[:2]):
+        plan[f"mdof-experiment-mode{j + 1}"] = ("mdof-experiment", {"set": start})
+        plan[f"mdof-experiment-mode{j + 1}-uncontrolled"] = ("mdof-experiment", {"set": {**start, **NO_GAIN}})
+    return plan
+
+
+def planned_run(scenario: str, overrides: dict):
+    """One run of the plan, as a worker makes it: the FMUs already built."""
+    return simulate(load_scenario(scenario, **overrides), build=False)

@@ -20,19 +20,64 @@ def _worker_start() -> None:
     one_thread_throughout()
 
 
+class Workers:
+    """``workers`` spawned processes as a context manager: ``submit(fn, *args)`` gives a
+    future. Leaving on an exception (a stop request, a fault) cancels what has not started
+    and ends the runs in progress, so that no worker outlives it; leaving normally waits
+    for the work submitted. BLAS is on one thread in each (the workers already fill the
+    cores), set in the environment while the pool lives, since it starts its processes on
+    demand."""
+
+    def __init__(self, workers: int):
+        self.workers = workers
+        self.pool = None
+        self._saved: dict = {}
+
+    def __enter__(self) -> "Workers":
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+        self._saved = {k: os.environ.get(k) for k in _BLAS_THREADS}
+        os.environ.update({k: "1" for k in _BLAS_THREADS})
+        self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                        initializer=_worker_start)
+        return self
+
+    def submit(self, fn, *args):
+        return self.pool.submit(fn, *args)
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        try:
+            if exc_type is not None:
+                self._end_now()
+        finally:
+            for k, v in self._saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+        if exc_type is None:
+            self.pool.shutdown(wait=True)
+
+    def _end_now(self) -> None:
+        # the runs in progress: their processes, taken before shutdown forgets them, are
+        # ended and waited for
+        procs = list((getattr(self.pool, "_processes", None) or {}).values())
+        self.pool.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:
+            proc.terminate()
+        for proc in procs:
+            proc.join(timeout=10)
+            if proc.is_alive():
+                proc.kill()
+                proc.join()
+
+
 def run_in_pool(tasks, workers: int, finish, died) -> None:
     """Run ``fn(*args)`` for every ``(tag, fn, args)`` of ``tasks`` in ``workers``
-    processes; ``finish(tag, result)`` as each completes, with ``died(tag, exc)`` as the
-    result of a task whose worker process died (a crashing FMU)."""
-    import multiprocessing
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-    ctx = multiprocessing.get_context("spawn")
-    # one BLAS thread per worker (the workers already fill the cores); kept while the pool
-    # lives, since it starts its processes on demand
-    saved = {k: os.environ.get(k) for k in _BLAS_THREADS}
-    os.environ.update({k: "1" for k in _BLAS_THREADS})
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_start)
-    try:
+    processes (``Workers``); ``finish(tag, result)`` as each completes, with ``died(tag,
+    exc)`` as the result of a task whose worker process died (a crashing FMU)."""
+    from concurrent.futures import FIRST_COMPLETED, wait
+    with Workers(workers) as pool:
         futures = {pool.submit(fn, *args): tag for tag, fn, args in tasks}
         pending = set(futures)
         while pending:
@@ -45,23 +90,3 @@ def run_in_pool(tasks, workers: int, finish, died) -> None:
                     result = died(tag, exc)
                 finish(tag, result)
             interrupts.check()
-    except BaseException:
-        # the runs in progress: their processes, taken before shutdown forgets them, are
-        # ended and waited for, so no worker outlives the stop
-        procs = list((getattr(pool, "_processes", None) or {}).values())
-        pool.shutdown(wait=False, cancel_futures=True)
-        for proc in procs:
-            proc.terminate()
-        for proc in procs:
-            proc.join(timeout=10)
-            if proc.is_alive():
-                proc.kill()
-                proc.join()
-        raise
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-    pool.shutdown(wait=True)
