@@ -78,6 +78,7 @@ class Sine:
         return self.amplitude * math.sin(arg), self.amplitude * self.omega * math.cos(arg)
 
     def smoothness(self):
+        """(rate rad/s, breaks as tau s): the sine's own angular frequency, no break."""
         return self.omega, []
 
 
@@ -104,7 +105,9 @@ class Chirp:
         return self.amplitude * math.sin(arg), self.amplitude * TWO_PI * f * math.cos(arg)
 
     def smoothness(self):
-        return TWO_PI * max(self.f0, self.f1), [self.duration]     # the frequency's slope ends at T
+        """(rate rad/s, breaks as tau s): the top of the sweep; its end T, where the
+        frequency's slope ends."""
+        return TWO_PI * max(self.f0, self.f1), [self.duration]
 
 
 class Pulse:
@@ -118,6 +121,7 @@ class Pulse:
         return self.amplitude * math.sin(arg), self.amplitude * self.rate * math.cos(arg)
 
     def smoothness(self):
+        """(rate rad/s, breaks as tau s): pi / T, and the pulse's end T (dy jumps there)."""
         return self.rate, [self.duration]
 
 
@@ -137,6 +141,8 @@ class Envelope:
         return e, -e / self.t_decay
 
     def smoothness(self):
+        """(rate 1/s, breaks as tau s): how fast e changes relative to its top (2 / t_rise
+        on the rise, 1 / t_decay in the decay), and its two corners."""
         return max(2.0 / self.t_rise if self.t_rise > 0.0 else 0.0, 1.0 / self.t_decay), [self.t_rise, self.t_end]
 
 
@@ -154,6 +160,7 @@ class Modulated:
         return e * x, de * x + e * dx
 
     def smoothness(self):
+        """(rate rad/s, breaks as tau s): the product's rates added, both parts' breaks."""
         rate_e, breaks = self.envelope.smoothness()
         rate_x, more = self.process.smoothness()
         return rate_e + rate_x, breaks + more
@@ -177,7 +184,8 @@ class Table:
         return self.values[i] + slope * (tau - self.times[i]), slope
 
     def smoothness(self):
-        return 0.0, list(self.times)          # a straight line between rows
+        """(rate rad/s, breaks as tau s): none, a straight line between rows; every row."""
+        return 0.0, list(self.times)
 
 
 def read_table(path: str):

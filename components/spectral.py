@@ -146,8 +146,9 @@ class SpectralProcess:
         return y, dy
 
     def smoothness(self):
-        """``(rate rad/s, breaks)``: the top line's angular frequency, and no break (the
-        cubic pieces join with a continuous slope)."""
+        """``(rate rad/s, breaks s)``: the top line's angular frequency, and no break: the
+        cubic pieces join with a continuous slope, so x and dx are continuous (dx's own
+        slope has a corner at each node, ``T0 / M`` apart, too many to list)."""
         return len(self.amplitudes) * self.domega, []
 
 

@@ -219,6 +219,8 @@ def cmd_frequency(args) -> int:
         finally:
             if helper is not None:
                 helper.close()
+                for part in out.glob("*.part"):      # a figure the helper was writing when stopped
+                    part.unlink(missing_ok=True)
         if report is not None and args.cosim:     # co-simulated points on the transmissibility plot
             from .studies.transmissibility import add_measured
             written += add_measured(out, system, args.cosim, workers=args.workers, chirp=not args.no_chirp)
@@ -477,6 +479,9 @@ def _print_pipo_summary(s: dict, scn) -> None:
 
 def cmd_paper(args) -> int:
     from .studies.paper import make_paper
+    if args.isolate and (args.workers or 1) > 1:
+        raise InputError(f"--workers {args.workers}: with --isolate the co-simulations run one at a time, each in a "
+                         "child process of its own; leave out one of the two")
     out = writable(args.out or Path("runs") / f"paper-{_dt.datetime.now():%Y%m%d-%H%M%S}", "--out")
     print(f"pipo-cosim paper: writing to {out}")
     try:
@@ -733,9 +738,11 @@ def _options_bench(p) -> None:
 
 def _options_paper(p) -> None:
     p.add_argument("--out", help="output folder (default: a new folder under runs/)")
-    p.add_argument("--isolate", action="store_true", help="run each co-simulation in a child process (as run --isolate)")
+    p.add_argument("--isolate", action="store_true",
+                   help="run each co-simulation in a child process (as run --isolate), one at a time")
     p.add_argument("--workers", type=_workers,
-                   help="worker processes for the co-simulations (default: one per core; 1: in this process)")
+                   help="worker processes for the co-simulations (default: one per core, or 1 with --isolate; "
+                        "1: in this process)")
     p.set_defaults(func=cmd_paper)
 
 

@@ -327,7 +327,7 @@ def test_driven_piece_is_the_exact_solution_of_a_sine_driven_oscillator(interval
     solution of the oscillator and the sine as one linear system (``exact_piece``, itself
     checked against the closed form): the paper's SDOF floor on its base, 3 Hz, a constant
     force too; on 1 ms outputs (one part per interval) and 25 ms (several)."""
-    from orchestrator.pipo.reference import MAX_SUBSTEPS, driven_piece, exact_piece
+    from orchestrator.pipo.reference import MAX_SUBSTEPS, STEP_RATE, driven_piece, exact_piece
     w, z = 20.1, 0.01
     a = np.array([[0.0, 1.0], [-w * w, -2 * z * w]])
     bg = np.array([[0.0, 0.0], [w * w, 2 * z * w]])       # k1/m and c1/m per m and m/s of the base
@@ -345,7 +345,7 @@ def test_driven_piece_is_the_exact_solution_of_a_sine_driven_oscillator(interval
     assert np.max(np.abs(got - want[:2]) / scale[:, None]) < 1e-10
     assert np.max(np.abs(end - want_end[:2]) / scale) < 1e-10
     # a ground too fast for MAX_SUBSTEPS parts of an interval: left to the integrator
-    too_fast = MAX_SUBSTEPS * 0.25 / interval * 2
+    too_fast = MAX_SUBSTEPS * STEP_RATE / interval * 2
     assert driven_piece(a, c, bg, ground, np.zeros(2), t0, t1, ts, too_fast) is None
 
 
@@ -353,7 +353,7 @@ def test_reference_of_a_ground_that_starts_between_outputs(fmu_dir):
     """The continuous reference of sdof-ground-sine with its sine starting at 0.1234 s, at
     a phase of 0.7 rad (xg jumps there, between two outputs 1 ms apart): the loop at rest
     until then, then the closed loop of eq. (23)-(24) and the sine as one linear system,
-    solved exactly (``exact_piece``). The start is a piece's end (``ground_smoothness``)."""
+    solved exactly (``exact_piece``). The start is a piece's end (``ground_with_smoothness``)."""
     from orchestrator.pipo.excitation import excitation_model
     from orchestrator.pipo.reference import build_closed_loop, exact_piece, simulate_reference
     scn = load_scenario("sdof-ground-sine", stop_time="2", analysis_start="1",
@@ -370,3 +370,53 @@ def test_reference_of_a_ground_that_starts_between_outputs(fmu_dir):
     x1 = ref["plant.x1"]
     assert np.all(x1[~on] == 0.0)
     assert np.max(np.abs(x1[on] - want[0])) < 1e-10 * np.max(np.abs(want[0]))
+
+
+
+def test_reference_across_a_ramp_under_ground_motion_is_scipys(fmu_dir, monkeypatch):
+    """sdof-ground-sine with its controller switched on over a 0.3 s ramp from the start:
+    the ramp's piece under the moving ground (collocation, the ground in its force) and the
+    rest (quadrature) against scipy's DOP853 at rtol 1e-12 over the same pieces."""
+    import scipy.integrate
+    from orchestrator.pipo import reference
+    scn = load_scenario("sdof-ground-sine", stop_time="2", analysis_start="1", set={"controller.ramp_time": 0.3})
+    with System(scn, build=False) as system:
+        t = system.tb.seconds_of(system.record_ticks)
+        got = reference.simulate_reference(system.scn, system.loaded, t)
+        real = scipy.integrate.solve_ivp
+        monkeypatch.setattr(scipy.integrate, "solve_ivp", lambda *a, **k: real(*a, **dict(k, rtol=1e-12, atol=1e-15)))
+        monkeypatch.setattr(reference, "varying_piece", lambda *a, **k: None)
+        monkeypatch.setattr(reference, "driven_piece", lambda *a, **k: None)
+        want = reference.simulate_reference(system.scn, system.loaded, t)
+    for key, values in want.items():
+        assert np.max(np.abs(got[key] - values)) <= 1e-9 * np.max(np.abs(values)), key
+
+
+def test_a_ramp_restarts_where_a_pulse_that_switched_it_off_ends():
+    """``reference._ramp_starts``: the controller on from the start, switched off at 1 s for
+    0.5 s (a pulse): its ramp starts again at 1.5 s, as the pieces' events start it, and a
+    piece ends where that ramp ends."""
+    from orchestrator.pipo.reference import _bounds, _Ramp, _ramp_starts
+    changes = [(1.0, "enable", False), (1.5, "enable", None)]
+    assert _ramp_starts(changes, {"enable": True}, _Ramp(0.3, 0.0)) == [1.5]
+    starts, ends = _bounds(changes, 4.0, _Ramp(0.3, 0.0), {"enable": True})
+    assert starts == [0.0, 0.3, 1.0, 1.5, 1.8] and ends == [0.3, 1.0, 1.5, 1.8, 4.0]
+
+
+def test_ground_with_smoothness_of_one_driven_input(fmu_dir, tmp_path):
+    """``excitation.ground_with_smoothness`` where an Excitation drives ``xg`` alone (``vg``
+    left at its start value): the Excitation's own rate and corners; nothing moving: None."""
+    from orchestrator.pipo.excitation import excitation_model, ground_with_smoothness
+    text = open(load_scenario("sdof-ground-sine").source).read()
+    text = text.replace('[[connections]]\nfrom = "floor.dy"\nto = "plant.vg"\n', "")
+    assert 'to = "plant.vg"' not in text
+    path = tmp_path / "xg-only.toml"
+    path.write_text(text)
+    scn = load_scenario(str(path), set={"floor.start_time": 0.25})
+    with System(scn, build=False) as system:
+        g, smooth = ground_with_smoothness(scn, system.loaded, "plant")
+        model = excitation_model(system.loaded["floor"], scn.instances["floor"].parameters)
+        assert g(0.5) == (model.value(0.5)[0], 0.0)
+        assert smooth == model.smoothness() == (model.shape.omega, [0.25])
+    with System(load_scenario("sdof-paper"), build=False) as system:
+        assert ground_with_smoothness(system.scn, system.loaded, "plant") == (None, None)

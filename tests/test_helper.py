@@ -438,8 +438,20 @@ def test_frequency_figures_drawn_on_the_helper_are_the_same_files(fmu_dir, tmp_p
             frequency_plots.draw_figure = draw
             runs[case] = {{n: (out / n).read_bytes() for n in names}}
             print(case, len(drawn))
+        # the helper ended after the figures were handed to it, before they are waited for
+        out = Path({str(tmp_path)!r}) / "ended"
+        out.mkdir()
+        from orchestrator.pipo.frequency import all_margins, frequency_grid, theory_curves
+        from orchestrator.pipo.theory import loop_parts
+        model, sl, _ = loop_parts(system)
+        curves = theory_curves(model, frequency_grid(model), sl)
+        helper = Helper.start()
+        names, wait = frequency_plots.draw_all(out, curves, all_margins(model, sl), model, "mdof-paper", helper)
+        helper.close()
+        wait()
+        print(all((out / n).read_bytes() == runs["here"][n] for n in names))
         print(runs["helper"] == runs["here"], runs["closed"] == runs["here"], len(runs["here"]))
         """)
     assert out.returncode == 0, out.stderr
     # here all four figures; with the helper, the one not ON_HELPER; with it closed, all four here
-    assert out.stdout.split() == ["here", "4", "helper", "1", "closed", "4", "True", "True", "8"]
+    assert out.stdout.split() == ["here", "4", "helper", "1", "closed", "4", "True", "True", "True", "8"]

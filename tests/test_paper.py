@@ -143,7 +143,7 @@ def test_paper_command(fmu_dir, tmp_path, capsys):
         assert names and names[0] in md
     assert json.loads((tmp_path / "status.json").read_text())["complete"] is True
     assert not list(tmp_path.glob("*.part"))
-    # every run the figures asked for is the plan's, made in the workers (one per core here)
+    # every run the figures asked for is the plan's
     from orchestrator.studies.paper import run_plan
     assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == sorted(run_plan())
 
@@ -188,6 +188,17 @@ def test_a_stopped_paper_keeps_the_runs_its_workers_finished(fmu_dir, tmp_path, 
     monkeypatch.setattr(paper, "_make", stopped)
     with pytest.raises(KeyboardInterrupt):
         paper.make_paper(tmp_path, log=None, workers=2)
+    import multiprocessing
+    assert multiprocessing.active_children() == []
     assert taken == ["sdof-paper"]
     assert json.loads((tmp_path / "runs" / "sdof-paper" / "summary.json").read_text())["status"] == "complete"
     assert json.loads((tmp_path / "status.json").read_text())["complete"] is False
+
+
+
+def test_paper_refuses_isolate_with_workers(capsys, tmp_path):
+    """``--isolate`` runs one co-simulation at a time: with ``--workers 2`` one line, exit 2."""
+    assert main(["paper", "--isolate", "--workers", "2", "--out", str(tmp_path / "p")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--workers 2: with --isolate" in err[0]
+    assert not (tmp_path / "p").exists()

@@ -2,7 +2,7 @@
 
 A command starts a ``Helper`` once its system is open and before any FMU is instantiated:
 a forked child that runs the work it is given, in the order given, while the parent
-co-simulates. ``submit(fn, *args)`` hands it ``fn(*args)`` (pickled through a pipe) and
+co-simulates (``run``) or draws (``frequency``). ``submit(fn, *args)`` hands it ``fn(*args)`` (pickled through a pipe) and
 returns a ``Job`` at once; ``Job.ready()`` says without waiting whether its result is in,
 ``Job.result()`` waits for it. Objects named in ``Helper.start(shared=...)`` are not
 pickled: the child has them already, as they were at the fork (a ``submit`` argument that
@@ -288,7 +288,7 @@ def _usable_cores() -> int:
         return os.cpu_count() or 1
 
 
-def _die_with(parent: int) -> None:
+def die_with(parent: int) -> None:
     """Have the kernel end this process when ``parent`` does (Linux's PR_SET_PDEATHSIG), so
     that a command that exits at once (a second Ctrl-C) or is killed leaves no child
     working behind it, nor holding its output open."""
@@ -358,7 +358,7 @@ def _child(work_r: int, done_w: int, shared: tuple, parent: int, regions=None) -
         gc.freeze()           # the collector here leaves the parent's objects alone: no copy of their pages
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        _die_with(parent)
+        die_with(parent)
         devnull = os.open(os.devnull, os.O_RDWR)       # the command's stdin and stdout are not the child's
         os.dup2(devnull, 0)
         os.dup2(devnull, 1)

@@ -8,8 +8,8 @@
   sees, as functions of time for the continuous reference: from the model of the
   Excitation instance that drives them (``components.excitation``, the FMU's own code, a
   pure function of time), else from the recorded input (linear interpolation), else the
-  input's constant value; ``ground_smoothness``: where it is smooth and how fast it
-  varies, for the reference's steps.
+  input's constant value; ``ground_with_smoothness``: the same, with where it is smooth
+  and how fast it varies, for the reference's steps.
 - ``sine_drive``: the sine (frequency Hz, amplitude m) driving a plant's ``xg``, when one
   does: what a steady-state amplitude ratio is measured at.
 """
@@ -114,14 +114,37 @@ def ground_motion(scn, loaded: dict, plant: str, time=None, signals=None):
     constant value (the scenario's, else the FMU's start value). An Excitation's y on
     ``xg`` and its dy on ``vg`` (its own rate, as the built-in ground scenarios connect
     them) is one evaluation of the model for both."""
+    return _ground(scn, loaded, plant, time, signals)[0]
+
+
+def ground_with_smoothness(scn, loaded: dict, plant: str, time=None, signals=None) -> tuple:
+    """(``ground_motion``'s g, ``(rate rad/s, breaks s)``), or (None, None) when the ground
+    does not move: both inputs are smooth between the times ``breaks`` and vary no faster
+    than ``rate`` (``Excitation.smoothness``). A recorded input adds neither: it is a
+    straight line between its samples, for a caller that integrates on their times ``time``."""
+    g, models = _ground(scn, loaded, plant, time, signals)
+    if g is None:
+        return None, None
+    rate, breaks = 0.0, set()
+    for m in models:
+        r, b = m.smoothness()
+        rate = max(rate, r)
+        breaks.update(b)
+    return g, (rate, sorted(breaks))
+
+
+def _ground(scn, loaded: dict, plant: str, time, signals) -> tuple:
+    """(g or None, the Excitation models it evaluates): ``ground_motion``'s work, each
+    model made once."""
     one = _one_model(scn, loaded, plant)
     if one is not None:
-        return one.value            # t -> (y, dy): the same numbers as each part's
-    parts = []
+        return one.value, [one]            # t -> (y, dy): the same numbers as each part's
+    parts, models = [], []
     moving = False
     for source in _port_sources(scn, loaded, plant, signals):
         if source[0] == "model":
             parts.append(lambda t, sig=source[1], j=source[2]: sig.value(t)[j])
+            models.append(source[1])
             moving = True
         elif source[0] == "recorded":
             t_rec, v_rec = np.asarray(time, float), np.asarray(signals[source[1]], float)
@@ -131,25 +154,9 @@ def ground_motion(scn, loaded: dict, plant: str, time=None, signals=None):
             parts.append(lambda t, const=source[1]: const)
             moving = moving or source[1] != 0.0
     if not moving:
-        return None
+        return None, []
     xg, vg = parts
-    return lambda t: (xg(t), vg(t))
-
-
-def ground_smoothness(scn, loaded: dict, plant: str, signals=None):
-    """``(rate rad/s, breaks s)`` of ``ground_motion(scn, loaded, plant, time, signals)``:
-    both inputs are smooth between the times ``breaks`` and vary no faster than ``rate``
-    (``Excitation.smoothness``). A recorded input adds neither: it is a straight line
-    between its samples, for a caller that integrates on their times ``time``."""
-    one = _one_model(scn, loaded, plant)
-    models = [one] if one is not None else \
-        [source[1] for source in _port_sources(scn, loaded, plant, signals) if source[0] == "model"]
-    rate, breaks = 0.0, set()
-    for m in models:
-        r, b = m.smoothness()
-        rate = max(rate, r)
-        breaks.update(b)
-    return rate, sorted(breaks)
+    return (lambda t: (xg(t), vg(t))), models
 
 
 @dataclass(frozen=True)

@@ -110,23 +110,23 @@ def transmissibility_figure(curves: dict, floors: int, title: str):
     return fig, [ax for ax in axes[:, 0]], shown
 
 
+def _transmissibility(path: Path, curves: dict, margins: dict, model, title: str) -> None:
+    fig, _, _ = transmissibility_figure(curves, model.n, title)
+    save_figure(fig, path)
+
+
+FIGURES = {        # file name: how it is drawn, from (path, curves, margins, model, title)
+    "bode_controller.png": lambda path, curves, margins, model, title: draw_controller(path, curves, model, title),
+    "bode_loop.png": lambda path, curves, margins, model, title: draw_loop(path, curves, margins, title),
+    "nyquist.png": lambda path, curves, margins, model, title: draw_nyquist(path, curves, title),
+    "transmissibility.png": _transmissibility,
+}
 ON_HELPER = ("bode_loop.png", "nyquist.png", "transmissibility.png")   # drawn on a helper process when there is one
 
 
 def draw_figure(name: str, out: Path, curves: dict, margins: dict, model, title: str) -> None:
-    """The figure ``name`` of the module docstring into ``out``."""
-    out = Path(out)
-    if name == "bode_controller.png":
-        draw_controller(out / name, curves, model, title)
-    elif name == "bode_loop.png":
-        draw_loop(out / name, curves, margins, title)
-    elif name == "nyquist.png":
-        draw_nyquist(out / name, curves, title)
-    elif name == "transmissibility.png":
-        fig, _, _ = transmissibility_figure(curves, model.n, title)
-        save_figure(fig, out / name)
-    else:
-        raise ValueError(f"no figure {name!r}")
+    """The figure ``name`` (one of ``FIGURES``) into ``out``."""
+    FIGURES[name](Path(out) / name, curves, margins, model, title)
 
 
 def draw_all(out: Path, curves: dict, margins: dict, model, title: str, helper=None):
@@ -135,7 +135,7 @@ def draw_all(out: Path, curves: dict, margins: dict, model, title: str, helper=N
     the others here, and ``wait()`` returns once the helper's are written (any it failed
     to draw drawn here then); without, all are drawn here and ``wait`` does nothing."""
     from ..cosim.helper import HelperFailed, call
-    names = ["bode_controller.png", "bode_loop.png", "nyquist.png", "transmissibility.png"]
+    names = list(FIGURES)
     args = (out, curves, margins, model, title)
     jobs = {name: helper.submit(call, f"{__name__}:draw_figure", name, *args)
             for name in ON_HELPER} if helper is not None else {}

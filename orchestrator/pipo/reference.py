@@ -12,18 +12,24 @@ response a run's plot shows beside the controlled one.
 
 Between events the loop is linear and time-invariant, so each such piece is solved exactly
 on the output grid (``exact_piece``: one matrix exponential per distinct interval). Under
-ground motion the pieces also end at the ground's corners (``excitation.ground_smoothness``:
+ground motion the pieces also end at the ground's corners (``excitation.ground_with_smoothness``:
 an Excitation's start, a pulse's end, the envelope's corners), and the ground's share of
 each interval, the integral of ``e^{A (h - s)} Bg g(t + s)``, is taken by Gauss-Legendre
 quadrature on the ground's own values (``driven_piece``), fine enough for its rate. A
 piece across the switch-on ramp (a time-varying gain) is solved on the same grid by
-three-stage Gauss-Legendre collocation (``varying_piece``, order 6). Only a stiff loop, or a ground of
-more than ``MAX_BREAKS`` corners (a long table), is integrated, with scipy's ``solve_ivp``
-(DOP853, rtol 1e-10; Radau for a stiff loop), which is imported for those alone. On the
-built-in scenarios, against DOP853 at rtol 1e-13: within 3e-9 of each signal's peak under
-the earthquake (mdof-earthquake), 1e-11 under a sine, 5e-13 across the ramp (the
-experiments), where the DOP853 at rtol 1e-10 this replaces was within 1e-7; in a fifth of
-its time, or less.
+three-stage Gauss-Legendre collocation (``varying_piece``, order 6). The rest is
+integrated, with scipy's ``solve_ivp`` (DOP853, rtol 1e-10; Radau for a stiff loop),
+imported for it alone: a piece whose output intervals take more than eight lengths, one
+too fast for its grid (more than ``MAX_SUBSTEPS`` parts of an interval: a stiff loop, a
+ground far faster than the outputs, a ramp of a few outputs), and a ground with more than
+``MAX_BREAKS`` corners in the run (a long table). A spectral ground (noise, earthquake) is
+a cubic between its nodes, ``T0 / M`` apart (``components.spectral``), so the slope of its
+rate ``vg`` has a corner at each, where the quadrature's order drops; on mdof-earthquake
+the reference moves by 3e-11 of its peak from one to eight quadrature parts per interval.
+On the built-in scenarios, against DOP853 at rtol 1e-13: within 3e-9 of each signal's
+peak under the earthquake (mdof-earthquake), 1e-11 under a sine, 5e-13 across the ramp
+(the experiments), where the DOP853 at rtol 1e-10 this replaces was within 1e-7; in a
+fifth of its time, or less.
 """
 from __future__ import annotations
 
@@ -34,7 +40,7 @@ import numpy as np
 from components.pipo import N_MODES, filter_state_space, smooth_ramp
 from components.plant import chain_matrices
 
-from .excitation import ground_motion, ground_smoothness
+from .excitation import ground_with_smoothness
 from .roles import find_roles, plant_dofs, value as _param
 
 
@@ -164,18 +170,21 @@ def driven_piece(a, c, bg, ground, p, t0: float, t1: float, ts, rate: float, max
     columns, p(t1)), as ``exact_piece`` with the ground's share of each interval, the
     integral of ``e^{a (h - s)} bg g(t + s)`` over it, by Gauss-Legendre quadrature
     (``GAUSS_NODES`` nodes on each of S equal parts of the interval, S the least for which
-    (rate + the spectral radius of a) times a part is at most ``STEP_RATE``: its error is
-    then about 1e-10 of the ground's share). None beyond ``max_steps`` distinct intervals
-    or ``MAX_SUBSTEPS`` parts: the caller integrates the piece instead."""
+    (rate + the spectral radius of a) times a part is at most ``STEP_RATE``: for a ground
+    smooth on the interval its error is then about 1e-10 of the ground's share; a corner in
+    a derivative of g within the interval lowers the order, the module docstring). None
+    beyond ``max_steps`` distinct intervals or ``MAX_SUBSTEPS`` parts: the caller
+    integrates the piece instead."""
     from components.linalg import expm
     cut = _intervals(t0, t1, ts, max_steps)
     if cut is None:
         return None
     steps, which, lengths = cut
     fastest = rate + float(np.max(np.abs(np.linalg.eigvals(a)))) if len(a) else rate
-    parts = max(1, int(np.ceil(fastest * max(lengths) / STEP_RATE)))
-    if not np.isfinite(fastest) or parts > MAX_SUBSTEPS:
+    span = fastest * max(lengths) / STEP_RATE
+    if not np.isfinite(span) or span > MAX_SUBSTEPS:
         return None
+    parts = max(1, int(np.ceil(span)))
     x, w = np.polynomial.legendre.leggauss(GAUSS_NODES)
     fractions = ((np.arange(parts)[:, None] + (1.0 + x[None, :]) / 2.0) / parts).ravel()   # of an interval
     weights = np.tile(w / (2.0 * parts), parts)
@@ -212,9 +221,10 @@ def varying_piece(matrix_at, force_at, p, t0: float, t1: float, ts, rate: float)
     each step one linear solve of the three stages. None beyond ``MAX_SUBSTEPS`` steps per
     interval (a stiff loop): the caller integrates the piece instead."""
     steps = np.diff(np.concatenate([[t0], ts, [t1]]))
-    parts = max(1, int(np.ceil(rate * float(steps.max(initial=0.0)) / VARYING_STEP_RATE)))
-    if not np.isfinite(rate) or parts > MAX_SUBSTEPS:
+    span = rate * float(steps.max(initial=0.0)) / VARYING_STEP_RATE
+    if not np.isfinite(span) or span > MAX_SUBSTEPS:
         return None
+    parts = max(1, int(np.ceil(span)))
     n = len(p)
     eye = np.eye(3 * n)
     out = np.empty((n, len(ts)))
@@ -254,20 +264,20 @@ def simulate_reference(scn, loaded, t_eval, controlled: bool = True, signals=Non
     enabled = bool(_param(lc, pc, "enable"))
     ramp = _Ramp(float(_param(lc, pc, "ramp_time")), 0.0 if enabled else None)
     forces = np.array([_param(lp, pp, f"d{i}") for i in range(1, n + 1)], float)
-    ground = ground_motion(scn, loaded, plant, t_eval, signals)
-    smooth = ground_smoothness(scn, loaded, plant, signals) if ground is not None else None   # recorded: on t_eval
-    if smooth is not None and len(smooth[1]) > MAX_BREAKS:
-        smooth = None
+    ground, smooth = ground_with_smoothness(scn, loaded, plant, t_eval, signals)    # recorded: on t_eval
     changes = _changes(scn, plant, ctrl)
     t_eval = np.asarray(t_eval, float)
     stop = float(t_eval[-1])
+    if smooth is not None:            # the corners within the run; too many: integrated
+        corners = [t for t in smooth[1] if 0.0 < t < stop]
+        smooth = (smooth[0], corners) if len(corners) <= MAX_BREAKS else None
     method = _method(loop, stop)
     if method is None:
         return None
     state = {"enable": enabled, **{f"d{i + 1}": forces[i] for i in range(n)}}
     prior = dict(state)
     pieces, ci = [], 0
-    for a, b in zip(*_bounds(changes, stop, ramp, smooth[1] if smooth is not None else ())):
+    for a, b in zip(*_bounds(changes, stop, ramp, state, smooth[1] if smooth is not None else ())):
         while ci < len(changes) and changes[ci][0] <= a:       # the events due at the piece's start
             _apply_change(changes[ci], state, prior, ramp)
             ci += 1
@@ -330,11 +340,24 @@ def _method(loop, stop: float):
     return "Radau" if rho * max(stop, 1e-9) > 2e4 else "DOP853"
 
 
-def _bounds(changes: list, stop: float, ramp: _Ramp, corners=()) -> tuple:
+def _ramp_starts(changes: list, state: dict, ramp: _Ramp) -> list:
+    """The times (s) a ramp starts after t = 0, as ``_apply_change`` will start them: an
+    ``enable`` event, or the end of a pulse that switched the controller off."""
+    state, prior, probe = dict(state), dict(state), _Ramp(ramp.ramp_time, ramp.t_on)
+    starts = []
+    for change in changes:
+        before = probe.t_on
+        _apply_change(change, state, prior, probe)
+        if probe.t_on is not None and probe.t_on != before:
+            starts.append(probe.t_on)
+    return starts
+
+
+def _bounds(changes: list, stop: float, ramp: _Ramp, state: dict, corners=()) -> tuple:
     """(starts, ends) of the pieces (s): split at every event, ramp end, corner of the
-    ground motion (``corners``, s) and the stop."""
+    ground motion (``corners``, s) and the stop; ``state``: the events' values at t = 0."""
     ramp_time = ramp.ramp_time
-    ramp_ends = [c[0] + ramp_time for c in changes if c[1] == "enable" and c[2]] if ramp_time > 0 else []
+    ramp_ends = [t + ramp_time for t in _ramp_starts(changes, state, ramp)] if ramp_time > 0 else []
     bounds = sorted({0.0, stop, *[c[0] for c in changes if c[0] < stop], *[t for t in ramp_ends if t < stop],
                      *[t for t in corners if 0.0 < t < stop]})
     if ramp.t_on is not None and ramp_time > 0:
@@ -372,7 +395,7 @@ def _solve_piece(loop, ramp: _Ramp, ground, d, p, a: float, b: float, ts, method
 def _on_grid(loop, ramp: _Ramp, ground, d, p, a: float, b: float, ts, smooth):
     """(states on ts, state at b) of a piece solved on the output grid: where r is constant,
     exactly without ground motion (``exact_piece``) and with a ground that is smooth on the
-    piece (``smooth``: its rate and corners, ``excitation.ground_smoothness``) by
+    piece (``smooth``: its rate and corners, ``excitation.ground_with_smoothness``) by
     ``driven_piece``; across the switch-on ramp by ``varying_piece``. None where these
     refuse (a stiff loop, a ground of many corners)."""
     force = loop.bd @ d

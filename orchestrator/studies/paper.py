@@ -125,20 +125,24 @@ class Paper:
 
     def _from_worker(self, key: str, scenario: str):
         """The Result of the run ``key`` started in a worker, waited for with stop requests
-        heard; a worker that died is a failed run."""
+        heard (the run stays in ``started`` until it is taken, for ``keep_finished``). Its
+        errors are raised as they were; a worker process that died is a failed run."""
         from concurrent.futures import TimeoutError as Pending
-        future = self.started.pop(key)
+        from concurrent.futures.process import BrokenProcessPool
+        future = self.started[key]
         while True:
             interrupts.check()
             try:
-                return future.result(timeout=0.2)
+                result = future.result(timeout=0.2)
+                break
             except Pending:
                 continue
-            except SimulationError:
-                raise
-            except Exception as exc:            # the worker process died (a crashing FMU)
-                raise SimulationError(f"paper: run '{key}' ({scenario}): its worker process ended: "
-                                      f"{type(exc).__name__}: {exc}") from None
+            except BrokenProcessPool:
+                raise SimulationError(f"paper: run '{key}' ({scenario}): a worker process died (a crashed FMU, in "
+                                      "this run or another one of that worker); pipo-cosim paper --isolate "
+                                      "runs each in a child process of its own") from None
+        del self.started[key]
+        return result
 
     def theory(self, scenario: str, ideal: bool = False, **overrides) -> tuple:
         """(LoopModel, report) of a scenario; ``ideal`` replaces a servo by the ideal actuator."""
@@ -424,7 +428,8 @@ def make_paper(out: Path, log=print, simulate_fn=None, workers: int | None = Non
                 try:
                     _make(p)
                 except BaseException:
-                    p.keep_finished()
+                    for key in p.keep_finished():
+                        p.log(f"  kept {key:<27} (finished in a worker before the stop)")
                     raise
         else:
             _make(p)

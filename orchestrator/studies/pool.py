@@ -13,9 +13,13 @@ from ..cosim import interrupts
 from ..cosim.blas import THREAD_VARS as _BLAS_THREADS, one_thread_throughout
 
 
-def _worker_start() -> None:
-    """A worker's first act: Ctrl-C ignored (``interrupts.ignore_in_worker``), and BLAS on
-    one thread for its life, recorded before numpy loads (``blas.one_thread_throughout``)."""
+def _worker_start(parent: int) -> None:
+    """A worker's first act: ended by the kernel when ``parent`` (the command's process)
+    ends, even at once (``helper.die_with``), Ctrl-C ignored (``interrupts.ignore_in_worker``),
+    and BLAS on one thread for its life, recorded before numpy loads
+    (``blas.one_thread_throughout``)."""
+    from ..cosim.helper import die_with
+    die_with(parent)
     interrupts.ignore_in_worker()
     one_thread_throughout()
 
@@ -39,7 +43,7 @@ class Workers:
         self._saved = {k: os.environ.get(k) for k in _BLAS_THREADS}
         os.environ.update({k: "1" for k in _BLAS_THREADS})
         self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                        initializer=_worker_start)
+                                        initializer=_worker_start, initargs=(os.getpid(),))
         return self
 
     def submit(self, fn, *args):
