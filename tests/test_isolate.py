@@ -178,8 +178,12 @@ def test_paper_runs_isolated(tmp_path, fmu_dir):
     """``paper --isolate``: a case's co-simulation in the child gives the same result."""
     from orchestrator.isolate import simulate_isolated
     from orchestrator.studies.paper import Paper
-    _, direct = Paper(tmp_path / "direct", log=None).run("k", "sdof-paper", stop_time=0.3)
-    _, isolated = Paper(tmp_path / "isolated", log=None, simulate_fn=simulate_isolated).run("k", "sdof-paper", stop_time=0.3)
+    results = []
+    for folder, fn in (("direct", None), ("isolated", simulate_isolated)):
+        paper = Paper(tmp_path / folder, log=None, simulate_fn=fn)
+        paper.plan["k"] = ("sdof-paper", {"stop_time": 0.3})      # a short run beside the paper's own
+        results.append(paper.run("k")[1])
+    direct, isolated = results
     assert np.array_equal(isolated.time, direct.time)
     assert all(np.array_equal(isolated[k], direct[k]) for k in direct.signals)
     assert isolated.steps == direct.steps
