@@ -310,6 +310,29 @@ def make_shape(kind, p):
     return Modulated(Envelope(p["t_rise"], p["t_strong"], p["t_decay"]), process)
 
 
+def validated(params: dict, read_file: bool = False) -> tuple:
+    """(kind, every parameter with its default) of ``Excitation(**params)``, or one
+    ParameterError naming every refused parameter: what the constructor checks, without
+    making the signal (a spectral kind's transform); ``read_file``: a table's file is read
+    and checked too (the constructor reads it when it makes the signal)."""
+    unknown = sorted(set(params) - set(PARAMETERS))
+    if unknown:
+        raise ParameterError([f"unknown parameter {name!r}; known: {', '.join(PARAMETERS)}" for name in unknown])
+    p = dict(PARAMETERS, **params)
+    kind = p["kind"]
+    if kind not in tuple(Kind):
+        raise ParameterError([f"kind = {kind!r} must be one of "
+                              + ", ".join(f"{k.value} ({k.name.lower()})" for k in Kind)])
+    kind = Kind(kind)
+    for name, default in PARAMETERS.items():
+        if isinstance(default, float):
+            p[name] = float(p[name])
+    _check(kind, p)
+    if read_file and kind == Kind.TABLE:
+        read_table(p["file"])
+    return kind, p
+
+
 class Excitation:
     """Signal source of the module docstring. Keyword parameters: ``PARAMETERS``.
 
@@ -319,19 +342,7 @@ class Excitation:
     """
 
     def __init__(self, **params):
-        unknown = sorted(set(params) - set(PARAMETERS))
-        if unknown:
-            raise ParameterError([f"unknown parameter {name!r}; known: {', '.join(PARAMETERS)}" for name in unknown])
-        p = dict(PARAMETERS, **params)
-        kind = p["kind"]
-        if kind not in tuple(Kind):
-            raise ParameterError([f"kind = {kind!r} must be one of "
-                                  + ", ".join(f"{k.value} ({k.name.lower()})" for k in Kind)])
-        self.kind = Kind(kind)
-        for name, default in PARAMETERS.items():
-            if isinstance(default, float):
-                p[name] = float(p[name])
-        _check(self.kind, p)
+        self.kind, p = validated(params)
         self.params = p
         self.offset, self.start_time = p["offset"], p["start_time"]
         self.shape = make_shape(self.kind, p)

@@ -409,3 +409,18 @@ def test_the_command_runs_blas_on_one_thread_unless_told_otherwise(preset, expec
     proc = _python_with_blas_threads(code, preset)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == f"[{expected}]"
+
+
+def test_a_folder_named_as_a_built_in_scenario_does_not_hide_it(fmu_dir, tmp_path, monkeypatch, capsys):
+    """A run's output folder named after its scenario (``--out sdof-paper``) in the working
+    directory: ``list`` and ``run sdof-paper`` still find the built-in scenario; the folder
+    given as a path is refused in one line that says it is a folder."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "sdof-paper").mkdir()
+    assert main(["list"]) == 0
+    assert "sdof-paper" in capsys.readouterr().out
+    assert main(["show", "sdof-paper"]) == 0
+    capsys.readouterr()
+    assert main(["show", "./sdof-paper"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "'./sdof-paper' is a folder, not a scenario file" in err[0]

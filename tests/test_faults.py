@@ -218,17 +218,21 @@ def test_step_sizes_that_cannot_be_scheduled(fmu_dir, tmp_path, capsys):
 
 
 def test_refused_parameters_exit_2_with_the_components_words(fmu_dir, tmp_path, capsys):
+    """Parameters this project's FMUs would refuse at initialisation are refused before
+    anything runs (``checks.check_model_parameters``, by the models' own checks), every one
+    at once, each named by the override that set it, or by its key in the file."""
     rc = main(["run", "sdof-paper", "--set", "plant.m1=0", "--set", "plant.k1=-5", "--set", "controller.zeta_f=0",
                "--out", str(tmp_path / "o")])
     assert rc == 2
     line = one_error_line(capsys)
-    for words in ("m1 = 0.0 kg must be > 0", "k1 = -5.0 N/m must be >= 0", "zeta_f = 0.0 must be > 0",
-                  "instances.plant", "instances.controller"):
-        assert words in line
-    # named by the overrides the FMUs' words name (overrides.attributed_refusals), blamed on the command line
-    assert line.startswith("pipo-cosim: error: command line: 2 problems: --set plant.m1=0, --set plant.k1=-5 "
-                           "(instances.plant): Plant1DOF refused") and "; --set controller.zeta_f=0 (instances.controller)" in line
+    assert line == ("pipo-cosim: error: command line: 3 problems: --set plant.m1=0: m1 = 0.0 kg must be > 0; "
+                    "--set plant.k1=-5: k1 = -5.0 N/m must be >= 0; --set controller.zeta_f=0: zeta_f = 0.0 must be > 0")
     assert not (tmp_path / "o").exists()
+    text = open(load_scenario("sdof-paper").source).read().replace("{ v1_start = 1.0 }", "{ v1_start = 1.0, m1 = 0.0 }")
+    assert "m1 = 0.0" in text
+    assert main(["run", str(scenario(tmp_path, text)), "--out", str(tmp_path / "o")]) == 2
+    line = one_error_line(capsys)
+    assert "instances.plant.parameters.m1: m1 = 0.0 kg must be > 0" in line and "command line" not in line
 
 
 def test_gain_outside_eq9_warns_and_runs(fmu_dir, tmp_path, capsys):

@@ -420,3 +420,24 @@ def test_ground_with_smoothness_of_one_driven_input(fmu_dir, tmp_path):
         assert smooth == model.smoothness() == (model.shape.omega, [0.25])
     with System(load_scenario("sdof-paper"), build=False) as system:
         assert ground_with_smoothness(system.scn, system.loaded, "plant") == (None, None)
+
+
+def test_refused_excitation_parameters_come_before_anything_runs(fmu_dir, tmp_path, capsys):
+    """An Excitation's refused parameters (``checks.check_model_parameters``) are bad input
+    for every command, found before anything runs, in one line: a kind that does not exist
+    and a negative ramp together, named by their overrides; a malformed table named by its
+    file and line."""
+    assert main(["frequency", "sdof-ground-sine", "--set", "floor.kind=7", "--set", "controller.ramp_time=-1",
+                 "--out", str(tmp_path / "f")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "2 problems" in err[0] and "--set floor.kind=7: kind = 7 must be one of" in err[0]
+    assert "--set controller.ramp_time=-1: ramp_time = -1.0 s must be >= 0" in err[0]
+    assert not (tmp_path / "f").exists()
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time,value\n0,0\n0.5,abc\n")
+    assert main(["run", "sdof-ground-sine", "--set", "floor.kind=5", "--set", f"floor.file={bad}",
+                 "--out", str(tmp_path / "r")]) == 2
+    out = capsys.readouterr()
+    err = out.err.strip().splitlines()
+    assert len(err) == 1 and f"file = '{bad}', line 3: not a number" in err[0]
+    assert "instances:" not in out.out and not (tmp_path / "r").exists()      # nothing described or run

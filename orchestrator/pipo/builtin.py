@@ -54,10 +54,14 @@ def builtin_names() -> list:
 
 
 def scenario_source(name_or_path) -> Path:
-    """A built-in scenario by name, or a path to a scenario file (.toml, .ssp, .ssd)."""
+    """A built-in scenario by name, or a path to a scenario file (.toml, .ssp, .ssd): a
+    name is a path when it ends so, holds a "/", or names a file here (a folder of the same
+    name, such as a run's output, does not hide the built-in scenario)."""
     text = str(name_or_path)
     path = Path(text)
-    if path.suffix.lower() in (".toml", ".ssp", ".ssd") or path.exists() or "/" in text:
+    if path.suffix.lower() in (".toml", ".ssp", ".ssd") or path.is_file() or "/" in text:
+        if path.is_dir():
+            raise InputError(f"scenario {text!r} is a folder, not a scenario file (.toml, .ssp, .ssd)")
         if not path.is_file():
             raise InputError(f"scenario file {text!r} does not exist")
         return path

@@ -1,4 +1,8 @@
-"""Checks of the PIPO study that need the schedule: found before anything runs.
+"""Checks of the PIPO study: found before anything runs.
+
+``check_model_parameters``: a parameter value one of this project's FMUs would refuse at
+its initialisation, by the FMU's own model code (``components``), every one at once and
+named by its key (``instances.NAME.parameters.PARAM``), so an override is named as typed.
 
 ``check_sample_periods``: the controller FMU's Tustin discretisation (pre-warped at each
 omega_i, ``components.pipo.discretise``) needs ``omega_i T < pi`` for every filter with a
@@ -9,8 +13,13 @@ at its first step, when it learns T; here the scenario is refused with the other
 from __future__ import annotations
 
 import math
+import re
+import types
 
+from components.errors import ParameterError
 from components.pipo import N_MODES, TUSTIN
+
+from ..cosim.fmu_access import parameter_value
 
 from .roles import CONTROLLER, value
 
@@ -40,3 +49,60 @@ def check_sample_periods(scn, loaded: dict) -> list:
                 f"omega{i} = {w:.6g} rad/s needs omega{i} T < pi, so T < {math.pi / w:.6g} s "
                 f"(or discretization = 2, exact with a held input)")
     return problems
+
+
+OWN_AUTHOR = "pipo-cosim"        # the author of this project's FMUs (``components/fmu/wrappers.py``)
+
+
+def check_model_parameters(scn, loaded: dict) -> list:
+    """Problems: parameter values (the scenario's, else the FMU's start values) that the
+    model of one of this project's FMUs refuses (module docstring)."""
+    problems = []
+    for name, inst in scn.instances.items():
+        lf = loaded.get(name)
+        if lf is None or lf.md.author != OWN_AUTHOR:
+            continue
+        for refusal in _refusals(lf, inst.parameters):
+            word = re.match(r"(\w+)", refusal)
+            key = f"instances.{name}.parameters"
+            if word and word.group(1) in lf.variables:
+                key += f".{word.group(1)}"
+            problems.append(f"{key}: {refusal}")
+    return problems
+
+
+def _refusals(lf, params: dict) -> list:
+    """The model's refusals of an FMU's parameters: its spec's ``create`` on their values,
+    an Excitation by ``excitation.validated`` (its file read, its signal not made)."""
+    from components import excitation
+    from components.fmu.wrappers import spec_for
+    try:
+        spec = spec_for(lf.md.modelName)
+    except (KeyError, ValueError):
+        return []
+    values = {v.name: parameter_value(lf, params, v.name) for v in spec.variables if v.name in lf.variables}
+    values = {k: v for k, v in values.items() if v is not None}        # the outputs have no start value
+    kinds = {v.name: v.kind for v in spec.variables}
+    if not all(_of_kind(value, kinds[name]) for name, value in values.items()):
+        return []           # a value of the wrong type: the FMU's setter refuses it, named there
+    try:
+        if lf.md.modelName == "Excitation":
+            excitation.validated({k: v for k, v in values.items() if k in excitation.PARAMETERS}, read_file=True)
+        else:
+            spec.create(types.SimpleNamespace(experiment_start=0.0, **values))
+    except ParameterError as exc:
+        return exc.problems
+    except Exception:       # anything else: the FMU's own initialisation reports it, as it always has
+        return []
+    return []
+
+
+def _of_kind(value, kind: str) -> bool:
+    """Whether ``value`` is one the FMU's variable of ``kind`` (Real, Integer, Boolean,
+    String) takes as it is."""
+    if kind == "Boolean":
+        return isinstance(value, bool)
+    if kind == "String":
+        return isinstance(value, str)
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    return number and (kind == "Real" or float(value).is_integer())

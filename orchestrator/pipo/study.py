@@ -26,7 +26,7 @@ from ..cosim.scenario import read_scenario_file
 from ..cosim.timing import phase
 from ..cosim.system import System
 from .builtin import fmu_resolver, scenario_source
-from .checks import check_sample_periods
+from .checks import check_model_parameters, check_sample_periods
 from .excitation import resolve_files
 from .roles import CONTROLLER, check_actuators, default_analysis_signal, find_roles, loop_delay_of  # noqa: F401
 from .roles import plant_dofs
@@ -34,7 +34,8 @@ from .summary import floor_table, modal_fit_summary, pipo_summary, reference_sig
 from .measures import assess_run, check_expectations
 from .targets import resolve_mode_references
 
-CHECKS = (default_analysis_signal, resolve_mode_references, check_actuators, check_sample_periods, resolve_files)
+CHECKS = (default_analysis_signal, resolve_mode_references, check_actuators, check_sample_periods, resolve_files,
+          check_model_parameters)
 
 CHECKS += (check_expectations,)     # last: the measures and signals expectations name
 
