@@ -462,8 +462,12 @@ def _print_pipo_summary(s: dict, scn) -> None:
         print(line)
     judged = s["status"] != "interrupted"
     cut = f"interrupted at {s['simulated_until']:.3g} s of {s['stop_time']:g} s"
-    error = f"{num(ref.get('max_abs_error'), '.3g')} m" if ref.get("max_abs_error") is not None else \
-        (f"not computed ({cut})" if not judged else "n/a")
+    if ref.get("grows"):          # the gap to a growing reference measures the reference's growth
+        error = f"not meaningful (the reference grows; summary.json keeps {num(ref.get('max_abs_error'), '.3g')} m)"
+    elif ref.get("max_abs_error") is not None:
+        error = f"{num(ref.get('max_abs_error'), '.3g')} m"
+    else:
+        error = f"not computed ({cut})" if not judged else "n/a"
     start = (s.get("analysis") or {}).get("start") or 0.0
     print(f"peak |{scn.analysis_signal}|  {num(s['peak_abs'], '.6g')} m" + (f" from {start:g} s" if start else "")
           + f";  max |error| vs reference {error}")

@@ -351,3 +351,17 @@ def test_a_folder_of_scenarios_reports_every_bad_file_at_once(fmu_dir, tmp_path,
     assert main(["test", str(tmp_path)]) == 2
     line = capsys.readouterr().err.strip().splitlines()[-1]
     assert f"{tmp_path / 'a.toml'}: not valid TOML" in line and f"{tmp_path / 'b.toml'}: simulation.stop_time" in line
+
+
+def test_an_unstable_loop_has_no_delay_margin_and_no_meaningful_error(fmu_dir, tmp_path, capsys):
+    """g1 = 1.5, outside eq. (9): the continuous loop is unstable without delay, so the
+    delay-margin expectations are not computable (not an infinite margin), and the gap to
+    the growing reference is said not to mean anything."""
+    assert main(["run", "sdof-paper", "--set", "controller.g1=1.5", "--stop-time", "2", "--no-plot",
+                 "--out", str(tmp_path / "o")]) in (0, 1)
+    out = capsys.readouterr().out
+    assert "max |error| vs reference not meaningful (the reference grows" in out
+    checks = json.loads((tmp_path / "o" / "summary.json").read_text())["expectations"]
+    margin = [c for c in checks if c["what"] == "delay_margin_s"]
+    assert margin and all("unstable without any delay: it has no delay margin" in c["message"] and not c["passed"]
+                          for c in margin)

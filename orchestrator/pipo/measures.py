@@ -90,8 +90,11 @@ def theory_least_damping(view):
 def delay_margin(view):
     """The continuous loop's delay margin (s): the report's ``delay.margin_s``, else the
     continuous value of its ``delay_margin_s``; a report that says there is none (stable
-    for any delay) gives infinity."""
+    for any delay) gives infinity; a continuous loop unstable already without delay has none."""
     th = _theory(view)
+    continuous = th.get("continuous")
+    if isinstance(continuous, dict) and continuous.get("stable") is False:
+        raise NotComputable("the continuous loop is unstable without any delay: it has no delay margin")
     if isinstance(th.get("delay"), dict) and "margin_s" in th["delay"]:
         margin = th["delay"]["margin_s"]
     elif "delay_margin_s" in th:
