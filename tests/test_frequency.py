@@ -214,3 +214,27 @@ def test_frequency_command_and_analyze_json(fmu_dir, tmp_path, capsys):
     # as scheduled: 20 ms of latency and 0.45 ms of sampling and master already spent
     assert rep["delay_margin_s"]["scheduled"] == pytest.approx(0.09306 - 0.02045, abs=1e-3)
     assert rep["gain_margin_upper"]["scheduled"] <= rep["gain_margin_upper"]["continuous"] * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("name", ["mdof-paper", "sdof-paper"])
+def test_the_grid_draws_each_light_peak_at_its_height(fmu_dir, name):
+    """``frequency.frequency_grid``: around each lightly damped pole (``light_poles``: the
+    plant's, where |L| peaks, the closed loop's, where the transmissibility does) the grid's
+    largest |L| and |x1/xg| are within 0.5 % of the largest on a grid a hundred times finer
+    there (the logarithmic grid alone missed mdof-paper's first peak by 9 dB)."""
+    from orchestrator.api import System, load_scenario
+    from orchestrator.pipo.frequency import frequency_grid, light_poles
+    from orchestrator.pipo.theory import loop_parts
+    with System(load_scenario(name), build=False) as system:
+        model = loop_parts(system)[0]
+    grid = frequency_grid(model)
+    assert np.all(np.diff(grid) > 0)
+    responses = (lambda w: np.abs(model.loop_response(w, delay=0.0)),
+                 lambda w: np.abs(model.transmissibility(w, delay=0.0)[0]))
+    poles = light_poles(model)
+    assert len(poles) >= model.n
+    for w, zeta in poles:
+        near = grid[np.abs(grid - w) <= 4 * zeta * w]
+        fine = np.linspace(w * (1 - 4 * zeta), w * (1 + 4 * zeta), 100 * len(near))
+        for response in responses:
+            assert response(near).max() >= 0.995 * response(fine).max(), (w, zeta)

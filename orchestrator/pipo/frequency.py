@@ -34,15 +34,42 @@ CURVES = ("controller", "controller_sampled", "loop", "loop_delayed", "loop_samp
 FLOOR_CURVES = ("uncontrolled", "continuous", "delayed", "sampled")
 
 
+PEAK_HALF_WIDTHS = 8      # a lightly damped pole's window reaches this many half-power half-widths each side
+PEAK_POINTS = 129         # points across each such window: 16 per half-width
+LIGHT_DAMPING = 0.1       # poles damped less than this get a window
+
+
 def frequency_grid(model, points: int = 800) -> np.ndarray:
-    """rad/s, logarithmic: from a twentieth of the lowest chain or filter frequency to 20 times
-    the highest, or to the Nyquist frequency pi/T when that is higher."""
+    """rad/s, sorted: ``points`` spaced logarithmically from a twentieth of the lowest chain
+    or filter frequency to 20 times the highest, or to the Nyquist frequency pi/T when that
+    is higher, and a window of ``PEAK_POINTS`` evenly spaced points around every lightly
+    damped pole of the plant and of the closed loop (``light_poles``), so that a resonant
+    peak (half-power width 2 zeta w) is drawn at its height and not between two points."""
     from .stability import chain_natural_frequencies
     chain = [w for w in chain_natural_frequencies(model.m, model.k) if w > 0]
     low = min(chain + [w for w, _ in model.modes] or [1.0])
     high = max(chain + [w for w, _ in model.modes] or [1.0])
     top = max(20.0 * high, math.pi / model.period if model.period else 0.0)
-    return np.geomspace(low / 20.0, top, points)
+    grid = [np.geomspace(low / 20.0, top, points)]
+    for w, zeta in light_poles(model):
+        half = PEAK_HALF_WIDTHS * max(zeta, 1e-6) * w
+        grid.append(np.linspace(max(w - half, low / 20.0), min(w + half, top), PEAK_POINTS))
+    return np.unique(np.concatenate(grid))
+
+
+def light_poles(model) -> list:
+    """[(w rad/s, zeta)] of the oscillating poles damped less than ``LIGHT_DAMPING``: the
+    plant's alone (where the open loop L peaks) and the continuous closed loop's (where the
+    transmissibility does)."""
+    out = []
+    for controlled in (False, True):
+        with np.errstate(all="ignore"):
+            roots = np.linalg.eigvals(model.state_matrix(controlled))
+        for r in roots[(roots.imag > 0) & np.isfinite(roots)]:
+            w, zeta = abs(r), -r.real / abs(r)
+            if 0.0 <= zeta < LIGHT_DAMPING:
+                out.append((float(w), float(zeta)))
+    return out
 
 
 def theory_curves(model, w, sl=None) -> dict:
