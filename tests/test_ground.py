@@ -441,3 +441,32 @@ def test_refused_excitation_parameters_come_before_anything_runs(fmu_dir, tmp_pa
     err = out.err.strip().splitlines()
     assert len(err) == 1 and f"file = '{bad}', line 3: not a number" in err[0]
     assert "instances:" not in out.out and not (tmp_path / "r").exists()      # nothing described or run
+
+
+def test_reference_under_a_long_table_is_scipys(fmu_dir, tmp_path, monkeypatch):
+    """A table of 300 rows at uneven times between the outputs (more corners than
+    ``MAX_BREAKS``, so the output intervals with a row inside take their share part by part,
+    ``_cornered_shares``): no integrator is called, and the reference is scipy's DOP853 at
+    rtol 1e-12 to 1e-9 of each signal's peak."""
+    import scipy.integrate
+    from orchestrator.pipo import reference
+    rows, t = ["time,value"], 0.0
+    for i in range(300):
+        rows.append(f"{t:.6f},{1e-3 * math.sin(7 * t) * (1 + 0.3 * math.cos(3 * t)):.6e}")
+        t += 0.01 * (0.5 + (i * 0.618) % 1.0)
+    table = tmp_path / "record.csv"
+    table.write_text("\n".join(rows) + "\n")
+    scn = load_scenario("sdof-ground-sine", stop_time="2", analysis_start="1",
+                        set={"floor.kind": 5, "floor.file": str(table)})
+    real = scipy.integrate.solve_ivp
+    with System(scn, build=False) as system:
+        times = system.tb.seconds_of(system.record_ticks)
+        with monkeypatch.context() as mp:
+            mp.setattr(scipy.integrate, "solve_ivp", lambda *a, **k: pytest.fail("integrated"))
+            got = reference.simulate_reference(system.scn, system.loaded, times)
+        monkeypatch.setattr(scipy.integrate, "solve_ivp", lambda *a, **k: real(*a, **dict(k, rtol=1e-12, atol=1e-15)))
+        monkeypatch.setattr(reference, "driven_piece", lambda *a, **k: None)
+        want = reference.simulate_reference(system.scn, system.loaded, times)
+    assert reference.MAX_BREAKS < 300
+    for key, values in want.items():
+        assert np.max(np.abs(got[key] - values)) <= 1e-9 * np.max(np.abs(values)), key

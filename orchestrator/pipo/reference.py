@@ -21,8 +21,11 @@ three-stage Gauss-Legendre collocation (``varying_piece``, order 6). The rest is
 integrated, with scipy's ``solve_ivp`` (DOP853, rtol 1e-10; Radau for a stiff loop),
 imported for it alone: a piece whose output intervals take more than eight lengths, one
 too fast for its grid (more than ``MAX_SUBSTEPS`` parts of an interval: a stiff loop, a
-ground far faster than the outputs, a ramp of a few outputs), and a ground with more than
-``MAX_BREAKS`` corners in the run (a long table). A spectral ground (noise, earthquake) is
+ground far faster than the outputs, a ramp of a few outputs), and a ramp under a ground
+of many corners. A ground with more than ``MAX_BREAKS`` corners in the run (a long table:
+a recorded earthquake) does not end pieces at them: an output interval with a corner
+inside takes the ground's share part by part between its corners
+(``_cornered_shares``). A spectral ground (noise, earthquake) is
 a cubic between its nodes, ``T0 / M`` apart (``components.spectral``), so the slope of its
 rate ``vg`` has a corner at each, where the quadrature's order drops; on mdof-earthquake
 the reference moves by 3e-11 of its peak from one to eight quadrature parts per interval.
@@ -112,7 +115,7 @@ def build_closed_loop(scn, loaded, controlled: bool = True):
 GAUSS_NODES = 3          # Gauss-Legendre nodes per step of a driven piece: exact for an input of degree 5
 STEP_RATE = 0.25         # rad: the most (rate of the input + spectral radius of the loop) x step a driven step spans
 MAX_SUBSTEPS = 16        # steps per output interval of a driven piece; beyond, the piece is integrated
-MAX_BREAKS = 64          # corners of the ground motion a reference places pieces at; beyond, it integrates
+MAX_BREAKS = 64          # corners of the ground motion a reference ends pieces at; beyond, ``_cornered_shares``
 
 
 def _intervals(t0: float, t1: float, ts, max_steps: int):
@@ -164,17 +167,18 @@ def exact_piece(a, c, p, t0: float, t1: float, ts, max_steps: int = 8):
     return _recur([phi for phi, _ in flows], which, drive, p, len(ts))
 
 
-def driven_piece(a, c, bg, ground, p, t0: float, t1: float, ts, rate: float, max_steps: int = 8):
+def driven_piece(a, c, bg, ground, p, t0: float, t1: float, ts, rate: float, max_steps: int = 8, corners=()):
     """Solution of ``p' = a p + c + bg g(t)`` with ``g`` (``ground``: t -> (xg m, vg m/s))
-    smooth on [t0, t1] and varying no faster than ``rate`` rad/s: (states at ``ts`` as
-    columns, p(t1)), as ``exact_piece`` with the ground's share of each interval, the
-    integral of ``e^{a (h - s)} bg g(t + s)`` over it, by Gauss-Legendre quadrature
-    (``GAUSS_NODES`` nodes on each of S equal parts of the interval, S the least for which
-    (rate + the spectral radius of a) times a part is at most ``STEP_RATE``: for a ground
-    smooth on the interval its error is then about 1e-10 of the ground's share; a corner in
-    a derivative of g within the interval lowers the order, the module docstring). None
-    beyond ``max_steps`` distinct intervals or ``MAX_SUBSTEPS`` parts: the caller
-    integrates the piece instead."""
+    smooth on [t0, t1] but at ``corners`` (s) and varying no faster than ``rate`` rad/s:
+    (states at ``ts`` as columns, p(t1)), as ``exact_piece`` with the ground's share of
+    each interval, the integral of ``e^{a (h - s)} bg g(t + s)`` over it, by Gauss-Legendre
+    quadrature (``GAUSS_NODES`` nodes on each of S equal parts of the interval, S the least
+    for which (rate + the spectral radius of a) times a part is at most ``STEP_RATE``: for
+    a ground smooth on the interval its error is then about 1e-10 of the ground's share; a
+    corner in a derivative of g within the interval lowers the order, the module
+    docstring). An interval with one of ``corners`` inside is integrated piecewise between
+    them (``_cornered_shares``). None beyond ``max_steps`` distinct intervals or
+    ``MAX_SUBSTEPS`` parts: the caller integrates the piece instead."""
     from components.linalg import expm
     cut = _intervals(t0, t1, ts, max_steps)
     if cut is None:
@@ -198,7 +202,57 @@ def driven_piece(a, c, bg, ground, p, t0: float, t1: float, ts, rate: float, max
                           for f, wq in zip(fractions, weights)])          # nodes x size x 2
         sel = which == k
         drive[sel] = np.einsum("knj,nij->ki", g[sel], gains) + flows[-1][1]
+    if len(corners):
+        shares = _cornered_shares(a, bg, ground, starts, steps, corners, fastest)
+        if shares is None:
+            return None
+        for k, share in shares.items():
+            drive[k] = share + flows[which[k]][1]
     return _recur([phi for phi, _ in flows], which, drive, p, len(ts))
+
+
+MAX_CONDITION = 1e8       # of a's eigenvectors, for the kernels of ``_cornered_shares``
+
+
+def _cornered_shares(a, bg, ground, starts, steps, corners, fastest: float):
+    """{interval index: the ground's share of that interval} for each interval (from
+    ``starts`` (s), ``steps`` long) with a corner strictly inside: the integral taken part
+    by part between its corners, Gauss-Legendre on each part as ``driven_piece``'s, with the
+    kernels ``e^{a tau} bg`` at the nodes' own tau from a's eigenvectors, V e^{L tau} V^-1
+    (one decomposition for every node of every such interval). None when the eigenvectors
+    are too ill-conditioned (``MAX_CONDITION``): the caller integrates the piece."""
+    corners = np.asarray(sorted(corners), float)
+    ends = starts + steps
+    where = np.searchsorted(starts, corners, side="right") - 1
+    inside = (where >= 0) & (corners > starts[np.clip(where, 0, None)]) & (corners < ends[np.clip(where, 0, None)])
+    if not inside.any():
+        return {}
+    lam, vec = np.linalg.eig(a)
+    if not np.all(np.isfinite(lam)) or np.linalg.cond(vec) > MAX_CONDITION:
+        return None
+    left = np.linalg.solve(vec, bg.astype(complex))                          # V^-1 bg
+    x, w = np.polynomial.legendre.leggauss(GAUSS_NODES)
+    jobs = []                                                                # (interval, node time s, weight s, tau s)
+    for k in np.unique(where[inside]).tolist():
+        cuts = [starts[k]] + corners[inside & (where == k)].tolist() + [ends[k]]
+        for lo, hi in zip(cuts, cuts[1:]):
+            n_parts = max(1, int(np.ceil(fastest * (hi - lo) / STEP_RATE)))
+            width = (hi - lo) / n_parts
+            for j in range(n_parts):
+                mid = lo + (j + 0.5) * width
+                for xq, wq in zip(x, w):
+                    at = mid + 0.5 * width * xq
+                    jobs.append((k, at, 0.5 * width * wq, ends[k] - at))
+    k_of = np.array([j[0] for j in jobs])
+    g = np.array([ground(j[1]) for j in jobs], float)                         # nodes x 2
+    weight = np.array([j[2] for j in jobs])
+    tau = np.array([j[3] for j in jobs])
+    modal = np.exp(np.outer(tau, lam)) * (left @ g.T).T * weight[:, None]    # nodes x size: e^{L tau} V^-1 bg g w
+    shares = (modal @ vec.T).real                                            # nodes x size
+    out = {}
+    for k in np.unique(k_of).tolist():
+        out[k] = shares[k_of == k].sum(axis=0)
+    return out
 
 
 # three-stage Gauss-Legendre collocation (order 6; J. C. Butcher, Math. Comp. 18 (1964)
@@ -268,16 +322,16 @@ def simulate_reference(scn, loaded, t_eval, controlled: bool = True, signals=Non
     changes = _changes(scn, plant, ctrl)
     t_eval = np.asarray(t_eval, float)
     stop = float(t_eval[-1])
-    if smooth is not None:            # the corners within the run; too many: integrated
-        corners = [t for t in smooth[1] if 0.0 < t < stop]
-        smooth = (smooth[0], corners) if len(corners) <= MAX_BREAKS else None
+    if smooth is not None:            # the corners within the run; many: inside the pieces' intervals
+        smooth = (smooth[0], [t for t in smooth[1] if 0.0 < t < stop])
+    corners = smooth[1] if smooth is not None and len(smooth[1]) <= MAX_BREAKS else ()
     method = _method(loop, stop)
     if method is None:
         return None
     state = {"enable": enabled, **{f"d{i + 1}": forces[i] for i in range(n)}}
     prior = dict(state)
     pieces, ci = [], 0
-    for a, b in zip(*_bounds(changes, stop, ramp, state, smooth[1] if smooth is not None else ())):
+    for a, b in zip(*_bounds(changes, stop, ramp, state, corners)):
         while ci < len(changes) and changes[ci][0] <= a:       # the events due at the piece's start
             _apply_change(changes[ci], state, prior, ramp)
             ci += 1
@@ -399,12 +453,14 @@ def _on_grid(loop, ramp: _Ramp, ground, d, p, a: float, b: float, ts, smooth):
     ``driven_piece``; across the switch-on ramp by ``varying_piece``. None where these
     refuse (a stiff loop, a ground of many corners)."""
     force = loop.bd @ d
+    inner = [t for t in smooth[1] if a < t < b] if smooth is not None else []     # corners no piece ends at
     if ramp.steady(a):
         a_mat = loop.a0 + ramp.factor(a)[0] * loop.a1
         if ground is None:
             return exact_piece(a_mat, force, p, a, b, ts)
-        return driven_piece(a_mat, force, loop.bg, ground, p, a, b, ts, smooth[0]) if smooth is not None else None
-    if ground is not None and smooth is None:
+        return driven_piece(a_mat, force, loop.bg, ground, p, a, b, ts, smooth[0], corners=inner) \
+            if smooth is not None else None
+    if ground is not None and (smooth is None or inner):
         return None
 
     def matrix_at(t):
