@@ -95,6 +95,29 @@ def test_sdof_ground_sine_agrees_with_the_closed_form_to_one_percent(ground_sine
     # the continuous reference is driven by the same ground: within a few per cent of the response
     assert result.summary["reference"]["max_abs_error"] < 0.03 * result.summary["floors"]["plant"]["x1"]["peak_m"]
     assert result.summary["forced"] and result.summary["stable"]
+    # steady over 25-40 s: the bare plant's transient (1/e in 5 s) leaves its amplitude still
+    # growing by exp(-15 / 5) of it at most
+    for plant in ("plant", "bare"):
+        assert abs(tr[plant]["drift"][0]) < 0.01, plant
+
+
+def test_a_sine_response_not_yet_steady_is_said_to_be(fmu_dir, tmp_path, capsys):
+    """sdof-ground-sine measured from 1 s of a 3 s run: the bare plant's response is still
+    building up (its time constant is 5 s), which ``run`` says beside its ratio; from
+    2.9 s, less than one period: the ratio is not measured, and said so."""
+    assert main(["run", "sdof-ground-sine", "--stop-time", "3", "--analysis-start", "1", "--no-plot",
+                 "--out", str(tmp_path / "a")]) == 0
+    out = capsys.readouterr().out
+    tr = json.loads((tmp_path / "a" / "summary.json").read_text())["transmissibility"]
+    assert tr["bare"]["drift"][0] > 0.5                # the amplitude grows by half or more in 2 s
+    assert "not steady yet: x1's amplitude changes by +" in out and "--analysis-start" in out
+    assert main(["run", "sdof-ground-sine", "--stop-time", "3", "--analysis-start", "2.9", "--no-plot",
+                 "--out", str(tmp_path / "b")]) == 0
+    out = capsys.readouterr().out
+    f_hz = 20.1 / (2 * math.pi)                       # "mode:1@plant": the paper's SDOF wn (Fig. 5)
+    assert f"x1/xg          bare: not measured: less than one period of {f_hz:g} Hz after t = 2.9 s" in out
+    summary = json.loads((tmp_path / "b" / "summary.json").read_text())
+    assert summary["transmissibility"] is None and set(summary["transmissibility_not_measured"]) == {"plant", "bare"}
 
 
 def test_forced_run_plot_has_the_floor_the_ground_and_the_steady_state(ground_sine, tmp_path):

@@ -246,13 +246,38 @@ def sine_amplitude(t, x, frequency_hz: float, start: float = 0.0) -> complex:
     w = 2 pi f; unit of x): least squares of x on [1, cos w t, sin w t] over the whole
     periods from ``start`` (s) to the end, the last of them kept. A ratio of two such
     amplitudes is a frequency response (e.g. x1/xg, a transmissibility)."""
+    t, x, first, period = _whole_periods(t, x, frequency_hz, start)
+    return _sine_fit(t, x, frequency_hz, first, t[-1])
+
+
+def sine_drift(t, x, frequency_hz: float, start: float = 0.0) -> float:
+    """How far x is from a steady sine over the window of ``sine_amplitude``: the relative
+    change of its amplitude from the window's first whole period to its last (0: steady;
+    0.1: the last period's amplitude is 10 % above the first's). 0 for a window of one
+    period."""
+    t, x, first, period = _whole_periods(t, x, frequency_hz, start)
+    if t[-1] - first < 2.0 * period - 1e-9:
+        return 0.0
+    early = abs(_sine_fit(t, x, frequency_hz, first, first + period))
+    late = abs(_sine_fit(t, x, frequency_hz, t[-1] - period, t[-1]))
+    return late / early - 1.0 if early > 0 else math.inf
+
+
+def _whole_periods(t, x, frequency_hz: float, start: float) -> tuple:
+    """(t, x, the first whole period's start s, the period s) of the whole periods from
+    ``start`` to the end, the last kept; ValueError for less than one."""
     t = np.asarray(t, float)
     x = np.asarray(x, float)
     period = 1.0 / frequency_hz
     whole = math.floor((t[-1] - start) / period + 1e-9)
     if whole < 1:
         raise ValueError(f"less than one period of {frequency_hz:g} Hz after t = {start:g} s")
-    mask = t >= t[-1] - whole * period - 1e-12
+    return t, x, t[-1] - whole * period, period
+
+
+def _sine_fit(t, x, frequency_hz: float, lo: float, hi: float) -> complex:
+    """The least-squares complex amplitude of the sine at ``frequency_hz`` in x on [lo, hi] (s)."""
+    mask = (t >= lo - 1e-12) & (t <= hi + 1e-12)
     w = 2.0 * math.pi * frequency_hz
     ts = t[mask]
     if not np.all(np.isfinite(x[mask])):     # LAPACK may never return on a NaN

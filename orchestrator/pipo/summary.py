@@ -13,7 +13,7 @@ import numpy as np
 from ..cosim.blas import on_one_thread
 from ..cosim.fmu_access import parameter_value
 from ..cosim.timing import phase
-from .analysis import dominant_damping, fit_window_end, log_decrement, modal_fit, sine_amplitude
+from .analysis import dominant_damping, fit_window_end, log_decrement, modal_fit, sine_amplitude, sine_drift
 from .excitation import ground_motion, sine_drive, source_of
 from .linear import LoopModel, loop_model
 from .roles import find_roles, loop_delay_of, plant_dofs, plant_instances, plant_numbers
@@ -77,33 +77,39 @@ def _theory_transmissibility(system, plant: str, roles, w) -> dict:
 def transmissibility_summary(system, t, signals: dict) -> dict | None:
     """The steady-state amplitude ratio x_i/xg of every plant a sine drives (``sine_drive``),
     over the whole periods of the analysis window (``analysis.sine_amplitude``), beside the
-    linear model's |x_i/xg| (``LoopModel.transmissibility``). None without a sine drive."""
+    linear model's |x_i/xg| (``LoopModel.transmissibility``), and how far each floor is
+    from steady (``drift``, ``analysis.sine_drift``); None without a sine drive. With it,
+    {plant: why not} of the plants a sine drives whose ratio could not be measured."""
     scn = system.scn
     roles = find_roles(scn, system.loaded)
     start = float(scn.analysis_start)
-    out = {}
+    out, unmeasured = {}, {}
     for plant in plant_instances(system.loaded):
         drive = sine_drive(scn, system.loaded, plant)
         ref = signals.get(f"{drive.instance}.y") if drive else None
         if drive is None or ref is None or drive.frequency_hz <= 0 or len(t) < 4:
             continue
         w = np.array([2.0 * np.pi * drive.frequency_hz])
+        floors = [signals[f"{plant}.x{i}"] for i in range(1, plant_dofs(system.loaded[plant]) + 1)
+                  if f"{plant}.x{i}" in signals]
         try:
             a_ref = sine_amplitude(t, ref, drive.frequency_hz, start)
-            ratios = [sine_amplitude(t, signals[f"{plant}.x{i}"], drive.frequency_hz, start) / a_ref
-                      for i in range(1, plant_dofs(system.loaded[plant]) + 1) if f"{plant}.x{i}" in signals]
-        except (ValueError, ZeroDivisionError, np.linalg.LinAlgError):
+            ratios = [sine_amplitude(t, x, drive.frequency_hz, start) / a_ref for x in floors]
+            drift = [sine_drift(t, x, drive.frequency_hz, start) for x in floors]
+        except (ValueError, ZeroDivisionError, np.linalg.LinAlgError) as exc:
+            unmeasured[plant] = str(exc)
             continue
         entry = {"frequency_hz": drive.frequency_hz, "excitation": drive.instance, "controlled": plant == roles.plant
                  and roles.loop, "measured": [float(abs(r)) for r in ratios],
-                 "measured_phase_deg": [float(np.degrees(np.angle(r))) for r in ratios]}
+                 "measured_phase_deg": [float(np.degrees(np.angle(r))) for r in ratios],
+                 "drift": [float(d) for d in drift]}
         try:
             with np.errstate(all="ignore"):
                 entry.update(_theory_transmissibility(system, plant, roles, w))
         except Exception as exc:   # degenerate parameters: the measured ratio still stands
             entry["theory_error"] = f"{type(exc).__name__}: {exc}"
         out[plant] = entry
-    return out or None
+    return (out or None), unmeasured
 
 
 _CONTROLLERS: dict = {}     # the BLAS libraries loaded -> threadpoolctl's view of them
@@ -318,7 +324,8 @@ def pipo_summary(system, run, reference=None, theory=True, fit: bool = True) -> 
         dec = _decrement(scn, t, x)
         fitted = _fit_entry(_fit(scn, t, x, roles.plant)) if fit else None
     mask = t >= start
-    return {
+    transmissibility, unmeasured = transmissibility_summary(system, t, run.signals)
+    out = {
         "loop_delay_s": loop_delay_of(system),
         "analysis": {"signal": scn.analysis_signal, "start": start, "method": dec.get("method"),
                      "peaks_used": dec.get("peaks_used")},
@@ -332,13 +339,19 @@ def pipo_summary(system, run, reference=None, theory=True, fit: bool = True) -> 
         "command_limit": command_limit(system, roles, t, run.signals),
         "forced": driven,
         "floors": floors_summary(system, t, run.signals),
-        "transmissibility": transmissibility_summary(system, t, run.signals),
+        "transmissibility": transmissibility,
     }
+    if unmeasured:
+        out["transmissibility_not_measured"] = unmeasured
+    return out
 
 
 FORCED_LABELS = {"theory_delayed": "delayed", "theory_continuous": "continuous",
                  "theory_sampled": "discrete controller and loop delay",   # not the lifted sampled model
                  "theory": "linear model"}
+
+
+STEADY_DRIFT = 0.01     # a sine response whose amplitude changes more over the window is not steady yet
 
 
 def forced_lines(s: dict) -> list:
@@ -357,8 +370,14 @@ def forced_lines(s: dict) -> list:
     for who, floors in rows:
         cells = "   ".join(f"{k} {v['peak_m'] * 1e3:.4g} / {v['rms_m'] * 1e3:.4g}" for k, v in floors.items())
         lines.append(f"  {who:<28} {cells}")
+    for plant, why in (s.get("transmissibility_not_measured") or {}).items():
+        lines.append(f"x1/xg          {plant}: not measured: {why}")
     for plant, tr in (s.get("transmissibility") or {}).items():
         theory = ", ".join(f"{tr[k][0]:.5g} {label}" for k, label in FORCED_LABELS.items() if k in tr)
         lines.append(f"x1/xg          {plant}: {tr['measured'][0]:.5g} at {tr['frequency_hz']:.4g} Hz "
                      f"(theory: {theory})")
+        drift = (tr.get("drift") or [0.0])[0]
+        if abs(drift) > STEADY_DRIFT:
+            lines.append(f"               not steady yet: x1's amplitude changes by {drift:+.1%} from the window's "
+                         f"first period to its last; a later analysis.start (--analysis-start) measures the steady state")
     return lines
