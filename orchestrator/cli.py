@@ -112,6 +112,9 @@ def writable(path, option: str, folder: bool = True) -> Path:
     path = Path(path)
     target = path if folder else path.parent
     made = [p for p in [target, *target.parents] if not p.exists()]
+    blocking = next((p for p in [target, *target.parents] if p.exists() and not p.is_dir()), None)
+    if blocking is not None:      # a file where a folder must be: say which
+        raise InputError(f"{option} {path}: cannot write there ({blocking} is a file, not a folder)")
     try:
         target.mkdir(parents=True, exist_ok=True)
         if not target.is_dir():
@@ -209,6 +212,11 @@ def cmd_frequency(args) -> int:
     from .api import System
     from .pipo.frequency import frequency_command
     from .pipo.verdict import format_verdict
+    if args.cosim is not None and args.cosim < 1:
+        raise InputError(f"--cosim {args.cosim}: needs at least one point")
+    alone = [name for name, given in (("--no-chirp", args.no_chirp), ("--workers", args.workers is not None)) if given]
+    if alone and args.cosim is None:
+        raise InputError(f"{' and '.join(alone)}: only with --cosim N (the co-simulated points)")
     scn = _load(args)
     out = writable(args.out or Path("runs") / f"frequency-{scn.name}-{_dt.datetime.now():%Y%m%d-%H%M%S}", "--out")
     with System(scn, log=print) as system:
@@ -221,9 +229,10 @@ def cmd_frequency(args) -> int:
                 helper.close()
                 for part in out.glob("*.part"):      # a figure the helper was writing when stopped
                     part.unlink(missing_ok=True)
-        if report is not None and args.cosim:     # co-simulated points on the transmissibility plot
+        if report is not None and args.cosim is not None:     # co-simulated points on the transmissibility plot
             from .studies.transmissibility import add_measured
-            written += add_measured(out, system, args.cosim, workers=args.workers, chirp=not args.no_chirp)
+            written += [n for n in add_measured(out, system, args.cosim, workers=args.workers, chirp=not args.no_chirp)
+                        if n not in written]
     if report is None:
         raise InputError("frequency needs a Plant{n}DOF and a PIPOController with a non-zero gain", scn.name)
     for line in format_verdict(report):
@@ -789,12 +798,12 @@ def make_parser(argv=None) -> argparse.ArgumentParser:
     them get their options (building all of them is most of the parser's 10 ms), None: every
     command's."""
     from .cli_help import add_global_options, finish
-    parser = argparse.ArgumentParser(prog="pipo-cosim")
+    parser = argparse.ArgumentParser(prog="pipo-cosim", allow_abbrev=False)
     add_global_options(parser)
     sub = parser.add_subparsers(dest="command", required=True)
     words = None if argv is None else set(argv)
     for name, (summary, options) in COMMANDS.items():
-        p = sub.add_parser(name, help=summary)
+        p = sub.add_parser(name, help=summary, allow_abbrev=False)
         if words is None or name in words:
             options(p)
     return finish(parser)

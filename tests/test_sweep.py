@@ -118,11 +118,29 @@ def test_dask_cluster_gives_the_same_table(pool_sweep, tmp_path):
             assert float(a[key][col]) == pytest.approx(float(b[key][col]), rel=1e-9)
 
 
+def test_a_point_the_fmus_would_refuse_is_refused_before_the_first_run(fmu_dir, tmp_path):
+    """zeta_f = -1, which the controller refuses (``checks.check_model_parameters``): the
+    sweep is refused, the point named, before any run."""
+    with pytest.raises(InputError) as err:
+        run_sweep(_spec(("controller.zeta_f", "0.3,-1")), tmp_path, workers=1, log=None)
+    assert "point 2 of 2 (controller.zeta_f = -1)" in str(err.value) and "zeta_f = -1.0 must be > 0" in str(err.value)
+    assert not (tmp_path / "sweep.csv").exists()
+
+
 def test_a_failed_run_is_a_row(fmu_dir, tmp_path):
-    rows = run_sweep(_spec(("controller.zeta_f", "0.3,-1")), tmp_path, workers=1, log=None)
-    by = {r["controller.zeta_f"]: r for r in rows}
-    assert by["0.3"]["status"] == "complete"
-    assert by["-1"]["status"] == "failed" and "zeta_f" in by["-1"]["error"]
+    """A run that fails as it steps (an actuator FMU whose doStep raises at 0.5 s,
+    ``tests/data/FaultyActuator.py``) is a row with its message; the others run."""
+    from pythonfmu.builder import FmuBuilder
+    data = Path(__file__).parent / "data"
+    FmuBuilder.build_FMU(data / "FaultyActuator.py", dest=tmp_path)
+    text = (data / "pipo_loop_template.toml").read_text().format(
+        stop=1.0, actuator=str(tmp_path / "FaultyActuator.fmu"), actuator_params="parameters = { fail_mode = 1 }")
+    (tmp_path / "s.toml").write_text(text)
+    spec = SweepSpec(str(tmp_path / "s.toml"), [parse_axis("actuator.fail_time", "0.5,100", "actuator.fail_time")], "1")
+    rows = run_sweep(spec, tmp_path / "out", workers=1, log=None)
+    by = {r["actuator.fail_time"]: r for r in rows}
+    assert by["100"]["status"] == "complete"
+    assert by["0.5"]["status"] == "failed" and "injected fault at t = 0.5" in by["0.5"]["error"]
 
 
 def test_interrupt_keeps_rows_and_rerun_skips_them(fmu_dir, tmp_path):

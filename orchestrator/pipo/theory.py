@@ -30,7 +30,8 @@ from .linear import loop_model
 from .roles import loop_delay_of
 from .stability import (chain_natural_frequencies, is_stable, modal_table, routh_hurwitz,
                         sdof_gain_bounds)
-from .verdict import assign, damping_of, format_verdict, margin_entries, scheduled_verdict, targeted_chain_modes
+from .verdict import (assign, damping_of, format_verdict, margin_entries, radius_text, scheduled_verdict,
+                      targeted_chain_modes)
 
 
 def sdof_characteristic(m, k, c, w, g, zeta_f) -> np.ndarray:
@@ -151,7 +152,7 @@ def verdict_warnings(report: dict | None, warn_damping: float = 0.0) -> list:
     least = v["least_damping"]
     if not v["stable"]:
         return [f"the loop as scheduled is UNSTABLE ({where}; least damping {fmt(least, missing='-')}"
-                + (f", spectral radius {v['spectral_radius']:.6f}" if "spectral_radius" in v else "")
+                + (f", spectral radius {radius_text(v['spectral_radius'])}" if "spectral_radius" in v else "")
                 + "; see `pipo-cosim analyze`); running it anyway"]
     if least is not None and least < warn_damping:
         return [f"the least damping of the loop as scheduled is {least:.4f} ({where}), below --warn-damping "
@@ -250,7 +251,7 @@ def format_report(rep: dict) -> str:
     if sp and sp.get("applicable"):
         lines.append(f"sampled loop (T = {sp['period_s'] * 1e3:.4g} ms, plant step {sp['plant_step_s'] * 1e3:.4g} ms, "
                      f"latency {sp['latency_s'] * 1e3:.4g} ms): {'STABLE' if sp['stable'] else 'UNSTABLE'}, "
-                     f"spectral radius {sp['spectral_radius']:.6f}, {len(sp['modes'])} oscillating modes, "
+                     f"spectral radius {radius_text(sp['spectral_radius'])}, {len(sp['modes'])} oscillating modes, "
                      f"least damping of the loop's own {fmt(sp['least_damping'], missing='-')}")
     elif sp:
         lines.append(f"sampled loop: not modelled ({sp['reason']})")

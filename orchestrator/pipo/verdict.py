@@ -247,7 +247,7 @@ def _roots_text(modes) -> str:
 def format_verdict(rep: dict) -> list:
     """The report's lines on the verdict, the ideal continuous loop and the margins."""
     v, cont = rep["verdict"], rep["continuous"]
-    measure = (f"spectral radius {v['spectral_radius']:.6f}" if "spectral_radius" in v else
+    measure = (f"spectral radius {radius_text(v['spectral_radius'])}" if "spectral_radius" in v else
                f"{v['unstable_roots']} root(s) in the right half plane" if "unstable_roots" in v else
                f"largest real part {v['max_real_part']:.4g} 1/s")
     lines = [f"verdict: {'STABLE' if v['stable'] else 'UNSTABLE'} for the loop as scheduled ({v['model']} model: "
@@ -266,6 +266,14 @@ def format_verdict(rep: dict) -> list:
     return lines
 
 
+def radius_text(r: float) -> str:
+    """A sampled loop's spectral radius, to the digits that say which side of 1 it is on:
+    six decimals, or nine and its distance from 1 where six would round it to 1."""
+    if abs(r - 1.0) >= 5e-7:
+        return f"{r:.6f}"
+    return f"{r:.9f} (1 {'-' if r < 1.0 else '+'} {abs(1.0 - r):.2g})" if r != 1.0 else "1 exactly"
+
+
 def fmt_or_dash(v, spec=".4f") -> str:
     return "-" if v is None else format(v, spec)
 
@@ -276,15 +284,32 @@ def _margins_line(rep: dict) -> str:
         return " | ".join(show(entry[side]) for side in ("scheduled", "continuous"))
     gain = lambda v: "none" if v is None else f"x{v:.4g}"                                  # noqa: E731
     delay = lambda v: "none" if v is None else f"{v * 1e3:.4g} ms"                          # noqa: E731
-    phases = lambda v: "-" if v is None else (", ".join(f"{p:.1f}" for p in v) or "none") + " deg"  # noqa: E731
-    return (f"margins (as scheduled | ideal continuous): gains up {pair('gain_margin_upper', gain)}, down "
-            f"{pair('gain_margin_lower', gain)}; delay {pair('delay_margin_s', delay)} more; "
-            f"phase lag to +1 at the crossovers {pair('phase_margins_deg', phases)}")
+    lower = [rep["gain_margin_lower"][side] for side in ("scheduled", "continuous")]
+    reversed_note = " (below 0: only with the gains' sign reversed)" if any(v is not None and v < 0 for v in lower) else ""
+    return (f"margins (as scheduled | ideal continuous): gains up {pair('gain_margin_upper', gain)}, down to "
+            f"{pair('gain_margin_lower', gain)}{reversed_note}; delay {pair('delay_margin_s', delay)} more; "
+            + _crossovers_text(rep))
+
+
+def _crossovers_text(rep: dict) -> str:
+    """L's phase at each gain crossover of the loop as scheduled, against the critical point
+    +1 at 0 deg of this positive-feedback loop, with the lag that would reach it (what a
+    delay adds, the delay margin's angle)."""
+    crossings = (rep.get("crossovers") or {}).get("scheduled")
+    if crossings is None:
+        phases = (rep.get("phase_margins_deg") or {}).get("scheduled")
+        return "phase lag to +1 at the crossovers " + (", ".join(f"{p:.1f}" for p in phases or []) or "none") + " deg"
+    if not crossings:
+        return "no gain crossover"
+    return ("L's phase at the gain crossovers (+1 at 0 deg): "
+            + ", ".join(f"{c['phase_deg']:+.1f} deg at {c['hz']:.4g} Hz ({c['margin_deg']:.1f} deg of lag reach +1)"
+                        for c in crossings))
 
 
 def theory_lines(rep: dict) -> list:
     """``run``'s theory lines: the loop as scheduled (its model, its modes, real roots with
-    their growth or decay), then the ideal continuous loop's modes."""
+    their growth or decay), then the continuous loop's modes (no sampling or delay, with
+    the actuator's linear model: a servo's is not the reference's ideal actuator)."""
     v = rep.get("verdict")
     if not v:
         return []
@@ -301,5 +326,6 @@ def theory_lines(rep: dict) -> list:
              f"{'stable' if v['stable'] else 'UNSTABLE'})"]
     cont = [m for m in rep.get("closed_loop_modes", [])]
     if cont:
-        lines.append(f"  ideal loop   {_roots_text(cont)}  (continuous, no sampling or delay)")
+        actuator = rep.get("actuator") or "ideal"
+        lines.append(f"  continuous   {_roots_text(cont)}  (no sampling or delay; actuator: {actuator})")
     return lines
