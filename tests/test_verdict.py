@@ -195,3 +195,29 @@ def test_a_moving_average_is_said_in_the_transport_delay(fmu_dir):
     assert v["model"] == "delayed" and n > 1
     assert v["moving_average_delay_s"] == pytest.approx((n - 1) * period / 2, rel=1e-12)
     assert "the moving average's" in theory_lines(rep)[0]
+
+
+def test_a_radius_next_to_one_shows_its_side():
+    """``verdict.radius_text``: six decimals, or, where six would round to 1, nine and the
+    distance from 1 (a sampled loop on the edge: stable at 0.99999987, not at 1.0000002)."""
+    from orchestrator.pipo.verdict import radius_text
+    assert radius_text(0.999884) == "0.999884"
+    assert radius_text(0.99999987) == "0.999999870 (1 - 1.3e-07)"
+    assert radius_text(1.0000002) == "1.000000200 (1 + 2e-07)"
+    assert radius_text(1.0) == "1 exactly"
+
+
+def test_the_margins_line_gives_each_crossover_its_frequency_and_phase(fmu_dir, capsys):
+    """``analyze sdof-paper``: L's phase at each gain crossover, within +-180 deg of the
+    critical point +1, with its frequency and the lag that reaches +1 (the delay margin's
+    angle, 0-360 deg); the lower gain margin below 0 said to reverse the gains' sign."""
+    import json
+    from orchestrator.cli import main
+    assert main(["analyze", "sdof-paper", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert main(["analyze", "sdof-paper"]) == 0
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("margins"))
+    for c in rep["crossovers"]["scheduled"]:
+        assert -180.0 < c["phase_deg"] <= 180.0 and c["margin_deg"] == pytest.approx(c["phase_deg"] % 360.0)
+        assert f"{c['phase_deg']:+.1f} deg at {c['hz']:.4g} Hz ({c['margin_deg']:.1f} deg of lag reach +1)" in line
+    assert rep["gain_margin_lower"]["scheduled"] < 0 and "(below 0: only with the gains' sign reversed)" in line
