@@ -493,3 +493,19 @@ def test_reference_under_a_long_table_is_scipys(fmu_dir, tmp_path, monkeypatch):
     assert reference.MAX_BREAKS < 300
     for key, values in want.items():
         assert np.max(np.abs(got[key] - values)) <= 1e-9 * np.max(np.abs(values)), key
+
+
+def test_a_table_given_on_the_command_line_is_relative_to_the_working_directory(fmu_dir, tmp_path, monkeypatch,
+                                                                                 capsys):
+    """``--set floor.file=record.csv`` on a built-in scenario: the file is looked for in the
+    working directory, not beside the scenario; a missing one named so, once."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "record.csv").write_text("time,value\n0,0\n1,0.001\n3,0\n")
+    args = ["run", "sdof-ground-sine", "--stop-time", "3", "--analysis-start", "1", "--no-plot",
+            "--set", "floor.kind=5"]
+    assert main(args + ["--set", "floor.file=record.csv", "--out", str(tmp_path / "a")]) == 0
+    capsys.readouterr()
+    assert main(args + ["--set", "floor.file=missing.csv", "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].count("does not exist") == 1
+    assert f"looked for {tmp_path / 'missing.csv'}; a relative path is relative to the working directory" in err[0]

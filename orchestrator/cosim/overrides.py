@@ -143,11 +143,19 @@ def _delays(out: Overridden, delays: dict, label, parsed, put, bad) -> None:
 
 def attribute(messages, origins: dict) -> list:
     """Messages that begin with an overridden key ("instances.controller.step_size: ...")
-    named by the override instead ("--step controller=0.2: ...")."""
+    named by the override instead ("--step controller=0.2: ..."); a message of the file's
+    own key that names an overridden one ("analysis.start: 25 s must be before stop_time")
+    says which override set that ("...; stop_time set by --stop-time 3")."""
     out = []
     for m in messages:
         key = m.split(":", 1)[0]
-        out.append(origins[key] + m[len(key):] if key in origins else m)
+        if key in origins:
+            out.append(origins[key] + m[len(key):])
+            continue
+        named = [note for k, label in origins.items()
+                 if k != key and re.search(rf"(?<![\w.]){re.escape(k.rsplit('.', 1)[-1])}(?!\w)", m[len(key):])
+                 and (note := f"{k.rsplit('.', 1)[-1]} set by {label}") not in m]     # once, named again or not
+        out.append(m + (f" ({'; '.join(named)})" if named else ""))
     return out
 
 

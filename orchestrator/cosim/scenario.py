@@ -436,7 +436,7 @@ def _analysis(ck: _Checker, doc: dict, raw_instances: dict, stop) -> dict:
     signal = "" if signal is None else (ck.port(signal, "analysis.signal", raw_instances) or "")
     a_start = ck.time(analysis.get("start", 0), "analysis.start")
     if stop is not None and a_start is not None and a_start >= stop:
-        ck.problems.append(f"analysis.start: {analysis.get('start')!r} s must be before stop_time")
+        ck.problems.append(f"analysis.start: {analysis.get('start')!r} s must be before stop_time ({float(stop):g} s)")
     peak_floor = analysis.get("peak_floor", 0.01)
     if isinstance(peak_floor, bool) or not isinstance(peak_floor, (int, float)) or not 0.0 < peak_floor < 1.0:
         ck.problems.append(f"analysis.peak_floor: expected a fraction between 0 and 1 (exclusive), got {peak_floor!r}")

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import re
 import types
+from pathlib import Path
 
 from components.errors import ParameterError
 from components.pipo import N_MODES, TUSTIN
@@ -87,7 +88,9 @@ def _refusals(lf, params: dict) -> list:
         return []           # a value of the wrong type: the FMU's setter refuses it, named there
     try:
         if lf.md.modelName == "Excitation":
-            excitation.validated({k: v for k, v in values.items() if k in excitation.PARAMETERS}, read_file=True)
+            given = {k: v for k, v in values.items() if k in excitation.PARAMETERS}
+            present = bool(given.get("file")) and Path(given["file"]).is_file()     # a missing one: resolve_files
+            excitation.validated(given, read_file=present)
         else:
             spec.create(types.SimpleNamespace(experiment_start=0.0, **values))
     except ParameterError as exc:

@@ -2,7 +2,8 @@
 
 - ``resolve_files``: a scenario check that makes an Excitation instance's relative
   ``file`` (kind 5, a CSV table) a path relative to the scenario's own folder, as an
-  instance's ``fmu`` path is, and reports a missing file before anything runs. (The FMU
+  instance's ``fmu`` path is (one typed as an override: to the working directory), and
+  reports a missing file before anything runs. (The FMU
   itself opens the path it is given, relative to the host's working directory.)
 - ``ground_motion``: the ground displacement ``xg`` (m) and velocity ``vg`` (m/s) a plant
   sees, as functions of time for the continuous reference: from the model of the
@@ -33,21 +34,25 @@ def is_excitation(loaded) -> bool:
 
 
 def resolve_files(scn, loaded: dict) -> list:
-    """Make every Excitation ``file`` parameter relative to the scenario's folder; the
-    problems: a table (kind 5) whose file does not exist."""
+    """Make every Excitation ``file`` parameter an absolute path: a relative one from the
+    scenario file is relative to the scenario's folder, one given as an override (the
+    command line) to the working directory; the problems: a table (kind 5) whose file does
+    not exist."""
     problems = []
     for name, lf in loaded.items():
         params = scn.instances[name].parameters
         file = params.get("file")
         if not is_excitation(lf) or not isinstance(file, str) or not file:
             continue
+        typed = f"instances.{name}.parameters.file" in (getattr(scn, "origins", None) or {})
         path = Path(file).expanduser()
         if not path.is_absolute():
-            path = scn.base_dir() / path
+            path = (Path.cwd() if typed else scn.base_dir()) / path
             params["file"] = str(path)
         if parameter_value(lf, params, "kind") == model.Kind.TABLE and not path.is_file():
+            relative = "the working directory" if typed else "the scenario's folder"
             problems.append(f"instances.{name}.parameters.file: {file!r} does not exist "
-                            f"(looked for {path}; a relative path is relative to the scenario's folder)")
+                            f"(looked for {path}; a relative path is relative to {relative})")
     return problems
 
 
