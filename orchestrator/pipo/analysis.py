@@ -45,7 +45,8 @@ def log_decrement(t, x, start: float = 0.0, floor: float = 0.01) -> dict:
             break
         keep.append(i)
     if len(keep) < 3:
-        result["method"] = f"logarithmic decrement: only {len(keep)} positive peaks above {floor:.0%} of the largest"
+        peaks = "positive peak" if len(keep) == 1 else "positive peaks"
+        result["method"] = f"logarithmic decrement: only {len(keep)} {peaks} above {floor:.0%} of the largest"
         return result
     n = np.arange(len(keep), dtype=float)
     logs = np.log(amps[keep])

@@ -41,12 +41,19 @@ def _bode(axes, f, series) -> None:
     mag_ax.legend(fontsize=8)
 
 
+CONTROLLER_SPAN = 1e-4     # the controller's magnitude axis spans at most four decades below its peak
+
+
 def draw_controller(path: Path, curves: dict, model, title: str) -> None:
     fig, axes = new_figure(2, 1, size=(8, 6), sharex=True)
     period = f"T = {model.period * 1e3:g} ms, moving average {model.ma_window}" if model.period else "continuous"
     _bode(axes, curves["f_hz"], [(curves["controller"], "continuous, eq. 5", "C0", "-"),
                                  (curves["controller_sampled"], f"the FMU's discretisation ({period})", "C2", "--")])
     axes[0].set_title(f"{title}: PIPO controller u_cmd/x1, zeta_f = {model.zeta_f:g}")
+    mags = np.abs(np.concatenate([curves["controller"], curves["controller_sampled"]]))
+    mags = mags[np.isfinite(mags) & (mags > 0)]
+    if len(mags) and mags.min() < CONTROLLER_SPAN * mags.max():     # the Tustin zero at pi/T: cut, not drawn to 1e-18
+        axes[0].set_ylim(bottom=CONTROLLER_SPAN * mags.max())
     save_figure(fig, path)
 
 

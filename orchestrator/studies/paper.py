@@ -99,7 +99,7 @@ class Paper:
                                   f"{result.summary.get('error')}")
         self._keep(key, result)
         self.runs[key] = (scn, result)
-        self.log(f"  run {key:<28} damping {_f(result.summary['damping_ratio'])}  "
+        self.log(f"  run {key:<36} damping {_f(result.summary['damping_ratio'])}  "
                  f"({result.summary['wall_time_s']:.1f} s)")
         return scn, result
 
@@ -429,7 +429,7 @@ def make_paper(out: Path, log=print, simulate_fn=None, workers: int | None = Non
                     _make(p)
                 except BaseException:
                     for key in p.keep_finished():
-                        p.log(f"  kept {key:<27} (finished in a worker before the stop)")
+                        p.log(f"  kept {key:<35} (finished in a worker before the stop)")
                     raise
         else:
             _make(p)
