@@ -817,13 +817,30 @@ def main(argv=None) -> int:
     global _process_command, _called
     _process_command, _called = argv is None and not _called, True
     words = sys.argv[1:] if argv is None else list(argv)
-    args = make_parser(words).parse_args(words)
+    parser = make_parser(words)
+    args, extras = parser.parse_known_args(words)
+    if extras:
+        _refuse_extras(parser, args.command, extras)
     from .cosim import interrupts
     previous = interrupts.install()
     try:
         return _command(args)
     finally:
         interrupts.restore(previous)
+
+
+def _refuse_extras(parser, command: str, extras: list) -> None:
+    """Words the command does not take: its own usage and one line naming them, with the
+    closest of its options for a misspelt one (argparse's own would show the top usage)."""
+    import difflib
+    sub = next((a.choices[command] for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
+    options = [o for action in (sub or parser)._actions for o in action.option_strings if o.startswith("--")]
+    hints = []
+    for word in (w.split("=", 1)[0] for w in extras if w.startswith("--")):
+        longer = sorted((o for o in options if o.startswith(word + "-")), key=len)     # --stop: --stop-time
+        near = longer[:1] or difflib.get_close_matches(word, options, n=1, cutoff=0.75)
+        hints += [f"{word}: did you mean {near[0]}?"] if near else []
+    (sub or parser).error(f"unrecognized arguments: {' '.join(extras)}" + (f" ({'; '.join(hints)})" if hints else ""))
 
 
 def entry() -> None:

@@ -424,3 +424,18 @@ def test_a_folder_named_as_a_built_in_scenario_does_not_hide_it(fmu_dir, tmp_pat
     assert main(["show", "./sdof-paper"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "'./sdof-paper' is a folder, not a scenario file" in err[0]
+
+
+def test_an_unknown_option_gets_the_commands_usage_and_the_closest_option(capsys):
+    """No abbreviations (``--stop`` is not ``--stop-time``); an unknown word is refused with
+    the command's own usage, exit 2, and the option meant when one is close."""
+    with pytest.raises(SystemExit) as stop:
+        main(["run", "sdof-paper", "--stop", "3"])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert "usage: pipo-cosim run" in err
+    assert err.strip().splitlines()[-1] == ("pipo-cosim run: error: unrecognized arguments: --stop 3 "
+                                           "(--stop: did you mean --stop-time?)")
+    with pytest.raises(SystemExit):
+        main(["sweep", "sdof-paper", "--worker", "2"])
+    assert capsys.readouterr().err.strip().endswith("(--worker: did you mean --workers?)")
