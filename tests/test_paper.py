@@ -202,3 +202,26 @@ def test_paper_refuses_isolate_with_workers(capsys, tmp_path):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--workers 2: with --isolate" in err[0]
     assert not (tmp_path / "p").exists()
+
+
+def test_a_paper_over_an_earlier_one_leaves_none_of_its_files(fmu_dir, tmp_path, monkeypatch):
+    """``paper --out`` a folder with an earlier paper in it: the files that paper's
+    status.json lists, its table and its runs go before the new one starts, so a stopped
+    new paper shows only what it made; a file of the user's stays."""
+    from orchestrator.studies import paper
+    (tmp_path / "runs" / "sdof-paper").mkdir(parents=True)
+    (tmp_path / "runs" / "sdof-paper" / "summary.json").write_text("{}")
+    (tmp_path / "fig99_old.png").write_bytes(b"old")
+    (tmp_path / "paper.md").write_text("old")
+    (tmp_path / "notes.txt").write_text("mine")
+    (tmp_path / "status.json").write_text(json.dumps({"complete": True, "rows": 4, "figures": ["fig99_old.png"]}))
+
+    def stopped(p):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(paper, "_make", stopped)
+    with pytest.raises(KeyboardInterrupt):
+        paper.make_paper(tmp_path, log=None, workers=1)
+    assert not (tmp_path / "fig99_old.png").exists() and not (tmp_path / "runs" / "sdof-paper").exists()
+    assert (tmp_path / "notes.txt").read_text() == "mine"
+    assert json.loads((tmp_path / "status.json").read_text()) == {"complete": False, "rows": 0, "figures": []}
+    assert (tmp_path / "paper.md").read_text() != "old"          # the new, stopped paper's table

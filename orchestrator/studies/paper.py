@@ -74,7 +74,33 @@ class Paper:
         self.started: dict = {}                   # key -> the future of a run in a worker
         self.rows: list = []
         self.figures: list = []
+        cleared = self._clear_previous()
+        if cleared:
+            self.log(f"  cleared the previous paper in {self.out} ({cleared} files it listed in status.json)")
         (self.out / "runs").mkdir(parents=True, exist_ok=True)
+
+    def _clear_previous(self) -> int:
+        """The files of an earlier paper in ``out`` (its status.json names its figures; its
+        runs are the plan's), removed so that none is taken for this one's; others stay.
+        How many were removed."""
+        status = self.out / "status.json"
+        try:
+            figures = json.loads(status.read_text()).get("figures") or []
+        except (OSError, ValueError, AttributeError):
+            return 0
+        import shutil
+        files = [self.out / str(n) for n in figures] + [self.out / n for n in ("paper.md", "paper.csv", "status.json")]
+        gone = 0
+        for f in files:
+            if f.is_file() and f.parent == self.out:
+                f.unlink()
+                gone += 1
+        for key in self.plan:
+            folder = self.out / "runs" / key
+            if folder.is_dir():
+                shutil.rmtree(folder)
+                gone += 1
+        return gone
 
     # ------------------------------------------------------------ runs
     def start_all(self, pool) -> None:
