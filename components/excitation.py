@@ -328,7 +328,7 @@ def validated(params: dict, read_file: bool = False) -> tuple:
         if isinstance(default, float):
             p[name] = float(p[name])
     _check(kind, p)
-    if read_file and kind == Kind.TABLE:
+    if kind == Kind.TABLE and (read_file or not p["file"]):     # no file named: refused without reading
         read_table(p["file"])
     return kind, p
 

@@ -509,3 +509,33 @@ def test_a_table_given_on_the_command_line_is_relative_to_the_working_directory(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].count("does not exist") == 1
     assert f"looked for {tmp_path / 'missing.csv'}; a relative path is relative to the working directory" in err[0]
+
+
+def test_a_table_without_a_file_and_a_sine_that_starts_late(fmu_dir, tmp_path, capsys):
+    """kind 5 with no file named is bad input before anything runs; a sine that starts at
+    5 s is measured from its start, not from analysis.start (the silent seconds before it
+    would make the ratio and its drift meaningless)."""
+    assert main(["run", "sdof-ground-sine", "--stop-time", "1", "--analysis-start", "0.5",
+                 "--set", "floor.kind=5", "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "kind 5 (table) needs a CSV file" in err[0]
+    assert main(["run", "sdof-ground-sine", "--stop-time", "8", "--analysis-start", "1", "--no-plot",
+                 "--set", "floor.start_time=5", "--out", str(tmp_path / "b")]) == 0
+    text = (tmp_path / "b" / "summary.json").read_text()
+    assert "Infinity" not in text
+    tr = json.loads(text)["transmissibility"]
+    assert all(d is not None for d in tr["bare"]["drift"])
+
+
+def test_an_override_is_named_only_beside_its_own_instance():
+    """``overrides.attribute``: a problem of the file's ``bare`` plant that mentions m1 is
+    not blamed on ``--set plant.m1=2`` (another instance's), while one that mentions
+    stop_time names ``--stop-time 3`` (the whole scenario's)."""
+    from orchestrator.cosim.overrides import attribute
+    origins = {"instances.plant.parameters.m1": "--set plant.m1=2", "simulation.stop_time": "--stop-time 3"}
+    got = attribute(["instances.bare.parameters.m1: m1 = 0.0 kg must be > 0",
+                     "instances.plant.parameters.k1: k1 = -1 N/m must be >= 0 (m1 too)",
+                     "analysis.start: 25 s must be before stop_time (3 s)"], origins)
+    assert got == ["instances.bare.parameters.m1: m1 = 0.0 kg must be > 0",
+                   "instances.plant.parameters.k1: k1 = -1 N/m must be >= 0 (m1 too) (m1 set by --set plant.m1=2)",
+                   "analysis.start: 25 s must be before stop_time (3 s) (stop_time set by --stop-time 3)"]

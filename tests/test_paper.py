@@ -225,3 +225,22 @@ def test_a_paper_over_an_earlier_one_leaves_none_of_its_files(fmu_dir, tmp_path,
     assert (tmp_path / "notes.txt").read_text() == "mine"
     assert json.loads((tmp_path / "status.json").read_text()) == {"complete": False, "rows": 0, "figures": []}
     assert (tmp_path / "paper.md").read_text() != "old"          # the new, stopped paper's table
+
+
+def test_clearing_an_earlier_paper_keeps_to_its_own_files(fmu_dir, tmp_path):
+    """``Paper._clear_previous``: a status.json whose figures are not a list of plain names
+    removes none of them; a run folder that is a link is unlinked, its target kept."""
+    from orchestrator.studies.paper import Paper
+    for name in ("a", "b", "keep.png"):
+        (tmp_path / name).write_text("mine")
+    target = tmp_path / "elsewhere"
+    (target / "inside").mkdir(parents=True)
+    (tmp_path / "runs").mkdir()
+    (tmp_path / "runs" / "sdof-paper").symlink_to(target)
+    (tmp_path / "status.json").write_text(json.dumps({"figures": "ab"}))
+    Paper(tmp_path, log=None)
+    assert all((tmp_path / n).read_text() == "mine" for n in ("a", "b", "keep.png"))
+    (tmp_path / "status.json").write_text(json.dumps({"figures": ["../a", "/etc/passwd", "keep.png"]}))
+    Paper(tmp_path, log=None)
+    assert (tmp_path / "a").exists() and not (tmp_path / "keep.png").exists()
+    assert not (tmp_path / "runs" / "sdof-paper").exists() and (target / "inside").is_dir()

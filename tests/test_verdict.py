@@ -28,7 +28,7 @@ def test_analyze_check_follows_the_loop_as_scheduled(fmu_dir, capsys):
     assert main(["analyze", "sdof-paper", "--delay", "controller.x=0.12", "--check"]) == 1
     out = capsys.readouterr().out
     assert "verdict: UNSTABLE for the loop as scheduled (sampled model" in out
-    assert "ideal continuous loop (no sampling, no delay; eq. 23-24): STABLE" in out
+    assert "continuous loop (no sampling, no delay; eq. 23-24): STABLE" in out
     assert main(["analyze", "sdof-paper", "--delay", "controller.x=0.05", "--check"]) == 0
     assert "verdict: STABLE for the loop as scheduled" in capsys.readouterr().out
 

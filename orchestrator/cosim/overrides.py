@@ -153,10 +153,20 @@ def attribute(messages, origins: dict) -> list:
             out.append(origins[key] + m[len(key):])
             continue
         named = [note for k, label in origins.items()
-                 if k != key and re.search(rf"(?<![\w.]){re.escape(k.rsplit('.', 1)[-1])}(?!\w)", m[len(key):])
+                 if k != key and _related(k, key)
+                 and re.search(rf"(?<![\w.]){re.escape(k.rsplit('.', 1)[-1])}(?!\w)", m[len(key):])
                  and (note := f"{k.rsplit('.', 1)[-1]} set by {label}") not in m]     # once, named again or not
         out.append(m + (f" ({'; '.join(named)})" if named else ""))
     return out
+
+
+def _related(overridden: str, key: str) -> bool:
+    """Whether a message about ``key`` may be about the ``overridden`` key it names: a key
+    of the whole scenario (``simulation.stop_time``), or one of the same instance."""
+    if not overridden.startswith(("instances.", "connections")):
+        return True
+    parts = key.split(".")
+    return key.startswith("instances.") and len(parts) > 1 and overridden.startswith(f"instances.{parts[1]}.")
 
 
 def attributed_error(exc: InputError, origins: dict, where: str | None) -> InputError:

@@ -251,17 +251,17 @@ def sine_amplitude(t, x, frequency_hz: float, start: float = 0.0) -> complex:
     return _sine_fit(t, x, frequency_hz, first, t[-1])
 
 
-def sine_drift(t, x, frequency_hz: float, start: float = 0.0) -> float:
+def sine_drift(t, x, frequency_hz: float, start: float = 0.0) -> float | None:
     """How far x is from a steady sine over the window of ``sine_amplitude``: the relative
     change of its amplitude from the window's first whole period to its last (0: steady;
     0.1: the last period's amplitude is 10 % above the first's). 0 for a window of one
-    period."""
+    period; None when x is at rest in the first."""
     t, x, first, period = _whole_periods(t, x, frequency_hz, start)
     if t[-1] - first < 2.0 * period - 1e-9:
         return 0.0
     early = abs(_sine_fit(t, x, frequency_hz, first, first + period))
     late = abs(_sine_fit(t, x, frequency_hz, t[-1] - period, t[-1]))
-    return late / early - 1.0 if early > 0 else math.inf
+    return late / early - 1.0 if early > 0 else None
 
 
 def _whole_periods(t, x, frequency_hz: float, start: float) -> tuple:

@@ -53,7 +53,9 @@ def frequency_grid(model, points: int = 800) -> np.ndarray:
     grid = [np.geomspace(low / 20.0, top, points)]
     for w, zeta in light_poles(model):
         half = PEAK_HALF_WIDTHS * max(zeta, 1e-6) * w
-        grid.append(np.linspace(max(w - half, low / 20.0), min(w + half, top), PEAK_POINTS))
+        lo, hi = max(w - half, low / 20.0), min(w + half, top)
+        if lo < hi:                          # a pole beyond the grid's ends gets none
+            grid.append(np.linspace(lo, hi, PEAK_POINTS))
     return np.unique(np.concatenate(grid))
 
 

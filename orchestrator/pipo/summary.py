@@ -92,17 +92,21 @@ def transmissibility_summary(system, t, signals: dict) -> dict | None:
         w = np.array([2.0 * np.pi * drive.frequency_hz])
         floors = [signals[f"{plant}.x{i}"] for i in range(1, plant_dofs(system.loaded[plant]) + 1)
                   if f"{plant}.x{i}" in signals]
+        begin = max(start, drive.start_time)          # not before the sine starts
         try:
-            a_ref = sine_amplitude(t, ref, drive.frequency_hz, start)
-            ratios = [sine_amplitude(t, x, drive.frequency_hz, start) / a_ref for x in floors]
-            drift = [sine_drift(t, x, drive.frequency_hz, start) for x in floors]
-        except (ValueError, ZeroDivisionError, np.linalg.LinAlgError) as exc:
+            a_ref = sine_amplitude(t, ref, drive.frequency_hz, begin)
+            if a_ref == 0:
+                unmeasured[plant] = f"the ground does not move ({drive.instance}'s sine has no amplitude)"
+                continue
+            ratios = [sine_amplitude(t, x, drive.frequency_hz, begin) / a_ref for x in floors]
+            drift = [sine_drift(t, x, drive.frequency_hz, begin) for x in floors]
+        except (ValueError, np.linalg.LinAlgError) as exc:
             unmeasured[plant] = str(exc)
             continue
         entry = {"frequency_hz": drive.frequency_hz, "excitation": drive.instance, "controlled": plant == roles.plant
                  and roles.loop, "measured": [float(abs(r)) for r in ratios],
                  "measured_phase_deg": [float(np.degrees(np.angle(r))) for r in ratios],
-                 "drift": [float(d) for d in drift]}
+                 "drift": [None if d is None else float(d) for d in drift]}
         try:
             with np.errstate(all="ignore"):
                 entry.update(_theory_transmissibility(system, plant, roles, w))
@@ -377,7 +381,7 @@ def forced_lines(s: dict) -> list:
         lines.append(f"x1/xg          {plant}: {tr['measured'][0]:.5g} at {tr['frequency_hz']:.4g} Hz "
                      f"(theory: {theory})")
         drift = (tr.get("drift") or [0.0])[0]
-        if abs(drift) > STEADY_DRIFT:
+        if drift is not None and abs(drift) > STEADY_DRIFT:
             lines.append(f"               not steady yet: x1's amplitude changes by {drift:+.1%} from the window's "
                          f"first period to its last; a later analysis.start (--analysis-start) measures the steady state")
     return lines

@@ -258,7 +258,7 @@ def format_verdict(rep: dict) -> list:
     if v["other_roots"]:
         lines.append(f"  and {v['other_roots']} roots of the delay line and the sampling, least damped: "
                      f"{_roots_text(v['least_damped_other'][:1])}")
-    lines.append(f"ideal continuous loop (no sampling, no delay; eq. 23-24): {'STABLE' if cont['stable'] else 'UNSTABLE'}, "
+    lines.append(f"continuous loop (no sampling, no delay; eq. 23-24): {'STABLE' if cont['stable'] else 'UNSTABLE'}, "
                  f"largest real part of the closed-loop eigenvalues {cont['max_real_part']:.4g} 1/s; "
                  f"actuator: {rep['actuator']}")
     if "gain_margin_upper" in rep:
@@ -269,7 +269,7 @@ def format_verdict(rep: dict) -> list:
 def radius_text(r: float) -> str:
     """A sampled loop's spectral radius, to the digits that say which side of 1 it is on:
     six decimals, or nine and its distance from 1 where six would round it to 1."""
-    if abs(r - 1.0) >= 5e-7:
+    if not math.isfinite(r) or abs(r - 1.0) >= 5e-7:
         return f"{r:.6f}"
     return f"{r:.9f} (1 {'-' if r < 1.0 else '+'} {abs(1.0 - r):.2g})" if r != 1.0 else "1 exactly"
 
@@ -286,7 +286,7 @@ def _margins_line(rep: dict) -> str:
     delay = lambda v: "none" if v is None else f"{v * 1e3:.4g} ms"                          # noqa: E731
     lower = [rep["gain_margin_lower"][side] for side in ("scheduled", "continuous")]
     reversed_note = " (below 0: only with the gains' sign reversed)" if any(v is not None and v < 0 for v in lower) else ""
-    return (f"margins (as scheduled | ideal continuous): gains up {pair('gain_margin_upper', gain)}, down to "
+    return (f"margins (as scheduled | continuous): gains up {pair('gain_margin_upper', gain)}, down to "
             f"{pair('gain_margin_lower', gain)}{reversed_note}; delay {pair('delay_margin_s', delay)} more; "
             + _crossovers_text(rep))
 
@@ -296,12 +296,11 @@ def _crossovers_text(rep: dict) -> str:
     +1 at 0 deg of this positive-feedback loop, with the lag that would reach it (what a
     delay adds, the delay margin's angle)."""
     crossings = (rep.get("crossovers") or {}).get("scheduled")
-    if crossings is None:
-        phases = (rep.get("phase_margins_deg") or {}).get("scheduled")
-        return "phase lag to +1 at the crossovers " + (", ".join(f"{p:.1f}" for p in phases or []) or "none") + " deg"
+    if crossings is None:                    # no margins of an unstable loop
+        return "gain crossovers: -"
     if not crossings:
         return "no gain crossover"
-    return ("L's phase at the gain crossovers (+1 at 0 deg): "
+    return ("L's phase at the gain crossovers as scheduled (+1 at 0 deg): "
             + ", ".join(f"{c['phase_deg']:+.1f} deg at {c['hz']:.4g} Hz ({c['margin_deg']:.1f} deg of lag reach +1)"
                         for c in crossings))
 

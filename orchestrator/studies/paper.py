@@ -76,28 +76,32 @@ class Paper:
         self.figures: list = []
         cleared = self._clear_previous()
         if cleared:
-            self.log(f"  cleared the previous paper in {self.out} ({cleared} files it listed in status.json)")
+            self.log(f"  cleared the previous paper in {self.out} ({cleared} of its files and run folders)")
         (self.out / "runs").mkdir(parents=True, exist_ok=True)
 
     def _clear_previous(self) -> int:
         """The files of an earlier paper in ``out`` (its status.json names its figures; its
         runs are the plan's), removed so that none is taken for this one's; others stay.
-        How many were removed."""
-        status = self.out / "status.json"
+        How many files and run folders were removed."""
         try:
-            figures = json.loads(status.read_text()).get("figures") or []
+            figures = json.loads((self.out / "status.json").read_text()).get("figures")
         except (OSError, ValueError, AttributeError):
             return 0
+        if not isinstance(figures, list):
+            return 0
         import shutil
-        files = [self.out / str(n) for n in figures] + [self.out / n for n in ("paper.md", "paper.csv", "status.json")]
+        names = [n for n in figures if isinstance(n, str) and n and Path(n).name == n]     # plain names here
         gone = 0
-        for f in files:
-            if f.is_file() and f.parent == self.out:
+        for f in [self.out / n for n in names + ["paper.md", "paper.csv", "status.json"]]:
+            if f.is_file() and not f.is_symlink():
                 f.unlink()
                 gone += 1
         for key in self.plan:
             folder = self.out / "runs" / key
-            if folder.is_dir():
+            if folder.is_symlink():
+                folder.unlink()
+                gone += 1
+            elif folder.is_dir():
                 shutil.rmtree(folder)
                 gone += 1
         return gone
