@@ -238,3 +238,17 @@ def test_the_grid_draws_each_light_peak_at_its_height(fmu_dir, name):
         fine = np.linspace(w * (1 - 4 * zeta), w * (1 + 4 * zeta), 100 * len(near))
         for response in responses:
             assert response(near).max() >= 0.995 * response(fine).max(), (w, zeta)
+
+
+def test_solve_at_with_several_right_hand_sides_is_one_solve_each():
+    """``linear.solve_at`` with an (m, n, 2) right-hand side: each column the same numbers,
+    bit for bit, as its own solve (LAPACK's getrs treats each column alone), which
+    ``SampledLoop.plant_transfer`` relies on to solve both command columns at once."""
+    from orchestrator.pipo.linear import solve_at
+    rng = np.random.default_rng(7)
+    a = rng.standard_normal((6, 6))
+    s = 1j * rng.uniform(1.0, 50.0, 3000)
+    rhs = rng.standard_normal((3000, 6, 2)) + 1j * rng.standard_normal((3000, 6, 2))
+    both = solve_at(s, a, rhs, block_bytes=1 << 16)
+    for col in range(2):
+        assert np.array_equal(both[..., col], solve_at(s, a, rhs[:, :, col], block_bytes=1 << 16))

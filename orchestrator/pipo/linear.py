@@ -276,19 +276,26 @@ class LoopModel:
 
 def solve_at(s, a, rhs, block_bytes: int = SOLVE_BLOCK_BYTES) -> np.ndarray:
     """x_k with (s_k I - a) x_k = rhs_k for every complex s_k of the flat array ``s``
-    (``rhs``: one row per s_k): shape (len(s), n). One batched LAPACK solve per block of
-    frequencies (at most ``block_bytes`` of matrices), each matrix by the same ``gesv`` as a
-    single ``np.linalg.solve``, so the numbers are those of a loop over the frequencies."""
+    (``rhs``: one row per s_k, of n values or of n x k, k right-hand sides): shape
+    (len(s), n) or (len(s), n, k). One batched LAPACK solve per block of frequencies (at
+    most ``block_bytes`` of matrices), each matrix by the same ``gesv`` as a single
+    ``np.linalg.solve``, so the numbers are those of a loop over the frequencies (and, for
+    several right-hand sides, those of one solve each: LAPACK's ``getrs`` treats each column
+    alone)."""
     a = np.asarray(a)
     n = a.shape[0]
-    out = np.empty((len(s), n), complex)
+    rhs = np.asarray(rhs)
+    columns = rhs.ndim == 3
+    out = np.empty((len(s), n) + rhs.shape[2:], complex)
     if n == 0:
         return out
     eye = np.eye(n)
     step = max(1, block_bytes // (16 * n * n))
     for i in range(0, len(s), step):
         si = s[i:i + step]
-        out[i:i + step] = np.linalg.solve(si[:, None, None] * eye - a, rhs[i:i + step, :, None])[..., 0]
+        part = rhs[i:i + step] if columns else rhs[i:i + step, :, None]
+        x = np.linalg.solve(si[:, None, None] * eye - a, part)
+        out[i:i + step] = x if columns else x[..., 0]
     return out
 
 

@@ -247,8 +247,7 @@ class SampledLoop:
             powers = np.vander(1.0 / part, len(blocks), increasing=True)      # z^-b
             flat_blocks = stacked.reshape(len(blocks), -1)
             rhs = (powers.real @ flat_blocks + 1j * (powers.imag @ flat_blocks)).reshape(part.size, *stacked.shape[1:])
-            for col in range(2):
-                out[lo:lo + 2048, col] = solve_at(part, az, rhs[:, :, col])[:, 0]
+            out[lo:lo + 2048] = solve_at(part, az, rhs)[:, 0, :]          # both commands' columns in one solve
         return out.reshape(z.shape + (2,))
 
     def controller_transfer(self, z) -> np.ndarray:
