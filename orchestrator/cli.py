@@ -175,9 +175,13 @@ def cmd_info(args) -> int:
     """``info FMU_OR_NAME``: a built FMU by model name or any .fmu file (``cosim.info``)."""
     from .cosim.fmu_access import open_fmu
     from .cosim.info import describe_fmu
-    from .pipo.builtin import fmu_resolver
-    path = fmu_resolver(build=True, log=print)(args.fmu, Path.cwd())
-    loaded = open_fmu(path, args.fmu)
+    from .pipo.builtin import builtin_names, fmu_resolver
+    spec = str(args.fmu)
+    if spec in builtin_names() or Path(spec).suffix.lower() in (".toml", ".ssp", ".ssd"):
+        raise InputError(f"{spec!r} is a scenario, not an FMU: `pipo-cosim show {spec}` prints its system, "
+                         "`info` takes an FMU (a built one by model name, or a .fmu file)")
+    path = fmu_resolver(build=True, log=print)(spec, Path.cwd())
+    loaded = open_fmu(path, spec)
     try:
         print(describe_fmu(loaded))
     finally:

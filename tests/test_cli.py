@@ -439,3 +439,36 @@ def test_an_unknown_option_gets_the_commands_usage_and_the_closest_option(capsys
     with pytest.raises(SystemExit):
         main(["sweep", "sdof-paper", "--worker", "2"])
     assert capsys.readouterr().err.strip().endswith("(--worker: did you mean --workers?)")
+
+
+def test_two_signals_at_once_are_one_request(monkeypatch):
+    """``interrupts``: a second signal within SAME_REQUEST_S of the first (``timeout -s INT``
+    signals the command and its group: one stop, delivered twice) is the same request; a
+    later one exits at once (status 130)."""
+    from orchestrator.cosim import interrupts
+    clock = [100.0]
+    monkeypatch.setattr(interrupts.time, "monotonic", lambda: clock[0])
+    exits = []
+    monkeypatch.setattr(interrupts.os, "_exit", lambda code: exits.append(code))
+    previous = interrupts.install()
+    try:
+        interrupts._handler(signal.SIGINT, None)
+        clock[0] += 0.01
+        interrupts._handler(signal.SIGINT, None)
+        assert interrupts.requested and exits == []
+        clock[0] += 1.0
+        interrupts._handler(signal.SIGINT, None)
+        assert exits == [130]
+    finally:
+        interrupts.restore(previous)
+
+
+def test_the_wrong_kind_of_file_is_named(fmu_dir, tmp_path, capsys):
+    """An FMU given where a scenario is expected, a scenario given to ``info``, and an
+    export that leaves out [[expect]]: each said in one line that names the right command."""
+    assert main(["show", str(fmu_dir / "Plant1DOF.fmu")]) == 2
+    assert "an FMU, not a scenario: `pipo-cosim info` describes an FMU" in capsys.readouterr().err
+    assert main(["info", "sdof-paper"]) == 2
+    assert "'sdof-paper' is a scenario, not an FMU: `pipo-cosim show sdof-paper`" in capsys.readouterr().err
+    assert main(["export-ssp", "sdof-paper", str(tmp_path / "s.ssp")]) == 0
+    assert "[[expect]] entries have no SSP form and are not in the archive" in capsys.readouterr().err

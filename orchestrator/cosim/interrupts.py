@@ -5,36 +5,44 @@ Python code called from pythonfmu's C++ side: an exception there corrupts the in
 So the command line installs ``install()``: a signal only sets ``requested``; the stepping
 loop (``algorithm.Stepper``) and the sweep's waiting loop check it between FMI calls and
 raise KeyboardInterrupt there, in the master's own code. A second signal exits at once
-(status 130) without writing more.
+(status 130) without writing more; one within ``SAME_REQUEST_S`` of the first is the same
+request (``timeout -s INT`` and a terminal signal both the command and its process group,
+so one stop can arrive twice at once).
 """
 from __future__ import annotations
 
 import os
 import signal
+import time
 from contextlib import contextmanager
 
+SAME_REQUEST_S = 0.5          # s: a signal this soon after the first is the same request
 requested = False
+_first_at = None              # monotonic time (s) of the first signal
 
 
 def _handler(signum, frame):
-    global requested
+    global requested, _first_at
+    now = time.monotonic()
     if requested:
+        if _first_at is not None and now - _first_at < SAME_REQUEST_S:
+            return
         os._exit(130)
-    requested = True
+    requested, _first_at = True, now
 
 
 def install() -> dict:
     """Install the handlers; returns the previous ones for ``restore``."""
-    global requested
-    requested = False
+    global requested, _first_at
+    requested, _first_at = False, None
     return {sig: signal.signal(sig, _handler) for sig in (signal.SIGINT, signal.SIGTERM)}
 
 
 def restore(previous: dict) -> None:
-    global requested
+    global requested, _first_at
     for sig, handler in previous.items():
         signal.signal(sig, handler)
-    requested = False
+    requested, _first_at = False, None
 
 
 def check() -> None:

@@ -462,7 +462,10 @@ def scenario_times(scn: Scenario) -> list:
 
 
 def read_scenario_file(source: Path) -> dict:
-    """The parsed document of a scenario TOML file."""
+    """The parsed document of a scenario TOML file (an FMU given in its place: said so)."""
+    if Path(source).suffix.lower() == ".fmu":
+        raise InputError("an FMU, not a scenario: `pipo-cosim info` describes an FMU; a scenario (.toml, .ssp, "
+                         ".ssd) names FMUs in its [instances]", str(source))
     try:
         text = Path(source).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:

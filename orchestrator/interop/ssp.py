@@ -67,6 +67,9 @@ def _warnings(scn) -> list:
     if scn.algorithm.value != "jacobi":
         out.append(f"the {scn.algorithm.value} schedule has no SSP form: other tools use their own "
                    "(libcosim and Ecos: fixed-step, all instances step together)")
+    if scn.expectations:
+        out.append(f"the {len(scn.expectations)} [[expect]] entries have no SSP form and are not in the archive: "
+                   "`pipo-cosim test` runs them from the .toml file")
     return out
 
 
