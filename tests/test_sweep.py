@@ -455,3 +455,13 @@ def test_a_range_with_two_parts_says_what_a_range_is(capsys):
         main(["sweep", "--grid", "controller.g1=0.1,0.2", "--workers", "0"])
     assert stop.value.code == 2
     assert "--workers: 0 worker processes: at least 1" in capsys.readouterr().err
+
+
+def test_a_problem_of_every_point_is_said_once(fmu_dir, tmp_path):
+    """An axis misspelt is the same problem at every point: said once, for every point,
+    where a problem of one point is named by its point."""
+    spec = _spec(("controller.stepsize", "1e-3,2e-3"), ("controller.g1", "0.1,0.2"))
+    with pytest.raises(InputError) as err:
+        check_spec(spec)
+    assert err.value.problems == ["every point (4): axis controller.stepsize: 'controller' (PIPOController) "
+                                  "has no parameter 'stepsize'"]

@@ -97,6 +97,20 @@ def _units(spec, loaded) -> dict:
     return out
 
 
+def _shared_once(per_point: list) -> list:
+    """The points' problems, each named by its point; one that every point has (an axis
+    misspelt: the same but for the axis's value) once, for every point."""
+    def bare(problem: str) -> str:          # "axis X = v: words" -> "axis X: words"
+        return re.sub(r"^(axis \S+) = [^:]*:", r"\1:", problem)
+    sets = [{bare(p) for p in found} for _, found in per_point]
+    common = set.intersection(*sets) if len(sets) > 1 else set()
+    out = [f"every point ({len(per_point)}): {p}" for p in dict.fromkeys(bare(q) for q in per_point[0][1])
+           if p in common]
+    for where, found in per_point:
+        out.extend(f"{where}: {p}" for p in found if bare(p) not in common)
+    return out
+
+
 def check_spec(spec: SweepSpec, strict_times: bool = False) -> tuple:
     """Every point's scenario built and checked, against the FMUs opened once, with the
     study's checks and its clock; all problems reported at once, each naming its point.
@@ -110,6 +124,7 @@ def check_spec(spec: SweepSpec, strict_times: bool = False) -> tuple:
         raise InputError(problems + exc.problems, exc.where or "sweep") from None
     warnings, label = dict.fromkeys(base.warnings), _axis_label(spec)
     points = spec.points()
+    per_point = []
     with system:
         for i, values in enumerate(points, start=1):
             try:
@@ -120,8 +135,9 @@ def check_spec(spec: SweepSpec, strict_times: bool = False) -> tuple:
             except InputError as exc:
                 found = exc.problems
             where = ", ".join(f"{a.name} = {display(v)}" for a, v in zip(spec.axes, values))
-            problems.extend(f"point {i} of {len(points)} ({where}): {p}" for p in found)
+            per_point.append((f"point {i} of {len(points)} ({where})", found))
         units = _units(spec, system.loaded)
+    problems += _shared_once(per_point)
     if problems:
         raise InputError(problems, "sweep")
     return list(warnings), units
