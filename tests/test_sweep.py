@@ -154,6 +154,7 @@ def test_interrupt_keeps_rows_and_rerun_skips_them(fmu_dir, tmp_path):
     with pytest.raises(KeyboardInterrupt):
         run_sweep(spec, tmp_path, workers=1, log=None, on_row=stop_after_first)
     assert len(_rows(tmp_path)) == 1
+    assert "1 run of the 3 points (the sweep was stopped" in (tmp_path / "sweep.md").read_text()
     again = []
     rows = run_sweep(spec, tmp_path, workers=1, log=None, on_row=lambda r: again.append(r["point"]))
     assert len(rows) == 3 and len(again) == 2 and seen[0] not in again

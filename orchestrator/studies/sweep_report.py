@@ -65,7 +65,11 @@ def _cell(r) -> str:
 def write_pivot(out: Path, spec, rows: list) -> None:
     """sweep.md (see the module's docstring)."""
     multi = [a for a in spec.axes if len(a.values) > 1]
-    lines = [f"# sweep of {spec.scenario}", "", f"{len(rows)} run{'s' if len(rows) != 1 else ''}; columns as in "
+    total = len(spec.points())
+    done = f"{len(rows)} run{'s' if len(rows) != 1 else ''}" + (
+        f" of the {total} points (the sweep was stopped: rerun with the same --out to finish it)"
+        if len(rows) < total else "")
+    lines = [f"# sweep of {spec.scenario}", "", f"{done}; columns as in "
              "sweep.csv (swept values rounded there; exact in sweep.json).", ""]
     ax_r, ax_c = (multi + [None, None])[:2]
     if ax_r is None and spec.axes:
