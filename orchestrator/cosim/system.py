@@ -30,7 +30,8 @@ def resolve_path(spec: str, base_dir: Path) -> Path:
     return path if path.is_absolute() else (base_dir / path)
 
 
-def _type_ok(var_type: str, value) -> bool:
+def type_ok(var_type: str, value) -> bool:
+    """Whether ``value`` is one a variable of the FMI type ``var_type`` takes as it is."""
     if var_type == "Real":
         return isinstance(value, (int, float)) and not isinstance(value, bool)
     if var_type in ("Integer", "Enumeration"):
@@ -135,7 +136,7 @@ def check_system(scn: Scenario, loaded: dict) -> None:
                             and u.variability != "constant"]
                 problems.append(f"{w}: '{pname}' is a {v.variability} {v.causality}; only parameters and inputs can "
                                 f"be set{closest(pname, settable)}")
-            elif not _type_ok(v.type, value):
+            elif not type_ok(v.type, value):
                 problems.append(f"{w}: expected {_a(v.type)}, got {value!r}")
             else:
                 problems.extend(_range_problems(w, v, value))
@@ -163,7 +164,7 @@ def check_system(scn: Scenario, loaded: dict) -> None:
             problems.append(f"{w}: parameter is {v.variability}, only tunable parameters can change during a run")
         if ev.target in connected:
             problems.append(f"{w}: input is connected; an event cannot override a connection")
-        if not _type_ok(v.type, ev.value):
+        if not type_ok(v.type, ev.value):
             problems.append(f"{w}: expected {_a(v.type)}, got {ev.value!r}")
         else:
             problems.extend(_range_problems(w, v, ev.value))

@@ -21,6 +21,7 @@ from components.errors import ParameterError
 from components.pipo import N_MODES, TUSTIN
 
 from ..cosim.fmu_access import parameter_value
+from ..cosim.system import type_ok
 
 from .roles import CONTROLLER, value
 
@@ -83,9 +84,8 @@ def _refusals(lf, params: dict) -> list:
         return []
     values = {v.name: parameter_value(lf, params, v.name) for v in spec.variables if v.name in lf.variables}
     values = {k: v for k, v in values.items() if v is not None}        # the outputs have no start value
-    kinds = {v.name: v.kind for v in spec.variables}
-    if not all(_of_kind(value, kinds[name]) for name, value in values.items()):
-        return []           # a value of the wrong type: the FMU's setter refuses it, named there
+    if not all(type_ok(lf.variables[name].type, value) for name, value in values.items()):
+        return []           # a value of the wrong type: the system's own check names it
     try:
         if lf.md.modelName == "Excitation":
             given = {k: v for k, v in values.items() if k in excitation.PARAMETERS}
@@ -99,13 +99,3 @@ def _refusals(lf, params: dict) -> list:
         return []
     return []
 
-
-def _of_kind(value, kind: str) -> bool:
-    """Whether ``value`` is one the FMU's variable of ``kind`` (Real, Integer, Boolean,
-    String) takes as it is."""
-    if kind == "Boolean":
-        return isinstance(value, bool)
-    if kind == "String":
-        return isinstance(value, str)
-    number = isinstance(value, (int, float)) and not isinstance(value, bool)
-    return number and (kind == "Real" or float(value).is_integer())
