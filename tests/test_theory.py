@@ -181,18 +181,18 @@ def test_non_finite_responses_are_refused_before_lapack():
 
 
 def test_the_fits_median_and_normal_numbers():
-    """``analysis.median`` is ``np.median`` (odd and even counts); ``analysis.gaussian`` is
+    """``analysis.median`` is ``np.median`` (odd and even counts); ``lowrank.gaussian`` is
     reproducible from its seed, differs between seeds and has the normal law's moments
     (mean 0, variance 1, 0.27 % beyond 3 sigma) over 200 000 numbers."""
     import numpy as np
-    from orchestrator.pipo import analysis
+    from orchestrator.pipo import analysis, lowrank
     rng = np.random.default_rng(1)
     for n in (1, 2, 7, 10, 1001):
         x = rng.standard_normal(n)
         assert analysis.median(x) == float(np.median(x))
-    g = analysis.gaussian((400, 500), seed=3)
-    assert g.shape == (400, 500) and np.array_equal(g, analysis.gaussian((400, 500), seed=3))
-    other = analysis.gaussian((400, 500), seed=4).ravel()
+    g = lowrank.gaussian((400, 500), seed=3)
+    assert g.shape == (400, 500) and np.array_equal(g, lowrank.gaussian((400, 500), seed=3))
+    other = lowrank.gaussian((400, 500), seed=4).ravel()
     flat = g.ravel()
     for shift in (0, 1, 2):                      # another seed: not the same stream, nor shifted
         assert abs(np.corrcoef(flat[shift:], other[:len(other) - shift])[0, 1]) < 0.01
@@ -283,24 +283,42 @@ def test_a_frequency_at_an_exact_pole_is_refused_for_one_floor_as_for_several():
             LoopModel(m, k, c, [10.0], [0.1], 0.3).plant_at(np.array([0.0, 1j]))
 
 
-def test_the_fits_singular_vectors_are_those_of_the_plain_products_bit_for_bit():
-    """``leading_singular`` on a Hankel view (as ``modal_fit`` makes it) copies the view once
-    and takes its test matrix from a per-shape cache: the answer is, bit for bit, the range
-    finder written out on that copy with a freshly drawn test matrix, call after call, and
-    the cached matrix cannot be written to."""
-    from orchestrator.pipo import analysis
+def test_the_hankel_products_are_the_dense_products_and_the_fit_is_the_dense_fits():
+    """``lowrank.Hankel``'s FFT products are the dense matrix's to rounding (relative to the
+    largest entry, numpy's products the reference), at every shape the FFT length has to
+    cover; ``leading_singular`` on it gives the singular values and vectors of the dense
+    range finder, which ``Dense`` still runs, to rounding; the test matrix comes from a
+    per-shape cache that cannot be written to."""
+    from orchestrator.pipo import lowrank
     t = np.arange(3001) * 1e-3
     y = np.exp(-0.4 * t) * np.cos(20.1 * t) + 0.3 * np.exp(-1.1 * t) * np.sin(61.0 * t + 0.2)
+    rng = np.random.default_rng(5)
+    for rows, cols in ((2001, 1001), (7, 5), (1000, 501), (4, 1)):
+        h = lowrank.Hankel(y, rows, cols)
+        dense = np.lib.stride_tricks.sliding_window_view(y, cols)[:rows]
+        assert h.length >= rows + cols - 1 and np.array_equal(h.dense(), dense)
+        for x, ours, theirs in ((rng.standard_normal((cols, 3)), h.times, dense.__matmul__),
+                                (rng.standard_normal((rows, 3)), h.t_times, dense.T.__matmul__)):
+            want = theirs(x)
+            assert np.max(np.abs(ours(x) - want)) < 1e-13 * np.max(np.abs(want))
+    with pytest.raises(ValueError, match="needs 3001 samples"):
+        lowrank.Hankel(y[:3000], 2001, 1001)
     pencil = len(y) // 3
-    hankel = np.lib.stride_tricks.sliding_window_view(y, pencil + 1)[:len(y) - pencil]
-    assert not hankel.flags.c_contiguous
-    copy = np.ascontiguousarray(hankel)
+    h = lowrank.Hankel(y, len(y) - pencil, pencil + 1)
     k = 2 * 8 + 16
     for _ in range(2):                        # the second call takes the cached test matrix
-        sing, vh = analysis.leading_singular(hankel, k)
-        q = np.linalg.qr(copy @ analysis.gaussian((copy.shape[1], k), 0))[0]
-        q = np.linalg.qr(copy @ np.linalg.qr(copy.T @ q)[0])[0]
-        _, sing_plain, vh_plain = np.linalg.svd(q.T @ copy, full_matrices=False)
-        assert np.array_equal(sing, sing_plain) and np.array_equal(vh, vh_plain)
-    cached = analysis._test_matrix(copy.shape[1], k, 0)
-    assert not cached.flags.writeable and np.array_equal(cached, analysis.gaussian((copy.shape[1], k), 0))
+        sing, vh = lowrank.leading_singular(h, k)
+        sing_d, vh_d = lowrank.leading_singular(lowrank.Dense(h.dense()), k)
+        assert np.max(np.abs(sing - sing_d)) < 1e-13 * sing_d[0]
+        for ours, theirs in zip(vh[:4], vh_d[:4]):      # the 2 modes' 4 vectors, each up to its sign
+            assert min(np.max(np.abs(ours - theirs)), np.max(np.abs(ours + theirs))) < 1e-10
+    cached = lowrank._test_matrix(pencil + 1, k, 0)
+    assert not cached.flags.writeable and np.array_equal(cached, lowrank.gaussian((pencil + 1, k), 0))
+
+
+def test_fast_length_is_the_least_product_of_twos_and_threes_at_or_above():
+    """``lowrank.fast_length`` against the sorted list of 2^a 3^b."""
+    from orchestrator.pipo.lowrank import fast_length
+    smooth = sorted(2 ** a * 3 ** b for a in range(14) for b in range(9))
+    for n in range(1, 5000):
+        assert fast_length(n) == next(m for m in smooth if m >= n)

@@ -1,10 +1,11 @@
 """Damping estimates from a response: the logarithmic decrement, as the paper used."""
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
+
+from .lowrank import Hankel, leading_singular
 
 
 def positive_peaks(t, x, start: float = 0.0):
@@ -76,30 +77,6 @@ def fit_window_end(t, x, start: float = 0.0, floor: float = 0.01) -> float:
     return float(t[min(above[-1] + 1, len(t) - 1)]) if len(above) else float(t[-1])
 
 
-def leading_singular(a, k: int, seed: int = 0) -> tuple:
-    """The ``k`` largest singular values of ``a`` (descending) and their right singular
-    vectors (rows), by a randomized range finder with one power iteration (Halko, Martinsson
-    and Tropp, SIAM Review 53 (2011), algorithms 4.4 and 5.1), seeded so that a result is
-    reproducible; the full SVD when ``k`` is not well below the smaller dimension.
-
-    A free response of m modes has a Hankel matrix of numerical rank 2m, so with k above
-    2m the leading singular vectors are those of the full SVD to rounding. On the built-in
-    scenarios the fitted frequencies, damping ratios and shares agree with the full SVD's
-    to 2e-12 relative for the linear loops, and for the experiments (whose dead band leaves
-    more significant singular values than are kept) to about 1e-5 on the modes of 5 % share
-    or more (``gaussian``'s matrix: 7e-6 sdof-experiment, 1.3e-5 mdof-experiment; numpy's
-    generator gave 1.5e-5 and 1.2e-5), at a fifth to a tenth of the cost."""
-    a = np.ascontiguousarray(a, dtype=float)      # a Hankel view copied once, not by each product
-    if 2 * k >= min(a.shape):
-        _, sing, vh = np.linalg.svd(a, full_matrices=False)
-        return sing, vh
-    sketch = a @ _test_matrix(a.shape[1], k, seed)
-    q = np.linalg.qr(sketch)[0]
-    q = np.linalg.qr(a @ np.linalg.qr(a.T @ q)[0])[0]     # one power iteration, re-orthonormalised
-    _, sing, vh = np.linalg.svd(q.T @ a, full_matrices=False)
-    return sing, vh
-
-
 def median(x) -> float:
     """The median of ``x`` (the mean of the middle two of an even count), as ``np.median``
     gives it, without the import of ``numpy.ma`` that ``np.median`` makes (20 ms)."""
@@ -109,36 +86,6 @@ def median(x) -> float:
     half = len(x) // 2
     part = np.partition(x, [half - 1, half] if len(x) % 2 == 0 else [half])
     return float(part[half] if len(x) % 2 else (part[half - 1] + part[half]) / 2.0)
-
-
-@functools.lru_cache(maxsize=8)
-def _test_matrix(n: int, k: int, seed: int) -> np.ndarray:
-    """``gaussian((n, k), seed)``, made once per shape (a sweep's points fit responses of one
-    length: 0.6 ms a point), read-only."""
-    g = gaussian((n, k), seed)
-    g.flags.writeable = False
-    return g
-
-
-def gaussian(shape: tuple, seed: int = 0) -> np.ndarray:
-    """Standard normal numbers, reproducible from ``seed``: SplitMix64 (Steele, Lea and
-    Flood, OOPSLA 2014) from a state mixed from ``seed``, two 53-bit uniforms to each
-    normal by the Box-Muller transform. Vectorised, without ``numpy.random`` (its import is 10 ms of a
-    run's time to answer)."""
-    count = int(np.prod(shape))
-    with np.errstate(over="ignore"):
-        start = _mix(np.array([seed], dtype=np.uint64))[0]                 # seeds far apart in the sequence
-        z = _mix(start + (np.arange(1, 2 * count + 1, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15)))
-    u = ((z >> np.uint64(11)).astype(float) + 0.5) * 2.0 ** -53          # in (0, 1]: log(u) finite
-    return (np.sqrt(-2.0 * np.log(u[:count])) * np.cos(2.0 * math.pi * u[count:])).reshape(shape)
-
-
-def _mix(z):
-    """SplitMix64's output function of 64-bit states (uint64 array)."""
-    with np.errstate(over="ignore"):
-        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-        return z ^ (z >> np.uint64(31))
 
 
 def modal_fit(t, x, start: float = 0.0, n_modes: int | None = None, max_modes: int = 8,
@@ -172,8 +119,7 @@ def modal_fit(t, x, start: float = 0.0, n_modes: int | None = None, max_modes: i
     n = len(y)
     pencil = n // 3
     rows = n - pencil
-    hankel = np.lib.stride_tricks.sliding_window_view(y, pencil + 1)[:rows]
-    sing, vh = leading_singular(hankel, 2 * (n_modes or max_modes) + 16)
+    sing, vh = leading_singular(Hankel(y, rows, pencil + 1), 2 * (n_modes or max_modes) + 16)
     if sing[0] == 0.0:
         out["method"] = "modal fit: the response is zero"
         return out

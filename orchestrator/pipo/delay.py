@@ -21,6 +21,7 @@ delay tau anywhere in the loop gives the characteristic equation ``1 - L(s) e^{-
 """
 from __future__ import annotations
 
+import cmath
 import math
 
 import numpy as np
@@ -28,13 +29,14 @@ import numpy as np
 
 def _loop_at(model, s: complex) -> complex:
     """L(s) at a complex s (same blocks as LoopModel.loop_response, continuous)."""
-    p = model.plant_at(np.array([s]))[0, 0]
+    p = model.plant_first_at(s)
     h = sum(g * (2 * model.zeta_f * w * s + w * w) / (s * s + 2 * model.zeta_f * w * s + w * w) for w, g in model.modes)
     if model.actuator is None:
         act = 1.0
     else:
         aa, ba, ca, da = model.actuator_blocks()
-        act = ca[0] @ np.linalg.solve(s * np.eye(aa.shape[0]) - aa, ba[:, 0] + s * ba[:, 1]) + da[0, 0]
+        with np.errstate(all="ignore"):       # far out in s (a Newton trial step): inf, not a warning
+            act = complex(ca[0] @ np.linalg.solve(s * np.eye(aa.shape[0]) - aa, ba[:, 0] + s * ba[:, 1]) + da[0, 0])
     return complex(h * act * p)
 
 
@@ -110,8 +112,12 @@ def delayed_roots(model, tau: float, steps: int | None = None) -> np.ndarray:
 
 
 def _residual(model, s: complex, t: float) -> complex:
-    with np.errstate(all="ignore"):
-        return 1.0 - _loop_at(model, s) * np.exp(-s * t)
+    """``1 - L(s) e^{-s t}``; NaN where it overflows (a trial step far out: ``_newton``
+    halves it)."""
+    try:
+        return 1.0 - _loop_at(model, s) * cmath.exp(-s * t)
+    except (OverflowError, ZeroDivisionError):
+        return complex(math.nan, math.nan)
 
 
 def _newton(model, s: complex, t: float) -> complex:

@@ -192,6 +192,19 @@ class LoopModel:
                 x[i:i + rows] = np.linalg.solve((part * mass + damp) * part + stiff, rhs)[..., 0]
         return x.T.reshape((self.n,) + s.shape)
 
+    def plant_first_at(self, s: complex) -> complex:
+        """x1/u (m/m) at one complex frequency ``s`` (1/s): ``plant_at``'s value, for one
+        floor in Python's complex arithmetic (``delay``'s Newton steps make a hundred such
+        calls a run, each a tenth of the array call's cost)."""
+        if self.n > 1:
+            with np.errstate(all="ignore"):   # far out in s (a Newton trial step): inf, not a warning
+                return complex(self.plant_at(np.array([s]))[0, 0])
+        mass, stiff, damp = self._once("_floor", lambda: tuple(float(a[0, 0]) for a in self.chain()))
+        den = (s * mass + damp) * s + stiff
+        if den == 0:
+            raise np.linalg.LinAlgError("Singular matrix")
+        return (float(self.k[0]) + float(self.c[0]) * s) / den
+
     def plant_response(self, w) -> np.ndarray:
         """x1/u (m/m) at s = j w (w in rad/s), with u' = s u (eq. 1 for one floor, eq. 12)."""
         return self.plant_responses(w)[0]
