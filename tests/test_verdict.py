@@ -31,6 +31,13 @@ def test_analyze_check_follows_the_loop_as_scheduled(fmu_dir, capsys):
     assert "continuous loop (no sampling, no delay; eq. 23-24): STABLE" in out
     assert main(["analyze", "sdof-paper", "--delay", "controller.x=0.05", "--check"]) == 0
     assert "verdict: STABLE for the loop as scheduled" in capsys.readouterr().out
+    # --json: one answer at the top (the loop as scheduled, and its model), the continuous
+    # loop's own under "continuous", its largest real part not beside the scheduled verdict
+    assert main(["analyze", "sdof-paper", "--delay", "controller.x=0.12", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["stable"] is False and rep["model"] == rep["verdict"]["model"] == "sampled"
+    assert rep["continuous"]["stable"] is True and rep["continuous"]["max_real_part"] < 0
+    assert "max_real_part" not in rep
 
 
 def test_run_warns_before_stepping_and_analyses_once(fmu_dir, tmp_path, capsys, monkeypatch):

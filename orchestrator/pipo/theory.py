@@ -189,7 +189,8 @@ def loop_parts(system) -> tuple:
 def analyze_system(system, parts=None, margins: bool = True) -> dict | None:
     """The report of a ``System`` (None when it has no plant and PIPO controller): the
     continuous analysis, the sampled loop, and the verdict and margins for the loop as
-    scheduled (top-level ``stable``), the ideal continuous verdict under ``continuous``.
+    scheduled (top-level ``stable``, and ``model``: the model that gave it), the ideal
+    continuous verdict under ``continuous`` (its largest real part there, not at the top).
     ``parts``: ``loop_parts(system)`` when already made; ``margins=False`` leaves out the
     gain and delay margins (``margin_entries``), which a sweep point's row does not show."""
     model, sl, why = parts or loop_parts(system)
@@ -198,9 +199,11 @@ def analyze_system(system, parts=None, margins: bool = True) -> dict | None:
     report = analyze_model(model, system.scn.name)
     verdict = scheduled_verdict(model, sl, why)
     report["sampled"] = sampled_report(sl, why, verdict)
-    cont = {"stable": report["stable"], "max_real_part": report["max_real_part"],
+    cont = {"stable": report["stable"], "max_real_part": report.pop("max_real_part"),
             "least_damping": min((m["damping_ratio"] for m in report["closed_loop_modes"]), default=None)}
-    report.update(stable=verdict.stable, continuous=cont, verdict=verdict.to_dict())
+    # one answer at the top: the loop as scheduled, and the model that gave it; the
+    # continuous loop's own verdict under "continuous" (its modes: "closed_loop_modes")
+    report.update(stable=verdict.stable, model=verdict.model, continuous=cont, verdict=verdict.to_dict())
     if margins:
         report.update(margin_entries(model, sl, verdict, cont["stable"]))
     return report
@@ -226,13 +229,13 @@ def format_report(rep: dict) -> str:
             lo, hi = r["gain_bounds"]
             lines.append(f"  stable gains: {lo:.4g} < g < {hi:g} (exact, from the array); paper eq. 9: 0 < g < 1 "
                          f"-> {'inside' if r['paper_eq9'] else 'outside'}")
-    lines.append("chain modes (actuator held) and their damping:")
+    lines.append("chain modes (actuator held) and their damping, closed loop in the continuous model (eq. 23-24):")
     lines.append(f"  {'mode':>4} {'f (Hz)':>9} {'open loop':>10} {'closed loop':>12} {'factor':>8}  targeted")
     for cm in rep["chain_modes"]:
         lines.append(f"  {cm['mode']:>4} {cm['natural_hz']:>9.4f} {fmt(cm['open_loop_damping'], missing='-'):>10} "
                      f"{fmt(cm['closed_loop_damping'], missing='-'):>12} {fmt(cm['gain_factor'], '.1f', missing='-'):>8}  "
                      f"{'yes' if cm['targeted'] else 'no'}")
-    lines.append("closed-loop modes:")
+    lines.append("closed-loop modes of the continuous model (eq. 23-24):")
     lines.append(f"  {'f (Hz)':>9} {'damping':>9} {'Re (1/s)':>10} {'plant share':>12}  chain mode")
     for md in rep["closed_loop_modes"]:
         f = f"{md['frequency_hz']:>9.4f}" if md["oscillating"] else f"{'real':>9}"
