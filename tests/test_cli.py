@@ -81,6 +81,28 @@ def test_file_and_override_problems_come_together_named_as_written(fmu_dir, tmp_
         assert problem in line
 
 
+@pytest.mark.parametrize("command", ["show", "run", "crosscheck"])
+def test_a_misspelt_table_hides_none_of_the_problems_found_against_the_fmus(fmu_dir, tmp_path, capsys, command):
+    """[simulaton] for [simulation] leaves no stop time: the parameter and the connection
+    the FMUs do not have are still said, in the same line (crosscheck too, which plans its
+    comparison from the file before it opens the FMUs: a bad step size was an internal error)."""
+    path = tmp_path / "mine.toml"
+    text = open(load_scenario("sdof-paper").source).read()
+    for old, new in (("[simulation]", "[simulaton]"), ("g1 = 0.1", "g1 = 0.1, gain9 = 3"),
+                     ('from = "plant.x1"', 'from = "plant.x9"'), ("step_size = 1e-3", 'step_size = "fast"')):
+        text = text.replace(old, new, 1)
+    path.write_text(text)
+    assert main([command, str(path)]) == 2
+    line = _err_line(capsys)
+    assert line.startswith(f"pipo-cosim: error: {path}: 5 problems: ")
+    for problem in ("top level: unknown key 'simulaton' (did you mean 'simulation'?)",
+                    "[simulation]: missing required key 'stop_time'",
+                    "instances.controller.step_size: expected seconds",
+                    "instances.controller.parameters.gain9: 'controller' (PIPOController) has no parameter 'gain9'",
+                    "connections[1].from: 'plant' (Plant1DOF) has no variable 'x9' (did you mean 'x1'?)"):
+        assert problem in line
+
+
 def test_only_override_problems_blame_the_command_line(fmu_dir, capsys):
     assert main(["show", "--set", "controller.gain1=0.2"]) == 2
     assert _err_line(capsys) == ("pipo-cosim: error: command line: --set controller.gain1=0.2: 'controller' "

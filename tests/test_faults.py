@@ -110,12 +110,13 @@ def test_invalid_toml_names_line_and_column(tmp_path):
     assert "line 2" in str(err.value) and "column" in str(err.value)
 
 
-def test_every_problem_of_a_file_is_reported_together(tmp_path):
+def test_every_problem_of_a_file_is_reported_together(fmu_dir, tmp_path):
+    """Read (a bad stop time among them) and then checked against the FMUs, in one error."""
     text = BASE.format(stop=-1, actuator="IdealActuator", actuator_params="")
     text = text.replace('step_size = 1e-3\nparameters = { v1_start', 'step_size = -2\nparameters = { v1_start')
     text += '[[connections]]\nfrom = "plant.x1"\nto = "controller.x"\ndelay = -0.1\n[bogus]\n'
     with pytest.raises(InputError) as err:
-        load_scenario(str(scenario(tmp_path, text)))
+        System(load_scenario(str(scenario(tmp_path, text))))
     problems = "\n".join(err.value.problems)
     assert len(err.value.problems) >= 4
     for piece in ("stop_time", "instances.plant.step_size", "delay", "unknown key 'bogus'"):

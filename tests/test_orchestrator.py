@@ -91,10 +91,12 @@ def test_api_overrides_and_bad_overrides(fmu_dir):
     with pytest.raises(InputError) as err:     # found with the file's problems, when the FMUs are opened
         System(load_scenario("sdof-paper", set={"controler.g1": 1}, steps={"plantt": "1e-3"}))
     assert "did you mean 'controller'" in str(err.value) and "did you mean 'plant'" in str(err.value)
-    with pytest.raises(InputError) as err:     # each named as written, not by the file's key
-        load_scenario("sdof-paper", steps={"plant": "-1"}, stop_time="0")
+    with pytest.raises(InputError) as err:     # each named as written, not by the file's key; a bad
+        System(load_scenario("sdof-paper", steps={"plant": "-1"}, stop_time="0",   # stop time hides no other
+                             set={"controller.g9": 1}))
     assert "--step plant=-1: must be > 0 s" in str(err.value)
     assert "--stop-time 0: must be > 0 s" in str(err.value)
+    assert "--set controller.g9=1" in str(err.value) and "has no parameter 'g9'" in str(err.value)
 
 
 def test_cli_run_writes_results_and_show_prints_the_loop_delay(fmu_dir, tmp_path, capsys):

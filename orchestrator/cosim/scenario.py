@@ -260,9 +260,10 @@ def scenario_from_dict(doc: dict, name: str, source: Path | None = None, collect
                        strict_times: bool = False) -> Scenario:
     """Check a parsed scenario document; raise one InputError listing every problem.
 
-    ``collect``: when the problems leave a usable skeleton (a stop time and at least one
-    instance), return the scenario without the bad entries (an instance whose times are
-    bad is kept, with ``step_size`` None) and keep the problems in ``deferred_problems``;
+    ``collect``: when the problems leave a usable skeleton (at least one instance and a
+    valid order), return the scenario without the bad entries (an instance whose times are
+    bad is kept, with ``step_size`` None; a bad or missing stop time, output interval or
+    analysis start is None) and keep the problems in ``deferred_problems``;
     ``api.System`` reports them together with the problems found against the FMUs, so a
     file's problems come in one message. Times are read by ``timebase.read_time``; typed decimals off the
     time resolution are snapped with a warning in ``warnings``, or refused under
@@ -293,9 +294,9 @@ def scenario_from_dict(doc: dict, name: str, source: Path | None = None, collect
     except ValueError as exc:
         ck.problems.append(str(exc))
     if ck.problems:
-        usable = (collect and sim["stop_time"] is not None and sim["output_interval"] is not None
-                  and analysis["analysis_start"] is not None and instances
-                  and not any(p.startswith("simulation.order") for p in ck.problems))
+        # a skeleton to check against the FMUs, so that their problems are said with these:
+        # its bad or missing times stay None (``api.System`` refuses it before reading one)
+        usable = collect and instances and not any(p.startswith("simulation.order") for p in ck.problems)
         if not usable:
             raise InputError(ck.problems, where)
         connections = [c for c in connections if c.src_instance in instances and c.dst_instance in instances]

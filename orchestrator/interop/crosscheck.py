@@ -243,6 +243,8 @@ def crosscheck(scn, master: str, open_system, tol: float | None = None, force: b
     removed at the end."""
     if master not in MASTERS:
         raise InputError(f"--master {master!r}: expected one of {', '.join(MASTERS)}")
+    if scn.deferred_problems:        # every problem of the file said, with the FMUs' own, before the plan reads one
+        open_system(scn).close()
     plan = plan_comparison(scn, master)
     log(f"crosscheck {scn.name} against {master}: {MASTERS[master]}")
     for line in plan.changes:
