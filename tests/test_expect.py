@@ -265,6 +265,24 @@ max = 1
     assert suites["stroke"].find("testcase[@name='settling_time(plant.x1, 0.5)']/failure") is None
 
 
+def test_same_named_scenarios_in_two_folders_are_two_suites_and_a_file_given_twice_runs_once(
+        fmu_dir, tmp_path, capsys):
+    """s.toml in a/ and b/: each JUnit suite, table row and progress line named by its source;
+    a/s.toml given again, and inside the folder given, is one scenario."""
+    for folder, bound in (("a", "min = 0.0"), ("b", "max = 0.0")):
+        write(tmp_path / folder / "s.toml", f'[[expect]]\nname = "peak"\nwhat = "peak(plant.x1)"\n{bound}\n')
+    report = tmp_path / "report.xml"
+    a, b = tmp_path / "a" / "s.toml", tmp_path / "b" / "s.toml"
+    assert main(["test", str(a), str(tmp_path / "a"), str(b), str(a), "--workers", "1", "--junit", str(report)]) == 1
+    out = capsys.readouterr().out
+    assert "2 scenario(s), 2 expectation(s)" in out
+    assert f"[1/2] {a}: 1 of 1 expectation(s) passed" in out and f"[2/2] {b}: 0 of 1" in out
+    suites = {s.get("name"): s for s in ET.parse(report).getroot()}
+    assert set(suites) == {str(a), str(b)}
+    assert suites[str(a)].get("failures") == "0" and suites[str(b)].get("failures") == "1"
+    assert {s.find("testcase").get("classname") for s in suites.values()} == {f"pipo-cosim.{a}", f"pipo-cosim.{b}"}
+
+
 def test_save_golden_compare_and_update(fmu_dir, tmp_path, capsys):
     expect = '[[expect]]\nwhat = "golden"\nfile = "golden/sdof.csv"\natol = 1e-12\n'
     path = write(tmp_path / "sdof.toml", expect, stop_time=0.5)

@@ -93,7 +93,21 @@ def check_targets(targets, update_golden: bool, unread=()) -> list:
         raise InputError(problems, "test")
     if not kept:
         raise InputError("none of the scenarios given has expectations ([[expect]] entries)", "test")
-    return kept
+    return distinct_names(kept)
+
+
+def distinct_names(targets) -> list:
+    """The targets, each scenario once (a file named twice, or given and found in a folder
+    given too, runs once), those whose names clash (s.toml in two folders) named by their
+    source as given, so that no two rows, progress lines or JUnit suites share a name."""
+    seen, out = set(), []
+    for t in targets:
+        key = str(Path(t.source).resolve()) if Path(t.source).is_file() else t.source
+        if key not in seen:
+            seen.add(key)
+            out.append(t)
+    clash = {n for n in (t.name for t in out) if sum(1 for u in out if u.name == n) > 1}
+    return [Target(t.source, t.source if t.name in clash else t.name, t.expectations) for t in out]
 
 
 def save_goldens(scn, result) -> list:
