@@ -674,7 +674,8 @@ def _options_run(p) -> None:
                    help="run the co-simulation in a child process: an FMU crashing in native code gives status "
                         "'crashed' and keeps the rows recorded before it")
     p.add_argument("--record", choices=["both", "outputs", "inputs"], default="both",
-                   help="columns of results.csv: every output and every connected input (default), or one kind; an "
+                   help="columns of results.csv: every output and every connected input (default), or one kind "
+                        "(and the analysis signal, which the summary is read from); an "
                         "input holds what its instance was given at its last step (held between its steps); under "
                         "Gauss-Seidel, where the producer steps first, that is the producer's output one producer step "
                         "ahead of the row")

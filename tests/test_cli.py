@@ -234,7 +234,8 @@ def test_record_chooses_the_columns_of_results_csv(fmu_dir, tmp_path):
     for record in ("outputs", "inputs", "both"):
         assert main(["run", "sdof-paper", "--stop-time", "0.05", "--record", record, "--out", str(tmp_path / record)]) == 0
         header[record] = (tmp_path / record / "results.csv").read_text().splitlines()[0].split(",")[1:]
-    assert set(header["inputs"]) == inputs and not inputs & set(header["outputs"])
+    signal = load_scenario("sdof-paper").analysis_signal       # the summary's numbers are read from it
+    assert signal not in inputs and set(header["inputs"]) == inputs | {signal} and not inputs & set(header["outputs"])
     assert set(header["both"]) == set(header["inputs"]) | set(header["outputs"])
 
 

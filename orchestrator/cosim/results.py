@@ -149,13 +149,15 @@ def _by_column(data, kinds) -> str:
 RECORD = ("both", "outputs", "inputs")
 
 
-def recorded(signals: dict, inputs, record: str = "both") -> dict:
+def recorded(signals: dict, inputs, record: str = "both", keep=()) -> dict:
     """The columns of results.csv: ``record`` "both" (every signal), "outputs" (without the
-    connected ``inputs``) or "inputs" (only those)."""
+    connected ``inputs``) or "inputs" (only those); the signals in ``keep`` always (the
+    analysis signal, which the summary's numbers are read from)."""
     if record not in RECORD:
         raise ValueError(f"record = {record!r} is not one of {', '.join(RECORD)}")
-    inputs = set(inputs)
-    return {k: v for k, v in signals.items() if record == "both" or (k in inputs) == (record == "inputs")}
+    inputs, keep = set(inputs), set(keep)
+    return {k: v for k, v in signals.items()
+            if record == "both" or k in keep or (k in inputs) == (record == "inputs")}
 
 
 def write_summary(path: Path, summary: dict) -> None:

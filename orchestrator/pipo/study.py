@@ -133,7 +133,8 @@ class Result:
         if plot and helper is not None and drawing is None:
             drawing = helper.submit(Result.plot, self, out_dir / "plot.png", signals)   # plots imported there
         with phase("files"):
-            write_csv(out_dir / "results.csv", self.time, recorded(self.signals, inputs, record), helper=helper)
+            keep = [self.scenario.analysis_signal] if self.scenario is not None and self.scenario.analysis_signal else []
+            write_csv(out_dir / "results.csv", self.time, recorded(self.signals, inputs, record, keep), helper=helper)
             write_summary(out_dir / "summary.json", self.summary)
         if not plot:
             return "no plot: --no-plot"
