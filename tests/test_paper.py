@@ -244,3 +244,28 @@ def test_clearing_an_earlier_paper_keeps_to_its_own_files(fmu_dir, tmp_path):
     Paper(tmp_path, log=None)
     assert (tmp_path / "a").exists() and not (tmp_path / "keep.png").exists()
     assert not (tmp_path / "runs" / "sdof-paper").exists() and (target / "inside").is_dir()
+
+
+@pytest.mark.parametrize("when", ["while a figure is drawn", "after the last figure"])
+def test_a_stop_after_the_last_run_is_heard_and_the_paper_left_incomplete(tmp_path, monkeypatch, when):
+    """After the last co-simulation only figures are made, where no stepping loop hears a
+    stop: ``Paper._save`` and the end of ``make_paper`` do. The figure written is kept,
+    listed in status.json, and the paper is marked incomplete."""
+    from matplotlib.figure import Figure
+    from orchestrator.cosim import interrupts
+    from orchestrator.studies import paper
+
+    def last_figures(p):
+        fig = Figure()
+        fig.add_subplot().plot([0.0, 1.0])
+        if when == "while a figure is drawn":
+            interrupts.requested = True
+        p._save(fig, "last.png", "the last figure")
+        interrupts.requested = True
+
+    monkeypatch.setattr(paper, "_make", last_figures)
+    monkeypatch.setattr(interrupts, "requested", False)
+    with pytest.raises(KeyboardInterrupt):
+        paper.make_paper(tmp_path, log=lambda line: None, workers=1)
+    status = json.loads((tmp_path / "status.json").read_text())
+    assert status["complete"] is False and status["figures"] == ["last.png"] and (tmp_path / "last.png").is_file()

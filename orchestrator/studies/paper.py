@@ -187,6 +187,7 @@ class Paper:
         save_figure(fig, self.out / name)
         self.figures.append((name, caption))
         self.log(f"  wrote {name}")
+        interrupts.check()       # a stop heard here too: after the last run only figures are made
 
     @staticmethod
     def _bode():
@@ -463,6 +464,7 @@ def make_paper(out: Path, log=print, simulate_fn=None, workers: int | None = Non
                     raise
         else:
             _make(p)
+        interrupts.check()       # a stop while the last figure was drawn: the paper is not complete
         complete = True
     finally:
         p.write_table(complete)
