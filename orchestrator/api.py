@@ -20,7 +20,10 @@ from .pipo.study import AnalysisError, Result, summarize  # noqa: F401  (the API
 
 def load_scenario(name_or_path="sdof-paper", **overrides):
     """Read, override (see ``cosim.overrides.apply_overrides``) and check a scenario: a
-    ``Scenario``. Built-in names, ``.toml`` files and SSP archives (``.ssp``, ``.ssd``)."""
+    ``Scenario``. Built-in names, ``.toml`` files and SSP archives (``.ssp``, ``.ssd``).
+    A file whose problems leave something to check against its FMUs is returned with them
+    in ``deferred_problems`` (its bad times None): ``System`` raises them all together, with
+    those the FMUs find."""
     return study.load_scenario(name_or_path, readers=READERS, **overrides)
 
 

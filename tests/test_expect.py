@@ -268,12 +268,15 @@ max = 1
 def test_same_named_scenarios_in_two_folders_are_two_suites_and_a_file_given_twice_runs_once(
         fmu_dir, tmp_path, capsys):
     """s.toml in a/ and b/: each JUnit suite, table row and progress line named by its source;
-    a/s.toml given again, and inside the folder given, is one scenario."""
+    a/s.toml given again, by another spelling, and inside the folder given, is one scenario;
+    so is a built-in scenario given by its name and by its file."""
     for folder, bound in (("a", "min = 0.0"), ("b", "max = 0.0")):
         write(tmp_path / folder / "s.toml", f'[[expect]]\nname = "peak"\nwhat = "peak(plant.x1)"\n{bound}\n')
     report = tmp_path / "report.xml"
     a, b = tmp_path / "a" / "s.toml", tmp_path / "b" / "s.toml"
-    assert main(["test", str(a), str(tmp_path / "a"), str(b), str(a), "--workers", "1", "--junit", str(report)]) == 1
+    again = tmp_path / "b" / ".." / "a" / "s.toml"
+    assert main(["test", str(a), str(tmp_path / "a"), str(b), str(again), "--workers", "1",
+                 "--junit", str(report)]) == 1
     out = capsys.readouterr().out
     assert "2 scenario(s), 2 expectation(s)" in out
     assert f"[1/2] {a}: 1 of 1 expectation(s) passed" in out and f"[2/2] {b}: 0 of 1" in out
@@ -281,6 +284,11 @@ def test_same_named_scenarios_in_two_folders_are_two_suites_and_a_file_given_twi
     assert set(suites) == {str(a), str(b)}
     assert suites[str(a)].get("failures") == "0" and suites[str(b)].get("failures") == "1"
     assert {s.find("testcase").get("classname") for s in suites.values()} == {f"pipo-cosim.{a}", f"pipo-cosim.{b}"}
+    from orchestrator.studies.scenario_tests import find_targets
+    found, _ = find_targets(["sdof-paper", str(SCENARIO_DIR / "sdof-paper.toml"), str(SCENARIO_DIR)], log=None)
+    from orchestrator.pipo.builtin import scenario_source
+    files = [scenario_source(t.source).resolve() for t in found]
+    assert found[0].source == "sdof-paper" and len(set(files)) == len(files) > 1
 
 
 def test_save_golden_compare_and_update(fmu_dir, tmp_path, capsys):

@@ -293,7 +293,7 @@ def test_the_hankel_products_are_the_dense_products_and_the_fit_is_the_dense_fit
     t = np.arange(3001) * 1e-3
     y = np.exp(-0.4 * t) * np.cos(20.1 * t) + 0.3 * np.exp(-1.1 * t) * np.sin(61.0 * t + 0.2)
     rng = np.random.default_rng(5)
-    for rows, cols in ((2001, 1001), (7, 5), (1000, 501), (4, 1)):
+    for rows, cols in ((2001, 1001), (7, 5), (1000, 501), (4, 1), (5, 4), (1000, 537)):   # the last two: L = rows + cols - 1
         h = lowrank.Hankel(y, rows, cols)
         dense = np.lib.stride_tricks.sliding_window_view(y, cols)[:rows]
         assert h.length >= rows + cols - 1 and np.array_equal(h.dense(), dense)
@@ -322,3 +322,22 @@ def test_fast_length_is_the_least_product_of_twos_and_threes_at_or_above():
     smooth = sorted(2 ** a * 3 ** b for a in range(14) for b in range(9))
     for n in range(1, 5000):
         assert fast_length(n) == next(m for m in smooth if m >= n)
+
+
+def test_the_loop_at_one_point_is_the_array_calls_and_a_far_trial_step_is_nan():
+    """``plant_first_at`` (Python's complex arithmetic for one floor, the array call for
+    more) gives ``plant_at``'s x1/u to rounding at points around the chain's poles; the
+    delayed residual of a trial step far out, where e^{-s tau} overflows, or at a pole of
+    the plant, is NaN, not an exception."""
+    import cmath
+    from orchestrator.pipo import delay
+    for m, k, c in (([1.0], [404.01], [0.402]), ([1.0, 1.0, 1.0], [100.0] * 3, [0.1] * 3)):
+        model = LoopModel(m, k, c, [20.1], [0.1], 0.3)
+        poles = np.linalg.eigvals(model.state_matrix(False)[:2 * len(m), :2 * len(m)])
+        for s in list(poles * 1.001) + [0.3 + 2j, -5.0 + 0.0j]:
+            want = complex(model.plant_at(np.array([s]))[0, 0])
+            assert abs(model.plant_first_at(complex(s)) - want) <= 1e-12 * abs(want)
+        assert math.isnan(delay._residual(model, complex(-800.0, 3.0), 1.0).real)     # e^{800}: overflows
+        assert cmath.isfinite(delay._residual(model, complex(-1.0, 3.0), 1.0))
+    sdof = LoopModel([1.0], [0.0], [0.0], [20.1], [0.1], 0.3)      # free mass: a pole of the plant at s = 0
+    assert math.isnan(delay._residual(sdof, 0j, 0.01).real)

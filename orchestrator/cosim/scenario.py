@@ -74,15 +74,15 @@ class Event:
 class Scenario:
     name: str
     source: Path | None
-    stop_time: Fraction
-    output_interval: Fraction
+    stop_time: Fraction | None          # None only with deferred_problems (a file that cannot run)
+    output_interval: Fraction | None    # likewise
     algorithm: Algorithm
     order: list
     instances: dict
     connections: list
     events: list
     analysis_signal: str
-    analysis_start: Fraction
+    analysis_start: Fraction | None     # likewise
     description: str = ""
     max_abs: float | None = None
     output_variables: list = field(default_factory=list)   # glob patterns on "instance.variable"; [] = all

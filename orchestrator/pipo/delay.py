@@ -112,11 +112,11 @@ def delayed_roots(model, tau: float, steps: int | None = None) -> np.ndarray:
 
 
 def _residual(model, s: complex, t: float) -> complex:
-    """``1 - L(s) e^{-s t}``; NaN where it overflows (a trial step far out: ``_newton``
-    halves it)."""
+    """``1 - L(s) e^{-s t}``; NaN where it overflows or s is a pole of L (a division by
+    zero, a singular solve): ``_newton`` halves a step that lands there."""
     try:
         return 1.0 - _loop_at(model, s) * cmath.exp(-s * t)
-    except (OverflowError, ZeroDivisionError):
+    except (OverflowError, ZeroDivisionError, np.linalg.LinAlgError):
         return complex(math.nan, math.nan)
 
 

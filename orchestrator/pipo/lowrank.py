@@ -17,7 +17,8 @@ class Hankel:
     of a length of at least ``rows + cols - 1`` (no wrap-around reaches the rows kept), to
     rounding the dense products (relative to the largest entry: 2e-15 on the modal fit's
     1000 x 501). A fit's 1500 samples, 32 columns: 0.3 ms a product where the dense one
-    takes 0.8 ms."""
+    takes 0.8 ms, 2.4 ms a fit saved for the 1.3 ms that ``numpy.fft``'s import costs a
+    process once."""
 
     def __init__(self, y, rows: int, cols: int):
         self.y = np.asarray(y, float)[:rows + cols - 1]
@@ -85,11 +86,13 @@ def leading_singular(a, k: int, seed: int = 0) -> tuple:
 
     A free response of m modes has a Hankel matrix of numerical rank 2m, so with k above
     2m the leading singular vectors are those of the full SVD to rounding. On the built-in
-    scenarios the fitted frequencies, damping ratios and shares agree with the full SVD's
+    scenarios the fitted frequencies, damping ratios and shares agreed with the full SVD's
     to 2e-12 relative for the linear loops, and for the experiments (whose dead band leaves
     more significant singular values than are kept) to about 1e-5 on the modes of 5 % share
     or more (``gaussian``'s matrix: 7e-6 sdof-experiment, 1.3e-5 mdof-experiment; numpy's
-    generator gave 1.5e-5 and 1.2e-5), at a fifth to a tenth of the cost."""
+    generator gave 1.5e-5 and 1.2e-5), at a fifth to a tenth of the cost; measured with
+    dense products, which the ``Hankel`` products change by at most 1.1e-10 relative on
+    the modes of 5 % share or more of the five scenarios that fit a free decay."""
     if not isinstance(a, (Hankel, Dense)):
         a = Dense(a)
     if 2 * k >= min(a.shape):

@@ -24,7 +24,7 @@ from ..cosim.expectations import Bound, uses_reference
 from ..cosim.golden import write_golden
 from ..cosim.junit import Case, Suite, write_junit
 from ..cosim.scenario import parse_toml
-from ..pipo.builtin import builtin_names, fmu_dir
+from ..pipo.builtin import builtin_names, fmu_dir, scenario_source
 from ..pipo.measures import MEASURES, assess_run
 from .common import load_scenario, open_system, simulate
 from .pool import run_in_pool
@@ -53,21 +53,36 @@ def find_targets(paths, log=print) -> tuple:
     """(the scenarios with expectations among ``paths`` (see the module docstring), the
     problems of the files that could not be read: for ``check_targets`` to report with its
     own, every bad file at once)."""
-    problems, targets, skipped = [], [], []
+    problems, targets, skipped, seen = [], [], [], set()
     for text in paths or builtin_names():
         path = Path(text)
         if path.is_dir():
             for f in sorted(path.rglob("*.toml")):
-                known = len(problems)
-                if _has_expectations(f, problems):
-                    targets.append(Target(str(f)))
-                elif len(problems) == known:           # read, and without expectations
-                    skipped.append(str(f))
-        else:
+                if _once(str(f), seen):
+                    known = len(problems)
+                    if _has_expectations(f, problems):
+                        targets.append(Target(str(f)))
+                    elif len(problems) == known:           # read, and without expectations
+                        skipped.append(str(f))
+        elif _once(str(text), seen):
             targets.append(Target(str(text)))
     if skipped and log:
         log(f"{len(skipped)} .toml file(s) without [[expect]] skipped")
     return targets, problems
+
+
+def _once(source: str, seen: set) -> bool:
+    """Whether ``source`` names a scenario not in ``seen`` (the files met so far; a file named
+    twice, by another spelling, by its built-in name, or given and found in a folder given,
+    is one), which it then joins."""
+    try:
+        key = scenario_source(source).resolve()
+    except InputError:           # said by check_targets, once
+        key = source
+    if key in seen:
+        return False
+    seen.add(key)
+    return True
 
 
 def check_targets(targets, update_golden: bool, unread=()) -> list:
@@ -97,17 +112,10 @@ def check_targets(targets, update_golden: bool, unread=()) -> list:
 
 
 def distinct_names(targets) -> list:
-    """The targets, each scenario once (a file named twice, or given and found in a folder
-    given too, runs once), those whose names clash (s.toml in two folders) named by their
-    source as given, so that no two rows, progress lines or JUnit suites share a name."""
-    seen, out = set(), []
-    for t in targets:
-        key = str(Path(t.source).resolve()) if Path(t.source).is_file() else t.source
-        if key not in seen:
-            seen.add(key)
-            out.append(t)
-    clash = {n for n in (t.name for t in out) if sum(1 for u in out if u.name == n) > 1}
-    return [Target(t.source, t.source if t.name in clash else t.name, t.expectations) for t in out]
+    """The targets, those whose names clash (s.toml in two folders) named by their source as
+    given, so that no two rows, progress lines or JUnit suites share a name."""
+    clash = {n for n in (t.name for t in targets) if sum(1 for u in targets if u.name == n) > 1}
+    return [Target(t.source, t.source if t.name in clash else t.name, t.expectations) for t in targets]
 
 
 def save_goldens(scn, result) -> list:
