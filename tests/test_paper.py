@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 
 import numpy as np
 import pytest
@@ -14,7 +13,6 @@ from orchestrator.cli import main
 from orchestrator.cosim.errors import InputError
 from orchestrator.pipo.linear import loop_model
 from orchestrator.pipo.stability import chain_natural_frequencies, modal_table
-from orchestrator.pipo.theory import analyze_system
 
 
 def _chain(name):

@@ -24,7 +24,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ..pipo.analysis import dominant_damping, fit_window_end, log_decrement, modal_fit
 from ..pipo.builtin import fmu_dir
 from ..pipo.roles import loop_delay_of
 from .common import load_scenario, open_system as System, simulate

@@ -25,7 +25,7 @@ from ..cosim.golden import write_golden
 from ..cosim.junit import Case, Suite, write_junit
 from ..cosim.scenario import parse_toml
 from ..pipo.builtin import builtin_names, fmu_dir, scenario_source
-from ..pipo.measures import MEASURES, assess_run
+from ..pipo.measures import assess_run
 from .common import load_scenario, open_system, simulate
 from .pool import run_in_pool
 
