@@ -11,13 +11,16 @@ import threading
 import time
 
 STOP_S = "600"            # simulated s: minutes of stepping on any machine, ended by the signal
-SETTLE_S = 1.0            # after the first step: rows recorded, the helper's work begun
+SETTLE_CPU_S = 2.0        # of the run's own CPU time after its last line: stepping, rows recorded
 
 
 def start_stepping(args: list, env=None, timeout: float = 120.0) -> tuple:
     """``python -m orchestrator.cli run ARGS --stop-time STOP_S`` started and read up to its
-    ``overrides`` line (printed once the run is set up, right before it steps), then
-    ``SETTLE_S`` more: (the process, the lines of stdout read so far). The run prints
+    ``overrides`` line (printed once the run is set up, right before it steps), then until
+    the process has spent ``SETTLE_CPU_S`` more of CPU time (its own, not the clock's: a
+    busy machine delays it, never cuts it short; the loop's set-up before its first step,
+    for the ``STOP_S`` of ticks, takes about 0.6 s of it): (the process, the lines of
+    stdout read so far). The run prints
     nothing more while it steps, so nothing is left in the pipe's reader for
     ``communicate`` to miss. The caller kills the process when it is done with it."""
     env = dict(os.environ if env is None else env, PYTHONUNBUFFERED="1")
@@ -37,8 +40,23 @@ def start_stepping(args: list, env=None, timeout: float = 120.0) -> tuple:
         proc.kill()
         proc.wait()
         raise AssertionError("the run ended or hung before it stepped:\n" + "".join(lines) + proc.stderr.read())
-    time.sleep(SETTLE_S)
+    start, waited = cpu_seconds(proc.pid), time.monotonic()
+    while cpu_seconds(proc.pid) - start < SETTLE_CPU_S and proc.poll() is None:
+        if time.monotonic() - waited > timeout:
+            proc.kill()
+            raise AssertionError("the run did not step within the wait")
+        time.sleep(0.05)
     return proc, lines
+
+
+def cpu_seconds(pid: int) -> float:
+    """The user and system CPU time (s) process ``pid`` has used (Linux's /proc/PID/stat)."""
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+    except OSError:           # ended: no more to wait for
+        return float("inf")
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")     # utime, stime: fields 14, 15
 
 
 def interrupted_run(args: list, sig, before=None) -> tuple:

@@ -501,3 +501,20 @@ def test_a_refusal_is_named_by_the_override_the_fmus_words_name():
     other = attributed_refusals([("instances.q", "instances.q: Y refused it: mass too small", "mass too small")],
                                 origins, "file.toml")
     assert other.where == "file.toml" and other.problems == ["instances.q: Y refused it: mass too small"]
+
+
+def test_a_recording_too_large_for_the_memory_is_refused_before_anything_is_made(fmu_dir, monkeypatch, capsys):
+    """1e6 s at the 1 ms output interval: a billion rows (the trial's run grew to 24 GB and
+    was killed, its stop unheard); refused as bad input naming the override, with the size
+    it would take (``system.run_bytes``) against the memory free, here 1 GiB."""
+    from orchestrator.cosim import system
+    monkeypatch.setattr(system, "free_memory_bytes", lambda: 2 ** 30)
+    rows, signals = 10 ** 9 + 1, len(System(load_scenario("sdof-paper", stop_time="1")).record)
+    need = system.run_bytes(rows, signals, [10 ** 10, 10 ** 9, 10 ** 10])      # plant, controller, actuator steps
+    assert main(["run", "sdof-paper", "--stop-time", "1e6"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"pipo-cosim: error: command line: --stop-time 1e6: 1e+06 s recorded every 0.001 s "
+                   f"(simulation.output_interval) is {rows:,} rows of {signals} signals, {need / 2 ** 30:.3g} GiB to "
+                   f"hold, more than half the 1 GiB of memory free here: a shorter stop time, a longer output "
+                   f"interval or fewer signals (simulation.output_variables)")
+    assert main(["show", "sdof-paper", "--stop-time", "100"]) == 0      # 100 001 rows: 60 MiB

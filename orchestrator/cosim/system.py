@@ -239,6 +239,25 @@ def scenario_problems(scn: Scenario, loaded: dict, checks=()) -> list:
     return problems
 
 
+def run_bytes(rows: int, signals: int, steps) -> int:
+    """Bytes a run holds for its recording: per row, a float64 for each signal and the time,
+    and the row's tick (a Python int in a list, and in the array the loop reads); a byte per
+    step of each instance for the compiled loop's fetch flags (``steps``: per instance)."""
+    return rows * (8 * (signals + 1) + 8 + 36) + sum(steps)
+
+
+def free_memory_bytes() -> int | None:
+    """The memory free for a new allocation (Linux's MemAvailable), else None (not checked)."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
 class System:
     """A scenario resolved against its FMUs: open files, clock, nodes and links.
 
@@ -343,9 +362,24 @@ class System:
             kept = set(selected(scn, [r[0] for r in self.record]))
             self.record = [r for r in self.record if r[0] in kept]
         step = tb.ticks(scn.output_interval)
+        self._check_memory(self.stop // step + 1 + (1 if self.stop % step else 0))
         self.record_ticks = list(range(0, self.stop + 1, step))
         if self.record_ticks[-1] != self.stop:
             self.record_ticks.append(self.stop)
+
+    def _check_memory(self, rows: int) -> None:
+        """Refuse a run whose recording would not fit (``run_bytes``) in half the memory this
+        machine has free, before any of it is made: one line naming the stop time and the
+        output interval, not a process the system ends when it runs out."""
+        need = run_bytes(rows, len(self.record), [self.stop // max(n.step, 1) for n in self.nodes])
+        free = free_memory_bytes()
+        if free is not None and need > free / 2:
+            scn = self.scn
+            raise InputError(f"simulation.stop_time: {float(scn.stop_time):g} s recorded every "
+                             f"{float(scn.output_interval):g} s (simulation.output_interval) is {rows:,} rows of "
+                             f"{len(self.record)} signals, {need / 2 ** 30:.3g} GiB to hold, more than half the "
+                             f"{free / 2 ** 30:.3g} GiB of memory free here: a shorter stop time, a longer output "
+                             "interval or fewer signals (simulation.output_variables)", self.where)
 
     def loop_delay(self, origin: str) -> float | None:
         """Mean delay (s) around the feedback loop through instance ``origin`` on this

@@ -334,8 +334,16 @@ def sampled_loop_and_reason(system) -> tuple:
     if latency is None:
         return None, "the latency from x1 to the plant's input is not the same at every sample"
     try:
-        return SampledLoop(model.m, model.k, model.c, model.modes, model.zeta_f,
-                           float(system.scn.instances[ctrl].step_size), float(system.scn.instances[plant].step_size),
-                           latency, model.method, model.ma_window), ""
+        sl = SampledLoop(model.m, model.k, model.c, model.modes, model.zeta_f,
+                         float(system.scn.instances[ctrl].step_size), float(system.scn.instances[plant].step_size),
+                         latency, model.method, model.ma_window)
     except ValueError as exc:
         return None, str(exc)
+    if sl.size > MAX_SAMPLED_STATES:
+        return None, (f"it would have {sl.size} states, {sl.past} of them the x1 samples the latency of "
+                      f"{latency * 1e3:.4g} ms keeps, above the {MAX_SAMPLED_STATES} whose eigenvalues take "
+                      "a fraction of a second")
+    return sl, ""
+
+
+MAX_SAMPLED_STATES = 400     # 0.4 s of latency at a 1 ms period: analyze 0.7 s; 554 states took 1.5 s, 1004 3.7 s, 5004 320 s

@@ -148,16 +148,23 @@ def continuous_verdict(model, reason: str) -> Verdict:
 
 
 def delayed_verdict(model, tau: float, reason: str) -> Verdict:
-    """The continuous loop with transport delay tau (s); ValueError where continuation from
-    tau = 0 is not meaningful (a loop far faster than its delay)."""
+    """The continuous loop with transport delay tau (s): stable or not by the exact count of
+    its roots in the right half plane (``delay.unstable_roots``), at any delay; its roots
+    followed from tau = 0 where that is meaningful. Where it is not (a delay of more than a
+    hundred times the fastest root's time scale) the verdict has no roots and no damping,
+    and ``roots_not_followed`` says why."""
     from .delay import follow_roots, unstable_roots
-    anchors = continuous_roots(model)
-    followed = follow_roots(model, [s for s, _ in anchors], tau)
-    roots = [(_upper(s), o) for s, (_, o) in zip(followed, anchors)]
     count = unstable_roots(model, tau)
-    return Verdict(Model.DELAYED, reason, count == 0, roots, targeted=targeted_chain_modes(model),
-                   measure={"unstable_roots": count, "max_real_part": float(max(s.real for s, _ in roots)),
-                            "transport_delay_s": tau})
+    measure = {"unstable_roots": count, "transport_delay_s": tau}
+    anchors = continuous_roots(model)
+    try:
+        followed = follow_roots(model, [s for s, _ in anchors], tau)
+    except ValueError as exc:
+        roots, measure["roots_not_followed"] = [], str(exc)
+    else:
+        roots = [(_upper(s), o) for s, (_, o) in zip(followed, anchors)]
+        measure["max_real_part"] = float(max(s.real for s, _ in roots)) if roots else None
+    return Verdict(Model.DELAYED, reason, count == 0, roots, targeted=targeted_chain_modes(model), measure=measure)
 
 
 def sampled_verdict(model, sl, reason: str) -> Verdict:
@@ -199,14 +206,11 @@ def scheduled_verdict(model, sl=None, why_not_sampled: str = "") -> Verdict:
                                f"arrival latency {sl.latency * 1e3:.4g} ms)")
     tau, ma, words = delayed_tau(model)
     if tau > 0 and model.modes:
-        try:
-            verdict = delayed_verdict(model, tau, f"the sampled model does not apply ({why_not_sampled}): the "
-                                      f"continuous loop with {words} as a transport delay")
-            if ma:
-                verdict.measure["moving_average_delay_s"] = ma
-            return verdict
-        except ValueError as exc:
-            why_not_sampled = f"{why_not_sampled}; the delayed roots cannot be followed: {exc}"
+        verdict = delayed_verdict(model, tau, f"the sampled model does not apply ({why_not_sampled}): the "
+                                  f"continuous loop with {words} as a transport delay")
+        if ma:
+            verdict.measure["moving_average_delay_s"] = ma
+        return verdict
     return continuous_verdict(model, f"neither the sampled model ({why_not_sampled}) nor a loop delay applies: "
                               "the continuous loop")
 
@@ -252,9 +256,13 @@ def format_verdict(rep: dict) -> list:
                f"largest real part {v['max_real_part']:.4g} 1/s")
     lines = [f"verdict: {'STABLE' if v['stable'] else 'UNSTABLE'} for the loop as scheduled ({v['model']} model: "
              f"{v['reason']}); {measure}"]
-    least = "-" if v["least_damping"] is None else f"{v['least_damping']:.4f}"
-    lines.append(f"  least damping {least} (targeted modes {fmt_or_dash(v['least_targeted_damping'])}); "
-                 f"loop modes: {_roots_text(v['modes']) or 'none'}")
+    if v.get("roots_not_followed"):
+        lines.append(f"  its roots not followed, so no damping ({v['roots_not_followed']}); the root count is "
+                     "exact at any delay")
+    else:
+        least = "-" if v["least_damping"] is None else f"{v['least_damping']:.4f}"
+        lines.append(f"  least damping {least} (targeted modes {fmt_or_dash(v['least_targeted_damping'])}); "
+                     f"loop modes: {_roots_text(v['modes']) or 'none'}")
     if v["other_roots"]:
         lines.append(f"  and {v['other_roots']} roots of the delay line and the sampling, least damped: "
                      f"{_roots_text(v['least_damped_other'][:1])}")
