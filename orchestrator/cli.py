@@ -58,7 +58,9 @@ def _jitter(args) -> dict:
 
 
 def _fmt_time(seconds) -> str:
-    return f"{float(seconds) * 1e3:.4g} ms"
+    """A time in ms, or in s from 10 s on (where ms would need an exponent)."""
+    value = float(seconds)
+    return f"{value:.6g} s" if abs(value) >= 10.0 else f"{value * 1e3:.4g} ms"
 
 
 def describe(system) -> str:
@@ -489,9 +491,20 @@ def _print_pipo_summary(s: dict, scn) -> None:
         print(f"command limit  u_cmd at u_limit = {held['u_limit_m']:g} m for {held['share']:.0%} of the run, from "
               f"{held['from_s']:.3g} s: the loop is not linear there, and neither the theory nor the reference "
               "describes it")
-    print(f"stable         {s['stable'] if judged else f'not judged ({cut})'};  loop delay "
-          f"{num(s['loop_delay_s'] and s['loop_delay_s'] * 1e3, '.4g')} ms;"
-          f"  wall time {s['wall_time_s']:.2f} s (the stepping loop);  steps {s['steps']}")
+    print(f"stable         {_response_verdict(s) if judged else f'not judged ({cut})'};  loop delay "
+          f"{'n/a' if s['loop_delay_s'] is None else _fmt_time(s['loop_delay_s'])};"
+          f"  wall time {s['wall_time_s']:.2f} s (the stepping loop);  steps "
+          + ", ".join(f"{name} {n}" for name, n in s["steps"].items()))
+
+
+def _response_verdict(s: dict) -> str:
+    """summary.json's ``stable`` as ``run`` prints it: what the co-simulated response did,
+    and beside it the theory's verdict for the loop as scheduled, with its model."""
+    did = ("stays bounded" if s["stable"] else "does not stay bounded") if s.get("forced") else \
+        ("decays" if s["stable"] else "does not decay")
+    v = (s.get("theory") or {}).get("verdict")
+    theory = f"; the loop as scheduled: {'stable' if v['stable'] else 'UNSTABLE'}, {v['model']} model" if v else ""
+    return f"{s['stable']} (the co-simulated response {did}{theory})"
 
 
 def cmd_paper(args) -> int:

@@ -178,7 +178,7 @@ def test_the_loop_delay_probe_averages_whole_periods_of_the_schedule(hp, hc, ha,
     f = lambda t, i: [t]  # noqa: E731
     nodes, links = loop_nodes(hp, hc, ha, f, delay)
     period = math.lcm(hp, hc, ha)
-    horizon, steady = probes.probe_span(nodes, links, 10 ** 9, 100)
+    horizon, steady = probes.probe_span(nodes, links, 100)
     assert (horizon - steady) % period == 0 and horizon - steady >= probes.STEADY_PERIODS * period
     assert steady % period == 0
     assert horizon < 100 * max(hp, hc, ha, delay)
@@ -194,16 +194,18 @@ def test_the_loop_delay_probe_averages_whole_periods_of_the_schedule(hp, hc, ha,
         assert abs(exact - truth) <= abs(old - truth)
 
 
-def test_a_jittered_or_short_schedule_keeps_the_long_probe():
-    """With jitter there is no period, and a stop time shorter than the settling and the
-    periods leaves nothing to gain: the probe steps 100 longest steps (at most the stop
-    time) and averages their second half, as before."""
+def test_a_jittered_schedule_keeps_the_long_probe_and_a_short_run_cuts_no_probe():
+    """With jitter there is no period: the probe steps 100 longest steps and averages their
+    second half. A run's stop time does not cut the probe short: the loop delay is the
+    schedule's (a stop of 25 ticks gave the delay of a 25-tick probe, 7500 ms for 20 s of
+    latency in a 10 s run)."""
     from orchestrator.cosim import probes
     nodes, links = loop_nodes(1, 10, 1, lambda t, i: [t])
     nodes[1].jitter = 2
-    assert probes.probe_span(nodes, links, 10 ** 9, 100) == (1000, 500.0)
+    assert probes.probe_span(nodes, links, 100) == (1000, 500.0)
     nodes[1].jitter = 0
-    assert probes.probe_span(nodes, links, 25, 100) == (25, 12.5)
+    full = loop_delay(nodes, links, 0, 10000, 10 ** 9, True, [0, 1, 2])
+    assert loop_delay(nodes, links, 0, 10000, 25, True, [0, 1, 2]) == full
 
 
 def test_events_apply_at_the_instance_s_next_point():

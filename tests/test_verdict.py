@@ -228,3 +228,23 @@ def test_the_margins_line_gives_each_crossover_its_frequency_and_phase(fmu_dir, 
         assert -180.0 < c["phase_deg"] <= 180.0 and c["margin_deg"] == pytest.approx(c["phase_deg"] % 360.0)
         assert f"{c['phase_deg']:+.1f} deg at {c['hz']:.4g} Hz ({c['margin_deg']:.1f} deg of lag reach +1)" in line
     assert rep["gain_margin_lower"]["scheduled"] < 0 and "(below 0: only with the gains' sign reversed)" in line
+
+
+def test_a_delay_too_long_to_follow_the_roots_is_judged_by_the_exact_root_count(fmu_dir, capsys):
+    """5 s of latency on sdof-paper (past its 93 ms delay margin, 107 times its fastest
+    root's time scale): the roots cannot be followed from tau = 0, and the sampled model
+    would hold 5000 past samples (above ``sampled.MAX_SAMPLED_STATES``), so the delayed
+    model gives the verdict by its exact count of right-half-plane roots, UNSTABLE, with no
+    damping; before, the delay-free loop's STABLE was given as the loop's as scheduled."""
+    from orchestrator.pipo.delay import unstable_roots
+    from orchestrator.pipo.sampled import MAX_SAMPLED_STATES
+    assert main(["analyze", "sdof-paper", "--delay", "controller.x=5", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    v = rep["verdict"]
+    assert rep["stable"] is False and v["model"] == "delayed" and v["least_damping"] is None and v["modes"] == []
+    assert f"above the {MAX_SAMPLED_STATES}" in rep["sampled"]["reason"] and "not meaningful" in v["roots_not_followed"]
+    tau = v["transport_delay_s"]
+    assert v["unstable_roots"] == unstable_roots(model(tau=tau), tau) > 0       # the closed form's plant, eq. 1
+    assert main(["analyze", "sdof-paper", "--delay", "controller.x=5", "--check"]) == 1
+    out = capsys.readouterr().out
+    assert "verdict: UNSTABLE for the loop as scheduled (delayed model" in out and "its roots not followed" in out

@@ -127,7 +127,10 @@ def analyze_model(model, scenario_name: str = "") -> dict:
 
 
 def gain_warnings(system) -> list:
-    """One line per PIPO gain outside the paper's stability range 0 < g < 1 (eq. 9)."""
+    """The lines to print before a run: one per PIPO gain outside the paper's stability
+    range 0 < g < 1 (eq. 9), and one for a loop delay as long as the run; each named by
+    the override that set its key, where one did."""
+    from ..cosim.overrides import attribute
     out = []
     for name, lf in system.loaded.items():
         if lf.md.modelName != "PIPOController":
@@ -136,9 +139,13 @@ def gain_warnings(system) -> list:
         for var in sorted(v for v in lf.variables if v[:1] == "g" and v[1:].isdigit()):
             g = parameter_value(lf, params, var)
             if isinstance(g, (int, float)) and g != 0 and not 0 < g < 1:
-                out.append(f"instances.{name}.parameters.{var} = {g!r} is outside the PIPO stability range "
+                out.append(f"instances.{name}.parameters.{var}: {g!r} is outside the PIPO stability range "
                            f"0 < g < 1 (paper eq. 9); running anyway")
-    return out
+    tau, stop = loop_delay_of(system), float(system.scn.stop_time)
+    if tau is not None and tau >= stop:
+        out.append(f"simulation.stop_time: {stop:g} s is not past the loop delay {tau:.6g} s: no command the "
+                   "controller computes reaches the plant before the run ends")
+    return attribute(out, getattr(system.scn, "origins", {}))
 
 
 def verdict_warnings(report: dict | None, warn_damping: float = 0.0) -> list:
