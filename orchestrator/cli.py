@@ -9,7 +9,9 @@ import argparse
 import contextlib
 import datetime as _dt
 import functools
+import math
 import os
+import re
 import textwrap
 import sys
 import time
@@ -251,9 +253,9 @@ def cmd_tune(args) -> int:
     from .api import System
     from .pipo.tune import Constraints
     from .pipo.tune_scenario import tune_command
+    constraints = Constraints(*_tune_limits(args), omega=args.tune_omega)
     scn = _load(args)
-    constraints = Constraints(args.min_gain_margin, args.min_delay_margin, args.max_stroke, omega=args.tune_omega)
-    with System(scn, log=print) as system:
+    with System(scn, log=print) as system, _said_if_stopped(args.write):
         lines, written = tune_command(system, constraints, writable(args.write, "--write", folder=False) if args.write
                                       else None,
                                       not args.no_confirm, args.bound)
@@ -264,6 +266,60 @@ def cmd_tune(args) -> int:
     if written:
         print(f"written        {written}  (run it: pipo-cosim run {written})")
     return 0
+
+
+@contextlib.contextmanager
+def _said_if_stopped(written):
+    """A stop of ``tune`` (its search, or the confirming run) says what it kept."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        kept = f"; {written} is written" if written and Path(written).is_file() else ""
+        print(f"tune: stopped, not confirmed{kept}", file=sys.stderr)
+        raise
+
+
+LENGTH_UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6}      # per metre
+
+
+def _tune_limits(args) -> tuple:
+    """(gain margin factor, delay margin s, stroke m or None) of ``tune``'s options; one
+    InputError naming every option that is wrong."""
+    from .cosim.timebase import read_time
+    problems, factor, delay, stroke = [], None, None, None
+    try:
+        factor = float(args.min_gain_margin)
+        if not factor >= 1.0 or not math.isfinite(factor):
+            raise ValueError
+    except ValueError:
+        problems.append(f"--min-gain-margin {args.min_gain_margin}: expected a factor of at least 1 (2: the gains "
+                        "may be doubled and halved)")
+    try:
+        delay = float(read_time(args.min_delay_margin, f"--min-delay-margin {args.min_delay_margin}", period=False).value)
+        if delay < 0:
+            problems.append(f"--min-delay-margin {args.min_delay_margin}: must be >= 0 s")
+    except ValueError as exc:
+        problems.append(str(exc))
+    if args.max_stroke is not None:
+        stroke = _length(args.max_stroke)
+        if stroke is None or not stroke > 0:
+            problems.append(f"--max-stroke {args.max_stroke}: expected a length above 0, in m or with its unit "
+                            "('5 mm', '0.005 m')")
+    if problems:
+        raise InputError(problems, "command line")
+    return factor, delay, stroke
+
+
+def _length(text: str) -> float | None:
+    """Metres from '0.005', '5 mm', '5mm', '0.005 m' (None if not a length)."""
+    m = re.fullmatch(r"\s*([-+0-9.eE]+)\s*([a-zµ]*)\s*", str(text))
+    if not m or m.group(2) not in ("", *LENGTH_UNITS):
+        return None
+    try:
+        value = float(m.group(1)) * LENGTH_UNITS.get(m.group(2) or "m")
+    except ValueError:
+        return None
+    return value if math.isfinite(value) else None
 
 
 def _warn(lines) -> None:
@@ -665,12 +721,13 @@ def _options_frequency(p) -> None:
 
 def _options_tune(p) -> None:
     _scenario_args(p)
-    p.add_argument("--min-gain-margin", type=float, default=2.0, metavar="FACTOR",
-                   help="every g_i may be scaled up by FACTOR and down by 1/FACTOR (default 2, i.e. 6 dB)")
-    p.add_argument("--min-delay-margin", type=float, default=0.020, metavar="SECONDS",
-                   help="transport delay the tuned loop must still tolerate (default 0.02 s)")
-    p.add_argument("--max-stroke", type=float, metavar="METRES",
-                   help="peak actuator command of the linear loop from the scenario's initial conditions")
+    p.add_argument("--min-gain-margin", default="2", metavar="FACTOR",
+                   help="every g_i may be scaled up by FACTOR and down by 1/FACTOR, at least 1 (default 2, i.e. 6 dB)")
+    p.add_argument("--min-delay-margin", default="0.020", metavar="SECONDS",
+                   help="transport delay the tuned loop must still tolerate, '20 ms' or 0.02 (default 0.02 s)")
+    p.add_argument("--max-stroke", metavar="METRES",
+                   help="peak actuator command of the linear loop from the scenario's initial conditions, above "
+                        "0: '5 mm' or 0.005 (m)")
     p.add_argument("--bound", action="append", metavar="NAME=LO:HI",
                    help="search bounds of g1..g4, zeta_f, omega1..omega4 (repeatable; defaults g 0.001:0.99, "
                         "zeta_f 0.05:1, omega 0.7 to 1.3 times the scenario's)")

@@ -131,3 +131,36 @@ def test_sweep_tune_writes_what_retuning_recovers(fmu_dir, tmp_path, capsys):
         assert fit == pytest.approx(tuned, rel=0.03)
         assert re.search(r'"g1": [\d.]+', r["tuned_values"])
     assert (out / "retune.png").stat().st_size > 0
+
+
+def test_bad_constraints_are_all_reported_and_units_are_read(fmu_dir, capsys):
+    """A zero stroke (a ZeroDivisionError before), a negative one, a gain margin below 1 and
+    a delay that is not a time: one line naming each option; '40 ms' and '5 mm' are read."""
+    assert main(["tune", "sdof-paper", "--max-stroke", "0", "--min-gain-margin", "0.5",
+                 "--min-delay-margin", "soon"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("pipo-cosim: error: command line: 3 problems: ")
+    for piece in ("--min-gain-margin 0.5: expected a factor of at least 1", "--min-delay-margin soon: expected seconds",
+                  "--max-stroke 0: expected a length above 0"):
+        assert piece in err
+    assert main(["tune", "sdof-paper", "--max-stroke", "-1"]) == 2
+    assert main(["tune", "sdof-paper", "--min-delay-margin", "40 ms", "--max-stroke", "5 mm", "--no-confirm"]) == 0
+    assert "delay margin >= 40 ms, stroke <= 5 mm" in capsys.readouterr().out
+
+
+def test_a_stop_during_the_search_ends_tune_with_130_not_a_verdict(fmu_dir, monkeypatch, capsys):
+    """A stop heard between designs (``Evaluator.design``): exit 130, "not confirmed", no
+    tuned line; before, the search ran on and the confirming run's stop read as a
+    disagreement, exit 0."""
+    from orchestrator.cosim import interrupts
+    from orchestrator.pipo import tune as tune_module
+    design = tune_module.Evaluator.design
+
+    def stopped_at_the_tenth(self, values):
+        if self.evaluations == 10:       # the signal's handler, as the command line installs it
+            interrupts.requested = True
+        return design(self, values)
+    monkeypatch.setattr(tune_module.Evaluator, "design", stopped_at_the_tenth)
+    assert main(["tune", "sdof-paper"]) == 130
+    captured = capsys.readouterr()
+    assert "tune: stopped, not confirmed" in captured.err and "tuned " not in captured.out

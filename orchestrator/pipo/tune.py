@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..cosim import interrupts
 from .margins import loop_margins
 from .verdict import Model, scheduled_verdict
 
@@ -145,6 +146,7 @@ class Evaluator:
         self.evaluations = 0
 
     def design(self, values: dict) -> Design:
+        interrupts.check()          # a stop heard between designs (a search takes seconds)
         self.evaluations += 1
         m = with_values(self.model, values)
         sl = self.sl.with_controller(m.modes, m.zeta_f) if self.sl is not None else None

@@ -83,6 +83,8 @@ def confirm(path: Path, expected: float | None, simulate=None) -> dict:
     from .study import load_scenario, simulate as study_simulate
     result = (simulate or study_simulate)(load_scenario(str(path)), reference=False)
     s = result.summary
+    if s["status"] == "interrupted":       # stopped: not a disagreement (the file written stays)
+        raise KeyboardInterrupt
     try:
         modal = targeted_modes_damping(RunView(result.time, result.signals, s))
     except NotComputable:
