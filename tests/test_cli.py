@@ -522,3 +522,21 @@ def test_a_loop_delay_as_long_as_the_run_is_measured_whole_and_warned_of(fmu_dir
     line = next(ln for ln in captured.out.splitlines() if ln.startswith("stable "))
     assert line.startswith("stable         True (the co-simulated response decays; the loop as scheduled: UNSTABLE, "
                            f"delayed model);  loop delay {whole:.6g} s;")
+
+
+def test_events_are_named_by_their_table_and_an_output_interval_past_the_stop_is_refused(fmu_dir, tmp_path, capsys):
+    """Two [[events]] tables, the second setting two variables: each problem names its own
+    table (the first table's was called events[2] when events were counted per variable);
+    an output interval longer than the run is refused with them."""
+    text = open(load_scenario("sdof-paper").source).read().replace("output_interval = 1e-3", "output_interval = 20")
+    text += ('\n[[events]]\ntime = 0.5\nset = { "controller.omega9" = 1.0 }\n\n[[events]]\ntime = 0.6\n'
+             'set = { "plant.d1" = 1.0, "plant.d9" = 2.0 }\nduration = 0.01\n')
+    path = tmp_path / "e.toml"
+    path.write_text(text)
+    assert main(["show", str(path)]) == 2
+    line = _err_line(capsys)
+    assert line.startswith(f"pipo-cosim: error: {path}: 3 problems: ")
+    for problem in ("simulation.output_interval: 20 s is longer than the stop time 10 s",
+                    "events[1].set.controller.omega9: 'controller' (PIPOController) has no variable 'omega9'",
+                    "events[2].set.plant.d9: 'plant' (Plant1DOF) has no variable 'd9'"):
+        assert problem in line

@@ -240,7 +240,7 @@ def test_gain_outside_eq9_warns_and_runs(fmu_dir, tmp_path, capsys):
     assert main(["run", "sdof-paper", "--set", "controller.g1=1.5", "--stop-time", "0.2",
                  "--out", str(tmp_path / "o")]) == 0
     err = capsys.readouterr().err
-    assert "g1 = 1.5 is outside the PIPO stability range 0 < g < 1 (paper eq. 9)" in err
+    assert "--set controller.g1=1.5: 1.5 is outside the PIPO stability range 0 < g < 1 (paper eq. 9)" in err
     assert (tmp_path / "o" / "summary.json").is_file()
 
 

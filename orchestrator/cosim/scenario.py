@@ -68,6 +68,7 @@ class Event:
     target: str                 # "instance.variable"
     value: object
     duration: Fraction | None = None  # s, for a pulse: the value is set back afterwards
+    index: int = 0                 # position in the file's [[events]] (1-based), for messages
 
 
 @dataclass
@@ -279,6 +280,9 @@ def scenario_from_dict(doc: dict, name: str, source: Path | None = None, collect
         description = ""
     sim_table = ck.table(doc.get("simulation", {}), "[simulation]")
     sim = _simulation(ck, sim_table)
+    if sim["stop_time"] is not None and sim["output_interval"] is not None and sim["output_interval"] > sim["stop_time"]:
+        ck.problems.append(f"simulation.output_interval: {float(sim['output_interval']):g} s is longer than the stop "
+                           f"time {float(sim['stop_time']):g} s: results.csv would hold its first and last rows only")
     raw_instances = ck.table(doc.get("instances", {}), "[instances]")
     instances = _instances(ck, raw_instances, sim["stop_time"])
     order = _order(ck, sim_table, raw_instances)
@@ -412,7 +416,7 @@ def _connections(ck: _Checker, doc: dict, raw_instances: dict) -> list:
 
 def _events(ck: _Checker, doc: dict, raw_instances: dict, stop) -> list:
     events = []
-    for w, raw in ck.entries(doc, "events", "event"):
+    for number, (w, raw) in enumerate(ck.entries(doc, "events", "event"), start=1):
         t = ck.time(raw["time"], f"{w}.time") if ck.require(raw, "time", w) else None
         duration = ck.time(raw["duration"], f"{w}.duration", positive=True) if "duration" in raw else None
         sets = ck.table(raw["set"], f"{w}.set") if ck.require(raw, "set", w) else {}
@@ -423,7 +427,7 @@ def _events(ck: _Checker, doc: dict, raw_instances: dict, stop) -> list:
             if not isinstance(value, (bool, int, float)):
                 ck.problems.append(f"{w}.set.{target}: expected a number or boolean, got {value!r}")
             elif port and t is not None:
-                events.append(Event(t, port, value, duration))
+                events.append(Event(t, port, value, duration, number))
         if stop is not None and t is not None and t > stop:
             ck.problems.append(f"{w}.time: {raw['time']!r} s is after stop_time")
     return events
@@ -451,8 +455,8 @@ def _named_times(stop, out_dt, a_start, instances, connections, events) -> list:
         w = f"instances.{inst.name}"
         named += [(f"{w}.step_size", inst.step_size), (f"{w}.offset", inst.offset), (f"{w}.jitter", inst.jitter)]
     named += [(f"connections[{c.index}].delay", c.delay) for c in connections]
-    for i, ev in enumerate(events, start=1):
-        named += [(f"events[{i}].time", ev.time), (f"events[{i}].duration", ev.duration)]
+    for ev in events:
+        named += [(f"events[{ev.index}].time", ev.time), (f"events[{ev.index}].duration", ev.duration)]
     return [(key, t) for key, t in named if t is not None]
 
 

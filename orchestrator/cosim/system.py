@@ -155,8 +155,8 @@ def check_system(scn: Scenario, loaded: dict) -> None:
         if c.src_instance == c.dst_instance:
             problems.append(f"{w}: connects instance '{c.src_instance}' to itself")
 
-    for i, ev in enumerate(scn.events, start=1):
-        w = f"events[{i}].set.{ev.target}"
+    for ev in scn.events:
+        w = f"events[{ev.index}].set.{ev.target}"
         v = lookup(ev.target, w, ("input", "parameter"), "an input or a parameter")
         if v is None:
             continue
