@@ -22,7 +22,7 @@ from .system import recorded_signals
 
 # ------------------------------------------------------------------ before the run
 
-def _check_arg(value, kind: Arg, signals: list, where: str, call: Call) -> str | None:
+def _check_arg(value, kind: Arg, signals: list, where: str, call: Call, stop=None) -> str | None:
     if kind in (Arg.SIGNAL, Arg.SIGNAL_OR_REFERENCE):
         if kind is Arg.SIGNAL_OR_REFERENCE and value == "reference":
             return None
@@ -37,13 +37,16 @@ def _check_arg(value, kind: Arg, signals: list, where: str, call: Call) -> str |
         return f"{where}: {call}: {value:g} must be a fraction between 0 and 1"
     if kind is Arg.SECONDS and not value >= 0.0:
         return f"{where}: {call}: {value:g} s must be >= 0"
+    if kind is Arg.SECONDS and stop is not None and value >= stop:     # a time from which the run is read
+        return f"{where}: {call}: {value:g} s is not before the stop time {float(stop):g} s"
     if kind is Arg.MODE and (value < 1 or value != int(value)):
         return f"{where}: {call}: {value:g} is not a mode number (1, 2, ...)"
     return None
 
 
-def check_call(call: Call, measures: dict, signals: list, where: str) -> list:
-    """Problems of one measure as written (unknown name, arguments, signals)."""
+def check_call(call: Call, measures: dict, signals: list, where: str, stop=None) -> list:
+    """Problems of one measure as written (unknown name, arguments, signals, a time from
+    which to read at or past the run's ``stop`` s)."""
     m = measures.get(call.name)
     if m is None:
         hint = closest(call.name, measures) or f"; known: {', '.join(sorted(measures))}"
@@ -53,7 +56,7 @@ def check_call(call: Call, measures: dict, signals: list, where: str) -> list:
         count = f"{lo}" if lo == hi else f"{lo} to {hi}"
         return [f"{where}: {call} takes {count} argument(s): {m.signature()}"]
     return [p for p, (_, kind) in zip(call.args, m.params)
-            for p in [_check_arg(p, kind, signals, where, call)] if p]
+            for p in [_check_arg(p, kind, signals, where, call, stop)] if p]
 
 
 def _bound_kinds(e, measures: dict) -> list:
@@ -82,7 +85,7 @@ def check_expectations(scn, loaded: dict, measures: dict, golden_must_exist: boo
     problems = []
     for e in scn.expectations:
         for key, call in e.calls():
-            problems += check_call(call, measures, signals, f"{e.where}.{key}")
+            problems += check_call(call, measures, signals, f"{e.where}.{key}", scn.stop_time)
         problems += _bound_kinds(e, measures)
     return problems + (missing_goldens(scn) if golden_must_exist else [])
 

@@ -180,7 +180,26 @@ STUDY = [
 ]
 
 MEASURES = registry(GENERAL, STUDY)
-check_expectations = expectation_check(MEASURES)
+_names_checked = expectation_check(MEASURES)
+
+
+def check_expectations(scn, loaded: dict) -> list:
+    """Every problem of the scenario's expectations before the run: the names, arguments
+    and signals (``assess.check_expectations``), and a chain mode N beyond the plant's
+    floors (a chain of n floors has n modes), which the run could only report not
+    computable."""
+    from .roles import find_roles, plant_dofs
+    problems = _names_checked(scn, loaded)
+    plant = find_roles(scn, loaded).plant
+    floors = plant_dofs(loaded[plant]) if plant is not None else None
+    for e in scn.expectations if floors is not None else ():
+        for key, call in e.calls():
+            m = MEASURES.get(call.name)
+            for value, (_, kind) in zip(call.args, m.params if m is not None else ()):
+                if kind is Arg.MODE and isinstance(value, (int, float)) and value == int(value) and value > floors:
+                    problems.append(f"{e.where}.{key}: {call}: chain mode {int(value)} of a plant of {floors} "
+                                    f"floor(s) ({loaded[plant].md.modelName}: modes 1 to {floors})")
+    return problems
 
 
 def assess_run(scn, time, signals, summary, reference, fmu_paths) -> list:

@@ -101,7 +101,10 @@ def _num(v, spec=".4f") -> str:
 
 
 def _ms(v) -> str:
-    return "none" if v is None or not math.isfinite(v) else f"{v * 1e3:.4g} ms"
+    """A delay margin: "unlimited" where every delay is tolerated, "-" where there is none."""
+    if v is None or math.isnan(v):
+        return "-"
+    return "unlimited" if math.isinf(v) else f"{v * 1e3:.4g} ms"
 
 
 def report_lines(tuning, constraints, confirmation=None) -> list:

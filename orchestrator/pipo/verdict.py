@@ -287,11 +287,14 @@ def fmt_or_dash(v, spec=".4f") -> str:
 
 
 def _margins_line(rep: dict) -> str:
-    def pair(key, show):
+    stable = {"scheduled": rep["verdict"]["stable"], "continuous": rep["continuous"]["stable"]}
+
+    def pair(key, show):        # None: no margin of an unstable loop, or a margin without limit
         entry = rep[key]
-        return " | ".join(show(entry[side]) for side in ("scheduled", "continuous"))
-    gain = lambda v: "none" if v is None else f"x{v:.4g}"                                  # noqa: E731
-    delay = lambda v: "none" if v is None else f"{v * 1e3:.4g} ms"                          # noqa: E731
+        return " | ".join(show(entry[side]) if entry[side] is not None else
+                          ("unlimited" if stable[side] else "- (unstable)") for side in ("scheduled", "continuous"))
+    gain = lambda v: f"x{v:.4g}"                                  # noqa: E731
+    delay = lambda v: f"{v * 1e3:.4g} ms"                          # noqa: E731
     lower = [rep["gain_margin_lower"][side] for side in ("scheduled", "continuous")]
     reversed_note = " (below 0: only with the gains' sign reversed)" if any(v is not None and v < 0 for v in lower) else ""
     return (f"margins (as scheduled | continuous): gains up {pair('gain_margin_upper', gain)}, down to "
