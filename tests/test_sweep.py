@@ -331,9 +331,10 @@ def test_every_point_is_checked_before_the_first_run(fmu_dir, tmp_path, capsys):
     assert main(["sweep", "--grid", "controller.step_size=1e-3,0.2", "--grid", "delay(controller.x)=0,0.0071428571428571435",
                  "--out", str(out)]) == 2
     line = capsys.readouterr().err.strip().splitlines()[-1]
-    assert line.startswith("pipo-cosim: error: sweep: 2 problems: point 3 of 4 (controller.step_size = 0.2, "
-                           "delay(controller.x) = 0): axis controller.step_size = 0.2: T = 0.2 s is too long")
-    assert "point 4 of 4 (controller.step_size = 0.2, delay(controller.x) = 0.0071428571428571435)" in line
+    # the two points of step size 0.2 share its problem: said once, with both (a trial's
+    # twelve points repeated theirs into 3000 characters)
+    assert line.startswith("pipo-cosim: error: sweep: points 3-4 of 4: axis controller.step_size = 0.2: T = 0.2 s "
+                           "is too long") and line.count("too long") == 1
     assert not out.exists()
     assert main(["sweep", "--grid", "controller.step_size=1e-3,0.0071428571428571435", "--out", str(out)]) == 2
     line = capsys.readouterr().err.strip().splitlines()[-1]

@@ -106,9 +106,25 @@ def _shared_once(per_point: list) -> list:
     common = set.intersection(*sets) if len(sets) > 1 else set()
     out = [f"every point ({len(per_point)}): {p}" for p in dict.fromkeys(bare(q) for q in per_point[0][1])
            if p in common]
-    for where, found in per_point:
-        out.extend(f"{where}: {p}" for p in found if bare(p) not in common)
+    shared: dict = {}                   # a problem -> the points that have it, in order
+    for i, (where, found) in enumerate(per_point):
+        for p in found:
+            if bare(p) not in common:
+                shared.setdefault(p, []).append(i)
+    for p, points in shared.items():    # one that several points share (one axis's value): once, with them
+        out.append(f"{per_point[points[0]][0]}: {p}" if len(points) == 1 else
+                   f"points {_ranges([k + 1 for k in points])} of {len(per_point)}: {p}")
     return out
+
+
+def _ranges(numbers: list) -> str:
+    """1, 2, 3, 5 -> "1-3, 5"."""
+    runs, start = [], numbers[0]
+    for prev, k in zip(numbers, numbers[1:] + [None]):
+        if k is None or k != prev + 1:
+            runs.append(f"{start}" if start == prev else f"{start}-{prev}")
+            start = k
+    return ", ".join(runs)
 
 
 def check_spec(spec: SweepSpec, strict_times: bool = False) -> tuple:
