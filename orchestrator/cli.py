@@ -540,8 +540,11 @@ def _print_pipo_summary(s: dict, scn) -> None:
     else:
         error = f"not computed ({cut})" if not judged else "n/a"
     start = (s.get("analysis") or {}).get("start") or 0.0
-    print(f"peak |{scn.analysis_signal}|  {num(s['peak_abs'], '.6g')} m" + (f" from {start:g} s" if start else "")
-          + f";  max |error| vs reference {error}")
+    if s["peak_abs"] is None:
+        peak = "n/a (nothing recorded" + (f" from {start:g} s" if start else "") + ")"
+    else:
+        peak = f"{s['peak_abs']:.6g} m" + (f" from {start:g} s" if start else "")
+    print(f"peak |{scn.analysis_signal}|  {peak};  max |error| vs reference {error}")
     held = s.get("command_limit") or {}
     if held.get("share"):
         print(f"command limit  u_cmd at u_limit = {held['u_limit_m']:g} m for {held['share']:.0%} of the run, from "

@@ -293,8 +293,16 @@ def test_info_lists_the_variables(fmu_dir, capsys):
 def test_show_lists_the_parameters_in_use(fmu_dir, capsys):
     assert main(["show", "sdof-experiment"]) == 0
     out = capsys.readouterr().out
-    assert "g1 = 0.1*" in out and "zeta_f = 0.3*" in out and "deadband = 0.0002*" in out
+    assert "g1 = 0.1*" in out and "zeta_f = 0.3*" in out         # dimensionless: no unit
     assert "discretization = 1," in out            # an FMU default, unmarked
+    from orchestrator.api import System
+    from orchestrator.cosim.fmu_access import variable_unit
+    with System(load_scenario("sdof-experiment")) as system:      # each with the unit its FMU declares
+        servo = system.loaded["actuator"]
+        plant = system.loaded["plant"]
+        units = {n: variable_unit(lf, lf.variables[n]) for lf, n in ((servo, "deadband"), (plant, "k1"), (plant, "m1"))}
+    assert units == {"deadband": "m/s", "k1": "N/m", "m1": "kg"}
+    assert "deadband = 0.0002 m/s*" in out and "k1 = 808.52 N/m*" in out and "m1 = 2 kg*" in out
 
 
 def test_output_options(fmu_dir, tmp_path, capsys):

@@ -39,6 +39,7 @@ def test_bad_mode_targets_are_all_reported(fmu_dir):
     assert "omega1" in text and "has 3 mode(s)" in text
     assert "omega2" in text and "'mode:N'" in text
     assert "omega3" in text and "did you mean 'plant'" in text
+    assert len(err.value.problems) == 3 and "expected a Real" not in text     # each said once, not again as a type
 
 
 def test_experiment_plants_have_the_papers_frequencies(fmu_dir):

@@ -96,9 +96,16 @@ def parameters_in_use(loaded, params: dict) -> list:
 
 
 def parameter_lines(loaded, params: dict, width: int = 96) -> list:
-    """``parameters_in_use`` as wrapped "name = value" lines; a value the scenario sets is
-    marked with "*" (the others are the FMU's start values)."""
-    items = [f"{name} = {_value_text(value)}{'*' if mine else ''}"
+    """``parameters_in_use`` as wrapped "name = value unit" lines (the unit the FMU declares
+    or states in the variable's description); a value the scenario sets is marked with "*"
+    (the others are the FMU's start values)."""
+    from .fmu_access import variable_unit
+
+    def unit(name):
+        v = loaded.variables.get(name)
+        u = variable_unit(loaded, v) if v is not None else ""
+        return f" {u}" if u and u not in ("-", "1") else ""
+    items = [f"{name} = {_value_text(value)}{unit(name)}{'*' if mine else ''}"
              for name, value, mine in parameters_in_use(loaded, params)]
     lines, line = [], ""
     for item in items:
