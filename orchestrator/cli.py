@@ -62,7 +62,8 @@ def _jitter(args) -> dict:
 def _fmt_time(seconds) -> str:
     """A time in ms, or in s from 10 s on (where ms would need an exponent)."""
     value = float(seconds)
-    return f"{value:.6g} s" if abs(value) >= 10.0 else f"{value * 1e3:.4g} ms"
+    ms = f"{value * 1e3:.4g}"
+    return f"{value:.6g} s" if "e" in ms or abs(value) >= 10.0 else f"{ms} ms"
 
 
 def describe(system) -> str:
@@ -271,10 +272,12 @@ def cmd_tune(args) -> int:
 @contextlib.contextmanager
 def _said_if_stopped(written):
     """A stop of ``tune`` (its search, or the confirming run) says what it kept."""
+    started = time.time()
     try:
         yield
     except KeyboardInterrupt:
-        kept = f"; {written} is written" if written and Path(written).is_file() else ""
+        kept = f"; {written} is written" if written and Path(written).is_file() and \
+            Path(written).stat().st_mtime >= started else ""
         print(f"tune: stopped, not confirmed{kept}", file=sys.stderr)
         raise
 

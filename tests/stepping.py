@@ -17,7 +17,7 @@ SETTLE_CPU_S = 2.0        # of the run's own CPU time after its last line: stepp
 def start_stepping(args: list, env=None, timeout: float = 120.0) -> tuple:
     """``python -m orchestrator.cli run ARGS --stop-time STOP_S`` started and read up to its
     ``overrides`` line (printed once the run is set up, right before it steps), then until
-    the process has spent ``SETTLE_CPU_S`` more of CPU time (its own, not the clock's: a
+    the process and its children have spent ``SETTLE_CPU_S`` more of CPU time (theirs, not the clock's: a
     busy machine delays it, never cuts it short; the loop's set-up before its first step,
     for the ``STOP_S`` of ticks, takes about 0.6 s of it): (the process, the lines of
     stdout read so far). The run prints
@@ -44,19 +44,32 @@ def start_stepping(args: list, env=None, timeout: float = 120.0) -> tuple:
     while cpu_seconds(proc.pid) - start < SETTLE_CPU_S and proc.poll() is None:
         if time.monotonic() - waited > timeout:
             proc.kill()
+            proc.wait()
             raise AssertionError("the run did not step within the wait")
         time.sleep(0.05)
     return proc, lines
 
 
 def cpu_seconds(pid: int) -> float:
-    """The user and system CPU time (s) process ``pid`` has used (Linux's /proc/PID/stat)."""
-    try:
-        with open(f"/proc/{pid}/stat", encoding="ascii") as fh:
-            fields = fh.read().rsplit(")", 1)[1].split()
-    except OSError:           # ended: no more to wait for
+    """The user and system CPU time (s) process ``pid`` and its live descendants have used
+    (Linux's /proc/PID/stat: a run under ``--isolate`` steps in a child of its own)."""
+    stats = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat", encoding="ascii") as fh:
+                    fields = fh.read().rsplit(")", 1)[1].split()
+            except OSError:       # ended meanwhile
+                continue
+            stats[int(entry)] = (int(fields[1]), int(fields[11]) + int(fields[12]))   # ppid, utime + stime
+    if pid not in stats:          # ended: no more to wait for
         return float("inf")
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")     # utime, stime: fields 14, 15
+    tree, ticks = {pid}, 0
+    for _ in range(8):            # a few generations
+        tree |= {p for p, (parent, _) in stats.items() if parent in tree}
+    for p in tree:
+        ticks += stats[p][1]
+    return ticks / os.sysconf("SC_CLK_TCK")
 
 
 def interrupted_run(args: list, sig, before=None) -> tuple:

@@ -178,7 +178,7 @@ def test_the_loop_delay_probe_averages_whole_periods_of_the_schedule(hp, hc, ha,
     f = lambda t, i: [t]  # noqa: E731
     nodes, links = loop_nodes(hp, hc, ha, f, delay)
     period = math.lcm(hp, hc, ha)
-    horizon, steady = probes.probe_span(nodes, links, 100)
+    horizon, steady = probes.probe_span(nodes, links, 10 ** 9, 100)
     assert (horizon - steady) % period == 0 and horizon - steady >= probes.STEADY_PERIODS * period
     assert steady % period == 0
     assert horizon < 100 * max(hp, hc, ha, delay)
@@ -195,14 +195,16 @@ def test_the_loop_delay_probe_averages_whole_periods_of_the_schedule(hp, hc, ha,
 
 
 def test_a_jittered_schedule_keeps_the_long_probe_and_a_short_run_cuts_no_probe():
-    """With jitter there is no period: the probe steps 100 longest steps and averages their
-    second half. A run's stop time does not cut the probe short: the loop delay is the
+    """With jitter there is no period: the probe steps 100 longest steps (at most the stop
+    time, or four passages round the loop) and averages their second half. A run's stop
+    time does not cut the probe short of the loop's passage: the loop delay is the
     schedule's (a stop of 25 ticks gave the delay of a 25-tick probe, 7500 ms for 20 s of
     latency in a 10 s run)."""
     from orchestrator.cosim import probes
     nodes, links = loop_nodes(1, 10, 1, lambda t, i: [t])
     nodes[1].jitter = 2
-    assert probes.probe_span(nodes, links, 100) == (1000, 500.0)
+    assert probes.probe_span(nodes, links, 10 ** 9, 100) == (1000, 500.0)
+    assert probes.probe_span(nodes, links, 25, 100) == (48, 24.0)      # four passages (12 ticks) past a short stop
     nodes[1].jitter = 0
     full = loop_delay(nodes, links, 0, 10000, 10 ** 9, True, [0, 1, 2])
     assert loop_delay(nodes, links, 0, 10000, 25, True, [0, 1, 2]) == full

@@ -516,8 +516,8 @@ def test_a_loop_delay_as_long_as_the_run_is_measured_whole_and_warned_of(fmu_dir
     assert main(["run", "sdof-paper", "--delay", "controller.x=20", "--stop-time", "2", "--set", "controller.g1=1.2",
                  "--out", str(tmp_path / "o"), "--no-plot"]) == 0
     captured = capsys.readouterr()
-    assert (f"warning: --stop-time 2: 2 s is not past the loop delay {whole:.6g} s: no command the controller "
-            "computes reaches the plant before the run ends") in captured.err
+    assert (f"warning: --stop-time 2: 2 s is not past the loop delay {whole:.6g} s: nothing fed back round the "
+            "loop arrives before the run ends") in captured.err
     assert "warning: --set controller.g1=1.2: 1.2 is outside the PIPO stability range 0 < g < 1" in captured.err
     line = next(ln for ln in captured.out.splitlines() if ln.startswith("stable "))
     assert line.startswith("stable         True (the co-simulated response decays; the loop as scheduled: UNSTABLE, "
@@ -536,7 +536,7 @@ def test_events_are_named_by_their_table_and_an_output_interval_past_the_stop_is
     assert main(["show", str(path)]) == 2
     line = _err_line(capsys)
     assert line.startswith(f"pipo-cosim: error: {path}: 3 problems: ")
-    for problem in ("simulation.output_interval: 20 s is longer than the stop time 10 s",
+    for problem in ("simulation.output_interval: 20 s is longer than stop_time (10 s)",
                     "events[1].set.controller.omega9: 'controller' (PIPOController) has no variable 'omega9'",
                     "events[2].set.plant.d9: 'plant' (Plant1DOF) has no variable 'd9'"):
         assert problem in line

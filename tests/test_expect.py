@@ -203,7 +203,7 @@ max = 1
     # what the run could only have called not computable: a chain mode past the plant's
     # floors, a time to read from past the stop time (scenario_text's 1 s)
     assert "expect[5].what: mode_damping(2): chain mode 2 of a plant of 1 floor(s) (Plant1DOF: modes 1 to 1)" in err.err
-    assert "expect[6].what: peak(plant.x1, 1.5): 1.5 s is not before the stop time 1 s" in err.err
+    assert "expect[6].what: peak(plant.x1, 1.5): 1.5 s is not before stop_time (1 s)" in err.err
     assert "unknown measure 'dampng_ratio' (did you mean 'damping_ratio'?)" in err.err
     assert "'actuator.uu' is not a recorded signal (did you mean 'actuator.u'?)" in err.err
     assert "stable is a boolean: compare it with equals" in err.err

@@ -38,7 +38,7 @@ def _check_arg(value, kind: Arg, signals: list, where: str, call: Call, stop=Non
     if kind is Arg.SECONDS and not value >= 0.0:
         return f"{where}: {call}: {value:g} s must be >= 0"
     if kind is Arg.SECONDS and stop is not None and value >= stop:     # a time from which the run is read
-        return f"{where}: {call}: {value:g} s is not before the stop time {float(stop):g} s"
+        return f"{where}: {call}: {value:g} s is not before stop_time ({float(stop):g} s)"
     if kind is Arg.MODE and (value < 1 or value != int(value)):
         return f"{where}: {call}: {value:g} is not a mode number (1, 2, ...)"
     return None

@@ -14,7 +14,8 @@ it returns on is the schedule's steady state:
   was sent in the steady stretch has come back, all in whole periods: a mean over them is
   the steady mean itself, with no part of a period over- or under-counted;
 - a jittered schedule, or one whose period is too long for that: ``horizon_steps`` times
-  the longest step or delay, the second half of it.
+  the longest step or delay (jittered: at most the stop time, or four passages round the
+  loop where that is longer), the second half of it.
 
 The probe steps past the run's stop time where the loop's passage needs it: the schedule's
 delay is its own, and a run shorter than it (a latency of 20 s in a 10 s run) is told so by
@@ -47,16 +48,19 @@ def loop_inputs(links, origin: int, through_loop: bool = True) -> list:
     return sorted({ln.dst_pos for ln in links if ln.dst == origin and (not through_loop or ln.src in reach)})
 
 
-def probe_span(nodes, links, horizon_steps: int) -> tuple:
+def probe_span(nodes, links, stop: int, horizon_steps: int) -> tuple:
     """(horizon, steady) in ticks: how far to step the schedule, and from which tick on what
     the mocks see is the steady state (the module docstring; half the horizon, which may
-    fall between two ticks, where the schedule's period does not serve)."""
+    fall between two ticks, where the schedule's period does not serve). The long probe
+    steps ``horizon_steps`` longest steps or delays; a jittered one at most the run's
+    ``stop`` or, where the loop's passage is longer, four passages."""
     longest = max(max(n.step for n in nodes), max((ln.delay for ln in links), default=0))
+    around = max(n.offset for n in nodes) + sum(n.step for n in nodes) + sum(ln.delay for ln in links)
     horizon = horizon_steps * longest
     if any(n.jitter for n in nodes):
+        horizon = min(horizon, max(stop, 4 * around))
         return horizon, horizon / 2
     period = math.lcm(*(n.step for n in nodes))
-    around = max(n.offset for n in nodes) + sum(n.step for n in nodes) + sum(ln.delay for ln in links)
     settle = -(-2 * around // period) * period
     span = settle + STEADY_PERIODS * period + -(-around // period) * period
     if span > horizon:
@@ -68,7 +72,7 @@ def run_probe(nodes, links, origin: int, stop: int, ticks_per_second: int, gauss
               make, horizon_steps: int) -> tuple:
     """(mock slaves, the tick their steady state starts) after stepping the schedule with
     mocks over ``probe_span``."""
-    horizon, steady = probe_span(nodes, links, horizon_steps)
+    horizon, steady = probe_span(nodes, links, stop, horizon_steps)
     mocks = []
     for i, n in enumerate(nodes):
         mock = make(i, n, i == origin)

@@ -280,9 +280,11 @@ def scenario_from_dict(doc: dict, name: str, source: Path | None = None, collect
         description = ""
     sim_table = ck.table(doc.get("simulation", {}), "[simulation]")
     sim = _simulation(ck, sim_table)
-    if sim["stop_time"] is not None and sim["output_interval"] is not None and sim["output_interval"] > sim["stop_time"]:
-        ck.problems.append(f"simulation.output_interval: {float(sim['output_interval']):g} s is longer than the stop "
-                           f"time {float(sim['stop_time']):g} s: results.csv would hold its first and last rows only")
+    if "output_interval" in sim_table and sim["stop_time"] is not None and sim["output_interval"] is not None \
+            and sim["output_interval"] > sim["stop_time"]:       # given so: the default's 1 ms bounds no short run
+        ck.problems.append(f"simulation.output_interval: {float(sim['output_interval']):g} s is longer than "
+                           f"stop_time ({float(sim['stop_time']):g} s): results.csv would hold its first and last "
+                           "rows only")
     raw_instances = ck.table(doc.get("instances", {}), "[instances]")
     instances = _instances(ck, raw_instances, sim["stop_time"])
     order = _order(ck, sim_table, raw_instances)

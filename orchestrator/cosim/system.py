@@ -240,10 +240,14 @@ def scenario_problems(scn: Scenario, loaded: dict, checks=()) -> list:
 
 
 def run_bytes(rows: int, signals: int, steps) -> int:
-    """Bytes a run holds for its recording: per row, a float64 for each signal and the time,
-    and the row's tick (a Python int in a list, and in the array the loop reads); a byte per
-    step of each instance for the compiled loop's fetch flags (``steps``: per instance)."""
-    return rows * (8 * (signals + 1) + 8 + 36) + sum(steps)
+    """Bytes a run holds for its recording at its peak: per row, a float64 for each signal
+    and the time, three times over past ``recording.ROOM_BYTES`` (the room doubles as rows
+    come: the old and the new at once), and the row's tick (a Python int in a list, and in
+    the array the loop reads); a byte per step of each instance for the compiled loop's
+    fetch flags (``steps``: per instance)."""
+    from .recording import ROOM_BYTES
+    values = rows * 8 * (signals + 1)
+    return (values if values <= ROOM_BYTES else 3 * values) + rows * (8 + 36) + sum(steps)
 
 
 def free_memory_bytes() -> int | None:

@@ -81,6 +81,9 @@ def theory_least_damping(view):
     least = _verdict(th, "least_damping")
     if least is not None:
         return least
+    not_followed = (th.get("verdict") or {}).get("roots_not_followed")
+    if not_followed:             # the delay-free loop's modes are not the loop's as scheduled
+        raise NotComputable(f"the loop as scheduled has no damping: its roots were not followed ({not_followed})")
     modes = [m["damping_ratio"] for m in th.get("closed_loop_modes") or [] if m.get("oscillating")]
     if not modes:
         raise NotComputable("the linear analysis gives no least damping")

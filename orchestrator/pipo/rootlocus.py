@@ -64,7 +64,10 @@ def write_root_locus(out: Path, model, title: str) -> list:
     """rootlocus.csv and rootlocus.png into ``out``; the names written."""
     out = Path(out)
     locus = root_locus(model)
-    own = roots_at(model, model.loop_delay)
+    try:
+        own = roots_at(model, model.loop_delay)
+    except ValueError:               # a delay far past the loop's time scale: no root to mark
+        own = np.array([], complex)
 
     def write(fh):
         w = csv.writer(fh)
@@ -77,6 +80,7 @@ def write_root_locus(out: Path, model, title: str) -> list:
     atomic_write(out / "rootlocus.csv", write)
     fig, axes = new_figure(1, len(locus), size=(4.5 * len(locus), 4.5), squeeze=False)
     for ax, (name, (values, rows)) in zip(axes[0], locus.items()):
+        sc = None
         for v, roots in zip(values, rows):
             if len(roots):
                 sc = ax.scatter(roots.real, roots.imag / (2 * math.pi), c=[v] * len(roots), cmap="viridis",
@@ -86,7 +90,10 @@ def write_root_locus(out: Path, model, title: str) -> list:
         ax.set_xlabel("Re s (1/s)")
         ax.set_ylabel("Im s / 2 pi (Hz)")
         ax.set_title(f"against {name}", fontsize=10)
-        fig.colorbar(sc, ax=ax, label=name)
+        if sc is not None:
+            fig.colorbar(sc, ax=ax, label=name)
+        else:
+            ax.text(0.5, 0.5, "no roots followed to this delay", transform=ax.transAxes, ha="center", fontsize=9)
         ax.legend(fontsize=7, loc="upper left")
     fig.suptitle(f"{title}: root locus at the loop delay {model.loop_delay * 1e3:.4g} ms")
     save_figure(fig, out / "rootlocus.png")

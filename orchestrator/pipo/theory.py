@@ -143,8 +143,8 @@ def gain_warnings(system) -> list:
                            f"0 < g < 1 (paper eq. 9); running anyway")
     tau, stop = loop_delay_of(system), float(system.scn.stop_time)
     if tau is not None and tau >= stop:
-        out.append(f"simulation.stop_time: {stop:g} s is not past the loop delay {tau:.6g} s: no command the "
-                   "controller computes reaches the plant before the run ends")
+        out.append(f"simulation.stop_time: {stop:g} s is not past the loop delay {tau:.6g} s: nothing fed back "
+                   "round the loop arrives before the run ends")
     return attribute(out, getattr(system.scn, "origins", {}))
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..cosim.errors import InputError
 from ..cosim.fmu_access import parameter_value
 from ..cosim.measures import NotComputable, RunView
 from ..cosim.results import atomic_text
@@ -27,6 +28,7 @@ from .measures import targeted_modes_damping
 from .roles import find_roles, plant_dofs
 from .theory import loop_parts
 from .tune import Evaluator, parse_bounds, tune
+from .verdict import scheduled_verdict
 
 AGREEMENT = 0.03        # the modal fit against the theory: what 1 ms sampling moves it by (sdof-paper)
 
@@ -36,6 +38,11 @@ def tune_system(system, constraints, max_evaluations: int = 400, bound_items=())
     model, sl, why = loop_parts(system)
     if model is None or not model.modes:
         return None, model
+    if sl is None:              # a damping to tune for: the delayed verdict gives none past its roots' reach
+        unfollowed = scheduled_verdict(model, None, why).measure.get("roots_not_followed")
+        if unfollowed:
+            raise InputError(f"tune: the loop as scheduled has no damping to tune for: its roots cannot be "
+                             f"followed to its delay ({unfollowed})", system.scn.name)
     constraints.bounds.update(parse_bounds(bound_items, model, constraints.omega))
     plant = find_roles(system.scn, system.loaded).plant
     lf, params = system.loaded[plant], system.scn.instances[plant].parameters

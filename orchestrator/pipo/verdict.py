@@ -226,7 +226,8 @@ def margin_entries(model, sl, verdict: Verdict, continuous_stable: bool) -> dict
     if not model.modes:
         return {}
     cont = loop_margins(model).to_dict() if continuous_stable else None
-    if not verdict.stable:
+    unfollowed = verdict.measure.get("roots_not_followed")
+    if not verdict.stable or unfollowed:       # past its roots' reach, a grid's phase would alias
         sched = None
     elif verdict.model is Model.SAMPLED:
         sched = loop_margins(model, sl).to_dict()
@@ -240,6 +241,9 @@ def margin_entries(model, sl, verdict: Verdict, continuous_stable: bool) -> dict
                            "above 1 and lower below 1 (negative: the gains' sign reversed, eq. 8's negative bound); "
                            "delay margin: the transport delay that may still be added (s); null: none (infinite) "
                            "or the loop is unstable" + ("" if verdict.stable else "; the loop as scheduled is unstable"))
+    if unfollowed and verdict.stable:
+        out["margins_not_computed"] = f"as scheduled: not computed, the delay is past its roots' reach ({unfollowed})"
+        out["margins_note"] += "; " + out["margins_not_computed"]
     return out
 
 
@@ -292,6 +296,7 @@ def _margins_line(rep: dict) -> str:
     def pair(key, show):        # None: no margin of an unstable loop, or a margin without limit
         entry = rep[key]
         return " | ".join(show(entry[side]) if entry[side] is not None else
+                          "n/a" if side == "scheduled" and rep.get("margins_not_computed") else
                           ("unlimited" if stable[side] else "- (unstable)") for side in ("scheduled", "continuous"))
     gain = lambda v: f"x{v:.4g}"                                  # noqa: E731
     delay = lambda v: f"{v * 1e3:.4g} ms"                          # noqa: E731
@@ -332,7 +337,8 @@ def theory_lines(rep: dict) -> list:
                       f"{ma * 1e3:.4g} ms)")
     if "latency_s" in v:
         where += f", T = {v['period_s'] * 1e3:.4g} ms, latency {v['latency_s'] * 1e3:.4g} ms"
-    lines = [f"theory         {_roots_text(v['modes']) or 'no modes'}  (loop as scheduled: {where}; "
+    modes = _roots_text(v["modes"]) or ("roots not followed to this delay" if v.get("roots_not_followed") else "no modes")
+    lines = [f"theory         {modes}  (loop as scheduled: {where}; "
              f"{'stable' if v['stable'] else 'UNSTABLE'})"]
     cont = [m for m in rep.get("closed_loop_modes", [])]
     if cont:
