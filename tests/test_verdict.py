@@ -248,3 +248,25 @@ def test_a_delay_too_long_to_follow_the_roots_is_judged_by_the_exact_root_count(
     assert main(["analyze", "sdof-paper", "--delay", "controller.x=5", "--check"]) == 1
     out = capsys.readouterr().out
     assert "verdict: UNSTABLE for the loop as scheduled (delayed model" in out and "its roots not followed" in out
+
+
+def test_past_the_roots_reach_nothing_borrows_the_delay_free_loops_numbers(fmu_dir, tmp_path, capsys):
+    """5 s of latency, a loop stable for any delay (g1 = 0.001: |L| < 1 everywhere): the
+    verdict STABLE by its root count, and no damping, margins or tuning borrowed from the
+    delay-free loop; the expectation on the theory's damping is not computable; frequency
+    draws its root locus without the roots it cannot follow (an internal error before)."""
+    from orchestrator.cosim.measures import NotComputable, RunView
+    from orchestrator.pipo.measures import theory_least_damping
+    assert main(["analyze", "sdof-paper", "--delay", "controller.x=5", "--set", "controller.g1=0.001", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["stable"] is True and rep["model"] == "delayed" and rep["verdict"]["least_damping"] is None
+    assert rep["gain_margin_upper"]["scheduled"] is None and "not computed" in rep["margins_not_computed"]
+    assert rep["gain_margin_upper"]["continuous"] is not None          # the delay-free loop's own, labelled so
+    with pytest.raises(NotComputable, match="roots were not followed"):
+        theory_least_damping(RunView(np.zeros(1), {}, {"damping_ratio": None, "theory": rep}))
+    assert main(["analyze", "sdof-paper", "--delay", "controller.x=5", "--set", "controller.g1=0.001"]) == 0
+    assert "gains up n/a | x" in capsys.readouterr().out
+    assert main(["tune", "sdof-paper", "--delay", "controller.x=5", "--no-confirm"]) == 2
+    assert "no damping to tune for" in capsys.readouterr().err
+    assert main(["frequency", "sdof-paper", "--delay", "controller.x=5", "--out", str(tmp_path / "f")]) == 0
+    assert (tmp_path / "f" / "rootlocus.png").is_file()
