@@ -428,16 +428,14 @@ def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
     ahead = warning = early = None
     out = writable(args.out or Path("runs") / f"{scn.name}-{_dt.datetime.now():%Y%m%d-%H%M%S-%f}", "--out")
     with phases.phase("setup"):
+        from .pipo.theory import run_warnings
+        _warn(run_warnings(system))
         if args.isolate:          # the run in a child process: a native crash becomes status "crashed"
             from .isolate import simulate_isolated
-            from .pipo.theory import gain_warnings
-            _warn(gain_warnings(system))
             run = functools.partial(simulate_isolated, scn, progress=bar, system=system,
                                     warn=functools.partial(_warn_of_theory, args.warn_damping, bar))
         else:
             from .pipo.ahead import Ahead
-            from .pipo.theory import gain_warnings
-            _warn(gain_warnings(system))
             ahead = Ahead(system, helper)
             warning = _VerdictWarning(ahead, args.warn_damping, bar)
             if helper is not None and not args.no_plot and not args.compare_uncontrolled:

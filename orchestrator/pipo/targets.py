@@ -25,7 +25,7 @@ PATTERN = re.compile(r"mode:\s*(\S*?)\s*(?:@\s*(\S+))?")
 STAND_IN = 1.0     # rad/s: a "mode:N" that names no mode, for the checks after its problem is said
 
 
-def _drop_unresolved(inst, pname: str) -> None:
+def _stand_in(inst, pname: str) -> None:
     """A "mode:N" value that names no mode (its problem said): a frequency in its place for
     the checks that follow, so that they do not say again that it is not a number, nor
     that the FMU's default 0 is no frequency. The scenario does not run: its problem stands."""
@@ -47,19 +47,19 @@ def resolve_mode_references(scn, loaded) -> list:
             number = match.group(1) if match else ""
             if not number.isdigit() or int(number) < 1:
                 problems.append(f"{where}: {value!r} must be 'mode:N' with N = 1, 2, ... (optionally 'mode:N@PLANT')")
-                _drop_unresolved(inst, pname)
+                _stand_in(inst, pname)
                 continue
             target = value.strip().split("@", 1)[1].strip() if "@" in value else None
             if target is None:
                 if len(plants) != 1:
                     problems.append(f"{where}: {value!r}: " + ("no Plant{n}DOF instance in the scenario" if not plants
                                     else f"{len(plants)} plant instances ({', '.join(plants)}); write 'mode:{number}@PLANT'"))
-                    _drop_unresolved(inst, pname)
+                    _stand_in(inst, pname)
                     continue
                 target = plants[0]
             elif target not in plants:
                 problems.append(f"{where}: {value!r}: '{target}' is not a plant instance{closest(target, plants)}")
-                _drop_unresolved(inst, pname)
+                _stand_in(inst, pname)
                 continue
             if target not in cache:
                 try:
@@ -68,15 +68,15 @@ def resolve_mode_references(scn, loaded) -> list:
                 except (ValueError, TypeError, ArithmeticError) as exc:
                     problems.append(f"{where}: {value!r}: the modes of '{target}' cannot be computed ({exc})")
                     cache[target] = []
-                    _drop_unresolved(inst, pname)
+                    _stand_in(inst, pname)
                     continue
             freqs = cache[target]
             if not freqs:
-                _drop_unresolved(inst, pname)
+                _stand_in(inst, pname)
                 continue
             if int(number) > len(freqs):
                 problems.append(f"{where}: {value!r}: '{target}' has {len(freqs)} mode(s)")
-                _drop_unresolved(inst, pname)
+                _stand_in(inst, pname)
                 continue
             var = loaded[name].variables.get(pname)
             hertz = var is not None and variable_unit(loaded[name], var) == "Hz"

@@ -126,7 +126,7 @@ def analyze_model(model, scenario_name: str = "") -> dict:
     return report
 
 
-def gain_warnings(system) -> list:
+def run_warnings(system) -> list:
     """The lines to print before a run: one per PIPO gain outside the paper's stability
     range 0 < g < 1 (eq. 9), and one for a loop delay as long as the run; each named by
     the override that set its key, where one did."""
@@ -149,7 +149,7 @@ def gain_warnings(system) -> list:
 
 
 def verdict_warnings(report: dict | None, warn_damping: float = 0.0) -> list:
-    """The verdict's lines to print before or during a run (after ``gain_warnings``): an
+    """The verdict's lines to print before or during a run (after ``run_warnings``): an
     unstable loop as scheduled, or one whose least damping is below ``warn_damping``
     (``report`` from ``analyze_system``)."""
     v = (report or {}).get("verdict")
