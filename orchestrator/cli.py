@@ -11,7 +11,6 @@ import datetime as _dt
 import functools
 import math
 import os
-import re
 import textwrap
 import sys
 import time
@@ -282,9 +281,6 @@ def _said_if_stopped(written):
         raise
 
 
-LENGTH_UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6}      # per metre
-
-
 def _tune_limits(args) -> tuple:
     """(gain margin factor, delay margin s, stroke m or None) of ``tune``'s options; one
     InputError naming every option that is wrong."""
@@ -314,15 +310,9 @@ def _tune_limits(args) -> tuple:
 
 
 def _length(text: str) -> float | None:
-    """Metres from '0.005', '5 mm', '5mm', '0.005 m' (None if not a length)."""
-    m = re.fullmatch(r"\s*([-+0-9.eE]+)\s*([a-zµ]*)\s*", str(text))
-    if not m or m.group(2) not in ("", *LENGTH_UNITS):
-        return None
-    try:
-        value = float(m.group(1)) * LENGTH_UNITS.get(m.group(2) or "m")
-    except ValueError:
-        return None
-    return value if math.isfinite(value) else None
+    """Metres from '0.005', '5 mm', '5mm', '0.005 m' (None if not a length: ``cosim.units``)."""
+    from .cosim.units import in_unit
+    return in_unit(text, "m")
 
 
 def _warn(lines) -> None:

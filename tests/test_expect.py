@@ -86,6 +86,51 @@ def test_an_expectation_that_passes_one_that_fails_and_one_not_computable(tmp_pa
     assert all(not o["passed"] and "the run did not complete (failed: boom)" in o["message"] for o in failed)
 
 
+def test_bounds_typed_with_a_unit_convert_to_the_unit_of_the_signal(tmp_path):
+    """'5 mm' against a signal in m is 0.005 (an SI prefix), '50 %' of a dimensionless
+    measure is 0.5; the outcome and its message carry the signal's unit, a bound that no
+    longer converts (the signal's unit changed) is not computable, never compared."""
+    scn = bare_scenario(tmp_path, [
+        {"what": "peak(a.y)", "max": "2.5 mm", "min": "1500 um"},          # 2 mm: inside
+        {"what": "peak(a.y)", "max": "1.9 mm"},                            # 2 mm: above
+        {"what": "overshoot(a.w)", "max": "50 %"},                         # 0.25: inside
+        {"what": "final(a.z)", "approx": "999 ms", "atol": 1e-9}])         # 0.999 s
+    t = np.arange(1000) / 1000
+    signals = {"a.y": 2e-3 * np.sin(2 * np.pi * 4 * t), "a.z": t, "a.w": np.minimum(1.25 * t / 0.5, 1 + 0.5 * (1 - t))}
+    units = {"a.y": "m", "a.z": "s"}
+    out = evaluate(scn.expectations, GENERAL, _view(scn, t, signals, units=units))
+    assert [o["passed"] for o in out] == [True, False, True, True], [o["message"] for o in out]
+    assert [o["unit"] for o in out] == ["m", "m", "-", "s"]
+    assert out[0]["bound"] == ">= 1500 um (= 0.0015 m) and <= 2.5 mm (= 0.0025 m)"
+    assert re.search(r"peak\(a\.y\) = 0\.00199\d* m is above the maximum 1\.9 mm \(= 0\.0019 m\)", out[1]["message"])
+    assert out[2]["bound"] == "<= 50 % (= 0.5)"
+    moved = evaluate(scn.expectations, GENERAL, _view(scn, t, signals, units={"a.y": "s", "a.z": "s"}))
+    assert not moved[0]["passed"] and "'1500 um' does not convert to s" in moved[0]["message"]
+
+
+def test_a_bound_whose_unit_does_not_convert_is_refused_before_the_run(fmu_dir, tmp_path, capsys):
+    path = write(tmp_path / "units.toml", """
+[[expect]]
+what = "peak(plant.x1)"
+max = "5 ms"
+[[expect]]
+what = "damping_ratio"
+min = "10 mm"
+[[expect]]
+what = "peak_abs"
+max = "60 mm"
+[[expect]]
+what = "loop_delay_s"
+max = "2 ms"
+""")
+    assert main(["test", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "2 problems" in err
+    assert "expect[1].max: '5 ms' does not convert to m, the unit of peak(plant.x1) (give m, or m with an SI " \
+           "prefix: '5 mm')" in err                                     # Plant1DOF declares x1 in m
+    assert "expect[2].min: '10 mm' does not convert: damping_ratio has no unit" in err
+
+
 def test_bad_expectations_are_refused_in_the_file_with_every_problem(tmp_path):
     doc = parse_toml(scenario_text("""
 [[expect]]
@@ -103,6 +148,9 @@ min = 0
 [[expect]]
 what = "damping_ratio"
 approx = 0.1
+[[expect]]
+what = "damping_ratio"
+max = "0.1 0.2"
 """), "bad")
     with pytest.raises(InputError) as err:
         scenario_from_dict(doc, "bad")
@@ -112,6 +160,7 @@ approx = 0.1
     assert "expect[3].what: 'peak(plant.x1' is not a measure" in text
     assert "expect[4].min: a golden comparison takes file" in text
     assert "expect[5]: approx needs a tolerance" in text
+    assert "expect[6].max: '0.1 0.2' is not a measure" in text         # neither a quantity nor a measure
 
 
 # ------------------------------------------------------------------ golden results
@@ -262,9 +311,9 @@ max = 1
     report = tmp_path / "report.xml"
     assert main(["test", str(tmp_path / "cases"), "--workers", "2", "--junit", str(report)]) == 1
     out = capsys.readouterr().out
-    assert re.search(r"stroke\s+stroke\s+0\.00\d+\s+<= 0\.001\s+FAIL", out)
+    assert re.search(r"stroke\s+stroke\s+0\.00\d+ m\s+<= 0\.001\s+FAIL", out)      # the signal's unit (Actuator: m)
     assert re.search(r"ok\s+decays\s+true\s+== true\s+pass", out)
-    assert "FAIL stroke: stroke: peak(actuator.u) = 0.00" in out and "is above the maximum 0.001" in out
+    assert "FAIL stroke: stroke: peak(actuator.u) = 0.00" in out and " m is above" in out and "is above the maximum 0.001" in out
     root = ET.parse(report).getroot()
     check_junit_schema(root)
     suites = {s.get("name"): s for s in root}

@@ -4,8 +4,11 @@
 an expectation names is looked up in the registry and among the signals the run will
 record, each unknown name reported with the closest known one, all problems at once.
 ``evaluate`` gives one outcome per expectation (JSON-ready, for summary.json): ``name``,
-``what``, ``bound`` (as text), ``value``, ``unit``, ``passed``, ``message``. A value that
-cannot be computed fails its expectation with the reason; nothing here raises for a run.
+``what``, ``bound`` (as text), ``value``, ``unit`` (the value's: the measure's own, or that
+of the signal it is of, as its FMU declares it; null where the signal declares none),
+``passed``, ``message``. A bound typed with its unit ("5 mm") is checked before the run to
+convert to the value's unit and converted when the run is judged. A value that cannot be
+computed fails its expectation with the reason; nothing here raises for a run.
 """
 from __future__ import annotations
 
@@ -14,10 +17,12 @@ import time as _time
 from pathlib import Path
 
 from . import golden as _golden
-from .expectations import Bound, Call
+from .expectations import Bound, Call, Quantity
 from .measures import Arg, NotComputable, Value
+from .results import signal_units
 from .scenario import closest
 from .system import recorded_signals
+from .units import DIMENSIONLESS, factor
 
 
 # ------------------------------------------------------------------ before the run
@@ -79,14 +84,36 @@ def _bound_kinds(e, measures: dict) -> list:
     return []
 
 
+def _bound_units(e, measures: dict, units: dict, analysis_signal: str) -> list:
+    """Problems of a bound typed with a unit (``Quantity``) that does not convert to the
+    unit of the measure's value (``units``: the recorded signals' units)."""
+    m = measures.get(e.what.name)
+    typed = [(key, b) for key, b in e.bounds() if isinstance(b, Quantity)]
+    if m is None or not typed or m.value is not Value.NUMBER or e.bound is Bound.GOLDEN:
+        return []
+    unit = m.unit_of(e.what.args, units, analysis_signal)
+    out = []
+    for key, q in typed:
+        if unit is None:
+            out.append(f"{e.where}.{key}: '{q}' has a unit, but {e.what} has none to convert it to (its signal "
+                       "declares no unit): give a plain number")
+        elif factor(q.unit, unit) is None:
+            out.append(f"{e.where}.{key}: '{q}' does not convert: {e.what} has no unit (give a plain number or a "
+                       "percentage, '10 %')" if unit in DIMENSIONLESS else
+                       f"{e.where}.{key}: '{q}' does not convert to {unit}, the unit of {e.what} (give {unit}, or "
+                       f"{unit} with an SI prefix: '{q.value:g} m{unit}')")
+    return out
+
+
 def check_expectations(scn, loaded: dict, measures: dict, golden_must_exist: bool = False) -> list:
     """Every problem of the scenario's expectations against its FMUs and the registry."""
     signals = recorded_signals(scn, loaded)
+    units = signal_units(loaded, signals)
     problems = []
     for e in scn.expectations:
         for key, call in e.calls():
             problems += check_call(call, measures, signals, f"{e.where}.{key}", scn.stop_time)
-        problems += _bound_kinds(e, measures)
+        problems += _bound_kinds(e, measures) + _bound_units(e, measures, units, scn.analysis_signal)
     return problems + (missing_goldens(scn) if golden_must_exist else [])
 
 
@@ -127,24 +154,40 @@ def _value(call: Call, measures: dict, view):
     return v
 
 
-def _operand(bound, measures, view):
-    """(number, text) of a bound: a number as given, or a measure's value on this run."""
+def unit_on(call: Call, measures: dict, view) -> str | None:
+    """The unit of ``call``'s value on this run ("-" for none; None: its signal declares none)."""
+    analysis = view.scenario.analysis_signal if view.scenario is not None else ""
+    return measures[call.name].unit_of(call.args, view.summary.get("units") or {}, analysis)
+
+
+def _with_unit(value: float, unit: str | None) -> str:
+    return f"{value:.6g}" + (f" {unit}" if unit and unit not in DIMENSIONLESS else "")
+
+
+def _operand(bound, measures, view, unit: str | None):
+    """(number, text) of a bound: a number as given, a quantity in the measure's ``unit``,
+    or a measure's value on this run."""
     if isinstance(bound, Call):
         v = _value(bound, measures, view)
         return v, f"{bound} (= {v:.6g})"
+    if isinstance(bound, Quantity):
+        f = factor(bound.unit, unit) if unit is not None else None
+        if f is None:
+            raise NotComputable(f"'{bound}' does not convert to {unit or 'a signal without a unit'}")
+        return bound.value * f, f"{bound} (= {_with_unit(bound.value * f, unit)})"
     return bound, f"{bound:g}"
 
 
 def _judge(e, measures, view) -> tuple:
     """(value, bound text, passed, message) of a non-golden expectation."""
     value = _value(e.what, measures, view)
-    unit = measures[e.what.name].unit
-    shown = f"{e.what} = {_show(value)}" + (f" {unit}" if unit not in ("-", "of the signal") else "")
+    unit = unit_on(e.what, measures, view)
+    shown = f"{e.what} = " + (_with_unit(value, unit) if isinstance(value, float) else _show(value))
     if e.bound is Bound.EQUALS:
         ok = value == e.equals
         return value, f"== {_show(e.equals)}", ok, shown + ("" if ok else f", expected {_show(e.equals)}")
     if e.bound is Bound.APPROX:
-        target, text = _operand(e.approx, measures, view)
+        target, text = _operand(e.approx, measures, view, unit)
         allowed = e.atol + e.rtol * abs(target)
         ok = math.isfinite(value) and abs(value - target) <= allowed
         bound = f"{text} +- {allowed:.3g}" + (f" (atol {e.atol:g}, rtol {e.rtol:g})" if e.atol and e.rtol else "")
@@ -152,12 +195,12 @@ def _judge(e, measures, view) -> tuple:
                                           f", not within {bound}: off by {abs(value - target):.3g}")
     parts, fails = [], []
     if e.minimum is not None:
-        lo, text = _operand(e.minimum, measures, view)
+        lo, text = _operand(e.minimum, measures, view, unit)
         parts.append(f">= {text}")
         if not value >= lo:
             fails.append(f"below the minimum {text}")
     if e.maximum is not None:
-        hi, text = _operand(e.maximum, measures, view)
+        hi, text = _operand(e.maximum, measures, view, unit)
         parts.append(f"<= {text}")
         if not value <= hi:
             fails.append(f"above the maximum {text}")
@@ -192,7 +235,7 @@ def _judge_golden(e, view) -> tuple:
 
 def evaluate_one(e, measures: dict, view) -> dict:
     t0 = _time.perf_counter()
-    unit = "-" if e.bound is Bound.GOLDEN else measures[e.what.name].unit
+    unit = "-" if e.bound is Bound.GOLDEN else unit_on(e.what, measures, view)
     out = {"index": e.index, "name": e.name, "what": str(e.what), "tags": list(e.tags), "unit": unit}
     try:
         value, bound, passed, message = _judge_golden(e, view) if e.bound is Bound.GOLDEN else _judge(e, measures, view)

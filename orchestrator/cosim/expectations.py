@@ -21,8 +21,10 @@ An entry names what is measured and the bound it must meet::
     atol = 1e-9                     # |run - golden| <= atol + rtol |golden|, per signal;
     tolerances = { "controller.*" = { rtol = 1e-6 } }   # first matching glob wins
 
-A ``min``, ``max`` or ``approx`` given as text is itself a measure (``min = "loop_delay_s"``),
-evaluated on the same run. ``name`` labels the entry in reports (default: ``what``);
+A ``min``, ``max`` or ``approx`` given as text is a quantity with its unit (``max = "5 mm"``,
+``min = "10 %"``: ``Quantity``, converted to the measure's unit when the run is assessed,
+``cosim.units``) or else itself a measure (``min = "loop_delay_s"``), evaluated on the same
+run. ``name`` labels the entry in reports (default: ``what``);
 ``tags`` are extra labels (pytest markers). This module checks the entries' form; the names
 of measures and signals are checked against the system before the run (``assess``).
 """
@@ -32,6 +34,8 @@ import math
 import re
 from dataclasses import dataclass, field
 from enum import Enum
+
+from .units import quantity
 
 ENTRY_KEYS = {"what", "min", "max", "equals", "approx", "rtol", "atol", "file", "tolerances", "name", "tags"}
 GOLDEN = "golden"
@@ -58,15 +62,27 @@ class Call:
         return self.text or self.name
 
 
+@dataclass(frozen=True)
+class Quantity:
+    """A bound typed with its unit: ``value`` in ``unit`` ("" for none), as ``text``."""
+
+    value: float
+    unit: str
+    text: str
+
+    def __str__(self) -> str:
+        return self.text
+
+
 @dataclass
 class Expectation:
     index: int                       # 1-based position among the file's [[expect]]
     what: Call
     bound: Bound
-    minimum: object = None           # float or Call (RANGE)
+    minimum: object = None           # float, Quantity or Call (RANGE)
     maximum: object = None
     equals: object = None            # a literal (EQUALS)
-    approx: object = None            # float or Call (APPROX)
+    approx: object = None            # float, Quantity or Call (APPROX)
     rtol: float = 0.0
     atol: float = 0.0
     file: str | None = None          # GOLDEN: path relative to the scenario
@@ -81,10 +97,12 @@ class Expectation:
     def calls(self) -> list:
         """(key, Call) of every measure the entry evaluates: ``what`` and measured bounds."""
         out = [("what", self.what)] if self.bound is not Bound.GOLDEN else []
-        for key, value in (("min", self.minimum), ("max", self.maximum), ("approx", self.approx)):
-            if isinstance(value, Call):
-                out.append((key, value))
-        return out
+        return out + [(key, value) for key, value in self.bounds() if isinstance(value, Call)]
+
+    def bounds(self) -> list:
+        """(key, bound) of the numeric bounds given: min, max, approx (float, Quantity or Call)."""
+        return [(key, value) for key, value in (("min", self.minimum), ("max", self.maximum), ("approx", self.approx))
+                if value is not None]
 
 
 def parse_call(text, where: str, problems: list) -> Call | None:
@@ -112,9 +130,12 @@ def parse_call(text, where: str, problems: list) -> Call | None:
 
 def _number(value, where: str, problems: list, measures: bool):
     if isinstance(value, str) and measures:
+        q = quantity(value)
+        if q is not None:
+            return Quantity(q[0], q[1], " ".join(value.split())) if q[1] else q[0]
         return parse_call(value, where, problems)
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        kind = "a finite number or a measure" if measures else "a finite number"
+        kind = "a finite number, a quantity such as '5 mm' or a measure" if measures else "a finite number"
         problems.append(f"{where}: expected {kind}, got {value!r}")
         return None
     return float(value)

@@ -36,10 +36,14 @@ class Value(str, Enum):
     TEXT = "text"
 
 
+OF_SIGNAL = "of the signal"                    # a measure's unit: its first argument's (a signal)
+OF_ANALYSIS = "of the analysis signal"         # a measure's unit: the scenario's [analysis] signal's
+
+
 @dataclass(frozen=True)
 class Measure:
     name: str
-    unit: str                         # "-", "s", "m", "of the signal", ...
+    unit: str                         # "-", "s", "m", OF_SIGNAL, OF_ANALYSIS (and a note after it)
     doc: str
     compute: Callable                 # (view, *args) -> value
     params: tuple = ()                # ((name, Arg), ...)
@@ -49,6 +53,16 @@ class Measure:
 
     def signature(self) -> str:
         return self.name + (f"({', '.join(p for p, _ in self.params)})" if self.params else "")
+
+    def unit_of(self, args: tuple, units: dict, analysis_signal: str = "") -> str | None:
+        """The unit of this measure's value for ``args``: its own ("-" for none), or the
+        unit in ``units`` ({"instance.variable": unit}) of the signal it is of; None where
+        that signal declares none."""
+        if self.unit.startswith(OF_ANALYSIS):
+            return units.get(analysis_signal)
+        if self.unit == OF_SIGNAL:
+            return units.get(args[0]) if args else None
+        return self.unit
 
 
 def registry(*groups) -> dict:
@@ -171,15 +185,15 @@ _SIG = (("signal", Arg.SIGNAL),)
 _FROM = (("start_s", Arg.SECONDS),)
 
 GENERAL = registry([
-    Measure("peak", "of the signal", "largest |value| (from start_s, default 0)", _peak, _SIG + _FROM, 1),
-    Measure("rms", "of the signal", "root mean square over the output grid (from start_s, default 0)",
+    Measure("peak", OF_SIGNAL, "largest |value| (from start_s, default 0)", _peak, _SIG + _FROM, 1),
+    Measure("rms", OF_SIGNAL, "root mean square over the output grid (from start_s, default 0)",
             _rms, _SIG + _FROM, 1),
-    Measure("final", "of the signal", "the last recorded value", _final, _SIG),
+    Measure("final", OF_SIGNAL, "the last recorded value", _final, _SIG),
     Measure("settling_time", "s", "time after which |x - final| stays within band (default 0.02) of its largest "
             "value", _settling, _SIG + (("band", Arg.FRACTION),), 1),
     Measure("overshoot", "-", "how far past the final value, as a fraction of the change from the first value",
             _overshoot, _SIG),
-    Measure("max_abs_difference", "of the signal", "largest |signal - other| on the output grid; other = "
+    Measure("max_abs_difference", OF_SIGNAL, "largest |signal - other| on the output grid; other = "
             "'reference': the same signal in the study's reference", _difference,
             _SIG + (("other", Arg.SIGNAL_OR_REFERENCE),)),
     _summary_value("status", "-", "how the run ended: complete, failed, diverged, interrupted", Value.TEXT),

@@ -164,14 +164,15 @@ def write_summary(path: Path, summary: dict) -> None:
     atomic_write(path, lambda fh: json.dump(summary, fh, indent=2, default=str))
 
 
-def signal_units(system, names) -> dict:
+def signal_units(loaded: dict, names) -> dict:
     """{"instance.variable": unit} of recorded signals whose unit is known
-    (``fmu_access.variable_unit``: declared, or stated in parentheses in the description)."""
+    (``fmu_access.variable_unit``: declared, or stated in parentheses in the description);
+    ``loaded``: the system's FMUs by instance."""
     from .fmu_access import variable_unit
     out = {}
     for name in names:
         inst, _, var = name.partition(".")
-        lf = system.loaded.get(inst)
+        lf = loaded.get(inst)
         v = lf.variables.get(var) if lf is not None else None
         unit = variable_unit(lf, v) if v is not None else ""
         if unit:
@@ -199,7 +200,7 @@ def run_facts(scn, system, run) -> dict:
                       for n, i in scn.instances.items()},
         "connections": [{"from": c.src, "to": c.dst, "delay": float(c.delay)} for c in scn.connections],
         "signals": list(run.signals),
-        "units": signal_units(system, run.signals),
+        "units": signal_units(system.loaded, run.signals),
         "wall_time_s": run.wall_time_s,
         "steps": run.steps,
     }

@@ -11,7 +11,7 @@ import math
 from types import SimpleNamespace
 
 from ..cosim.assess import evaluate, expectation_check
-from ..cosim.measures import GENERAL, Arg, Measure, NotComputable, RunView, Value, registry
+from ..cosim.measures import GENERAL, OF_ANALYSIS, Arg, Measure, NotComputable, RunView, Value, registry
 from .analysis import dominant_damping
 from .theory import assign
 
@@ -164,7 +164,7 @@ STUDY = [
             (("N", Arg.MODE),)),
     Measure("modal_targeted_damping", "-", "the modal fit's least damping among the modes of the chain modes a "
             "filter targets (what the verdict's least_targeted_damping predicts)", targeted_modes_damping),
-    Measure("peak_abs", "of the analysis signal (m for x1)", "largest |analysis signal| after analysis.start",
+    Measure("peak_abs", f"{OF_ANALYSIS} (m for x1)", "largest |analysis signal| after analysis.start",
             _summary_key("peak_abs")),
     Measure("stable", "-", "the response decays (a forced one stays bounded)", _summary_key("stable"),
             value=Value.BOOLEAN),
@@ -172,7 +172,7 @@ STUDY = [
             _summary_key("loop_delay_s", why="no feedback loop through the analysis signal's instance")),
     Measure("reference_damping_ratio", "-", "logarithmic decrement of the continuous reference (eq. 23-24)",
             _summary_key("reference", "damping_ratio")),
-    Measure("reference_max_abs_error", "of the analysis signal", "largest |analysis signal - reference|",
+    Measure("reference_max_abs_error", OF_ANALYSIS, "largest |analysis signal - reference|",
             _summary_key("reference", "max_abs_error")),
     Measure("theory_stable", "-", "the linear analysis's verdict for the loop as scheduled", theory_stable,
             value=Value.BOOLEAN),

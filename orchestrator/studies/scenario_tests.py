@@ -246,8 +246,8 @@ def _value(e: dict) -> str:
         return "n/a"
     if isinstance(v, bool):
         return "true" if v else "false"
-    unit = e.get("unit", "-")
-    return f"{v:.6g}" + (f" {unit}" if unit in ("s", "m") else "") if isinstance(v, float) else str(v)
+    unit = e.get("unit")
+    return f"{v:.6g}" + (f" {unit}" if unit and unit != "-" else "") if isinstance(v, float) else str(v)
 
 
 def table(outcomes) -> str:
