@@ -103,6 +103,22 @@ def test_a_misspelt_table_hides_none_of_the_problems_found_against_the_fmus(fmu_
         assert problem in line
 
 
+def test_a_misspelt_required_key_is_said_once_and_nothing_follows_from_it(fmu_dir, tmp_path, capsys):
+    """'fmuu' for 'fmu' leaves the controller out of what is checked against the FMUs: its
+    connections are still made (the actuator's u_cmd is connected in the file), and the
+    key is not also reported missing; likewise 'stop_tme'."""
+    text = open(load_scenario("sdof-paper").source).read()
+    for old, new, said in (('fmu = "PIPOController"', 'fmuu = "PIPOController"',
+                            "instances.controller: unknown key 'fmuu' (did you mean 'fmu'?)"),
+                           ("stop_time = 10.0", "stop_tme = 10.0",
+                            "[simulation]: unknown key 'stop_tme' (did you mean 'stop_time'?)")):
+        path = tmp_path / "mine.toml"
+        path.write_text(text.replace(old, new, 1))
+        assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
+        assert _err_line(capsys) == f"pipo-cosim: error: {path}: {said}"
+        assert not (tmp_path / "out").exists()
+
+
 def test_only_override_problems_blame_the_command_line(fmu_dir, capsys):
     assert main(["show", "--set", "controller.gain1=0.2"]) == 2
     assert _err_line(capsys) == ("pipo-cosim: error: command line: --set controller.gain1=0.2: 'controller' "

@@ -304,7 +304,8 @@ def test_a_typed_decimal_grid_runs_every_point_exactly(latency_sweep):
 def test_resuming_another_sweep_is_refused_naming_what_differs(latency_sweep, capsys):
     out, _ = latency_sweep
     grid = ["--grid", "delay(controller.x)=0:0.05:8"]
-    for args, differs in ((["sdof-paper", *grid, "--stop-time", "2"], 'stop_time 1 there, 2 here'),
+    for args, differs in ((["sdof-paper", *grid, "--stop-time", "2"], 'stop_time 1 s there, 2 s here'),
+                          (["sdof-paper", *grid], "stop_time 1 s there, the scenario's own here"),
                           (["sdof-servo", *grid, "--stop-time", "1"], 'scenario "sdof-paper" there, "sdof-servo" here'),
                           (["sdof-paper", "--grid", "controller.g1=0.1,0.2", "--stop-time", "1"], "axes ")):
         assert main(["sweep", *args, "--out", str(out)]) == 2

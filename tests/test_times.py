@@ -146,3 +146,26 @@ def test_seconds_of_a_sequence_are_the_seconds_of_each_tick_bit_for_bit(times):
         assert got.view(np.uint64).tolist() == want.view(np.uint64).tolist()
     for odd in ([1.5, 2.25], np.array([(1 << 64) - 5], dtype=np.uint64)):     # not int64 ticks: one by one
         assert tb.seconds_of(odd).tolist() == [tb.seconds(k) for k in odd]
+
+
+def test_rows_off_a_faster_instances_grid_are_said_to_hold_its_earlier_output(fmu_dir):
+    """Rows every 0.15 ms of sdof-paper (plant and actuator every 0.1 ms, the controller every
+    1 ms): the row at 0.15 ms holds the plant's x1 of 0.1 ms (the recorder reads the newest
+    output), which one warning says; the controller steps less often than rows are written,
+    so its held output is what a sampled controller does, and no row grid on the steps
+    (0.2 ms, 1 ms) is warned of."""
+    scn = load_scenario("sdof-paper", output_interval=1.5e-4)
+    held = [w for w in scn.warnings if "whole number of the step" in w]
+    assert held == ["--output-interval 0.00015: 150 us is not a whole number of the step of plant (100 us), "
+                    "actuator (100 us): a row between its steps holds the output of the step before, up to a step "
+                    "older than the row's time"]
+    for dt in (2e-4, 1e-3, 5e-5):
+        assert not [w for w in load_scenario("sdof-paper", output_interval=dt).warnings if "whole number of the step" in w]
+    with System(load_scenario("sdof-paper", output_interval=1.5e-4, stop_time=1e-3)) as system:
+        from orchestrator.cosim.run import run
+        done = run(system)
+    t, x1 = done.time, done.signals["plant.x1"]
+    with System(load_scenario("sdof-paper", output_interval=1e-4, stop_time=1e-3)) as system:
+        on_steps = run(system).signals["plant.x1"]             # the plant's output at each of its steps
+    assert t[1] == pytest.approx(1.5e-4) and t[3] == pytest.approx(4.5e-4)
+    assert x1[1] == on_steps[1] != on_steps[2] and x1[3] == on_steps[4] != on_steps[5]

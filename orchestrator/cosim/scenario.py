@@ -92,6 +92,9 @@ class Scenario:
     resolved_targets: dict = field(default_factory=dict)
     # problems found by scenario_from_dict(collect=True), reported by api.System with the rest
     deferred_problems: list = field(default_factory=list)
+    # with deferred_problems: connections the file makes to or from an instance left out of
+    # the skeleton (its own problems said), for checks that would otherwise miss them
+    left_out_connections: list = field(default_factory=list)
     expectations: list = field(default_factory=list)   # expectations.Expectation, checked after the run
     time_resolution: Fraction | None = None   # s, [simulation] time_resolution as given
     warnings: list = field(default_factory=list)   # times snapped or worth a second look
@@ -147,15 +150,22 @@ class _Checker:
         self.warnings: list = []
         self.strict = strict_times
         self.resolution = None        # [simulation] time_resolution, when given
+        self.meant: set = set()       # (where, key) an unknown key was taken to mean
 
     def keys(self, table: dict, kind: str, where: str) -> None:
         for key in table:
             if key not in KEYS[kind]:
-                self.problems.append(f"{where}: unknown key '{key}'{closest(key, KEYS[kind])}")
+                hint = closest(key, KEYS[kind])
+                self.problems.append(f"{where}: unknown key '{key}'{hint}")
+                if hint:
+                    self.meant.add((where, hint.split("'")[1]))
 
     def require(self, table: dict, key: str, where: str) -> bool:
+        """Whether ``key`` is in ``table``; a problem if not, unless a misspelt key was
+        taken to mean it (said once, as that unknown key)."""
         if key not in table:
-            self.problems.append(f"{where}: missing required key '{key}'")
+            if (where, key) not in self.meant:
+                self.problems.append(f"{where}: missing required key '{key}'")
             return False
         return True
 
@@ -287,6 +297,7 @@ def scenario_from_dict(doc: dict, name: str, source: Path | None = None, collect
                            "rows only")
     raw_instances = ck.table(doc.get("instances", {}), "[instances]")
     instances = _instances(ck, raw_instances, sim["stop_time"])
+    _held_rows(ck, sim["output_interval"], instances)
     order = _order(ck, sim_table, raw_instances)
     connections = _connections(ck, doc, raw_instances)
     events = _events(ck, doc, raw_instances, sim["stop_time"])
@@ -299,12 +310,14 @@ def scenario_from_dict(doc: dict, name: str, source: Path | None = None, collect
                                instances.values(), connections, events))
     except ValueError as exc:
         ck.problems.append(str(exc))
+    left_out = []
     if ck.problems:
         # a skeleton to check against the FMUs, so that their problems are said with these:
         # its bad or missing times stay None (``api.System`` refuses it before reading one)
         usable = collect and instances and not any(p.startswith("simulation.order") for p in ck.problems)
         if not usable:
             raise InputError(ck.problems, where)
+        left_out = [c for c in connections if c.src_instance not in instances or c.dst_instance not in instances]
         connections = [c for c in connections if c.src_instance in instances and c.dst_instance in instances]
         events = [e for e in events if e.target.split(".", 1)[0] in instances]
         if analysis["analysis_signal"].split(".", 1)[0] not in instances:
@@ -313,6 +326,7 @@ def scenario_from_dict(doc: dict, name: str, source: Path | None = None, collect
                    events=events, description=description, time_resolution=ck.resolution,
                    warnings=list(ck.warnings), **sim, **analysis)
     scn.deferred_problems = list(ck.problems)
+    scn.left_out_connections = left_out
     scn.expectations = expectations
     return scn
 
@@ -380,6 +394,21 @@ def _instances(ck: _Checker, raw_instances: dict, stop) -> dict:
         if isinstance(fmu, str):
             instances[iname] = Instance(iname, fmu, step, offset or Fraction(0), dict(params), jitter or Fraction(0), seed)
     return instances
+
+
+def _held_rows(ck: _Checker, output_interval, instances: dict) -> None:
+    """One warning naming the instances that step at least as often as rows are written
+    but not on their grid (no offset or jitter): a row between an instance's communication
+    points holds its output of the point before (the recorder reads the newest output,
+    ``reads``), so the row's time is not the output's."""
+    off = [inst for inst in (instances.values() if output_interval is not None else ())
+           if inst.step_size is not None and not inst.offset and not inst.jitter
+           and inst.step_size <= output_interval and output_interval % inst.step_size]
+    if off:
+        steps = ", ".join(f"{inst.name} ({describe(inst.step_size)})" for inst in off)
+        ck.warnings.append(f"simulation.output_interval: {describe(output_interval)} is not a whole number of the "
+                           f"step of {steps}: a row between its steps holds the output of the step before, up to "
+                           "a step older than the row's time")
 
 
 def _check_parameters(ck: _Checker, params: dict, where: str) -> None:

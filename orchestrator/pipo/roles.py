@@ -77,8 +77,9 @@ def plant_numbers(loaded_plant, params) -> tuple:
 
 
 def check_actuators(scn, loaded: dict) -> list:
-    """Problems: an FMU meeting the actuator contract whose ``u_cmd`` is not connected."""
-    connected = {c.dst for c in scn.connections}
+    """Problems: an FMU meeting the actuator contract whose ``u_cmd`` is not connected (a
+    connection from an instance the file's problems left out counts: it is made)."""
+    connected = {c.dst for c in scn.connections + scn.left_out_connections}
     problems = []
     for name, lf in loaded.items():
         variables = lf.variables

@@ -63,8 +63,16 @@ def _differences(old: dict, new: dict) -> list:
             if old[key] != new[key] and old.get("scenario") == new.get("scenario"):
                 out.append("the scenario's document changed since")
         elif old[key] != new[key]:
-            out.append(f"{key} {json.dumps(old[key])} there, {json.dumps(new[key])} here")
+            out.append(f"{key} {_shown(key, old[key])} there, {_shown(key, new[key])} here")
     return out
+
+
+def _shown(key: str, value) -> str:
+    """An identity entry as a message says it: a stop time in s, or the scenario's own
+    where the sweep gives none; the rest as in sweep.json."""
+    if key == "stop_time":
+        return "the scenario's own" if value is None else f"{value} s"
+    return json.dumps(value)
 
 
 def _rotate(out: Path) -> str:
