@@ -40,12 +40,30 @@ def _overrides(args) -> dict:
                 analysis_start=getattr(args, "analysis_start", None))
 
 
+RECORD_KINDS = ("both", "outputs", "inputs")
+
+
 def _load(args):
+    """The scenario with the command's overrides; the problems of the command's own options
+    (``_option_problems``) go with the scenario's, said together when its system is opened."""
     from .api import load_scenario
     scn = load_scenario(args.scenario, strict_times=args.strict_times, **_overrides(args))
+    for label, problem in _option_problems(args):
+        scn.origins[label] = label            # the command line's, not the file's
+        scn.deferred_problems.append(f"{label}: {problem}")
     for w in scn.warnings:
         print(f"warning: {w}", file=sys.stderr)
     return scn
+
+
+def _option_problems(args) -> list:
+    """(option as typed, problem) of the options a scenario does not check: a value not
+    among an option's choices."""
+    from .cosim.scenario import closest
+    record = getattr(args, "record", None)
+    if record is not None and record not in RECORD_KINDS:
+        return [(f"--record {record}", f"expected one of {', '.join(RECORD_KINDS)}{closest(record, RECORD_KINDS)}")]
+    return []
 
 
 def _jitter(args) -> dict:
@@ -661,7 +679,8 @@ def _scenario_args(p, required=False):
 
 
 def _schedule_overrides(p):
-    p.add_argument("--algorithm", choices=["jacobi", "gauss-seidel"], help="override the algorithm")
+    p.add_argument("--algorithm", metavar="{jacobi,gauss-seidel}",
+                   help="override the algorithm (checked with the scenario: its problems said together)")
     p.add_argument("--jitter", action="append", metavar="INSTANCE=SECONDS[:SEED]",
                    help="seeded sample-time jitter: each communication point moves by up to SECONDS (repeatable)")
 
@@ -737,7 +756,7 @@ def _options_run(p) -> None:
     p.add_argument("--isolate", action="store_true",
                    help="run the co-simulation in a child process: an FMU crashing in native code gives status "
                         "'crashed' and keeps the rows recorded before it")
-    p.add_argument("--record", choices=["both", "outputs", "inputs"], default="both",
+    p.add_argument("--record", metavar="{" + ",".join(RECORD_KINDS) + "}", default="both",
                    help="columns of results.csv: every output and every connected input (default), or one kind "
                         "(and the analysis signal, which the summary is read from); an "
                         "input holds what its instance was given at its last step (held between its steps); under "

@@ -119,6 +119,16 @@ def test_a_misspelt_required_key_is_said_once_and_nothing_follows_from_it(fmu_di
         assert not (tmp_path / "out").exists()
 
 
+def test_an_option_value_not_among_its_choices_is_said_with_every_other_problem(fmu_dir, tmp_path, capsys):
+    assert main(["run", "--algorithm", "gauss", "--record", "outptus", "--set", "controller.g1=abc",
+                 "--out", str(tmp_path / "out")]) == 2
+    assert _err_line(capsys) == (
+        "pipo-cosim: error: command line: 3 problems: --algorithm gauss: 'gauss' is not one of 'jacobi', "
+        "'gauss-seidel' (did you mean 'gauss-seidel'?); --record outptus: expected one of both, outputs, inputs "
+        "(did you mean 'outputs'?); --set controller.g1=abc: expected a Real, got 'abc'")
+    assert not (tmp_path / "out").exists()
+
+
 def test_only_override_problems_blame_the_command_line(fmu_dir, capsys):
     assert main(["show", "--set", "controller.gain1=0.2"]) == 2
     assert _err_line(capsys) == ("pipo-cosim: error: command line: --set controller.gain1=0.2: 'controller' "
