@@ -510,7 +510,7 @@ def test_a_recording_too_large_for_the_memory_is_refused_before_anything_is_made
     from orchestrator.cosim import system
     monkeypatch.setattr(system, "free_memory_bytes", lambda: 2 ** 30)
     rows, signals = 10 ** 9 + 1, len(System(load_scenario("sdof-paper", stop_time="1")).record)
-    need = system.run_bytes(rows, signals, [10 ** 10, 10 ** 9, 10 ** 10])      # plant, controller, actuator steps
+    need = system.run_bytes(rows, signals)
     assert main(["run", "sdof-paper", "--stop-time", "1e6"]) == 2
     err = capsys.readouterr().err.strip()
     assert err == (f"pipo-cosim: error: command line: --stop-time 1e6: 1e+06 s recorded every 0.001 s "

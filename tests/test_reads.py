@@ -8,11 +8,15 @@ publication the lazy loop failed to fetch but somebody reads shows up as a diffe
 from __future__ import annotations
 
 import math
+from array import array
 
+import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
+from orchestrator.cosim import native
 from orchestrator.cosim.algorithm import Link, Node, Stepper
+from orchestrator.cosim.compiled_loop import fetch_plan
 from orchestrator.cosim.reads import ReadPlan, n_points
 
 
@@ -154,3 +158,46 @@ def test_the_plans_record_ticks_are_sorted_each_once_as_sorted_set_gives_them(ti
 
     from orchestrator.cosim.sets import sorted_once
     assert sorted_once(np.asarray(ticks, dtype=np.int64)).tolist() == sorted(set(ticks))
+
+
+def _plan_of(spec):
+    steps, offsets, links, gs, order, stop, rec_step = spec[:7]
+    nodes = [Node(f"n{i}", None, s, o, [], []) for i, (s, o) in enumerate(zip(steps, offsets))]
+    ticks = list(range(0, stop + 1, rec_step)) + [stop]
+    return ReadPlan(nodes, links, stop, gs, order, [i for i in range(len(nodes)) if i % 2 == 0], ticks)
+
+
+@pytest.mark.skipif(native._native is None, reason=native.describe())
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(schedules(), st.integers(1, 9))
+@example(SDOF_LIKE + (0,), 7)
+def test_the_compiled_loops_fetch_flags_are_the_read_plans(spec, piece):
+    """``_native.fetch_mask`` (the flags the C loop makes a block at a time as it steps,
+    from ``compiled_loop.fetch_plan``) against ``ReadPlan.needed`` (numpy), the reference:
+    every node of random schedules (offsets, delays, Gauss-Seidel starts, recorded or not),
+    whole and in pieces that start anywhere."""
+    plan = _plan_of(spec)
+    for i, node in enumerate(plan.nodes):
+        total = n_points(node.step, node.offset, plan.stop)
+        whole = bytes(plan.needed(i, 0, total + 5))
+        assert native._native.fetch_mask(*fetch_plan(plan, i), 0, total + 5) == whole
+        joined = b"".join(native._native.fetch_mask(*fetch_plan(plan, i), k, k + piece) for k in range(0, total, piece))
+        assert joined == whole
+
+
+@pytest.mark.skipif(native._native is None, reason=native.describe())
+def test_fetch_flags_near_the_largest_planned_clock_and_a_malformed_plan():
+    """A clock of 2**60 ticks (a plan is exact while twice the longest time is below 2**62)
+    with delays of 2**59: no overflow, the same flags as numpy's; a plan that is not one is
+    refused with ValueError, not read past its end."""
+    big = 1 << 60
+    links = [Link(0, 0, 1, 0, 1 << 59), Link(1, 0, 0, 0, 3)]
+    nodes = [Node("a", None, big // 4, 0, [], []), Node("b", None, big // 3, 5, [], [])]
+    plan = ReadPlan(nodes, links, big, True, [0, 1], [0], [0, big // 2, big])
+    assert plan.exact
+    for i in range(2):
+        assert native._native.fetch_mask(*fetch_plan(plan, i), 0, 100) == bytes(plan.needed(i, 0, 100))
+    spec, rec = fetch_plan(plan, 0)
+    for bad in (spec[:-1], array("q", [0] + list(spec[1:])), array("q", list(spec[:4]) + [5] + list(spec[5:]))):
+        with pytest.raises(ValueError, match="malformed fetch plan"):
+            native._native.fetch_mask(bad, rec, 0, 10)

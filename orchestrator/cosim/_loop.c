@@ -54,6 +54,20 @@ typedef struct {
     int64_t *picks;                /* (input position, output position) pairs */
 } Group;
 
+/* What decides a node's fetch flags (``reads.ReadPlan.needed``, which this computes the
+ * same, block by block): its schedule, its readers' schedules and delays, the record ticks
+ * when it is recorded. Ticks; ``total`` its steps in the run. */
+typedef struct {
+    int64_t step, offset, total, stop;
+    int n_readers;
+    int64_t *readers;              /* (step, offset, delay, use_start) per reader */
+    const int64_t *rec;            /* sorted record ticks (none: not recorded) */
+    Py_ssize_t n_rec;
+    Py_buffer rec_view;
+} MaskPlan;
+
+static void mask_plan_free(MaskPlan *m);
+
 typedef struct {
     void *comp;
     fmi_set_real set_real;
@@ -66,8 +80,11 @@ typedef struct {
     Group *groups;
     int contiguous, c_cursor;      /* one group, a slice [c_a, c_b) of the producer's outputs */
     int64_t c_a, c_b;
-    const unsigned char *fetch;    /* one flag per step; NULL: fetch after every step */
+    const unsigned char *fetch;    /* one flag per step from fetch_base; NULL: fetch after every step */
     Py_ssize_t n_fetch;
+    int64_t fetch_base;            /* the step of fetch[0] */
+    MaskPlan *plan;                /* the flags made here, a block at a time (else NULL: given whole) */
+    unsigned char *block;
     const int64_t *ev_ticks;       /* the ticks of its events, sorted (applied by the Python side) */
     int64_t n_ev, ev_pos;
     int release_gil;               /* not a pythonfmu FMU: its calls are made without the interpreter lock */
@@ -147,6 +164,8 @@ static void loop_free(PyObject *capsule)
             PyMem_Free(L->nodes[i].vr_out);
             PyMem_Free(L->nodes[i].source);
             PyMem_Free(L->nodes[i].last_source);
+            mask_plan_free(L->nodes[i].plan);
+            PyMem_Free(L->nodes[i].block);
         }
     }
     PyMem_Free(L->rings);
@@ -214,8 +233,164 @@ static int get_buffer(PyObject *obj, Py_buffer *view, const char *format)
     return get_buffer_flags(obj, view, format, 0, "loop_new");
 }
 
+/* ---- fetch flags made here (reads.ReadPlan.needed, the same flags) ---- */
+#define MASK_BLOCK 32768           /* steps per block, as reads.BLOCK */
+static const int64_t MAX_TICK = (int64_t)1 << 62;
+
+static void mask_plan_free(MaskPlan *m)
+{
+    if (m == NULL)
+        return;
+    release_view(&m->rec_view);
+    PyMem_Free(m->readers);
+    PyMem_Free(m);
+}
+
+/* plan: int64 buffer (step, offset, total, stop, n_readers, then (step, offset, delay,
+ * use_start) per reader), rec: int64 buffer of sorted record ticks (empty: not recorded).
+ * NULL with an exception set when malformed. */
+static MaskPlan *mask_plan_new(PyObject *plan, PyObject *rec, const char *who)
+{
+    Py_buffer view = {0};
+    if (get_buffer_flags(plan, &view, "q", 0, who) < 0)
+        return NULL;
+    const int64_t *v = view.buf;
+    Py_ssize_t len = view.len / 8;
+    MaskPlan *m = zalloc(sizeof(MaskPlan));
+    if (m == NULL) {
+        release_view(&view);
+        PyErr_NoMemory();
+        return NULL;
+    }
+    int ok = len >= 5 && v[0] > 0 && v[1] >= 0 && v[2] >= 0 && v[3] >= 0 && v[4] >= 0 && v[4] < (1 << 20) &&
+             len == 5 + 4 * v[4];
+    for (int64_t j = 0; ok && j < v[4]; j++)
+        ok = v[5 + 4 * j] > 0 && v[6 + 4 * j] >= 0 && v[7 + 4 * j] >= 0 && v[7 + 4 * j] < MAX_TICK;
+    if (ok) {
+        m->step = v[0], m->offset = v[1], m->total = v[2], m->stop = v[3], m->n_readers = (int)v[4];
+        m->readers = zalloc(sizeof(int64_t) * 4 * (size_t)m->n_readers);
+        if (m->readers == NULL) {
+            release_view(&view);
+            mask_plan_free(m);
+            PyErr_NoMemory();
+            return NULL;
+        }
+        memcpy(m->readers, v + 5, sizeof(int64_t) * 4 * (size_t)m->n_readers);
+    }
+    release_view(&view);
+    if (!ok) {
+        mask_plan_free(m);
+        PyErr_Format(PyExc_ValueError, "%s: a malformed fetch plan", who);
+        return NULL;
+    }
+    if (get_buffer_flags(rec, &m->rec_view, "q", 0, who) < 0) {
+        mask_plan_free(m);
+        return NULL;
+    }
+    m->rec = m->rec_view.buf;
+    m->n_rec = m->rec_view.len / 8;
+    return m;
+}
+
+static inline int64_t ceil_div(int64_t x, int64_t d)      /* x >= 0, d > 0 */
+{
+    return x / d + (x % d != 0);
+}
+
+/* The start tick of step k; the stop for k == total, nothing (MAX_TICK) beyond (reads._points). */
+static inline int64_t step_start(const MaskPlan *m, int64_t k)
+{
+    if (k > m->total)
+        return MAX_TICK;
+    if (k == m->total)
+        return m->stop;
+    if (m->offset > 0)
+        return k == 0 ? 0 : m->offset + (k - 1) * m->step;
+    return k * m->step;
+}
+
+/* A reader's first communication point at or after tick x >= 0 (reads._first_point_at_or_after). */
+static inline int64_t first_point(int64_t step, int64_t offset, int64_t x)
+{
+    if (x <= 0)
+        return 0;
+    if (offset > 0)
+        return x <= offset ? offset : offset + ceil_div(x - offset, step) * step;
+    return ceil_div(x, step) * step;
+}
+
+/* The flags of steps k0 .. k1 - 1 (k1 <= total) into out: 1 where a reader reads the
+ * publication of that step (a reader's point p < stop with s + d <= p < s' + d; a record
+ * tick in [end_k, end_k+1): see reads). */
+static void mask_flags(const MaskPlan *m, int64_t k0, int64_t k1, unsigned char *out)
+{
+    Py_ssize_t r = 0;
+    if (m->n_rec) {                        /* the first record tick at or after step k0's end */
+        Py_ssize_t lo = 0, hi = m->n_rec;
+        int64_t first_end = step_start(m, k0 + 1);
+        while (lo < hi) {
+            Py_ssize_t mid = lo + (hi - lo) / 2;
+            if (m->rec[mid] < first_end)
+                lo = mid + 1;
+            else
+                hi = mid;
+        }
+        r = lo;
+    }
+    for (int64_t k = k0; k < k1; k++) {
+        int64_t s_start = step_start(m, k), s_end = step_start(m, k + 1), nxt_end = step_start(m, k + 2);
+        int64_t nxt_start = k + 1 < m->total ? s_end : MAX_TICK;
+        int need = 0;
+        for (int j = 0; j < m->n_readers && !need; j++) {
+            const int64_t *rd = m->readers + 4 * j;
+            int64_t s = rd[3] ? s_start : s_end, s_next = rd[3] ? nxt_start : nxt_end;
+            int64_t limit = s_next + rd[2] < m->stop ? s_next + rd[2] : m->stop;
+            need = first_point(rd[0], rd[1], s + rd[2]) < limit;
+        }
+        if (m->n_rec) {
+            while (r < m->n_rec && m->rec[r] < s_end)
+                r++;
+            need |= r < m->n_rec && m->rec[r] < nxt_end;
+        }
+        out[k - k0] = (unsigned char)need;
+    }
+}
+
+/* The node's next block of flags, from step k (its fetch pointer, base and length). */
+static void fill_block(Node *n, int64_t k)
+{
+    int64_t k1 = n->plan->total - k > MASK_BLOCK ? k + MASK_BLOCK : n->plan->total;
+    mask_flags(n->plan, k, k1, n->block);
+    n->fetch = n->block;
+    n->fetch_base = k;
+    n->n_fetch = (Py_ssize_t)(k1 - k);
+}
+
+/* fetch_mask(plan, record_ticks, k0, k1) -> bytes: the flags of steps k0 <= k < k1
+ * (clipped at the last step), as the loop makes them (tests/test_reads.py). */
+PyObject *fetch_mask(PyObject *self, PyObject *args)
+{
+    PyObject *plan, *rec;
+    long long k0, k1;
+    if (!PyArg_ParseTuple(args, "OOLL", &plan, &rec, &k0, &k1))
+        return NULL;
+    MaskPlan *m = mask_plan_new(plan, rec, "fetch_mask");
+    if (m == NULL)
+        return NULL;
+    if (k1 > m->total)
+        k1 = m->total;
+    if (k0 < 0)
+        k0 = 0;
+    PyObject *out = PyBytes_FromStringAndSize(NULL, k1 > k0 ? (Py_ssize_t)(k1 - k0) : 0);
+    if (out != NULL && k1 > k0)
+        mask_flags(m, k0, k1, (unsigned char *)PyBytes_AS_STRING(out));
+    mask_plan_free(m);
+    return out;
+}
+
 /* loop_new(spec: int64 buffer, initial: float64 buffer (every node's initial outputs, in node
- * order), record_ticks: int64 buffer, masks: tuple (bytes or None per node), pending: list,
+ * order), record_ticks: int64 buffer, masks: tuple (per node: None, the flags as bytes, or a fetch
+ * plan, (plan, record ticks): see mask_plan_new), pending: list,
  * sink: callable or None, lazy: bool, requests: module, python_fmus: tuple of bools) -> capsule */
 PyObject *loop_new(PyObject *self, PyObject *args)
 {
@@ -348,7 +523,17 @@ PyObject *loop_new(PyObject *self, PyObject *args)
         used_init += n->n_out;
         g->newest = 0;
         PyObject *m = PyTuple_GET_ITEM(masks, i);
-        if (m != Py_None) {
+        if (PyTuple_Check(m) && PyTuple_GET_SIZE(m) == 2) {   /* a fetch plan: blocks made as the node steps */
+            n->plan = mask_plan_new(PyTuple_GET_ITEM(m, 0), PyTuple_GET_ITEM(m, 1), "loop_new");
+            if (n->plan == NULL) {
+                Py_DECREF(capsule);
+                return NULL;
+            }
+            n->block = zalloc(MASK_BLOCK);
+            if (n->block == NULL)
+                goto nomem;
+            n->fetch = n->block;
+        } else if (m != Py_None) {
             if (!PyBytes_Check(m))
                 goto bad;
             n->fetch = (const unsigned char *)PyBytes_AS_STRING(m);
@@ -578,7 +763,9 @@ static int step_node(Loop *L, int i, Node *n, int64_t t)
     if (bad_status(status))
         return fail(L, i, CALL_STEP, status, 0);
     int64_t k = n->steps++;
-    if (n->fetch != NULL && (k >= n->n_fetch || !n->fetch[k])) {
+    if (n->plan != NULL && k - n->fetch_base >= n->n_fetch && k < n->plan->total)
+        fill_block(n, k);
+    if (n->fetch != NULL && (k - n->fetch_base >= n->n_fetch || !n->fetch[k - n->fetch_base])) {
         n->nxt = t_end;                    /* nobody reads this publication */
         return 0;
     }

@@ -223,6 +223,7 @@ static PyObject *csv_text(PyObject *self, PyObject *arg)
 
 /* the stepping loop (_loop.c) */
 PyObject *loop_new(PyObject *self, PyObject *args);
+PyObject *fetch_mask(PyObject *self, PyObject *args);
 PyObject *loop_record_into(PyObject *self, PyObject *args);
 PyObject *loop_run(PyObject *self, PyObject *args);
 PyObject *loop_state(PyObject *self, PyObject *capsule);
@@ -235,6 +236,8 @@ static PyMethodDef methods[] = {
      "csv_text(rows) -> str: a C-contiguous 2-D float64 array as CSV rows, each value as \"%.17g\" writes it."},
     {"loop_new", loop_new, METH_VARARGS, "loop_new(spec, initial, record_ticks, masks, pending, sink, lazy): "
      "a stepping loop (orchestrator/cosim/compiled_loop.py)."},
+    {"fetch_mask", fetch_mask, METH_VARARGS, "fetch_mask(plan, record_ticks, k0, k1) -> bytes: fetch flags of "
+     "steps k0 <= k < k1 (orchestrator/cosim/compiled_loop.py)."},
     {"loop_record_into", loop_record_into, METH_VARARGS, "loop_record_into(loop, data, ticks, count, bound): "
      "the loop's record rows written into these buffers (cosim/recording.py)."},
     {"loop_run", loop_run, METH_VARARGS, "loop_run(loop, max_macro, max_seconds) -> (code, macro steps, tick)."},

@@ -34,11 +34,12 @@ from __future__ import annotations
 import ctypes
 import math
 import os
+from array import array
 
 import numpy as np
 
 from . import fmu_access, interrupts, native
-from .reads import BLOCK, n_points
+from .reads import n_points
 
 ENABLED = not os.environ.get("PIPO_COSIM_PYTHON_LOOP")   # set: every run in the Python loop
 _DONE, _BUDGET, _FAILED, _INTERRUPTED, _OVERFLOW, _EVENT, _REQUESTED = range(7)
@@ -114,7 +115,7 @@ def build(stepper, reads, plan):
         steps = n_points(node.step, node.offset, stepper.stop)
         spec += _node_spec(stepper, i, index, contiguous[i], _capacity(node.step, spans[i], steps))
         initial += [float(v) for v in node.initial_outputs]
-        masks.append(_mask(reads, i, steps) if stepper.lazy and reads.applies(i) else None)
+        masks.append(fetch_plan(reads, i) if stepper.lazy and reads.applies(i) else None)
     spec += list(stepper.order)
     for q, idx, picks, _ in rec_plan:
         spec += [index[id(q)] if q is not None else -1, idx, len(picks)] + [v for pair in picks for v in pair]
@@ -162,10 +163,17 @@ def _node_spec(stepper, i: int, index, contiguous, capacity: int) -> list:
     return spec
 
 
-def _mask(reads, i: int, steps: int) -> bytes:
-    """Node i's fetch flags, one byte a step, made block by block (``reads.BLOCK`` steps at a
-    time, as the Python loop reads them: the temporaries stay small on long runs)."""
-    return b"".join(bytes(reads.needed(i, k, k + BLOCK)) for k in range(0, steps, BLOCK))
+def fetch_plan(reads, i: int) -> tuple:
+    """Node i's fetch plan for the C loop, which makes its fetch flags a block of
+    ``reads.BLOCK`` steps at a time as it steps (the flags ``reads.needed`` gives; memory
+    and set-up do not grow with the run): (int64 array: its step, offset, steps in the run,
+    the stop, the number of readers, then each reader's step, offset, delay and whether it
+    reads the step's start; the sorted record ticks, empty where it is not recorded)."""
+    node, stop = reads.nodes[i], reads.stop
+    spec = [node.step, node.offset, n_points(node.step, node.offset, stop), stop, len(reads.readers[i])]
+    for j, delay, use_start in reads.readers[i]:
+        spec += [reads.nodes[j].step, reads.nodes[j].offset, delay, int(use_start)]
+    return array("q", spec), reads.record_ticks if i in reads.recorded else array("q")
 
 
 def address(fn) -> int:

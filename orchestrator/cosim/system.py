@@ -239,15 +239,15 @@ def scenario_problems(scn: Scenario, loaded: dict, checks=()) -> list:
     return problems
 
 
-def run_bytes(rows: int, signals: int, steps) -> int:
+def run_bytes(rows: int, signals: int) -> int:
     """Bytes a run holds for its recording at its peak: per row, a float64 for each signal
     and the time, three times over past ``recording.ROOM_BYTES`` (the room doubles as rows
     come: the old and the new at once), and the row's tick (a Python int in a list, and in
-    the array the loop reads); a byte per step of each instance for the compiled loop's
-    fetch flags (``steps``: per instance)."""
+    the array the loop reads). The fetch flags are made a block at a time as the loop
+    steps (``reads``, the compiled loop's own): their memory does not grow with the run."""
     from .recording import ROOM_BYTES
     values = rows * 8 * (signals + 1)
-    return (values if values <= ROOM_BYTES else 3 * values) + rows * (8 + 36) + sum(steps)
+    return (values if values <= ROOM_BYTES else 3 * values) + rows * (8 + 36)
 
 
 def free_memory_bytes() -> int | None:
@@ -375,7 +375,7 @@ class System:
         """Refuse a run whose recording would not fit (``run_bytes``) in half the memory this
         machine has free, before any of it is made: one line naming the stop time and the
         output interval, not a process the system ends when it runs out."""
-        need = run_bytes(rows, len(self.record), [self.stop // max(n.step, 1) for n in self.nodes])
+        need = run_bytes(rows, len(self.record))
         free = free_memory_bytes()
         if free is not None and need > free / 2:
             scn = self.scn
