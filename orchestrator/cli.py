@@ -18,6 +18,7 @@ import traceback
 from pathlib import Path
 
 from .cosim.errors import InputError, PipoError
+from .cosim.results import RECORD
 
 
 def _key_values(items, option):
@@ -40,15 +41,19 @@ def _overrides(args) -> dict:
                 analysis_start=getattr(args, "analysis_start", None))
 
 
-RECORD_KINDS = ("both", "outputs", "inputs")
-
-
 def _load(args):
     """The scenario with the command's overrides; the problems of the command's own options
-    (``_option_problems``) go with the scenario's, said together when its system is opened."""
+    (``_option_problems``) go with the scenario's, said together when its system is opened
+    (or at once, with the file's, when the file cannot be opened at all)."""
     from .api import load_scenario
-    scn = load_scenario(args.scenario, strict_times=args.strict_times, **_overrides(args))
-    for label, problem in _option_problems(args):
+    own = _option_problems(args)
+    try:
+        scn = load_scenario(args.scenario, strict_times=args.strict_times, **_overrides(args))
+    except InputError as exc:
+        if not own:
+            raise
+        raise InputError([f"{label}: {problem}" for label, problem in own] + exc.problems, exc.where) from None
+    for label, problem in own:
         scn.origins[label] = label            # the command line's, not the file's
         scn.deferred_problems.append(f"{label}: {problem}")
     for w in scn.warnings:
@@ -61,8 +66,9 @@ def _option_problems(args) -> list:
     among an option's choices."""
     from .cosim.scenario import closest
     record = getattr(args, "record", None)
-    if record is not None and record not in RECORD_KINDS:
-        return [(f"--record {record}", f"expected one of {', '.join(RECORD_KINDS)}{closest(record, RECORD_KINDS)}")]
+    if record is not None and record not in RECORD:
+        kinds = ", ".join(f"'{k}'" for k in RECORD)
+        return [(f"--record {record}", f"{record!r} is not one of {kinds}{closest(record, RECORD)}")]
     return []
 
 
@@ -756,7 +762,7 @@ def _options_run(p) -> None:
     p.add_argument("--isolate", action="store_true",
                    help="run the co-simulation in a child process: an FMU crashing in native code gives status "
                         "'crashed' and keeps the rows recorded before it")
-    p.add_argument("--record", metavar="{" + ",".join(RECORD_KINDS) + "}", default="both",
+    p.add_argument("--record", metavar="{" + ",".join(RECORD) + "}", default="both",
                    help="columns of results.csv: every output and every connected input (default), or one kind "
                         "(and the analysis signal, which the summary is read from); an "
                         "input holds what its instance was given at its last step (held between its steps); under "

@@ -124,9 +124,15 @@ def test_an_option_value_not_among_its_choices_is_said_with_every_other_problem(
                  "--out", str(tmp_path / "out")]) == 2
     assert _err_line(capsys) == (
         "pipo-cosim: error: command line: 3 problems: --algorithm gauss: 'gauss' is not one of 'jacobi', "
-        "'gauss-seidel' (did you mean 'gauss-seidel'?); --record outptus: expected one of both, outputs, inputs "
-        "(did you mean 'outputs'?); --set controller.g1=abc: expected a Real, got 'abc'")
+        "'gauss-seidel' (did you mean 'gauss-seidel'?); --record outptus: 'outptus' is not one of 'both', "
+        "'outputs', 'inputs' (did you mean 'outputs'?); --set controller.g1=abc: expected a Real, got 'abc'")
     assert not (tmp_path / "out").exists()
+    empty = tmp_path / "empty.toml"                  # a file that cannot even be checked: both still said
+    empty.write_text("[simulation]\nstop_time = 1\n")
+    assert main(["run", str(empty), "--record", "outptus", "--algorithm", "gauss"]) == 2
+    line = _err_line(capsys)
+    assert line.startswith(f"pipo-cosim: error: {empty}: 3 problems: --record outptus: ")
+    assert "--algorithm gauss: 'gauss' is not one of" in line and "[instances]: a scenario needs at least one instance" in line
 
 
 def test_only_override_problems_blame_the_command_line(fmu_dir, capsys):

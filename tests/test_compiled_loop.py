@@ -171,6 +171,21 @@ def test_the_compiled_loop_makes_the_python_loops_calls_and_rows(mixer, schedule
     assert compiled == dict(python, compiled=True)
 
 
+@pytest.mark.parametrize("gauss_seidel", [False, True])
+def test_fetch_flags_made_block_by_block_over_a_long_run_are_the_python_loops(mixer, gauss_seidel):
+    """70 000 ticks, so the C loop makes node 0's fetch flags in three blocks of 32 768
+    steps (``compiled_loop.fetch_plan``) and the others' across block ends: every row bit
+    for bit, the mixer's own count of fmi2GetReal calls ("gets") among them, so a flag
+    made 1 where it is 0 (an extra fetch) shows as well as a fetch missed."""
+    links = [Link(0, 0, 1, 0, 3), Link(1, 1, 2, 0), Link(2, 0, 0, 0, 1), Link(0, 4, 2, 1, 10)]
+    schedule = ([1, 10, 3], [0, 0, 2], links, gauss_seidel, [0, 1, 2], 70_000, 50, None, None,
+                [(1, 40_000, "u0", 2.5)])
+    python = run(mixer, schedule, compiled=False)
+    compiled = run(mixer, schedule, compiled=True)
+    assert compiled["compiled"] and python["steps"][0] == 70_000
+    assert compiled == dict(python, compiled=True)
+
+
 @settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(schedule=schedules(), max_abs=st.sampled_from([None, None, 4.0, 30.0]))
 def test_the_compiled_loop_writes_into_a_recording_the_rows_python_hands_it(mixer, schedule, max_abs):

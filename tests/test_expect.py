@@ -122,13 +122,38 @@ max = "60 mm"
 [[expect]]
 what = "loop_delay_s"
 max = "2 ms"
+[[expect]]
+what = "peak(plant.x1)"
+max = "loop_delay_s"
+[[expect]]
+what = "peak(plant.xx1)"
+max = "1 mm"
+[[expect]]
+what = "peak(plant.x1)"
+max = "1e400 mm"
 """)
     assert main(["test", str(path)]) == 2
     err = capsys.readouterr().err
-    assert "2 problems" in err
+    assert "5 problems" in err
     assert "expect[1].max: '5 ms' does not convert to m, the unit of peak(plant.x1) (give m, or m with an SI " \
-           "prefix: '5 mm')" in err                                     # Plant1DOF declares x1 in m
+           "prefix such as mm or um)" in err                            # Plant1DOF declares x1 in m
     assert "expect[2].min: '10 mm' does not convert: damping_ratio has no unit" in err
+    assert "expect[5].max: loop_delay_s is in s and peak(plant.x1) in m: the two do not compare" in err
+    # a signal not recorded is said once, not also as one without a unit
+    assert "'plant.xx1' is not a recorded signal (did you mean 'plant.x1'?)" in err and "has none to convert" not in err
+    assert "expect[7].max: '1e400 mm': 1e400 is beyond the range of a float" in err
+
+
+def test_a_bound_typed_in_a_prefixed_unit_is_the_nearest_float_to_its_value(tmp_path):
+    """'1.55 ms' is 0.00155 s exactly as typed, not 1.55 * 0.001 (0.0015500000000000002):
+    a loop delay of 0.00155 s meets min = '1.55 ms' as it meets min = 0.00155; the approx
+    band carries the unit."""
+    scn = bare_scenario(tmp_path, [{"what": "final(a.t)", "min": "1.55 ms"}, {"what": "final(a.t)", "min": 0.00155},
+                                   {"what": "final(a.t)", "approx": "1550 us", "atol": 1e-6}])
+    t = np.arange(3) / 1000
+    out = evaluate(scn.expectations, GENERAL, _view(scn, t, {"a.t": np.full(3, 0.00155)}, units={"a.t": "s"}))
+    assert [o["passed"] for o in out] == [True, True, True], [o["message"] for o in out]
+    assert out[2]["bound"] == "1550 us (= 0.00155 s) +- 1e-06 s"
 
 
 def test_bad_expectations_are_refused_in_the_file_with_every_problem(tmp_path):
@@ -156,6 +181,7 @@ max = "0.1 0.2"
         scenario_from_dict(doc, "bad")
     text = "\n".join(err.value.problems)
     assert "expect[1]: unknown key 'wat' (did you mean 'what'?)" in text
+    assert "expect[1]: missing required key 'what'" not in text       # said once, as the misspelt key
     assert "expect[2]: unknown key 'mx' (did you mean 'max'?)" in text
     assert "expect[3].what: 'peak(plant.x1' is not a measure" in text
     assert "expect[4].min: a golden comparison takes file" in text

@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from orchestrator.cosim import native
 from orchestrator.cosim.algorithm import Link, Node, Stepper
 from orchestrator.cosim.compiled_loop import fetch_plan
-from orchestrator.cosim.reads import ReadPlan, n_points
+from orchestrator.cosim.reads import BLOCK, ReadPlan, n_points
 
 
 class Counting:
@@ -186,6 +186,20 @@ def test_the_compiled_loops_fetch_flags_are_the_read_plans(spec, piece):
 
 
 @pytest.mark.skipif(native._native is None, reason=native.describe())
+def test_the_fetch_flags_over_several_blocks_are_the_read_plans():
+    """A run of 3 blocks of ``reads.BLOCK`` steps and more, pieces across the block ends."""
+    links = [Link(0, 0, 1, 0, 3), Link(1, 0, 0, 0, 0), Link(2, 0, 0, 1, 7), Link(0, 0, 2, 0, 11)]
+    nodes = [Node("a", None, 1, 0, [], []), Node("b", None, 7, 3, [], []), Node("c", None, 10, 0, [], [])]
+    stop = 3 * BLOCK + 17
+    plan = ReadPlan(nodes, links, stop, True, [0, 1, 2], [0, 2], range(0, stop + 1, 13))
+    for i in range(3):
+        whole = bytes(plan.needed(i, 0, stop))
+        assert native._native.fetch_mask(*fetch_plan(plan, i), 0, stop) == whole and 0 < sum(whole) < len(whole)
+        for k0 in (BLOCK - 5, 2 * BLOCK - 1, 3 * BLOCK):
+            assert native._native.fetch_mask(*fetch_plan(plan, i), k0, k0 + 40) == bytes(plan.needed(i, k0, k0 + 40))
+
+
+@pytest.mark.skipif(native._native is None, reason=native.describe())
 def test_fetch_flags_near_the_largest_planned_clock_and_a_malformed_plan():
     """A clock of 2**60 ticks (a plan is exact while twice the longest time is below 2**62)
     with delays of 2**59: no overflow, the same flags as numpy's; a plan that is not one is
@@ -198,6 +212,9 @@ def test_fetch_flags_near_the_largest_planned_clock_and_a_malformed_plan():
     for i in range(2):
         assert native._native.fetch_mask(*fetch_plan(plan, i), 0, 100) == bytes(plan.needed(i, 0, 100))
     spec, rec = fetch_plan(plan, 0)
-    for bad in (spec[:-1], array("q", [0] + list(spec[1:])), array("q", list(spec[:4]) + [5] + list(spec[5:]))):
+    for bad in (spec[:-1], array("q", [0] + list(spec[1:])), array("q", list(spec[:4]) + [5] + list(spec[5:])),
+                array("q", list(spec[:2]) + [spec[2] + 1] + list(spec[3:])),      # steps not the schedule's
+                array("q", list(spec[:3]) + [1 << 61] + list(spec[4:]))):         # a clock past the plan's
+
         with pytest.raises(ValueError, match="malformed fetch plan"):
             native._native.fetch_mask(bad, rec, 0, 10)

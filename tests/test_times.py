@@ -155,12 +155,15 @@ def test_rows_off_a_faster_instances_grid_are_said_to_hold_its_earlier_output(fm
     so its held output is what a sampled controller does, and no row grid on the steps
     (0.2 ms, 1 ms) is warned of."""
     scn = load_scenario("sdof-paper", output_interval=1.5e-4)
-    held = [w for w in scn.warnings if "whole number of the step" in w]
-    assert held == ["--output-interval 0.00015: 150 us is not a whole number of the step of plant (100 us), "
-                    "actuator (100 us): a row between its steps holds the output of the step before, up to a step "
-                    "older than the row's time"]
+    held = [w for w in scn.warnings if "does not divide output_interval" in w]
+    assert held == [f"instances.{name}.step_size: 100 us does not divide output_interval (150 us): a row between its "
+                    "steps holds its output of the step before, up to 100 us older than the row's time "
+                    "(output_interval set by --output-interval 0.00015)" for name in ("plant", "actuator")]
     for dt in (2e-4, 1e-3, 5e-5):
-        assert not [w for w in load_scenario("sdof-paper", output_interval=dt).warnings if "whole number of the step" in w]
+        assert not [w for w in load_scenario("sdof-paper", output_interval=dt).warnings if "does not divide" in w]
+    stepped = [w for w in load_scenario("sdof-paper", steps={"plant": "3e-4"}).warnings if "does not divide" in w]
+    assert stepped == ["--step plant=3e-4: 300 us does not divide output_interval (1 ms): a row between its steps "
+                       "holds its output of the step before, up to 300 us older than the row's time"]
     with System(load_scenario("sdof-paper", output_interval=1.5e-4, stop_time=1e-3)) as system:
         from orchestrator.cosim.run import run
         done = run(system)

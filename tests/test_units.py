@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import pytest
 
+from fractions import Fraction
+
 from orchestrator.cosim.units import factor, in_unit, quantity
 
 
@@ -10,7 +12,8 @@ from orchestrator.cosim.units import factor, in_unit, quantity
     ("5 mm", (5.0, "mm")), ("5mm", (5.0, "mm")), (" 0.005 ", (0.005, "")), ("-2.5e-3 m/s", (-2.5e-3, "m/s")),
     (".5 µm", (0.5, "µm")), ("10 %", (10.0, "%")), ("1e3 Hz", (1000.0, "Hz"))])
 def test_a_number_and_its_unit_are_read(text, expected):
-    assert quantity(text) == expected
+    number, unit = quantity(text)
+    assert (float(number), unit) == expected and isinstance(number, Fraction)
 
 
 @pytest.mark.parametrize("text", ["", "mm", "5 m m", "inf m", "nan", "1.2.3 m", "5 - m"])
@@ -18,14 +21,30 @@ def test_what_is_no_quantity_is_none(text):
     assert quantity(text) is None
 
 
+def test_a_number_beyond_a_float_is_said_so():
+    with pytest.raises(ValueError, match="beyond the range of a float"):
+        quantity("1e400 mm")
+    assert in_unit("1e400 mm", "m") is None
+
+
 def test_a_prefix_scales_by_its_power_of_ten_and_other_units_do_not_convert():
-    assert [factor(u, "m") for u in ("m", "mm", "um", "µm", "nm", "cm", "km")] == [1, 1e-3, 1e-6, 1e-6, 1e-9, 1e-2, 1e3]
-    assert factor("mm/s", "m/s") == 1e-3 and factor("mm/s^2", "m/s^2") == 1e-3 and factor("ms", "s") == 1e-3
-    assert factor("%", "-") == 0.01 and factor("%", "") == 0.01
+    milli, micro = Fraction(1, 1000), Fraction(1, 10 ** 6)
+    assert [factor(u, "m") for u in ("m", "mm", "um", "µm", "μm", "nm", "cm", "km")] == \
+        [1, milli, micro, micro, micro, Fraction(1, 10 ** 9), Fraction(1, 100), 1000]      # µ: micro sign; μ: Greek mu
+    assert factor("mm/s", "m/s") == milli and factor("mm/s^2", "m/s^2") == milli and factor("ms", "s") == milli
+    assert factor("%", "-") == Fraction(1, 100) and factor("%", "") == Fraction(1, 100)
     for given, unit in (("s", "m"), ("mm", "m/s"), ("m/s", "m"), ("xm", "m"), ("%", "m"), ("mm", "-"), ("Mm", "m")):
         assert factor(given, unit) is None, (given, unit)
 
 
 def test_a_bare_number_is_in_the_unit_asked_for():
-    assert in_unit("0.005", "m") == 0.005 and in_unit("5 mm", "m") == pytest.approx(0.005)
-    assert in_unit("5 ms", "m") is None and in_unit("five", "m") is None
+    assert in_unit("0.005", "m") == 0.005 and in_unit("5 ms", "m") is None and in_unit("five", "m") is None
+
+
+def test_a_prefixed_value_is_the_float_nearest_its_decimal():
+    """Converted exactly (the typed digits times the prefix), then rounded once: every
+    'N.N mm' from 0.1 to 999.9 is float('0.000N...') in m; a float product is not always."""
+    for tenths in range(1, 10000):
+        text = f"{tenths // 10}.{tenths % 10}"
+        assert in_unit(f"{text} mm", "m") == float(Fraction(text) / 1000), text
+    assert 1.55 * 0.001 != 0.00155 and in_unit("1.55 ms", "s") == 0.00155

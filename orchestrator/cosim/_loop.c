@@ -237,6 +237,11 @@ static int get_buffer(PyObject *obj, Py_buffer *view, const char *format)
 #define MASK_BLOCK 32768           /* steps per block, as reads.BLOCK */
 static const int64_t MAX_TICK = (int64_t)1 << 62;
 
+static inline int64_t ceil_div(int64_t x, int64_t d)      /* x >= 0, d > 0 */
+{
+    return x / d + (x % d != 0);
+}
+
 static void mask_plan_free(MaskPlan *m)
 {
     if (m == NULL)
@@ -262,10 +267,17 @@ static MaskPlan *mask_plan_new(PyObject *plan, PyObject *rec, const char *who)
         PyErr_NoMemory();
         return NULL;
     }
-    int ok = len >= 5 && v[0] > 0 && v[1] >= 0 && v[2] >= 0 && v[3] >= 0 && v[4] >= 0 && v[4] < (1 << 20) &&
-             len == 5 + 4 * v[4];
+    /* a plan is made only while twice the longest time is below MAX_TICK (reads.ReadPlan.exact):
+     * every sum below stays within int64 then; total: the node's steps (reads.n_points) */
+    int ok = len >= 5 && v[0] > 0 && v[1] >= 0 && v[1] < MAX_TICK / 2 && v[3] >= 0 && v[3] < MAX_TICK / 2 &&
+             v[4] >= 0 && v[4] < (1 << 20) && len == 5 + 4 * v[4];
+    if (ok) {
+        int64_t total = v[1] > 0 ? 1 + (v[1] < v[3] ? ceil_div(v[3] - v[1], v[0]) : 0) : ceil_div(v[3], v[0]);
+        ok = v[2] == total;
+    }
     for (int64_t j = 0; ok && j < v[4]; j++)
-        ok = v[5 + 4 * j] > 0 && v[6 + 4 * j] >= 0 && v[7 + 4 * j] >= 0 && v[7 + 4 * j] < MAX_TICK;
+        ok = v[5 + 4 * j] > 0 && v[6 + 4 * j] >= 0 && v[6 + 4 * j] < MAX_TICK / 2 && v[7 + 4 * j] >= 0 &&
+             v[7 + 4 * j] < MAX_TICK / 2 && (v[8 + 4 * j] == 0 || v[8 + 4 * j] == 1);
     if (ok) {
         m->step = v[0], m->offset = v[1], m->total = v[2], m->stop = v[3], m->n_readers = (int)v[4];
         m->readers = zalloc(sizeof(int64_t) * 4 * (size_t)m->n_readers);
@@ -290,11 +302,6 @@ static MaskPlan *mask_plan_new(PyObject *plan, PyObject *rec, const char *who)
     m->rec = m->rec_view.buf;
     m->n_rec = m->rec_view.len / 8;
     return m;
-}
-
-static inline int64_t ceil_div(int64_t x, int64_t d)      /* x >= 0, d > 0 */
-{
-    return x / d + (x % d != 0);
 }
 
 /* The start tick of step k; the stop for k == total, nothing (MAX_TICK) beyond (reads._points). */
@@ -529,6 +536,8 @@ PyObject *loop_new(PyObject *self, PyObject *args)
                 Py_DECREF(capsule);
                 return NULL;
             }
+            if (n->plan->step != n->step || n->plan->offset != n->offset || n->plan->stop != L->stop)
+                goto bad;
             n->block = zalloc(MASK_BLOCK);
             if (n->block == NULL)
                 goto nomem;

@@ -22,7 +22,7 @@ from .measures import Arg, NotComputable, Value
 from .results import signal_units
 from .scenario import closest
 from .system import recorded_signals
-from .units import DIMENSIONLESS, factor
+from .units import DIMENSIONLESS, converted, factor
 
 
 # ------------------------------------------------------------------ before the run
@@ -84,36 +84,49 @@ def _bound_kinds(e, measures: dict) -> list:
     return []
 
 
+def _unit_name(unit: str) -> str:
+    return "no unit" if unit in DIMENSIONLESS else unit
+
+
 def _bound_units(e, measures: dict, units: dict, analysis_signal: str) -> list:
-    """Problems of a bound typed with a unit (``Quantity``) that does not convert to the
-    unit of the measure's value (``units``: the recorded signals' units)."""
+    """Problems of a bound whose unit is not the value's: typed with a unit (``Quantity``)
+    that does not convert to it, or a measure in another unit (``units``: the recorded
+    signals'; a unit not known, of a signal that declares none, is not compared)."""
     m = measures.get(e.what.name)
-    typed = [(key, b) for key, b in e.bounds() if isinstance(b, Quantity)]
-    if m is None or not typed or m.value is not Value.NUMBER or e.bound is Bound.GOLDEN:
+    if m is None or m.value is not Value.NUMBER or e.bound in (Bound.GOLDEN, Bound.EQUALS):
         return []
     unit = m.unit_of(e.what.args, units, analysis_signal)
     out = []
-    for key, q in typed:
-        if unit is None:
-            out.append(f"{e.where}.{key}: '{q}' has a unit, but {e.what} has none to convert it to (its signal "
-                       "declares no unit): give a plain number")
-        elif factor(q.unit, unit) is None:
-            out.append(f"{e.where}.{key}: '{q}' does not convert: {e.what} has no unit (give a plain number or a "
+    for key, b in e.bounds():
+        where = f"{e.where}.{key}"
+        if isinstance(b, Quantity) and unit is None:
+            out.append(f"{where}: '{b}' has a unit, but {e.what} has none to convert it to (its signal declares "
+                       "no unit): give a plain number")
+        elif isinstance(b, Quantity) and factor(b.unit, unit) is None:
+            out.append(f"{where}: '{b}' does not convert: {e.what} has no unit (give a plain number or a "
                        "percentage, '10 %')" if unit in DIMENSIONLESS else
-                       f"{e.where}.{key}: '{q}' does not convert to {unit}, the unit of {e.what} (give {unit}, or "
-                       f"{unit} with an SI prefix: '{q.value:g} m{unit}')")
+                       f"{where}: '{b}' does not convert to {unit}, the unit of {e.what} (give {unit}, or {unit} "
+                       f"with an SI prefix such as m{unit} or u{unit})")
+        elif isinstance(b, Call) and b.name in measures and measures[b.name].value is Value.NUMBER:
+            other = measures[b.name].unit_of(b.args, units, analysis_signal)
+            if unit is not None and other is not None and _unit_name(unit) != _unit_name(other):
+                out.append(f"{where}: {b} is in {_unit_name(other)} and {e.what} in {_unit_name(unit)}: "
+                           "the two do not compare")
     return out
 
 
 def check_expectations(scn, loaded: dict, measures: dict, golden_must_exist: bool = False) -> list:
-    """Every problem of the scenario's expectations against its FMUs and the registry."""
+    """Every problem of the scenario's expectations against its FMUs and the registry (the
+    units of an entry compared once its measures and signals are known)."""
     signals = recorded_signals(scn, loaded)
     units = signal_units(loaded, signals)
     problems = []
     for e in scn.expectations:
-        for key, call in e.calls():
-            problems += check_call(call, measures, signals, f"{e.where}.{key}", scn.stop_time)
-        problems += _bound_kinds(e, measures) + _bound_units(e, measures, units, scn.analysis_signal)
+        named = [p for key, call in e.calls() for p in check_call(call, measures, signals, f"{e.where}.{key}",
+                                                                   scn.stop_time)]
+        problems += named + _bound_kinds(e, measures)
+        if not named:
+            problems += _bound_units(e, measures, units, scn.analysis_signal)
     return problems + (missing_goldens(scn) if golden_must_exist else [])
 
 
@@ -160,8 +173,8 @@ def unit_on(call: Call, measures: dict, view) -> str | None:
     return measures[call.name].unit_of(call.args, view.summary.get("units") or {}, analysis)
 
 
-def _with_unit(value: float, unit: str | None) -> str:
-    return f"{value:.6g}" + (f" {unit}" if unit and unit not in DIMENSIONLESS else "")
+def _with_unit(value: float, unit: str | None, digits: int = 6) -> str:
+    return f"{value:.{digits}g}" + (f" {unit}" if unit and unit not in DIMENSIONLESS else "")
 
 
 def _operand(bound, measures, view, unit: str | None):
@@ -171,10 +184,10 @@ def _operand(bound, measures, view, unit: str | None):
         v = _value(bound, measures, view)
         return v, f"{bound} (= {v:.6g})"
     if isinstance(bound, Quantity):
-        f = factor(bound.unit, unit) if unit is not None else None
-        if f is None:
+        v = converted(bound.value, bound.unit, unit) if unit is not None else None
+        if v is None:
             raise NotComputable(f"'{bound}' does not convert to {unit or 'a signal without a unit'}")
-        return bound.value * f, f"{bound} (= {_with_unit(bound.value * f, unit)})"
+        return v, f"{bound} (= {_with_unit(v, unit)})"
     return bound, f"{bound:g}"
 
 
@@ -190,7 +203,8 @@ def _judge(e, measures, view) -> tuple:
         target, text = _operand(e.approx, measures, view, unit)
         allowed = e.atol + e.rtol * abs(target)
         ok = math.isfinite(value) and abs(value - target) <= allowed
-        bound = f"{text} +- {allowed:.3g}" + (f" (atol {e.atol:g}, rtol {e.rtol:g})" if e.atol and e.rtol else "")
+        bound = f"{text} +- {_with_unit(allowed, unit, 3)}" + (f" (atol {e.atol:g}, rtol {e.rtol:g})"
+                                                                if e.atol and e.rtol else "")
         return value, bound, ok, shown + (f", within {bound}" if ok else
                                           f", not within {bound}: off by {abs(value - target):.3g}")
     parts, fails = [], []

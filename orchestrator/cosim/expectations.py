@@ -64,9 +64,9 @@ class Call:
 
 @dataclass(frozen=True)
 class Quantity:
-    """A bound typed with its unit: ``value`` in ``unit`` ("" for none), as ``text``."""
+    """A bound typed with its unit: ``value`` (exact, as typed) in ``unit``, as ``text``."""
 
-    value: float
+    value: object                    # Fraction
     unit: str
     text: str
 
@@ -130,9 +130,13 @@ def parse_call(text, where: str, problems: list) -> Call | None:
 
 def _number(value, where: str, problems: list, measures: bool):
     if isinstance(value, str) and measures:
-        q = quantity(value)
+        try:
+            q = quantity(value)
+        except ValueError as exc:
+            problems.append(f"{where}: {value!r}: {exc}")
+            return None
         if q is not None:
-            return Quantity(q[0], q[1], " ".join(value.split())) if q[1] else q[0]
+            return Quantity(q[0], q[1], " ".join(value.split())) if q[1] else float(q[0])
         return parse_call(value, where, problems)
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         kind = "a finite number, a quantity such as '5 mm' or a measure" if measures else "a finite number"
@@ -170,13 +174,16 @@ def _tags(raw, where: str, problems: list) -> tuple:
     return tuple(raw)
 
 
-def parse_entry(index: int, raw: dict, problems: list) -> Expectation | None:
+def parse_entry(index: int, raw: dict, problems: list, meant=frozenset()) -> Expectation | None:
     """One ``[[expect]]`` table (its keys already checked against ENTRY_KEYS); None after
-    a problem, which is appended to ``problems``."""
+    a problem, which is appended to ``problems``. ``meant``: (where, key) of the keys a
+    misspelt key was taken to mean, said already (a missing 'what' among them is not said
+    again)."""
     where = f"expect[{index}]"
     before = len(problems)
     if "what" not in raw:
-        problems.append(f"{where}: missing required key 'what'")
+        if (where, "what") not in meant:
+            problems.append(f"{where}: missing required key 'what'")
         return None
     name = raw.get("name", raw["what"] if isinstance(raw["what"], str) else "")
     if not isinstance(name, str) or not name.strip():

@@ -11,8 +11,6 @@ import json
 import os
 from pathlib import Path
 
-import numpy as np
-
 from . import native
 
 
@@ -47,6 +45,7 @@ def write_csv(path: Path, time, signals: dict, header_lines=(), helper=None) -> 
     compiled): the last ``HELPER_SHARE`` of the rows are formatted there while the first are
     formatted here; here if that fails. The file is the same either way."""
     names = list(signals)
+    import numpy as np
     data = np.column_stack([time] + [signals[n] for n in names]) if len(time) else np.empty((0, len(names) + 1))
     shared = helper is not None and native.csv_text is None and data.size >= HELPER_VALUES
     split = len(data) - int(HELPER_SHARE * len(data)) if shared else len(data)
@@ -82,6 +81,7 @@ def csv_rows(data, block: int = 2048):
     if data.shape[1] == 0:
         return
     if native.csv_text is not None:
+        import numpy as np
         rows = max(1, NATIVE_VALUES // data.shape[1])
         for i in range(0, len(data), rows):
             yield native.csv_text(np.ascontiguousarray(data[i:i + rows], dtype=np.float64))

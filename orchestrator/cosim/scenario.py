@@ -301,7 +301,7 @@ def scenario_from_dict(doc: dict, name: str, source: Path | None = None, collect
     order = _order(ck, sim_table, raw_instances)
     connections = _connections(ck, doc, raw_instances)
     events = _events(ck, doc, raw_instances, sim["stop_time"])
-    expectations = [parse_entry(i, raw, ck.problems)
+    expectations = [parse_entry(i, raw, ck.problems, ck.meant)
                     for i, (_, raw) in enumerate(ck.entries(doc, "expect", "expect"), start=1)]
     expectations = [e for e in expectations if e is not None]
     analysis = _analysis(ck, doc, raw_instances, sim["stop_time"])
@@ -397,18 +397,18 @@ def _instances(ck: _Checker, raw_instances: dict, stop) -> dict:
 
 
 def _held_rows(ck: _Checker, output_interval, instances: dict) -> None:
-    """One warning naming the instances that step at least as often as rows are written
-    but not on their grid (no offset or jitter): a row between an instance's communication
-    points holds its output of the point before (the recorder reads the newest output,
-    ``reads``), so the row's time is not the output's."""
-    off = [inst for inst in (instances.values() if output_interval is not None else ())
-           if inst.step_size is not None and not inst.offset and not inst.jitter
-           and inst.step_size <= output_interval and output_interval % inst.step_size]
-    if off:
-        steps = ", ".join(f"{inst.name} ({describe(inst.step_size)})" for inst in off)
-        ck.warnings.append(f"simulation.output_interval: {describe(output_interval)} is not a whole number of the "
-                           f"step of {steps}: a row between its steps holds the output of the step before, up to "
-                           "a step older than the row's time")
+    """A warning for each instance that steps at least as often as rows are written but
+    not on their grid (no offset or jitter): a row between its communication points holds
+    its output of the point before (the recorder reads the newest output, ``reads``), so
+    the row's time is not the output's. Said of the step size, naming the output interval
+    (an override of either is named for it: ``overrides.attribute``)."""
+    for inst in instances.values() if output_interval is not None else ():
+        step = inst.step_size
+        if step is None or inst.offset or inst.jitter or step > output_interval or not output_interval % step:
+            continue
+        ck.warnings.append(f"instances.{inst.name}.step_size: {describe(step)} does not divide output_interval "
+                           f"({describe(output_interval)}): a row between its steps holds its output of the step "
+                           f"before, up to {describe(step)} older than the row's time")
 
 
 def _check_parameters(ck: _Checker, params: dict, where: str) -> None:

@@ -4,45 +4,71 @@ A unit here is a variable's or a measure's unit as the FMU or the registry write
 "m/s", "m/s^2", "s", "-" for none). A quantity typed in that unit, or in the unit with one
 SI prefix before it ("mm" for "m", "mm/s" for "m/s", "ms" for "s"), converts by the
 prefix; "%" converts to a dimensionless unit ("-" or none) as 0.01. Nothing else converts:
-this is no unit algebra, only what a bound or a limit typed by hand needs.
+this is no unit algebra, only what a bound or a limit typed by hand needs. The number is
+kept as typed (a ``Fraction``) and converted exactly, so that "1.55 ms" is the float
+nearest to 0.00155 s, as "0.00155" is.
 """
 from __future__ import annotations
 
 import math
 import re
+from fractions import Fraction
 
-PREFIXES = {"n": 1e-9, "u": 1e-6, "µ": 1e-6, "m": 1e-3, "c": 1e-2, "k": 1e3}
+PREFIXES = {"n": Fraction(1, 10 ** 9), "u": Fraction(1, 10 ** 6), "µ": Fraction(1, 10 ** 6),
+            "μ": Fraction(1, 10 ** 6), "m": Fraction(1, 1000), "c": Fraction(1, 100), "k": Fraction(1000)}
+PERCENT = Fraction(1, 100)
 DIMENSIONLESS = ("-", "")
 _QUANTITY = re.compile(r"\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([^\s\d.+\-][^\s]*)?\s*")
 
 
 def quantity(text: str) -> tuple | None:
-    """(number, unit or "") of text such as '5 mm', '5mm', '0.005', '10 %'; None if the
-    text is not a number with an optional unit, or the number is not finite."""
+    """(number as typed, a Fraction; unit or "") of text such as '5 mm', '5mm', '0.005',
+    '10 %'; None if the text is not a number with an optional unit. Raises ValueError for
+    a number no float holds ('1e400 mm')."""
     m = _QUANTITY.fullmatch(str(text))
     if not m:
         return None
-    value = float(m.group(1))
-    return (value, m.group(2) or "") if math.isfinite(value) else None
+    number = Fraction(m.group(1))
+    if not math.isfinite(_float(number)):
+        raise ValueError(f"{m.group(1)} is beyond the range of a float")
+    return number, m.group(2) or ""
 
 
-def factor(given: str, unit: str) -> float | None:
-    """How much of ``unit`` one ``given`` is ('mm' in 'm': 1e-3; '%' in '-': 0.01), None
+def _float(number: Fraction) -> float:
+    try:
+        return float(number)
+    except OverflowError:
+        return math.inf
+
+
+def factor(given: str, unit: str) -> Fraction | None:
+    """How much of ``unit`` one ``given`` is ('mm' in 'm': 1/1000; '%' in '-': 1/100), None
     where the two do not convert (other dimensions, a unit not known)."""
     if given == unit:
-        return 1.0
+        return Fraction(1)
     if unit in DIMENSIONLESS:
-        return 0.01 if given == "%" else None
+        return PERCENT if given == "%" else None
     if len(given) > len(unit) and given.endswith(unit):
         return PREFIXES.get(given[:-len(unit)])
     return None
 
 
-def in_unit(text: str, unit: str) -> float | None:
-    """The value in ``unit`` of a quantity typed as ``text`` (a bare number is in ``unit``
-    already); None if it is no quantity or its unit does not convert."""
-    q = quantity(text)
-    if q is None:
+def converted(number: Fraction, given: str, unit: str) -> float | None:
+    """``number`` ``given`` in ``unit``, the float nearest to the exact value (a bare number,
+    ``given`` "", is in ``unit`` already); None where the units do not convert or the value
+    is beyond a float."""
+    f = factor(given or unit, unit)
+    if f is None:
         return None
-    f = factor(q[1] or unit, unit)
-    return None if f is None else q[0] * f
+    value = _float(number * f)
+    return value if math.isfinite(value) else None
+
+
+def in_unit(text: str, unit: str) -> float | None:
+    """The value in ``unit`` of a quantity typed as ``text``; None if it is no quantity, its
+    unit does not convert or it is beyond a float."""
+    try:
+        q = quantity(text)
+    except ValueError:
+        return None
+    return None if q is None else converted(q[0], q[1], unit)
