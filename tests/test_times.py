@@ -15,7 +15,6 @@ import pytest
 from orchestrator import load_scenario
 from orchestrator.api import System
 from orchestrator.cli import main
-from orchestrator.cosim.errors import InputError
 from orchestrator.cosim.timebase import MAX_TICKS_PER_SECOND, TimeBase, clock_for, describe, read_time
 
 LONG_DELAY = "0.0071428571428571435"        # 0.05 / 7 as a binary float prints
