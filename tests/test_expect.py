@@ -144,6 +144,52 @@ max = "1e400 mm"
     assert "expect[7].max: '1e400 mm': 1e400 is beyond the range of a float" in err
 
 
+def test_tolerances_and_arguments_take_their_units_too(tmp_path):
+    """atol in a prefixed unit ('0.5 mm' of a signal in m), rtol as a percentage, a time
+    argument in ms or as a fraction, a band as a percentage: each the same outcome as the
+    plain numbers it stands for (the signal a.y: 2 mm sin 4 Hz over 1 s)."""
+    typed = [{"what": "peak(a.y)", "approx": "2 mm", "atol": "0.5 um"},
+             {"what": "peak(a.y)", "approx": 0.002, "rtol": "0.01 %"},
+             {"what": "peak(a.y, 500 ms)", "max": "2.1 mm"},
+             {"what": "peak(a.y, 1/2)", "max": 0.0021},
+             {"what": "settling_time(a.z, 5 %)", "max": 1}]
+    plain = [{"what": "peak(a.y)", "approx": 0.002, "atol": 5e-7},
+             {"what": "peak(a.y)", "approx": 0.002, "rtol": 1e-4},
+             {"what": "peak(a.y, 0.5)", "max": 0.0021},
+             {"what": "peak(a.y, 0.5)", "max": 0.0021},
+             {"what": "settling_time(a.z, 0.05)", "max": 1}]
+    t = np.arange(1000) / 1000
+    signals = {"a.y": 2e-3 * np.sin(2 * np.pi * 4 * t), "a.z": np.exp(-5 * t)}
+    outs = [evaluate(bare_scenario(tmp_path, entries).expectations, GENERAL,
+                     _view(None, t, signals, units={"a.y": "m", "a.z": "m"})) for entries in (typed, plain)]
+    assert [o["value"] for o in outs[0]] == [o["value"] for o in outs[1]]
+    assert [o["passed"] for o in outs[0]] == [o["passed"] for o in outs[1]] == [True, True, True, True, True]
+    assert outs[0][0]["bound"] == "2 mm (= 0.002 m) +- 5e-07 m"
+    assert outs[0][2]["bound"] == "<= 2.1 mm (= 0.0021 m)"
+
+
+def test_a_signal_left_out_by_output_variables_is_said_so(fmu_dir, tmp_path, capsys):
+    path = write(tmp_path / "left.toml", """
+[[expect]]
+what = "peak(actuator.u)"
+max = "8 mm"
+[[expect]]
+what = "peak(plant.x1)"
+max = "50 mmm"
+[[expect]]
+what = "peak(plant.x1)"
+max = "60 mm"
+min = "peak(plant.x1)"
+""")
+    assert main(["run", str(path), "--output-variables", "plant.x*", "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "2 problems" in err
+    assert ("expect[1].what: peak(actuator.u): 'actuator.u' is not recorded: output_variables leaves it out (add it "
+            "there, or a pattern that matches it) (output_variables set by --output-variables plant.x*)") in err
+    assert "'50 mmm' does not convert to m, the unit of peak(plant.x1) (give m, or m with an SI prefix such as mm " \
+           "or um) (did you mean 'mm'?)" in err
+
+
 def test_a_bound_typed_in_a_prefixed_unit_is_the_nearest_float_to_its_value(tmp_path):
     """'1.55 ms' is 0.00155 s exactly as typed, not 1.55 * 0.001 (0.0015500000000000002):
     a loop delay of 0.00155 s meets min = '1.55 ms' as it meets min = 0.00155; the approx

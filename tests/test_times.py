@@ -156,13 +156,15 @@ def test_rows_off_a_faster_instances_grid_are_said_to_hold_its_earlier_output(fm
     scn = load_scenario("sdof-paper", output_interval=1.5e-4)
     held = [w for w in scn.warnings if "does not divide output_interval" in w]
     assert held == [f"instances.{name}.step_size: 100 us does not divide output_interval (150 us): a row between its "
-                    "steps holds its output of the step before, up to 100 us older than the row's time "
-                    "(output_interval set by --output-interval 0.00015)" for name in ("plant", "actuator")]
+                    "steps holds its output of the step before, up to 50 us older than the row's time; an output "
+                    "interval of 100 us or 200 us would not (output_interval set by --output-interval 0.00015)"
+                    for name in ("plant", "actuator")]       # rows at 150, 300, 450 us: 50, 0, 50 us after a step
     for dt in (2e-4, 1e-3, 5e-5):
         assert not [w for w in load_scenario("sdof-paper", output_interval=dt).warnings if "does not divide" in w]
     stepped = [w for w in load_scenario("sdof-paper", steps={"plant": "3e-4"}).warnings if "does not divide" in w]
     assert stepped == ["--step plant=3e-4: 300 us does not divide output_interval (1 ms): a row between its steps "
-                       "holds its output of the step before, up to 300 us older than the row's time"]
+                       "holds its output of the step before, up to 200 us older than the row's time; an output "
+                       "interval of 900 us or 1.2 ms would not"]     # rows at 1, 2, 3 ms: 100, 200, 0 us after a step
     with System(load_scenario("sdof-paper", output_interval=1.5e-4, stop_time=1e-3)) as system:
         from orchestrator.cosim.run import run
         done = run(system)

@@ -21,21 +21,45 @@ from .expectations import Bound, Call, Quantity
 from .measures import Arg, NotComputable, Value
 from .results import signal_units
 from .scenario import closest
-from .system import recorded_signals
-from .units import DIMENSIONLESS, converted, factor
+from .system import recordable_signals, recorded_signals
+from .timebase import read_time
+from .units import DIMENSIONLESS, PREFIXES, converted, factor, in_unit
 
 
 # ------------------------------------------------------------------ before the run
 
-def _check_arg(value, kind: Arg, signals: list, where: str, call: Call, stop=None) -> str | None:
+def arg_value(value, kind: Arg):
+    """A measure's argument as the measure takes it: a time typed with its unit or as a
+    fraction ('2 s', '500 ms', '1/2') in s, a fraction typed as a percentage ('5 %') as a
+    number; else as written. Raises ValueError for text that is neither."""
+    if isinstance(value, str) and kind is Arg.SECONDS:
+        return float(read_time(value, "", period=False).value)
+    if isinstance(value, str) and kind is Arg.FRACTION:
+        v = in_unit(value, "-")
+        if v is None:
+            raise ValueError(value)
+        return v
+    return value
+
+
+def _check_arg(value, kind: Arg, signals: list, where: str, call: Call, stop=None, left_out=()) -> str | None:
     if kind in (Arg.SIGNAL, Arg.SIGNAL_OR_REFERENCE):
         if kind is Arg.SIGNAL_OR_REFERENCE and value == "reference":
             return None
+        if isinstance(value, str) and value in left_out:
+            return (f"{where}: {call}: {value!r} is not recorded: output_variables leaves it out (add it there, or a "
+                    "pattern that matches it)")
         if not isinstance(value, str) or value not in signals:
             extra = ["reference"] if kind is Arg.SIGNAL_OR_REFERENCE else []
             return (f"{where}: {call}: {value!r} is not a recorded signal{closest(value, signals + extra)}"
                     if isinstance(value, str) else f"{where}: {call}: expected a signal name, got {value!r}")
         return None
+    if isinstance(value, str) and kind in (Arg.SECONDS, Arg.FRACTION):
+        try:
+            value = arg_value(value, kind)
+        except ValueError:
+            typed = "'2 s', '500 ms', '1/2'" if kind is Arg.SECONDS else "'0.05', '5 %'"
+            return f"{where}: {call}: expected a number ({kind.value}: {typed}), got {value!r}"
     if isinstance(value, str):
         return f"{where}: {call}: expected a number ({kind.value}), got {value!r}"
     if kind is Arg.FRACTION and not 0.0 < value < 1.0:
@@ -49,9 +73,10 @@ def _check_arg(value, kind: Arg, signals: list, where: str, call: Call, stop=Non
     return None
 
 
-def check_call(call: Call, measures: dict, signals: list, where: str, stop=None) -> list:
+def check_call(call: Call, measures: dict, signals: list, where: str, stop=None, left_out=()) -> list:
     """Problems of one measure as written (unknown name, arguments, signals, a time from
-    which to read at or past the run's ``stop`` s)."""
+    which to read at or past the run's ``stop`` s; ``left_out``: signals the scenario's
+    output_variables do not record)."""
     m = measures.get(call.name)
     if m is None:
         hint = closest(call.name, measures) or f"; known: {', '.join(sorted(measures))}"
@@ -61,7 +86,7 @@ def check_call(call: Call, measures: dict, signals: list, where: str, stop=None)
         count = f"{lo}" if lo == hi else f"{lo} to {hi}"
         return [f"{where}: {call} takes {count} argument(s): {m.signature()}"]
     return [p for p, (_, kind) in zip(call.args, m.params)
-            for p in [_check_arg(p, kind, signals, where, call, stop)] if p]
+            for p in [_check_arg(p, kind, signals, where, call, stop, left_out)] if p]
 
 
 def _bound_kinds(e, measures: dict) -> list:
@@ -82,6 +107,11 @@ def _bound_kinds(e, measures: dict) -> list:
         if bm is not None and bm.value is not Value.NUMBER:
             return [f"{where}.{key}: {call} is a {bm.value.value}, not a number"]
     return []
+
+
+def _prefixed(unit: str) -> list:
+    """``unit`` and the unit with each SI prefix: what a quantity may be typed in."""
+    return [unit] + [p + unit for p in PREFIXES]
 
 
 def _unit_name(unit: str) -> str:
@@ -106,7 +136,7 @@ def _bound_units(e, measures: dict, units: dict, analysis_signal: str) -> list:
             out.append(f"{where}: '{b}' does not convert: {e.what} has no unit (give a plain number or a "
                        "percentage, '10 %')" if unit in DIMENSIONLESS else
                        f"{where}: '{b}' does not convert to {unit}, the unit of {e.what} (give {unit}, or {unit} "
-                       f"with an SI prefix such as m{unit} or u{unit})")
+                       f"with an SI prefix such as m{unit} or u{unit}){closest(b.unit, _prefixed(unit))}")
         elif isinstance(b, Call) and b.name in measures and measures[b.name].value is Value.NUMBER:
             other = measures[b.name].unit_of(b.args, units, analysis_signal)
             if unit is not None and other is not None and _unit_name(unit) != _unit_name(other):
@@ -119,11 +149,12 @@ def check_expectations(scn, loaded: dict, measures: dict, golden_must_exist: boo
     """Every problem of the scenario's expectations against its FMUs and the registry (the
     units of an entry compared once its measures and signals are known)."""
     signals = recorded_signals(scn, loaded)
+    left_out = set(recordable_signals(scn, loaded)) - set(signals)
     units = signal_units(loaded, signals)
     problems = []
     for e in scn.expectations:
         named = [p for key, call in e.calls() for p in check_call(call, measures, signals, f"{e.where}.{key}",
-                                                                   scn.stop_time)]
+                                                                   scn.stop_time, left_out)]
         problems += named + _bound_kinds(e, measures)
         if not named:
             problems += _bound_units(e, measures, units, scn.analysis_signal)
@@ -157,7 +188,7 @@ def _value(call: Call, measures: dict, view):
     if status != "complete" and not m.any_run:
         error = view.summary.get("error")
         raise NotComputable(f"the run did not complete ({status}{': ' + error if error else ''})")
-    v = m.compute(view, *[int(a) if kind is Arg.MODE else a for a, (_, kind) in zip(call.args, m.params)])
+    v = m.compute(view, *[int(a) if kind is Arg.MODE else arg_value(a, kind) for a, (_, kind) in zip(call.args, m.params)])
     if v is None:
         raise NotComputable("no value")
     if m.value is Value.NUMBER:
@@ -182,13 +213,19 @@ def _operand(bound, measures, view, unit: str | None):
     or a measure's value on this run."""
     if isinstance(bound, Call):
         v = _value(bound, measures, view)
-        return v, f"{bound} (= {v:.6g})"
-    if isinstance(bound, Quantity):
-        v = converted(bound.value, bound.unit, unit) if unit is not None else None
-        if v is None:
-            raise NotComputable(f"'{bound}' does not convert to {unit or 'a signal without a unit'}")
         return v, f"{bound} (= {_with_unit(v, unit)})"
+    if isinstance(bound, Quantity):
+        v = _in(bound, unit)
+        return v, str(bound) if bound.unit == unit else f"{bound} (= {_with_unit(v, unit)})"
     return bound, f"{bound:g}"
+
+
+def _in(q: Quantity, unit: str | None) -> float:
+    """A typed quantity in the value's ``unit`` (NotComputable where it does not convert)."""
+    v = converted(q.value, q.unit, unit) if unit is not None else None
+    if v is None:
+        raise NotComputable(f"'{q}' does not convert to {unit or 'a signal without a unit'}")
+    return v
 
 
 def _judge(e, measures, view) -> tuple:
@@ -201,9 +238,10 @@ def _judge(e, measures, view) -> tuple:
         return value, f"== {_show(e.equals)}", ok, shown + ("" if ok else f", expected {_show(e.equals)}")
     if e.bound is Bound.APPROX:
         target, text = _operand(e.approx, measures, view, unit)
-        allowed = e.atol + e.rtol * abs(target)
+        atol = _in(e.atol, unit) if isinstance(e.atol, Quantity) else e.atol
+        allowed = atol + e.rtol * abs(target)
         ok = math.isfinite(value) and abs(value - target) <= allowed
-        bound = f"{text} +- {_with_unit(allowed, unit, 3)}" + (f" (atol {e.atol:g}, rtol {e.rtol:g})"
+        bound = f"{text} +- {_with_unit(allowed, unit, 3)}" + (f" (atol {_show_tol(e.atol)}, rtol {e.rtol:g})"
                                                                 if e.atol and e.rtol else "")
         return value, bound, ok, shown + (f", within {bound}" if ok else
                                           f", not within {bound}: off by {abs(value - target):.3g}")
@@ -220,6 +258,10 @@ def _judge(e, measures, view) -> tuple:
             fails.append(f"above the maximum {text}")
     bound = " and ".join(parts)
     return value, bound, not fails, shown + (f", {bound}" if not fails else f" is {' and '.join(fails)}")
+
+
+def _show_tol(atol) -> str:
+    return str(atol) if isinstance(atol, Quantity) else f"{atol:g}"
 
 
 def _show(v) -> str:
@@ -269,7 +311,7 @@ def _bound_text(e) -> str:
     if e.bound is Bound.EQUALS:
         return f"== {_show(e.equals)}"
     if e.bound is Bound.APPROX:
-        return f"{e.approx} (atol {e.atol:g}, rtol {e.rtol:g})"
+        return f"{e.approx} (atol {_show_tol(e.atol)}, rtol {e.rtol:g})"
     return " and ".join(([f">= {e.minimum}"] if e.minimum is not None else []) +
                         ([f"<= {e.maximum}"] if e.maximum is not None else []))
 

@@ -35,7 +35,7 @@ import re
 from dataclasses import dataclass, field
 from enum import Enum
 
-from .units import quantity
+from .units import in_unit, quantity
 
 ENTRY_KEYS = {"what", "min", "max", "equals", "approx", "rtol", "atol", "file", "tolerances", "name", "tags"}
 GOLDEN = "golden"
@@ -84,7 +84,7 @@ class Expectation:
     equals: object = None            # a literal (EQUALS)
     approx: object = None            # float, Quantity or Call (APPROX)
     rtol: float = 0.0
-    atol: float = 0.0
+    atol: object = 0.0               # float, or a Quantity (APPROX)
     file: str | None = None          # GOLDEN: path relative to the scenario
     tolerances: tuple = ()           # GOLDEN: ((glob, rtol, atol), ...)
     name: str = ""
@@ -100,8 +100,10 @@ class Expectation:
         return out + [(key, value) for key, value in self.bounds() if isinstance(value, Call)]
 
     def bounds(self) -> list:
-        """(key, bound) of the numeric bounds given: min, max, approx (float, Quantity or Call)."""
-        return [(key, value) for key, value in (("min", self.minimum), ("max", self.maximum), ("approx", self.approx))
+        """(key, bound) of the numeric bounds given: min, max, approx (float, Quantity or
+        Call), and approx's atol where it carries a unit."""
+        return [(key, value) for key, value in (("min", self.minimum), ("max", self.maximum), ("approx", self.approx),
+                                                ("atol", self.atol if isinstance(self.atol, Quantity) else None))
                 if value is not None]
 
 
@@ -145,11 +147,31 @@ def _number(value, where: str, problems: list, measures: bool):
     return float(value)
 
 
-def _tolerance(value, where: str, problems: list) -> float:
+def _tolerance(value, where: str, problems: list, unit: str = "") -> float:
+    """A tolerance >= 0: a number, or (``unit``: "%" allowed, as rtol takes it) a percentage."""
+    if isinstance(value, str) and unit:
+        v = in_unit(value, "-")
+        if v is not None and v >= 0:
+            return v
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0 or not math.isfinite(value):
-        problems.append(f"{where}: expected a number >= 0, got {value!r}")
+        kind = "a number >= 0 or a percentage ('1 %')" if unit else "a number >= 0"
+        problems.append(f"{where}: expected {kind}, got {value!r}")
         return 0.0
     return float(value)
+
+
+def _absolute(value, where: str, problems: list):
+    """An approx's atol: a number >= 0 in the measure's unit, or a Quantity >= 0 with its own."""
+    if isinstance(value, str):
+        try:
+            q = quantity(value)
+        except ValueError:
+            q = None
+        if q is not None and q[0] >= 0:
+            return Quantity(q[0], q[1], " ".join(value.split())) if q[1] else float(q[0])
+        problems.append(f"{where}: expected a number >= 0, with its unit or without ('0.5 mm'), got {value!r}")
+        return 0.0
+    return _tolerance(value, where, problems)
 
 
 def _tolerance_table(raw, where: str, problems: list) -> tuple:
@@ -218,8 +240,8 @@ def parse_entry(index: int, raw: dict, problems: list, meant=frozenset()) -> Exp
         exp = Expectation(index, what, Bound.EQUALS, equals=value)
     elif "approx" in raw:
         exp = Expectation(index, what, Bound.APPROX, approx=_number(raw["approx"], f"{where}.approx", problems, True),
-                          rtol=_tolerance(raw.get("rtol", 0.0), f"{where}.rtol", problems),
-                          atol=_tolerance(raw.get("atol", 0.0), f"{where}.atol", problems))
+                          rtol=_tolerance(raw.get("rtol", 0.0), f"{where}.rtol", problems, unit="%"),
+                          atol=_absolute(raw.get("atol", 0.0), f"{where}.atol", problems))
         if "rtol" not in raw and "atol" not in raw:
             problems.append(f"{where}: approx needs a tolerance: rtol and/or atol")
     else:

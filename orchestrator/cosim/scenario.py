@@ -400,15 +400,25 @@ def _held_rows(ck: _Checker, output_interval, instances: dict) -> None:
     """A warning for each instance that steps at least as often as rows are written but
     not on their grid (no offset or jitter): a row between its communication points holds
     its output of the point before (the recorder reads the newest output, ``reads``), so
-    the row's time is not the output's. Said of the step size, naming the output interval
-    (an override of either is named for it: ``overrides.attribute``)."""
+    the row's time is not the output's; by up to its step less the greatest common
+    divisor of the two. Said of the step size, naming the output interval (an override of
+    either is named for it: ``overrides.attribute``), with the intervals that would not."""
     for inst in instances.values() if output_interval is not None else ():
         step = inst.step_size
         if step is None or inst.offset or inst.jitter or step > output_interval or not output_interval % step:
             continue
+        lag = step - _fraction_gcd(step, output_interval)
+        below = (output_interval // step) * step
         ck.warnings.append(f"instances.{inst.name}.step_size: {describe(step)} does not divide output_interval "
                            f"({describe(output_interval)}): a row between its steps holds its output of the step "
-                           f"before, up to {describe(step)} older than the row's time")
+                           f"before, up to {describe(lag)} older than the row's time; an output interval of "
+                           f"{describe(below)} or {describe(below + step)} would not")
+
+
+def _fraction_gcd(a: Fraction, b: Fraction) -> Fraction:
+    """The greatest Fraction of which both are whole multiples."""
+    d = math.lcm(a.denominator, b.denominator)
+    return Fraction(math.gcd(int(a * d), int(b * d)), d)
 
 
 def _check_parameters(ck: _Checker, params: dict, where: str) -> None:

@@ -173,7 +173,7 @@ def check_system(scn: Scenario, loaded: dict) -> None:
         lookup(scn.analysis_signal, "analysis.signal", ("output",), "an output")
 
     if scn.output_variables:
-        every = _every_recordable(scn, loaded)
+        every = recordable_signals(scn, loaded)
         for pattern in match_signals(every, scn.output_variables)[1]:
             problems.append(f"simulation.output_variables: {pattern!r} matches no recorded signal "
                             f"('instance.variable' of an output or a connected input){closest(pattern, every)}")
@@ -196,7 +196,8 @@ def unrecorded_outputs(scn: Scenario, loaded: dict) -> list:
             if v.causality == "output" and v.type not in EXCHANGED]
 
 
-def _every_recordable(scn: Scenario, loaded: dict) -> list:
+def recordable_signals(scn: Scenario, loaded: dict) -> list:
+    """Every signal a run could record, before output_variables selects (``selected``)."""
     outs = [f"{n}.{v}" for n in scn.instances for v in recorded_outputs(loaded[n])]
     inputs = [f"{n}.{v}" for n in scn.instances for v in connected_inputs(scn, loaded, n)]
     return outs + inputs
@@ -216,7 +217,7 @@ def recorded_signals(scn: Scenario, loaded: dict) -> list:
     every recorded output of every instance (``recorded_outputs``), then every connected
     input, as "instance.variable"; only those ``simulation.output_variables`` selects
     (``selected``)."""
-    return selected(scn, _every_recordable(scn, loaded))
+    return selected(scn, recordable_signals(scn, loaded))
 
 
 def connected_inputs(scn: Scenario, loaded: dict, name: str) -> list:
