@@ -307,7 +307,11 @@ def test_resuming_another_sweep_is_refused_naming_what_differs(latency_sweep, ca
     for args, differs in ((["sdof-paper", *grid, "--stop-time", "2"], 'stop_time 1 s there, 2 s here'),
                           (["sdof-paper", *grid], "stop_time 1 s there, the scenario's own here"),
                           (["sdof-servo", *grid, "--stop-time", "1"], 'scenario "sdof-paper" there, "sdof-servo" here'),
-                          (["sdof-paper", "--grid", "controller.g1=0.1,0.2", "--stop-time", "1"], "axes ")):
+                          (["sdof-paper", *grid, "--stop-time", "1", "--algorithm", "jacobi", "--set",
+                            "controller.g1=0.2"], "fixed overrides none there, --algorithm jacobi --set "
+                                                  "controller.g1=0.2 here"),
+                          (["sdof-paper", "--grid", "controller.g1=0.1,0.2", "--stop-time", "1"],
+                           "axes delay(controller.x) = 0, ")):
         assert main(["sweep", *args, "--out", str(out)]) == 2
         line = capsys.readouterr().err.strip().splitlines()[-1]
         assert line.startswith(f"pipo-cosim: error: sweep: {out} holds another sweep: ") and differs in line

@@ -63,16 +63,41 @@ def _differences(old: dict, new: dict) -> list:
             if old[key] != new[key] and old.get("scenario") == new.get("scenario"):
                 out.append("the scenario's document changed since")
         elif old[key] != new[key]:
-            out.append(f"{key} {_shown(key, old[key])} there, {_shown(key, new[key])} here")
+            label = "fixed overrides" if key == "fixed" else key
+            out.append(f"{label} {_shown(key, old[key])} there, {_shown(key, new[key])} here")
     return out
 
 
 def _shown(key: str, value) -> str:
     """An identity entry as a message says it: a stop time in s, or the scenario's own
-    where the sweep gives none; the rest as in sweep.json."""
+    where the sweep gives none; the fixed overrides as options; the axes with their
+    values; the rest as in sweep.json."""
     if key == "stop_time":
         return "the scenario's own" if value is None else f"{value} s"
+    if key == "fixed":
+        return " ".join(_fixed_options(value)) or "none"
+    if key == "axes":
+        return "; ".join(f"{name} = {', '.join(str(v) for v in values)}" for name, values in value.items()) or "none"
     return json.dumps(value)
+
+
+_FLAGS = {"set": "--set", "steps": "--step", "delays": "--delay"}
+
+
+def _fixed_options(fixed: dict) -> list:
+    """The fixed overrides of sweep.json as options a command line would give them."""
+    out = []
+    for kind, value in fixed.items():
+        if kind in _FLAGS and isinstance(value, dict):
+            out += [f"{_FLAGS[kind]} {k}={v}" for k, v in value.items()]
+        elif kind == "instance_keys" and isinstance(value, dict):     # --jitter INSTANCE=SECONDS[:SEED]
+            for inst, keys in value.items():
+                keys = keys if isinstance(keys, dict) else {}
+                seed = f":{keys['jitter_seed']}" if "jitter_seed" in keys else ""
+                out.append(f"--jitter {inst}={keys.get('jitter')}{seed}")
+        else:
+            out.append(f"--{kind} {value}")
+    return out
 
 
 def _rotate(out: Path) -> str:
