@@ -472,3 +472,14 @@ def test_a_problem_of_every_point_is_said_once(fmu_dir, tmp_path):
         check_spec(spec)
     assert err.value.problems == ["every point (4): axis controller.stepsize: 'controller' (PIPOController) "
                                   "has no parameter 'stepsize'"]
+
+
+def test_an_axis_misspelt_is_said_with_a_bad_fixed_override(fmu_dir, capsys):
+    """A bad fixed override stops the scenario every point is built on; the axes are then
+    checked on the file without it, so a misspelt axis is said in the same line."""
+    assert main(["sweep", "sdof-paper", "--grid", "controller.gg1=0.1,0.2", "--algorithm", "gauss",
+                 "--stop-time", "0.3"]) == 2
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert line == ("pipo-cosim: error: command line: 2 problems: --algorithm gauss: 'gauss' is not one of 'jacobi', "
+                    "'gauss-seidel' (did you mean 'gauss-seidel'?); every point (2): axis controller.gg1: "
+                    "'controller' (PIPOController) has no parameter 'gg1' (did you mean 'g1'?)")

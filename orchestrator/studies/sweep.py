@@ -129,34 +129,57 @@ def _ranges(numbers: list) -> str:
 
 def check_spec(spec: SweepSpec, strict_times: bool = False) -> tuple:
     """Every point's scenario built and checked, against the FMUs opened once, with the
-    study's checks and its clock; all problems reported at once, each naming its point.
-    Returns (warnings, each once; units of the parameter axes)."""
+    study's checks and its clock; all problems reported at once, each naming its point
+    (where the file or the fixed overrides have problems of their own, the axes are checked
+    on the file without the fixed overrides, so that theirs are said too). Returns
+    (warnings, each once; units of the parameter axes)."""
     doc, name, source = read_document(spec.scenario)
     problems = spec.clashes()
     try:        # the file and the fixed overrides, before any axis
         base = scenario_with_overrides(doc, name, source, strict_times, **spec.base_overrides())
         system = open_system(base, build=True)
     except InputError as exc:
-        raise InputError(problems + exc.problems, exc.where or "sweep") from None
-    warnings, label = dict.fromkeys(base.warnings), _axis_label(spec)
-    points = spec.points()
-    per_point = []
+        raise InputError(problems + exc.problems + _axes_alone(spec, doc, name, source, strict_times),
+                         exc.where or "sweep") from None
     with system:
-        for i, values in enumerate(points, start=1):
-            try:
-                scn = scenario_with_overrides(doc, name, source, strict_times, label=label,
-                                              **spec.overrides_for(values))
-                found = attribute(scenario_problems(scn, system.loaded, CHECKS), scn.origins)
-                warnings.update(dict.fromkeys(scn.warnings))
-            except InputError as exc:
-                found = exc.problems
-            where = ", ".join(f"{a.name} = {display(v)}" for a, v in zip(spec.axes, values))
-            per_point.append((f"point {i} of {len(points)} ({where})", found))
+        per_point, warnings = _point_problems(spec, doc, name, source, strict_times, system)
         units = _units(spec, system.loaded)
     problems += _shared_once(per_point)
     if problems:
         raise InputError(problems, "sweep")
-    return list(warnings), units
+    return list(dict.fromkeys(base.warnings + warnings)), units
+
+
+def _point_problems(spec, doc, name, source, strict_times, system) -> tuple:
+    """([(point's label, its problems)], warnings) of every point on the open ``system``."""
+    warnings, label = {}, _axis_label(spec)
+    points = spec.points()
+    per_point = []
+    for i, values in enumerate(points, start=1):
+        try:
+            scn = scenario_with_overrides(doc, name, source, strict_times, label=label, **spec.overrides_for(values))
+            found = attribute(scenario_problems(scn, system.loaded, CHECKS), scn.origins)
+            warnings.update(dict.fromkeys(scn.warnings))
+        except InputError as exc:
+            found = exc.problems
+        where = ", ".join(f"{a.name} = {display(v)}" for a, v in zip(spec.axes, values))
+        per_point.append((f"point {i} of {len(points)} ({where})", found))
+    return per_point, list(warnings)
+
+
+def _axes_alone(spec, doc, name, source, strict_times) -> list:
+    """The axes' problems on the file with no fixed override (none where the file and the
+    stop time alone cannot be opened: their problems are said already)."""
+    import dataclasses
+    alone = dataclasses.replace(spec, fixed={})
+    try:
+        plain = scenario_with_overrides(doc, name, source, strict_times, **alone.base_overrides())
+        system = open_system(plain, build=True)
+    except InputError:
+        return []
+    with system:
+        per_point, _ = _point_problems(alone, doc, name, source, strict_times, system)
+    return _shared_once(per_point) if per_point else []
 
 
 def run_sweep(spec: SweepSpec, out: Path, workers: int | None = None, scheduler: str | None = None,
