@@ -522,3 +522,15 @@ def test_an_unstable_loop_has_no_delay_margin_and_no_meaningful_error(fmu_dir, t
     margin = [c for c in checks if c["what"] == "delay_margin_s"]
     assert margin and all("unstable without any delay: it has no delay margin" in c["message"] and not c["passed"]
                           for c in margin)
+
+
+def test_the_test_command_says_a_scenarios_warnings(fmu_dir, tmp_path, capsys):
+    path = write(tmp_path / "held.toml", """
+[[expect]]
+what = "stable"
+equals = true
+""", stop_time=0.2)
+    path.write_text(path.read_text().replace("output_interval = 1e-3", "output_interval = 1.5e-4"))
+    assert main(["test", str(path)]) == 0
+    err = capsys.readouterr().err
+    assert f"warning: {path}: instances.plant.step_size: 100 us does not divide output_interval (150 us)" in err

@@ -87,8 +87,9 @@ def _once(source: str, seen: set) -> bool:
 
 def check_targets(targets, update_golden: bool, unread=()) -> list:
     """Load and check every target against its FMUs (building them if needed); those with
-    expectations, each with its name and expectations. One InputError for every problem,
-    with ``unread``, those of the files ``find_targets`` could not read."""
+    expectations, each with its name and expectations, the scenarios' warnings said on
+    stderr. One InputError for every problem, with ``unread``, those of the files
+    ``find_targets`` could not read."""
     problems, kept = list(unread), []
     for t in targets:
         try:
@@ -100,6 +101,8 @@ def check_targets(targets, update_golden: bool, unread=()) -> list:
         except InputError as exc:
             problems += [f"{exc.where or t.source}: {p}" for p in exc.problems]
             continue
+        for w in scn.warnings:          # as run and show say them, named by the file
+            print(f"warning: {scn.source or scn.name}: {w}", file=sys.stderr)
         if scn.expectations:
             kept.append(Target(t.source, scn.name, scn.expectations))
         else:
