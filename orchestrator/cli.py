@@ -616,10 +616,10 @@ def cmd_sweep(args) -> int:
         print(f"interrupted: every finished run is in {out}/sweep.csv; rerun with --out {out} to finish",
               file=sys.stderr)
         raise
+    from .studies.sweep_table import OUTPUTS
     failed = sum(1 for r in rows if r["status"] != "complete")
-    print(f"{len(rows)} rows ({failed} not complete): {out}/sweep.csv, damping_vs_delay.png"
-          + (", stability_map.png" if (out / "stability_map.png").exists() else "")
-          + (", retune.csv, retune.png" if args.tune else ""))
+    files = [f for f in OUTPUTS + (("retune.csv", "retune.png") if args.tune else ()) if (out / f).exists()]
+    print(f"{len(rows)} rows ({failed} not complete) in {out}: {', '.join(files)}")
     return 0
 
 

@@ -203,9 +203,10 @@ def run_sweep(spec: SweepSpec, out: Path, workers: int | None = None, scheduler:
     todo = [(key, values) for key, values in todo if key not in table.done]
     workers = workers or os.cpu_count() or 1
     if log:
+        runs = (f"{len(todo)} to run" + (f" on {scheduler}" if scheduler else f" with {workers} worker(s)")
+                if todo else "none to run: its tables and figures are written again")
         log(f"sweep of {spec.scenario}: {len(points)} point{'s' if len(points) != 1 else ''}, "
-            f"{len(points) - len(todo)} already in {out / 'sweep.csv'}, "
-            f"{len(todo)} to run" + (f" on {scheduler}" if scheduler else f" with {workers} worker(s)"))
+            f"{len(points) - len(todo)} already in {out / 'sweep.csv'}, {runs}")
     progress = Progress(len(todo), len(points) - len(todo))
 
     def finish(key, values, row):
