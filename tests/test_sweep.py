@@ -483,3 +483,14 @@ def test_an_axis_misspelt_is_said_with_a_bad_fixed_override(fmu_dir, capsys):
     assert line == ("pipo-cosim: error: command line: 2 problems: --algorithm gauss: 'gauss' is not one of 'jacobi', "
                     "'gauss-seidel' (did you mean 'gauss-seidel'?); every point (2): axis controller.gg1: "
                     "'controller' (PIPOController) has no parameter 'gg1' (did you mean 'g1'?)")
+
+
+def test_a_rerun_with_every_point_done_runs_none_and_names_the_files(latency_sweep, capsys):
+    out, _ = latency_sweep
+    assert main(["sweep", "sdof-paper", "--grid", "delay(controller.x)=0:0.05:8", "--stop-time", "1",
+                 "--out", str(out)]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0] == (f"sweep of sdof-paper: 8 points, 8 already in {out / 'sweep.csv'}, none to run: its tables "
+                        "and figures are written again")
+    assert lines[-1] == f"8 rows (0 not complete) in {out}: sweep.csv, sweep.json, sweep.md, damping_vs_delay.png"
+    assert len(_rows(out)) == 8
