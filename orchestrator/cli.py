@@ -50,6 +50,7 @@ def _load(args):
     try:
         scn = load_scenario(args.scenario, strict_times=args.strict_times, **_overrides(args))
     except InputError as exc:
+        own += _unread_option_problems(args, exc)
         if not own:
             raise
         raise InputError([f"{label}: {problem}" for label, problem in own] + exc.problems, exc.where) from None
@@ -69,6 +70,18 @@ def _option_problems(args) -> list:
     if record is not None and record not in RECORD:
         kinds = ", ".join(f"'{k}'" for k in RECORD)
         return [(f"--record {record}", f"{record!r} is not one of {kinds}{closest(record, RECORD)}")]
+    return []
+
+
+def _unread_option_problems(args, exc) -> list:
+    """An --algorithm not among the algorithms, where the file could not be read to check
+    it with (its problems name no override of it)."""
+    from .cosim.scenario import algorithm_problem
+    algorithm = getattr(args, "algorithm", None)
+    refused = algorithm_problem(algorithm) if algorithm is not None else None
+    label = f"--algorithm {algorithm}"
+    if refused and not any(p.startswith(label) for p in exc.problems):
+        return [(label, refused)]
     return []
 
 

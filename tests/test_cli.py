@@ -133,6 +133,13 @@ def test_an_option_value_not_among_its_choices_is_said_with_every_other_problem(
     line = _err_line(capsys)
     assert line.startswith(f"pipo-cosim: error: {empty}: 3 problems: --record outptus: ")
     assert "--algorithm gauss: 'gauss' is not one of" in line and "[instances]: a scenario needs at least one instance" in line
+    broken = tmp_path / "broken.toml"                # a file that cannot be read at all: the options still said
+    broken.write_text("this is = not toml [\n")
+    assert main(["run", str(broken), "--record", "outptus", "--algorithm", "gauss"]) == 2
+    line = _err_line(capsys)
+    assert line.startswith(f"pipo-cosim: error: {broken}: 3 problems: --record outptus: ")
+    assert "; --algorithm gauss: 'gauss' is not one of 'jacobi', 'gauss-seidel' (did you mean 'gauss-seidel'?); " \
+           "not valid TOML" in line
 
 
 def test_only_override_problems_blame_the_command_line(fmu_dir, capsys):

@@ -136,7 +136,7 @@ max = "1e400 mm"
     err = capsys.readouterr().err
     assert "5 problems" in err
     assert "expect[1].max: '5 ms' does not convert to m, the unit of peak(plant.x1) (give m, or m with an SI " \
-           "prefix such as mm or um)" in err                            # Plant1DOF declares x1 in m
+           "prefix such as mm or um);" in err         # Plant1DOF declares x1 in m; ms is a unit: no "did you mean"
     assert "expect[2].min: '10 mm' does not convert: damping_ratio has no unit" in err
     assert "expect[5].max: loop_delay_s is in s and peak(plant.x1) in m: the two do not compare" in err
     # a signal not recorded is said once, not also as one without a unit
@@ -165,7 +165,42 @@ def test_tolerances_and_arguments_take_their_units_too(tmp_path):
     assert [o["value"] for o in outs[0]] == [o["value"] for o in outs[1]]
     assert [o["passed"] for o in outs[0]] == [o["passed"] for o in outs[1]] == [True, True, True, True, True]
     assert outs[0][0]["bound"] == "2 mm (= 0.002 m) +- 5e-07 m"
+    assert outs[0][1]["bound"] == "0.002 +- 2e-07 m"                  # 0.01 % of 0.002 m: the % taken
     assert outs[0][2]["bound"] == "<= 2.1 mm (= 0.0021 m)"
+
+
+def test_arguments_and_numbers_past_their_range_or_kind_are_refused_in_one_line(fmu_dir, tmp_path, capsys):
+    """A time argument past a float (it was an internal error), a rate where a time is
+    wanted (read_time's own words), an exponent too large to build (refused at once: 10 **
+    10 ** 8 took minutes), an atol past a float; and a bad argument does not hide the same
+    entry's bound in the wrong unit."""
+    path = write(tmp_path / "range.toml", """
+[[expect]]
+what = "peak(plant.x1, 1e400 ms)"
+max = 1
+[[expect]]
+what = "peak(plant.x1, 2 Hz)"
+max = "5 s"
+[[expect]]
+what = "peak(plant.x1)"
+max = "1e100000000 mm"
+[[expect]]
+what = "peak(plant.x1)"
+approx = "50 mm"
+atol = "1e400 mm"
+[[expect]]
+what = "loop_delay_s"
+max = "1/2"
+""")
+    assert main(["test", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "internal error" not in err and "5 problems" in err
+    assert "expect[1].what: peak(plant.x1, 1e400 ms): '1e400 ms' is beyond the range of a float" in err
+    assert "expect[2].what: peak(plant.x1, 2 Hz): '2 Hz' is a rate, not a time" in err
+    assert "expect[2].max: '5 s' does not convert to m, the unit of peak(plant.x1, 2 Hz)" in err
+    assert "expect[3].max: '1e100000000 mm': 1e100000000 is beyond the range of a float" in err
+    assert "expect[4].atol: '1e400 mm': 1e400 is beyond the range of a float" in err
+    assert "expect[5]" not in err                                    # '1/2' s: a number, as an argument takes it
 
 
 def test_a_signal_left_out_by_output_variables_is_said_so(fmu_dir, tmp_path, capsys):

@@ -48,3 +48,22 @@ def test_a_prefixed_value_is_the_float_nearest_its_decimal():
         text = f"{tenths // 10}.{tenths % 10}"
         assert in_unit(f"{text} mm", "m") == float(Fraction(text) / 1000), text
     assert 1.55 * 0.001 != 0.00155 and in_unit("1.55 ms", "s") == 0.00155
+
+
+def test_a_ratio_is_a_number_and_an_exponent_past_a_float_is_not_built():
+    """'1/2' and '1/2 m/s' are ratios ('/' in the unit stays the unit's); '1/0' is refused;
+    an exponent of 10**8 is refused at once rather than built (it took minutes)."""
+    assert quantity("1/2") == (Fraction(1, 2), "") and quantity("3/4 m/s") == (Fraction(3, 4), "m/s")
+    assert quantity("5 m/s") == (Fraction(5), "m/s")
+    with pytest.raises(ValueError, match="divides by zero"):
+        quantity("1/0")
+    for text in ("1e100000000 mm", "1e-100000000"):
+        with pytest.raises(ValueError, match="beyond the range of a float"):
+            quantity(text)
+
+
+def test_a_golden_comparisons_rtol_may_be_a_percentage(tmp_path):
+    from orchestrator.cosim.scenario import scenario_from_dict
+    doc = {"simulation": {"stop_time": 1.0}, "instances": {"a": {"fmu": "a.fmu", "step_size": 0.01}},
+           "expect": [{"what": "golden", "file": "g.csv", "rtol": "1 %"}]}
+    assert scenario_from_dict(doc, "g", tmp_path / "g.toml").expectations[0].rtol == 0.01

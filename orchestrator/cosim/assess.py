@@ -23,22 +23,26 @@ from .results import signal_units
 from .scenario import closest
 from .system import recordable_signals, recorded_signals
 from .timebase import read_time
-from .units import DIMENSIONLESS, PREFIXES, converted, factor, in_unit
+from .units import DIMENSIONLESS, PREFIXES, converted, factor, in_unit, is_known
 
 
 # ------------------------------------------------------------------ before the run
 
-def arg_value(value, kind: Arg):
+def arg_value(value, kind: Arg, what: str = "argument"):
     """A measure's argument as the measure takes it: a time typed with its unit or as a
-    fraction ('2 s', '500 ms', '1/2') in s, a fraction typed as a percentage ('5 %') as a
-    number; else as written. Raises ValueError for text that is neither."""
-    if isinstance(value, str) and kind is Arg.SECONDS:
-        return float(read_time(value, "", period=False).value)
-    if isinstance(value, str) and kind is Arg.FRACTION:
-        v = in_unit(value, "-")
-        if v is None:
-            raise ValueError(value)
-        return v
+    fraction ('2 s', '500 ms', '1/2') in s, a fraction typed as a percentage or a ratio
+    ('5 %', '1/20') as a number; else as written. Raises ValueError, its message naming
+    ``what``, for text that is neither."""
+    try:
+        if isinstance(value, str) and kind is Arg.SECONDS:
+            return float(read_time(value, what, period=False).value)
+        if isinstance(value, str) and kind is Arg.FRACTION:
+            v = in_unit(value, "-")
+            if v is not None:
+                return v
+            raise ValueError(f"{what}: expected a number (fraction: '0.05', '5 %'), got {value!r}")
+    except OverflowError:
+        raise ValueError(f"{what}: {value!r} is beyond the range of a float") from None
     return value
 
 
@@ -56,10 +60,9 @@ def _check_arg(value, kind: Arg, signals: list, where: str, call: Call, stop=Non
         return None
     if isinstance(value, str) and kind in (Arg.SECONDS, Arg.FRACTION):
         try:
-            value = arg_value(value, kind)
-        except ValueError:
-            typed = "'2 s', '500 ms', '1/2'" if kind is Arg.SECONDS else "'0.05', '5 %'"
-            return f"{where}: {call}: expected a number ({kind.value}: {typed}), got {value!r}"
+            value = arg_value(value, kind, f"{where}: {call}")
+        except ValueError as exc:
+            return str(exc)
     if isinstance(value, str):
         return f"{where}: {call}: expected a number ({kind.value}), got {value!r}"
     if kind is Arg.FRACTION and not 0.0 < value < 1.0:
@@ -136,13 +139,23 @@ def _bound_units(e, measures: dict, units: dict, analysis_signal: str) -> list:
             out.append(f"{where}: '{b}' does not convert: {e.what} has no unit (give a plain number or a "
                        "percentage, '10 %')" if unit in DIMENSIONLESS else
                        f"{where}: '{b}' does not convert to {unit}, the unit of {e.what} (give {unit}, or {unit} "
-                       f"with an SI prefix such as m{unit} or u{unit}){closest(b.unit, _prefixed(unit))}")
+                       f"with an SI prefix such as m{unit} or u{unit})"
+                       + ("" if is_known(b.unit) else closest(b.unit, _prefixed(unit))))
         elif isinstance(b, Call) and b.name in measures and measures[b.name].value is Value.NUMBER:
             other = measures[b.name].unit_of(b.args, units, analysis_signal)
             if unit is not None and other is not None and _unit_name(unit) != _unit_name(other):
                 out.append(f"{where}: {b} is in {_unit_name(other)} and {e.what} in {_unit_name(unit)}: "
                            "the two do not compare")
     return out
+
+
+def _signals_known(e, measures: dict, signals: list) -> bool:
+    """Whether every measure an entry names is known, and every signal it reads recorded."""
+    for _, call in e.calls():
+        m = measures.get(call.name)
+        if m is None or any(kind is Arg.SIGNAL and a not in signals for a, (_, kind) in zip(call.args, m.params)):
+            return False
+    return True
 
 
 def check_expectations(scn, loaded: dict, measures: dict, golden_must_exist: bool = False) -> list:
@@ -153,10 +166,10 @@ def check_expectations(scn, loaded: dict, measures: dict, golden_must_exist: boo
     units = signal_units(loaded, signals)
     problems = []
     for e in scn.expectations:
-        named = [p for key, call in e.calls() for p in check_call(call, measures, signals, f"{e.where}.{key}",
-                                                                   scn.stop_time, left_out)]
-        problems += named + _bound_kinds(e, measures)
-        if not named:
+        problems += [p for key, call in e.calls() for p in check_call(call, measures, signals, f"{e.where}.{key}",
+                                                                       scn.stop_time, left_out)]
+        problems += _bound_kinds(e, measures)
+        if _signals_known(e, measures, signals):      # else the unit of a value is not known: said as unknown
             problems += _bound_units(e, measures, units, scn.analysis_signal)
     return problems + (missing_goldens(scn) if golden_must_exist else [])
 
@@ -244,7 +257,7 @@ def _judge(e, measures, view) -> tuple:
         bound = f"{text} +- {_with_unit(allowed, unit, 3)}" + (f" (atol {_show_tol(e.atol)}, rtol {e.rtol:g})"
                                                                 if e.atol and e.rtol else "")
         return value, bound, ok, shown + (f", within {bound}" if ok else
-                                          f", not within {bound}: off by {abs(value - target):.3g}")
+                                          f", not within {bound}: off by {_with_unit(abs(value - target), unit, 3)}")
     parts, fails = [], []
     if e.minimum is not None:
         lo, text = _operand(e.minimum, measures, view, unit)

@@ -165,8 +165,9 @@ def _absolute(value, where: str, problems: list):
     if isinstance(value, str):
         try:
             q = quantity(value)
-        except ValueError:
-            q = None
+        except ValueError as exc:
+            problems.append(f"{where}: {value!r}: {exc}")
+            return 0.0
         if q is not None and q[0] >= 0:
             return Quantity(q[0], q[1], " ".join(value.split())) if q[1] else float(q[0])
         problems.append(f"{where}: expected a number >= 0, with its unit or without ('0.5 mm'), got {value!r}")
@@ -219,7 +220,7 @@ def parse_entry(index: int, raw: dict, problems: list, meant=frozenset()) -> Exp
             problems.append(f"{where}.file: a golden comparison needs file = \"PATH\" (a results file written by "
                             "`pipo-cosim run --save-golden PATH`)")
         exp = Expectation(index, Call(GOLDEN, (), GOLDEN), Bound.GOLDEN, file=raw.get("file"),
-                          rtol=_tolerance(raw.get("rtol", 0.0), f"{where}.rtol", problems),
+                          rtol=_tolerance(raw.get("rtol", 0.0), f"{where}.rtol", problems, unit="%"),
                           atol=_tolerance(raw.get("atol", 0.0), f"{where}.atol", problems),
                           tolerances=_tolerance_table(raw.get("tolerances", {}), f"{where}.tolerances", problems),
                           name=str(name), tags=tags)

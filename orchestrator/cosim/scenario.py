@@ -331,6 +331,14 @@ def scenario_from_dict(doc: dict, name: str, source: Path | None = None, collect
     return scn
 
 
+def algorithm_problem(text) -> str | None:
+    """What is wrong with an algorithm's name, None if it is one."""
+    names = [a.value for a in Algorithm]
+    if text in names:
+        return None
+    return f"{text!r} is not one of {', '.join(repr(n) for n in names)}{closest(text, names)}"
+
+
 def _simulation(ck: _Checker, sim: dict) -> dict:
     """The [simulation] table's values (Scenario's keyword arguments); problems to ``ck``."""
     ck.keys(sim, "simulation", "[simulation]")
@@ -338,13 +346,11 @@ def _simulation(ck: _Checker, sim: dict) -> dict:
         ck.resolution = ck.time(sim["time_resolution"], "simulation.time_resolution", positive=True)
     stop = ck.time(sim["stop_time"], "simulation.stop_time", positive=True) if ck.require(sim, "stop_time", "[simulation]") else None
     out_dt = ck.time(sim.get("output_interval", 1e-3), "simulation.output_interval", positive=True, period=True)
-    algorithm = Algorithm.JACOBI
     algo_text = sim.get("algorithm", "jacobi")
-    try:
-        algorithm = Algorithm(algo_text)
-    except ValueError:
-        ck.problems.append(f"simulation.algorithm: {algo_text!r} is not one of 'jacobi', 'gauss-seidel'"
-                           f"{closest(algo_text, [a.value for a in Algorithm])}")
+    refused = algorithm_problem(algo_text)
+    if refused:
+        ck.problems.append(f"simulation.algorithm: {refused}")
+    algorithm = Algorithm.JACOBI if refused else Algorithm(algo_text)
     max_abs = sim.get("max_abs")
     if max_abs is not None and (isinstance(max_abs, bool) or not isinstance(max_abs, (int, float)) or not max_abs > 0):
         ck.problems.append(f"simulation.max_abs: expected a positive number (divergence bound), got {max_abs!r}")

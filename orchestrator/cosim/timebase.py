@@ -28,6 +28,8 @@ from dataclasses import dataclass
 from decimal import Decimal, localcontext
 from fractions import Fraction
 
+from .units import exact
+
 _EXACT = 1 << 53          # integers below it are doubles exactly
 
 MAX_TICKS_PER_SECOND = 10 ** 15
@@ -80,7 +82,10 @@ def read_time(value, what: str, period: bool = True) -> TypedTime:
     text = value.strip()
     rate = _RATE.match(text)
     if rate:
-        f = Fraction(rate.group(1)) * RATES[rate.group(2).lower()]
+        try:
+            f = exact(rate.group(1)) * RATES[rate.group(2).lower()]
+        except ValueError:
+            raise bad from None
         if f <= 0:
             raise bad
         if not period:
@@ -91,9 +96,9 @@ def read_time(value, what: str, period: bool = True) -> TypedTime:
     if not m:
         raise bad
     try:
-        number = Fraction(m.group(1))
+        number = exact(m.group(1))
         if m.group(2) is not None:
-            number /= Fraction(m.group(2))
+            number /= exact(m.group(2))
     except (ValueError, ZeroDivisionError):
         raise bad from None
     return TypedTime(number * UNITS[m.group(3)], text, m.group(2) is None)

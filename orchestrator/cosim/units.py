@@ -18,20 +18,43 @@ PREFIXES = {"n": Fraction(1, 10 ** 9), "u": Fraction(1, 10 ** 6), "µ": Fraction
             "μ": Fraction(1, 10 ** 6), "m": Fraction(1, 1000), "c": Fraction(1, 100), "k": Fraction(1000)}
 PERCENT = Fraction(1, 100)
 DIMENSIONLESS = ("-", "")
-_QUANTITY = re.compile(r"\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([^\s\d.+\-][^\s]*)?\s*")
+_DECIMAL = r"(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+_QUANTITY = re.compile(rf"\s*([-+]?{_DECIMAL}(?:\s*/\s*{_DECIMAL})?)\s*([^\s\d.+\-/][^\s]*)?\s*")
+MAX_EXPONENT = 400          # past a float's range either way; 10 ** (10 ** 8) would take minutes to build
+KNOWN = ("m", "s", "m/s", "m/s^2", "N", "N/m", "N s/m", "kg", "rad", "rad/s", "Hz", "%")   # for suggestions only
 
 
 def quantity(text: str) -> tuple | None:
     """(number as typed, a Fraction; unit or "") of text such as '5 mm', '5mm', '0.005',
-    '10 %'; None if the text is not a number with an optional unit. Raises ValueError for
-    a number no float holds ('1e400 mm')."""
+    '1/2', '10 %'; None if the text is not a number with an optional unit. Raises
+    ValueError for a number no float holds ('1e400 mm') or a division by zero."""
     m = _QUANTITY.fullmatch(str(text))
     if not m:
         return None
-    number = Fraction(m.group(1))
+    top, _, bottom = m.group(1).partition("/")
+    number = exact(top.strip())
+    if bottom:
+        below = exact(bottom.strip())
+        if not below:
+            raise ValueError(f"{m.group(1)} divides by zero")
+        number /= below
     if not math.isfinite(_float(number)):
         raise ValueError(f"{m.group(1)} is beyond the range of a float")
     return number, m.group(2) or ""
+
+
+def exact(text: str) -> Fraction:
+    """A decimal number as typed, exactly; ValueError for one whose exponent is past a
+    float's range either way (not built: see ``MAX_EXPONENT``)."""
+    e = re.search(r"[eE]([-+]?\d+)$", text)
+    if e and abs(int(e.group(1))) > MAX_EXPONENT:
+        raise ValueError(f"{text} is beyond the range of a float")
+    return Fraction(text)
+
+
+def is_known(unit: str) -> bool:
+    """Whether ``unit`` is one of the usual units (``KNOWN``, with or without an SI prefix)."""
+    return any(factor(unit, base) is not None for base in KNOWN)
 
 
 def _float(number: Fraction) -> float:

@@ -130,8 +130,9 @@ def _ranges(numbers: list) -> str:
 def check_spec(spec: SweepSpec, strict_times: bool = False) -> tuple:
     """Every point's scenario built and checked, against the FMUs opened once, with the
     study's checks and its clock; all problems reported at once, each naming its point
-    (where the file or the fixed overrides have problems of their own, the axes are checked
-    on the file without the fixed overrides, so that theirs are said too). Returns
+    (where the fixed overrides have problems of their own, the axes are checked on the file
+    without them, so that theirs are said too; a file that cannot be opened alone has its
+    own problems said, not the axes'). Returns
     (warnings, each once; units of the parameter axes)."""
     doc, name, source = read_document(spec.scenario)
     problems = spec.clashes()

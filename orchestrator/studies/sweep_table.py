@@ -13,6 +13,7 @@ import hashlib
 import json
 import math
 import os
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -89,12 +90,13 @@ def _fixed_options(fixed: dict) -> list:
     out = []
     for kind, value in fixed.items():
         if kind in _FLAGS and isinstance(value, dict):
-            out += [f"{_FLAGS[kind]} {k}={v}" for k, v in value.items()]
+            out += [f"{_FLAGS[kind]} {shlex.quote(str(k) + '=' + str(v))}" for k, v in value.items()]
         elif kind == "instance_keys" and isinstance(value, dict):     # --jitter INSTANCE=SECONDS[:SEED]
             for inst, keys in value.items():
                 keys = keys if isinstance(keys, dict) else {}
                 seed = f":{keys['jitter_seed']}" if "jitter_seed" in keys else ""
-                out.append(f"--jitter {inst}={keys.get('jitter')}{seed}")
+                given = f"{inst}={keys.get('jitter')}{seed}"
+                out.append(f"--jitter {shlex.quote(given)}")
         else:
             out.append(f"--{kind} {value}")
     return out
