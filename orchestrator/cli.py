@@ -322,6 +322,7 @@ def _tune_limits(args) -> tuple:
     """(gain margin factor, delay margin s, stroke m or None) of ``tune``'s options; one
     InputError naming every option that is wrong."""
     from .cosim.timebase import read_time
+    from .cosim.units import in_unit
     problems, factor, delay, stroke = [], None, None, None
     try:
         factor = float(args.min_gain_margin)
@@ -337,19 +338,13 @@ def _tune_limits(args) -> tuple:
     except ValueError as exc:
         problems.append(str(exc))
     if args.max_stroke is not None:
-        stroke = _length(args.max_stroke)
+        stroke = in_unit(args.max_stroke, "m")      # '5 mm', '0.005' (m)
         if stroke is None or not stroke > 0:
             problems.append(f"--max-stroke {args.max_stroke}: expected a length above 0, in m or with its unit "
                             "('5 mm', '0.005 m')")
     if problems:
         raise InputError(problems, "command line")
     return factor, delay, stroke
-
-
-def _length(text: str) -> float | None:
-    """Metres from '0.005', '5 mm', '5mm', '0.005 m' (None if not a length: ``cosim.units``)."""
-    from .cosim.units import in_unit
-    return in_unit(text, "m")
 
 
 def _warn(lines) -> None:

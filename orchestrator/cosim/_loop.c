@@ -83,7 +83,7 @@ typedef struct {
     const unsigned char *fetch;    /* one flag per step from fetch_base; NULL: fetch after every step */
     Py_ssize_t n_fetch;
     int64_t fetch_base;            /* the step of fetch[0] */
-    MaskPlan *plan;                /* the flags made here, a block at a time (else NULL: given whole) */
+    MaskPlan *plan;                /* the flags made here, a block at a time (NULL: fetch every step) */
     unsigned char *block;
     const int64_t *ev_ticks;       /* the ticks of its events, sorted (applied by the Python side) */
     int64_t n_ev, ev_pos;
@@ -396,8 +396,8 @@ PyObject *fetch_mask(PyObject *self, PyObject *args)
 }
 
 /* loop_new(spec: int64 buffer, initial: float64 buffer (every node's initial outputs, in node
- * order), record_ticks: int64 buffer, masks: tuple (per node: None, the flags as bytes, or a fetch
- * plan, (plan, record ticks): see mask_plan_new), pending: list,
+ * order), record_ticks: int64 buffer, masks: tuple (per node: None, fetch after every step, or a
+ * fetch plan, (plan, record ticks): see mask_plan_new), pending: list,
  * sink: callable or None, lazy: bool, requests: module, python_fmus: tuple of bools) -> capsule */
 PyObject *loop_new(PyObject *self, PyObject *args)
 {
@@ -543,10 +543,7 @@ PyObject *loop_new(PyObject *self, PyObject *args)
                 goto nomem;
             n->fetch = n->block;
         } else if (m != Py_None) {
-            if (!PyBytes_Check(m))
-                goto bad;
-            n->fetch = (const unsigned char *)PyBytes_AS_STRING(m);
-            n->n_fetch = PyBytes_GET_SIZE(m);
+            goto bad;
         }
         n->last_time = NAN;
         n->last_head = -1;

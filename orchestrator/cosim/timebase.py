@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from decimal import Decimal, localcontext
 from fractions import Fraction
 
-from .units import exact
+from .units import PREFIXES, exact
 
 _EXACT = 1 << 53          # integers below it are doubles exactly
 
@@ -41,8 +41,7 @@ SUGGEST_DENOMINATOR = 10 ** 5               # ... and the fraction's denominator
 _NUMBER = r"[0-9.]+(?:[eE][+-]?[0-9]+)?"
 _TIME = re.compile(rf"^([+-]?{_NUMBER})(?:\s*/\s*({_NUMBER}))?\s*(s|ms|us|µs)?$")
 _RATE = re.compile(rf"^([+-]?{_NUMBER})\s*(hz|khz)$", re.IGNORECASE)
-UNITS = {None: Fraction(1), "s": Fraction(1), "ms": Fraction(1, 1000), "us": Fraction(1, 10 ** 6),
-         "µs": Fraction(1, 10 ** 6)}
+UNITS = {None: Fraction(1), "s": Fraction(1), **{p + "s": PREFIXES[p] for p in ("m", "u", "µ")}}   # _TIME's
 RATES = {"hz": Fraction(1), "khz": Fraction(1000)}
 
 
