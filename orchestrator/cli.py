@@ -11,6 +11,7 @@ import datetime as _dt
 import functools
 import math
 import os
+import re
 import textwrap
 import sys
 import time
@@ -53,7 +54,9 @@ def _load(args):
         own += _unread_option_problems(args, exc)
         if not own:
             raise
-        raise InputError([f"{label}: {problem}" for label, problem in own] + exc.problems, exc.where) from None
+        from .cosim.overrides import COMMAND_LINE, blamed
+        raise InputError([f"{label}: {problem}" for label, problem in own] + exc.problems,
+                         blamed(exc.where, exc.where != COMMAND_LINE, True)) from None
     for label, problem in own:
         scn.origins[label] = label            # the command line's, not the file's
         scn.deferred_problems.append(f"{label}: {problem}")
@@ -66,11 +69,12 @@ def _option_problems(args) -> list:
     """(option as typed, problem) of the options a scenario does not check: a value not
     among an option's choices."""
     from .cosim.scenario import closest
+    own = list(getattr(args, "lacking", None) or [])
     record = getattr(args, "record", None)
     if record is not None and record not in RECORD:
         kinds = ", ".join(f"'{k}'" for k in RECORD)
-        return [(f"--record {record}", f"{record!r} is not one of {kinds}{closest(record, RECORD)}")]
-    return []
+        own.append((f"--record {record}", f"{record!r} is not one of {kinds}{closest(record, RECORD)}"))
+    return own
 
 
 def _unread_option_problems(args, exc) -> list:
@@ -343,7 +347,8 @@ def _tune_limits(args) -> tuple:
             problems.append(f"--max-stroke {args.max_stroke}: expected a length above 0, in m or with its unit "
                             "('5 mm', '0.005 m')")
     if problems:
-        raise InputError(problems, "command line")
+        from .cosim.overrides import COMMAND_LINE
+        raise InputError(problems, COMMAND_LINE)
     return factor, delay, stroke
 
 
@@ -676,6 +681,7 @@ def cmd_bench(args) -> int:
 
 
 def _scenario_args(p, required=False):
+    p.set_defaults(loads_scenario=True)       # an option given no value is said with the scenario's problems
     if required:
         p.add_argument("scenario", help="built-in scenario name (see `list`), a .toml file or an .ssp archive")
     else:
@@ -920,15 +926,55 @@ def main(argv=None) -> int:
     _process_command, _called = argv is None and not _called, True
     words = sys.argv[1:] if argv is None else list(argv)
     parser = make_parser(words)
+    words, lacking = _lacking_values(parser, words)
     args, extras = parser.parse_known_args(words)
     if extras:
         _refuse_extras(parser, args.command, extras)
+    args.lacking = lacking
     from .cosim import interrupts
     previous = interrupts.install()
     try:
         return _command(args)
     finally:
         interrupts.restore(previous)
+
+
+_NEGATIVE = re.compile(r"^-\d+$|^-\d*\.\d+$")     # what argparse takes as a value, not an option
+_SIGNED = re.compile(r"^-\.?\d")                    # a negative number all the same ('-1e-3', '-2 ms')
+
+
+def _lacking_values(parser, words: list) -> tuple:
+    """(``words`` without the options given no value, [(option, problem)] of those): an
+    option that takes a value, last or before another option. argparse would stop at the
+    first; these are said with the scenario's problems (``_option_problems``), or alone by
+    a command that reads no scenario (``_command``)."""
+    sub = next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
+    command = next((w for w in words if sub is not None and w in sub.choices), None)
+    if command is None:
+        return words, []
+    takes = {o: a for a in sub.choices[command]._actions if a.option_strings and a.nargs in (None, "+")
+             and isinstance(a, (argparse._StoreAction, argparse._AppendAction)) for o in a.option_strings}
+    start = words.index(command) + 1
+    kept, rest, lacking, i = words[:start], words[start:], [], 0
+    while i < len(rest):
+        word = rest[i]
+        if word == "--":
+            kept += rest[i:]
+            break
+        follows = rest[i + 1] if i + 1 < len(rest) else None
+        if word in takes and follows is not None and _SIGNED.match(follows) and not _NEGATIVE.match(follows):
+            kept.append(f"{word}={follows}")      # '-1e-3', '-2 ms': a value, which argparse takes for an option
+            i += 2
+            continue
+        if word in takes and (follows is None or follows.startswith("-") and not _NEGATIVE.match(follows)):
+            lacking.append((word, f"expected a value, {takes[word].metavar or takes[word].dest.upper()}"))
+        else:
+            kept.append(word)
+            if word in takes and i + 1 < len(rest):
+                kept.append(rest[i + 1])
+                i += 1
+        i += 1
+    return kept, lacking
 
 
 def _refuse_extras(parser, command: str, extras: list) -> None:
@@ -943,6 +989,17 @@ def _refuse_extras(parser, command: str, extras: list) -> None:
         near = longer[:1] or difflib.get_close_matches(word, options, n=1, cutoff=0.75)
         hints += [f"{word}: did you mean {near[0]}?"] if near else []
     (sub or parser).error(f"unrecognized arguments: {' '.join(extras)}" + (f" ({'; '.join(hints)})" if hints else ""))
+
+
+def _refuse_lacking(args) -> None:
+    """Raise the problems of options given no value (``_lacking_values``): with every
+    problem of the scenario, its FMUs' included, for a command that reads one (they are
+    among its option problems, which opening its system raises); else alone."""
+    if getattr(args, "loads_scenario", False):
+        from .api import System
+        System(_load(args)).close()       # raises: the options' problems are deferred problems
+    from .cosim.overrides import COMMAND_LINE
+    raise InputError([f"{label}: {problem}" for label, problem in args.lacking], COMMAND_LINE)
 
 
 def entry() -> None:
@@ -963,6 +1020,8 @@ def entry() -> None:
 def _command(args) -> int:
     """The command's exit status, every fault turned into one line."""
     try:
+        if args.lacking:
+            _refuse_lacking(args)
         return args.func(args)
     except InputError as exc:
         print(f"pipo-cosim: error: {exc}", file=sys.stderr)

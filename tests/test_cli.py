@@ -71,7 +71,7 @@ def test_file_and_override_problems_come_together_named_as_written(fmu_dir, tmp_
     assert main(["show", str(path), "--set", "controller.gain1=0.2", "--step", "controller=abc",
                  "--set", "controller.ma_window=abc"]) == 2
     line = _err_line(capsys)
-    assert line.startswith(f"pipo-cosim: error: {path}: 4 problems: ")
+    assert line.startswith(f"pipo-cosim: error: {path} and the command line: 4 problems: ")
     for problem in ("[analysis]: unknown key 'signl' (did you mean 'signal'?)",
                     "--step controller=abc: expected seconds: a number, 'a/b', '10 ms', '250 us' or a rate such as "
                     "'700 Hz', got 'abc'",
@@ -131,15 +131,34 @@ def test_an_option_value_not_among_its_choices_is_said_with_every_other_problem(
     empty.write_text("[simulation]\nstop_time = 1\n")
     assert main(["run", str(empty), "--record", "outptus", "--algorithm", "gauss"]) == 2
     line = _err_line(capsys)
-    assert line.startswith(f"pipo-cosim: error: {empty}: 3 problems: --record outptus: ")
+    assert line.startswith(f"pipo-cosim: error: {empty} and the command line: 3 problems: --record outptus: ")
     assert "--algorithm gauss: 'gauss' is not one of" in line and "[instances]: a scenario needs at least one instance" in line
     broken = tmp_path / "broken.toml"                # a file that cannot be read at all: the options still said
     broken.write_text("this is = not toml [\n")
     assert main(["run", str(broken), "--record", "outptus", "--algorithm", "gauss"]) == 2
     line = _err_line(capsys)
-    assert line.startswith(f"pipo-cosim: error: {broken}: 3 problems: --record outptus: ")
+    assert line.startswith(f"pipo-cosim: error: {broken} and the command line: 3 problems: --record outptus: ")
     assert "; --algorithm gauss: 'gauss' is not one of 'jacobi', 'gauss-seidel' (did you mean 'gauss-seidel'?); " \
            "not valid TOML" in line
+
+
+def test_an_option_given_no_value_is_said_with_every_other_problem(fmu_dir, tmp_path, capsys):
+    """An option last, or before another option, has no value: said in the one line with
+    the file's problems and the other options' (argparse would stop at the first), and
+    nothing runs; a negative number after an option is its value."""
+    path = tmp_path / "mine.toml"
+    path.write_text(open(load_scenario("sdof-paper").source).read().replace("stop_time = 10.0", "stop_tme = 10.0"))
+    assert main(["run", str(path), "--set", "controller.g9=1", "--out", str(tmp_path / "out"),
+                 "--output-variables", "--stop-time"]) == 2
+    assert _err_line(capsys) == (
+        f"pipo-cosim: error: {path} and the command line: 4 problems: [simulation]: unknown key 'stop_tme' "
+        "(did you mean 'stop_time'?); --output-variables: expected a value, PATTERN; --stop-time: expected a value, "
+        "SECONDS; --set controller.g9=1: 'controller' (PIPOController) has no parameter 'g9' (did you mean 'g1'?)")
+    assert not (tmp_path / "out").exists()
+    assert main(["sweep", "--grid", "controller.g1=0.1", "--workers"]) == 2        # a command that reads no scenario
+    assert _err_line(capsys) == "pipo-cosim: error: command line: --workers: expected a value, WORKERS"
+    assert main(["show", "--stop-time", "-1e-3"]) == 2          # argparse alone would take '-1e-3' for an option
+    assert _err_line(capsys) == "pipo-cosim: error: command line: --stop-time -1e-3: must be > 0 s, got -0.001"
 
 
 def test_only_override_problems_blame_the_command_line(fmu_dir, capsys):

@@ -331,6 +331,61 @@ def test_the_delay_margin_expected_of_sdof_paper_is_the_closed_form_one():
     assert entry["approx"] == pytest.approx(margin, rel=entry["rtol"])
 
 
+def test_bounds_that_decide_nothing_are_refused_before_the_run(fmu_dir, tmp_path, capsys):
+    """A peak, an rms, a delay margin are magnitudes (>= 0 by their definitions): a max or
+    an approx band below 0 can never pass, a min below 0 always does; a min above the max
+    admits no value. A damping ratio may be negative (a growing response): no bound on it
+    is refused for its sign."""
+    path = write(tmp_path / "range.toml", """
+[[expect]]
+what = "peak(plant.x1)"
+max = -1
+[[expect]]
+what = "rms(plant.x1)"
+min = "-2 mm"
+[[expect]]
+what = "peak(plant.x1)"
+min = 5
+max = 1
+[[expect]]
+what = "delay_margin_s"
+approx = "-5 ms"
+atol = "1 ms"
+[[expect]]
+what = "peak(plant.x1)"
+approx = "-5 mm"
+atol = "6 mm"
+[[expect]]
+what = "damping_ratio"
+max = -0.5
+[[expect]]
+what = "peak(plant.x1)"
+min = 0
+""")
+    assert main(["test", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "4 problems" in err
+    assert "expect[1].max: -1 can never pass: peak(plant.x1) is never negative" in err
+    assert "expect[2].min: -2 mm always passes: rms(plant.x1) is never negative (a test that cannot fail)" in err
+    assert "expect[3]: min 5 is above max 1: no value passes" in err
+    assert "expect[4].approx: -5 ms can never pass: its whole band is below 0 s" in err
+    assert "expect[5]" not in err and "expect[6]" not in err and "expect[7]" not in err   # a band reaching 0; a sign
+
+
+def test_an_approx_without_a_tolerance_has_its_unit_checked_too(fmu_dir, tmp_path, capsys):
+    """Both problems of one entry in one line: the missing tolerance (the file's) and a
+    unit that does not convert (found against the FMU's declared unit, m)."""
+    path = write(tmp_path / "approx.toml", """
+[[expect]]
+what = "peak(plant.x1)"
+approx = "5 kg"
+""")
+    assert main(["test", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "2 problems" in err and "expect[1]: approx needs a tolerance: rtol and/or atol" in err
+    assert "expect[1].approx: '5 kg' does not convert to m, the unit of peak(plant.x1)" in err
+
+
 def test_a_bad_expectation_is_refused_before_the_run(fmu_dir, tmp_path, capsys):
     path = write(tmp_path / "bad.toml", """
 [[expect]]

@@ -485,6 +485,28 @@ def test_an_axis_misspelt_is_said_with_a_bad_fixed_override(fmu_dir, capsys):
                     "'controller' (PIPOController) has no parameter 'gg1' (did you mean 'g1'?)")
 
 
+def test_an_axis_misspelt_is_said_with_the_files_own_problem(fmu_dir, tmp_path, capsys):
+    """A file with a problem of its own cannot be planned; its axes are still checked on its
+    FMU files, and only what is theirs is said beside the file's problem."""
+    path = tmp_path / "mine.toml"
+    path.write_text(Path(load_scenario("sdof-paper").source).read_text().replace("stop_time = 10.0", "stop_tme = 10.0"))
+    assert main(["sweep", str(path), "--grid", "controller.gg1=0.1,0.2", "--stop-time", "0.3"]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        f"pipo-cosim: error: {path} and the axes: 2 problems: [simulation]: unknown key 'stop_tme' (did you mean "
+        "'stop_time'?) (stop_time set by --stop-time 0.3); every point (2): axis controller.gg1: 'controller' "
+        "(PIPOController) has no parameter 'gg1' (did you mean 'g1'?)")
+
+
+def test_a_name_both_an_axis_and_a_fixed_override_is_misspelt_once(fmu_dir, capsys):
+    """The clash is said, and the misspelt name once, by the axis (not also by --set)."""
+    assert main(["sweep", "sdof-paper", "--grid", "controller.gg1=0.1,0.2", "--set", "controller.gg1=1",
+                 "--stop-time", "0.3"]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        "pipo-cosim: error: sweep: 2 problems: axis controller.gg1 is also given as a fixed override (set "
+        "controller.gg1); every point (2): axis controller.gg1: 'controller' (PIPOController) has no parameter 'gg1' "
+        "(did you mean 'g1'?)")
+
+
 def test_a_rerun_with_every_point_done_runs_none_and_names_the_files(latency_sweep, capsys):
     out, _ = latency_sweep
     assert main(["sweep", "sdof-paper", "--grid", "delay(controller.x)=0:0.05:8", "--stop-time", "1",

@@ -149,6 +149,42 @@ def _bound_units(e, measures: dict, units: dict, analysis_signal: str) -> list:
     return out
 
 
+def _bound_range(e, measures: dict, units: dict, analysis_signal: str) -> list:
+    """Problems of bounds typed as numbers that decide nothing: below the least value the
+    measure takes (``Measure.lowest``: a max there, or an approx's whole band, never
+    passes; a min there always does), or a min above the max (none passes). A bound that
+    is a measure's value, or does not convert, is not compared here."""
+    m = measures.get(e.what.name)
+    if m is None or m.value is not Value.NUMBER or e.bound not in (Bound.RANGE, Bound.APPROX):
+        return []
+    unit = m.unit_of(e.what.args, units, analysis_signal)
+
+    def number(b):          # a typed bound in the value's unit; None for a measure's value
+        if isinstance(b, Quantity):
+            return converted(b.value, b.unit, unit) if unit is not None else None
+        return b if isinstance(b, float) else None
+
+    low = m.lowest
+    least = "never negative" if low == 0 else f"never below {_with_unit(low, unit)}" if low is not None else ""
+    lo, hi, target, atol = number(e.minimum), number(e.maximum), number(e.approx), number(e.atol)
+    out = []
+    if low is not None and hi is not None and hi < low:
+        out.append(f"{e.where}.max: {_bound(e.maximum)} can never pass: {e.what} is {least}")
+    if low is not None and lo is not None and lo < low:
+        out.append(f"{e.where}.min: {_bound(e.minimum)} always passes: {e.what} is {least} (a test that "
+                   "cannot fail)")
+    if lo is not None and hi is not None and lo > hi:
+        out.append(f"{e.where}: min {_bound(e.minimum)} is above max {_bound(e.maximum)}: no value passes")
+    if low is not None and target is not None and atol is not None and target + atol + e.rtol * abs(target) < low:
+        out.append(f"{e.where}.approx: {_bound(e.approx)} can never pass: its whole band is below "
+                   f"{_with_unit(low, unit)}, and {e.what} is {least}")
+    return out
+
+
+def _bound(b) -> str:
+    return str(b) if isinstance(b, Quantity) else f"{b:g}"
+
+
 def _signals_known(e, measures: dict, signals: list) -> bool:
     """Whether every measure an entry names is known, and every signal it reads recorded."""
     for _, call in e.calls():
@@ -170,7 +206,8 @@ def check_expectations(scn, loaded: dict, measures: dict, golden_must_exist: boo
                                                                        scn.stop_time, left_out)]
         problems += _bound_kinds(e, measures)
         if _signals_known(e, measures, signals):      # else the unit of a value is not known: said as unknown
-            problems += _bound_units(e, measures, units, scn.analysis_signal)
+            in_units = _bound_units(e, measures, units, scn.analysis_signal)
+            problems += in_units or _bound_range(e, measures, units, scn.analysis_signal)
     return problems + (missing_goldens(scn) if golden_must_exist else [])
 
 

@@ -243,8 +243,6 @@ def parse_entry(index: int, raw: dict, problems: list, meant=frozenset()) -> Exp
         exp = Expectation(index, what, Bound.APPROX, approx=_number(raw["approx"], f"{where}.approx", problems, True),
                           rtol=_tolerance(raw.get("rtol", 0.0), f"{where}.rtol", problems, unit="%"),
                           atol=_absolute(raw.get("atol", 0.0), f"{where}.atol", problems))
-        if "rtol" not in raw and "atol" not in raw:
-            problems.append(f"{where}: approx needs a tolerance: rtol and/or atol")
     else:
         exp = Expectation(index, what, Bound.RANGE,
                           minimum=_number(raw["min"], f"{where}.min", problems, True) if "min" in raw else None,
@@ -256,6 +254,10 @@ def parse_entry(index: int, raw: dict, problems: list, meant=frozenset()) -> Exp
     if exp is None or what is None or len(problems) != before:
         return None
     exp.name, exp.tags = str(name), tags
+    if exp.bound is Bound.APPROX and "rtol" not in raw and "atol" not in raw:
+        # said, and the entry kept for the checks against the FMUs (its unit), so that their
+        # problems are said with this one; the file is refused with them
+        problems.append(f"{where}: approx needs a tolerance: rtol and/or atol")
     return exp
 
 

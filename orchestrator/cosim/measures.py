@@ -50,6 +50,7 @@ class Measure:
     optional: int = 0                 # how many trailing params may be left out
     value: Value = Value.NUMBER
     any_run: bool = False             # computable on a run that did not complete
+    lowest: float | None = None       # the least value it takes (0: a magnitude or a time); None: any
 
     def signature(self) -> str:
         return self.name + (f"({', '.join(p for p, _ in self.params)})" if self.params else "")
@@ -172,31 +173,31 @@ def _difference(view, name, other):
     return float(np.max(np.abs(x[:n] - y[:n])))
 
 
-def _summary_value(key, unit, doc, value=Value.NUMBER):
+def _summary_value(key, unit, doc, value=Value.NUMBER, lowest=None):
     def compute(view):
         v = view.summary.get(key)
         if v is None:
             raise NotComputable(f"the summary has no {key}")
         return v
-    return Measure(key, unit, doc, compute, value=value, any_run=True)
+    return Measure(key, unit, doc, compute, value=value, any_run=True, lowest=lowest)
 
 
 _SIG = (("signal", Arg.SIGNAL),)
 _FROM = (("start_s", Arg.SECONDS),)
 
 GENERAL = registry([
-    Measure("peak", OF_SIGNAL, "largest |value| (from start_s, default 0)", _peak, _SIG + _FROM, 1),
+    Measure("peak", OF_SIGNAL, "largest |value| (from start_s, default 0)", _peak, _SIG + _FROM, 1, lowest=0.0),
     Measure("rms", OF_SIGNAL, "root mean square over the output grid (from start_s, default 0)",
-            _rms, _SIG + _FROM, 1),
+            _rms, _SIG + _FROM, 1, lowest=0.0),
     Measure("final", OF_SIGNAL, "the last recorded value", _final, _SIG),
     Measure("settling_time", "s", "time after which |x - final| stays within band (default 0.02) of its largest "
-            "value", _settling, _SIG + (("band", Arg.FRACTION),), 1),
+            "value", _settling, _SIG + (("band", Arg.FRACTION),), 1, lowest=0.0),
     Measure("overshoot", "-", "how far past the final value, as a fraction of the change from the first value",
-            _overshoot, _SIG),
+            _overshoot, _SIG, lowest=0.0),
     Measure("max_abs_difference", OF_SIGNAL, "largest |signal - other| on the output grid; other = "
             "'reference': the same signal in the study's reference", _difference,
-            _SIG + (("other", Arg.SIGNAL_OR_REFERENCE),)),
+            _SIG + (("other", Arg.SIGNAL_OR_REFERENCE),), lowest=0.0),
     _summary_value("status", "-", "how the run ended: complete, failed, diverged, interrupted", Value.TEXT),
-    _summary_value("simulated_until", "s", "the last recorded time"),
-    _summary_value("wall_time_s", "s", "wall time of the stepping loop"),
+    _summary_value("simulated_until", "s", "the last recorded time", lowest=0.0),
+    _summary_value("wall_time_s", "s", "wall time of the stepping loop", lowest=0.0),
 ])

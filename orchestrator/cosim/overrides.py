@@ -169,29 +169,44 @@ def _related(overridden: str, key: str) -> bool:
     return key.startswith("instances.") and len(parts) > 1 and overridden.startswith(f"instances.{parts[1]}.")
 
 
+COMMAND_LINE = "command line"
+
+
+def blamed(where: str | None, own: bool, overridden: bool) -> str | None:
+    """Whose problems they are: ``where`` (the file) where they are its ``own`` alone, the
+    command line where they are all the overrides', else both ("FILE and the command line")."""
+    if not overridden:
+        return where
+    if not own or not where:
+        return COMMAND_LINE
+    if where == COMMAND_LINE or where.endswith(f" and the {COMMAND_LINE}"):
+        return where
+    return f"{where} and the {COMMAND_LINE}"
+
+
 def attributed_error(exc: InputError, origins: dict, where: str | None) -> InputError:
-    """``exc`` with its problems named by their overrides; blamed on ``where`` (the file)
-    only when one of them is the file's own."""
+    """``exc`` with its problems named by their overrides; blamed on ``where`` (the file),
+    the command line, or both (``blamed``)."""
     problems = attribute(exc.problems, origins)
     labels = set(origins.values())
     own = [p for p in problems if not any(p.startswith(label + ":") for label in labels)]
-    return InputError(problems, where if own else "command line")
+    return InputError(problems, blamed(where, bool(own), len(own) < len(problems)))
 
 
 def attributed_refusals(refusals, origins: dict, where: str | None) -> InputError:
     """An InputError of FMU refusals, each ``(key, message, words)``: "instances.X", the
     message naming it, and the FMU's own words in it. Each is named by the overrides of X's
     parameters that the FMU's words name ("--set plant.k1=-100 (instances.plant): ...");
-    blamed on ``where`` only when one of them names no override."""
-    out, own = [], False
+    blamed on ``where``, the command line, or both (``blamed``)."""
+    out, own, overridden = [], False, False
     for key, message, words in refusals:
         prefix = key + ".parameters."
         labels = [label for k, label in origins.items()
                   if k.startswith(prefix) and re.search(rf"(?<![\w.\[]){re.escape(k[len(prefix):])}(?![\w\[])", words)]
-        own = own or not labels
+        own, overridden = own or not labels, overridden or bool(labels)
         rest = message[len(key):] if message.startswith(key) else ": " + message
         out.append(f"{', '.join(labels)} ({key}){rest}" if labels else message)
-    return InputError(out, where if own else "command line")
+    return InputError(out, blamed(where, own, overridden))
 
 
 def scenario_with_overrides(doc: dict, name: str, source=None, strict_times: bool = False,
@@ -221,5 +236,5 @@ def apply_overrides(doc: dict, **overrides) -> dict:
     """``apply``'s document; raises one InputError for overrides that name nothing."""
     ov = apply(doc, **overrides)
     if ov.problems:
-        raise InputError(ov.problems, "command line")
+        raise InputError(ov.problems, COMMAND_LINE)
     return ov.doc

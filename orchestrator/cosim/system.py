@@ -240,6 +240,26 @@ def scenario_problems(scn: Scenario, loaded: dict, checks=()) -> list:
     return problems
 
 
+def open_files(scn: Scenario, resolve, opener, stack: ExitStack, where: str | None) -> tuple:
+    """({instance: path}, {instance: LoadedFmu}) of every instance's FMU file, each file
+    opened once by ``opener(path, where)`` and closed by ``stack``; raises the problems of
+    the files together, after the scenario's own (``deferred_problems``)."""
+    paths, loaded, by_path, problems = {}, {}, {}, []
+    for name, inst in scn.instances.items():
+        try:
+            path = resolve(inst.fmu, scn.base_dir())
+            if path not in by_path:
+                by_path[path] = opener(path, f"instances.{name}.fmu")
+                stack.callback(by_path[path].close)
+            paths[name] = path
+            loaded[name] = by_path[path]
+        except InputError as exc:
+            problems.extend(f"instances.{name}.fmu: {p}" for p in exc.problems)
+    if problems:
+        raise InputError(list(scn.deferred_problems) + problems, where)
+    return paths, loaded
+
+
 def run_bytes(rows: int, signals: int) -> int:
     """Bytes a run holds for its recording at its peak: per row, a float64 for each signal
     and the time, three times over past ``recording.ROOM_BYTES`` (the room doubles as rows
@@ -305,20 +325,7 @@ class System:
 
     def _open(self, resolve) -> None:
         """Open every instance's FMU file once; all problems of the files together."""
-        scn = self.scn
-        self.paths, self.loaded, by_path, problems = {}, {}, {}, []
-        for name, inst in scn.instances.items():
-            try:
-                path = resolve(inst.fmu, scn.base_dir())
-                if path not in by_path:
-                    by_path[path] = self._opener(path, f"instances.{name}.fmu")
-                    self._stack.callback(by_path[path].close)
-                self.paths[name] = path
-                self.loaded[name] = by_path[path]
-            except InputError as exc:
-                problems.extend(f"instances.{name}.fmu: {p}" for p in exc.problems)
-        if problems:
-            raise InputError(list(scn.deferred_problems) + problems, self.where)
+        self.paths, self.loaded = open_files(self.scn, resolve, self._opener, self._stack, self.where)
 
     def _clock(self) -> TimeBase:
         scn = self.scn

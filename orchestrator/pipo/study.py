@@ -7,6 +7,7 @@ the default analysis signal of a PIPO system (its plant's ``x1``), ``"mode:N"`` 
 """
 from __future__ import annotations
 
+import contextlib
 import copy
 import dataclasses
 from dataclasses import dataclass, field
@@ -24,7 +25,7 @@ from ..cosim.results import recorded, run_facts, write_csv, write_summary
 from ..cosim.run import run as cosim_run
 from ..cosim.scenario import read_scenario_file
 from ..cosim.timing import phase
-from ..cosim.system import System
+from ..cosim.system import System, open_files
 from .builtin import fmu_resolver, scenario_source
 from .checks import check_model_parameters, check_sample_periods
 from .excitation import resolve_files
@@ -49,6 +50,20 @@ def open_system(scn, build: bool = True, log=None, keep: bool = False) -> System
                       opener=KEPT_FMUS.open if keep else open_fmu)
     except InputError as exc:      # problems of overridden keys named by their overrides
         raise attributed_error(exc, scn.origins, exc.where) from None
+
+
+@contextlib.contextmanager
+def opened_files(scn, build: bool = True):
+    """{instance: LoadedFmu} of a scenario's FMU files, opened once each and closed on
+    leaving, for checks of a scenario that cannot be planned (one with
+    ``deferred_problems``, which ``open_system`` raises); raises what ``open_system`` would
+    for files that cannot be opened."""
+    with contextlib.ExitStack() as stack:
+        try:
+            _, loaded = open_files(scn, fmu_resolver(build, None), open_fmu, stack, str(scn.source or scn.name))
+        except InputError as exc:
+            raise attributed_error(exc, scn.origins, exc.where) from None
+        yield loaded
 
 
 def read_document(name_or_path, readers=None) -> tuple:

@@ -27,10 +27,10 @@ from pathlib import Path
 
 from ..cosim import interrupts
 from ..cosim.errors import InputError
-from ..cosim.overrides import attribute, scenario_with_overrides
+from ..cosim.overrides import COMMAND_LINE, attribute, scenario_with_overrides
 from ..cosim.system import scenario_problems
 from ..pipo.builtin import fmu_dir
-from ..pipo.study import CHECKS
+from ..pipo.study import CHECKS, opened_files
 from .common import open_system, read_document
 from .sweep_exec import execute, run_point  # noqa: F401  (run_point: the task a worker runs)
 from .sweep_grid import SweepSpec, display, parse_axis, parse_values, point_key, read_sweep_file  # noqa: F401
@@ -129,21 +129,29 @@ def _ranges(numbers: list) -> str:
 
 def check_spec(spec: SweepSpec, strict_times: bool = False) -> tuple:
     """Every point's scenario built and checked, against the FMUs opened once, with the
-    study's checks and its clock; all problems reported at once, each naming its point
-    (where the fixed overrides have problems of their own, the axes are checked on the file
-    without them, so that theirs are said too; a file that cannot be opened alone has its
-    own problems said, not the axes'). Returns
-    (warnings, each once; units of the parameter axes)."""
+    study's checks and its clock; all problems reported at once, each naming its point. A
+    fixed override that an axis also sets is said as such (``SweepSpec.clashes``) and left
+    out of the checks, so that a misspelt name they share is said once, by the axis. Where
+    the file or the fixed overrides have problems of their own, the axes are checked on the
+    FMU files alone and said beside them (``_axes_beside``); a file that cannot be read to
+    its instances has its own problems said, not the axes'. Returns (warnings, each once;
+    units of the parameter axes)."""
     doc, name, source = read_document(spec.scenario)
     problems = spec.clashes()
+    spec = spec.without_clashes()
     try:        # the file and the fixed overrides, before any axis
         base = scenario_with_overrides(doc, name, source, strict_times, **spec.base_overrides())
+    except InputError as exc:
+        raise InputError(problems + exc.problems, exc.where or "sweep") from None
+    try:
         system = open_system(base, build=True)
     except InputError as exc:
-        raise InputError(problems + exc.problems + _axes_alone(spec, doc, name, source, strict_times),
-                         exc.where or "sweep") from None
+        axes = _axes_beside(spec, doc, name, source, strict_times, base, exc.problems)
+        where = exc.where or "sweep"
+        raise InputError(problems + exc.problems + axes, where if not axes or where == COMMAND_LINE
+                         else f"{where} and the axes") from None
     with system:
-        per_point, warnings = _point_problems(spec, doc, name, source, strict_times, system)
+        per_point, warnings = _point_problems(spec, doc, name, source, strict_times, system.loaded)
         units = _units(spec, system.loaded)
     problems += _shared_once(per_point)
     if problems:
@@ -151,15 +159,16 @@ def check_spec(spec: SweepSpec, strict_times: bool = False) -> tuple:
     return list(dict.fromkeys(base.warnings + warnings)), units
 
 
-def _point_problems(spec, doc, name, source, strict_times, system) -> tuple:
-    """([(point's label, its problems)], warnings) of every point on the open ``system``."""
+def _point_problems(spec, doc, name, source, strict_times, loaded: dict) -> tuple:
+    """([(point's label, its problems)], warnings) of every point on the opened FMU files
+    ``loaded`` ({instance: LoadedFmu})."""
     warnings, label = {}, _axis_label(spec)
     points = spec.points()
     per_point = []
     for i, values in enumerate(points, start=1):
         try:
             scn = scenario_with_overrides(doc, name, source, strict_times, label=label, **spec.overrides_for(values))
-            found = attribute(scenario_problems(scn, system.loaded, CHECKS), scn.origins)
+            found = attribute(scenario_problems(scn, loaded, CHECKS), scn.origins)
             warnings.update(dict.fromkeys(scn.warnings))
         except InputError as exc:
             found = exc.problems
@@ -168,19 +177,18 @@ def _point_problems(spec, doc, name, source, strict_times, system) -> tuple:
     return per_point, list(warnings)
 
 
-def _axes_alone(spec, doc, name, source, strict_times) -> list:
-    """The axes' problems on the file with no fixed override (none where the file and the
-    stop time alone cannot be opened: their problems are said already)."""
-    import dataclasses
-    alone = dataclasses.replace(spec, fixed={})
+def _axes_beside(spec, doc, name, source, strict_times, base, known: list) -> list:
+    """The axes' problems beyond ``known``, those of ``base`` (the file and the fixed
+    overrides, which cannot be planned), checked on its FMU files alone; none where the
+    files cannot be opened (their problems are said already)."""
     try:
-        plain = scenario_with_overrides(doc, name, source, strict_times, **alone.base_overrides())
-        system = open_system(plain, build=True)
+        with opened_files(base) as loaded:
+            per_point, _ = _point_problems(spec, doc, name, source, strict_times, loaded)
     except InputError:
         return []
-    with system:
-        per_point, _ = _point_problems(alone, doc, name, source, strict_times, system)
-    return _shared_once(per_point) if per_point else []
+    said = set(known)
+    return _shared_once([(where, [p for p in found if p not in said]) for where, found in per_point]) \
+        if per_point else []
 
 
 def run_sweep(spec: SweepSpec, out: Path, workers: int | None = None, scheduler: str | None = None,

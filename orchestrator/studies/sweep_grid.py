@@ -17,6 +17,7 @@ in ``sweep.json`` (``json_value``) and rounded for reading in ``sweep.csv`` (``d
 from __future__ import annotations
 
 import copy
+import dataclasses
 import itertools
 import json
 from dataclasses import dataclass, field
@@ -144,6 +145,9 @@ def point_key(axes, values) -> str:
     return json.dumps({a.name: json_value(v) for a, v in zip(axes, values)}, sort_keys=True)
 
 
+FIXED_KEY = {"step": "steps", "delay": "delays", "set": "set", "instance": "instance_keys"}   # axis kind -> override
+
+
 @dataclass
 class SweepSpec:
     scenario: str
@@ -169,7 +173,7 @@ class SweepSpec:
                 inst, key = axis.target.split(".", 1)
                 out.setdefault("instance_keys", {}).setdefault(inst, {})[key] = value
             elif axis.kind in ("step", "delay", "set"):
-                out.setdefault({"step": "steps", "delay": "delays", "set": "set"}[axis.kind], {})[axis.target] = value
+                out.setdefault(FIXED_KEY[axis.kind], {})[axis.target] = value
             else:
                 out[axis.kind] = value
         return out
@@ -187,10 +191,26 @@ class SweepSpec:
         if self.fixed.get("algorithm") and any(a.kind == "algorithm" for a in self.axes):
             problems.append("axis algorithm and --algorithm both set the algorithm")
         for a in self.axes:
-            kind = {"step": "steps", "delay": "delays", "set": "set", "instance": "instance_keys"}.get(a.kind)
+            kind = FIXED_KEY.get(a.kind)
             if (kind, a.target) in fixed:
                 problems.append(f"axis {a.name} is also given as a fixed override ({kind} {a.target})")
         return problems
+
+    def without_clashes(self) -> "SweepSpec":
+        """This sweep without the fixed overrides that an axis also sets (``clashes`` says
+        them), so that a problem of the name they share is said once, by the axis."""
+        fixed = copy.deepcopy(self.fixed)
+        for a in self.axes:
+            kind = FIXED_KEY.get(a.kind)
+            if kind == "instance_keys":
+                inst, key = a.target.split(".", 1)
+                fixed.get(kind, {}).get(inst, {}).pop(key, None)
+            elif kind is not None:
+                (fixed.get(kind) or {}).pop(a.target, None)
+            elif a.kind == "algorithm":
+                fixed.pop("algorithm", None)
+        stop = None if any(a.kind == "stop_time" for a in self.axes) else self.stop_time
+        return dataclasses.replace(self, fixed=fixed, stop_time=stop)
 
 
 def read_sweep_file(path) -> SweepSpec:
