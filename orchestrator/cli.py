@@ -11,7 +11,6 @@ import datetime as _dt
 import functools
 import math
 import os
-import re
 import textwrap
 import sys
 import time
@@ -22,24 +21,38 @@ from .cosim.errors import InputError, PipoError
 from .cosim.results import RECORD
 
 
-def _key_values(items, option):
+def _key_values(items, option, problems: list) -> dict:
+    """{KEY: VALUE} of an option's KEY=VALUE items; (item as typed, problem) of the others
+    appended to ``problems``."""
     out = {}
     for item in items or []:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
-            raise InputError(f"{option} {item!r}: expected KEY=VALUE")
+            problems.append((f"{option} {item}", "expected KEY=VALUE"))
+            continue
+        if key.strip() in out and out[key.strip()] != value.strip():
+            problems.append((f"{option} {key.strip()}", f"given twice ({out[key.strip()]}, {value.strip()}): give "
+                             "it once"))
         out[key.strip()] = value.strip()
     return out
 
 
-def _overrides(args) -> dict:
-    """The scenario overrides of a command's options."""
-    return dict(set=_key_values(args.set, "--set"), steps=_key_values(args.step, "--step"),
-                delays=_key_values(args.delay, "--delay"), stop_time=args.stop_time,
-                algorithm=getattr(args, "algorithm", None), instance_keys=_jitter(args),
-                output_interval=getattr(args, "output_interval", None),
-                output_variables=getattr(args, "output_variables", None),
-                analysis_start=getattr(args, "analysis_start", None))
+def _overrides(args, problems: list | None = None) -> dict:
+    """The scenario overrides of a command's options; the problems of items that are not
+    KEY=VALUE appended to ``problems`` (raised at once without it)."""
+    own: list = []
+    out = dict(set=_key_values(args.set, "--set", own), steps=_key_values(args.step, "--step", own),
+               delays=_key_values(args.delay, "--delay", own), stop_time=args.stop_time,
+               algorithm=getattr(args, "algorithm", None), instance_keys=_jitter(args, own),
+               output_interval=getattr(args, "output_interval", None),
+               output_variables=getattr(args, "output_variables", None),
+               analysis_start=getattr(args, "analysis_start", None))
+    if problems is None and own:
+        from .cosim.overrides import COMMAND_LINE
+        raise InputError([f"{label}: {problem}" for label, problem in own], COMMAND_LINE)
+    if problems is not None:
+        problems.extend(own)
+    return out
 
 
 def _load(args):
@@ -48,8 +61,9 @@ def _load(args):
     (or at once, with the file's, when the file cannot be opened at all)."""
     from .api import load_scenario
     own = _option_problems(args)
+    overrides = _overrides(args, own)
     try:
-        scn = load_scenario(args.scenario, strict_times=args.strict_times, **_overrides(args))
+        scn = load_scenario(args.scenario, strict_times=args.strict_times, **overrides)
     except InputError as exc:
         own += _unread_option_problems(args, exc)
         if not own:
@@ -69,12 +83,21 @@ def _option_problems(args) -> list:
     """(option as typed, problem) of the options a scenario does not check: a value not
     among an option's choices."""
     from .cosim.scenario import closest
-    own = list(getattr(args, "lacking", None) or [])
+    own = []
     record = getattr(args, "record", None)
     if record is not None and record not in RECORD:
         kinds = ", ".join(f"'{k}'" for k in RECORD)
         own.append((f"--record {record}", f"{record!r} is not one of {kinds}{closest(record, RECORD)}"))
+    if getattr(args, "warn_damping", None) is not None and _damping_threshold(args) is None:
+        own.append((f"--warn-damping {args.warn_damping}", "expected a damping ratio from 0 to 1: 0.05 or '5 %'"))
     return own
+
+
+def _damping_threshold(args) -> float | None:
+    """``--warn-damping`` as a ratio (a number or a percentage), None unless from 0 to 1."""
+    from .cosim.units import in_unit
+    zeta = in_unit(args.warn_damping, "-")
+    return zeta if zeta is not None and 0.0 <= zeta <= 1.0 else None
 
 
 def _unread_option_problems(args, exc) -> list:
@@ -89,9 +112,9 @@ def _unread_option_problems(args, exc) -> list:
     return []
 
 
-def _jitter(args) -> dict:
+def _jitter(args, problems: list) -> dict:
     out = {}
-    for inst, value in _key_values(getattr(args, "jitter", None), "--jitter").items():
+    for inst, value in _key_values(getattr(args, "jitter", None), "--jitter", problems).items():
         seconds, _, seed = value.partition(":")
         out[inst] = {"jitter": seconds}
         if seed:
@@ -155,6 +178,8 @@ def writable(path, option: str, folder: bool = True) -> Path:
     removed again for an output folder (the command makes it when it writes) and where the
     check fails; a file's folder stays (its writer expects it)."""
     path = Path(path)
+    if not folder and path.is_dir():
+        raise InputError(f"{option} {path}: is a folder: give a file's name ({path / 'NAME'})")
     target = path if folder else path.parent
     made = [p for p in [target, *target.parents] if not p.exists()]
     blocking = next((p for p in [target, *target.parents] if p.exists() and not p.is_dir()), None)
@@ -454,17 +479,19 @@ def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
     bar = _Progress() if sys.stderr.isatty() else None
     ahead = warning = early = None
     out = writable(args.out or Path("runs") / f"{scn.name}-{_dt.datetime.now():%Y%m%d-%H%M%S-%f}", "--out")
+    if args.save_golden:
+        writable(args.save_golden, "--save-golden", folder=False)
     with phases.phase("setup"):
         from .pipo.theory import run_warnings
         _warn(run_warnings(system))
         if args.isolate:          # the run in a child process: a native crash becomes status "crashed"
             from .isolate import simulate_isolated
             run = functools.partial(simulate_isolated, scn, progress=bar, system=system,
-                                    warn=functools.partial(_warn_of_theory, args.warn_damping, bar))
+                                    warn=functools.partial(_warn_of_theory, _damping_threshold(args), bar))
         else:
             from .pipo.ahead import Ahead
             ahead = Ahead(system, helper)
-            warning = _VerdictWarning(ahead, args.warn_damping, bar)
+            warning = _VerdictWarning(ahead, _damping_threshold(args), bar)
             if helper is not None and not args.no_plot and not args.compare_uncontrolled:
                 from .pipo.study import EarlyPlot   # the plot begun on the helper before the modal fit
                 early = EarlyPlot(helper, out, args.plot)
@@ -549,7 +576,8 @@ def _print_pipo_summary(s: dict, scn) -> None:
     ref = s.get("reference") or {}
     if not s.get("forced"):       # a forced response has no free decay: its floors and x1/xg instead
         ref_damping = "grows (the continuous loop is unstable)" if ref.get("grows") else num(ref.get("damping_ratio"))
-        print(f"damping ratio  {num(s['damping_ratio'])}   (reference, continuous, ideal actuator: {ref_damping})")
+        print(f"damping ratio  {num(s['damping_ratio'])}   (decrement of {scn.analysis_signal} as co-simulated; the "
+              f"continuous reference, ideal actuator: {ref_damping})")
         fit = s.get("modal_fit") or {}
         shown = [m for m in fit.get("modes", []) if m["share"] >= 0.005][:4]   # a share that rounds to 0 %: noise
         modes = ", ".join(f"{m['damping_ratio']:.4f} at {m['frequency_hz']:.3f} Hz ({m['share']:.0%})" for m in shown)
@@ -785,9 +813,9 @@ def _options_run(p) -> None:
     p.add_argument("--save-golden", metavar="FILE",
                    help="also write the results as a golden file (with the scenario's and FMUs' digests) for "
                         "[[expect]] what = \"golden\"")
-    p.add_argument("--warn-damping", type=float, default=0.0, metavar="ZETA",
-                   help="warn before stepping when the least damping of the loop as scheduled is below ZETA "
-                        "(default 0: warn when it is unstable)")
+    p.add_argument("--warn-damping", default="0", metavar="ZETA",
+                   help="warn before stepping when the least damping of the loop as scheduled is below ZETA, "
+                        "from 0 to 1: 0.05 or '5 %%' (default 0: warn when it is unstable)")
     p.add_argument("--plot", nargs="+", metavar="SIGNAL",
                    help="draw these signals in plot.png, one panel each (glob patterns on INSTANCE.VARIABLE)")
     p.add_argument("--no-plot", action="store_true", help="write no plot.png")
@@ -926,11 +954,12 @@ def main(argv=None) -> int:
     _process_command, _called = argv is None and not _called, True
     words = sys.argv[1:] if argv is None else list(argv)
     parser = make_parser(words)
-    words, lacking = _lacking_values(parser, words)
+    from .cli_words import read_words
+    words, word_problems = read_words(parser, words)
     args, extras = parser.parse_known_args(words)
     if extras:
-        _refuse_extras(parser, args.command, extras)
-    args.lacking = lacking
+        _refuse_extras(parser, args.command, extras, word_problems)
+    args.word_problems = word_problems
     from .cosim import interrupts
     previous = interrupts.install()
     try:
@@ -939,47 +968,10 @@ def main(argv=None) -> int:
         interrupts.restore(previous)
 
 
-_NEGATIVE = re.compile(r"^-\d+$|^-\d*\.\d+$")     # what argparse takes as a value, not an option
-_SIGNED = re.compile(r"^-\.?\d")                    # a negative number all the same ('-1e-3', '-2 ms')
-
-
-def _lacking_values(parser, words: list) -> tuple:
-    """(``words`` without the options given no value, [(option, problem)] of those): an
-    option that takes a value, last or before another option. argparse would stop at the
-    first; these are said with the scenario's problems (``_option_problems``), or alone by
-    a command that reads no scenario (``_command``)."""
-    sub = next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
-    command = next((w for w in words if sub is not None and w in sub.choices), None)
-    if command is None:
-        return words, []
-    takes = {o: a for a in sub.choices[command]._actions if a.option_strings and a.nargs in (None, "+")
-             and isinstance(a, (argparse._StoreAction, argparse._AppendAction)) for o in a.option_strings}
-    start = words.index(command) + 1
-    kept, rest, lacking, i = words[:start], words[start:], [], 0
-    while i < len(rest):
-        word = rest[i]
-        if word == "--":
-            kept += rest[i:]
-            break
-        follows = rest[i + 1] if i + 1 < len(rest) else None
-        if word in takes and follows is not None and _SIGNED.match(follows) and not _NEGATIVE.match(follows):
-            kept.append(f"{word}={follows}")      # '-1e-3', '-2 ms': a value, which argparse takes for an option
-            i += 2
-            continue
-        if word in takes and (follows is None or follows.startswith("-") and not _NEGATIVE.match(follows)):
-            lacking.append((word, f"expected a value, {takes[word].metavar or takes[word].dest.upper()}"))
-        else:
-            kept.append(word)
-            if word in takes and i + 1 < len(rest):
-                kept.append(rest[i + 1])
-                i += 1
-        i += 1
-    return kept, lacking
-
-
-def _refuse_extras(parser, command: str, extras: list) -> None:
+def _refuse_extras(parser, command: str, extras: list, word_problems=()) -> None:
     """Words the command does not take: its own usage and one line naming them, with the
-    closest of its options for a misspelt one (argparse's own would show the top usage)."""
+    closest of its options for a misspelt one (argparse's own would show the top usage),
+    and the problems of the words typed (``cli_words.read_words``)."""
     import difflib
     sub = next((a.choices[command] for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
     options = [o for action in (sub or parser)._actions for o in action.option_strings if o.startswith("--")]
@@ -988,18 +980,36 @@ def _refuse_extras(parser, command: str, extras: list) -> None:
         longer = sorted((o for o in options if o.startswith(word + "-")), key=len)     # --stop: --stop-time
         near = longer[:1] or difflib.get_close_matches(word, options, n=1, cutoff=0.75)
         hints += [f"{word}: did you mean {near[0]}?"] if near else []
-    (sub or parser).error(f"unrecognized arguments: {' '.join(extras)}" + (f" ({'; '.join(hints)})" if hints else ""))
+    (sub or parser).error(f"unrecognized arguments: {' '.join(extras)}" + (f" ({'; '.join(hints)})" if hints else "")
+                          + "".join(f"; {option}: {problem}" for option, problem in word_problems))
 
 
-def _refuse_lacking(args) -> None:
-    """Raise the problems of options given no value (``_lacking_values``): with every
-    problem of the scenario, its FMUs' included, for a command that reads one (they are
-    among its option problems, which opening its system raises); else alone."""
+def _refuse_word_problems(args) -> None:
+    """Raise the problems of the words typed (``cli_words.read_words``) with every other
+    problem of the command's input, found as the command would before its work
+    (``_input_check``): a scenario's against its FMUs, a sweep's points, the test files."""
+    from .cosim.overrides import COMMAND_LINE, blamed
+    said = [f"{label}: {problem}" for label, problem in args.word_problems]
+    try:
+        _input_check(args)
+    except InputError as exc:
+        raise InputError(said + exc.problems, blamed(exc.where, exc.where != COMMAND_LINE, True)) from None
+    raise InputError(said, COMMAND_LINE)
+
+
+def _input_check(args) -> None:
+    """Check the command's input as the command would before its work, raising its problems."""
     if getattr(args, "loads_scenario", False):
         from .api import System
-        System(_load(args)).close()       # raises: the options' problems are deferred problems
-    from .cosim.overrides import COMMAND_LINE
-    raise InputError([f"{label}: {problem}" for label, problem in args.lacking], COMMAND_LINE)
+        System(_load(args)).close()
+    elif args.command == "sweep":
+        from .studies.sweep import check_spec, spec_from_options
+        fixed = _overrides(args)
+        check_spec(spec_from_options(args.scenario, args.file, args.grid, fixed.pop("stop_time"), fixed))
+    elif args.command == "test":
+        from .studies.scenario_tests import check_targets, find_targets
+        found, unread = find_targets(args.paths, None)
+        check_targets(found, args.update_golden, unread)
 
 
 def entry() -> None:
@@ -1020,8 +1030,8 @@ def entry() -> None:
 def _command(args) -> int:
     """The command's exit status, every fault turned into one line."""
     try:
-        if args.lacking:
-            _refuse_lacking(args)
+        if args.word_problems:
+            _refuse_word_problems(args)
         return args.func(args)
     except InputError as exc:
         print(f"pipo-cosim: error: {exc}", file=sys.stderr)

@@ -151,14 +151,120 @@ def test_an_option_given_no_value_is_said_with_every_other_problem(fmu_dir, tmp_
     assert main(["run", str(path), "--set", "controller.g9=1", "--out", str(tmp_path / "out"),
                  "--output-variables", "--stop-time"]) == 2
     assert _err_line(capsys) == (
-        f"pipo-cosim: error: {path} and the command line: 4 problems: [simulation]: unknown key 'stop_tme' "
-        "(did you mean 'stop_time'?); --output-variables: expected a value, PATTERN; --stop-time: expected a value, "
-        "SECONDS; --set controller.g9=1: 'controller' (PIPOController) has no parameter 'g9' (did you mean 'g1'?)")
+        f"pipo-cosim: error: {path} and the command line: 4 problems: --output-variables: expected a value, PATTERN; "
+        "--stop-time: expected a value, SECONDS; [simulation]: unknown key 'stop_tme' (did you mean 'stop_time'?); "
+        "--set controller.g9=1: 'controller' (PIPOController) has no parameter 'g9' (did you mean 'g1'?)")
     assert not (tmp_path / "out").exists()
-    assert main(["sweep", "--grid", "controller.g1=0.1", "--workers"]) == 2        # a command that reads no scenario
+    assert main(["sweep", "--grid", "controller.g1=0.1", "--workers"]) == 2        # nothing else wrong
     assert _err_line(capsys) == "pipo-cosim: error: command line: --workers: expected a value, WORKERS"
+    said = "[simulation]: unknown key 'stop_tme' (did you mean 'stop_time'?)"
+    assert main(["sweep", str(path), "--grid", "controller.g1=0.1", "--workers"]) == 2      # a sweep's file checked
+    assert _err_line(capsys) == (f"pipo-cosim: error: {path} and the command line: 2 problems: --workers: expected "
+                                 f"a value, WORKERS; {said}")
+    assert main(["test", str(path), "--workers"]) == 2                                       # and a test's
+    assert _err_line(capsys) == (f"pipo-cosim: error: test and the command line: 2 problems: --workers: expected a "
+                                 f"value, WORKERS; {path}: {said}")
+    with pytest.raises(SystemExit):                              # beside a word not taken: in argparse's line
+        main(["show", str(path), "--stop-time", "--bogus"])
+    assert capsys.readouterr().err.strip().splitlines()[-1].endswith(
+        "unrecognized arguments: --bogus; --stop-time: expected a value, SECONDS")
     assert main(["show", "--stop-time", "-1e-3"]) == 2          # argparse alone would take '-1e-3' for an option
     assert _err_line(capsys) == "pipo-cosim: error: command line: --stop-time -1e-3: must be > 0 s, got -0.001"
+    assert main(["show", "--output-variables", "-", "--stop-time", "0.5"]) == 2     # '-' is a value, as to argparse
+    assert _err_line(capsys).startswith("pipo-cosim: error: command line: --output-variables -: '-' matches no")
+
+
+def test_items_not_key_value_and_options_given_twice_join_the_other_problems(fmu_dir, tmp_path, capsys):
+    """Not one at a time: an item without '=', a key or an option given twice with two
+    values (argparse would keep the last alone), the file's problem, and a connection a
+    --delay names by the wrong output (said with the one it has), in one line."""
+    path = tmp_path / "mine.toml"
+    path.write_text(open(load_scenario("sdof-paper").source).read().replace("[analysis]\n", "[analysis]\nsignl = 1\n"))
+    assert main(["show", str(path), "--set", "controller.g1", "--set", "controller.zeta_f=0.2", "--set",
+                 "controller.zeta_f=0.3", "--stop-time", "1", "--stop-time", "2",
+                 "--delay", "plant.x2->controller.x=10ms"]) == 2
+    line = _err_line(capsys)
+    assert line.startswith(f"pipo-cosim: error: {path} and the command line: 5 problems: ")
+    for problem in ("--stop-time: given more than once (1, 2): give it once",
+                    "--set controller.g1: expected KEY=VALUE",
+                    "--set controller.zeta_f: given twice (0.2, 0.3): give it once",
+                    "[analysis]: unknown key 'signl' (did you mean 'signal'?)",
+                    "--delay plant.x2->controller.x=10ms: no connection from 'plant.x2' to 'controller.x': "
+                    "'controller.x' is connected from 'plant.x1'"):
+        assert problem in line
+    assert main(["show", "--set", "controller.g1", "=", "0.2", "--set", "controller.g2", "=0.1"]) == 2
+    assert _err_line(capsys) == ("pipo-cosim: error: command line: 2 problems: --set controller.g1 = 0.2: KEY=VALUE "
+                                 "is one word: no spaces around '='; --set controller.g2 =0.1: KEY=VALUE is one "
+                                 "word: no spaces around '='")
+
+
+def test_a_misspelt_order_or_a_value_of_the_wrong_type_hides_no_other_problem(fmu_dir, tmp_path, capsys):
+    """A misspelt name in [simulation] order is said once (not also as a list that lacks
+    an instance) and the connections are still checked; a parameter of the wrong type
+    leaves the FMU's model to check the others (components.pipo: zeta_f > 0, discretization
+    1 or 2)."""
+    path = tmp_path / "mine.toml"
+    text = open(load_scenario("sdof-paper").source).read()
+    path.write_text(text.replace('algorithm = "gauss-seidel"', 'algorithm = "gauss-seidel"\norder = ["plant", '
+                                 '"controler", "actuator"]').replace('to = "controller.x"', 'to = "controller.xx"'))
+    assert main(["show", str(path), "--set", "controller.gain1=1"]) == 2
+    assert _err_line(capsys) == (
+        f"pipo-cosim: error: {path} and the command line: 3 problems: simulation.order: unknown instance 'controler' "
+        "(did you mean 'controller'?); --set controller.gain1=1: 'controller' (PIPOController) has no parameter "
+        "'gain1' (did you mean 'g1'?); connections[1].to: 'controller' (PIPOController) has no variable 'xx' (did "
+        "you mean 'x'?)")
+    assert main(["show", "--set", "controller.g1=true", "--set", "controller.zeta_f=0", "--set",
+                 "controller.discretization=3"]) == 2
+    line = _err_line(capsys)
+    assert line.startswith("pipo-cosim: error: command line: 3 problems: ")
+    for problem in ("--set controller.zeta_f=0: zeta_f = 0.0 must be > 0",
+                    "--set controller.discretization=3: discretization = 3 must be one of 1 (tustin), 2 (zoh)",
+                    "--set controller.g1=true: expected a Real, got True"):
+        assert problem in line
+
+
+def test_a_problem_of_the_files_key_and_an_overrides_value_blames_both(fmu_dir, tmp_path, capsys):
+    """A time to read from (the file's) at or past the stop time (--stop-time's)."""
+    path = tmp_path / "mine.toml"
+    path.write_text(open(load_scenario("sdof-paper").source).read().split("# Expectations")[0]
+                    + '[[expect]]\nwhat = "peak(plant.x1, 0.8)"\nmax = 1\n')
+    assert main(["show", str(path), "--stop-time", "0.5"]) == 2
+    assert _err_line(capsys) == (f"pipo-cosim: error: {path} and the command line: expect[1].what: peak(plant.x1, "
+                                 "0.8): 0.8 s is not before stop_time (0.5 s) (stop_time set by --stop-time 0.5)")
+
+
+def test_an_output_file_that_is_a_folder_is_refused_before_the_run(fmu_dir, tmp_path, capsys):
+    folder = tmp_path / "there"
+    folder.mkdir()
+    assert main(["run", "--stop-time", "0.05", "--save-golden", str(folder), "--out", str(tmp_path / "o")]) == 2
+    assert _err_line(capsys) == f"pipo-cosim: error: --save-golden {folder}: is a folder: give a file's name " \
+                                f"({folder / 'NAME'})"
+    assert not (tmp_path / "o").exists()
+    assert main(["test", "sdof-paper", "--junit", str(folder)]) == 2
+    assert _err_line(capsys) == f"pipo-cosim: error: --junit {folder}: is a folder: give a file's name " \
+                                f"({folder / 'NAME'})"
+
+
+def test_a_scenario_after_an_options_several_values_is_the_scenario(fmu_dir, tmp_path, capsys):
+    """argparse would take 'mine.toml' for one more signal to plot, and run sdof-paper."""
+    path = tmp_path / "mine.toml"
+    path.write_text(open(load_scenario("sdof-paper").source).read())
+    assert main(["run", "--plot", "plant.x1", str(path), "--stop-time", "0.05", "--out", str(tmp_path / "o")]) == 0
+    assert json.loads((tmp_path / "o" / "summary.json").read_text())["scenario"] == "mine"
+    assert "no recorded signal matches" not in capsys.readouterr().err
+
+
+def test_warn_damping_takes_a_ratio_or_a_percentage(fmu_dir, tmp_path, capsys):
+    """sdof-paper's loop as scheduled: least damping 0.1105 (the sampled model; eq. 8 gives
+    0.109 continuous), below 15 % and above 5 %."""
+    assert main(["run", "--warn-damping", "15 %", "--stop-time", "0.05", "--out", str(tmp_path / "a")]) == 0
+    assert "below --warn-damping 0.15; running it anyway" in capsys.readouterr().err
+    assert main(["run", "--warn-damping", "0.05", "--stop-time", "0.05", "--out", str(tmp_path / "b")]) == 0
+    assert "--warn-damping" not in capsys.readouterr().err
+    assert main(["run", "--warn-damping", "2", "--record", "outptus"]) == 2
+    line = _err_line(capsys)
+    assert line.startswith("pipo-cosim: error: command line: 2 problems: --record outptus: ")
+    assert line.endswith("--warn-damping 2: expected a damping ratio from 0 to 1: 0.05 or '5 %'")
 
 
 def test_only_override_problems_blame_the_command_line(fmu_dir, capsys):

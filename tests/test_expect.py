@@ -17,7 +17,7 @@ from orchestrator.cli import main
 from orchestrator.cosim import golden
 from orchestrator.cosim.assess import evaluate
 from orchestrator.cosim.errors import InputError
-from orchestrator.cosim.measures import GENERAL, RunView, overshoot, settling_time
+from orchestrator.cosim.measures import GENERAL, NotComputable, RunView, overshoot, settling_time
 from orchestrator.cosim.scenario import parse_toml, scenario_from_dict
 from orchestrator.pipo.builtin import SCENARIO_DIR
 
@@ -53,6 +53,20 @@ def test_settling_time_of_an_exponential_decay():
     end = x[-1]
     exact = -tau * np.log(0.02 * (1 - end) + end)
     assert exact <= settling_time(t, x, 0.02) <= exact + dt
+
+
+def test_a_response_still_ringing_at_the_end_does_not_settle():
+    """A sine of constant amplitude is near its last sample just before the end: that is no
+    settling (it was said to settle 5 ms before the end of any run); a decay that enters
+    its band in the last 5 % of the run is not told apart from it."""
+    t = np.arange(0, 1 + 1e-4 / 2, 1e-4)
+    with pytest.raises(NotComputable, match="does not settle within 0.02 .* before the last 5 % of the run"):
+        settling_time(t, 0.049 * np.sin(2 * np.pi * 2.85 * t), 0.02)
+    late = np.exp(-t)      # in the band from t* = -ln(0.02 (1 - e^-1) + e^-1) = 0.966 s (the decay's closed form)
+    with pytest.raises(NotComputable):
+        settling_time(t, late, 0.02)
+    end = np.exp(-1 / 0.2)                # settles at 0.725 s: before the last 5 %, as before
+    assert settling_time(t, np.exp(-t / 0.2), 0.02) == pytest.approx(-0.2 * np.log(0.02 * (1 - end) + end), abs=2e-4)
 
 
 def test_overshoot_of_a_second_order_step():
@@ -361,6 +375,10 @@ max = -0.5
 [[expect]]
 what = "peak(plant.x1)"
 min = 0
+[[expect]]
+what = "peak(plant.x1)"
+min = -1
+max = 0.06
 """)
     assert main(["test", str(path)]) == 2
     err = capsys.readouterr().err
@@ -368,8 +386,9 @@ min = 0
     assert "expect[1].max: -1 can never pass: peak(plant.x1) is never negative" in err
     assert "expect[2].min: -2 mm always passes: rms(plant.x1) is never negative (a test that cannot fail)" in err
     assert "expect[3]: min 5 is above max 1: no value passes" in err
-    assert "expect[4].approx: -5 ms can never pass: its whole band is below 0 s" in err
-    assert "expect[5]" not in err and "expect[6]" not in err and "expect[7]" not in err   # a band reaching 0; a sign
+    assert "expect[4].approx: -5 ms can never pass: its whole band is below 0" in err
+    # a band reaching 0; a damping's sign; a min of 0; a min below 0 beside the max that decides
+    assert not any(f"expect[{i}]" in err for i in (5, 6, 7, 8))
 
 
 def test_an_approx_without_a_tolerance_has_its_unit_checked_too(fmu_dir, tmp_path, capsys):
@@ -384,6 +403,21 @@ approx = "5 kg"
     err = capsys.readouterr().err
     assert "2 problems" in err and "expect[1]: approx needs a tolerance: rtol and/or atol" in err
     assert "expect[1].approx: '5 kg' does not convert to m, the unit of peak(plant.x1)" in err
+
+
+def test_a_status_expected_that_no_run_ends_with_is_refused(fmu_dir, tmp_path, capsys):
+    path = write(tmp_path / "status.toml", '[[expect]]\nwhat = "status"\nequals = "complet"\n')
+    assert main(["test", str(path)]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        f"pipo-cosim: error: test: {path}: expect[1].equals: status is one of 'complete', 'terminated', 'failed', "
+        "'diverged', 'interrupted', 'crashed', got 'complet' (did you mean 'complete'?)")
+
+
+def test_a_file_without_expectations_is_said_once(fmu_dir, tmp_path, capsys):
+    path = write(tmp_path / "none.toml", "")
+    assert main(["test", str(path)]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"pipo-cosim: error: test: {path}: no [[expect]] entries: nothing to test"]
 
 
 def test_a_bad_expectation_is_refused_before_the_run(fmu_dir, tmp_path, capsys):

@@ -338,7 +338,7 @@ def test_every_point_is_checked_before_the_first_run(fmu_dir, tmp_path, capsys):
     line = capsys.readouterr().err.strip().splitlines()[-1]
     # the two points of step size 0.2 share its problem: said once, with both (a trial's
     # twelve points repeated theirs into 3000 characters)
-    assert line.startswith("pipo-cosim: error: sweep: points 3-4 of 4: axis controller.step_size = 0.2: T = 0.2 s "
+    assert line.startswith("pipo-cosim: error: command line: points 3-4 of 4: axis controller.step_size = 0.2: T = 0.2 s "
                            "is too long") and line.count("too long") == 1
     assert not out.exists()
     assert main(["sweep", "--grid", "controller.step_size=1e-3,0.0071428571428571435", "--out", str(out)]) == 2
@@ -492,9 +492,60 @@ def test_an_axis_misspelt_is_said_with_the_files_own_problem(fmu_dir, tmp_path, 
     path.write_text(Path(load_scenario("sdof-paper").source).read_text().replace("stop_time = 10.0", "stop_tme = 10.0"))
     assert main(["sweep", str(path), "--grid", "controller.gg1=0.1,0.2", "--stop-time", "0.3"]) == 2
     assert capsys.readouterr().err.strip().splitlines()[-1] == (
-        f"pipo-cosim: error: {path} and the axes: 2 problems: [simulation]: unknown key 'stop_tme' (did you mean "
+        f"pipo-cosim: error: {path} and the command line: 2 problems: [simulation]: unknown key 'stop_tme' (did you mean "
         "'stop_time'?) (stop_time set by --stop-time 0.3); every point (2): axis controller.gg1: 'controller' "
         "(PIPOController) has no parameter 'gg1' (did you mean 'g1'?)")
+
+
+def test_a_files_problem_is_said_once_and_one_every_point_overrides_not_at_all(fmu_dir, tmp_path, capsys):
+    """A parameter the controller does not have, beside an axis on the same instance: said
+    once, not again for each point (whose message notes the axis). A step size too long for
+    the Tustin filters (omega1 T >= pi, components.pipo.discretise) that every point
+    replaces is no point's problem: the sweep is accepted; one point that keeps a bad
+    value is named alone."""
+    text = Path(load_scenario("sdof-paper").source).read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("zeta_f = 0.3 }", "zeta_f = 0.3, gg = 2 }"))
+    assert main(["sweep", str(bad), "--grid", "controller.g1=0.1,0.2", "--stop-time", "0.3"]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        f"pipo-cosim: error: {bad}: instances.controller.parameters.gg: 'controller' (PIPOController) has no "
+        "parameter 'gg' (did you mean 'g1'?)")
+    slow = tmp_path / "slow.toml"
+    slow.write_text(text.replace("step_size = 1e-3", "step_size = 0.2"))
+    check_spec(SweepSpec(str(slow), [parse_axis("controller.step_size", "0.01,0.02", "--grid")], "0.3"))   # accepted
+    with pytest.raises(InputError) as err:
+        check_spec(SweepSpec(str(slow), [parse_axis("controller.step_size", "0.01,0.2", "--grid")], "0.3"))
+    assert len(err.value.problems) == 1 and err.value.problems[0].startswith(
+        "point 2 of 2 (controller.step_size = 0.2): axis controller.step_size = 0.2: T = 0.2 s is too long")
+
+
+def test_a_sweep_files_scenario_and_stop_time_are_its_own(fmu_dir, tmp_path, capsys, monkeypatch):
+    """A sweep file's scenario path is read from the sweep file's folder, not the current
+    one; its stop time is named by the file in a message, which is blamed on it."""
+    (tmp_path / "sub").mkdir()
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "sdof-paper.toml").write_text(Path(load_scenario("sdof-paper").source).read_text())
+    (tmp_path / "sub" / "sw.toml").write_text('scenario = "sdof-paper.toml"\n[axes]\n"controller.g1" = [0.1, 0.2]\n')
+    assert main(["sweep", "--file", "sub/sw.toml"]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        "pipo-cosim: error: sweep: sub/sw.toml: scenario: 'sdof-paper.toml' is not in sub/ (a path is read from the "
+        "sweep file's folder; the built-in 'sdof-paper' is named without a folder or .toml)")
+    (tmp_path / "sub" / "sw.toml").write_text('scenario = "../sdof-paper.toml"\nstop_time = "500 kg"\n[axes]\n'
+                                              '"controller.gg1" = [0.1, 0.2]\n')
+    assert main(["sweep", "--file", "sub/sw.toml"]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        "pipo-cosim: error: sub/sw.toml: 2 problems: stop_time = '500 kg' in sub/sw.toml: expected seconds: a "
+        "number, 'a/b', '10 ms' or '250 us', got '500 kg'; every point (2): axis controller.gg1: 'controller' "
+        "(PIPOController) has no parameter 'gg1' (did you mean 'g1'?)")
+
+
+def test_an_axis_value_given_twice_or_a_range_of_one_is_refused():
+    with pytest.raises(InputError, match=r"--grid controller\.g1: 0\.1 given more than once: each point would run "
+                                         "twice"):
+        parse_axis("controller.g1", "0.1,0.2,0.1", "--grid controller.g1")
+    with pytest.raises(InputError, match=r"'0\.1:0\.2:1' has COUNT 1, which is START alone"):
+        parse_axis("controller.g1", "0.1:0.2:1", "--grid controller.g1")
+    assert parse_axis("controller.g1", "0.1:0.1:1", "--grid controller.g1").values == (0.1,)
 
 
 def test_a_name_both_an_axis_and_a_fixed_override_is_misspelt_once(fmu_dir, capsys):
@@ -502,7 +553,7 @@ def test_a_name_both_an_axis_and_a_fixed_override_is_misspelt_once(fmu_dir, caps
     assert main(["sweep", "sdof-paper", "--grid", "controller.gg1=0.1,0.2", "--set", "controller.gg1=1",
                  "--stop-time", "0.3"]) == 2
     assert capsys.readouterr().err.strip().splitlines()[-1] == (
-        "pipo-cosim: error: sweep: 2 problems: axis controller.gg1 is also given as a fixed override (set "
+        "pipo-cosim: error: command line: 2 problems: axis controller.gg1 is also given as a fixed override (set "
         "controller.gg1); every point (2): axis controller.gg1: 'controller' (PIPOController) has no parameter 'gg1' "
         "(did you mean 'g1'?)")
 

@@ -102,6 +102,9 @@ def _bound_kinds(e, measures: dict) -> list:
         v = e.equals
         fits = {Value.BOOLEAN: isinstance(v, bool), Value.TEXT: isinstance(v, str),
                 Value.NUMBER: isinstance(v, (int, float)) and not isinstance(v, bool)}[m.value]
+        if fits and m.values and v not in m.values:
+            return [f"{where}.equals: {e.what} is one of {', '.join(repr(k) for k in m.values)}, got {v!r}"
+                    f"{closest(v, m.values)}"]
         return [] if fits else [f"{where}.equals: {e.what} is a {m.value.value}, got {v!r}"]
     if m.value is not Value.NUMBER:
         return [f"{where}: {e.what} is a {m.value.value}: compare it with equals"]
@@ -150,10 +153,10 @@ def _bound_units(e, measures: dict, units: dict, analysis_signal: str) -> list:
 
 
 def _bound_range(e, measures: dict, units: dict, analysis_signal: str) -> list:
-    """Problems of bounds typed as numbers that decide nothing: below the least value the
-    measure takes (``Measure.lowest``: a max there, or an approx's whole band, never
-    passes; a min there always does), or a min above the max (none passes). A bound that
-    is a measure's value, or does not convert, is not compared here."""
+    """Problems of bounds typed as numbers that decide nothing: below 0 on a measure that is
+    never negative (``Measure.nonnegative``: a max there, or an approx's whole band, never
+    passes; a min there, the only bound, always does), or a min above the max (none
+    passes). A bound that is a measure's value, or does not convert, is not compared here."""
     m = measures.get(e.what.name)
     if m is None or m.value is not Value.NUMBER or e.bound not in (Bound.RANGE, Bound.APPROX):
         return []
@@ -164,20 +167,18 @@ def _bound_range(e, measures: dict, units: dict, analysis_signal: str) -> list:
             return converted(b.value, b.unit, unit) if unit is not None else None
         return b if isinstance(b, float) else None
 
-    low = m.lowest
-    least = "never negative" if low == 0 else f"never below {_with_unit(low, unit)}" if low is not None else ""
     lo, hi, target, atol = number(e.minimum), number(e.maximum), number(e.approx), number(e.atol)
     out = []
-    if low is not None and hi is not None and hi < low:
-        out.append(f"{e.where}.max: {_bound(e.maximum)} can never pass: {e.what} is {least}")
-    if low is not None and lo is not None and lo < low:
-        out.append(f"{e.where}.min: {_bound(e.minimum)} always passes: {e.what} is {least} (a test that "
+    if m.nonnegative and hi is not None and hi < 0:
+        out.append(f"{e.where}.max: {_bound(e.maximum)} can never pass: {e.what} is never negative")
+    if m.nonnegative and lo is not None and lo < 0 and e.maximum is None:     # with a max, the max decides
+        out.append(f"{e.where}.min: {_bound(e.minimum)} always passes: {e.what} is never negative (a test that "
                    "cannot fail)")
     if lo is not None and hi is not None and lo > hi:
         out.append(f"{e.where}: min {_bound(e.minimum)} is above max {_bound(e.maximum)}: no value passes")
-    if low is not None and target is not None and atol is not None and target + atol + e.rtol * abs(target) < low:
-        out.append(f"{e.where}.approx: {_bound(e.approx)} can never pass: its whole band is below "
-                   f"{_with_unit(low, unit)}, and {e.what} is {least}")
+    if m.nonnegative and target is not None and atol is not None and target + atol + e.rtol * abs(target) < 0:
+        out.append(f"{e.where}.approx: {_bound(e.approx)} can never pass: its whole band is below 0, and {e.what} "
+                   "is never negative")
     return out
 
 

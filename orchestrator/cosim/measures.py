@@ -17,6 +17,8 @@ from typing import Callable
 
 import numpy as np
 
+from .run import STATUSES
+
 
 class NotComputable(Exception):
     """The measure has no value for this run; the message says why."""
@@ -50,7 +52,8 @@ class Measure:
     optional: int = 0                 # how many trailing params may be left out
     value: Value = Value.NUMBER
     any_run: bool = False             # computable on a run that did not complete
-    lowest: float | None = None       # the least value it takes (0: a magnitude or a time); None: any
+    nonnegative: bool = False         # never below 0: a magnitude, a time
+    values: tuple = ()                # the values a text measure takes (() for any)
 
     def signature(self) -> str:
         return self.name + (f"({', '.join(p for p, _ in self.params)})" if self.params else "")
@@ -124,19 +127,25 @@ def _final(view, name):
     return float(view.signal(name)[-1])
 
 
+SETTLED_TAIL = 0.05      # the share of the samples that must stay in the band at the end: less is still moving
+
+
 def settling_time(t, x, band: float = 0.02) -> float:
     """The earliest time (s) after which ``|x - x_final|`` stays within ``band`` times its
     largest value over the run (x_final: the last sample). For a step from rest this is
     the usual 2 % settling time; for a decaying oscillation, the time its envelope falls to
-    2 % of the largest deviation. NotComputable when only the last sample is inside."""
+    2 % of the largest deviation. NotComputable where it is inside only over the last
+    ``SETTLED_TAIL`` of the samples: any signal that moves smoothly is near its last sample
+    just before it, so a response still ringing at the end would seem to settle then."""
     dev = np.abs(np.asarray(x, float) - x[-1])
     top = float(np.max(dev))
     if top == 0.0:
         return float(t[0])
     outside = np.nonzero(dev > band * top)[0]
     first_inside = int(outside[-1]) + 1
-    if first_inside >= len(x) - 1:
-        raise NotComputable(f"does not settle within {band:.3g} of its largest deviation before the run ends")
+    if first_inside > (1.0 - SETTLED_TAIL) * (len(x) - 1):
+        raise NotComputable(f"does not settle within {band:.3g} of its largest deviation before the last "
+                            f"{SETTLED_TAIL * 100:g} % of the run (it is still moving at its end)")
     return float(t[first_inside])
 
 
@@ -173,31 +182,31 @@ def _difference(view, name, other):
     return float(np.max(np.abs(x[:n] - y[:n])))
 
 
-def _summary_value(key, unit, doc, value=Value.NUMBER, lowest=None):
+def _summary_value(key, unit, doc, value=Value.NUMBER, nonnegative=False, values=()):
     def compute(view):
         v = view.summary.get(key)
         if v is None:
             raise NotComputable(f"the summary has no {key}")
         return v
-    return Measure(key, unit, doc, compute, value=value, any_run=True, lowest=lowest)
+    return Measure(key, unit, doc, compute, value=value, any_run=True, nonnegative=nonnegative, values=values)
 
 
 _SIG = (("signal", Arg.SIGNAL),)
 _FROM = (("start_s", Arg.SECONDS),)
 
 GENERAL = registry([
-    Measure("peak", OF_SIGNAL, "largest |value| (from start_s, default 0)", _peak, _SIG + _FROM, 1, lowest=0.0),
+    Measure("peak", OF_SIGNAL, "largest |value| (from start_s, default 0)", _peak, _SIG + _FROM, 1, nonnegative=True),
     Measure("rms", OF_SIGNAL, "root mean square over the output grid (from start_s, default 0)",
-            _rms, _SIG + _FROM, 1, lowest=0.0),
+            _rms, _SIG + _FROM, 1, nonnegative=True),
     Measure("final", OF_SIGNAL, "the last recorded value", _final, _SIG),
     Measure("settling_time", "s", "time after which |x - final| stays within band (default 0.02) of its largest "
-            "value", _settling, _SIG + (("band", Arg.FRACTION),), 1, lowest=0.0),
+            "value", _settling, _SIG + (("band", Arg.FRACTION),), 1, nonnegative=True),
     Measure("overshoot", "-", "how far past the final value, as a fraction of the change from the first value",
-            _overshoot, _SIG, lowest=0.0),
+            _overshoot, _SIG, nonnegative=True),
     Measure("max_abs_difference", OF_SIGNAL, "largest |signal - other| on the output grid; other = "
             "'reference': the same signal in the study's reference", _difference,
-            _SIG + (("other", Arg.SIGNAL_OR_REFERENCE),), lowest=0.0),
-    _summary_value("status", "-", "how the run ended: complete, failed, diverged, interrupted", Value.TEXT),
-    _summary_value("simulated_until", "s", "the last recorded time", lowest=0.0),
-    _summary_value("wall_time_s", "s", "wall time of the stepping loop", lowest=0.0),
+            _SIG + (("other", Arg.SIGNAL_OR_REFERENCE),), nonnegative=True),
+    _summary_value("status", "-", f"how the run ended: {', '.join(STATUSES)}", Value.TEXT, values=STATUSES),
+    _summary_value("simulated_until", "s", "the last recorded time", nonnegative=True),
+    _summary_value("wall_time_s", "s", "wall time of the stepping loop", nonnegative=True),
 ])

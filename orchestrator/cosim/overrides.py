@@ -134,7 +134,11 @@ def _delays(out: Overridden, delays: dict, label, parsed, put, bad) -> None:
             src, dst = None, str(key)
         matches = [(i, c) for i, c in enumerate(conns, start=1) if isinstance(c, dict) and c.get("to") == dst.strip()
                    and (src is None or c.get("from") == src.strip())]
-        if not matches:
+        into = [c.get("from") for c in conns if isinstance(c, dict) and c.get("to") == dst.strip()]
+        if not matches and into:        # the input is connected, from another output
+            bad(label("delays", key, value), f"no connection from '{src.strip()}' to '{dst.strip()}': "
+                f"'{dst.strip()}' is connected from {', '.join(repr(f) for f in into)}")
+        elif not matches:
             bad(label("delays", key, value), f"no connection to '{dst.strip()}'"
                 f"{closest(dst.strip(), [c.get('to') for c in conns if isinstance(c, dict)])}")
         for i, c in matches:
@@ -190,7 +194,8 @@ def attributed_error(exc: InputError, origins: dict, where: str | None) -> Input
     problems = attribute(exc.problems, origins)
     labels = set(origins.values())
     own = [p for p in problems if not any(p.startswith(label + ":") for label in labels)]
-    return InputError(problems, blamed(where, bool(own), len(own) < len(problems)))
+    joint = any(f"set by {label}" in p for p in own for label in labels)    # the file's key, with an override's value
+    return InputError(problems, blamed(where, bool(own), joint or len(own) < len(problems)))
 
 
 def attributed_refusals(refusals, origins: dict, where: str | None) -> InputError:

@@ -26,6 +26,9 @@ from .fmu_access import FmuInstance, start_value
 from .overrides import attributed_refusals
 from .recording import DivergenceError, Recording
 
+STATUSES = ("complete", "terminated", "failed", "diverged", "interrupted", "crashed")   # how a run ends
+# (summary.json "status"; crashed: a run in a child process, ``run --isolate``, that died)
+
 
 @dataclass
 class Run:

@@ -314,7 +314,7 @@ def scenario_from_dict(doc: dict, name: str, source: Path | None = None, collect
     if ck.problems:
         # a skeleton to check against the FMUs, so that their problems are said with these:
         # its bad or missing times stay None (``api.System`` refuses it before reading one)
-        usable = collect and instances and not any(p.startswith("simulation.order") for p in ck.problems)
+        usable = collect and instances
         if not usable:
             raise InputError(ck.problems, where)
         left_out = [c for c in connections if c.src_instance not in instances or c.dst_instance not in instances]
@@ -437,17 +437,19 @@ def _check_parameters(ck: _Checker, params: dict, where: str) -> None:
 
 def _order(ck: _Checker, sim: dict, raw_instances: dict) -> list:
     """[simulation] order: every instance exactly once, or empty."""
-    names = list(raw_instances)
+    names, before = list(raw_instances), len(ck.problems)
     order = sim.get("order", [])
     if not isinstance(order, list) or not all(isinstance(o, str) for o in order):
         ck.problems.append(f"simulation.order: expected a list of instance names, got {order!r}")
         order = []
-    for o in order:
-        if o not in raw_instances:
-            ck.problems.append(f"simulation.order: unknown instance '{o}'{closest(o, names)}")
-    if order and (len(order) != len(set(order)) or set(order) != set(raw_instances)):
+    unknown = [o for o in order if o not in raw_instances]
+    for o in unknown:
+        ck.problems.append(f"simulation.order: unknown instance '{o}'{closest(o, names)}")
+    if order and (len(order) != len(set(order)) or len(order) != len(names)
+                  or not unknown and set(order) != set(raw_instances)):    # a misspelt name alone: said above
         ck.problems.append(f"simulation.order: must list every instance exactly once ({', '.join(names)})")
-    return order
+    # a bad order leaves the order to be derived: the rest is still checked against the FMUs
+    return [] if len(ck.problems) > before else order
 
 
 def _connections(ck: _Checker, doc: dict, raw_instances: dict) -> list:

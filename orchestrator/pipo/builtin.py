@@ -53,6 +53,12 @@ def builtin_names() -> list:
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
 
 
+def builtin_hint(path: Path) -> str:
+    """Where a missing file's name is a built-in scenario's, how to name that one; else ""."""
+    return f"the built-in '{path.stem}' is named without a folder or .toml" \
+        if (SCENARIO_DIR / f"{path.stem}.toml").is_file() else ""
+
+
 def scenario_source(name_or_path) -> Path:
     """A built-in scenario by name, or a path to a scenario file (.toml, .ssp, .ssd): a
     name is a path when it ends so, holds a "/", or names a file here (a folder of the same
@@ -63,7 +69,8 @@ def scenario_source(name_or_path) -> Path:
         if path.is_dir():
             raise InputError(f"scenario {text!r} is a folder, not a scenario file (.toml, .ssp, .ssd)")
         if not path.is_file():
-            raise InputError(f"scenario file {text!r} does not exist")
+            hint = builtin_hint(path)
+            raise InputError(f"scenario file {text!r} does not exist" + (f" ({hint})" if hint else ""))
         return path
     builtin = SCENARIO_DIR / f"{text}.toml"
     if not builtin.is_file():

@@ -84,8 +84,11 @@ def _refusals(lf, params: dict) -> list:
         return []
     values = {v.name: parameter_value(lf, params, v.name) for v in spec.variables if v.name in lf.variables}
     values = {k: v for k, v in values.items() if v is not None}        # the outputs have no start value
+    for name, value in list(values.items()):     # a value of the wrong type: the system's own check names
+        if not type_ok(lf.variables[name].type, value):     # it; the others are checked beside the FMU's own
+            values[name] = parameter_value(lf, {}, name)
     if not all(type_ok(lf.variables[name].type, value) for name, value in values.items()):
-        return []           # a value of the wrong type: the system's own check names it
+        return []
     try:
         if lf.md.modelName == "Excitation":
             given = {k: v for k, v in values.items() if k in excitation.PARAMETERS}

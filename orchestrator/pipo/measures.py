@@ -165,22 +165,23 @@ STUDY = [
     Measure("modal_targeted_damping", "-", "the modal fit's least damping among the modes of the chain modes a "
             "filter targets (what the verdict's least_targeted_damping predicts)", targeted_modes_damping),
     Measure("peak_abs", f"{OF_ANALYSIS} (m for x1)", "largest |analysis signal| after analysis.start",
-            _summary_key("peak_abs"), lowest=0.0),
+            _summary_key("peak_abs"), nonnegative=True),
     Measure("stable", "-", "the response decays (a forced one stays bounded)", _summary_key("stable"),
             value=Value.BOOLEAN),
     Measure("loop_delay_s", "s", "effective delay round the feedback loop on this schedule",
-            _summary_key("loop_delay_s", why="no feedback loop through the analysis signal's instance"), lowest=0.0),
+            _summary_key("loop_delay_s", why="no feedback loop through the analysis signal's instance"),
+            nonnegative=True),
     Measure("reference_damping_ratio", "-", "logarithmic decrement of the continuous reference (eq. 23-24)",
             _summary_key("reference", "damping_ratio")),
     Measure("reference_max_abs_error", OF_ANALYSIS, "largest |analysis signal - reference|",
-            _summary_key("reference", "max_abs_error"), lowest=0.0),
+            _summary_key("reference", "max_abs_error"), nonnegative=True),
     Measure("theory_stable", "-", "the linear analysis's verdict for the loop as scheduled", theory_stable,
             value=Value.BOOLEAN),
     Measure("theory_least_damping", "-", "the linear analysis's least damping", theory_least_damping),
     Measure("theory_mode_damping", "-", "the linear analysis's closed-loop damping of chain mode N (eq. 23-24)",
             theory_mode_damping, (("N", Arg.MODE),)),
     Measure("delay_margin_s", "s", "smallest loop delay at which the continuous loop loses stability", delay_margin,
-            lowest=0.0),
+            nonnegative=True),
 ]
 
 MEASURES = registry(GENERAL, STUDY)

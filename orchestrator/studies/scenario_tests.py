@@ -90,7 +90,7 @@ def check_targets(targets, update_golden: bool, unread=()) -> list:
     expectations, each with its name and expectations, the scenarios' warnings said on
     stderr. One InputError for every problem, with ``unread``, those of the files
     ``find_targets`` could not read."""
-    problems, kept = list(unread), []
+    problems, kept, empty = list(unread), [], []
     for t in targets:
         try:
             scn = load_scenario(t.source)
@@ -106,11 +106,14 @@ def check_targets(targets, update_golden: bool, unread=()) -> list:
         if scn.expectations:
             kept.append(Target(t.source, scn.name, scn.expectations))
         else:
-            print(f"{t.source}: no [[expect]]; nothing to test", file=sys.stderr)
+            empty.append(str(t.source))
     if problems:
         raise InputError(problems, "test")
     if not kept:
-        raise InputError("none of the scenarios given has expectations ([[expect]] entries)", "test")
+        raise InputError(f"{empty[0]}: no [[expect]] entries: nothing to test" if len(empty) == 1 else
+                         "none of the scenarios given has expectations ([[expect]] entries)", "test")
+    for source in empty:             # beside others that have some
+        print(f"{source}: no [[expect]]; nothing to test", file=sys.stderr)
     return distinct_names(kept)
 
 

@@ -27,13 +27,14 @@ from pathlib import Path
 
 from ..cosim import interrupts
 from ..cosim.errors import InputError
-from ..cosim.overrides import COMMAND_LINE, attribute, scenario_with_overrides
+from ..cosim.overrides import attribute, scenario_with_overrides
 from ..cosim.system import scenario_problems
 from ..pipo.builtin import fmu_dir
 from ..pipo.study import CHECKS, opened_files
 from .common import open_system, read_document
 from .sweep_exec import execute, run_point  # noqa: F401  (run_point: the task a worker runs)
-from .sweep_grid import SweepSpec, display, parse_axis, parse_values, point_key, read_sweep_file  # noqa: F401
+from .sweep_grid import COMMAND_LINE, FIXED_KEY, SweepSpec, display, point_key, read_sweep_file
+from .sweep_grid import parse_axis, parse_values  # noqa: F401  (the module's API)
 from .sweep_report import write_pivot, write_plots
 from .sweep_table import DONE, Progress, open_table
 
@@ -62,7 +63,7 @@ def spec_from_options(scenario, file, grids, stop_time=None, fixed=None) -> Swee
         except InputError as exc:
             problems.extend(exc.problems)
     if stop_time is not None:
-        spec.stop_time = stop_time
+        spec.stop_time, spec.stop_origin = stop_time, COMMAND_LINE
     spec.fixed = {k: v for k, v in (fixed or {}).items() if v}
     if not spec.axes and not problems:
         problems.append("no axes: give --grid AXIS=VALUES (repeatable) or --file SWEEP.toml")
@@ -72,14 +73,18 @@ def spec_from_options(scenario, file, grids, stop_time=None, fixed=None) -> Swee
 
 
 def _axis_label(spec):
-    """Overrides from an axis are named by the axis in messages, the others as typed."""
+    """Overrides from an axis are named by the axis in messages, a sweep file's stop time by
+    its file, the others as typed."""
     from ..cosim.overrides import cli_label
-    kinds = {"step": "steps", "delay": "delays", "set": "set", "instance": "instance_keys"}
-    axes = {(kinds.get(a.kind, a.kind), a.target if a.kind in kinds else ""): a for a in spec.axes}
+    axes = {(FIXED_KEY.get(a.kind, a.kind), a.target if a.kind in FIXED_KEY else ""): a for a in spec.axes}
 
     def label(kind, target, value):
         axis = axes.get((kind, target))
-        return f"axis {axis.name} = {display(value)}" if axis else cli_label(kind, target, value)
+        if axis:
+            return f"axis {axis.name} = {display(value)}"
+        if kind == "stop_time" and spec.stop_origin != COMMAND_LINE:
+            return f"stop_time = {value!r} in {spec.stop_origin}"
+        return cli_label(kind, target, value)
     return label
 
 
@@ -132,30 +137,31 @@ def check_spec(spec: SweepSpec, strict_times: bool = False) -> tuple:
     study's checks and its clock; all problems reported at once, each naming its point. A
     fixed override that an axis also sets is said as such (``SweepSpec.clashes``) and left
     out of the checks, so that a misspelt name they share is said once, by the axis. Where
-    the file or the fixed overrides have problems of their own, the axes are checked on the
-    FMU files alone and said beside them (``_axes_beside``); a file that cannot be read to
-    its instances has its own problems said, not the axes'. Returns (warnings, each once;
-    units of the parameter axes)."""
+    the file with the fixed overrides cannot be planned, the points are checked on the FMU
+    files alone (``_beside_the_file``); a file that cannot be read to its instances has its
+    own problems said, not the axes'. Blamed on the file, the command line and the sweep
+    file, as each has problems (``_blame``). Returns (warnings, each once; units of the
+    parameter axes)."""
     doc, name, source = read_document(spec.scenario)
-    problems = spec.clashes()
+    clashes = spec.clashes()
     spec = spec.without_clashes()
     try:        # the file and the fixed overrides, before any axis
-        base = scenario_with_overrides(doc, name, source, strict_times, **spec.base_overrides())
+        base = scenario_with_overrides(doc, name, source, strict_times, label=_axis_label(spec),
+                                       **spec.base_overrides())
     except InputError as exc:
-        raise InputError(problems + exc.problems, exc.where or "sweep") from None
+        raise InputError(clashes + exc.problems, _blame(spec, source, clashes + exc.problems, [])) from None
     try:
         system = open_system(base, build=True)
     except InputError as exc:
-        axes = _axes_beside(spec, doc, name, source, strict_times, base, exc.problems)
-        where = exc.where or "sweep"
-        raise InputError(problems + exc.problems + axes, where if not axes or where == COMMAND_LINE
-                         else f"{where} and the axes") from None
-    with system:
-        per_point, warnings = _point_problems(spec, doc, name, source, strict_times, system.loaded)
-        units = _units(spec, system.loaded)
-    problems += _shared_once(per_point)
-    if problems:
-        raise InputError(problems, "sweep")
+        own, per_point, warnings, units = _beside_the_file(spec, doc, name, source, strict_times, base, exc.problems)
+    else:
+        with system:
+            per_point, warnings = _point_problems(spec, doc, name, source, strict_times, system.loaded)
+            units = _units(spec, system.loaded)
+        own = []
+    points = _shared_once(per_point) if per_point else []
+    if clashes or own or points:
+        raise InputError(clashes + own + points, _blame(spec, source, clashes + own, points))
     return list(dict.fromkeys(base.warnings + warnings)), units
 
 
@@ -177,18 +183,51 @@ def _point_problems(spec, doc, name, source, strict_times, loaded: dict) -> tupl
     return per_point, list(warnings)
 
 
-def _axes_beside(spec, doc, name, source, strict_times, base, known: list) -> list:
-    """The axes' problems beyond ``known``, those of ``base`` (the file and the fixed
-    overrides, which cannot be planned), checked on its FMU files alone; none where the
-    files cannot be opened (their problems are said already)."""
+def _beside_the_file(spec, doc, name, source, strict_times, base, known: list) -> tuple:
+    """(the base's problems that every point has, said once; the points' problems beyond
+    them; warnings; units) of a sweep whose base (the file with the fixed overrides) cannot
+    be planned, its problems ``known``: each point checked on the FMU files alone. A base
+    problem that an axis takes away at some point (a step size each point sets) is said
+    only for the points that have it. The base's problems as they are where its files
+    cannot be opened, or where it fails only in its planning (its clock, its memory)."""
     try:
         with opened_files(base) as loaded:
-            per_point, _ = _point_problems(spec, doc, name, source, strict_times, loaded)
+            checked = attribute(scenario_problems(base, loaded, CHECKS), base.origins)
+            per_point, warnings = _point_problems(spec, doc, name, source, strict_times, loaded)
+            units = _units(spec, loaded)
     except InputError:
-        return []
-    said = set(known)
-    return _shared_once([(where, [p for p in found if p not in said]) for where, found in per_point]) \
-        if per_point else []
+        return known, [], [], {}
+    if not checked or not per_point:
+        return known, per_point, warnings, units
+    everywhere = set.intersection(*({_unnoted(p) for p in found} for _, found in per_point))
+    own = [p for p in checked if _unnoted(p) in everywhere]
+    said = {_unnoted(p) for p in own}
+    return own, [(where, [p for p in found if _unnoted(p) not in said]) for where, found in per_point], \
+        warnings, units
+
+
+def _unnoted(problem: str) -> str:
+    """A problem without the note of the overrides it names ("... (g1 set by axis ...)"):
+    the same problem at every point, whatever each point's overrides are."""
+    return re.sub(r" \([^()]* set by [^()]*\)$", "", problem)
+
+
+def _blame(spec, source, own: list, points: list) -> str:
+    """Whose the problems are: the scenario file (its own), the command line (its options,
+    its axes, a clash), a sweep file (its axes, its stop time), as many as have some;
+    "sweep" where none is told apart."""
+    axes = {a.name: a.origin for a in spec.axes}
+    whose = []
+    for p in own:
+        m = re.match(r"stop_time = .* in (.+?): ", p)
+        whose.append(m.group(1) if m else COMMAND_LINE if p.startswith(("--", "axis ")) else str(source))
+    for p in points:
+        named = [origin for axis, origin in axes.items() if f"axis {axis}" in p]
+        whose += named or [str(source)]
+    shown = [f"the {p}" if i and p == COMMAND_LINE else p for i, p in enumerate(dict.fromkeys(whose))]
+    if not shown:
+        return "sweep"
+    return shown[0] if len(shown) == 1 else ", ".join(shown[:-1]) + " and " + shown[-1]
 
 
 def run_sweep(spec: SweepSpec, out: Path, workers: int | None = None, scheduler: str | None = None,

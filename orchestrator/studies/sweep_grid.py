@@ -25,8 +25,10 @@ from fractions import Fraction
 from pathlib import Path
 
 from ..cosim.errors import InputError
+from ..cosim.overrides import COMMAND_LINE
 from ..cosim.scenario import closest, parse_toml
 from ..cosim.timebase import read_time
+from ..pipo.builtin import builtin_hint
 
 TIME_KINDS = {"step", "delay", "stop_time"}
 TIME_KEYS = {"jitter", "offset"}          # instance keys that are times
@@ -40,6 +42,7 @@ class Axis:
     kind: str       # "step", "delay", "set", "instance", "stop_time", "algorithm"
     target: str     # instance, connection key or "instance.variable"
     values: tuple
+    origin: str = field(default=COMMAND_LINE, compare=False)    # where it was given: a sweep file's path
 
     @property
     def column(self) -> str:
@@ -68,6 +71,9 @@ def _range(text: str, where: str, time: bool, period: bool) -> tuple:
     if count < 1:
         raise InputError(f"{where}: COUNT must be >= 1, got {count}")
     start, stop = _exact(a, where, time, period), _exact(b, where, time, period)
+    if count == 1 and start != stop:
+        raise InputError(f"{where}: {text!r} has COUNT 1, which is START alone: give COUNT >= 2 to reach STOP, "
+                         "or a single value")
     values = [start + (stop - start) * k / (count - 1) for k in range(count)] if count > 1 else [start]
     if time:
         return tuple(values)
@@ -117,11 +123,17 @@ def _kind(name: str, where: str) -> tuple:
     return "set", name
 
 
-def parse_axis(name: str, values, where: str) -> Axis:
+def parse_axis(name: str, values, where: str, origin: str = COMMAND_LINE) -> Axis:
+    """An axis and its values (each once: a value given twice would run its points twice)."""
     name = str(name).strip()
     kind, target = _kind(name, where)
     probe = Axis(name, kind, target, ())
-    return Axis(name, kind, target, parse_values(values, where, probe.is_time, kind == "step"))
+    parsed = parse_values(values, where, probe.is_time, kind == "step")
+    twice = [display(v) for i, v in enumerate(parsed) if v in parsed[:i]]
+    if twice:
+        raise InputError(f"{where}: {', '.join(dict.fromkeys(twice))} given more than once: each point would run "
+                         "twice")
+    return Axis(name, kind, target, parsed, origin)
 
 
 def json_value(v):
@@ -154,6 +166,7 @@ class SweepSpec:
     axes: list
     stop_time: object = None
     fixed: dict = field(default_factory=dict)    # overrides for every point: set, steps, delays, instance_keys
+    stop_origin: str = COMMAND_LINE              # where the stop time was given: a sweep file's path
 
     def points(self) -> list:
         return list(itertools.product(*[a.values for a in self.axes]))
@@ -235,14 +248,24 @@ def read_sweep_file(path) -> SweepSpec:
         raw = {}
     for name, values in raw.items():
         try:
-            axes.append(parse_axis(name, values, f"axes.{name}"))
+            axes.append(parse_axis(name, values, f"axes.{name}", str(p)))
         except InputError as exc:
             problems.extend(exc.problems)
     scenario = doc.get("scenario", "sdof-paper")
     if not isinstance(scenario, str):
         problems.append(f"scenario: expected a name or path, got {scenario!r}")
+    elif _is_path(scenario):          # read from the sweep file's folder, as a scenario reads its FMUs
+        scenario = str(p.parent / scenario)
+        if not Path(scenario).is_file():
+            hint = builtin_hint(Path(scenario))
+            problems.append(f"scenario: {doc['scenario']!r} is not in {p.parent}/ (a path is read from the sweep "
+                            f"file's folder{'; ' + hint if hint else ''})")
     if problems:
         raise InputError(problems, str(p))
-    if not Path(scenario).is_absolute() and (p.parent / scenario).is_file():
-        scenario = str(p.parent / scenario)
-    return SweepSpec(scenario, axes, doc.get("stop_time"))
+    stop = doc.get("stop_time")
+    return SweepSpec(scenario, axes, stop, stop_origin=str(p) if stop is not None else COMMAND_LINE)
+
+
+def _is_path(scenario: str) -> bool:
+    """Whether a sweep file's ``scenario`` names a file (a built-in scenario is a bare name)."""
+    return Path(scenario).suffix.lower() in (".toml", ".ssp", ".ssd") or "/" in scenario
