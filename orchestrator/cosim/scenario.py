@@ -29,6 +29,7 @@ from .errors import InputError
 from .expectations import ENTRY_KEYS, parse_entry
 from .timebase import (DEFAULT_RESOLUTION, clock_for, describe, off_grid, read_time,
                        simple_fraction)
+from .units import quantity
 
 class Algorithm(str, Enum):
     JACOBI = "jacobi"
@@ -435,6 +436,15 @@ def _check_parameters(ck: _Checker, params: dict, where: str) -> None:
             ck.problems.append(f"{where}.parameters.{pname}: {value!r} is not a finite number")
 
 
+def _typed_quantity(value) -> bool:
+    """Whether ``value`` is text of a number with its unit ('5 mm', '20 %'): read against
+    the variable's unit once the FMUs are open (``typed_values``)."""
+    try:
+        return isinstance(value, str) and quantity(value) is not None
+    except ValueError:
+        return True             # past a float's range: said by typed_values, with its place
+
+
 def _order(ck: _Checker, sim: dict, raw_instances: dict) -> list:
     """[simulation] order: every instance exactly once, or empty."""
     names, before = list(raw_instances), len(ck.problems)
@@ -473,8 +483,9 @@ def _events(ck: _Checker, doc: dict, raw_instances: dict, stop) -> list:
             ck.problems.append(f"{w}.set: sets nothing")
         for target, value in sets.items():
             port = ck.port(target, f"{w}.set", raw_instances)
-            if not isinstance(value, (bool, int, float)):
-                ck.problems.append(f"{w}.set.{target}: expected a number or boolean, got {value!r}")
+            if not isinstance(value, (bool, int, float)) and not _typed_quantity(value):
+                ck.problems.append(f"{w}.set.{target}: expected a number, a quantity such as '5 mm', or a boolean, "
+                                   f"got {value!r}")
             elif port and t is not None:
                 events.append(Event(t, port, value, duration, number))
         if stop is not None and t is not None and t > stop:

@@ -18,6 +18,7 @@ from .fmu_access import install_pythonfmu_guard, open_fmu, port_order
 from .loopdelay import loop_delay
 from .scenario import Algorithm, Scenario, closest, match_signals
 from .timebase import TimeBase
+from .typed_values import resolve_quantities
 
 EXCHANGED = ("Real", "Integer", "Enumeration", "Boolean")   # recorded and connectable; String is neither
 
@@ -229,14 +230,17 @@ def connected_inputs(scn: Scenario, loaded: dict, name: str) -> list:
 
 def scenario_problems(scn: Scenario, loaded: dict, checks=()) -> list:
     """Every problem of a scenario against its opened FMUs (``loaded``): those found when it
-    was read (``deferred_problems``), the caller's ``checks``, then the port checks."""
-    problems = list(scn.deferred_problems)
+    was read (``deferred_problems``), its values typed with a unit (converted in place,
+    ``typed_values``), the caller's ``checks``, then the port checks."""
+    typed = resolve_quantities(scn, loaded)            # "5 mm" read before any check reads it
+    problems = list(scn.deferred_problems) + typed
     for check in checks:
         problems.extend(check(scn, loaded))
+    said = {p.split(":", 1)[0] for p in typed}       # a typed value that does not convert: not also its type
     try:
         check_system(scn, loaded)
     except InputError as exc:
-        problems.extend(exc.problems)
+        problems.extend(p for p in exc.problems if p.split(":", 1)[0] not in said)
     return problems
 
 
