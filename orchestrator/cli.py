@@ -17,7 +17,7 @@ import time
 import traceback
 from pathlib import Path
 
-from .cosim.errors import InputError, PipoError
+from .cosim.errors import COMMAND_LINE, InputError, PipoError
 from .cosim.results import RECORD
 
 
@@ -48,7 +48,6 @@ def _overrides(args, problems: list | None = None) -> dict:
                output_variables=getattr(args, "output_variables", None),
                analysis_start=getattr(args, "analysis_start", None))
     if problems is None and own:
-        from .cosim.overrides import COMMAND_LINE
         raise InputError([f"{label}: {problem}" for label, problem in own], COMMAND_LINE)
     if problems is not None:
         problems.extend(own)
@@ -68,9 +67,9 @@ def _load(args):
         own += _unread_option_problems(args, exc)
         if not own:
             raise
-        from .cosim.overrides import COMMAND_LINE, blamed
+        from .cosim.overrides import with_command_line
         raise InputError([f"{label}: {problem}" for label, problem in own] + exc.problems,
-                         blamed(exc.where, exc.where != COMMAND_LINE, True)) from None
+                         with_command_line(exc.where)) from None
     for label, problem in own:
         scn.origins[label] = label            # the command line's, not the file's
         scn.deferred_problems.append(f"{label}: {problem}")
@@ -90,6 +89,10 @@ def _option_problems(args) -> list:
         own.append((f"--record {record}", f"{record!r} is not one of {kinds}{closest(record, RECORD)}"))
     if getattr(args, "warn_damping", None) is not None and _damping_threshold(args) is None:
         own.append((f"--warn-damping {args.warn_damping}", "expected a damping ratio from 0 to 1: 0.05 or '5 %'"))
+    if args.command == "tune":
+        limits: list = []
+        _tune_limits(args, limits)
+        own += [tuple(p.split(": ", 1)) for p in limits]
     return own
 
 
@@ -141,7 +144,8 @@ def describe(system) -> str:
              f"  clock: {system.tb.ticks_per_second} ticks per second", "instances:"]
     for name, inst in scn.instances.items():
         rate = 1 / inst.step_size
-        lines.append(f"  {name:<12} {inst.fmu:<16} step {_fmt_time(inst.step_size)} ({float(rate):g} Hz, "
+        shown = Path(inst.fmu).name if Path(inst.fmu).is_absolute() else inst.fmu    # an archive's: its name
+        lines.append(f"  {name:<12} {shown:<16} step {_fmt_time(inst.step_size)} ({float(rate):g} Hz, "
                      f"exactly {inst.step_size} s)" + (f", offset {_fmt_time(inst.offset)}" if inst.offset else "")
                      + (f", jitter +-{_fmt_time(inst.jitter)} (seed {inst.jitter_seed}, in clock ticks)" if inst.jitter else ""))
         lines += [f"      {line}" for line in parameter_lines(system.loaded[name], inst.parameters)]
@@ -179,12 +183,12 @@ def writable(path, option: str, folder: bool = True) -> Path:
     check fails; a file's folder stays (its writer expects it)."""
     path = Path(path)
     if not folder and path.is_dir():
-        raise InputError(f"{option} {path}: is a folder: give a file's name ({path / 'NAME'})")
+        raise InputError(f"{option} {path}: is a folder: give a file's name ({path / 'NAME'})", COMMAND_LINE)
     target = path if folder else path.parent
     made = [p for p in [target, *target.parents] if not p.exists()]
     blocking = next((p for p in [target, *target.parents] if p.exists() and not p.is_dir()), None)
     if blocking is not None:      # a file where a folder must be: say which
-        raise InputError(f"{option} {path}: cannot write there ({blocking} is a file, not a folder)")
+        raise InputError(f"{option} {path}: cannot write there ({blocking} is a file, not a folder)", COMMAND_LINE)
     try:
         target.mkdir(parents=True, exist_ok=True)
         if not target.is_dir():
@@ -198,7 +202,7 @@ def writable(path, option: str, folder: bool = True) -> Path:
         reason = exc.strerror or str(exc)
         if exc.strerror and exc.filename and ".pipo-cosim-probe-" not in str(exc.filename):
             reason = f"{exc.strerror}: {exc.filename}"
-        raise InputError(f"{option} {path}: cannot write there ({reason})") from None
+        raise InputError(f"{option} {path}: cannot write there ({reason})", COMMAND_LINE) from None
     if folder:                    # an output folder is made again by the command's first write
         _remove_folders(made)
     return path
@@ -319,9 +323,9 @@ def cmd_tune(args) -> int:
     from .api import System
     from .pipo.tune import Constraints
     from .pipo.tune_scenario import tune_command
-    constraints = Constraints(*_tune_limits(args), omega=args.tune_omega)
-    scn = _load(args)
+    scn = _load(args)          # its limits' problems among the scenario's (``_option_problems``)
     with System(scn, log=print) as system, _said_if_stopped(args.write):
+        constraints = Constraints(*_tune_limits(args), omega=args.tune_omega)
         lines, written = tune_command(system, constraints, writable(args.write, "--write", folder=False) if args.write
                                       else None,
                                       not args.no_confirm, args.bound)
@@ -347,33 +351,35 @@ def _said_if_stopped(written):
         raise
 
 
-def _tune_limits(args) -> tuple:
-    """(gain margin factor, delay margin s, stroke m or None) of ``tune``'s options; one
-    InputError naming every option that is wrong."""
+def _tune_limits(args, problems: list | None = None) -> tuple:
+    """(gain margin factor, delay margin s, stroke m or None) of ``tune``'s options; the
+    problems of those that are wrong appended to ``problems`` ("option as typed: problem"),
+    else raised at once, in one InputError."""
     from .cosim.timebase import read_time
     from .cosim.units import in_unit
-    problems, factor, delay, stroke = [], None, None, None
+    own, factor, delay, stroke = [], None, None, None
     try:
         factor = float(args.min_gain_margin)
         if not factor >= 1.0 or not math.isfinite(factor):
             raise ValueError
     except ValueError:
-        problems.append(f"--min-gain-margin {args.min_gain_margin}: expected a factor of at least 1 (2: the gains "
+        own.append(f"--min-gain-margin {args.min_gain_margin}: expected a factor of at least 1 (2: the gains "
                         "may be doubled and halved)")
     try:
         delay = float(read_time(args.min_delay_margin, f"--min-delay-margin {args.min_delay_margin}", period=False).value)
         if delay < 0:
-            problems.append(f"--min-delay-margin {args.min_delay_margin}: must be >= 0 s")
+            own.append(f"--min-delay-margin {args.min_delay_margin}: must be >= 0 s")
     except ValueError as exc:
-        problems.append(str(exc))
+        own.append(str(exc))
     if args.max_stroke is not None:
         stroke = in_unit(args.max_stroke, "m")      # '5 mm', '0.005' (m)
         if stroke is None or not stroke > 0:
-            problems.append(f"--max-stroke {args.max_stroke}: expected a length above 0, in m or with its unit "
+            own.append(f"--max-stroke {args.max_stroke}: expected a length above 0, in m or with its unit "
                             "('5 mm', '0.005 m')")
-    if problems:
-        from .cosim.overrides import COMMAND_LINE
-        raise InputError(problems, COMMAND_LINE)
+    if problems is not None:
+        problems.extend(own)
+    elif own:
+        raise InputError(own, COMMAND_LINE)
     return factor, delay, stroke
 
 
@@ -461,6 +467,7 @@ def _run(args, phases) -> int:
     helper = None
     try:
         with phases.phase("setup"):
+            _check_plot(args, system)
             print(describe(system))
             # the helper process, forked before any FMU is instantiated: the theory and the
             # references while the loop runs (not under --isolate, whose run is in a process of
@@ -473,6 +480,19 @@ def _run(args, phases) -> int:
             helper.close()
         with phases.phase("setup"):
             system.close()
+
+
+def _check_plot(args, system) -> None:
+    """``--plot`` patterns that match no signal the run records, refused before it runs."""
+    if not args.plot or args.no_plot:
+        return
+    from .cosim.scenario import closest, match_signals
+    from .cosim.system import recorded_signals
+    recorded = recorded_signals(system.scn, system.loaded)
+    _, unmatched = match_signals(recorded, args.plot)
+    if unmatched:
+        raise InputError([f"--plot {p}: matches no recorded signal{closest(p, recorded)}" for p in unmatched],
+                         COMMAND_LINE)
 
 
 def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
@@ -576,8 +596,10 @@ def _print_pipo_summary(s: dict, scn) -> None:
     ref = s.get("reference") or {}
     if not s.get("forced"):       # a forced response has no free decay: its floors and x1/xg instead
         ref_damping = "grows (the continuous loop is unstable)" if ref.get("grows") else num(ref.get("damping_ratio"))
-        print(f"damping ratio  {num(s['damping_ratio'])}   (decrement of {scn.analysis_signal} as co-simulated; the "
-              f"continuous reference, ideal actuator: {ref_damping})")
+        why = (s.get("analysis") or {}).get("method", "") if s.get("damping_ratio") is None else ""
+        shown = num(s["damping_ratio"]) + (f" ({why.split(': ', 1)[-1]})" if ": " in why else "")
+        print(f"damping ratio  {shown}   (decrement of {scn.analysis_signal} as co-simulated; the continuous "
+              f"reference, ideal actuator: {ref_damping})")
         fit = s.get("modal_fit") or {}
         shown = [m for m in fit.get("modes", []) if m["share"] >= 0.005][:4]   # a share that rounds to 0 %: noise
         modes = ", ".join(f"{m['damping_ratio']:.4f} at {m['frequency_hz']:.3f} Hz ({m['share']:.0%})" for m in shown)
@@ -644,10 +666,30 @@ def cmd_paper(args) -> int:
     return 0
 
 
+def _sweep_spec(args):
+    """The sweep of the command's options; an item of them that is not KEY=VALUE is said
+    with every problem of the sweep (``check_spec``), not alone."""
+    from .cosim.overrides import with_command_line
+    from .studies.sweep import check_spec, spec_from_options
+    own: list = []
+    fixed = _overrides(args, own)
+    said = [f"{label}: {problem}" for label, problem in own]
+    try:
+        spec = spec_from_options(args.scenario, args.file, args.grid, fixed.pop("stop_time"), fixed)
+        if said:
+            check_spec(spec, args.strict_times)
+    except InputError as exc:
+        if not said:
+            raise
+        raise InputError(said + exc.problems, with_command_line(exc.where)) from None
+    if said:
+        raise InputError(said, COMMAND_LINE)
+    return spec
+
+
 def cmd_sweep(args) -> int:
-    from .studies.sweep import run_sweep, spec_from_options
-    fixed = _overrides(args)
-    spec = spec_from_options(args.scenario, args.file, args.grid, fixed.pop("stop_time"), fixed)
+    from .studies.sweep import run_sweep
+    spec = _sweep_spec(args)
     out = writable(args.out or Path("runs") / f"sweep-{Path(spec.scenario).stem}-{_dt.datetime.now():%Y%m%d-%H%M%S}",
                    "--out")
     try:
@@ -988,12 +1030,13 @@ def _refuse_word_problems(args) -> None:
     """Raise the problems of the words typed (``cli_words.read_words``) with every other
     problem of the command's input, found as the command would before its work
     (``_input_check``): a scenario's against its FMUs, a sweep's points, the test files."""
-    from .cosim.overrides import COMMAND_LINE, blamed
+    from .cosim.overrides import with_command_line
     said = [f"{label}: {problem}" for label, problem in args.word_problems]
     try:
         _input_check(args)
     except InputError as exc:
-        raise InputError(said + exc.problems, blamed(exc.where, exc.where != COMMAND_LINE, True)) from None
+        where = None if exc.where == args.command else exc.where    # 'test': its problems name their files
+        raise InputError(said + exc.problems, with_command_line(where)) from None
     raise InputError(said, COMMAND_LINE)
 
 
@@ -1003,9 +1046,8 @@ def _input_check(args) -> None:
         from .api import System
         System(_load(args)).close()
     elif args.command == "sweep":
-        from .studies.sweep import check_spec, spec_from_options
-        fixed = _overrides(args)
-        check_spec(spec_from_options(args.scenario, args.file, args.grid, fixed.pop("stop_time"), fixed))
+        from .studies.sweep import check_spec
+        check_spec(_sweep_spec(args), args.strict_times)
     elif args.command == "test":
         from .studies.scenario_tests import check_targets, find_targets
         found, unread = find_targets(args.paths, None)

@@ -44,7 +44,10 @@ def read_words(parser: argparse.ArgumentParser, words: list) -> tuple:
     start = words.index(command) + 1
     reader = _Reader(takes, words[start:])
     reader.read()
-    return words[:start] + reader.moved + reader.kept, reader.problems + reader.repeated()
+    optional = any(a.dest == "scenario" and a.nargs == "?" for a in sub.choices[command]._actions)
+    if len(reader.moved) == 1 and optional and not reader.bare:     # the scenario's place is empty: it is the scenario
+        return words[:start] + reader.moved + reader.kept, reader.problems + reader.repeated()
+    return words[:start] + reader.as_typed, reader.problems + reader.repeated()
 
 
 class _Reader:
@@ -52,8 +55,10 @@ class _Reader:
 
     def __init__(self, takes: dict, rest: list):
         self.takes, self.rest, self.i = takes, rest, 0
-        self.kept, self.moved, self.problems, self.given = [], [], [], {}
-        self.many = False          # the words being read are the values of an option that takes several
+        self.kept, self.problems, self.given = [], [], {}
+        self.moved, self.as_typed = [], []   # a scenario file among an option's values; the words with it in place
+        self.bare = []              # words that are no option's value: positional arguments
+        self.many = False           # the words being read are the values of an option that takes several
 
     def read(self) -> None:
         while self.i < len(self.rest):
@@ -61,28 +66,60 @@ class _Reader:
             self.i += 1
             if word == "--":                   # what follows is argparse's to read as values
                 self.kept += self.rest[self.i - 1:]
+                self.as_typed += self.rest[self.i - 1:]
                 return
-            if word in self.takes:
-                self._option(word, self.takes[word])
+            if word in self.takes or word.partition("=")[0] in self.takes and "=" in word:
+                self._option(word)
+                continue
+            self.many = self.many and not option_like(word)
+            if self.many and word.lower().endswith(SCENARIO_SUFFIXES):
+                self.moved.append(word)
             else:
-                self.many = self.many and not option_like(word)
-                (self.moved if self.many and word.lower().endswith(SCENARIO_SUFFIXES) else self.kept).append(word)
+                self.kept.append(word)
+                if not self.many and not option_like(word):
+                    self.bare.append(word)
+            self.as_typed.append(word)
 
-    def _option(self, word: str, action) -> None:
+    def _option(self, word: str) -> None:
+        """An option and its value: ``--opt VALUE`` or ``--opt=VALUE``."""
+        if "=" in word and word not in self.takes:
+            word, _, value = word.partition("=")
+            self._took(word, self.takes[word], value, [f"{word}={value}"])
+            return
+        action = self.takes[word]
         value = self.rest[self.i] if self.i < len(self.rest) else None
         if value is None or option_like(value) and not (action.nargs is None and _SIGNED.match(value)):
             self.problems.append((word, f"expected a value, {action.metavar or action.dest.upper()}"))
             return
         self.i += 1
-        self.many = action.nargs == "+"
-        if "=" in (action.metavar or "") and self.i < len(self.rest) and self.rest[self.i].startswith("="):
-            spaced = self.rest[self.i:self.i + 2] if self.rest[self.i] == "=" else self.rest[self.i:self.i + 1]
-            self.problems.append((f"{word} {value} {' '.join(spaced)}", "KEY=VALUE is one word: no spaces around '='"))
-            self.i += len(spaced)
+        if self._spaced(word, action, value):
             return
-        self.kept += [f"{word}={value}"] if option_like(value) else [word, value]
+        self._took(word, action, value, [f"{word}={value}"] if option_like(value) else [word, value])
+
+    def _took(self, word: str, action, value: str, typed: list) -> None:
+        self.many = action.nargs == "+"
+        self.kept += typed
+        self.as_typed += typed
         if isinstance(action, argparse._StoreAction) and action.nargs is None:
             self.given.setdefault(word, []).append(value)
+
+    def _spaced(self, word: str, action, value: str) -> bool:
+        """Whether ``KEY = VALUE`` (or ``KEY= VALUE``, ``KEY =VALUE``) was typed after an
+        option of KEY=VALUE items: said, and its words left out."""
+        if "=" not in (action.metavar or ""):
+            return False
+        after = self.rest[self.i:self.i + 2]
+        if value.endswith("=") and after and not option_like(after[0]):
+            spaced = after[:1]                                      # 'KEY= VALUE'
+        elif after and after[0] == "=":
+            spaced = after[:2] if len(after) > 1 and not option_like(after[1]) else after[:1]     # 'KEY = VALUE'
+        elif after and after[0].startswith("="):
+            spaced = after[:1]                                      # 'KEY =VALUE'
+        else:
+            return False
+        self.problems.append((f"{word} {value} {' '.join(spaced)}", "KEY=VALUE is one word: no spaces around '='"))
+        self.i += len(spaced)
+        return True
 
     def repeated(self) -> list:
         """(option, problem) of an option that takes one value, given it twice with two."""

@@ -161,9 +161,9 @@ def test_an_option_given_no_value_is_said_with_every_other_problem(fmu_dir, tmp_
     assert main(["sweep", str(path), "--grid", "controller.g1=0.1", "--workers"]) == 2      # a sweep's file checked
     assert _err_line(capsys) == (f"pipo-cosim: error: {path} and the command line: 2 problems: --workers: expected "
                                  f"a value, WORKERS; {said}")
-    assert main(["test", str(path), "--workers"]) == 2                                       # and a test's
-    assert _err_line(capsys) == (f"pipo-cosim: error: test and the command line: 2 problems: --workers: expected a "
-                                 f"value, WORKERS; {path}: {said}")
+    assert main(["test", str(path), "--workers"]) == 2                   # and a test's, each named by its file
+    assert _err_line(capsys) == (f"pipo-cosim: error: command line: 2 problems: --workers: expected a value, WORKERS; "
+                                 f"{path}: {said}")
     with pytest.raises(SystemExit):                              # beside a word not taken: in argparse's line
         main(["show", str(path), "--stop-time", "--bogus"])
     assert capsys.readouterr().err.strip().splitlines()[-1].endswith(
@@ -192,10 +192,14 @@ def test_items_not_key_value_and_options_given_twice_join_the_other_problems(fmu
                     "--delay plant.x2->controller.x=10ms: no connection from 'plant.x2' to 'controller.x': "
                     "'controller.x' is connected from 'plant.x1'"):
         assert problem in line
-    assert main(["show", "--set", "controller.g1", "=", "0.2", "--set", "controller.g2", "=0.1"]) == 2
-    assert _err_line(capsys) == ("pipo-cosim: error: command line: 2 problems: --set controller.g1 = 0.2: KEY=VALUE "
-                                 "is one word: no spaces around '='; --set controller.g2 =0.1: KEY=VALUE is one "
-                                 "word: no spaces around '='")
+    assert main(["show", "--set", "controller.g1", "=", "0.2", "--set", "controller.g2", "=0.1", "--set",
+                 "controller.g3=", "0", "--set", "controller.g4", "=", "--stop-time=1", "--stop-time=2"]) == 2
+    spaced = "KEY=VALUE is one word: no spaces around '='"
+    assert _err_line(capsys) == (f"pipo-cosim: error: command line: 5 problems: --set controller.g1 = 0.2: {spaced}; "
+                                 f"--set controller.g2 =0.1: {spaced}; --set controller.g3= 0: {spaced}; --set "
+                                 f"controller.g4 =: {spaced}; --stop-time: given more than once (1, 2): give it once")
+    assert main(["show", "--set", "controller.g2=0.5", "--set", "controller.omega2=abc"]) == 2    # no stand-in said
+    assert _err_line(capsys) == "pipo-cosim: error: command line: --set controller.omega2=abc: expected a Real, got 'abc'"
 
 
 def test_a_misspelt_order_or_a_value_of_the_wrong_type_hides_no_other_problem(fmu_dir, tmp_path, capsys):
@@ -223,6 +227,28 @@ def test_a_misspelt_order_or_a_value_of_the_wrong_type_hides_no_other_problem(fm
         assert problem in line
 
 
+def test_an_archive_after_an_options_values_is_not_taken_for_the_scenario(fmu_dir, tmp_path, capsys):
+    """export-ssp's OUT.ssp after --output-variables is one more pattern to argparse, and
+    no scenario: the scenario file is left as it is, and argparse says what is missing."""
+    path = tmp_path / "mine.toml"
+    text = open(load_scenario("sdof-paper").source).read()
+    path.write_text(text)
+    with pytest.raises(SystemExit):
+        main(["export-ssp", str(path), "--output-variables", "plant.*", str(tmp_path / "out.ssp")])
+    assert "the following arguments are required: OUT.ssp" in capsys.readouterr().err
+    assert path.read_text() == text
+
+
+def test_tunes_limits_are_said_with_the_files_problems(fmu_dir, tmp_path, capsys):
+    path = tmp_path / "mine.toml"
+    path.write_text(open(load_scenario("sdof-paper").source).read().replace("stop_time = 10.0", "stop_tme = 10.0"))
+    assert main(["tune", str(path), "--max-stroke", "abc", "--write"]) == 2
+    assert _err_line(capsys) == (
+        f"pipo-cosim: error: {path} and the command line: 3 problems: --write: expected a value, PATH; [simulation]: "
+        "unknown key 'stop_tme' (did you mean 'stop_time'?); --max-stroke abc: expected a length above 0, in m or "
+        "with its unit ('5 mm', '0.005 m')")
+
+
 def test_a_problem_of_the_files_key_and_an_overrides_value_blames_both(fmu_dir, tmp_path, capsys):
     """A time to read from (the file's) at or past the stop time (--stop-time's)."""
     path = tmp_path / "mine.toml"
@@ -237,11 +263,11 @@ def test_an_output_file_that_is_a_folder_is_refused_before_the_run(fmu_dir, tmp_
     folder = tmp_path / "there"
     folder.mkdir()
     assert main(["run", "--stop-time", "0.05", "--save-golden", str(folder), "--out", str(tmp_path / "o")]) == 2
-    assert _err_line(capsys) == f"pipo-cosim: error: --save-golden {folder}: is a folder: give a file's name " \
+    assert _err_line(capsys) == f"pipo-cosim: error: command line: --save-golden {folder}: is a folder: give a file's name " \
                                 f"({folder / 'NAME'})"
     assert not (tmp_path / "o").exists()
     assert main(["test", "sdof-paper", "--junit", str(folder)]) == 2
-    assert _err_line(capsys) == f"pipo-cosim: error: --junit {folder}: is a folder: give a file's name " \
+    assert _err_line(capsys) == f"pipo-cosim: error: command line: --junit {folder}: is a folder: give a file's name " \
                                 f"({folder / 'NAME'})"
 
 
@@ -252,6 +278,10 @@ def test_a_scenario_after_an_options_several_values_is_the_scenario(fmu_dir, tmp
     assert main(["run", "--plot", "plant.x1", str(path), "--stop-time", "0.05", "--out", str(tmp_path / "o")]) == 0
     assert json.loads((tmp_path / "o" / "summary.json").read_text())["scenario"] == "mine"
     assert "no recorded signal matches" not in capsys.readouterr().err
+    assert main(["run", "--plot", "plant.x9", "actuator.*", "--out", str(tmp_path / "p")]) == 2     # before the run
+    assert _err_line(capsys) == ("pipo-cosim: error: command line: --plot plant.x9: matches no recorded signal (did "
+                                 "you mean 'plant.x1'?)")
+    assert not (tmp_path / "p").exists()
 
 
 def test_warn_damping_takes_a_ratio_or_a_percentage(fmu_dir, tmp_path, capsys):
@@ -377,7 +407,7 @@ def test_crosscheck_and_sweep_help_say_what_the_readme_says(capsys):
 def test_a_missing_sweep_file_lists_the_built_in_ones(capsys):
     builtin = ", ".join(sorted(p.stem for p in SWEEP_DIR.glob("*.toml")))
     assert main(["sweep", "--file", "nosuch"]) == 2
-    assert _err_line(capsys) == (f"pipo-cosim: error: sweep: --file nosuch: no such file, and no built-in sweep of "
+    assert _err_line(capsys) == (f"pipo-cosim: error: command line: --file nosuch: no such file, and no built-in sweep of "
                                  f"that name; built-in sweeps: {builtin}")
 
 

@@ -271,6 +271,10 @@ approx = 0.1
 [[expect]]
 what = "damping_ratio"
 max = "0.1 0.2"
+[[expect]]
+what = "golden"
+file = "g.csv"
+tolerances = { "plant.*" = { rtool = 1e-6 } }
 """), "bad")
     with pytest.raises(InputError) as err:
         scenario_from_dict(doc, "bad")
@@ -282,6 +286,7 @@ max = "0.1 0.2"
     assert "expect[4].min: a golden comparison takes file" in text
     assert "expect[5]: approx needs a tolerance" in text
     assert "expect[6].max: '0.1 0.2' is not a measure" in text         # neither a quantity nor a measure
+    assert "expect[7].tolerances.plant.*: unknown key 'rtool' (did you mean 'rtol'?)" in text
 
 
 # ------------------------------------------------------------------ golden results

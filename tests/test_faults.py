@@ -156,6 +156,9 @@ def broken_fmus(fmu_paths, folder: Path) -> dict:
             good, folder / "me-only.fmu",
             edit=lambda t: t.replace("<CoSimulation", "<ModelExchange").replace("</CoSimulation>", "</ModelExchange>"))),
         "no-binary.fmu": ("no binary for this platform", _rewrite(good, folder / "no-binary.fmu", drop=(binary,))),
+        "wrong-id.fmu": ("binaries/linux64/ holds IdealActuator.so, not Foo.so", _rewrite(
+            good, folder / "wrong-id.fmu", edit=lambda t: t.replace('modelIdentifier="IdealActuator"',
+                                                                    'modelIdentifier="Foo"'))),
         "slip.fmu": ("outside the extraction folder", _rewrite(good, folder / "slip.fmu",
                                                                add={"../../pipo-escaped.txt": "x"})),
         "absolute.fmu": ("outside the extraction folder", _rewrite(good, folder / "absolute.fmu",
@@ -185,6 +188,33 @@ def test_broken_fmus_are_refused_and_nothing_escapes(fmu_paths, tmp_path, capsys
     assert not (tmp_path / "pipo-escaped.txt").exists()
 
 
+def test_an_actuator_swapped_in_is_told_what_does_not_fit(fmu_paths, fmu_dir, tmp_path, capsys):
+    """Another tool's actuators, made from the servo: one the analysis has no model of (a
+    warning: the theory takes it as ideal), one whose u_cmd is in mm (refused: the master
+    passes values as they are), one whose u is named pos (the outputs no connection names)."""
+    servo = fmu_paths["ServoActuator"]
+    vendor = _rewrite(servo, tmp_path / "Vendor.fmu",
+                      edit=lambda t: t.replace('modelName="ServoActuator"', 'modelName="VendorServo"'))
+    assert main(["run", str(scenario(tmp_path, actuator=str(vendor), name="v.toml", stop=0.05)),
+                 "--out", str(tmp_path / "v")]) == 0
+    assert ("warning: instances.actuator: the linear analysis has no model of VendorServo (only of ServoActuator "
+            "and IdealActuator): the theory, its verdict and the continuous reference take it as ideal (u = u_cmd)"
+            ) in capsys.readouterr().err
+
+    def in_mm(text):
+        at = text.index("<Real", text.index('name="u_cmd"'))
+        return text[:at] + '<Real unit="mm"' + text[at + len("<Real"):]
+    mm = _rewrite(servo, tmp_path / "Mm.fmu", edit=in_mm)
+    assert main(["show", str(scenario(tmp_path, actuator=str(mm), name="mm.toml"))]) == 2
+    assert "'controller.u_cmd' is in m and 'actuator.u_cmd' in mm: the master passes values as they are (no unit " \
+           "conversion), so both ends need the same unit" in one_error_line(capsys)
+    renamed = _rewrite(servo, tmp_path / "Pos.fmu", edit=lambda t: t.replace('name="u"', 'name="pos"'))
+    assert main(["show", str(scenario(tmp_path, actuator=str(renamed), name="pos.toml"))]) == 2
+    assert "'actuator' (ServoActuator) has no variable 'u' (its outputs that no connection names: pos)" \
+        in one_error_line(capsys)
+
+
+# ------------------------------------------------------------------ the system
 # ------------------------------------------------------------------ the system
 
 def test_bad_connections_are_reported_together_with_closest_names(fmu_dir, tmp_path, private_tmp):
@@ -471,7 +501,7 @@ def test_an_output_that_cannot_be_written_is_refused_before_the_work(fmu_dir, tm
     monkeypatch.setattr(study, "cosim_run", lambda *a, **k: pytest.fail("a run started"))
     assert main([a.format(blocked=blocked) for a in args]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err[-1].startswith(f"pipo-cosim: error: {option} {blocked}/") and "cannot write there" in err[-1]
+    assert err[-1].startswith(f"pipo-cosim: error: command line: {option} {blocked}/") and "cannot write there" in err[-1]
     assert "Traceback" not in "\n".join(err)
 
 

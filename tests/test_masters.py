@@ -58,6 +58,30 @@ def test_ssp_round_trip_gives_the_same_run(fmu_dir, tmp_path):
         assert np.array_equal(direct[name], again[name])
 
 
+def test_two_fmu_files_of_one_name_stay_two_in_the_archive(fmu_dir, tmp_path):
+    """A servo copied under the ideal actuator's file name, beside the built one: each
+    keeps its own file in the archive, and the archive runs as the file does, bit for bit."""
+    from orchestrator.pipo.builtin import SCENARIO_DIR
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "IdealActuator.fmu").write_bytes((Path(fmu_dir) / "ServoActuator.fmu").read_bytes())
+    path = tmp_path / "two.toml"
+    path.write_text((SCENARIO_DIR / "sdof-paper.toml").read_text().split("# Expectations")[0].replace(
+        'fmu = "IdealActuator"', 'fmu = "sub/IdealActuator.fmu"\nparameters = { kp = 5.0 }').replace(
+        "[[connections]]", '[instances.spare]\nfmu = "IdealActuator"\nstep_size = 1e-4\n\n[[connections]]\n'
+        'from = "controller.u_cmd"\nto = "spare.u_cmd"\n\n[[connections]]', 1))
+    scn = load_scenario(str(path), stop_time="0.2")
+    with System(scn) as system:
+        export_ssp(system, tmp_path / "two.ssp")
+    with zipfile.ZipFile(tmp_path / "two.ssp") as zf:
+        ssd = zf.read("SystemStructure.ssd").decode()
+        assert zf.read("resources/IdealActuator.fmu") == (tmp_path / "sub" / "IdealActuator.fmu").read_bytes()
+        assert zf.read("resources/IdealActuator-2.fmu") == (Path(fmu_dir) / "IdealActuator.fmu").read_bytes()
+    assert 'name="actuator" source="resources/IdealActuator.fmu"' in ssd
+    assert 'name="spare" source="resources/IdealActuator-2.fmu"' in ssd
+    direct, again = simulate(scn), simulate(load_scenario(str(tmp_path / "two.ssp")))
+    assert np.array_equal(direct["plant.x1"], again["plant.x1"])
+
+
 def _rewrite(ssp: Path, out: Path, edit_ssd=None, drop=(), replace=None) -> Path:
     """A copy of an archive with its SSD edited (``edit_ssd(root)``), members dropped and
     members replaced ({name: bytes})."""

@@ -136,6 +136,20 @@ def test_unknown_port_and_unconnected_actuator_are_reported_together(fmu_dir, tm
     assert "already connected" in text and "u_cmd' is not connected" in text
 
 
+def test_an_actuator_outside_the_loop_is_run_as_given(fmu_dir, tmp_path):
+    """The actuator contract binds the actuator that drives the plant: an actuator alone
+    (no PIPO system) and a spare one beside the loop's run with their u_cmd left free."""
+    from orchestrator.api import System
+    alone = tmp_path / "alone.toml"
+    alone.write_text('[simulation]\nstop_time = 0.01\n\n[instances.act]\nfmu = "IdealActuator"\nstep_size = 1e-3\n')
+    assert simulate(load_scenario(str(alone))).summary["status"] == "complete"
+    spare = tmp_path / "spare.toml"
+    spare.write_text(open(load_scenario("sdof-paper").source).read().split("# Expectations")[0].replace(
+        "[[connections]]", '[instances.spare]\nfmu = "IdealActuator"\nstep_size = 1e-4\n\n[[connections]]', 1))
+    with System(load_scenario(str(spare), stop_time="0.01")):
+        pass
+
+
 def test_a_loop_held_at_its_command_limit_is_not_stable(fmu_dir, paper_run, capsys):
     """g1 = 1.5, beyond eq. (9): the linear loop has a growing real root, the controller's
     command sits at u_limit = 1 m and x1 swings between about +-2 m, a limit cycle whose

@@ -528,8 +528,8 @@ def test_a_sweep_files_scenario_and_stop_time_are_its_own(fmu_dir, tmp_path, cap
     (tmp_path / "sub" / "sw.toml").write_text('scenario = "sdof-paper.toml"\n[axes]\n"controller.g1" = [0.1, 0.2]\n')
     assert main(["sweep", "--file", "sub/sw.toml"]) == 2
     assert capsys.readouterr().err.strip().splitlines()[-1] == (
-        "pipo-cosim: error: sweep: sub/sw.toml: scenario: 'sdof-paper.toml' is not in sub/ (a path is read from the "
-        "sweep file's folder; the built-in 'sdof-paper' is named without a folder or .toml)")
+        "pipo-cosim: error: sub/sw.toml: scenario: 'sdof-paper.toml' is not in sub/ (a path is read from the sweep "
+        "file's folder; the built-in 'sdof-paper' is named without a folder or .toml)")
     (tmp_path / "sub" / "sw.toml").write_text('scenario = "../sdof-paper.toml"\nstop_time = "500 kg"\n[axes]\n'
                                               '"controller.gg1" = [0.1, 0.2]\n')
     assert main(["sweep", "--file", "sub/sw.toml"]) == 2
@@ -537,6 +537,24 @@ def test_a_sweep_files_scenario_and_stop_time_are_its_own(fmu_dir, tmp_path, cap
         "pipo-cosim: error: sub/sw.toml: 2 problems: stop_time = '500 kg' in sub/sw.toml: expected seconds: a "
         "number, 'a/b', '10 ms' or '250 us', got '500 kg'; every point (2): axis controller.gg1: 'controller' "
         "(PIPOController) has no parameter 'gg1' (did you mean 'g1'?)")
+
+
+def test_a_sweep_files_scenario_gives_way_to_the_one_typed(fmu_dir, tmp_path, capsys, monkeypatch):
+    """A scenario on the command line replaces the sweep file's, which is then not looked
+    for; the file's stop time, clashing with a stop-time axis, is named by the file; an
+    item that is not KEY=VALUE is said with the axes' problems."""
+    (tmp_path / "sub").mkdir()
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "sub" / "sw.toml").write_text('scenario = "nowhere.toml"\nstop_time = 0.05\n[axes]\n'
+                                              '"controller.g1" = [0.1, 0.2]\n')
+    assert main(["sweep", "sdof-paper", "--file", "sub/sw.toml", "--out", "o"]) == 0
+    assert main(["sweep", "sdof-paper", "--file", "sub/sw.toml", "--grid", "stop_time=0.2,0.3"]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        "pipo-cosim: error: sub/sw.toml: stop_time = 0.05 in sub/sw.toml: the axis stop_time sets the stop time too")
+    assert main(["sweep", "sdof-paper", "--grid", "controller.g9=1,2", "--set", "foo", "--stop-time", "0.3"]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        "pipo-cosim: error: command line: 2 problems: --set foo: expected KEY=VALUE; every point (2): axis "
+        "controller.g9: 'controller' (PIPOController) has no parameter 'g9' (did you mean 'g1'?)")
 
 
 def test_an_axis_value_given_twice_or_a_range_of_one_is_refused():

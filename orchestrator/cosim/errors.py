@@ -2,6 +2,9 @@
 from __future__ import annotations
 
 
+COMMAND_LINE = "command line"      # where a problem of the options typed is said to be
+
+
 class PipoError(Exception):
     """Base of every error the orchestrator reports to a user."""
 

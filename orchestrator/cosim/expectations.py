@@ -35,6 +35,7 @@ import re
 from dataclasses import dataclass, field
 from enum import Enum
 
+from .names import closest
 from .units import in_unit, quantity
 
 ENTRY_KEYS = {"what", "min", "max", "equals", "approx", "rtol", "atol", "file", "tolerances", "name", "tags"}
@@ -182,7 +183,11 @@ def _tolerance_table(raw, where: str, problems: list) -> tuple:
     out = []
     for glob, tol in raw.items():
         w = f"{where}.{glob}"
-        if not isinstance(tol, dict) or not tol or set(tol) - {"rtol", "atol"}:
+        if isinstance(tol, dict) and tol and set(tol) - {"rtol", "atol"}:
+            problems += [f"{w}: unknown key '{k}'{closest(k, ['rtol', 'atol'])}: expected {{ rtol = ..., atol = ... }}"
+                         for k in tol if k not in ("rtol", "atol")]
+            continue
+        if not isinstance(tol, dict) or not tol:
             problems.append(f"{w}: expected {{ rtol = ..., atol = ... }}, got {tol!r}")
             continue
         out.append((glob, _tolerance(tol.get("rtol", 0.0), f"{w}.rtol", problems),

@@ -255,6 +255,18 @@ def safe_extract(zf: zipfile.ZipFile, dest: str, where: str) -> None:
     zf.extractall(root)
 
 
+def _no_binary(path, names: set, binary: str, identifier: str) -> str:
+    """Why an FMU has no binary to load here: none for this platform, or one there under
+    another name than its modelIdentifier."""
+    folder = f"binaries/{fmi2.PLATFORM}/"
+    here = sorted(n[len(folder):] for n in names if n.startswith(folder) and n.endswith(fmi2.SUFFIX))
+    if here:
+        return (f"{str(path)!r}: {folder} holds {', '.join(here)}, not {identifier}{fmi2.SUFFIX} (the "
+                f"modelIdentifier its modelDescription.xml names)")
+    platforms = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2})
+    return f"{str(path)!r} has no binary for this platform ({binary}); it has: {', '.join(platforms) or 'none'}"
+
+
 def open_fmu(path, where: str | None = None) -> LoadedFmu:
     """Check and extract an FMU; raise InputError naming what is wrong with it."""
     path = Path(path)
@@ -271,9 +283,7 @@ def open_fmu(path, where: str | None = None) -> LoadedFmu:
             md = _description(path, zf.read("modelDescription.xml"), where)
             binary = f"binaries/{fmi2.PLATFORM}/{md.coSimulation.modelIdentifier}{fmi2.SUFFIX}"
             if binary not in names:
-                platforms = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2})
-                raise InputError(f"{str(path)!r} has no binary for this platform ({binary}); it has: "
-                                 f"{', '.join(platforms) or 'none'}", where)
+                raise InputError(_no_binary(path, names, binary, md.coSimulation.modelIdentifier), where)
             folder, shared = _extract(zf, path, binary, where)
     except zipfile.BadZipFile as exc:
         raise InputError(f"{str(path)!r} is a damaged zip archive ({exc})", where) from None

@@ -127,7 +127,7 @@ def _final(view, name):
     return float(view.signal(name)[-1])
 
 
-SETTLED_TAIL = 0.05      # the share of the samples that must stay in the band at the end: less is still moving
+SETTLED_TAIL = 0.05      # the share of the run's time that must stay in the band at its end: less is still moving
 
 
 def settling_time(t, x, band: float = 0.02) -> float:
@@ -135,7 +135,7 @@ def settling_time(t, x, band: float = 0.02) -> float:
     largest value over the run (x_final: the last sample). For a step from rest this is
     the usual 2 % settling time; for a decaying oscillation, the time its envelope falls to
     2 % of the largest deviation. NotComputable where it is inside only over the last
-    ``SETTLED_TAIL`` of the samples: any signal that moves smoothly is near its last sample
+    ``SETTLED_TAIL`` of the run's time: any signal that moves smoothly is near its last sample
     just before it, so a response still ringing at the end would seem to settle then."""
     dev = np.abs(np.asarray(x, float) - x[-1])
     top = float(np.max(dev))
@@ -143,9 +143,10 @@ def settling_time(t, x, band: float = 0.02) -> float:
         return float(t[0])
     outside = np.nonzero(dev > band * top)[0]
     first_inside = int(outside[-1]) + 1
-    if first_inside > (1.0 - SETTLED_TAIL) * (len(x) - 1):
+    if first_inside >= len(x) - 1 or t[first_inside] > t[0] + (1.0 - SETTLED_TAIL) * (t[-1] - t[0]):
         raise NotComputable(f"does not settle within {band:.3g} of its largest deviation before the last "
-                            f"{SETTLED_TAIL * 100:g} % of the run (it is still moving at its end)")
+                            f"{SETTLED_TAIL * 100:g} % of the run: too late to tell from a response still moving "
+                            "at its end")
     return float(t[first_inside])
 
 

@@ -14,7 +14,7 @@ import copy
 import re
 from dataclasses import dataclass, field
 
-from .errors import InputError
+from .errors import COMMAND_LINE, InputError
 from .scenario import closest, parse_toml, scenario_from_dict
 
 
@@ -173,10 +173,12 @@ def _related(overridden: str, key: str) -> bool:
     return key.startswith("instances.") and len(parts) > 1 and overridden.startswith(f"instances.{parts[1]}.")
 
 
-COMMAND_LINE = "command line"
+def with_command_line(where: str | None) -> str:
+    """Where problems of the command line's, said with those of ``where``, are: both."""
+    return blamed(where, own=where not in (None, COMMAND_LINE), overridden=True)
 
 
-def blamed(where: str | None, own: bool, overridden: bool) -> str | None:
+def blamed(where: str | None, *, own: bool, overridden: bool) -> str | None:
     """Whose problems they are: ``where`` (the file) where they are its ``own`` alone, the
     command line where they are all the overrides', else both ("FILE and the command line")."""
     if not overridden:
@@ -195,7 +197,7 @@ def attributed_error(exc: InputError, origins: dict, where: str | None) -> Input
     labels = set(origins.values())
     own = [p for p in problems if not any(p.startswith(label + ":") for label in labels)]
     joint = any(f"set by {label}" in p for p in own for label in labels)    # the file's key, with an override's value
-    return InputError(problems, blamed(where, bool(own), joint or len(own) < len(problems)))
+    return InputError(problems, blamed(where, own=bool(own), overridden=joint or len(own) < len(problems)))
 
 
 def attributed_refusals(refusals, origins: dict, where: str | None) -> InputError:
@@ -211,7 +213,7 @@ def attributed_refusals(refusals, origins: dict, where: str | None) -> InputErro
         own, overridden = own or not labels, overridden or bool(labels)
         rest = message[len(key):] if message.startswith(key) else ": " + message
         out.append(f"{', '.join(labels)} ({key}){rest}" if labels else message)
-    return InputError(out, blamed(where, own, overridden))
+    return InputError(out, blamed(where, own=own, overridden=overridden))
 
 
 def scenario_with_overrides(doc: dict, name: str, source=None, strict_times: bool = False,

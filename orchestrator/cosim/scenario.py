@@ -27,6 +27,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 from .errors import InputError
 from .expectations import ENTRY_KEYS, parse_entry
+from .names import closest  # noqa: F401  (where the scenario's readers have long found it)
 from .timebase import (DEFAULT_RESOLUTION, clock_for, describe, off_grid, read_time,
                        simple_fraction)
 from .units import quantity
@@ -116,25 +117,6 @@ KEYS = {
     "analysis": {"signal", "start", "peak_floor"},
     "expect": ENTRY_KEYS,
 }
-
-
-def closest(name: str, candidates) -> str:
-    """' (did you mean 'x'?)' for the closest candidate, or ''.
-
-    A candidate that extends the name ('x1' -> 'x1_start') comes first; otherwise the most
-    similar (difflib's ratio, at least 0.5), and among equally similar ones the one of the
-    same length, then the earlier ('xl' -> 'x1', not 'x2')."""
-    import difflib           # here: only a misspelt name pays for the import
-    name, cands = str(name), [str(c) for c in candidates]
-    longer = [c for c in cands if len(name) >= 2 and c.startswith(name + "_")]
-    if longer:
-        return f" (did you mean '{min(longer, key=len)}'?)"
-    pick = None
-    for i, c in enumerate(cands):
-        score = (difflib.SequenceMatcher(None, name, c).ratio(), len(c) == len(name), -i)
-        if score[0] >= 0.5 and (pick is None or score > pick[0]):
-            pick = (score, c)
-    return f" (did you mean '{pick[1]}'?)" if pick else ""
 
 
 def match_signals(names, patterns) -> tuple:
@@ -386,7 +368,7 @@ def _instances(ck: _Checker, raw_instances: dict, stop) -> dict:
         step = ck.step(raw["step_size"], f"{w}.step_size", stop) if ck.require(raw, "step_size", w) else None
         offset = ck.time(raw.get("offset", 0), f"{w}.offset", snap=True)
         if step is not None and offset is not None and offset >= step:
-            ck.problems.append(f"{w}.offset: {raw.get('offset')!r} s must be smaller than the step size {raw['step_size']!r} s")
+            ck.problems.append(f"{w}.offset: {float(offset):g} s must be smaller than the step size {float(step):g} s")
         params = ck.table(raw.get("parameters", {}), f"{w}.parameters")
         _check_parameters(ck, params, w)
         jitter = ck.time(raw.get("jitter", 0), f"{w}.jitter", snap=True)
@@ -395,7 +377,8 @@ def _instances(ck: _Checker, raw_instances: dict, stop) -> dict:
             ck.problems.append(f"{w}.jitter_seed: expected an integer, got {seed!r}")
             seed = 0
         if jitter and step is not None and not jitter < step / 2:
-            ck.problems.append(f"{w}.jitter: {raw.get('jitter')!r} s must be below half the step size {raw['step_size']!r} s")
+            ck.problems.append(f"{w}.jitter: {float(jitter):g} s must be below half the step size, "
+                               f"{float(step / 2):g} s")
         if jitter and offset:
             ck.problems.append(f"{w}.jitter: cannot be combined with an offset")
         if isinstance(fmu, str):

@@ -9,16 +9,18 @@ run on the exact clock: nodes, links, recorded signals and output ticks.
 from __future__ import annotations
 
 import os
+import re
 from contextlib import ExitStack
 from pathlib import Path
 
 from .algorithm import Link, Node
 from .errors import InputError
-from .fmu_access import install_pythonfmu_guard, open_fmu, port_order
+from .fmu_access import install_pythonfmu_guard, open_fmu, port_order, variable_unit
 from .loopdelay import loop_delay
 from .scenario import Algorithm, Scenario, closest, match_signals
 from .timebase import TimeBase
 from .typed_values import resolve_quantities
+from .units import is_known
 
 EXCHANGED = ("Real", "Integer", "Enumeration", "Boolean")   # recorded and connectable; String is neither
 
@@ -69,6 +71,16 @@ def _range_problems(where: str, var, value) -> list:
     return []
 
 
+def _connection_unit_problems(where: str, c, src_unit: str, dst_unit: str) -> list:
+    """A connection between ports in two units the master would not convert between: both
+    stated, both known (``units.is_known``) and different (m to mm, m to N). A unit not
+    known on either side is not compared."""
+    if not src_unit or not dst_unit or src_unit == dst_unit or not (is_known(src_unit) and is_known(dst_unit)):
+        return []
+    return [f"{where}: '{c.src}' is in {src_unit} and '{c.dst}' in {dst_unit}: the master passes values as they are "
+            "(no unit conversion), so both ends need the same unit"]
+
+
 def _connection_type_problems(where: str, c, src, dst) -> list:
     """Connected variables must have the same type (Enumerations the same declared type);
     String connections are not exchanged."""
@@ -105,17 +117,33 @@ def derive_order(scn: Scenario) -> list:
     return order
 
 
+def _port_hint(inst: str, var: str, variables: dict, causalities, used: set) -> str:
+    """The closest variable of the right kind (for an input, of those no connection feeds
+    yet: an input is connected once); where that one is used by another connection and
+    none of the few that no connection names is close, those few."""
+    fitting = [n for n, u in variables.items() if u.causality in causalities]
+    free = [n for n in fitting if f"{inst}.{n}" not in used]
+    if tuple(causalities) == ("input",):
+        fitting = free or fitting
+    hint = closest(var, fitting or variables)
+    picked = re.search(r"'(.*)'", hint).group(1) if hint else None
+    if free and len(free) <= 8 and (picked is None or f"{inst}.{picked}" in used) and not closest(var, free):
+        kind = {("output",): "outputs", ("input",): "inputs"}.get(tuple(causalities), "inputs and parameters")
+        return f" (its {kind} that no connection names: {', '.join(free)})"
+    return hint
+
+
 def check_system(scn: Scenario, loaded: dict) -> None:
     """Raise one InputError listing every problem of the scenario against its FMUs."""
     problems: list = []
+    used = {c.src for c in scn.connections} | {c.dst for c in scn.connections}
 
     def lookup(port: str, where: str, causalities, what: str):
         inst, var = port.split(".", 1)
         variables = loaded[inst].variables
         if var not in variables:
-            fitting = [n for n, u in variables.items() if u.causality in causalities]   # hints of the right kind
             problems.append(f"{where}: '{inst}' ({loaded[inst].md.modelName}) has no variable '{var}'"
-                            f"{closest(var, fitting or variables)}")
+                            f"{_port_hint(inst, var, variables, causalities, used)}")
             return None
         v = variables[var]
         if v.causality not in causalities:
@@ -152,7 +180,9 @@ def check_system(scn: Scenario, loaded: dict) -> None:
             problems.append(f"{w}.to: input '{c.dst}' is already connected by connections[{connected[c.dst]}]")
         connected.setdefault(c.dst, i)
         if src is not None and dst is not None:
-            problems.extend(_connection_type_problems(w, c, src, dst))
+            problems.extend(_connection_type_problems(w, c, src, dst)
+                            or _connection_unit_problems(w, c, variable_unit(loaded[c.src_instance], src),
+                                                         variable_unit(loaded[c.dst_instance], dst)))
         if c.src_instance == c.dst_instance:
             problems.append(f"{w}: connects instance '{c.src_instance}' to itself")
 

@@ -3,10 +3,10 @@
 
 A Real variable's unit is the one its FMU declares, else the one its description states
 (``fmu_access.variable_unit``). A value typed in that unit or with an SI prefix of it
-converts (``units.converted``: exactly, from the digits typed); "%" converts where the
-variable has no unit or "-". A value that is no quantity is left as it is, for the type
-check to name (``system.check_system``: "expected a Real, got 'abc'").
-"""
+converts (``units.converted``: exactly, from the digits typed); "%" converts where the unit
+is "-" (none); a unit typed where the FMU states none is refused (not known to convert). A
+value that is no quantity is left as it is, for the type check to name
+(``system.check_system``: "expected a Real, got 'abc'")."""
 from __future__ import annotations
 
 from .fmu_access import variable_unit
@@ -47,11 +47,11 @@ def _in_unit(lf, var: str, value, where: str, shown: str, problems: list) -> flo
         return None
     number, typed = q
     unit = variable_unit(lf, v)
+    if typed and not unit:        # none stated: a percentage of what is not known either
+        problems.append(f"{where}: '{value}' has a unit, but its FMU states none for {shown}: give a plain number")
+        return None
     got = converted(number, typed, unit or "-")
-    if got is None and not unit:
-        problems.append(f"{where}: '{value}' has a unit, but {shown} has none (give a plain number, or a "
-                        "percentage)")
-    elif got is None:
+    if got is None:
         problems.append(f"{where}: '{value}' does not convert to {unit}, the unit of {shown}{_hint(typed, unit)}")
     return got
 

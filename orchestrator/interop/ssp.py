@@ -106,10 +106,26 @@ def _connectors(comp: ET.Element, variables: dict, inputs: set) -> None:
             ET.SubElement(el, q(f"ssc:{var.type}"))
 
 
-def _component(elements: ET.Element, system, name: str, params: list, inputs: set) -> tuple:
-    """Write one ``ssd:Component``; (source in the archive, FMU path)."""
+def archive_names(paths: dict) -> dict:
+    """{instance: its FMU's name in the archive}: the file's name, one per file; two files
+    of the same name in different folders are told apart ("IdealActuator-2.fmu"), so that
+    neither takes the other's place."""
+    by_path: dict = {}
+    for name, path in paths.items():
+        path = Path(path).resolve()
+        if path not in by_path:
+            taken = set(by_path.values())
+            candidate, k = path.name, 1
+            while candidate in taken:
+                k += 1
+                candidate = f"{path.stem}-{k}{path.suffix}"
+            by_path[path] = candidate
+    return {name: f"resources/{by_path[Path(path).resolve()]}" for name, path in paths.items()}
+
+
+def _component(elements: ET.Element, system, name: str, source: str, params: list, inputs: set) -> tuple:
+    """Write one ``ssd:Component``; (``source``, its name in the archive; the FMU's path)."""
     path = Path(system.paths[name])
-    source = f"resources/{path.name}"
     comp = ET.SubElement(elements, q("ssd:Component"), {"name": name, "source": source, "type": FMU_TYPE})
     _connectors(comp, system.loaded[name].variables, inputs)
     if params:
@@ -167,7 +183,9 @@ def export_ssp(system, out_path) -> list:
         ET.SubElement(ET.SubElement(sys_el, q("ssd:ParameterBindings")), q("ssd:ParameterBinding"),
                       {"source": SSV_SOURCE})
     elements = ET.SubElement(sys_el, q("ssd:Elements"))
-    resources = dict(_component(elements, system, n, params[n], inputs.get(n, set())) for n in scn.instances)
+    sources = archive_names(system.paths)
+    resources = dict(_component(elements, system, n, sources[n], params[n], inputs.get(n, set()))
+                     for n in scn.instances)
     if scn.connections:
         connections = ET.SubElement(sys_el, q("ssd:Connections"))
         for c in scn.connections:

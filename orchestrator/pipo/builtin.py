@@ -7,6 +7,7 @@ A scenario name such as ``sdof-paper`` is a file of ``scenarios/``.
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 
 from components import build as builder
@@ -41,7 +42,10 @@ def fmu_resolver(build: bool = True, log=None):
             return resolve_path(spec, base_dir)
         known = builder.known_names()
         if spec not in known:
-            raise InputError(f"fmu = '{spec}' is neither a built FMU{closest(spec, known)} nor a path to a .fmu file")
+            plant = re.fullmatch(r"Plant(\d+)DOF", spec)
+            hint = f" (a plant has 1 to {builder.MAX_DOFS} floors: Plant1DOF to Plant{builder.MAX_DOFS}DOF)" if plant \
+                else closest(spec, known)
+            raise InputError(f"fmu = '{spec}' is neither a built FMU{hint} nor a path to a .fmu file")
         out = fmu_dir()
         if build:
             builder.ensure_built(out, [spec], log=log)

@@ -76,7 +76,6 @@ def check_model_parameters(scn, loaded: dict) -> list:
 def _refusals(lf, params: dict) -> list:
     """The model's refusals of an FMU's parameters: its spec's ``create`` on their values,
     an Excitation by ``excitation.validated`` (its file read, its signal not made)."""
-    from components import excitation
     from components.fmu.wrappers import spec_for
     try:
         spec = spec_for(lf.md.modelName)
@@ -84,11 +83,19 @@ def _refusals(lf, params: dict) -> list:
         return []
     values = {v.name: parameter_value(lf, params, v.name) for v in spec.variables if v.name in lf.variables}
     values = {k: v for k, v in values.items() if v is not None}        # the outputs have no start value
-    for name, value in list(values.items()):     # a value of the wrong type: the system's own check names
-        if not type_ok(lf.variables[name].type, value):     # it; the others are checked beside the FMU's own
-            values[name] = parameter_value(lf, {}, name)
+    # a value of the wrong type: the system's own check names it; the others are checked with
+    # the FMU's own in its place, and a refusal that names it is not said (its value was not given)
+    stand_ins = [name for name, value in values.items() if not type_ok(lf.variables[name].type, value)]
+    values.update({name: parameter_value(lf, {}, name) for name in stand_ins})
     if not all(type_ok(lf.variables[name].type, value) for name, value in values.items()):
         return []
+    return [r for r in _model_refusals(lf, spec, values)
+            if not any(re.search(rf"(?<!\w){re.escape(name)}(?!\w)", r) for name in stand_ins)]
+
+
+def _model_refusals(lf, spec, values: dict) -> list:
+    """The model's refusals of a complete set of ``values`` of the right types."""
+    from components import excitation
     try:
         if lf.md.modelName == "Excitation":
             given = {k: v for k, v in values.items() if k in excitation.PARAMETERS}

@@ -20,6 +20,7 @@ from ..cosim.fmu_access import parameter_value
 PLANT = re.compile(r"Plant(\d+)DOF")
 CONTROLLER = "PIPOController"
 SERVO = "ServoActuator"
+MODELLED_ACTUATORS = (SERVO, "IdealActuator")       # the actuators the linear analysis has a model of
 ACTUATOR_INPUTS = ("u_cmd",)
 ACTUATOR_OUTPUTS = ("u", "du")
 
@@ -77,18 +78,28 @@ def plant_numbers(loaded_plant, params) -> tuple:
 
 
 def check_actuators(scn, loaded: dict) -> list:
-    """Problems: an FMU meeting the actuator contract whose ``u_cmd`` is not connected (a
-    connection from an instance the file's problems left out counts: it is made)."""
+    """Problems of a PIPO system: its actuator (the instance driving the plant's ``u``), or,
+    where none drives it, any FMU meeting the actuator contract, whose ``u_cmd`` is not
+    connected (a connection from an instance the file's problems left out counts: it is
+    made). A system that is not a PIPO one, and a spare actuator beside the one driving the
+    plant, are run as given."""
+    roles = find_roles(scn, loaded)
+    if not roles.any:
+        return []
     connected = {c.dst for c in scn.connections + scn.left_out_connections}
     problems = []
-    for name, lf in loaded.items():
-        variables = lf.variables
-        is_actuator = all(variables.get(n) is not None and variables[n].causality == "input" for n in ACTUATOR_INPUTS) \
-            and all(variables.get(n) is not None and variables[n].causality == "output" for n in ACTUATOR_OUTPUTS)
-        if is_actuator and f"{name}.u_cmd" not in connected:
+    for name in [roles.actuator] if roles.actuator is not None else list(loaded):
+        if name in loaded and _is_actuator(loaded[name]) and f"{name}.u_cmd" not in connected:
             problems.append(f"instances.{name}: actuator input '{name}.u_cmd' is not connected "
                             "(the actuator contract requires it)")
     return problems
+
+
+def _is_actuator(lf) -> bool:
+    """Whether an FMU meets the actuator contract (module docstring)."""
+    variables = lf.variables
+    return all(variables.get(n) is not None and variables[n].causality == "input" for n in ACTUATOR_INPUTS) \
+        and all(variables.get(n) is not None and variables[n].causality == "output" for n in ACTUATOR_OUTPUTS)
 
 
 def default_analysis_signal(scn, loaded: dict) -> list:
@@ -104,3 +115,14 @@ def loop_delay_of(system) -> float | None:
     """The loop delay (s) around the analysed instance (the plant), on the system's schedule."""
     signal = system.scn.analysis_signal
     return system.loop_delay(signal.split(".", 1)[0]) if signal else None
+
+
+def unmodelled_actuator(scn, loaded: dict) -> str | None:
+    """The model name of the loop's actuator where the linear analysis has no model of it
+    (``MODELLED_ACTUATORS``): the theory, its verdict and the continuous reference then take
+    it as ideal (u = u_cmd); None for a modelled one, or no loop."""
+    roles = find_roles(scn, loaded)
+    if not roles.loop or roles.actuator is None:
+        return None
+    name = loaded[roles.actuator].md.modelName
+    return None if name in MODELLED_ACTUATORS else name

@@ -27,7 +27,7 @@ import numpy as np
 from ..cosim.fmu_access import parameter_value
 from ..cosim.results import fmt
 from .linear import loop_model
-from .roles import loop_delay_of
+from .roles import MODELLED_ACTUATORS, find_roles, loop_delay_of, unmodelled_actuator
 from .stability import (chain_natural_frequencies, is_stable, modal_table, routh_hurwitz,
                         sdof_gain_bounds)
 from .verdict import (assign, damping_of, format_verdict, margin_entries, radius_text, scheduled_verdict,
@@ -141,6 +141,12 @@ def run_warnings(system) -> list:
             if isinstance(g, (int, float)) and g != 0 and not 0 < g < 1:
                 out.append(f"instances.{name}.parameters.{var}: {g!r} is outside the PIPO stability range "
                            f"0 < g < 1 (paper eq. 9); running anyway")
+    foreign = unmodelled_actuator(system.scn, system.loaded)
+    if foreign is not None:
+        actuator = find_roles(system.scn, system.loaded).actuator
+        out.append(f"instances.{actuator}: the linear analysis has no model of {foreign} (only of "
+                   f"{' and '.join(MODELLED_ACTUATORS)}): the theory, its verdict and the continuous reference take "
+                   "it as ideal (u = u_cmd)")
     tau, stop = loop_delay_of(system), float(system.scn.stop_time)
     if tau is not None and tau >= stop:
         out.append(f"simulation.stop_time: {stop:g} s is not past the loop delay {tau:.6g} s: nothing fed back "
@@ -204,6 +210,9 @@ def analyze_system(system, parts=None, margins: bool = True) -> dict | None:
     if model is None:
         return None
     report = analyze_model(model, system.scn.name)
+    foreign = unmodelled_actuator(system.scn, system.loaded)
+    if foreign is not None:          # said wherever the actuator is named (format_report, theory_lines)
+        report["actuator"] = f"ideal, taken for {foreign}, not modelled"
     verdict = scheduled_verdict(model, sl, why)
     report["sampled"] = sampled_report(sl, why, verdict)
     cont = {"stable": report["stable"], "max_real_part": report.pop("max_real_part"),

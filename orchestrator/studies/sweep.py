@@ -26,14 +26,14 @@ import re
 from pathlib import Path
 
 from ..cosim import interrupts
-from ..cosim.errors import InputError
+from ..cosim.errors import COMMAND_LINE, InputError
 from ..cosim.overrides import attribute, scenario_with_overrides
 from ..cosim.system import scenario_problems
 from ..pipo.builtin import fmu_dir
 from ..pipo.study import CHECKS, opened_files
 from .common import open_system, read_document
 from .sweep_exec import execute, run_point  # noqa: F401  (run_point: the task a worker runs)
-from .sweep_grid import COMMAND_LINE, FIXED_KEY, SweepSpec, display, point_key, read_sweep_file
+from .sweep_grid import FIXED_KEY, SweepSpec, display, point_key, read_sweep_file
 from .sweep_grid import parse_axis, parse_values  # noqa: F401  (the module's API)
 from .sweep_report import write_pivot, write_plots
 from .sweep_table import DONE, Progress, open_table
@@ -44,13 +44,13 @@ _UNIT = re.compile(r"\(([^()\d,=;]{1,12})\)\s*$")     # "... targeted by filter 
 def spec_from_options(scenario, file, grids, stop_time=None, fixed=None) -> SweepSpec:
     """A sweep from the command line: a sweep file and/or ``--grid AXIS=VALUES`` items,
     a stop time, fixed overrides for every point; every problem reported together."""
-    problems = []
+    problems, in_file = [], None
     spec = SweepSpec(scenario or "sdof-paper", [])
     if file:
         try:
-            spec = read_sweep_file(file)
+            spec = read_sweep_file(file, scenario_given=bool(scenario))
         except InputError as exc:
-            problems.extend(exc.problems if exc.where is None else [f"{exc.where}: {p}" for p in exc.problems])
+            in_file = exc
         if scenario:
             spec.scenario = scenario
     for item in grids or []:
@@ -65,10 +65,14 @@ def spec_from_options(scenario, file, grids, stop_time=None, fixed=None) -> Swee
     if stop_time is not None:
         spec.stop_time, spec.stop_origin = stop_time, COMMAND_LINE
     spec.fixed = {k: v for k, v in (fixed or {}).items() if v}
-    if not spec.axes and not problems:
+    if not spec.axes and not problems and in_file is None:
         problems.append("no axes: give --grid AXIS=VALUES (repeatable) or --file SWEEP.toml")
+    if in_file is not None and not problems:          # the sweep file's alone: blamed on it
+        raise InputError(in_file.problems, in_file.where or COMMAND_LINE)
+    if in_file is not None:
+        problems = [f"{in_file.where}: {p}" if in_file.where else p for p in in_file.problems] + problems
     if problems:
-        raise InputError(problems, "sweep")
+        raise InputError(problems, COMMAND_LINE if in_file is None else f"{in_file.where} and the {COMMAND_LINE}")
     return spec
 
 

@@ -24,8 +24,7 @@ from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
 
-from ..cosim.errors import InputError
-from ..cosim.overrides import COMMAND_LINE
+from ..cosim.errors import COMMAND_LINE, InputError
 from ..cosim.scenario import closest, parse_toml
 from ..cosim.timebase import read_time
 from ..pipo.builtin import builtin_hint
@@ -200,7 +199,9 @@ class SweepSpec:
         fixed |= {("instance_keys", f"{inst}.{key}") for inst, keys in self.fixed.get("instance_keys", {}).items()
                   for key in keys}
         if self.stop_time is not None and any(a.kind == "stop_time" for a in self.axes):
-            problems.append("axis stop_time and --stop-time both set the stop time")
+            problems.append("axis stop_time and --stop-time both set the stop time" if self.stop_origin == COMMAND_LINE
+                            else f"stop_time = {self.stop_time!r} in {self.stop_origin}: the axis stop_time sets "
+                                 "the stop time too")
         if self.fixed.get("algorithm") and any(a.kind == "algorithm" for a in self.axes):
             problems.append("axis algorithm and --algorithm both set the algorithm")
         for a in self.axes:
@@ -226,9 +227,10 @@ class SweepSpec:
         return dataclasses.replace(self, fixed=fixed, stop_time=stop)
 
 
-def read_sweep_file(path) -> SweepSpec:
+def read_sweep_file(path, scenario_given: bool = False) -> SweepSpec:
     """``scenario = "..."``, ``[axes]`` {axis: [values] or "a:b:n"}, optional ``stop_time``.
-    ``path`` may also name a built-in sweep (``orchestrator/studies/sweeps/NAME.toml``)."""
+    ``path`` may also name a built-in sweep (``orchestrator/studies/sweeps/NAME.toml``).
+    ``scenario_given``: the command line names the scenario, so the file's is not looked for."""
     p = Path(path)
     builtin = sorted(f.stem for f in SWEEP_DIR.glob("*.toml"))
     if not p.exists() and (SWEEP_DIR / f"{path}.toml").is_file():
@@ -254,7 +256,7 @@ def read_sweep_file(path) -> SweepSpec:
     scenario = doc.get("scenario", "sdof-paper")
     if not isinstance(scenario, str):
         problems.append(f"scenario: expected a name or path, got {scenario!r}")
-    elif _is_path(scenario):          # read from the sweep file's folder, as a scenario reads its FMUs
+    elif _is_path(scenario) and not scenario_given:      # read from the sweep file's folder
         scenario = str(p.parent / scenario)
         if not Path(scenario).is_file():
             hint = builtin_hint(Path(scenario))
