@@ -32,9 +32,10 @@ def read_document(name_or_path) -> tuple:
     return study.read_document(name_or_path, readers=READERS)
 
 
-def System(scn, build=True, log=None):
-    """The scenario resolved against its FMUs, with the study's checks (a ``cosim.System``)."""
-    return study.open_system(scn, build=build, log=log)
+def System(scn, build=True, log=None, checks=()):
+    """The scenario resolved against its FMUs, with the study's checks and ``checks``
+    (``(scn, loaded) -> [problem, ...]``, said with the rest): a ``cosim.System``."""
+    return study.open_system(scn, build=build, log=log, checks=checks)
 
 
 def simulate(scn, progress=None, build=True, log=None, tee=None, uncontrolled=False, theory=True,

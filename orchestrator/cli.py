@@ -144,7 +144,8 @@ def describe(system) -> str:
              f"  clock: {system.tb.ticks_per_second} ticks per second", "instances:"]
     for name, inst in scn.instances.items():
         rate = 1 / inst.step_size
-        shown = Path(inst.fmu).name if Path(inst.fmu).is_absolute() else inst.fmu    # an archive's: its name
+        archive = str(scn.source or "").lower().endswith((".ssp", ".ssd"))
+        shown = Path(inst.fmu).name if archive else inst.fmu      # an archive's: its name, not where it was unpacked
         lines.append(f"  {name:<12} {shown:<16} step {_fmt_time(inst.step_size)} ({float(rate):g} Hz, "
                      f"exactly {inst.step_size} s)" + (f", offset {_fmt_time(inst.offset)}" if inst.offset else "")
                      + (f", jitter +-{_fmt_time(inst.jitter)} (seed {inst.jitter_seed}, in clock ticks)" if inst.jitter else ""))
@@ -463,11 +464,12 @@ def _run(args, phases) -> int:
         from .cosim.helper import Helper
     with phases.phase("setup"):
         scn = _load(args)
-        system = System(scn, log=print)      # opened once: described, analysed and run
+        plot = () if not args.plot or args.no_plot else (functools.partial(_plot_problems, args.plot),)
+        scn.origins.update({f"--plot {p}": f"--plot {p}" for p in args.plot or ()})      # the command line's
+        system = System(scn, log=print, checks=plot)      # opened once: described, analysed and run
     helper = None
     try:
         with phases.phase("setup"):
-            _check_plot(args, system)
             print(describe(system))
             # the helper process, forked before any FMU is instantiated: the theory and the
             # references while the loop runs (not under --isolate, whose run is in a process of
@@ -482,17 +484,20 @@ def _run(args, phases) -> int:
             system.close()
 
 
-def _check_plot(args, system) -> None:
-    """``--plot`` patterns that match no signal the run records, refused before it runs."""
-    if not args.plot or args.no_plot:
-        return
+def _plot_problems(patterns, scn, loaded) -> list:
+    """``--plot`` patterns that match no signal the run records (a system check: said with
+    every other problem); one that matches only signals ``output_variables`` leaves out
+    says so."""
     from .cosim.scenario import closest, match_signals
-    from .cosim.system import recorded_signals
-    recorded = recorded_signals(system.scn, system.loaded)
-    _, unmatched = match_signals(recorded, args.plot)
-    if unmatched:
-        raise InputError([f"--plot {p}: matches no recorded signal{closest(p, recorded)}" for p in unmatched],
-                         COMMAND_LINE)
+    from .cosim.system import recordable_signals, recorded_signals
+    recorded = recorded_signals(scn, loaded)
+    _, unmatched = match_signals(recorded, patterns)
+    out = []
+    for p in unmatched:
+        left_out, _ = match_signals([s for s in recordable_signals(scn, loaded) if s not in recorded], [p])
+        out.append(f"--plot {p}: matches only signals that output_variables leaves out ({', '.join(left_out)})"
+                   if left_out else f"--plot {p}: matches no recorded signal{closest(p, recorded)}")
+    return out
 
 
 def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
@@ -1035,7 +1040,8 @@ def _refuse_word_problems(args) -> None:
     try:
         _input_check(args)
     except InputError as exc:
-        where = None if exc.where == args.command else exc.where    # 'test': its problems name their files
+        where = {"test": "the scenarios tested", "sweep": None}.get(exc.where, exc.where) \
+            if exc.where == args.command else exc.where      # a command's name is no place: its problems name theirs
         raise InputError(said + exc.problems, with_command_line(where)) from None
     raise InputError(said, COMMAND_LINE)
 

@@ -84,7 +84,8 @@ class _Reader:
         """An option and its value: ``--opt VALUE`` or ``--opt=VALUE``."""
         if "=" in word and word not in self.takes:
             word, _, value = word.partition("=")
-            self._took(word, self.takes[word], value, [f"{word}={value}"])
+            if not self._spaced(word, self.takes[word], value):
+                self._took(word, self.takes[word], value, [f"{word}={value}"])
             return
         action = self.takes[word]
         value = self.rest[self.i] if self.i < len(self.rest) else None

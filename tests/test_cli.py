@@ -162,8 +162,8 @@ def test_an_option_given_no_value_is_said_with_every_other_problem(fmu_dir, tmp_
     assert _err_line(capsys) == (f"pipo-cosim: error: {path} and the command line: 2 problems: --workers: expected "
                                  f"a value, WORKERS; {said}")
     assert main(["test", str(path), "--workers"]) == 2                   # and a test's, each named by its file
-    assert _err_line(capsys) == (f"pipo-cosim: error: command line: 2 problems: --workers: expected a value, WORKERS; "
-                                 f"{path}: {said}")
+    assert _err_line(capsys) == (f"pipo-cosim: error: the scenarios tested and the command line: 2 problems: "
+                                 f"--workers: expected a value, WORKERS; {path}: {said}")
     with pytest.raises(SystemExit):                              # beside a word not taken: in argparse's line
         main(["show", str(path), "--stop-time", "--bogus"])
     assert capsys.readouterr().err.strip().splitlines()[-1].endswith(
@@ -278,10 +278,13 @@ def test_a_scenario_after_an_options_several_values_is_the_scenario(fmu_dir, tmp
     assert main(["run", "--plot", "plant.x1", str(path), "--stop-time", "0.05", "--out", str(tmp_path / "o")]) == 0
     assert json.loads((tmp_path / "o" / "summary.json").read_text())["scenario"] == "mine"
     assert "no recorded signal matches" not in capsys.readouterr().err
-    assert main(["run", "--plot", "plant.x9", "actuator.*", "--out", str(tmp_path / "p")]) == 2     # before the run
-    assert _err_line(capsys) == ("pipo-cosim: error: command line: --plot plant.x9: matches no recorded signal (did "
-                                 "you mean 'plant.x1'?)")
+    assert main(["run", "--plot", "plant.x9", "actuator.*", "--set", "foo", "--out", str(tmp_path / "p")]) == 2
+    assert _err_line(capsys) == ("pipo-cosim: error: command line: 2 problems: --set foo: expected KEY=VALUE; --plot "
+                                 "plant.x9: matches no recorded signal (did you mean 'plant.x1'?)")   # before the run
     assert not (tmp_path / "p").exists()
+    assert main(["run", "--plot", "plant.v1", "--output-variables", "controller.*", "plant.x1"]) == 2
+    assert _err_line(capsys) == ("pipo-cosim: error: command line: --plot plant.v1: matches only signals that "
+                                 "output_variables leaves out (plant.v1)")
 
 
 def test_warn_damping_takes_a_ratio_or_a_percentage(fmu_dir, tmp_path, capsys):

@@ -198,7 +198,7 @@ def test_an_actuator_swapped_in_is_told_what_does_not_fit(fmu_paths, fmu_dir, tm
     assert main(["run", str(scenario(tmp_path, actuator=str(vendor), name="v.toml", stop=0.05)),
                  "--out", str(tmp_path / "v")]) == 0
     assert ("warning: instances.actuator: the linear analysis has no model of VendorServo (only of ServoActuator "
-            "and IdealActuator): the theory, its verdict and the continuous reference take it as ideal (u = u_cmd)"
+            "and IdealActuator): the theory and its verdict take it as ideal (u = u_cmd)"
             ) in capsys.readouterr().err
 
     def in_mm(text):
@@ -210,7 +210,7 @@ def test_an_actuator_swapped_in_is_told_what_does_not_fit(fmu_paths, fmu_dir, tm
            "conversion), so both ends need the same unit" in one_error_line(capsys)
     renamed = _rewrite(servo, tmp_path / "Pos.fmu", edit=lambda t: t.replace('name="u"', 'name="pos"'))
     assert main(["show", str(scenario(tmp_path, actuator=str(renamed), name="pos.toml"))]) == 2
-    assert "'actuator' (ServoActuator) has no variable 'u' (its outputs that no connection names: pos)" \
+    assert "'actuator' (ServoActuator) has no variable 'u' (its other outputs: pos)" \
         in one_error_line(capsys)
 
 

@@ -313,9 +313,9 @@ def test_every_physical_variable_of_the_built_fmus_has_its_unit_read(fmu_paths):
     the first parenthesised unit, wherever it stands ("(m), sampled at ..."), and never a
     reference such as "(eq. 5)" or a remark such as "(ZOH input)"."""
     from orchestrator.cosim.fmu_access import variable_unit
-    expected = {"PIPOController": {"omega1": "rad/s", "zeta_f": "", "discretization": "", "ma_window": "samples",
+    expected = {"PIPOController": {"omega1": "rad/s", "zeta_f": "-", "discretization": "", "ma_window": "samples",
                                    "ramp_time": "s", "u_limit": "m", "x": "m", "u_cmd": "m", "du_cmd": "m/s",
-                                   "g1": ""},
+                                   "g1": "-"},     # "(-): stable for 0 < g < 1 (eq. 9)": the unit, not the reference
                 "Plant1DOF": {"k1": "N/m", "c1": "N s/m", "u": "m", "du": "m/s", "xg": "m", "vg": "m/s", "d1": "N",
                               "a1": "m/s^2"}}
     for name, units in expected.items():

@@ -80,6 +80,9 @@ def test_two_fmu_files_of_one_name_stay_two_in_the_archive(fmu_dir, tmp_path):
     assert 'name="spare" source="resources/IdealActuator-2.fmu"' in ssd
     direct, again = simulate(scn), simulate(load_scenario(str(tmp_path / "two.ssp")))
     assert np.array_equal(direct["plant.x1"], again["plant.x1"])
+    from orchestrator.interop.ssp import archive_names     # a file already named as the number would be keeps it
+    assert archive_names({"a": "/x/a/A.fmu", "b": "/x/b/A.fmu", "c": "/x/c/A-2.fmu", "d": "/x/a/A.fmu"}) == {
+        "a": "resources/A.fmu", "b": "resources/A-3.fmu", "c": "resources/A-2.fmu", "d": "resources/A.fmu"}
 
 
 def _rewrite(ssp: Path, out: Path, edit_ssd=None, drop=(), replace=None) -> Path:

@@ -73,15 +73,15 @@ def test_a_golden_comparisons_rtol_may_be_a_percentage(tmp_path):
 
 def test_parameters_and_events_typed_with_a_unit_are_in_the_fmus_units(fmu_dir, tmp_path):
     """'5 mm' of x1_start (m, as Plant1DOF states it) is 0.005 m, the float nearest to the
-    digits typed; '404.01 N/m' of k1 as typed; '1/2' a ratio, in an event too. The run starts
-    from the converted value (results.csv's first row)."""
+    digits typed; '404.01 N/m' of k1 as typed; '1/2' a ratio; '20 %' of g1 (unit "-") 0.2, in an
+    event. The run starts from the converted value (results.csv's first row)."""
     from orchestrator import load_scenario, simulate
     from orchestrator.api import System
     from orchestrator.pipo.builtin import SCENARIO_DIR
     path = tmp_path / "typed.toml"
     path.write_text((SCENARIO_DIR / "sdof-paper.toml").read_text().replace(
         "parameters = { v1_start = 1.0 }", 'parameters = { v1_start = 0.0, x1_start = "5 mm", k1 = "404.01 N/m" }')
-        .replace("[analysis]", '[[events]]\ntime = 0.1\nset = { "controller.g1" = "1/5" }\n\n[analysis]', 1))
+        .replace("[analysis]", '[[events]]\ntime = 0.1\nset = { "controller.g1" = "20 %" }\n\n[analysis]', 1))
     scn = load_scenario(str(path), stop_time="0.2", set={"controller.zeta_f": "1/2"})
     with System(scn) as system:
         plant, controller = system.scn.instances["plant"].parameters, system.scn.instances["controller"].parameters
@@ -92,13 +92,15 @@ def test_parameters_and_events_typed_with_a_unit_are_in_the_fmus_units(fmu_dir, 
 
 
 def test_a_typed_value_that_does_not_convert_is_said_once_with_what_its_variable_takes(fmu_dir, capsys):
+    """The Excitation's amplitude states no unit (it is y's, whatever that is): a unit typed
+    for it, a percentage too, is refused; the gains state "-", so '10 %' is 0.1."""
     from orchestrator.cli import main
-    assert main(["show", "--set", "plant.x1_start=5 kg", "--set", "controller.omega1=3 Hz", "--set",
-                 "controller.zeta_f=5 %", "--set", "plant.k1=4 kN/m"]) == 2
+    assert main(["show", "sdof-ground-sine", "--set", "plant.x1_start=5 kg", "--set", "controller.omega1=3 Hz",
+                 "--set", "floor.amplitude=5 %", "--set", "plant.k1=4 kN/m", "--set", "controller.g1=10 %"]) == 2
     line = capsys.readouterr().err.strip().splitlines()[-1]
     assert line == (
         "pipo-cosim: error: command line: 3 problems: --set plant.x1_start=5 kg: '5 kg' does not convert to m, the "
         "unit of plant.x1_start (give m, or m with an SI prefix such as mm); --set controller.omega1=3 Hz: '3 Hz' "
         "does not convert to rad/s, the unit of controller.omega1 (a frequency in Hz is not one in rad/s: omega = "
-        "2 pi f); --set controller.zeta_f=5 %: '5 %' has a unit, but its FMU states none for controller.zeta_f: "
+        "2 pi f); --set floor.amplitude=5 %: '5 %' has a unit, but its FMU states none for floor.amplitude: "
         "give a plain number")

@@ -301,9 +301,9 @@ def controller_spec() -> Spec:
     variables = (
         [param(f"omega{i}", 20.1 if i == 1 else 0.0, f"natural frequency targeted by PIPO filter {i} (rad/s)",
                variability="tunable") for i in modes]
-        + [param(f"g{i}", 0.1 if i == 1 else 0.0, f"gain of PIPO filter {i} (stable for 0 < g < 1, eq. 9); 0 = off",
+        + [param(f"g{i}", 0.1 if i == 1 else 0.0, f"gain of PIPO filter {i} (-): stable for 0 < g < 1 (eq. 9); 0 = off",
                  variability="tunable") for i in modes]
-        + [param("zeta_f", 0.3, "damping ratio of the PIPO filters (eq. 5)", variability="tunable"),
+        + [param("zeta_f", 0.3, "damping ratio of the PIPO filters (-), eq. 5", variability="tunable"),
            param("discretization", pipo.TUSTIN, "1 = Tustin pre-warped at each omega_i, 2 = exact (ZOH input)",
                  kind="Integer"),
            param("ma_window", 1, "moving-average window on the measured x (samples); 1 = off", kind="Integer"),

@@ -9,7 +9,6 @@ run on the exact clock: nodes, links, recorded signals and output ticks.
 from __future__ import annotations
 
 import os
-import re
 from contextlib import ExitStack
 from pathlib import Path
 
@@ -71,11 +70,15 @@ def _range_problems(where: str, var, value) -> list:
     return []
 
 
-def _connection_unit_problems(where: str, c, src_unit: str, dst_unit: str) -> list:
+def _connection_unit_problems(where: str, c, src_fmu, src, dst_fmu, dst) -> list:
     """A connection between ports in two units the master would not convert between: both
-    stated, both known (``units.is_known``) and different (m to mm, m to N). A unit not
-    known on either side is not compared."""
-    if not src_unit or not dst_unit or src_unit == dst_unit or not (is_known(src_unit) and is_known(dst_unit)):
+    known (``units.is_known``), different (m to mm, m to N), and one of them declared (a
+    ``unit`` attribute; two read from descriptions are guesses, "rod(s)", not compared)."""
+    declared = any(getattr(v, "unit", None) or getattr(getattr(v, "declaredType", None), "unit", None)
+                   for v in (src, dst))
+    src_unit, dst_unit = variable_unit(src_fmu, src), variable_unit(dst_fmu, dst)
+    if not declared or not src_unit or not dst_unit or src_unit == dst_unit \
+            or not (is_known(src_unit) and is_known(dst_unit)):
         return []
     return [f"{where}: '{c.src}' is in {src_unit} and '{c.dst}' in {dst_unit}: the master passes values as they are "
             "(no unit conversion), so both ends need the same unit"]
@@ -117,33 +120,29 @@ def derive_order(scn: Scenario) -> list:
     return order
 
 
-def _port_hint(inst: str, var: str, variables: dict, causalities, used: set) -> str:
-    """The closest variable of the right kind (for an input, of those no connection feeds
-    yet: an input is connected once); where that one is used by another connection and
-    none of the few that no connection names is close, those few."""
+def _port_hint(var: str, variables: dict, causalities, taken: set) -> str:
+    """The closest variable of the right kind, leaving out those ``taken`` (an input that
+    another connection feeds, an output that feeds the same instance already: seldom the
+    one meant); where none of the others is close, the few others there are."""
     fitting = [n for n, u in variables.items() if u.causality in causalities]
-    free = [n for n in fitting if f"{inst}.{n}" not in used]
-    if tuple(causalities) == ("input",):
-        fitting = free or fitting
-    hint = closest(var, fitting or variables)
-    picked = re.search(r"'(.*)'", hint).group(1) if hint else None
-    if free and len(free) <= 8 and (picked is None or f"{inst}.{picked}" in used) and not closest(var, free):
-        kind = {("output",): "outputs", ("input",): "inputs"}.get(tuple(causalities), "inputs and parameters")
-        return f" (its {kind} that no connection names: {', '.join(free)})"
-    return hint
+    others = [n for n in fitting if n not in taken]
+    hint = closest(var, others)
+    if hint or not others or len(others) > 8 or not taken:
+        return hint or closest(var, fitting or variables)
+    kind = {("output",): "outputs", ("input",): "inputs"}.get(tuple(causalities), "ports")
+    return f" (its other {kind}: {', '.join(others)})"
 
 
 def check_system(scn: Scenario, loaded: dict) -> None:
     """Raise one InputError listing every problem of the scenario against its FMUs."""
     problems: list = []
-    used = {c.src for c in scn.connections} | {c.dst for c in scn.connections}
 
-    def lookup(port: str, where: str, causalities, what: str):
+    def lookup(port: str, where: str, causalities, what: str, taken=()):
         inst, var = port.split(".", 1)
         variables = loaded[inst].variables
         if var not in variables:
             problems.append(f"{where}: '{inst}' ({loaded[inst].md.modelName}) has no variable '{var}'"
-                            f"{_port_hint(inst, var, variables, causalities, used)}")
+                            f"{_port_hint(var, variables, causalities, set(taken))}")
             return None
         v = variables[var]
         if v.causality not in causalities:
@@ -174,15 +173,17 @@ def check_system(scn: Scenario, loaded: dict) -> None:
     for i, c in enumerate(scn.connections, start=1):
         i = c.index or i
         w = f"connections[{i}]"
-        src = lookup(c.src, f"{w}.from", ("output",), "an output")
-        dst = lookup(c.dst, f"{w}.to", ("input",), "an input")
+        feeding = [d.src.split(".", 1)[1] for d in scn.connections
+                   if d is not c and d.src_instance == c.src_instance and d.dst_instance == c.dst_instance]
+        fed = [d.dst.split(".", 1)[1] for d in scn.connections if d is not c and d.dst_instance == c.dst_instance]
+        src = lookup(c.src, f"{w}.from", ("output",), "an output", feeding)
+        dst = lookup(c.dst, f"{w}.to", ("input",), "an input", fed)
         if c.dst in connected:
             problems.append(f"{w}.to: input '{c.dst}' is already connected by connections[{connected[c.dst]}]")
         connected.setdefault(c.dst, i)
         if src is not None and dst is not None:
-            problems.extend(_connection_type_problems(w, c, src, dst)
-                            or _connection_unit_problems(w, c, variable_unit(loaded[c.src_instance], src),
-                                                         variable_unit(loaded[c.dst_instance], dst)))
+            problems.extend(_connection_type_problems(w, c, src, dst) or _connection_unit_problems(
+                w, c, loaded[c.src_instance], src, loaded[c.dst_instance], dst))
         if c.src_instance == c.dst_instance:
             problems.append(f"{w}: connects instance '{c.src_instance}' to itself")
 

@@ -107,20 +107,21 @@ def _connectors(comp: ET.Element, variables: dict, inputs: set) -> None:
 
 
 def archive_names(paths: dict) -> dict:
-    """{instance: its FMU's name in the archive}: the file's name, one per file; two files
-    of the same name in different folders are told apart ("IdealActuator-2.fmu"), so that
-    neither takes the other's place."""
-    by_path: dict = {}
-    for name, path in paths.items():
-        path = Path(path).resolve()
-        if path not in by_path:
-            taken = set(by_path.values())
-            candidate, k = path.name, 1
-            while candidate in taken:
-                k += 1
-                candidate = f"{path.stem}-{k}{path.suffix}"
-            by_path[path] = candidate
-    return {name: f"resources/{by_path[Path(path).resolve()]}" for name, path in paths.items()}
+    """{instance: its FMU's name in the archive}: the file's own name, one per file; of two
+    files of one name from different folders the later gets the first number no file is
+    named ("IdealActuator-2.fmu"), so that neither takes the other's place."""
+    files = list(dict.fromkeys(Path(p).resolve() for p in paths.values()))
+    own = {f.name for f in files}
+    named: dict = {}
+    for f in files:
+        name, k = f.name, 1
+        while name in named.values():
+            k += 1
+            name = f"{f.stem}-{k}{f.suffix}"
+            if name in own:                  # another file's own name: not this one's to take
+                name = f.name
+        named[f] = name
+    return {inst: f"resources/{named[Path(p).resolve()]}" for inst, p in paths.items()}
 
 
 def _component(elements: ET.Element, system, name: str, source: str, params: list, inputs: set) -> tuple:

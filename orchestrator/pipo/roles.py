@@ -119,10 +119,10 @@ def loop_delay_of(system) -> float | None:
 
 def unmodelled_actuator(scn, loaded: dict) -> str | None:
     """The model name of the loop's actuator where the linear analysis has no model of it
-    (``MODELLED_ACTUATORS``): the theory, its verdict and the continuous reference then take
-    it as ideal (u = u_cmd); None for a modelled one, or no loop."""
+    (``MODELLED_ACTUATORS``): the theory and its verdict then take it as ideal (u = u_cmd);
+    None for a modelled one, for a driver of the plant that is no actuator, or no loop."""
     roles = find_roles(scn, loaded)
-    if not roles.loop or roles.actuator is None:
-        return None
+    if not roles.loop or roles.actuator not in loaded or not _is_actuator(loaded[roles.actuator]):
+        return None         # no actuator between (the controller drives the plant itself): nothing assumed
     name = loaded[roles.actuator].md.modelName
     return None if name in MODELLED_ACTUATORS else name

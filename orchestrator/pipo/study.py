@@ -41,12 +41,13 @@ CHECKS = (default_analysis_signal, resolve_mode_references, check_actuators, che
 CHECKS += (check_expectations,)     # last: the measures and signals expectations name
 
 
-def open_system(scn, build: bool = True, log=None, keep: bool = False) -> System:
+def open_system(scn, build: bool = True, log=None, keep: bool = False, checks=()) -> System:
     """The scenario resolved against its FMUs (building the built-in ones if ``build``),
-    with the study's checks; ``keep``: the FMUs stay extracted for the next system of this
-    process (``fmu_access.KEPT_FMUS``: a sweep's points)."""
+    with the study's checks and the caller's (``checks``: a command's own options that need
+    the FMUs); ``keep``: the FMUs stay extracted for the next system of this process
+    (``fmu_access.KEPT_FMUS``: a sweep's points)."""
     try:
-        return System(scn, resolve=fmu_resolver(build, log), checks=CHECKS,
+        return System(scn, resolve=fmu_resolver(build, log), checks=CHECKS + tuple(checks),
                       opener=KEPT_FMUS.open if keep else open_fmu)
     except InputError as exc:      # problems of overridden keys named by their overrides
         raise attributed_error(exc, scn.origins, exc.where) from None

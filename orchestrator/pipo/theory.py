@@ -145,8 +145,7 @@ def run_warnings(system) -> list:
     if foreign is not None:
         actuator = find_roles(system.scn, system.loaded).actuator
         out.append(f"instances.{actuator}: the linear analysis has no model of {foreign} (only of "
-                   f"{' and '.join(MODELLED_ACTUATORS)}): the theory, its verdict and the continuous reference take "
-                   "it as ideal (u = u_cmd)")
+                   f"{' and '.join(MODELLED_ACTUATORS)}): the theory and its verdict take it as ideal (u = u_cmd)")
     tau, stop = loop_delay_of(system), float(system.scn.stop_time)
     if tau is not None and tau >= stop:
         out.append(f"simulation.stop_time: {stop:g} s is not past the loop delay {tau:.6g} s: nothing fed back "
