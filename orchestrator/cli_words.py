@@ -10,8 +10,9 @@ argparse would stop at one at a time, or not see at all.
   last alone);
 - a negative number after an option that takes one value is that value ('-1e-3' and
   '-2 ms', which argparse takes for options);
-- a scenario file among an option's several values ('--plot plant.x1 mine.toml') is the
-  command's scenario, which argparse would take for one more value.
+- a scenario or archive file among an option's several values ('--plot plant.x1 mine.toml')
+  is one of the command's positional arguments, which argparse would take for one more
+  value: it goes where those typed end, in order.
 
 The problems are said with every other problem of the command's input (``cli``), not as
 argparse's first and only error. argparse's own reading of a word as an option or a value
@@ -44,10 +45,12 @@ def read_words(parser: argparse.ArgumentParser, words: list) -> tuple:
     start = words.index(command) + 1
     reader = _Reader(takes, words[start:])
     reader.read()
-    optional = any(a.dest == "scenario" and a.nargs == "?" for a in sub.choices[command]._actions)
-    if len(reader.moved) == 1 and optional and not reader.bare:     # the scenario's place is empty: it is the scenario
-        return words[:start] + reader.moved + reader.kept, reader.problems + reader.repeated()
-    return words[:start] + reader.as_typed, reader.problems + reader.repeated()
+    if not any(not a.option_strings for a in sub.choices[command]._actions):
+        return words[:start] + reader.as_typed, reader.problems + reader.repeated()
+    # the files among an option's values go where the positional arguments typed end, in order:
+    # 'export-ssp mine.toml --output-variables plant.* out.ssp' reads out.ssp as the archive
+    at = reader.after_bare
+    return words[:start] + reader.kept[:at] + reader.moved + reader.kept[at:], reader.problems + reader.repeated()
 
 
 class _Reader:
@@ -57,7 +60,7 @@ class _Reader:
         self.takes, self.rest, self.i = takes, rest, 0
         self.kept, self.problems, self.given = [], [], {}
         self.moved, self.as_typed = [], []   # a scenario file among an option's values; the words with it in place
-        self.bare = []              # words that are no option's value: positional arguments
+        self.after_bare = 0         # where in ``kept`` the last word that is no option's value ends
         self.many = False           # the words being read are the values of an option that takes several
 
     def read(self) -> None:
@@ -76,8 +79,8 @@ class _Reader:
                 self.moved.append(word)
             else:
                 self.kept.append(word)
-                if not self.many and not option_like(word):
-                    self.bare.append(word)
+                if not self.many and not option_like(word):      # a positional argument
+                    self.after_bare = len(self.kept)
             self.as_typed.append(word)
 
     def _option(self, word: str) -> None:

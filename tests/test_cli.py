@@ -11,6 +11,7 @@ import re
 import signal
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -227,16 +228,17 @@ def test_a_misspelt_order_or_a_value_of_the_wrong_type_hides_no_other_problem(fm
         assert problem in line
 
 
-def test_an_archive_after_an_options_values_is_not_taken_for_the_scenario(fmu_dir, tmp_path, capsys):
-    """export-ssp's OUT.ssp after --output-variables is one more pattern to argparse, and
-    no scenario: the scenario file is left as it is, and argparse says what is missing."""
+def test_an_archive_after_an_options_values_is_the_archive_in_its_place(fmu_dir, tmp_path):
+    """export-ssp's OUT.ssp after --output-variables would be one more pattern to argparse:
+    it is the archive, after the scenario (never in its place: the scenario file is left
+    as it is), and so is a scenario typed there before it."""
     path = tmp_path / "mine.toml"
     text = open(load_scenario("sdof-paper").source).read()
     path.write_text(text)
-    with pytest.raises(SystemExit):
-        main(["export-ssp", str(path), "--output-variables", "plant.*", str(tmp_path / "out.ssp")])
-    assert "the following arguments are required: OUT.ssp" in capsys.readouterr().err
+    assert main(["export-ssp", str(path), "--output-variables", "plant.*", str(tmp_path / "a.ssp")]) == 0
+    assert main(["export-ssp", "--output-variables", "plant.*", str(path), str(tmp_path / "b.ssp")]) == 0
     assert path.read_text() == text
+    assert all(zipfile.is_zipfile(tmp_path / f"{n}.ssp") for n in "ab")
 
 
 def test_tunes_limits_are_said_with_the_files_problems(fmu_dir, tmp_path, capsys):
