@@ -43,10 +43,9 @@ def read_words(parser: argparse.ArgumentParser, words: list) -> tuple:
     takes = {o: a for a in sub.choices[command]._actions if a.option_strings and a.nargs in (None, "+")
              and isinstance(a, (argparse._StoreAction, argparse._AppendAction)) for o in a.option_strings}
     start = words.index(command) + 1
-    reader = _Reader(takes, words[start:])
+    positional = any(not a.option_strings for a in sub.choices[command]._actions)
+    reader = _Reader(takes, words[start:], positional)
     reader.read()
-    if not any(not a.option_strings for a in sub.choices[command]._actions):
-        return words[:start] + reader.as_typed, reader.problems + reader.repeated()
     # the files among an option's values go where the positional arguments typed end, in order:
     # 'export-ssp mine.toml --output-variables plant.* out.ssp' reads out.ssp as the archive
     at = reader.after_bare
@@ -56,10 +55,10 @@ def read_words(parser: argparse.ArgumentParser, words: list) -> tuple:
 class _Reader:
     """One pass over the words after the command's name."""
 
-    def __init__(self, takes: dict, rest: list):
-        self.takes, self.rest, self.i = takes, rest, 0
+    def __init__(self, takes: dict, rest: list, positional: bool):
+        self.takes, self.rest, self.i, self.positional = takes, rest, 0, positional
         self.kept, self.problems, self.given = [], [], {}
-        self.moved, self.as_typed = [], []   # a scenario file among an option's values; the words with it in place
+        self.moved = []             # files among an option's values, for a command that takes positional arguments
         self.after_bare = 0         # where in ``kept`` the last word that is no option's value ends
         self.many = False           # the words being read are the values of an option that takes several
 
@@ -69,19 +68,17 @@ class _Reader:
             self.i += 1
             if word == "--":                   # what follows is argparse's to read as values
                 self.kept += self.rest[self.i - 1:]
-                self.as_typed += self.rest[self.i - 1:]
                 return
             if word in self.takes or word.partition("=")[0] in self.takes and "=" in word:
                 self._option(word)
                 continue
             self.many = self.many and not option_like(word)
-            if self.many and word.lower().endswith(SCENARIO_SUFFIXES):
+            if self.many and self.positional and word.lower().endswith(SCENARIO_SUFFIXES):
                 self.moved.append(word)
             else:
                 self.kept.append(word)
                 if not self.many and not option_like(word):      # a positional argument
                     self.after_bare = len(self.kept)
-            self.as_typed.append(word)
 
     def _option(self, word: str) -> None:
         """An option and its value: ``--opt VALUE`` or ``--opt=VALUE``."""
@@ -103,7 +100,6 @@ class _Reader:
     def _took(self, word: str, action, value: str, typed: list) -> None:
         self.many = action.nargs == "+"
         self.kept += typed
-        self.as_typed += typed
         if isinstance(action, argparse._StoreAction) and action.nargs is None:
             self.given.setdefault(word, []).append(value)
 
