@@ -75,6 +75,7 @@ def test_targets_read_the_report():
     report = {"end_to_end": {"cases": [{"case": "run sdof-paper", "over_loop": 1.25, "beyond_loop": 0.25},
                                        {"case": "run mdof-paper", "over_loop": 1.6, "beyond_loop": 0.6},
                                        {"case": "loop alone mdof-paper", "over_loop": 1.4, "beyond_loop": 0.4},
+                                       {"case": "FMUs' start + loop mdof-paper", "over_loop": 1.2, "beyond_loop": 0.2},
                                        {"case": "sweep point sdof-paper", "over_loop": 1.08, "beyond_loop": 0.08}],
                              "light": {"--help": {"import_s": 0.05}}},
               "fmu_calls": [{"fmu": "Plant1DOF", "get_real_ratio": 0.9, "set_real_ratio": 1.6, "do_step_ratio": 1.9}],
@@ -89,7 +90,8 @@ def test_targets_read_the_report():
     assert met["Plant1DOF fmi2DoStep at most 2x the empty FMU's"] is True
     assert met["single-rate at most 1.0x Ecos pinned to one core"] is False
     measured = {r["target"]: r["measured"] for r in targets(report)}
-    assert measured["`run mdof-paper` at most 1.3x its stepping loop"] == "1.60x (the loop alone in a new process: 1.40x)"
+    assert measured["`run mdof-paper` at most 1.3x its stepping loop"] == ("1.60x (the loop alone in a new process: 1.40x; "
+                                                                          "the FMUs' start with no master, plus the loop: 1.20x)")
     assert measured["`run sdof-paper` at most 1.3x its stepping loop"] == "1.25x"
 
 
@@ -103,6 +105,22 @@ def test_the_loop_alone_is_a_new_process_that_only_steps(fmu_dir):
     t = case["timing"]
     assert 0 < t["loop_s"] < case["command_s"] and t["import_s"] + t["setup_s"] + t["loop_s"] < case["command_s"]
     assert loop_alone_case("no-such-scenario")["error"].startswith("exit status 1")
+
+
+def test_the_fmus_start_alone_imports_no_numpy_and_adds_the_loop(fmu_dir):
+    """end_to_end.fmus_start_case: a new process that only starts and frees the scenario's
+    FMUs through the master's FMU layer, numpy never imported; ``with_loop`` adds the loop
+    of the same repetition's loop alone, so its ratio is (start + loop) / loop."""
+    from orchestrator.studies.end_to_end import fmus_start_case, scenario_fmus, with_loop
+    stop, fmus = scenario_fmus("sdof-paper")
+    assert stop == 10.0 and [Path(f).name for f in fmus] == ["Plant1DOF.fmu", "PIPOController.fmu",
+                                                              "IdealActuator.fmu"]
+    start = fmus_start_case(stop, fmus)
+    assert start["numpy"] is False and 0 < start["timing"]["setup_s"] < start["command_s"]
+    floor = with_loop(start, {"loop_s": 0.5, "command_s": 0.7})
+    assert floor["command_s"] == start["command_s"] + 0.5 and floor["loop_s"] == 0.5
+    assert with_loop(start, {"error": "the run ended failed"}) == {"error": "the run ended failed"}
+    assert fmus_start_case(stop, ["no-such.fmu"])["error"].startswith("exit status 1")
 
 
 def test_import_seconds_sums_the_top_level_imports():

@@ -16,9 +16,12 @@ def targets(report: dict) -> list:
     cases = {c["case"]: c for c in (report.get("end_to_end") or {}).get("cases", []) if "error" not in c}
     for name in ("sdof-paper", "mdof-paper"):
         c, alone = cases.get(f"run {name}"), cases.get(f"loop alone {name}")
+        start = cases.get(f"FMUs' start + loop {name}")
         row = _row(f"`run {name}` at most 1.3x its stepping loop", c and c["over_loop"], 1.3)
-        if alone and c:        # the floor under it: the same loop in a new process, nothing after
-            row["measured"] += f" (the loop alone in a new process: {alone['over_loop']:.2f}x)"
+        floors = ([f"the loop alone in a new process: {alone['over_loop']:.2f}x"] if alone else []) + \
+            ([f"the FMUs' start with no master, plus the loop: {start['over_loop']:.2f}x"] if start else [])
+        if c and floors:        # the floors under it: the same loop in a new process, nothing after
+            row["measured"] += f" ({'; '.join(floors)})"
         rows.append(row)
     point = cases.get("sweep point sdof-paper")
     rows.append(_row("a sweep point's time beyond its loop at most 10 % of it",

@@ -11,6 +11,12 @@ phases (a benchmark; it prints figures, it is no test).
   interpreter, the imports ``run`` makes before its loop (the api), the scenario read and
   its FMUs opened, the same stepping loop, and the process's end at once: no theory,
   analysis, files or plot. Its ratio to the loop is the floor under ``run``'s.
+- ``fmus_start_case``: the least any master in Python pays for these FMUs, with no master
+  at all: a new process that imports only the master's FMU layer (``cosim.fmu_access``,
+  the standard library's ctypes; no numpy), opens the scenario's FMUs, instantiates and
+  initialises each (its own Python starting: pythonfmu and the model's modules), frees
+  them and ends at once. Added to the run's loop (the loop alone's, same repetition), it
+  is the floor of every Python host of these FMUs, below ``loop_alone_case``'s.
 - ``foreign_scenario``: a scenario of one FMU that is not this project's: Dahlquist's test
   equation (``tests/data/Dahlquist.py``, a plain pythonfmu script) built with pythonfmu,
   stepped at 0.1 ms for 10 s with nothing connected, so the study adds nothing to the run.
@@ -21,6 +27,7 @@ the command over its stepping loop (``loop_s``).
 """
 from __future__ import annotations
 
+import functools
 import json
 import os
 import shutil
@@ -109,6 +116,60 @@ os._exit(0)
 """
 
 
+FMUS_START = """
+import json, os, sys, time
+started = time.perf_counter()
+from orchestrator.cosim.fmu_access import FmuInstance, open_fmu
+imported = time.perf_counter()
+instances = [FmuInstance(f"i{k}", open_fmu(path)) for k, path in enumerate(sys.argv[2:])]
+for instance in instances:
+    instance.instantiate()
+    instance.initialize({}, 0.0, float(sys.argv[1]))
+for instance in instances:
+    instance.close()
+ready = time.perf_counter()
+sys.stdout.write(json.dumps({"import_s": imported - started, "setup_s": ready - imported,
+                             "numpy": "numpy" in sys.modules}) + "\\n")
+sys.stdout.flush()
+os._exit(0)
+"""
+
+
+def scenario_fmus(scenario: str) -> tuple:
+    """(stop time, s; the FMU file of each instance) of a scenario, read and resolved."""
+    from ..api import System, load_scenario
+    system = System(load_scenario(scenario))
+    try:
+        return system.scn.stop_time, [str(system.loaded[name].path) for name in system.scn.instances]
+    finally:
+        system.close()
+
+
+def fmus_start_case(stop: float, fmus: list) -> dict:
+    """``FMUS_START`` on ``fmus`` (module docstring): {"command_s", "timing"} or {"error"};
+    ``command_s`` is the process's whole time, before the loop is added."""
+    t0 = time.perf_counter()
+    done = subprocess.run([sys.executable, "-c", FMUS_START, repr(float(stop)), *fmus],
+                          capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    wall = time.perf_counter() - t0
+    try:
+        got = json.loads(done.stdout.strip().splitlines()[-1])
+    except (IndexError, ValueError):
+        last = (done.stderr.strip().splitlines() or ["no output"])[-1]
+        return {"error": f"exit status {done.returncode}: {last}"}
+    return {"command_s": wall, "numpy": got["numpy"],
+            "timing": {"import_s": got["import_s"], "setup_s": got["setup_s"], "total_s": wall}}
+
+
+def with_loop(start: dict, alone: dict) -> dict:
+    """A ``fmus_start_case`` sample with the loop of the same repetition's loop alone added:
+    the floor of any host (``command_s`` the start's process plus the loop)."""
+    if "error" in start or "error" in alone:
+        return start if "error" in start else alone
+    timing = dict(start["timing"], loop_s=alone["loop_s"], total_s=start["command_s"] + alone["loop_s"])
+    return {"command_s": timing["total_s"], "loop_s": alone["loop_s"], "timing": timing}
+
+
 def loop_alone_case(scenario: str, stop: float | None = None) -> dict:
     """The floor of ``run`` (module docstring): {"command_s", "loop_s", "timing"} or {"error"}."""
     overrides = {"stop_time": stop} if stop is not None else {}
@@ -164,6 +225,7 @@ def run_cases(reps: int, stop: float | None = None, log=print) -> dict:
     """The end-to-end cases, interleaved over ``reps`` repetitions: ``run`` on sdof-paper,
     mdof-paper (as typed: their own stop times, unless ``stop`` s is given) and the lone
     foreign FMU (10 s, or ``stop``), the loop alone of the first two (``loop_alone_case``),
+    their FMUs' start with no master plus that loop (``fmus_start_case``, ``with_loop``),
     and a sweep point of sdof-paper (5 s, as the sweep benchmark's); plus how long
     ``--help`` and ``list`` take."""
     extra = ("--stop-time", str(stop)) if stop is not None else ()
@@ -175,6 +237,9 @@ def run_cases(reps: int, stop: float | None = None, log=print) -> dict:
                  "run mdof-paper": lambda: run_case("mdof-paper", tmp / "o2", extra),
                  "loop alone sdof-paper": lambda: loop_alone_case("sdof-paper", stop),
                  "loop alone mdof-paper": lambda: loop_alone_case("mdof-paper", stop)}
+        for name in ("sdof-paper", "mdof-paper"):
+            own_stop, fmus = scenario_fmus(name)
+            cases[f"FMUs' start + loop {name}"] = functools.partial(fmus_start_case, stop or own_stop, fmus)
         if foreign is not None:
             cases["run lone foreign FMU"] = lambda: run_case(str(foreign), tmp / "o3")
         cases["sweep point sdof-paper"] = lambda: sweep_point_case("sdof-paper", min(stop or 5.0, 5.0))
@@ -185,6 +250,9 @@ def run_cases(reps: int, stop: float | None = None, log=print) -> dict:
                 samples[key].append(fn())
             for key in light:
                 light[key].append(_light(key))
+        for name in ("sdof-paper", "mdof-paper"):
+            key = f"FMUs' start + loop {name}"
+            samples[key] = [with_loop(a, b) for a, b in zip(samples[key], samples[f"loop alone {name}"])]
     out = {"cases": [summarize_case(k, v) for k, v in samples.items()],
            "light": {k: _light_summary(v) for k, v in light.items()}}
     if foreign is None:
