@@ -5,7 +5,7 @@ import pytest
 
 from fractions import Fraction
 
-from orchestrator.cosim.units import factor, in_unit, quantity
+from orchestrator.cosim.units import factor, in_unit, prefix_hint, prefixed, quantity
 
 
 @pytest.mark.parametrize("text, expected", [
@@ -35,6 +35,21 @@ def test_a_prefix_scales_by_its_power_of_ten_and_other_units_do_not_convert():
     assert factor("%", "-") == Fraction(1, 100) and factor("%", "") == Fraction(1, 100)
     for given, unit in (("s", "m"), ("mm", "m/s"), ("m/s", "m"), ("xm", "m"), ("%", "m"), ("mm", "-"), ("Mm", "m")):
         assert factor(given, unit) is None, (given, unit)
+
+
+def test_a_unit_with_a_prefix_converts_through_its_base_and_prefixes_never_stack():
+    """'kg' is a prefixed 'g' (SI): 'g' and 'mg' convert to it, 'mkg' does not; a unit an FMU
+    declares with a prefix ('mm') takes 'm' and 'um', not 'mmm'; 'm/s' is no prefixed '/s'."""
+    milli = Fraction(1, 1000)
+    assert factor("g", "kg") == milli and factor("mg", "kg") == milli * milli and factor("kg", "kg") == 1
+    assert factor("m", "mm") == 1000 and factor("um", "mm") == milli and factor("km", "mm") == 10 ** 6
+    for given, unit in (("mkg", "kg"), ("kkg", "kg"), ("mmm", "mm"), ("mmm", "m"), ("mms", "ms"), ("g", "m")):
+        assert factor(given, unit) is None, (given, unit)
+    assert factor("mm/s", "m/s") == milli and factor("m/s", "mm/s") == 1000
+    assert in_unit("250 g", "kg") == 0.25 and in_unit("5 mkg", "kg") is None
+    assert prefix_hint("kg") == "give kg, or g with an SI prefix such as mg or ug"
+    assert prefix_hint("m/s") == "give m/s, or m/s with an SI prefix such as mm/s or um/s"
+    assert prefixed("kg")[:3] == ["kg", "g", "ng"] and "mkg" not in prefixed("kg")
 
 
 def test_a_bare_number_is_in_the_unit_asked_for():
@@ -100,7 +115,19 @@ def test_a_typed_value_that_does_not_convert_is_said_once_with_what_its_variable
     line = capsys.readouterr().err.strip().splitlines()[-1]
     assert line == (
         "pipo-cosim: error: command line: 3 problems: --set plant.x1_start=5 kg: '5 kg' does not convert to m, the "
-        "unit of plant.x1_start (give m, or m with an SI prefix such as mm); --set controller.omega1=3 Hz: '3 Hz' "
+        "unit of plant.x1_start (give m, or m with an SI prefix such as mm or um); --set controller.omega1=3 Hz: '3 Hz' "
         "does not convert to rad/s, the unit of controller.omega1 (a frequency in Hz is not one in rad/s: omega = "
         "2 pi f); --set floor.amplitude=5 %: '5 %' has a unit, but its FMU states none for floor.amplitude: "
         "give a plain number")
+
+
+def test_a_unit_typed_for_an_integer_is_refused_with_what_it_takes(fmu_dir, capsys):
+    """The controller's ma_window is an Integer (a count of samples): '2 samples' says that
+    an Integer takes no unit; a value without one keeps the plain type message."""
+    from orchestrator.cli import main
+    assert main(["show", "sdof-paper", "--set", "controller.ma_window=2 samples"]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        "pipo-cosim: error: command line: --set controller.ma_window=2 samples: expected an Integer, got "
+        "'2 samples' (an Integer takes no unit: give a whole number)")
+    assert main(["show", "sdof-paper", "--set", "controller.ma_window=abc"]) == 2
+    assert capsys.readouterr().err.strip().endswith("expected an Integer, got 'abc'")

@@ -23,7 +23,7 @@ from .results import signal_units
 from .scenario import closest
 from .system import recordable_signals, recorded_signals
 from .timebase import read_time
-from .units import DIMENSIONLESS, PREFIXES, converted, factor, in_unit, is_known
+from .units import DIMENSIONLESS, converted, factor, in_unit, is_known, prefix_hint, prefixed
 
 
 # ------------------------------------------------------------------ before the run
@@ -115,11 +115,6 @@ def _bound_kinds(e, measures: dict) -> list:
     return []
 
 
-def _prefixed(unit: str) -> list:
-    """``unit`` and the unit with each SI prefix: what a quantity may be typed in."""
-    return [unit] + [p + unit for p in PREFIXES]
-
-
 def _unit_name(unit: str) -> str:
     return "no unit" if unit in DIMENSIONLESS else unit
 
@@ -141,9 +136,8 @@ def _bound_units(e, measures: dict, units: dict, analysis_signal: str) -> list:
         elif isinstance(b, Quantity) and factor(b.unit, unit) is None:
             out.append(f"{where}: '{b}' does not convert: {e.what} has no unit (give a plain number or a "
                        "percentage, '10 %')" if unit in DIMENSIONLESS else
-                       f"{where}: '{b}' does not convert to {unit}, the unit of {e.what} (give {unit}, or {unit} "
-                       f"with an SI prefix such as m{unit} or u{unit})"
-                       + ("" if is_known(b.unit) else closest(b.unit, _prefixed(unit))))
+                       f"{where}: '{b}' does not convert to {unit}, the unit of {e.what} ({prefix_hint(unit)})"
+                       + ("" if is_known(b.unit) else closest(b.unit, prefixed(unit))))
         elif isinstance(b, Call) and b.name in measures and measures[b.name].value is Value.NUMBER:
             other = measures[b.name].unit_of(b.args, units, analysis_signal)
             if unit is not None and other is not None and _unit_name(unit) != _unit_name(other):

@@ -19,7 +19,7 @@ from .loopdelay import loop_delay
 from .scenario import Algorithm, Scenario, closest, match_signals
 from .timebase import TimeBase
 from .typed_values import resolve_quantities
-from .units import is_known
+from .units import is_known, quantity
 
 EXCHANGED = ("Real", "Integer", "Enumeration", "Boolean")   # recorded and connectable; String is neither
 
@@ -46,6 +46,17 @@ def type_ok(var_type: str, value) -> bool:
 def _a(type_name: str) -> str:
     """"a Real", "an Integer"."""
     return ("an " if type_name[:1] in "AEIOU" else "a ") + type_name
+
+
+def _wrong_type(where: str, type_name: str, value) -> str:
+    """A value not of its variable's type, said with what to give instead where a unit was
+    typed for a variable that takes none ("5 samples" for an Integer)."""
+    line = f"{where}: expected {_a(type_name)}, got {value!r}"
+    try:
+        q = quantity(value) if isinstance(value, str) and type_name in ("Integer", "Enumeration") else None
+    except ValueError:
+        q = None
+    return line + (f" ({_a(type_name)} takes no unit: give a whole number)" if q is not None and q[1] else "")
 
 
 def _declared(var, attribute: str):
@@ -165,7 +176,7 @@ def check_system(scn: Scenario, loaded: dict) -> None:
                 problems.append(f"{w}: '{pname}' is a {v.variability} {v.causality}; only parameters and inputs can "
                                 f"be set{closest(pname, settable)}")
             elif not type_ok(v.type, value):
-                problems.append(f"{w}: expected {_a(v.type)}, got {value!r}")
+                problems.append(_wrong_type(w, v.type, value))
             else:
                 problems.extend(_range_problems(w, v, value))
 
@@ -197,7 +208,7 @@ def check_system(scn: Scenario, loaded: dict) -> None:
         if ev.target in connected:
             problems.append(f"{w}: input is connected; an event cannot override a connection")
         if not type_ok(v.type, ev.value):
-            problems.append(f"{w}: expected {_a(v.type)}, got {ev.value!r}")
+            problems.append(_wrong_type(w, v.type, ev.value))
         else:
             problems.extend(_range_problems(w, v, ev.value))
 

@@ -10,7 +10,7 @@ value that is no quantity is left as it is, for the type check to name
 from __future__ import annotations
 
 from .fmu_access import variable_unit
-from .units import DIMENSIONLESS, converted, quantity
+from .units import DIMENSIONLESS, converted, prefix_hint, quantity
 
 
 def resolve_quantities(scn, loaded: dict) -> list:
@@ -57,10 +57,10 @@ def _in_unit(lf, var: str, value, where: str, shown: str, problems: list) -> flo
 
 
 def _hint(typed: str, unit: str) -> str:
-    """What the unit takes: a plain number or a percentage, the unit with an SI prefix (an
-    example for a simple one), and that a rate in Hz is not an angular frequency."""
+    """What the unit takes: a plain number or a percentage, the unit with an SI prefix
+    (``units.prefix_hint``), and that a rate in Hz is not an angular frequency."""
     if unit in DIMENSIONLESS:
         return " (give a plain number, or a percentage)"
     if typed.endswith("Hz") and unit == "rad/s":
         return " (a frequency in Hz is not one in rad/s: omega = 2 pi f)"
-    return f" (give {unit}, or {unit} with an SI prefix" + (f" such as m{unit})" if unit.isalpha() else ")")
+    return f" ({prefix_hint(unit)})"

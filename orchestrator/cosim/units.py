@@ -3,7 +3,9 @@
 A unit here is a variable's or a measure's unit as the FMU or the registry writes it ("m",
 "m/s", "m/s^2", "s", "-" for none). A quantity typed in that unit, or in the unit with one
 SI prefix before it ("mm" for "m", "mm/s" for "m/s", "ms" for "s"), converts by the
-prefix; "%" converts to a dimensionless unit ("-" or none) as 0.01. Nothing else converts:
+prefix; "%" converts to a dimensionless unit ("-" or none) as 0.01. A unit that has a prefix
+already ("kg", or "mm" as an FMU may declare it) converts through its base ("g", "m"), so
+that prefixes never stack ("mkg", "mmm" do not convert). Nothing else converts:
 this is no unit algebra, only what a bound or a limit typed by hand needs. The number is
 kept as typed (a ``Fraction``) and converted exactly, so that "1.55 ms" is the float
 nearest to 0.00155 s, as "0.00155" is.
@@ -22,6 +24,7 @@ _DECIMAL = r"(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _QUANTITY = re.compile(rf"\s*([-+]?{_DECIMAL}(?:\s*/\s*{_DECIMAL})?)\s*([^\s\d.+\-/][^\s]*)?\s*")
 MAX_EXPONENT = 400          # past a float's range either way; 10 ** (10 ** 8) would take minutes to build
 KNOWN = ("m", "s", "m/s", "m/s^2", "N", "N/m", "N s/m", "kg", "rad", "rad/s", "Hz", "%")   # for suggestions only
+BASES = tuple(u for u in KNOWN if u not in ("kg", "%")) + ("g",)     # units an SI prefix goes before
 
 
 def quantity(text: str) -> tuple | None:
@@ -64,16 +67,44 @@ def _float(number: Fraction) -> float:
         return math.inf
 
 
+def base(unit: str) -> tuple:
+    """(the unit without its SI prefix, how much of that one ``unit`` is): ('m', 1/1000) for
+    'mm', ('g', 1000) for 'kg'; (``unit``, 1) for a unit with no prefix."""
+    if len(unit) > 1 and unit[0] in PREFIXES and unit[1:] in BASES:
+        return unit[1:], PREFIXES[unit[0]]
+    return unit, Fraction(1)
+
+
 def factor(given: str, unit: str) -> Fraction | None:
-    """How much of ``unit`` one ``given`` is ('mm' in 'm': 1/1000; '%' in '-': 1/100), None
-    where the two do not convert (other dimensions, a unit not known)."""
+    """How much of ``unit`` one ``given`` is ('mm' in 'm': 1/1000; 'g' in 'kg': 1/1000; '%'
+    in '-': 1/100), None where the two do not convert (other dimensions, a unit not known,
+    two prefixes)."""
     if given == unit:
         return Fraction(1)
     if unit in DIMENSIONLESS:
         return PERCENT if given == "%" else None
-    if len(given) > len(unit) and given.endswith(unit):
-        return PREFIXES.get(given[:-len(unit)])
+    stem, scale = base(unit)
+    if given == stem:
+        return 1 / scale
+    if len(given) > len(stem) and given.endswith(stem):
+        prefix = PREFIXES.get(given[:-len(stem)])
+        return None if prefix is None else prefix / scale
     return None
+
+
+def prefixed(unit: str) -> list:
+    """``unit`` and the others it converts from by an SI prefix: what a quantity may be
+    typed in (for suggestions)."""
+    stem, _ = base(unit)
+    return list(dict.fromkeys([unit, stem] + [p + stem for p in PREFIXES]))
+
+
+def prefix_hint(unit: str) -> str:
+    """What a quantity in ``unit`` may be typed in, said once for every check: "give m, or
+    m with an SI prefix such as mm or um"; "give kg, or g with an SI prefix such as mg or
+    ug"."""
+    stem, _ = base(unit)
+    return f"give {unit}, or {stem} with an SI prefix such as m{stem} or u{stem}"
 
 
 def converted(number: Fraction, given: str, unit: str) -> float | None:
