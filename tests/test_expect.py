@@ -573,6 +573,26 @@ def test_save_golden_compare_and_update(fmu_dir, tmp_path, capsys):
     assert main(["test", str(path)]) == 1                                    # the original no longer matches
 
 
+def test_a_tolerance_glob_no_signal_is_compared_under_is_refused(fmu_dir, tmp_path, capsys):
+    """Each glob of a golden's tolerances must take at least one recorded signal: one that
+    matches none is said with the closest; one that matches only what output_variables leaves
+    out says so; one whose signals an earlier glob took says which (the first match wins)."""
+    expect = ('[[expect]]\nwhat = "golden"\nfile = "g.csv"\natol = 1e-12\n'
+              'tolerances = { "plant.*" = { atol = 1e-9 }, "plant.x1" = { atol = 1e-6 }, '
+              '"controler.*" = { atol = 1e-6 }, "actuator.*" = { rtol = 1e-6 }, "controller.u_cmd" = { atol = 1e-6 } }\n')
+    path = write(tmp_path / "sdof.toml", expect.replace("atol = 1e-12", 'atol = 1e-12\n'), stop_time=0.5)
+    text = path.read_text().replace("[simulation]\n", '[simulation]\noutput_variables = ["plant.*", "controller.*"]\n')
+    path.write_text(text)
+    assert main(["show", str(path)]) == 2
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "3 problems" in line
+    assert "expect[1].tolerances.plant.x1: every signal it matches is compared under the earlier 'plant.*' " \
+           "(the first matching glob wins)" in line
+    assert "expect[1].tolerances.controler.*: matches no recorded signal (did you mean" in line
+    assert "expect[1].tolerances.actuator.*: matches only signals that output_variables leaves out (actuator." in line
+    assert "controller.u_cmd" not in line
+
+
 def test_builtin_scenarios_are_a_self_test(fmu_dir, capsys):
     assert main(["test", "sdof-paper", "mdof-paper", "sdof-servo", "--workers", "2"]) == 0
     out = capsys.readouterr().out

@@ -20,7 +20,7 @@ from . import golden as _golden
 from .expectations import Bound, Call, Quantity
 from .measures import Arg, NotComputable, Value
 from .results import signal_units
-from .scenario import closest
+from .scenario import closest, match_signals
 from .system import recordable_signals, recorded_signals
 from .timebase import read_time
 from .units import DIMENSIONLESS, converted, factor, in_unit, is_known, prefix_hint, prefixed
@@ -199,11 +199,32 @@ def check_expectations(scn, loaded: dict, measures: dict, golden_must_exist: boo
     for e in scn.expectations:
         problems += [p for key, call in e.calls() for p in check_call(call, measures, signals, f"{e.where}.{key}",
                                                                        scn.stop_time, left_out)]
-        problems += _bound_kinds(e, measures)
+        problems += _bound_kinds(e, measures) + _unused_tolerances(e, signals, left_out)
         if _signals_known(e, measures, signals):      # else the unit of a value is not known: said as unknown
             in_units = _bound_units(e, measures, units, scn.analysis_signal)
             problems += in_units or _bound_range(e, measures, units, scn.analysis_signal)
     return problems + (missing_goldens(scn) if golden_must_exist else [])
+
+
+def _unused_tolerances(e, signals: list, left_out: set) -> list:
+    """A golden comparison's ``tolerances`` globs that no signal is compared under: one that
+    matches no recorded signal (or only signals output_variables leaves out), or whose every
+    signal an earlier glob takes (the first matching glob wins)."""
+    out, taken = [], {}
+    for glob, _, _ in e.tolerances:
+        where = f"{e.where}.tolerances.{glob}"
+        matched = match_signals(signals, [glob])[0]
+        own = [s for s in matched if s not in taken]
+        if not matched:
+            hidden = match_signals(sorted(left_out), [glob])[0]
+            out.append(f"{where}: matches only signals that output_variables leaves out ({', '.join(hidden)})"
+                       if hidden else f"{where}: matches no recorded signal{closest(glob, signals)}")
+        elif not own:
+            earlier = list(dict.fromkeys(taken[s] for s in matched))
+            out.append(f"{where}: every signal it matches is compared under the earlier "
+                       f"{' and '.join(repr(g) for g in earlier)} (the first matching glob wins)")
+        taken.update((s, glob) for s in own)
+    return out
 
 
 def missing_goldens(scn) -> list:
