@@ -585,3 +585,24 @@ def test_a_rerun_with_every_point_done_runs_none_and_names_the_files(latency_swe
                         "and figures are written again")
     assert lines[-1] == f"8 rows (0 not complete) in {out}: sweep.csv, sweep.json, sweep.md, damping_vs_delay.png"
     assert len(_rows(out)) == 8
+
+
+def test_one_value_typed_two_ways_on_an_axis_is_refused(fmu_dir, tmp_path, capsys):
+    """'10 %' of g1 (unit "-") is 0.1, and '5 mm' of x1_start (m) is 0.005: given beside the
+    plain number each would run its points twice; said with the value in the FMU's unit, and
+    blamed on the sweep file its axis came from. Two values that differ run."""
+    from orchestrator.cli import main
+    assert main(["sweep", "sdof-paper", "--grid", "controller.g1=10 %,0.1,0.2", "--grid",
+                 "plant.x1_start=5 mm,0.005", "--stop-time", "0.05", "--out", str(tmp_path / "o")]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        "pipo-cosim: error: command line: 2 problems: axis controller.g1: '10 %' and 0.1 are one value (0.1): each "
+        "point would run twice; axis plant.x1_start: '5 mm' and 0.005 are one value (0.005 m): each point would run "
+        "twice")
+    sweep_file = tmp_path / "sw.toml"
+    sweep_file.write_text('scenario = "sdof-paper"\nstop_time = 0.05\n[axes]\n"controller.g1" = ["20 %", 0.2]\n')
+    assert main(["sweep", "--file", str(sweep_file), "--out", str(tmp_path / "o")]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        f"pipo-cosim: error: {sweep_file}: axis controller.g1: '20 %' and 0.2 are one value (0.2): each point "
+        "would run twice")
+    assert main(["sweep", "sdof-paper", "--grid", "controller.g1=10 %,0.2", "--stop-time", "0.05",
+                 "--out", str(tmp_path / "o")]) == 0

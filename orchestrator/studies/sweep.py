@@ -27,6 +27,7 @@ from pathlib import Path
 
 from ..cosim import interrupts
 from ..cosim.errors import COMMAND_LINE, InputError
+from ..cosim.fmu_access import variable_unit
 from ..cosim.overrides import attribute, scenario_with_overrides
 from ..cosim.system import scenario_problems
 from ..pipo.builtin import fmu_dir
@@ -38,7 +39,6 @@ from .sweep_grid import parse_axis, parse_values  # noqa: F401  (the module's AP
 from .sweep_report import write_pivot, write_plots
 from .sweep_table import DONE, Progress, open_table
 
-_UNIT = re.compile(r"\(([^()\d,=;]{1,12})\)\s*$")     # "... targeted by filter 1 (rad/s)"
 
 
 def spec_from_options(scenario, file, grids, stop_time=None, fixed=None) -> SweepSpec:
@@ -93,16 +93,32 @@ def _axis_label(spec):
 
 
 def _units(spec, loaded) -> dict:
-    """{axis name: unit} of the parameter axes, from the FMUs' declared units or descriptions."""
+    """{axis name: unit} of the parameter axes (``fmu_access.variable_unit``: the FMUs'
+    declared units, else their descriptions')."""
     out = {}
     for a in spec.axes:
         if a.kind != "set":
             continue
         inst, var = a.target.split(".", 1)
         v = loaded[inst].variables.get(var) if inst in loaded else None
-        match = _UNIT.search(v.description or "") if v is not None else None
-        if v is not None and (v.unit or match):
-            out[a.name] = v.unit or match.group(1)
+        unit = variable_unit(loaded[inst], v) if v is not None else ""
+        if unit:
+            out[a.name] = unit
+    return out
+
+
+def _one_value_twice(spec, converted: list, units: dict) -> list:
+    """Problems of a parameter axis given one value in two ways ('10 %' and 0.1 where the
+    unit is "-"; '5 mm' and 0.005 in m): ``converted``, per axis, {value in the FMU's unit:
+    the values as typed}."""
+    out = []
+    for axis, seen in zip(spec.axes, converted):
+        for value, typed in seen.items():
+            if len(typed) > 1:
+                unit = units.get(axis.name, "")
+                shown = [repr(t) if isinstance(t, str) else display(t) for t in typed]
+                out.append(f"axis {axis.name}: {' and '.join(shown)} are one value "
+                           f"({value:g}{'' if unit in ('', '-') else ' ' + unit}): each point would run twice")
     return out
 
 
@@ -160,9 +176,9 @@ def check_spec(spec: SweepSpec, strict_times: bool = False) -> tuple:
         own, per_point, warnings, units = _beside_the_file(spec, doc, name, source, strict_times, base, exc.problems)
     else:
         with system:
-            per_point, warnings = _point_problems(spec, doc, name, source, strict_times, system.loaded)
+            per_point, warnings, converted = _point_problems(spec, doc, name, source, strict_times, system.loaded)
             units = _units(spec, system.loaded)
-        own = []
+        own = _one_value_twice(spec, converted, units)
     points = _shared_once(per_point) if per_point else []
     if clashes or own or points:
         raise InputError(clashes + own + points, _blame(spec, source, clashes + own, points))
@@ -170,21 +186,35 @@ def check_spec(spec: SweepSpec, strict_times: bool = False) -> tuple:
 
 
 def _point_problems(spec, doc, name, source, strict_times, loaded: dict) -> tuple:
-    """([(point's label, its problems)], warnings) of every point on the opened FMU files
-    ``loaded`` ({instance: LoadedFmu})."""
+    """([(point's label, its problems)], warnings, per axis {a parameter's value in its
+    FMU's unit: the values as typed}) of every point on the opened FMU files ``loaded``
+    ({instance: LoadedFmu})."""
     warnings, label = {}, _axis_label(spec)
     points = spec.points()
-    per_point = []
+    per_point, converted = [], [{} for _ in spec.axes]
     for i, values in enumerate(points, start=1):
         try:
             scn = scenario_with_overrides(doc, name, source, strict_times, label=label, **spec.overrides_for(values))
             found = attribute(scenario_problems(scn, loaded, CHECKS), scn.origins)
             warnings.update(dict.fromkeys(scn.warnings))
+            _note_converted(spec, values, scn, converted)
         except InputError as exc:
             found = exc.problems
         where = ", ".join(f"{a.name} = {display(v)}" for a, v in zip(spec.axes, values))
         per_point.append((f"point {i} of {len(points)} ({where})", found))
-    return per_point, list(warnings)
+    return per_point, list(warnings), converted
+
+
+def _note_converted(spec, values, scn, converted: list) -> None:
+    """Each parameter axis's value at this point, in its FMU's unit (as the checks left it),
+    noted against the value as typed."""
+    for axis, value, seen in zip(spec.axes, values, converted):
+        inst, _, var = axis.target.partition(".")
+        got = scn.instances[inst].parameters.get(var) if axis.kind == "set" and inst in scn.instances else None
+        if isinstance(got, (int, float)) and not isinstance(got, bool):
+            typed = seen.setdefault(float(got), [])
+            if value not in typed:
+                typed.append(value)
 
 
 def _beside_the_file(spec, doc, name, source, strict_times, base, known: list) -> tuple:
@@ -224,7 +254,9 @@ def _blame(spec, source, own: list, points: list) -> str:
     whose = []
     for p in own:
         m = re.match(r"stop_time = .* in (.+?): ", p)
-        whose.append(m.group(1) if m else COMMAND_LINE if p.startswith(("--", "axis ")) else str(source))
+        axis = re.match(r"axis (\S+): ", p)
+        whose.append(m.group(1) if m else axes.get(axis.group(1), COMMAND_LINE) if axis else
+                     COMMAND_LINE if p.startswith(("--", "axis ")) else str(source))
     for p in points:
         named = [origin for axis, origin in axes.items() if f"axis {axis}" in p]
         whose += named or [str(source)]
