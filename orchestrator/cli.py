@@ -73,9 +73,21 @@ def _load(args):
     for label, problem in own:
         scn.origins[label] = label            # the command line's, not the file's
         scn.deferred_problems.append(f"{label}: {problem}")
-    for w in scn.warnings:
-        print(f"warning: {w}", file=sys.stderr)
     return scn
+
+
+def _opened(scn, said=None, **kwargs):
+    """``api.System(scn, **kwargs)``, then the scenario's warnings printed: a refusal comes
+    alone, without warnings about a file it does not run. ``said``: a set of the warnings
+    already printed, for a command that opens more than one system of the file."""
+    from .api import System
+    system = System(scn, **kwargs)
+    said = set() if said is None else said
+    for w in scn.warnings:
+        if w not in said:
+            said.add(w)
+            print(f"warning: {w}", file=sys.stderr)
+    return system
 
 
 def _option_problems(args) -> list:
@@ -93,6 +105,26 @@ def _option_problems(args) -> list:
         limits: list = []
         _tune_limits(args, limits)
         own += [tuple(p.split(": ", 1)) for p in limits]
+    return own + _output_problems(args)
+
+
+# where each command that reads a scenario writes: (argument, as named, a folder or a file)
+OUTPUTS = {"run": (("out", "--out", True), ("save_golden", "--save-golden", False)),
+           "frequency": (("out", "--out", True),), "tune": (("write", "--write", False),),
+           "export-ssp": (("out", "OUT.ssp", False),), "crosscheck": (("out", "--out", True),)}
+
+
+def _output_problems(args) -> list:
+    """(option as typed, problem) of each place the command would write that cannot be
+    written (``writable``): said with the scenario's problems, before any work."""
+    own = []
+    for attr, label, folder in OUTPUTS.get(args.command, ()):
+        path = getattr(args, attr, None)
+        if path:
+            try:
+                writable(path, label, folder=folder)
+            except InputError as exc:
+                own.append(tuple(exc.problems[0].split(": ", 1)))
     return own
 
 
@@ -265,17 +297,16 @@ def cmd_info(args) -> int:
 
 
 def cmd_show(args) -> int:
-    from .api import System
-    with System(_load(args), log=print) as system:
+    with _opened(_load(args), log=print) as system:
         print(describe(system))
     return 0
 
 
 def cmd_analyze(args) -> int:
     import json
-    from .api import System
-    from .pipo.theory import analyze_system, format_report
-    with System(_load(args), log=None if args.json else print) as system:
+    from .pipo.theory import analyze_system, format_report, model_warnings
+    with _opened(_load(args), log=None if args.json else print) as system:
+        _warn(model_warnings(system))
         report = analyze_system(system)
         if report is None:
             raise InputError("analyze needs a Plant{n}DOF and a PIPOController instance", system.scn.name)
@@ -288,7 +319,6 @@ def cmd_analyze(args) -> int:
 
 
 def cmd_frequency(args) -> int:
-    from .api import System
     from .pipo.frequency import frequency_command
     from .pipo.verdict import format_verdict
     if args.cosim is not None and args.cosim < 1:
@@ -298,8 +328,10 @@ def cmd_frequency(args) -> int:
         raise InputError(f"{' and '.join(alone)}: only with --cosim N (the co-simulated points)")
     scn = _load(args)
     out = writable(args.out or Path("runs") / f"frequency-{scn.name}-{_dt.datetime.now():%Y%m%d-%H%M%S}", "--out")
-    with System(scn, log=print) as system:
+    with _opened(scn, log=print) as system:
         from .cosim.helper import Helper
+        from .pipo.theory import model_warnings
+        _warn(model_warnings(system))
         helper = Helper.start() if _process_command else None     # figures drawn on the second core
         try:
             report, written = frequency_command(system, out, helper)
@@ -321,11 +353,12 @@ def cmd_frequency(args) -> int:
 
 
 def cmd_tune(args) -> int:
-    from .api import System
     from .pipo.tune import Constraints
     from .pipo.tune_scenario import tune_command
     scn = _load(args)          # its limits' problems among the scenario's (``_option_problems``)
-    with System(scn, log=print) as system, _said_if_stopped(args.write):
+    with _opened(scn, log=print) as system, _said_if_stopped(args.write):
+        from .pipo.theory import model_warnings
+        _warn(model_warnings(system))
         constraints = Constraints(*_tune_limits(args), omega=args.tune_omega)
         lines, written = tune_command(system, constraints, writable(args.write, "--write", folder=False) if args.write
                                       else None,
@@ -460,13 +493,13 @@ def cmd_run(args) -> int:
 
 def _run(args, phases) -> int:
     with phases.phase("import"):
-        from .api import System, simulate, write_all
+        from .api import simulate, write_all
         from .cosim.helper import Helper
     with phases.phase("setup"):
         scn = _load(args)
         plot = () if not args.plot or args.no_plot else (functools.partial(_plot_problems, args.plot),)
         scn.origins.update({f"--plot {p}": f"--plot {p}" for p in args.plot or ()})      # the command line's
-        system = System(scn, log=print, checks=plot)      # opened once: described, analysed and run
+        system = _opened(scn, log=print, checks=plot)      # opened once: described, analysed and run
     helper = None
     try:
         with phases.phase("setup"):
@@ -728,10 +761,9 @@ def cmd_test(args) -> int:
 
 
 def cmd_export_ssp(args) -> int:
-    from .api import System
     from .interop.ssp import export_ssp
-    with System(_load(args), log=print) as system:
-        warnings = export_ssp(system, writable(args.out, "--out", folder=False))
+    with _opened(_load(args), log=print) as system:
+        warnings = export_ssp(system, writable(args.out, "OUT.ssp", folder=False))
     for w in warnings:
         print(f"warning: {w}", file=sys.stderr)
     print(f"written {args.out}")
@@ -741,9 +773,9 @@ def cmd_export_ssp(args) -> int:
 def cmd_crosscheck(args) -> int:
     """Run a scenario here and in another master; compare every common Real output
     (``interop.crosscheck``)."""
-    from .api import System
     from .interop.crosscheck import crosscheck
-    return crosscheck(_load(args), args.master, System, tol=args.tol, force=args.force, out=args.out).exit_code
+    return crosscheck(_load(args), args.master, functools.partial(_opened, said=set()), tol=args.tol, force=args.force,
+                      out=args.out).exit_code
 
 
 def cmd_bench(args) -> int:

@@ -739,3 +739,52 @@ def test_events_are_named_by_their_table_and_an_output_interval_past_the_stop_is
                     "events[1].set.controller.omega9: 'controller' (PIPOController) has no variable 'omega9'",
                     "events[2].set.plant.d9: 'plant' (Plant1DOF) has no variable 'd9'"):
         assert problem in line
+
+
+def _held(tmp_path) -> Path:
+    """sdof-paper with an output interval its plant's step does not divide: a warning."""
+    path = tmp_path / "held.toml"
+    path.write_text(open(load_scenario("sdof-paper").source).read()
+                    .replace("stop_time = 10.0", "stop_time = 0.05").replace("output_interval = 1e-3",
+                                                                             "output_interval = 1.5e-4"))
+    return path
+
+
+@pytest.mark.parametrize("command", [["run", "--out", "o"], ["show"], ["export-ssp", "x.ssp"],
+                                     ["crosscheck", "--master", "ecos"]])
+def test_a_refusal_comes_without_the_warnings_of_the_file_it_does_not_run(fmu_dir, tmp_path, capsys, monkeypatch,
+                                                                          command):
+    """A scenario with a warning and a bad --set: the refusal alone, no warning printed
+    before it; without the bad --set the warnings are said, once each."""
+    from orchestrator.cli import main
+    monkeypatch.chdir(tmp_path)
+    path = _held(tmp_path)
+    args = [command[0], str(path), *command[1:]]
+    assert main(args + ["--set", "plant.nope=1"]) == 2
+    err = capsys.readouterr().err
+    assert "warning:" not in err and "has no parameter 'nope'" in err
+    if command[0] in ("show", "export-ssp"):
+        assert main(args) == 0
+        said = [ln for ln in capsys.readouterr().err.splitlines() if "does not divide output_interval" in ln]
+        assert len(said) == 2 and len(set(said)) == 2          # the plant's and the actuator's, once each
+
+
+def test_where_a_command_writes_is_checked_with_the_scenario(fmu_dir, tmp_path, capsys, monkeypatch):
+    """An output that cannot be written is said with the scenario's other problems, named
+    as typed (export-ssp's OUT.ssp is a positional argument); crosscheck's --out naming a
+    file is one line, not a fault."""
+    from orchestrator.cli import main
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "a_file").write_text("")
+    assert main(["run", "sdof-paper", "--out", "a_file/o", "--set", "plant.nope=1"]) == 2
+    assert _err_line(capsys) == ("pipo-cosim: error: command line: 2 problems: --out a_file/o: cannot write there "
+                                 "(a_file is a file, not a folder); --set plant.nope=1: 'plant' (Plant1DOF) has no "
+                                 "parameter 'nope'")
+    assert main(["export-ssp", "sdof-paper", str(tmp_path)]) == 2
+    assert _err_line(capsys) == (f"pipo-cosim: error: command line: OUT.ssp {tmp_path}: is a folder: give a file's "
+                                 f"name ({tmp_path / 'NAME'})")
+    assert main(["crosscheck", "sdof-paper", "--master", "ecos", "--out", "a_file"]) == 2
+    assert _err_line(capsys) == ("pipo-cosim: error: command line: --out a_file: cannot write there (a_file is a "
+                                 "file, not a folder)")
+    assert main(["run", "sdof-paper", "--save-golden", str(tmp_path), "--stop-time", "0.01"]) == 2
+    assert "--save-golden" in _err_line(capsys)

@@ -197,9 +197,11 @@ def test_an_actuator_swapped_in_is_told_what_does_not_fit(fmu_paths, fmu_dir, tm
                       edit=lambda t: t.replace('modelName="ServoActuator"', 'modelName="VendorServo"'))
     assert main(["run", str(scenario(tmp_path, actuator=str(vendor), name="v.toml", stop=0.05)),
                  "--out", str(tmp_path / "v")]) == 0
-    assert ("warning: instances.actuator: the linear analysis has no model of VendorServo (only of ServoActuator "
-            "and IdealActuator): the theory and its verdict take it as ideal (u = u_cmd)"
-            ) in capsys.readouterr().err
+    unmodelled = ("warning: instances.actuator: the linear analysis has no model of VendorServo (only of "
+                  "ServoActuator and IdealActuator): the theory and its verdict take it as ideal (u = u_cmd)")
+    assert unmodelled in capsys.readouterr().err
+    assert main(["analyze", str(tmp_path / "v.toml")]) == 0        # said where the analysis is shown, too
+    assert unmodelled in capsys.readouterr().err
 
     def in_mm(text):
         at = text.index("<Real", text.index('name="u_cmd"'))

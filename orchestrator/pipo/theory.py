@@ -127,10 +127,27 @@ def analyze_model(model, scenario_name: str = "") -> dict:
 
 
 def run_warnings(system) -> list:
-    """The lines to print before a run: one per PIPO gain outside the paper's stability
-    range 0 < g < 1 (eq. 9), and one for a loop delay as long as the run; each named by
-    the override that set its key, where one did."""
+    """The lines to print before a run: ``model_warnings``, and one for a loop delay as long
+    as the run; each named by the override that set its key, where one did."""
     from ..cosim.overrides import attribute
+    out = _model_warnings(system, "; running anyway")
+    tau, stop = loop_delay_of(system), float(system.scn.stop_time)
+    if tau is not None and tau >= stop:
+        out.append(f"simulation.stop_time: {stop:g} s is not past the loop delay {tau:.6g} s: nothing fed back "
+                   "round the loop arrives before the run ends")
+    return attribute(out, getattr(system.scn, "origins", {}))
+
+
+def model_warnings(system) -> list:
+    """The lines to print before the linear analysis is shown or used (``analyze``,
+    ``frequency``, ``tune``; ``run`` prints them in ``run_warnings``): one per PIPO gain
+    outside the paper's stability range 0 < g < 1 (eq. 9), and one for an actuator the
+    analysis has no model of; each named by the override that set its key."""
+    from ..cosim.overrides import attribute
+    return attribute(_model_warnings(system), getattr(system.scn, "origins", {}))
+
+
+def _model_warnings(system, then: str = "") -> list:
     out = []
     for name, lf in system.loaded.items():
         if lf.md.modelName != "PIPOController":
@@ -140,17 +157,13 @@ def run_warnings(system) -> list:
             g = parameter_value(lf, params, var)
             if isinstance(g, (int, float)) and g != 0 and not 0 < g < 1:
                 out.append(f"instances.{name}.parameters.{var}: {g!r} is outside the PIPO stability range "
-                           f"0 < g < 1 (paper eq. 9); running anyway")
+                           f"0 < g < 1 (paper eq. 9){then}")
     foreign = unmodelled_actuator(system.scn, system.loaded)
     if foreign is not None:
         actuator = find_roles(system.scn, system.loaded).actuator
         out.append(f"instances.{actuator}: the linear analysis has no model of {foreign} (only of "
                    f"{' and '.join(MODELLED_ACTUATORS)}): the theory and its verdict take it as ideal (u = u_cmd)")
-    tau, stop = loop_delay_of(system), float(system.scn.stop_time)
-    if tau is not None and tau >= stop:
-        out.append(f"simulation.stop_time: {stop:g} s is not past the loop delay {tau:.6g} s: nothing fed back "
-                   "round the loop arrives before the run ends")
-    return attribute(out, getattr(system.scn, "origins", {}))
+    return out
 
 
 def verdict_warnings(report: dict | None, warn_damping: float = 0.0) -> list:

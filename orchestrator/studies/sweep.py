@@ -227,7 +227,7 @@ def _beside_the_file(spec, doc, name, source, strict_times, base, known: list) -
     try:
         with opened_files(base) as loaded:
             checked = attribute(scenario_problems(base, loaded, CHECKS), base.origins)
-            per_point, warnings = _point_problems(spec, doc, name, source, strict_times, loaded)
+            per_point, warnings, _ = _point_problems(spec, doc, name, source, strict_times, loaded)
             units = _units(spec, loaded)
     except InputError:
         return known, [], [], {}
