@@ -550,3 +550,17 @@ def test_a_recording_too_large_for_the_memory_is_refused_before_anything_is_made
                    f"hold, more than half the 1 GiB of memory free here: a shorter stop time, a longer output "
                    f"interval or fewer signals (simulation.output_variables)")
     assert main(["show", "sdof-paper", "--stop-time", "100"]) == 0      # 100 001 rows: 60 MiB
+
+
+def test_an_fmu_file_that_cannot_be_opened_hides_none_of_the_other_instances_problems(fmu_dir, tmp_path, capsys):
+    """The actuator's file is missing: its problem is said with those of the instances whose
+    files opened (a value that does not convert, a misspelt port), in the one line; what
+    names the missing instance is not checked (no problem made up for it)."""
+    path = scenario(tmp_path, actuator=str(tmp_path / "missing.fmu"), stop=0.05)
+    text = path.read_text().replace('from = "plant.x1"', 'from = "plant.x9"')
+    path.write_text(text.replace("{ v1_start = 1.0 }", '{ v1_start = 1.0, k1 = "3 Hz" }', 1))
+    assert main(["show", str(path)]) == 2
+    line = one_error_line(capsys)
+    assert line.startswith(f"pipo-cosim: error: {path}: 3 problems: instances.actuator.fmu: FMU file ")
+    assert "instances.plant.parameters.k1: '3 Hz' does not convert to N/m, the unit of plant.k1" in line
+    assert "connections[1].from: 'plant' (Plant1DOF) has no variable 'x9' (did you mean 'x1'?)" in line

@@ -145,11 +145,16 @@ def _port_hint(var: str, variables: dict, causalities, taken: set) -> str:
 
 
 def check_system(scn: Scenario, loaded: dict) -> None:
-    """Raise one InputError listing every problem of the scenario against its FMUs."""
+    """Raise one InputError listing every problem of the scenario against its FMUs. An
+    instance missing from ``loaded`` (its file could not be opened: ``open_files``) is left
+    out: what names it is not checked, the rest is."""
     problems: list = []
+    every_open = all(name in loaded for name in scn.instances)
 
     def lookup(port: str, where: str, causalities, what: str, taken=()):
         inst, var = port.split(".", 1)
+        if inst not in loaded:
+            return None
         variables = loaded[inst].variables
         if var not in variables:
             problems.append(f"{where}: '{inst}' ({loaded[inst].md.modelName}) has no variable '{var}'"
@@ -162,6 +167,8 @@ def check_system(scn: Scenario, loaded: dict) -> None:
         return v
 
     for name, inst in scn.instances.items():
+        if name not in loaded:
+            continue
         variables = loaded[name].variables
         for pname, value in inst.parameters.items():
             w = f"instances.{name}.parameters.{pname}"
@@ -215,7 +222,7 @@ def check_system(scn: Scenario, loaded: dict) -> None:
     if scn.analysis_signal:
         lookup(scn.analysis_signal, "analysis.signal", ("output",), "an output")
 
-    if scn.output_variables:
+    if scn.output_variables and every_open:
         every = recordable_signals(scn, loaded)
         for pattern in match_signals(every, scn.output_variables)[1]:
             problems.append(f"simulation.output_variables: {pattern!r} matches no recorded signal "
@@ -278,12 +285,18 @@ def scenario_problems(scn: Scenario, loaded: dict, checks=()) -> list:
     problems = list(scn.deferred_problems) + typed
     for check in checks:
         problems.extend(check(scn, loaded))
-    said = {p.split(":", 1)[0] for p in typed}       # a typed value that does not convert: not also its type
+    return problems + _port_problems(scn, loaded, typed)
+
+
+def _port_problems(scn: Scenario, loaded: dict, typed: list) -> list:
+    """``check_system``'s problems, but for a value whose unit did not convert (``typed``
+    names it already: not also its type)."""
+    said = {p.split(":", 1)[0] for p in typed}
     try:
         check_system(scn, loaded)
     except InputError as exc:
-        problems.extend(p for p in exc.problems if p.split(":", 1)[0] not in said)
-    return problems
+        return [p for p in exc.problems if p.split(":", 1)[0] not in said]
+    return []
 
 
 def open_files(scn: Scenario, resolve, opener, stack: ExitStack, where: str | None) -> tuple:
@@ -301,7 +314,9 @@ def open_files(scn: Scenario, resolve, opener, stack: ExitStack, where: str | No
             loaded[name] = by_path[path]
         except InputError as exc:
             problems.extend(f"instances.{name}.fmu: {p}" for p in exc.problems)
-    if problems:
+    if problems:          # the values and ports of the files that opened are checked all the same
+        typed = resolve_quantities(scn, loaded)
+        problems += typed + _port_problems(scn, loaded, typed)
         raise InputError(list(scn.deferred_problems) + problems, where)
     return paths, loaded
 
