@@ -62,7 +62,7 @@ def _load(args):
     own = _option_problems(args)
     overrides = _overrides(args, own)
     try:
-        scn = load_scenario(args.scenario, strict_times=args.strict_times, **overrides)
+        scn = load_scenario(args.scenario, strict_times=args.strict_times, label=_typed_label(args), **overrides)
     except InputError as exc:
         own += _unread_option_problems(args, exc)
         if not own:
@@ -145,6 +145,23 @@ def _unread_option_problems(args, exc) -> list:
     if refused and not any(p.startswith(label) for p in exc.problems):
         return [(label, refused)]
     return []
+
+
+def _typed_label(args):
+    """``overrides.cli_label``, but a --jitter item named whole, as typed, for both keys it
+    sets (``plant=1e-5:3`` sets jitter and jitter_seed)."""
+    from .cosim.overrides import cli_label
+    typed = {}
+    for item in getattr(args, "jitter", None) or []:
+        inst, _, value = item.partition("=")
+        typed[inst.strip()] = f"--jitter {inst.strip()}={value.strip()}"
+
+    def label(kind, target, value):
+        inst = target.split(".", 1)[0]
+        if kind == "instance_keys" and inst in typed:
+            return typed[inst]
+        return cli_label(kind, target, value)
+    return label
 
 
 def _jitter(args, problems: list) -> dict:

@@ -788,3 +788,21 @@ def test_where_a_command_writes_is_checked_with_the_scenario(fmu_dir, tmp_path, 
                                  "file, not a folder)")
     assert main(["run", "sdof-paper", "--save-golden", str(tmp_path), "--stop-time", "0.01"]) == 2
     assert "--save-golden" in _err_line(capsys)
+
+
+def test_a_jitter_item_is_named_whole_and_said_once(fmu_dir, capsys):
+    """--jitter INSTANCE=SECONDS:SEED sets two keys: a problem of either names the item as
+    typed, an unknown instance is said once, and the echo of a run names it once."""
+    from orchestrator.cli import main
+    assert main(["show", "sdof-paper", "--jitter", "plant=abc:5"]) == 2
+    assert _err_line(capsys) == ("pipo-cosim: error: command line: --jitter plant=abc:5: expected seconds: a number, "
+                                 "'a/b', '10 ms' or '250 us', got 'abc'")
+    assert main(["show", "sdof-paper", "--jitter", "plant=1e-5:x"]) == 2
+    assert _err_line(capsys) == "pipo-cosim: error: command line: --jitter plant=1e-5:x: expected an integer, got 'x'"
+    assert main(["show", "sdof-paper", "--jitter", "plnt=1e-5:3"]) == 2
+    assert _err_line(capsys) == ("pipo-cosim: error: command line: --jitter plnt=1e-5:3: unknown instance 'plnt' "
+                                 "(did you mean 'plant'?)")
+    from orchestrator.cosim.overrides import Applied, echo
+    assert echo([Applied("--jitter plant=1e-5:3", "a", None, 1e-5), Applied("--jitter plant=1e-5:3", "b", None, 3),
+                 Applied("--stop-time 2", "c", 10.0, 2)]) == \
+        "--jitter plant=1e-5:3 (not in the file), --stop-time 2 (file: 10.0)"

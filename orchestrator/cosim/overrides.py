@@ -79,7 +79,8 @@ def apply(doc: dict, set=None, steps=None, delays=None, stop_time=None, algorith
         table[key] = value
 
     def bad(text, message):
-        out.problems.append(f"{text}: {message}")
+        if f"{text}: {message}" not in out.problems:       # one item setting two keys: said once
+            out.problems.append(f"{text}: {message}")
         out.origins.setdefault(text, text)
 
     def parsed(value, where):
@@ -236,7 +237,15 @@ def scenario_with_overrides(doc: dict, name: str, source=None, strict_times: boo
 def echo(applied) -> str:
     """The overrides applied, as written, each with the value it replaced:
     "--set controller.g1=0.2 (file: 0.1), --stop-time 2 (file: 10.0)"."""
-    return ", ".join(f"{a.text} ({'not in the file' if a.old is None else f'file: {a.old}'})" for a in applied)
+    olds: dict = {}
+    for a in applied:            # an item that set two keys (--jitter SECONDS:SEED) said once
+        olds.setdefault(a.text, []).append(a.old)
+    return ", ".join(f"{text} ({_was(old)})" for text, old in olds.items())
+
+
+def _was(olds: list) -> str:
+    known = [str(o) for o in olds if o is not None]
+    return f"file: {', '.join(known)}" if known else "not in the file"
 
 
 def apply_overrides(doc: dict, **overrides) -> dict:
