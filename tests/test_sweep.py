@@ -534,7 +534,7 @@ def test_a_sweep_files_scenario_and_stop_time_are_its_own(fmu_dir, tmp_path, cap
                                               '"controller.gg1" = [0.1, 0.2]\n')
     assert main(["sweep", "--file", "sub/sw.toml"]) == 2
     assert capsys.readouterr().err.strip().splitlines()[-1] == (
-        "pipo-cosim: error: sub/sw.toml: 2 problems: stop_time = '500 kg' in sub/sw.toml: expected seconds: a "
+        "pipo-cosim: error: sub/sw.toml: 2 problems: stop_time = '500 kg': expected seconds: a "
         "number, 'a/b', '10 ms' or '250 us', got '500 kg'; every point (2): axis controller.gg1: 'controller' "
         "(PIPOController) has no parameter 'gg1' (did you mean 'g1'?)")
 
@@ -550,7 +550,7 @@ def test_a_sweep_files_scenario_gives_way_to_the_one_typed(fmu_dir, tmp_path, ca
     assert main(["sweep", "sdof-paper", "--file", "sub/sw.toml", "--out", "o"]) == 0
     assert main(["sweep", "sdof-paper", "--file", "sub/sw.toml", "--grid", "stop_time=0.2,0.3"]) == 2
     assert capsys.readouterr().err.strip().splitlines()[-1] == (
-        "pipo-cosim: error: sub/sw.toml: stop_time = 0.05 in sub/sw.toml: the axis stop_time sets the stop time too")
+        "pipo-cosim: error: sub/sw.toml: stop_time = 0.05: the axis stop_time sets the stop time too")
     assert main(["sweep", "sdof-paper", "--grid", "controller.g9=1,2", "--set", "foo", "--stop-time", "0.3"]) == 2
     assert capsys.readouterr().err.strip().splitlines()[-1] == (
         "pipo-cosim: error: command line: 2 problems: --set foo: expected KEY=VALUE; every point (2): axis "

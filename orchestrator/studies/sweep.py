@@ -169,7 +169,7 @@ def check_spec(spec: SweepSpec, strict_times: bool = False) -> tuple:
         base = scenario_with_overrides(doc, name, source, strict_times, label=_axis_label(spec),
                                        **spec.base_overrides())
     except InputError as exc:
-        raise InputError(clashes + exc.problems, _blame(spec, source, clashes + exc.problems, [])) from None
+        raise _refusal(clashes + exc.problems, _blame(spec, source, clashes + exc.problems, [])) from None
     try:
         system = open_system(base, build=True)
     except InputError as exc:
@@ -181,7 +181,7 @@ def check_spec(spec: SweepSpec, strict_times: bool = False) -> tuple:
         own = _one_value_twice(spec, converted, units)
     points = _shared_once(per_point) if per_point else []
     if clashes or own or points:
-        raise InputError(clashes + own + points, _blame(spec, source, clashes + own, points))
+        raise _refusal(clashes + own + points, _blame(spec, source, clashes + own, points))
     return list(dict.fromkeys(base.warnings + warnings)), units
 
 
@@ -244,6 +244,13 @@ def _unnoted(problem: str) -> str:
     """A problem without the note of the overrides it names ("... (g1 set by axis ...)"):
     the same problem at every point, whatever each point's overrides are."""
     return re.sub(r" \([^()]* set by [^()]*\)$", "", problem)
+
+
+def _refusal(problems: list, where: str) -> InputError:
+    """The sweep's problems blamed on ``where``; a sweep file's stop time, named "in FILE"
+    among others, is not named by its file again where the file alone is blamed."""
+    said = f" in {where}: "
+    return InputError([p.replace(said, ": ", 1) if p.startswith("stop_time = ") else p for p in problems], where)
 
 
 def _blame(spec, source, own: list, points: list) -> str:
