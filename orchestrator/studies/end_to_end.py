@@ -137,8 +137,8 @@ os._exit(0)
 
 def scenario_fmus(scenario: str) -> tuple:
     """(stop time, s; the FMU file of each instance) of a scenario, read and resolved."""
-    from ..api import System, load_scenario
-    system = System(load_scenario(scenario))
+    from .common import load_scenario, open_system
+    system = open_system(load_scenario(scenario))
     try:
         return system.scn.stop_time, [str(system.loaded[name].path) for name in system.scn.instances]
     finally:
