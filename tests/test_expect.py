@@ -573,35 +573,26 @@ def test_save_golden_compare_and_update(fmu_dir, tmp_path, capsys):
     assert main(["test", str(path)]) == 1                                    # the original no longer matches
 
 
-def test_equals_on_a_computed_number_is_refused_with_what_to_give(fmu_dir, tmp_path, capsys):
-    """A float measure equals a number only by chance: approx or min and max instead; the
-    final value of a whole-valued signal (an Integer output) may be compared with equals,
-    and so may a text or a truth."""
+def test_equals_on_a_number_is_exact_and_its_failure_says_by_how_much(fmu_dir, tmp_path, capsys):
+    """equals compares a number exactly: the last recorded time equals the stop time (on the
+    output grid), a signal differs from itself by exactly 0; a damping ratio equals 0.1 only
+    by chance, and its failure says by how much and that approx takes a tolerance."""
     path = write(tmp_path / "eq.toml", """
+[[expect]]
+what = "simulated_until"
+equals = 1.5
+[[expect]]
+what = "max_abs_difference(plant.x1, plant.x1)"
+equals = 0
 [[expect]]
 what = "damping_ratio"
 equals = 0.1
-[[expect]]
-what = "final(plant.x1)"
-equals = 0
-[[expect]]
-what = "stable"
-equals = true
-[[expect]]
-what = "status"
-equals = "complete"
-""", stop_time=0.2)
-    assert main(["show", str(path)]) == 2
-    line = capsys.readouterr().err.strip().splitlines()[-1]
-    assert line.endswith("2 problems: expect[1].equals: damping_ratio is a computed number, equal to 0.1 only by "
-                         "chance: give approx = 0.1 with rtol or atol, or min and max; expect[2].equals: "
-                         "final(plant.x1) is a computed number, equal to 0 only by chance: give approx = 0 with "
-                         "rtol or atol, or min and max")
-    from orchestrator.cosim.assess import _bound_kinds
-    from orchestrator.cosim.expectations import Bound, Call, Expectation
-    from orchestrator.pipo.measures import MEASURES
-    held = Expectation(1, Call("final", ("exc.kind",), "final(exc.kind)"), Bound.EQUALS, equals=2)
-    assert _bound_kinds(held, MEASURES, {"exc.kind"}) == [] and _bound_kinds(held, MEASURES)
+""", stop_time=1.5)
+    assert main(["test", str(path)]) == 1
+    out = capsys.readouterr().out
+    assert out.count(" pass ") == 2
+    fail = next(line for line in out.splitlines() if line.startswith("FAIL"))
+    assert re.search(r"damping_ratio = \S+, expected 0\.1 exactly \(off by \S+; approx takes a tolerance\)", fail), fail
 
 
 def test_a_tolerance_glob_no_signal_is_compared_under_is_refused(fmu_dir, tmp_path, capsys):

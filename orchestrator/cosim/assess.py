@@ -92,10 +92,8 @@ def check_call(call: Call, measures: dict, signals: list, where: str, stop=None,
             for p in [_check_arg(p, kind, signals, where, call, stop, left_out)] if p]
 
 
-def _bound_kinds(e, measures: dict, whole: set = frozenset()) -> list:
-    """Problems of a bound that does not fit the measure's kind of value. ``whole``: the
-    recorded signals whose values are whole (Integer, Enumeration, Boolean), the only ones
-    a number can equal other than by chance (``final(s)`` of one of them)."""
+def _bound_kinds(e, measures: dict) -> list:
+    """Problems of a bound that does not fit the measure's kind of value."""
     m = measures.get(e.what.name)
     if m is None or e.bound is Bound.GOLDEN:
         return []
@@ -107,10 +105,6 @@ def _bound_kinds(e, measures: dict, whole: set = frozenset()) -> list:
         if fits and m.values and v not in m.values:
             return [f"{where}.equals: {e.what} is one of {', '.join(repr(k) for k in m.values)}, got {v!r}"
                     f"{closest(v, m.values)}"]
-        if fits and m.value is Value.NUMBER and not (m.name == "final" and e.what.args[:1] and
-                                                     e.what.args[0] in whole):
-            return [f"{where}.equals: {e.what} is a computed number, equal to {v!r} only by chance: give approx = "
-                    f"{v!r} with rtol or atol, or min and max"]
         return [] if fits else [f"{where}.equals: {e.what} is a {m.value.value}, got {v!r}"]
     if m.value is not Value.NUMBER:
         return [f"{where}: {e.what} is a {m.value.value}: compare it with equals"]
@@ -186,11 +180,6 @@ def _bound(b) -> str:
     return str(b) if isinstance(b, Quantity) else f"{b:g}"
 
 
-def _variable(loaded: dict, signal: str):
-    inst, _, var = signal.partition(".")
-    return loaded[inst].variables.get(var) if inst in loaded else None
-
-
 def _signals_known(e, measures: dict, signals: list) -> bool:
     """Whether every measure an entry names is known, and every signal it reads recorded."""
     for _, call in e.calls():
@@ -206,12 +195,11 @@ def check_expectations(scn, loaded: dict, measures: dict, golden_must_exist: boo
     signals = recorded_signals(scn, loaded)
     left_out = set(recordable_signals(scn, loaded)) - set(signals)
     units = signal_units(loaded, signals)
-    whole = {s for s in signals if _variable(loaded, s) is not None and _variable(loaded, s).type != "Real"}
     problems = []
     for e in scn.expectations:
         problems += [p for key, call in e.calls() for p in check_call(call, measures, signals, f"{e.where}.{key}",
                                                                        scn.stop_time, left_out)]
-        problems += _bound_kinds(e, measures, whole) + _unused_tolerances(e, signals, left_out)
+        problems += _bound_kinds(e, measures) + _unused_tolerances(e, signals, left_out)
         if _signals_known(e, measures, signals):      # else the unit of a value is not known: said as unknown
             in_units = _bound_units(e, measures, units, scn.analysis_signal)
             problems += in_units or _bound_range(e, measures, units, scn.analysis_signal)
@@ -313,7 +301,10 @@ def _judge(e, measures, view) -> tuple:
     shown = f"{e.what} = " + (_with_unit(value, unit) if isinstance(value, float) else _show(value))
     if e.bound is Bound.EQUALS:
         ok = value == e.equals
-        return value, f"== {_show(e.equals)}", ok, shown + ("" if ok else f", expected {_show(e.equals)}")
+        exact = isinstance(value, float) and not isinstance(e.equals, bool)    # a number compared to the last bit
+        return value, f"== {_show(e.equals)}", ok, shown + ("" if ok else f", expected {_show(e.equals)}" + (
+            f" exactly (off by {_with_unit(abs(value - e.equals), unit, 3)}; approx takes a tolerance)"
+            if exact and math.isfinite(value) else ""))
     if e.bound is Bound.APPROX:
         target, text = _operand(e.approx, measures, view, unit)
         atol = _in(e.atol, unit) if isinstance(e.atol, Quantity) else e.atol
