@@ -122,7 +122,7 @@ def _output_problems(args) -> list:
         path = getattr(args, attr, None)
         if path:
             try:
-                writable(path, label, folder=folder)
+                writable(path, label, folder=folder, dry=True)
             except InputError as exc:
                 own.append(tuple(exc.problems[0].split(": ", 1)))
     return own
@@ -224,13 +224,14 @@ def describe(system) -> str:
     return "\n".join(lines)
 
 
-def writable(path, option: str, folder: bool = True) -> Path:
+def writable(path, option: str, folder: bool = True, dry: bool = False) -> Path:
     """``path`` as a Path, once its folder (``path`` itself, or, ``folder`` false, the folder
     of the file ``path``) is known to be one that can be made and written: made, a file
     made and removed in it. Checked before any work, so that a folder that cannot be written
     is one line naming ``option`` (exit 2), not a fault after a run. The folders made are
-    removed again for an output folder (the command makes it when it writes) and where the
-    check fails; a file's folder stays (its writer expects it)."""
+    removed again for an output folder (the command makes it when it writes), where the
+    check fails, and for a ``dry`` check (the input's, before it is known to run); a file's
+    folder stays otherwise (its writer expects it)."""
     path = Path(path)
     if not folder and path.is_dir():
         raise InputError(f"{option} {path}: is a folder: give a file's name ({path / 'NAME'})", COMMAND_LINE)
@@ -253,7 +254,7 @@ def writable(path, option: str, folder: bool = True) -> Path:
         if exc.strerror and exc.filename and ".pipo-cosim-probe-" not in str(exc.filename):
             reason = f"{exc.strerror}: {exc.filename}"
         raise InputError(f"{option} {path}: cannot write there ({reason})", COMMAND_LINE) from None
-    if folder:                    # an output folder is made again by the command's first write
+    if folder or dry:             # an output folder is made again by the command's first write
         _remove_folders(made)
     return path
 
@@ -343,9 +344,9 @@ def cmd_frequency(args) -> int:
     alone = [name for name, given in (("--no-chirp", args.no_chirp), ("--workers", args.workers is not None)) if given]
     if alone and args.cosim is None:
         raise InputError(f"{' and '.join(alone)}: only with --cosim N (the co-simulated points)")
-    scn = _load(args)
-    out = writable(args.out or Path("runs") / f"frequency-{scn.name}-{_dt.datetime.now():%Y%m%d-%H%M%S}", "--out")
+    scn = _load(args)          # --out's problems among the scenario's (``_output_problems``)
     with _opened(scn, log=print) as system:
+        out = writable(args.out or Path("runs") / f"frequency-{scn.name}-{_dt.datetime.now():%Y%m%d-%H%M%S}", "--out")
         from .cosim.helper import Helper
         from .pipo.theory import model_warnings
         _warn(model_warnings(system))

@@ -788,6 +788,15 @@ def test_where_a_command_writes_is_checked_with_the_scenario(fmu_dir, tmp_path, 
                                  "file, not a folder)")
     assert main(["run", "sdof-paper", "--save-golden", str(tmp_path), "--stop-time", "0.01"]) == 2
     assert "--save-golden" in _err_line(capsys)
+    assert main(["frequency", "sdof-paper", "--out", "a_file", "--set", "controller.zz=1"]) == 2
+    assert _err_line(capsys) == ("pipo-cosim: error: command line: 2 problems: --out a_file: cannot write there "
+                                 "(a_file is a file, not a folder); --set controller.zz=1: 'controller' "
+                                 "(PIPOController) has no parameter 'zz'")
+    for command in (["tune", "sdof-paper", "--write", "new1/g.toml"], ["export-ssp", "sdof-paper", "new2/a.ssp"],
+                    ["run", "sdof-paper", "--save-golden", "new3/g.csv", "--out", "new3/o"]):
+        assert main(command + ["--set", "controller.zz=1"]) == 2          # refused: no folder left made
+        assert "has no parameter 'zz'" in _err_line(capsys)
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith("new")]
 
 
 def test_a_jitter_item_is_named_whole_and_said_once(fmu_dir, capsys):
