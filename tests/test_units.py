@@ -16,7 +16,7 @@ def test_a_number_and_its_unit_are_read(text, expected):
     assert (float(number), unit) == expected and isinstance(number, Fraction)
 
 
-@pytest.mark.parametrize("text", ["", "mm", "5 m m", "inf m", "nan", "1.2.3 m", "5 - m"])
+@pytest.mark.parametrize("text", ["", "mm", "inf m", "nan", "1.2.3 m", "5 - m", "0.1 0.2", "5 m  m"])
 def test_what_is_no_quantity_is_none(text):
     assert quantity(text) is None
 
@@ -50,6 +50,21 @@ def test_a_unit_with_a_prefix_converts_through_its_base_and_prefixes_never_stack
     assert prefix_hint("kg") == "give kg, or g with an SI prefix such as mg or ug"
     assert prefix_hint("m/s") == "give m/s, or m/s with an SI prefix such as mm/s or um/s"
     assert prefixed("kg")[:3] == ["kg", "g", "ng"] and "mkg" not in prefixed("kg")
+
+
+def test_a_unit_of_words_is_typed_with_its_spaces_and_a_prefix_goes_before_si_symbols_only():
+    """'400 mN s/m' is 0.4 N s/m (the words of a unit joined by one space); the volt and the
+    ampere take prefixes as the metre does, never two ('kmV'); a unit that is no SI symbol
+    ('1/s', 'degC', 'samples') takes none, and its hint offers none."""
+    assert quantity("400 mN s/m") == (Fraction(400), "mN s/m") and in_unit("400 mN s/m", "N s/m") == 0.4
+    assert quantity("5 m m") == (Fraction(5), "m m") and in_unit("5 m m", "m") is None
+    assert factor("V", "mV") == 1000 and factor("uV", "mV") == Fraction(1, 1000) and factor("kmV", "mV") is None
+    assert factor("mA", "A") == Fraction(1, 1000) and factor("mmA", "mA") is None and factor("kHz", "Hz") == 1000
+    for given, unit in (("mdegC", "degC"), ("m1/s", "1/s"), ("ksamples", "samples"), ("min", "m"), ("cd", "d")):
+        assert factor(given, unit) is None, (given, unit)
+    assert prefix_hint("1/s") == "give 1/s" and prefix_hint("samples") == "give samples"
+    assert prefix_hint("mm") == "give mm, or m with an SI prefix such as um or km"
+    assert prefix_hint("N s/m") == "give N s/m, or N s/m with an SI prefix such as mN s/m or uN s/m"
 
 
 def test_a_bare_number_is_in_the_unit_asked_for():

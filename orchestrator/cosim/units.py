@@ -21,10 +21,14 @@ PREFIXES = {"n": Fraction(1, 10 ** 9), "u": Fraction(1, 10 ** 6), "µ": Fraction
 PERCENT = Fraction(1, 100)
 DIMENSIONLESS = ("-", "")
 _DECIMAL = r"(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
-_QUANTITY = re.compile(rf"\s*([-+]?{_DECIMAL}(?:\s*/\s*{_DECIMAL})?)\s*([^\s\d.+\-/][^\s]*)?\s*")
+_SYMBOL = r"[^\s\d.+\-/][^\s]*"          # a unit's word: "m/s", "N", "s/m"; words joined by one space ("N s/m")
+_QUANTITY = re.compile(rf"\s*([-+]?{_DECIMAL}(?:\s*/\s*{_DECIMAL})?)\s*({_SYMBOL}(?: {_SYMBOL})*)?\s*")
 MAX_EXPONENT = 400          # past a float's range either way; 10 ** (10 ** 8) would take minutes to build
 KNOWN = ("m", "s", "m/s", "m/s^2", "N", "N/m", "N s/m", "kg", "rad", "rad/s", "Hz", "%")   # for suggestions only
-BASES = tuple(u for u in KNOWN if u not in ("kg", "%")) + ("g",)     # units an SI prefix goes before
+# SI symbols an SI prefix goes before (the units of KNOWN among them, "g" for "kg")
+SYMBOLS = ("m", "s", "g", "N", "rad", "Hz", "V", "A", "W", "J", "Pa", "K", "C", "F", "H", "T", "Wb", "Ohm", "S",
+           "mol", "cd", "lm", "lx")
+BASES = tuple(u for u in KNOWN if u not in ("kg", "%")) + SYMBOLS
 
 
 def quantity(text: str) -> tuple | None:
@@ -69,10 +73,22 @@ def _float(number: Fraction) -> float:
 
 def base(unit: str) -> tuple:
     """(the unit without its SI prefix, how much of that one ``unit`` is): ('m', 1/1000) for
-    'mm', ('g', 1000) for 'kg'; (``unit``, 1) for a unit with no prefix."""
-    if len(unit) > 1 and unit[0] in PREFIXES and unit[1:] in BASES:
+    'mm', ('g', 1000) for 'kg', ('V', 1/1000) for 'mV'; (``unit``, 1) for a unit with no
+    prefix."""
+    if len(unit) > 1 and unit[0] in PREFIXES and (unit[1:] in BASES or _first_symbol(unit[1:]) in SYMBOLS):
         return unit[1:], PREFIXES[unit[0]]
     return unit, Fraction(1)
+
+
+def _first_symbol(unit: str) -> str:
+    """The symbol a prefix applies to: "m" of "m/s^2", "N" of "N s/m"."""
+    return re.split(r"[ */^]", unit, maxsplit=1)[0]
+
+
+def takes_prefix(stem: str) -> bool:
+    """Whether an SI prefix may go before ``stem`` (a unit without one): its first symbol is
+    an SI one ("m/s", "N s/m", "V"), not "1/s", "degC" or "samples"."""
+    return _first_symbol(stem) in SYMBOLS
 
 
 def factor(given: str, unit: str) -> Fraction | None:
@@ -86,7 +102,7 @@ def factor(given: str, unit: str) -> Fraction | None:
     stem, scale = base(unit)
     if given == stem:
         return 1 / scale
-    if len(given) > len(stem) and given.endswith(stem):
+    if len(given) > len(stem) and given.endswith(stem) and takes_prefix(stem):
         prefix = PREFIXES.get(given[:-len(stem)])
         return None if prefix is None else prefix / scale
     return None
@@ -102,9 +118,12 @@ def prefixed(unit: str) -> list:
 def prefix_hint(unit: str) -> str:
     """What a quantity in ``unit`` may be typed in, said once for every check: "give m, or
     m with an SI prefix such as mm or um"; "give kg, or g with an SI prefix such as mg or
-    ug"."""
+    ug"; "give 1/s" for a unit no prefix goes before."""
     stem, _ = base(unit)
-    return f"give {unit}, or {stem} with an SI prefix such as m{stem} or u{stem}"
+    if not takes_prefix(stem):
+        return f"give {unit}"
+    examples = [p + stem for p in ("m", "u", "k") if p + stem != unit][:2]
+    return f"give {unit}, or {stem} with an SI prefix such as {examples[0]} or {examples[1]}"
 
 
 def converted(number: Fraction, given: str, unit: str) -> float | None:
