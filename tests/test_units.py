@@ -137,12 +137,12 @@ def test_a_typed_value_that_does_not_convert_is_said_once_with_what_its_variable
 
 
 def test_a_unit_typed_for_an_integer_is_refused_with_what_it_takes(fmu_dir, capsys):
-    """The controller's ma_window is an Integer (a count of samples): '2 samples' says that
-    an Integer takes no unit; a value without one keeps the plain type message."""
+    """The controller's ma_window is an Integer (a count of samples, as ``show`` prints it):
+    '2 samples' says to give 2 alone; a value without a unit keeps the plain type message."""
     from orchestrator.cli import main
     assert main(["show", "sdof-paper", "--set", "controller.ma_window=2 samples"]) == 2
     assert capsys.readouterr().err.strip().splitlines()[-1] == (
         "pipo-cosim: error: command line: --set controller.ma_window=2 samples: expected an Integer, got "
-        "'2 samples' (an Integer takes no unit: give a whole number)")
+        "'2 samples' (give 2 alone: an Integer takes its number without the unit)")
     assert main(["show", "sdof-paper", "--set", "controller.ma_window=abc"]) == 2
     assert capsys.readouterr().err.strip().endswith("expected an Integer, got 'abc'")

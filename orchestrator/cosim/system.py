@@ -50,13 +50,17 @@ def _a(type_name: str) -> str:
 
 def _wrong_type(where: str, type_name: str, value) -> str:
     """A value not of its variable's type, said with what to give instead where a unit was
-    typed for a variable that takes none ("5 samples" for an Integer)."""
+    typed for an Integer ("5 samples": an Integer's value is the number alone)."""
     line = f"{where}: expected {_a(type_name)}, got {value!r}"
     try:
         q = quantity(value) if isinstance(value, str) and type_name in ("Integer", "Enumeration") else None
     except ValueError:
         q = None
-    return line + (f" ({_a(type_name)} takes no unit: give a whole number)" if q is not None and q[1] else "")
+    if q is None or not q[1]:
+        return line
+    number = q[0]
+    given = str(number.numerator) if number.denominator == 1 else "a whole number"
+    return line + f" (give {given} alone: {_a(type_name)} takes its number without the unit)"
 
 
 def _declared(var, attribute: str):
