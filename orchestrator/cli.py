@@ -59,10 +59,12 @@ def _load(args):
     (``_option_problems``) go with the scenario's, said together when its system is opened
     (or at once, with the file's, when the file cannot be opened at all)."""
     from .api import load_scenario
+    from .cosim.overrides import whole_items
     own = _option_problems(args)
     overrides = _overrides(args, own)
     try:
-        scn = load_scenario(args.scenario, strict_times=args.strict_times, label=_typed_label(args), **overrides)
+        scn = load_scenario(args.scenario, strict_times=args.strict_times,
+                            label=whole_items(overrides["instance_keys"]), **overrides)
     except InputError as exc:
         own += _unread_option_problems(args, exc)
         if not own:
@@ -145,23 +147,6 @@ def _unread_option_problems(args, exc) -> list:
     if refused and not any(p.startswith(label) for p in exc.problems):
         return [(label, refused)]
     return []
-
-
-def _typed_label(args):
-    """``overrides.cli_label``, but a --jitter item named whole, as typed, for both keys it
-    sets (``plant=1e-5:3`` sets jitter and jitter_seed)."""
-    from .cosim.overrides import cli_label
-    typed = {}
-    for item in getattr(args, "jitter", None) or []:
-        inst, _, value = item.partition("=")
-        typed[inst.strip()] = f"--jitter {inst.strip()}={value.strip()}"
-
-    def label(kind, target, value):
-        inst = target.split(".", 1)[0]
-        if kind == "instance_keys" and inst in typed:
-            return typed[inst]
-        return cli_label(kind, target, value)
-    return label
 
 
 def _jitter(args, problems: list) -> dict:

@@ -801,7 +801,8 @@ def test_where_a_command_writes_is_checked_with_the_scenario(fmu_dir, tmp_path, 
 
 def test_a_jitter_item_is_named_whole_and_said_once(fmu_dir, capsys):
     """--jitter INSTANCE=SECONDS:SEED sets two keys: a problem of either names the item as
-    typed, an unknown instance is said once, and the echo of a run names it once."""
+    given, an unknown instance is said once (by a sweep too), and the echo of a run names it
+    once."""
     from orchestrator.cli import main
     assert main(["show", "sdof-paper", "--jitter", "plant=abc:5"]) == 2
     assert _err_line(capsys) == ("pipo-cosim: error: command line: --jitter plant=abc:5: expected seconds: a number, "
@@ -809,6 +810,10 @@ def test_a_jitter_item_is_named_whole_and_said_once(fmu_dir, capsys):
     assert main(["show", "sdof-paper", "--jitter", "plant=1e-5:x"]) == 2
     assert _err_line(capsys) == "pipo-cosim: error: command line: --jitter plant=1e-5:x: expected an integer, got 'x'"
     assert main(["show", "sdof-paper", "--jitter", "plnt=1e-5:3"]) == 2
+    assert _err_line(capsys) == ("pipo-cosim: error: command line: --jitter plnt=1e-5:3: unknown instance 'plnt' "
+                                 "(did you mean 'plant'?)")
+    assert main(["sweep", "sdof-paper", "--grid", "controller.g1=0.1,0.2", "--stop-time", "0.05",
+                 "--jitter", "plnt=1e-5:3"]) == 2                       # a sweep's fixed --jitter too
     assert _err_line(capsys) == ("pipo-cosim: error: command line: --jitter plnt=1e-5:3: unknown instance 'plnt' "
                                  "(did you mean 'plant'?)")
     from orchestrator.cosim.overrides import Applied, echo

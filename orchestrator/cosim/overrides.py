@@ -56,6 +56,20 @@ def cli_label(kind: str, target: str, value) -> str:
     return f"--{kind.replace('_', '-')} {value}"
 
 
+def whole_items(instance_keys: dict, fallback=cli_label):
+    """A ``label`` for ``apply`` that names a --jitter item whole, as given, for both keys it
+    sets (``plant=1e-5:3``: jitter and jitter_seed); ``fallback`` names the rest.
+    ``instance_keys``: the overrides' {"instance": {"jitter": s, "jitter_seed": n}}."""
+    def label(kind, target, value):
+        inst, _, key = target.partition(".")
+        keys = instance_keys.get(inst, {}) if kind == "instance_keys" else {}
+        if key in ("jitter", "jitter_seed") and "jitter" in keys:
+            seed = f":{keys['jitter_seed']}" if "jitter_seed" in keys else ""
+            return f"--jitter {inst}={keys['jitter']}{seed}"
+        return fallback(kind, target, value)
+    return label
+
+
 def apply(doc: dict, set=None, steps=None, delays=None, stop_time=None, algorithm=None,
           instance_keys=None, output_interval=None, output_variables=None, analysis_start=None,
           label=cli_label) -> Overridden:

@@ -79,7 +79,8 @@ def spec_from_options(scenario, file, grids, stop_time=None, fixed=None) -> Swee
 def _axis_label(spec):
     """Overrides from an axis are named by the axis in messages, a sweep file's stop time by
     its file, the others as typed."""
-    from ..cosim.overrides import cli_label
+    from ..cosim.overrides import whole_items
+    cli_label = whole_items(spec.fixed.get("instance_keys", {}))       # a --jitter item named whole
     axes = {(FIXED_KEY.get(a.kind, a.kind), a.target if a.kind in FIXED_KEY else ""): a for a in spec.axes}
 
     def label(kind, target, value):
