@@ -564,6 +564,14 @@ def test_an_axis_value_given_twice_or_a_range_of_one_is_refused():
     with pytest.raises(InputError, match=r"'0\.1:0\.2:1' has COUNT 1, which is START alone"):
         parse_axis("controller.g1", "0.1:0.2:1", "--grid controller.g1")
     assert parse_axis("controller.g1", "0.1:0.1:1", "--grid controller.g1").values == (0.1,)
+    with pytest.raises(InputError, match=r"--grid controller\.step_size: '1 ms' and 0\.001 are one time: each "
+                                         "point would run twice"):
+        parse_axis("controller.step_size", "1 ms,0.001,2 ms", "--grid controller.step_size")
+    with pytest.raises(InputError, match=r"'1 ms' and 0\.001; '700 Hz' and '1/700' are one time each"):
+        parse_axis("controller.step_size", "1 ms,0.001,700 Hz,1/700", "--grid controller.step_size")
+    with pytest.raises(InputError, match=r"axes\.delay\(controller\.x\): '10 ms' and 0\.01 are one time"):
+        parse_axis("delay(controller.x)", ["10 ms", 0.01], "axes.delay(controller.x)")
+    assert len(parse_axis("controller.step_size", "1 ms,2 ms", "--grid controller.step_size").values) == 2
 
 
 def test_a_name_both_an_axis_and_a_fixed_override_is_misspelt_once(fmu_dir, capsys):

@@ -132,7 +132,25 @@ def parse_axis(name: str, values, where: str, origin: str = COMMAND_LINE) -> Axi
     if twice:
         raise InputError(f"{where}: {', '.join(dict.fromkeys(twice))} given more than once: each point would run "
                          "twice")
+    if probe.is_time:
+        _one_time_twice(parsed, where, kind == "step")
     return Axis(name, kind, target, parsed, origin)
+
+
+def _one_time_twice(values: tuple, where: str, period: bool) -> None:
+    """Refuse a time axis that gives one time in two ways ('1 ms' and 0.001, '700 Hz' and
+    1/700): its points would run twice. A value that is no time is left for the checks."""
+    seen: dict = {}
+    for v in values:
+        try:
+            seen.setdefault(read_time(v, where, period).value, []).append(v)
+        except ValueError:
+            continue
+    same = [" and ".join(repr(v) if isinstance(v, str) else display(v) for v in typed)
+            for typed in seen.values() if len(typed) > 1]
+    if same:
+        each = " each" if len(same) > 1 else ""
+        raise InputError(f"{where}: {'; '.join(same)} are one time{each}: each point would run twice")
 
 
 def json_value(v):
