@@ -118,7 +118,7 @@ def test_the_fmus_start_alone_imports_no_numpy_and_adds_the_loop(fmu_dir):
     start = fmus_start_case(stop, fmus)
     assert start["numpy"] is False and 0 < start["timing"]["setup_s"] < start["command_s"]
     floor = with_loop(start, {"loop_s": 0.5, "command_s": 0.7})
-    assert floor["command_s"] == start["command_s"] + 0.5 and floor["loop_s"] == 0.5
+    assert floor["command_s"] == start["command_s"] + 0.5 and floor["loop_s"] == 0.5 and floor["numpy"] is False
     assert with_loop(start, {"error": "the run ended failed"}) == {"error": "the run ended failed"}
     assert fmus_start_case(stop, ["no-such.fmu"])["error"].startswith("exit status 1")
 

@@ -763,7 +763,7 @@ def test_a_refusal_comes_without_the_warnings_of_the_file_it_does_not_run(fmu_di
     assert main(args + ["--set", "plant.nope=1"]) == 2
     err = capsys.readouterr().err
     assert "warning:" not in err and "has no parameter 'nope'" in err
-    if command[0] in ("show", "export-ssp"):
+    if command[0] in ("show", "export-ssp", "run"):
         assert main(args) == 0
         said = [ln for ln in capsys.readouterr().err.splitlines() if "does not divide output_interval" in ln]
         assert len(said) == 2 and len(set(said)) == 2          # the plant's and the actuator's, once each

@@ -148,28 +148,11 @@ def _port_hint(var: str, variables: dict, causalities, taken: set) -> str:
     return f" (its other {kind}: {', '.join(others)})"
 
 
-def check_system(scn: Scenario, loaded: dict) -> None:
-    """Raise one InputError listing every problem of the scenario against its FMUs. An
-    instance missing from ``loaded`` (its file could not be opened: ``open_files``) is left
-    out: what names it is not checked, the rest is."""
-    problems: list = []
-    every_open = all(name in loaded for name in scn.instances)
-
-    def lookup(port: str, where: str, causalities, what: str, taken=()):
-        inst, var = port.split(".", 1)
-        if inst not in loaded:
-            return None
-        variables = loaded[inst].variables
-        if var not in variables:
-            problems.append(f"{where}: '{inst}' ({loaded[inst].md.modelName}) has no variable '{var}'"
-                            f"{_port_hint(var, variables, causalities, set(taken))}")
-            return None
-        v = variables[var]
-        if v.causality not in causalities:
-            problems.append(f"{where}: '{port}' is {v.causality}, not {what}")
-            return None
-        return v
-
+def _parameter_problems(scn: Scenario, loaded: dict) -> list:
+    """Problems of the instances' parameter values against their FMUs (a name the FMU does
+    not have, a variable that cannot be set, a value of the wrong type or out of range); an
+    instance missing from ``loaded`` is left out."""
+    problems = []
     for name, inst in scn.instances.items():
         if name not in loaded:
             continue
@@ -190,7 +173,55 @@ def check_system(scn: Scenario, loaded: dict) -> None:
                 problems.append(_wrong_type(w, v.type, value))
             else:
                 problems.extend(_range_problems(w, v, value))
+    return problems
 
+
+class _Ports:
+    """The ports a check looks up in ``loaded``, its problems in ``problems``."""
+
+    def __init__(self, loaded: dict):
+        self.loaded, self.problems = loaded, []
+
+    def lookup(self, port: str, where: str, causalities, what: str, taken=()):
+        """The variable of "instance.variable" if it has one of ``causalities``, else None
+        with the problem noted (none for an instance missing from ``loaded``)."""
+        inst, var = port.split(".", 1)
+        if inst not in self.loaded:
+            return None
+        variables = self.loaded[inst].variables
+        if var not in variables:
+            self.problems.append(f"{where}: '{inst}' ({self.loaded[inst].md.modelName}) has no variable '{var}'"
+                                 f"{_port_hint(var, variables, causalities, set(taken))}")
+            return None
+        v = variables[var]
+        if v.causality not in causalities:
+            self.problems.append(f"{where}: '{port}' is {v.causality}, not {what}")
+            return None
+        return v
+
+
+def check_system(scn: Scenario, loaded: dict) -> None:
+    """Raise one InputError listing every problem of the scenario against its FMUs. An
+    instance missing from ``loaded`` (its file could not be opened: ``open_files``) is left
+    out: what names it is not checked, the rest is."""
+    ports = _Ports(loaded)
+    ports.problems += _parameter_problems(scn, loaded)
+    connected = _connection_problems(scn, ports)
+    _event_problems(scn, ports, connected)
+    if scn.analysis_signal:
+        ports.lookup(scn.analysis_signal, "analysis.signal", ("output",), "an output")
+    if scn.output_variables and all(name in loaded for name in scn.instances):
+        every = recordable_signals(scn, loaded)
+        for pattern in match_signals(every, scn.output_variables)[1]:
+            ports.problems.append(f"simulation.output_variables: {pattern!r} matches no recorded signal "
+                                  f"('instance.variable' of an output or a connected input){closest(pattern, every)}")
+    if ports.problems:
+        raise InputError(ports.problems, str(scn.source) if scn.source else scn.name)
+
+
+def _connection_problems(scn: Scenario, ports: _Ports) -> dict:
+    """The connections' problems noted in ``ports``; returns {input: the index of the
+    connection that feeds it}."""
     connected: dict = {}
     for i, c in enumerate(scn.connections, start=1):
         i = c.index or i
@@ -198,42 +229,34 @@ def check_system(scn: Scenario, loaded: dict) -> None:
         feeding = [d.src.split(".", 1)[1] for d in scn.connections
                    if d is not c and d.src_instance == c.src_instance and d.dst_instance == c.dst_instance]
         fed = [d.dst.split(".", 1)[1] for d in scn.connections if d is not c and d.dst_instance == c.dst_instance]
-        src = lookup(c.src, f"{w}.from", ("output",), "an output", feeding)
-        dst = lookup(c.dst, f"{w}.to", ("input",), "an input", fed)
+        src = ports.lookup(c.src, f"{w}.from", ("output",), "an output", feeding)
+        dst = ports.lookup(c.dst, f"{w}.to", ("input",), "an input", fed)
         if c.dst in connected:
-            problems.append(f"{w}.to: input '{c.dst}' is already connected by connections[{connected[c.dst]}]")
+            ports.problems.append(f"{w}.to: input '{c.dst}' is already connected by connections[{connected[c.dst]}]")
         connected.setdefault(c.dst, i)
         if src is not None and dst is not None:
-            problems.extend(_connection_type_problems(w, c, src, dst) or _connection_unit_problems(
-                w, c, loaded[c.src_instance], src, loaded[c.dst_instance], dst))
+            ports.problems.extend(_connection_type_problems(w, c, src, dst) or _connection_unit_problems(
+                w, c, ports.loaded[c.src_instance], src, ports.loaded[c.dst_instance], dst))
         if c.src_instance == c.dst_instance:
-            problems.append(f"{w}: connects instance '{c.src_instance}' to itself")
+            ports.problems.append(f"{w}: connects instance '{c.src_instance}' to itself")
+    return connected
 
+
+def _event_problems(scn: Scenario, ports: _Ports, connected: dict) -> None:
+    """The events' problems noted in ``ports`` (``connected``: the inputs connections feed)."""
     for ev in scn.events:
         w = f"events[{ev.index}].set.{ev.target}"
-        v = lookup(ev.target, w, ("input", "parameter"), "an input or a parameter")
+        v = ports.lookup(ev.target, w, ("input", "parameter"), "an input or a parameter")
         if v is None:
             continue
         if v.causality == "parameter" and v.variability != "tunable":
-            problems.append(f"{w}: parameter is {v.variability}, only tunable parameters can change during a run")
+            ports.problems.append(f"{w}: parameter is {v.variability}, only tunable parameters can change during a run")
         if ev.target in connected:
-            problems.append(f"{w}: input is connected; an event cannot override a connection")
+            ports.problems.append(f"{w}: input is connected; an event cannot override a connection")
         if not type_ok(v.type, ev.value):
-            problems.append(_wrong_type(w, v.type, ev.value))
+            ports.problems.append(_wrong_type(w, v.type, ev.value))
         else:
-            problems.extend(_range_problems(w, v, ev.value))
-
-    if scn.analysis_signal:
-        lookup(scn.analysis_signal, "analysis.signal", ("output",), "an output")
-
-    if scn.output_variables and every_open:
-        every = recordable_signals(scn, loaded)
-        for pattern in match_signals(every, scn.output_variables)[1]:
-            problems.append(f"simulation.output_variables: {pattern!r} matches no recorded signal "
-                            f"('instance.variable' of an output or a connected input){closest(pattern, every)}")
-
-    if problems:
-        raise InputError(problems, str(scn.source) if scn.source else scn.name)
+            ports.problems.extend(_range_problems(w, v, ev.value))
 
 
 def recorded_outputs(loaded) -> list:

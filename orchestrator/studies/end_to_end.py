@@ -167,7 +167,7 @@ def with_loop(start: dict, alone: dict) -> dict:
     if "error" in start or "error" in alone:
         return start if "error" in start else alone
     timing = dict(start["timing"], loop_s=alone["loop_s"], total_s=start["command_s"] + alone["loop_s"])
-    return {"command_s": timing["total_s"], "loop_s": alone["loop_s"], "timing": timing}
+    return {"command_s": timing["total_s"], "loop_s": alone["loop_s"], "timing": timing, "numpy": start["numpy"]}
 
 
 def loop_alone_case(scenario: str, stop: float | None = None) -> dict:
@@ -228,21 +228,10 @@ def run_cases(reps: int, stop: float | None = None, log=print) -> dict:
     their FMUs' start with no master plus that loop (``fmus_start_case``, ``with_loop``),
     and a sweep point of sdof-paper (5 s, as the sweep benchmark's); plus how long
     ``--help`` and ``list`` take."""
-    extra = ("--stop-time", str(stop)) if stop is not None else ()
     compile_bytecode()
     with tempfile.TemporaryDirectory(prefix="pipo-bench-e2e-") as tmp:
-        tmp = Path(tmp)
-        foreign = foreign_scenario(tmp / "foreign", stop or 10.0)
-        cases = {"run sdof-paper": lambda: run_case("sdof-paper", tmp / "o1", extra),
-                 "run mdof-paper": lambda: run_case("mdof-paper", tmp / "o2", extra),
-                 "loop alone sdof-paper": lambda: loop_alone_case("sdof-paper", stop),
-                 "loop alone mdof-paper": lambda: loop_alone_case("mdof-paper", stop)}
-        for name in ("sdof-paper", "mdof-paper"):
-            own_stop, fmus = scenario_fmus(name)
-            cases[f"FMUs' start + loop {name}"] = functools.partial(fmus_start_case, stop or own_stop, fmus)
-        if foreign is not None:
-            cases["run lone foreign FMU"] = lambda: run_case(str(foreign), tmp / "o3")
-        cases["sweep point sdof-paper"] = lambda: sweep_point_case("sdof-paper", min(stop or 5.0, 5.0))
+        foreign = foreign_scenario(Path(tmp) / "foreign", stop or 10.0)
+        cases = _cases(Path(tmp), stop, foreign)
         samples = {k: [] for k in cases}
         light = {"--help": [], "list": []}
         for _ in range(reps):
@@ -250,24 +239,44 @@ def run_cases(reps: int, stop: float | None = None, log=print) -> dict:
                 samples[key].append(fn())
             for key in light:
                 light[key].append(_light(key))
-        for name in ("sdof-paper", "mdof-paper"):
-            key = f"FMUs' start + loop {name}"
-            samples[key] = [with_loop(a, b) for a, b in zip(samples[key], samples[f"loop alone {name}"])]
+    for name in ("sdof-paper", "mdof-paper"):
+        key = f"FMUs' start + loop {name}"
+        samples[key] = [with_loop(a, b) for a, b in zip(samples[key], samples[f"loop alone {name}"])]
     out = {"cases": [summarize_case(k, v) for k, v in samples.items()],
            "light": {k: _light_summary(v) for k, v in light.items()}}
     if foreign is None:
         out["cases"].append({"case": "run lone foreign FMU", "error": f"not measured: {FOREIGN_SOURCE} not found"})
     if log:
-        for c in out["cases"]:
-            if "error" in c:
-                log(f"  {c['case']:<24} {c['error']}")
-                continue
-            t = c["timing"]
-            log(f"  {c['case']:<24} command {c['command_s']:.2f} s, loop {c['loop_s']:.2f} s (x{c['over_loop']:.2f}): "
-                + ", ".join(f"{p} {t[f'{p}_s']:.3f}" for p in PHASES if t.get(f"{p}_s") is not None))
-        for k, v in out["light"].items():
-            log(f"  pipo-cosim {k:<7} {v['command_s']:.3f} s in all, {v['import_s']:.3f} s of it importing")
+        _log_cases(out, log)
     return out
+
+
+def _cases(tmp: Path, stop: float | None, foreign: Path | None) -> dict:
+    """{case: a function timing it once} (``run_cases``), in the order they are interleaved."""
+    extra = ("--stop-time", str(stop)) if stop is not None else ()
+    cases = {"run sdof-paper": lambda: run_case("sdof-paper", tmp / "o1", extra),
+             "run mdof-paper": lambda: run_case("mdof-paper", tmp / "o2", extra),
+             "loop alone sdof-paper": lambda: loop_alone_case("sdof-paper", stop),
+             "loop alone mdof-paper": lambda: loop_alone_case("mdof-paper", stop)}
+    for name in ("sdof-paper", "mdof-paper"):
+        own_stop, fmus = scenario_fmus(name)
+        cases[f"FMUs' start + loop {name}"] = functools.partial(fmus_start_case, stop or own_stop, fmus)
+    if foreign is not None:
+        cases["run lone foreign FMU"] = lambda: run_case(str(foreign), tmp / "o3")
+    cases["sweep point sdof-paper"] = lambda: sweep_point_case("sdof-paper", min(stop or 5.0, 5.0))
+    return cases
+
+
+def _log_cases(out: dict, log) -> None:
+    for c in out["cases"]:
+        if "error" in c:
+            log(f"  {c['case']:<24} {c['error']}")
+            continue
+        t = c["timing"]
+        log(f"  {c['case']:<24} command {c['command_s']:.2f} s, loop {c['loop_s']:.2f} s (x{c['over_loop']:.2f}): "
+            + ", ".join(f"{p} {t[f'{p}_s']:.3f}" for p in PHASES if t.get(f"{p}_s") is not None))
+    for k, v in out["light"].items():
+        log(f"  pipo-cosim {k:<7} {v['command_s']:.3f} s in all, {v['import_s']:.3f} s of it importing")
 
 
 def _light(sub: str) -> dict:
