@@ -555,12 +555,15 @@ def test_a_recording_too_large_for_the_memory_is_refused_before_anything_is_made
 def test_an_fmu_file_that_cannot_be_opened_hides_none_of_the_other_instances_problems(fmu_dir, tmp_path, capsys):
     """The actuator's file is missing: its problem is said with those of the instances whose
     files opened (a value that does not convert, a misspelt port), in the one line; what
-    names the missing instance is not checked (no problem made up for it)."""
+    names the missing instance is not checked, nor a text value that the study's checks
+    (which do not run then) would read: no problem made up."""
     path = scenario(tmp_path, actuator=str(tmp_path / "missing.fmu"), stop=0.05)
     text = path.read_text().replace('from = "plant.x1"', 'from = "plant.x9"')
-    path.write_text(text.replace("{ v1_start = 1.0 }", '{ v1_start = 1.0, k1 = "3 Hz" }', 1))
+    text = text.replace("{ v1_start = 1.0 }", '{ v1_start = 1.0, k1 = "3 Hz" }', 1)
+    path.write_text(text.replace('fmu = "PIPOController"', 'fmu = "PIPOController"\nparameters = { omega1 = "mode:1" }'))
     assert main(["show", str(path)]) == 2
     line = one_error_line(capsys)
+    assert "mode:1" not in line            # a text the study's checks read, which do not run then
     assert line.startswith(f"pipo-cosim: error: {path}: 3 problems: instances.actuator.fmu: FMU file ")
     assert "instances.plant.parameters.k1: '3 Hz' does not convert to N/m, the unit of plant.k1" in line
     assert "connections[1].from: 'plant' (Plant1DOF) has no variable 'x9' (did you mean 'x1'?)" in line

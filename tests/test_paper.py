@@ -42,6 +42,15 @@ def test_bad_mode_targets_are_all_reported(fmu_dir):
     assert len(err.value.problems) == 3 and "expected a Real" not in text     # each said once, not again as a type
 
 
+def test_a_plant_value_that_did_not_convert_is_said_once_not_again_by_its_modes(fmu_dir):
+    """k1 = '4 kN' (not N/m) is said by the unit check; the controller's 'mode:N' targets,
+    which the plant's modes would give, add no problem of their own (no Python error text)."""
+    scn = load_scenario("mdof-paper", set={"plant.k1": "4 kN"})
+    with pytest.raises(InputError) as err:
+        System(scn)
+    assert len(err.value.problems) == 1 and "'4 kN' does not convert to N/m" in err.value.problems[0]
+
+
 def test_experiment_plants_have_the_papers_frequencies(fmu_dir):
     # paper Sec. 3: 3.2 Hz, damping 0.033; Sec. 6: 1.3 and 5.3 Hz, damping 0.021
     for name, freqs, zeta in (("sdof-experiment", [3.2], 0.033), ("mdof-experiment", [1.3, 5.3], 0.021)):

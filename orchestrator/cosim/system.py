@@ -148,10 +148,11 @@ def _port_hint(var: str, variables: dict, causalities, taken: set) -> str:
     return f" (its other {kind}: {', '.join(others)})"
 
 
-def _parameter_problems(scn: Scenario, loaded: dict) -> list:
+def _parameter_problems(scn: Scenario, loaded: dict, texts: bool = True) -> list:
     """Problems of the instances' parameter values against their FMUs (a name the FMU does
     not have, a variable that cannot be set, a value of the wrong type or out of range); an
-    instance missing from ``loaded`` is left out."""
+    instance missing from ``loaded`` is left out, and so is the type of a text value where
+    ``texts`` is false (a study's check that did not run may read it: "mode:1")."""
     problems = []
     for name, inst in scn.instances.items():
         if name not in loaded:
@@ -169,6 +170,8 @@ def _parameter_problems(scn: Scenario, loaded: dict) -> list:
                             and u.variability != "constant"]
                 problems.append(f"{w}: '{pname}' is a {v.variability} {v.causality}; only parameters and inputs can "
                                 f"be set{closest(pname, settable)}")
+            elif not texts and isinstance(value, str):
+                continue
             elif not type_ok(v.type, value):
                 problems.append(_wrong_type(w, v.type, value))
             else:
@@ -200,12 +203,13 @@ class _Ports:
         return v
 
 
-def check_system(scn: Scenario, loaded: dict) -> None:
+def check_system(scn: Scenario, loaded: dict, texts: bool = True) -> None:
     """Raise one InputError listing every problem of the scenario against its FMUs. An
     instance missing from ``loaded`` (its file could not be opened: ``open_files``) is left
-    out: what names it is not checked, the rest is."""
+    out: what names it is not checked, the rest is; ``texts`` false: a parameter's text
+    value is not type-checked (``_parameter_problems``)."""
     ports = _Ports(loaded)
-    ports.problems += _parameter_problems(scn, loaded)
+    ports.problems += _parameter_problems(scn, loaded, texts)
     connected = _connection_problems(scn, ports)
     _event_problems(scn, ports, connected)
     if scn.analysis_signal:
@@ -315,12 +319,12 @@ def scenario_problems(scn: Scenario, loaded: dict, checks=()) -> list:
     return problems + _port_problems(scn, loaded, typed)
 
 
-def _port_problems(scn: Scenario, loaded: dict, typed: list) -> list:
-    """``check_system``'s problems, but for a value whose unit did not convert (``typed``
-    names it already: not also its type)."""
+def _port_problems(scn: Scenario, loaded: dict, typed: list, texts: bool = True) -> list:
+    """``check_system``'s problems (``texts``: see there), but for a value whose unit did not
+    convert (``typed`` names it already: not also its type)."""
     said = {p.split(":", 1)[0] for p in typed}
     try:
-        check_system(scn, loaded)
+        check_system(scn, loaded, texts)
     except InputError as exc:
         return [p for p in exc.problems if p.split(":", 1)[0] not in said]
     return []
@@ -341,9 +345,9 @@ def open_files(scn: Scenario, resolve, opener, stack: ExitStack, where: str | No
             loaded[name] = by_path[path]
         except InputError as exc:
             problems.extend(f"instances.{name}.fmu: {p}" for p in exc.problems)
-    if problems:          # the values and ports of the files that opened are checked all the same
-        typed = resolve_quantities(scn, loaded)
-        problems += typed + _port_problems(scn, loaded, typed)
+    if problems:          # the values and ports of the files that opened are checked all the same, but
+        typed = resolve_quantities(scn, loaded)          # texts a study's checks would read ("mode:1")
+        problems += typed + _port_problems(scn, loaded, typed, texts=False)
         raise InputError(list(scn.deferred_problems) + problems, where)
     return paths, loaded
 

@@ -16,6 +16,7 @@ import re
 
 from ..cosim.fmu_access import variable_unit
 from ..cosim.scenario import closest
+from ..cosim.system import type_ok
 from .roles import plant_instances, plant_numbers
 from .stability import chain_natural_frequencies
 
@@ -30,6 +31,12 @@ def _stand_in(inst, pname: str) -> None:
     the checks that follow, so that they do not say again that it is not a number, nor
     that the FMU's default 0 is no frequency. The scenario does not run: its problem stands."""
     inst.parameters[pname] = STAND_IN
+
+
+def _untyped(lf, params: dict) -> bool:
+    """Whether a plant parameter is not of its variable's type (a unit that did not convert:
+    '4 kN' for N/m): the system's check names it, and the modes are not computed from it."""
+    return any(name in lf.variables and not type_ok(lf.variables[name].type, v) for name, v in params.items())
 
 
 def resolve_mode_references(scn, loaded) -> list:
@@ -61,6 +68,8 @@ def resolve_mode_references(scn, loaded) -> list:
                 problems.append(f"{where}: {value!r}: '{target}' is not a plant instance{closest(target, plants)}")
                 _stand_in(inst, pname)
                 continue
+            if target not in cache and _untyped(loaded[target], scn.instances[target].parameters):
+                cache[target] = []           # a plant value of the wrong type: its own problem is said
             if target not in cache:
                 try:
                     m, k, _ = plant_numbers(loaded[target], scn.instances[target].parameters)
