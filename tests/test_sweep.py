@@ -614,3 +614,18 @@ def test_one_value_typed_two_ways_on_an_axis_is_refused(fmu_dir, tmp_path, capsy
         "would run twice")
     assert main(["sweep", "sdof-paper", "--grid", "controller.g1=10 %,0.2", "--stop-time", "0.05",
                  "--out", str(tmp_path / "o")]) == 0
+
+
+def test_axis_values_typed_with_units_are_tabled_and_drawn_as_numbers(fmu_dir, tmp_path):
+    """'20 %' of g1 (unit "-") runs, and is written to sweep.csv and sweep.md, as 0.2; a step
+    of '500 Hz' as 0.002 s: the table holds numbers, so its figures can draw them."""
+    import csv
+    from orchestrator.cli import main
+    out = tmp_path / "o"
+    assert main(["sweep", "sdof-paper", "--grid", "controller.g1=0.05,20 %", "--grid",
+                 "controller.step_size=1 ms,500 Hz", "--stop-time", "0.2", "--out", str(out)]) == 0
+    rows = list(csv.DictReader((out / "sweep.csv").open()))
+    assert sorted({r["controller.g1"] for r in rows}) == ["0.05", "0.2"]
+    assert sorted({r["controller.step_size"] for r in rows}) == ["0.001", "0.002"]
+    assert "| 0.2 |" in (out / "sweep.md").read_text()
+    assert parse_axis("controller.step_size", "1 ms,500 Hz", "--grid").values == (Fraction(1, 1000), Fraction(1, 500))

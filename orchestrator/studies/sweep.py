@@ -108,6 +108,18 @@ def _units(spec, loaded) -> dict:
     return out
 
 
+def _numeric(spec, converted: list) -> dict:
+    """{axis name: its values as the numbers its FMU is given} of each parameter axis with a
+    value typed with its unit ('20 %' is 0.2 where the unit is "-"), for the table and the
+    figures; ``converted`` as ``_one_value_twice`` has it."""
+    out = {}
+    for axis, seen in zip(spec.axes, converted):
+        number = {typed: value for value, typed_values in seen.items() for typed in typed_values}
+        if any(isinstance(v, str) for v in axis.values) and all(v in number for v in axis.values):
+            out[axis.name] = tuple(number[v] for v in axis.values)
+    return out
+
+
 def _one_value_twice(spec, converted: list, units: dict) -> list:
     """Problems of a parameter axis given one value in two ways ('10 %' and 0.1 where the
     unit is "-"; '5 mm' and 0.005 in m): ``converted``, per axis, {value in the FMU's unit:
@@ -162,7 +174,8 @@ def check_spec(spec: SweepSpec, strict_times: bool = False) -> tuple:
     files alone (``_beside_the_file``); a file that cannot be read to its instances has its
     own problems said, not the axes'. Blamed on the file, the command line and the sweep
     file, as each has problems (``_blame``). Returns (warnings, each once; units of the
-    parameter axes)."""
+    parameter axes; the values of the parameter axes typed with a unit, as numbers:
+    ``_numeric``)."""
     doc, name, source = read_document(spec.scenario)
     clashes = spec.clashes()
     spec = spec.without_clashes()
@@ -175,15 +188,17 @@ def check_spec(spec: SweepSpec, strict_times: bool = False) -> tuple:
         system = open_system(base, build=True)
     except InputError as exc:
         own, per_point, warnings, units = _beside_the_file(spec, doc, name, source, strict_times, base, exc.problems)
+        numeric = {}
     else:
         with system:
             per_point, warnings, converted = _point_problems(spec, doc, name, source, strict_times, system.loaded)
             units = _units(spec, system.loaded)
         own = _one_value_twice(spec, converted, units)
+        numeric = _numeric(spec, converted)
     points = _shared_once(per_point) if per_point else []
     if clashes or own or points:
         raise _refusal(clashes + own + points, _blame(spec, source, clashes + own, points))
-    return list(dict.fromkeys(base.warnings + warnings)), units
+    return list(dict.fromkeys(base.warnings + warnings)), units, numeric
 
 
 def _point_problems(spec, doc, name, source, strict_times, loaded: dict) -> tuple:
@@ -283,7 +298,8 @@ def run_sweep(spec: SweepSpec, out: Path, workers: int | None = None, scheduler:
     ``tune``: then retune every point (``sweep_tune``: retune.csv, retune.png)."""
     from components.build import ensure_built
     out = Path(out)
-    warnings, units = check_spec(spec, strict_times)
+    warnings, units, numeric = check_spec(spec, strict_times)
+    spec = spec.with_values(numeric)        # '20 %' run, tabled and drawn as 0.2
     for w in warnings:
         (warn or log or (lambda _: None))(f"warning: {w}")
     out.mkdir(parents=True, exist_ok=True)

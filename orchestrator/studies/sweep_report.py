@@ -150,8 +150,8 @@ def _stability_map(out: Path, ax_x, ax_y, rows: list, units: dict) -> None:
             ax.plot(x, y, "o" if th == "True" else "x", ms=6, color="k")
     ax.set_xlabel(lx)
     ax.set_ylabel(ly)
-    ax.set_title("stability: squares co-simulation (green stable, red not), marks the theory's verdict for the "
-                 "loop as scheduled (o stable, x unstable)", fontsize=8)
+    ax.set_title("stability: squares the co-simulation (green stable, red not),\nmarks the theory's verdict for "
+                 "the loop as scheduled (o stable, x unstable)", fontsize=8)
     save_figure(fig, out / "stability_map.png")
 
 
