@@ -361,7 +361,7 @@ def cmd_tune(args) -> int:
     scn = _load(args)          # its limits' problems among the scenario's (``_option_problems``)
     with _opened(scn, log=print) as system, _said_if_stopped(args.write):
         from .pipo.theory import model_warnings
-        _warn(model_warnings(system))
+        _warn(model_warnings(system) + _bare_limits(args))
         constraints = Constraints(*_tune_limits(args), omega=args.tune_omega)
         lines, written = tune_command(system, constraints, writable(args.write, "--write", folder=False) if args.write
                                       else None,
@@ -418,6 +418,28 @@ def _tune_limits(args, problems: list | None = None) -> tuple:
     elif own:
         raise InputError(own, COMMAND_LINE)
     return factor, delay, stroke
+
+
+# tune's limits as bare numbers past which a unit was likely meant: (option, limit, SI unit, the unit meant)
+BARE_LIMITS = (("min_delay_margin", 1.0, "s", "ms"), ("max_stroke", 1.0, "m", "mm"))
+
+
+def _bare_limits(args) -> list:
+    """Warnings for a limit of ``tune`` given as a bare number that its SI unit makes
+    implausible for a vibration isolator (a delay margin of 20 s, a stroke of 5 m): the
+    number is taken as given, and the warning says how to give the unit meant."""
+    out = []
+    for attr, limit, unit, meant in BARE_LIMITS:
+        text = getattr(args, attr, None)
+        try:
+            number = float(text) if text is not None else None
+        except ValueError:        # typed with its unit, or wrong: said by _tune_limits
+            continue
+        if number is not None and number >= limit:
+            option = "--" + attr.replace("_", "-")
+            out.append(f"{option} {text}: a bare number is in {unit}, so this is {number:g} {unit}; "
+                       f"for {meant} give '{text} {meant}'")
+    return out
 
 
 def _warn(lines) -> None:

@@ -820,3 +820,15 @@ def test_a_jitter_item_is_named_whole_and_said_once(fmu_dir, capsys):
     assert echo([Applied("--jitter plant=1e-5:3", "a", None, 1e-5), Applied("--jitter plant=1e-5:3", "b", None, 3),
                  Applied("--stop-time 2", "c", 10.0, 2)]) == \
         "--jitter plant=1e-5:3 (not in the file), --stop-time 2 (file: 10.0)"
+
+
+def test_a_tune_limit_as_a_bare_number_past_plausible_is_warned_of():
+    """--min-delay-margin 20 is 20 s (a bare number is in seconds) and --max-stroke 5 is 5 m:
+    each warned of with the unit likely meant; 0.02, '20 ms' and '5 mm' are not."""
+    from types import SimpleNamespace
+    from orchestrator.cli import _bare_limits
+    assert _bare_limits(SimpleNamespace(min_delay_margin="20", max_stroke="5")) == [
+        "--min-delay-margin 20: a bare number is in s, so this is 20 s; for ms give '20 ms'",
+        "--max-stroke 5: a bare number is in m, so this is 5 m; for mm give '5 mm'"]
+    assert _bare_limits(SimpleNamespace(min_delay_margin="0.02", max_stroke=None)) == []
+    assert _bare_limits(SimpleNamespace(min_delay_margin="20 ms", max_stroke="5 mm")) == []
