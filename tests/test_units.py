@@ -63,6 +63,8 @@ def test_a_unit_of_words_is_typed_with_its_spaces_and_a_prefix_goes_before_si_sy
     for given, unit in (("mdegC", "degC"), ("m1/s", "1/s"), ("ksamples", "samples"), ("min", "m"), ("cd", "d")):
         assert factor(given, unit) is None, (given, unit)
     assert prefix_hint("1/s") == "give 1/s" and prefix_hint("samples") == "give samples"
+    assert quantity("150 1/s") == (Fraction(150), "1/s") and in_unit("5 1/s^2", "1/s^2") == 5.0   # a rate's unit
+    assert quantity("150 1/2") is None and quantity("1/2 1/s") == (Fraction(1, 2), "1/s")
     assert prefix_hint("mm") == "give mm, or m with an SI prefix such as um or km"
     assert prefix_hint("N s/m") == "give N s/m, or N s/m with an SI prefix such as mN s/m or uN s/m"
 

@@ -22,7 +22,8 @@ PERCENT = Fraction(1, 100)
 DIMENSIONLESS = ("-", "")
 _DECIMAL = r"(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _SYMBOL = r"[^\s\d.+\-/][^\s]*"          # a unit's word: "m/s", "N", "s/m"; words joined by one space ("N s/m")
-_QUANTITY = re.compile(rf"\s*([-+]?{_DECIMAL}(?:\s*/\s*{_DECIMAL})?)\s*({_SYMBOL}(?: {_SYMBOL})*)?\s*")
+_QUANTITY = re.compile(rf"\s*([-+]?{_DECIMAL}(?:\s*/\s*{_DECIMAL})?)\s*((?:1/)?{_SYMBOL}(?: {_SYMBOL})*)?\s*")
+# a unit may start with "1/" ("150 1/s", as an FMU declares a rate)
 MAX_EXPONENT = 400          # past a float's range either way; 10 ** (10 ** 8) would take minutes to build
 KNOWN = ("m", "s", "m/s", "m/s^2", "N", "N/m", "N s/m", "kg", "rad", "rad/s", "Hz", "%")   # for suggestions only
 # SI symbols an SI prefix goes before (the units of KNOWN among them, "g" for "kg")
