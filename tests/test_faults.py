@@ -567,3 +567,17 @@ def test_an_fmu_file_that_cannot_be_opened_hides_none_of_the_other_instances_pro
     assert line.startswith(f"pipo-cosim: error: {path}: 3 problems: instances.actuator.fmu: FMU file ")
     assert "instances.plant.parameters.k1: '3 Hz' does not convert to N/m, the unit of plant.k1" in line
     assert "connections[1].from: 'plant' (Plant1DOF) has no variable 'x9' (did you mean 'x1'?)" in line
+
+
+def test_a_connection_with_a_bad_delay_has_its_ports_checked_all_the_same(fmu_dir, tmp_path, capsys):
+    """delay = -0.01 on the plant -> controller connection is said, and the second connection
+    into the same input is said with it (the first was left out of the port checks)."""
+    path = scenario(tmp_path, stop=0.05)
+    text = path.read_text().replace('from = "plant.x1"\nto = "controller.x"\n',
+                                    'from = "plant.x1"\nto = "controller.x"\ndelay = -0.01\n'
+                                    '[[connections]]\nfrom = "plant.v1"\nto = "controller.x"\n', 1)
+    path.write_text(text)
+    assert main(["show", str(path)]) == 2
+    line = one_error_line(capsys)
+    assert "2 problems: connections[1].delay: must be >= 0 s, got -0.01" in line
+    assert "connections[2].to: input 'controller.x' is already connected by connections[1]" in line

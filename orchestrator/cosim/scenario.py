@@ -451,8 +451,9 @@ def _connections(ck: _Checker, doc: dict, raw_instances: dict) -> list:
         src = ck.port(raw["from"], f"{w}.from", raw_instances) if ck.require(raw, "from", w) else None
         dst = ck.port(raw["to"], f"{w}.to", raw_instances) if ck.require(raw, "to", w) else None
         delay = ck.time(raw.get("delay", 0), f"{w}.delay", snap=True)
-        if src and dst and delay is not None:
-            connections.append(Connection(src, dst, delay, len(connections) + 1 + _skipped(w, connections)))
+        if src and dst:        # a bad delay (its problem said) stood in by 0: its ports are checked all the same
+            connections.append(Connection(src, dst, Fraction(0) if delay is None else delay,
+                                          len(connections) + 1 + _skipped(w, connections)))
     return connections
 
 
