@@ -629,3 +629,20 @@ def test_axis_values_typed_with_units_are_tabled_and_drawn_as_numbers(fmu_dir, t
     assert sorted({r["controller.step_size"] for r in rows}) == ["0.001", "0.002"]
     assert "| 0.2 |" in (out / "sweep.md").read_text()
     assert parse_axis("controller.step_size", "1 ms,500 Hz", "--grid").values == (Fraction(1, 1000), Fraction(1, 500))
+
+
+def test_a_sweep_files_unknown_key_is_said_with_its_axes_problems(fmu_dir, tmp_path, capsys):
+    """stop_tim for stop_time in a sweep file is said in the same line as a misspelt axis,
+    found against the FMUs (it stopped the check before); with the command line's axis too."""
+    from orchestrator.cli import main
+    sweep_file = tmp_path / "sw.toml"
+    sweep_file.write_text('scenario = "sdof-paper"\nstop_tim = 1\n[axes]\n"controller.g9" = [0.1, 0.2]\n')
+    assert main(["sweep", "--file", str(sweep_file), "--out", str(tmp_path / "o")]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        f"pipo-cosim: error: {sweep_file}: 2 problems: unknown key 'stop_tim' (did you mean 'stop_time'?); every "
+        "point (2): axis controller.g9: 'controller' (PIPOController) has no parameter 'g9' (did you mean 'g1'?)")
+    sweep_file.write_text('scenario = "sdof-paper"\nstop_tim = 1\n[axes]\n"controller.g1" = [0.1, 0.2]\n')
+    assert main(["sweep", "--file", str(sweep_file), "--grid", "plant.k9=1,2", "--out", str(tmp_path / "o")]) == 2
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert line.startswith(f"pipo-cosim: error: {sweep_file} and the command line: 2 problems: {sweep_file}: "
+                           "unknown key 'stop_tim'") and "axis plant.k9" in line

@@ -263,10 +263,12 @@ def _unnoted(problem: str) -> str:
 
 
 def _refusal(problems: list, where: str) -> InputError:
-    """The sweep's problems blamed on ``where``; a sweep file's stop time, named "in FILE"
-    among others, is not named by its file again where the file alone is blamed."""
+    """The sweep's problems blamed on ``where``; a sweep file's own problems and its stop
+    time, named by the file among others, are not named by it again where the file alone
+    is blamed."""
     said = f" in {where}: "
-    return InputError([p.replace(said, ": ", 1) if p.startswith("stop_time = ") else p for p in problems], where)
+    problems = [p.replace(said, ": ", 1) if p.startswith("stop_time = ") else p for p in problems]
+    return InputError([p[len(where) + 2:] if p.startswith(f"{where}: ") else p for p in problems], where)
 
 
 def _blame(spec, source, own: list, points: list) -> str:
@@ -274,9 +276,11 @@ def _blame(spec, source, own: list, points: list) -> str:
     its axes, a clash), a sweep file (its axes, its stop time), as many as have some;
     "sweep" where none is told apart."""
     axes = {a.name: a.origin for a in spec.axes}
+    files = {o for o in list(axes.values()) + [spec.stop_origin] if o != COMMAND_LINE}
     whose = []
     for p in own:
-        m = re.match(r"stop_time = .* in (.+?): ", p)
+        m = re.match(r"stop_time = .* in (.+?): ", p) or next(
+            (re.match(rf"({re.escape(f)}): ", p) for f in files if p.startswith(f"{f}: ")), None)
         axis = re.match(r"axis (\S+): ", p)
         whose.append(m.group(1) if m else axes.get(axis.group(1), COMMAND_LINE) if axis else
                      COMMAND_LINE if p.startswith(("--", "axis ")) else str(source))

@@ -197,6 +197,7 @@ class SweepSpec:
     stop_time: object = None
     fixed: dict = field(default_factory=dict)    # overrides for every point: set, steps, delays, instance_keys
     stop_origin: str = COMMAND_LINE              # where the stop time was given: a sweep file's path
+    file_problems: tuple = ()                    # a sweep file's own ("FILE: problem"), said with the checks'
 
     def points(self) -> list:
         return list(itertools.product(*[a.values for a in self.axes]))
@@ -229,9 +230,11 @@ class SweepSpec:
         return out
 
     def clashes(self) -> list:
-        """Problems: an axis given twice, or an axis that a fixed override also sets."""
+        """Problems: a sweep file's own (``file_problems``), an axis given twice, or an axis
+        that a fixed override also sets."""
         names = [a.name for a in self.axes]
-        problems = [f"axis {dup!r} appears more than once" for dup in sorted({n for n in names if names.count(n) > 1})]
+        problems = list(self.file_problems)       # a sweep file's own keys: with every other problem
+        problems += [f"axis {dup!r} appears more than once" for dup in sorted({n for n in names if names.count(n) > 1})]
         fixed = {("steps", k) for k in self.fixed.get("steps", {})} | {("delays", k) for k in self.fixed.get("delays", {})}
         fixed |= {("set", k) for k in self.fixed.get("set", {})}
         fixed |= {("instance_keys", f"{inst}.{key}") for inst, keys in self.fixed.get("instance_keys", {}).items()
@@ -280,8 +283,8 @@ def read_sweep_file(path, scenario_given: bool = False) -> SweepSpec:
         doc = parse_toml(p.read_text(encoding="utf-8"), str(p))
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"cannot read sweep file: {exc}", str(p)) from None
-    problems = [f"unknown key '{key}'{closest(key, FILE_KEYS)}" for key in doc if key not in FILE_KEYS]
-    axes = []
+    unknown = tuple(f"{p}: unknown key '{key}'{closest(key, FILE_KEYS)}" for key in doc if key not in FILE_KEYS)
+    problems, axes = [], []
     raw = doc.get("axes", {})
     if not isinstance(raw, dict) or not raw:
         problems.append("[axes]: expected a table of AXIS = [values] (at least one)")
@@ -301,9 +304,10 @@ def read_sweep_file(path, scenario_given: bool = False) -> SweepSpec:
             problems.append(f"scenario: {doc['scenario']!r} is not in {p.parent}/ (a path is read from the sweep "
                             f"file's folder{'; ' + hint if hint else ''})")
     if problems:
-        raise InputError(problems, str(p))
-    stop = doc.get("stop_time")
-    return SweepSpec(scenario, axes, stop, stop_origin=str(p) if stop is not None else COMMAND_LINE)
+        raise InputError([u.split(": ", 1)[1] for u in unknown] + problems, str(p))
+    stop = doc.get("stop_time")       # an unknown key is said with the points' checks (``clashes``)
+    return SweepSpec(scenario, axes, stop, stop_origin=str(p) if stop is not None else COMMAND_LINE,
+                     file_problems=unknown)
 
 
 def _is_path(scenario: str) -> bool:
