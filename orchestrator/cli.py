@@ -1058,6 +1058,7 @@ def main(argv=None) -> int:
     _process_command, _called = argv is None and not _called, True
     words = sys.argv[1:] if argv is None else list(argv)
     parser = make_parser(words)
+    _refuse_unknown_command(parser, words)
     from .cli_words import read_words
     words, word_problems = read_words(parser, words)
     args, extras = parser.parse_known_args(words)
@@ -1070,6 +1071,16 @@ def main(argv=None) -> int:
         return _command(args)
     finally:
         interrupts.restore(previous)
+
+
+def _refuse_unknown_command(parser, words: list) -> None:
+    """A first word that is no command: one line with the closest command (argparse lists
+    them all without a guess)."""
+    from .cosim.scenario import closest
+    commands = next((list(a.choices) for a in parser._actions if isinstance(a, argparse._SubParsersAction)), [])
+    word = next((w for w in words if not w.startswith("-")), None)
+    if word is not None and commands and word not in commands:
+        parser.error(f"{word!r} is not a command{closest(word, commands)}; the commands: {', '.join(commands)}")
 
 
 def _refuse_extras(parser, command: str, extras: list, word_problems=()) -> None:

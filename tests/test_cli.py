@@ -832,3 +832,12 @@ def test_a_tune_limit_as_a_bare_number_past_plausible_is_warned_of():
         "--max-stroke 5: a bare number is in m, so this is 5 m; for mm give '5 mm'"]
     assert _bare_limits(SimpleNamespace(min_delay_margin="0.02", max_stroke=None)) == []
     assert _bare_limits(SimpleNamespace(min_delay_margin="20 ms", max_stroke="5 mm")) == []
+
+
+def test_a_misspelt_command_gets_the_closest(capsys):
+    from orchestrator.cli import main
+    with pytest.raises(SystemExit) as stop:
+        main(["rn", "sdof-paper"])
+    assert stop.value.code == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1].startswith(
+        "pipo-cosim: error: 'rn' is not a command (did you mean 'run'?); the commands: build, list,")
