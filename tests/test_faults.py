@@ -581,3 +581,10 @@ def test_a_connection_with_a_bad_delay_has_its_ports_checked_all_the_same(fmu_di
     line = one_error_line(capsys)
     assert "2 problems: connections[1].delay: must be >= 0 s, got -0.01" in line
     assert "connections[2].to: input 'controller.x' is already connected by connections[1]" in line
+
+
+def test_an_event_after_the_stop_time_says_both_times(fmu_dir, tmp_path, capsys):
+    path = scenario(tmp_path, stop=0.1)
+    path.write_text(path.read_text() + '[[events]]\ntime = "7 s"\nset = { "controller.g1" = 0.2 }\n')
+    assert main(["show", str(path)]) == 2
+    assert one_error_line(capsys).endswith("events[1].time: 7 s is after stop_time (100 ms)")

@@ -473,7 +473,7 @@ def _events(ck: _Checker, doc: dict, raw_instances: dict, stop) -> list:
             elif port and t is not None:
                 events.append(Event(t, port, value, duration, number))
         if stop is not None and t is not None and t > stop:
-            ck.problems.append(f"{w}.time: {raw['time']!r} s is after stop_time")
+            ck.problems.append(f"{w}.time: {describe(t)} is after stop_time ({describe(stop)})")
     return events
 
 
