@@ -646,3 +646,17 @@ def test_a_sweep_files_unknown_key_is_said_with_its_axes_problems(fmu_dir, tmp_p
     line = capsys.readouterr().err.strip().splitlines()[-1]
     assert line.startswith(f"pipo-cosim: error: {sweep_file} and the command line: 2 problems: {sweep_file}: "
                            "unknown key 'stop_tim'") and "axis plant.k9" in line
+
+
+def test_a_value_with_a_colon_keeps_its_axis_name_and_a_range_in_a_list_is_refused(fmu_dir, tmp_path, capsys):
+    """'mode:1' on a misspelt axis: the problem every point shares names the axis whole; a
+    range written inside a list is said to be one value, with how to write the range."""
+    from orchestrator.cli import main
+    assert main(["sweep", "sdof-paper", "--grid", "controller.omega9=mode:1,mode:2", "--stop-time", "0.05"]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        "pipo-cosim: error: command line: 2 problems: every point (2): axis controller.omega9: 'controller' "
+        "(PIPOController) has no parameter 'omega9' (did you mean 'omega1'?); point 2 of 2 (controller.omega9 = "
+        "mode:2): axis controller.omega9 = mode:2: 'mode:2': 'plant' has 1 mode(s)")
+    with pytest.raises(InputError, match=r"axes\.delay\(controller\.x\): '0:10ms:2' in a list is one value, not a "
+                                         r"range: write the range alone"):
+        parse_axis("delay(controller.x)", ["0:10ms:2"], "axes.delay(controller.x)")

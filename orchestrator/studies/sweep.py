@@ -138,8 +138,8 @@ def _one_value_twice(spec, converted: list, units: dict) -> list:
 def _shared_once(per_point: list) -> list:
     """The points' problems, each named by its point; one that every point has (an axis
     misspelt: the same but for the axis's value) once, for every point."""
-    def bare(problem: str) -> str:          # "axis X = v: words" -> "axis X: words"
-        return re.sub(r"^(axis \S+) = [^:]*:", r"\1:", problem)
+    def bare(problem: str) -> str:          # "axis X = v: words" -> "axis X: words" (v may hold a colon)
+        return re.sub(r"^(axis \S+) = .*?: ", r"\1: ", problem)
     sets = [{bare(p) for p in found} for _, found in per_point]
     common = set.intersection(*sets) if len(sets) > 1 else set()
     out = [f"every point ({len(per_point)}): {p}" for p in dict.fromkeys(bare(q) for q in per_point[0][1])

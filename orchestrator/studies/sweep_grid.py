@@ -86,6 +86,10 @@ def parse_values(text, where: str, time: bool = False, period: bool = False) -> 
     if isinstance(text, (list, tuple)):
         if not text:
             raise InputError(f"{where}: no values")
+        ranges = [v for v in text if isinstance(v, str) and v.count(":") == 2 and not v.startswith(("mode:", "delay("))]
+        if ranges:
+            raise InputError(f"{where}: {ranges[0]!r} in a list is one value, not a range: write the range alone, "
+                             f"as a string (= {ranges[0]!r}, without the brackets)")
         return tuple(text)
     text = str(text).strip()
     colons = 0 if text.startswith(("mode:", "delay(")) else text.count(":")
