@@ -841,3 +841,26 @@ def test_a_misspelt_command_gets_the_closest(capsys):
     assert stop.value.code == 2
     assert capsys.readouterr().err.strip().splitlines()[-1].startswith(
         "pipo-cosim: error: 'rn' is not a command (did you mean 'run'?); the commands: build, list,")
+
+
+def test_messages_say_values_as_typed_and_what_a_file_or_folder_is(fmu_dir, tmp_path, capsys, monkeypatch):
+    """A dimensionless variable 'has no unit' (not 'the unit -'); a TOML true is said as true;
+    a file that is not UTF-8 says so; a folder named like a scenario is told apart; tune's
+    bounds take a percentage."""
+    from orchestrator.cli import main
+    from orchestrator.pipo.tune import parse_bounds
+    monkeypatch.chdir(tmp_path)
+    assert main(["show", "sdof-paper", "--set", "controller.zeta_f=3 mm"]) == 2
+    assert _err_line(capsys).endswith("'3 mm' does not convert: controller.zeta_f has no unit (give a plain number, "
+                                      "or a percentage)")
+    assert main(["show", "sdof-paper", "--step", "controller=true"]) == 2
+    assert _err_line(capsys).endswith("got true")
+    (tmp_path / "latin.toml").write_bytes(b"description = \"caf\xe9\"\n")
+    assert main(["show", "latin.toml"]) == 2
+    assert _err_line(capsys).endswith("cannot read scenario: not UTF-8 text (byte 0xe9 at position 18); TOML files "
+                                      "are UTF-8")
+    (tmp_path / "freq").mkdir()
+    assert main(["show", "freq"]) == 2
+    assert "no built-in scenario 'freq' ('freq' here is a folder; a scenario is a .toml, .ssp or .ssd file)" \
+        in _err_line(capsys)
+    assert parse_bounds(["zeta_f=5 %:80 %", "g1=1 %:0.5"]) == {"zeta_f": (0.05, 0.8), "g1": (0.01, 0.5)}

@@ -517,8 +517,11 @@ def read_scenario_file(source: Path) -> dict:
                          ".ssd) names FMUs in its [instances]", str(source))
     try:
         text = Path(source).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read scenario: {exc}", str(source)) from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"cannot read scenario: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at position "
+                         f"{exc.start}); TOML files are UTF-8", str(source)) from None
+    except OSError as exc:
+        raise InputError(f"cannot read scenario: {exc.strerror or exc}", str(source)) from None
     return parse_toml(text, str(source))
 
 

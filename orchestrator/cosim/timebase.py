@@ -65,7 +65,8 @@ def read_time(value, what: str, period: bool = True) -> TypedTime:
 
     ``period``: a rate ("700 Hz") is accepted as its period; elsewhere a rate is refused
     with the time it would be. Raises ``ValueError`` with a one-line message."""
-    bad = ValueError(f"{what}: expected {_hint(period)}, got {value!r}")
+    bad = ValueError(f"{what}: expected {_hint(period)}, got "
+                     + (str(value).lower() if isinstance(value, bool) else repr(value)))     # as TOML writes it
     if isinstance(value, bool):
         raise bad
     if isinstance(value, Fraction):

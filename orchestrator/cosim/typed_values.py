@@ -52,7 +52,9 @@ def _in_unit(lf, var: str, value, where: str, shown: str, problems: list) -> flo
         return None
     got = converted(number, typed, unit or "-")
     if got is None:
-        problems.append(f"{where}: '{value}' does not convert to {unit}, the unit of {shown}{_hint(typed, unit)}")
+        problems.append(f"{where}: '{value}' does not convert: {shown} has no unit{_hint(typed, unit)}"
+                        if unit in DIMENSIONLESS else
+                        f"{where}: '{value}' does not convert to {unit}, the unit of {shown}{_hint(typed, unit)}")
     return got
 
 

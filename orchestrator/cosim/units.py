@@ -61,8 +61,9 @@ def exact(text: str) -> Fraction:
 
 
 def is_known(unit: str) -> bool:
-    """Whether ``unit`` is one of the usual units (``KNOWN``, with or without an SI prefix)."""
-    return any(factor(unit, base) is not None for base in KNOWN)
+    """Whether ``unit`` is one of the usual units or an SI symbol (``KNOWN``, ``SYMBOLS``, with
+    or without an SI prefix): one that is not is likely misspelt (suggestions are made)."""
+    return any(factor(unit, base) is not None for base in KNOWN + SYMBOLS)
 
 
 def _float(number: Fraction) -> float:

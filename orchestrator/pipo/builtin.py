@@ -78,6 +78,7 @@ def scenario_source(name_or_path) -> Path:
         return path
     builtin = SCENARIO_DIR / f"{text}.toml"
     if not builtin.is_file():
-        raise InputError(f"no built-in scenario '{text}'{closest(text, builtin_names())}; "
+        here = f" ('{text}' here is a folder; a scenario is a .toml, .ssp or .ssd file)" if path.is_dir() else ""
+        raise InputError(f"no built-in scenario '{text}'{closest(text, builtin_names())}{here}; "
                          f"built-in: {', '.join(builtin_names())}")
     return builtin

@@ -83,6 +83,14 @@ def default_bounds(model, omega: bool) -> dict:
     return out
 
 
+def _bound_value(text: str, name: str) -> float:
+    """A bound as typed: a number, or a quantity in the unit of what it bounds (a gain and
+    zeta_f: none, so '5 %' is 0.05; an omega: rad/s); NaN for anything else."""
+    from ..cosim.units import in_unit
+    value = in_unit(text, "rad/s" if name.startswith("omega") else "-")
+    return math.nan if value is None else value
+
+
 def parse_bounds(items, model=None, omega: bool = False) -> dict:
     """``NAME=LO:HI`` items (``--bound g1=0.01:0.5``) as {name: (lo, hi)}; every problem in one
     InputError, names checked against the tunable ones of ``model`` when given."""
@@ -94,12 +102,10 @@ def parse_bounds(items, model=None, omega: bool = False) -> dict:
         name, sep, rng = str(item).partition("=")
         lo, colon, hi = rng.partition(":")
         name = name.strip()
-        try:
-            lo, hi = float(lo), float(hi)
-        except ValueError:
-            lo = hi = math.nan
+        lo, hi = _bound_value(lo, name), _bound_value(hi, name)
         if not sep or not colon or not (lo < hi):
-            problems.append(f"--bound {item!r}: expected NAME=LO:HI with numbers LO < HI")
+            problems.append(f"--bound {item!r}: expected NAME=LO:HI with numbers LO < HI (a gain or zeta_f also "
+                            "as a percentage, '5 %'; an omega in rad/s)")
         elif allowed is not None and name not in allowed:
             problems.append(f"--bound {item!r}: {name!r} is not tuned here{closest(name, allowed)}; tuned: "
                             f"{', '.join(allowed)}" + ("" if omega else " (omega_i with --tune-omega)"))
