@@ -292,5 +292,5 @@ def format_report(rep: dict) -> str:
         lines.append(f"at {t['hz']:.4g} Hz: loop phase {t['loop_phase_deg']:.2f} deg continuous, "
                      f"{t['sampled_loop_phase_deg']:.2f} deg sampled (T = {t['period_s'] * 1e3:.4g} ms, "
                      f"loop delay {t['loop_delay_s'] * 1e3:.4g} ms, moving average {t['ma_window']}): "
-                     f"sampling costs {-t['phase_cost_deg']:.2f} deg")
+                     f"the schedule costs {-t['phase_cost_deg']:.2f} deg (sampling, delay and averaging)")
     return "\n".join(lines)
