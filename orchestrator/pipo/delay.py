@@ -31,12 +31,9 @@ def _loop_at(model, s: complex) -> complex:
     """L(s) at a complex s (same blocks as LoopModel.loop_response, continuous)."""
     p = model.plant_first_at(s)
     h = sum(g * (2 * model.zeta_f * w * s + w * w) / (s * s + 2 * model.zeta_f * w * s + w * w) for w, g in model.modes)
-    if model.actuator is None:
-        act = 1.0
-    else:
-        aa, ba, ca, da = model.actuator_blocks()
-        with np.errstate(all="ignore"):       # far out in s (a Newton trial step): inf, not a warning
-            act = complex(ca[0] @ np.linalg.solve(s * np.eye(aa.shape[0]) - aa, ba[:, 0] + s * ba[:, 1]) + da[0, 0])
+    act = 1.0 if model.actuator is None else complex(model.actuator_at(np.array([s]))[0])
+    if not cmath.isfinite(act):           # at a pole of the actuator (or far out in s): as a singular solve
+        raise np.linalg.LinAlgError("Singular matrix")
     return complex(h * act * p)
 
 
@@ -145,11 +142,65 @@ def _newton(model, s: complex, t: float) -> complex:
     return s
 
 
+def _loop_many(model, s: np.ndarray) -> np.ndarray:
+    """``_loop_at`` at every complex s of a flat array, as array operations (the plant's x1
+    by ``plant_first_many``, the actuator's ratio of polynomials); inf or NaN where it
+    overflows or s is a pole."""
+    with np.errstate(all="ignore"):
+        p = model.plant_first_many(s)
+        h = sum(g * (2 * model.zeta_f * w * s + w * w) / (s * s + 2 * model.zeta_f * w * s + w * w)
+                for w, g in model.modes)
+        return h * model.actuator_at(s) * p
+
+
+def _residual_many(model, s: np.ndarray, t: float) -> np.ndarray:
+    """``_residual`` at every s of a flat array, as array operations; NaN or inf where it
+    overflows or s is a pole of L (``_newton_many`` rejects a trial step there)."""
+    with np.errstate(all="ignore"):
+        return 1.0 - _loop_many(model, s) * np.exp(-s * t)
+
+
+def _newton_many(model, s: np.ndarray, t: float) -> np.ndarray:
+    """``_newton`` for every s of a flat array at once: the same steps for each (a
+    finite-difference slope, each step halved until the residual falls, up to 30 times; a
+    root stops where its step fails or has converged), the residuals of those still moving
+    in one batched evaluation per trial."""
+    s = np.array(s, complex)
+    f = _residual_many(model, s, t)
+    moving = np.arange(len(s))
+    for _ in range(50):
+        if not len(moving):
+            break
+        sm, fm = s[moving], f[moving]
+        eps = 1e-7 * np.maximum(1.0, np.abs(sm))
+        with np.errstate(all="ignore"):
+            df = (_residual_many(model, sm + eps, t) - fm) / eps
+        slope = (df != 0) & np.isfinite(df)
+        moving, sm, fm, df = moving[slope], sm[slope], fm[slope], df[slope]
+        ds = fm / df
+        trial = sm - ds
+        ft = _residual_many(model, trial, t)
+        falls = np.isfinite(ft) & (np.abs(ft) < np.abs(fm))
+        for _ in range(29):               # the 30 trials of _newton: ds halved after each that fails
+            if falls.all():
+                break
+            again = ~falls
+            ds[again] *= 0.5
+            trial[again] = sm[again] - ds[again]
+            ft[again] = _residual_many(model, trial[again], t)
+            falls = np.isfinite(ft) & (np.abs(ft) < np.abs(fm))
+        moving, trial, ft, ds = moving[falls], trial[falls], ft[falls], ds[falls]
+        s[moving], f[moving] = trial, ft
+        moving = moving[~(np.abs(ds) < 1e-12 * np.maximum(1.0, np.abs(trial)))]
+    return s
+
+
 def follow_roots(model, roots, tau: float, steps: int | None = None) -> np.ndarray:
     """The roots at delay tau (s) of the branches that start at ``roots`` (1/s) at tau = 0,
-    in the same order: Newton's method on ``1 - L(s) e^{-s tau}`` along tau. A start that
-    does not solve ``1 - L(s) = 0`` is a mode the loop does not see (a pole cancelled in L,
-    such as one of the servo's); no delay in the loop moves it, so it is kept."""
+    in the same order: Newton's method on ``1 - L(s) e^{-s tau}`` along tau (for a chain of
+    floors every root's step at once, ``_newton_many``; for one floor root by root). A start
+    that does not solve ``1 - L(s) = 0`` is a mode the loop does not see (a pole cancelled
+    in L, such as one of the servo's); no delay in the loop moves it, so it is kept."""
     roots = np.asarray(roots, complex)
     if tau == 0:
         return roots
@@ -158,13 +209,12 @@ def follow_roots(model, roots, tau: float, steps: int | None = None) -> np.ndarr
         raise ValueError(f"delay {tau} s is {tau * top:.3g} times the fastest root's time scale: "
                          "continuation from tau = 0 is not meaningful there")
     steps = steps or max(4, int(math.ceil(tau * top / 0.05)))     # tau |s| grows by at most 0.05 a step
-    out = []
-    for r in roots:
-        s = complex(r)
-        if not abs(1.0 - _loop_at(model, s)) < 1e-6:      # not a root of the loop: unmoved by its delay
-            out.append(s)
-            continue
-        for k in range(1, steps + 1):
-            s = _newton(model, s, tau * k / steps)
-        out.append(s)
-    return np.array(out)
+    out = roots.copy()
+    # a start that is not a root of the loop is unmoved by its delay; the others move together
+    loop = np.array([k for k, r in enumerate(roots) if abs(1.0 - _loop_at(model, complex(r))) < 1e-6], int)
+    for k in range(1, steps + 1):
+        if model.n > 1:       # L's plant part in array operations: all the roots at once
+            out[loop] = _newton_many(model, out[loop], tau * k / steps)
+        else:                 # one floor: Python's complex arithmetic, root by root, costs less
+            out[loop] = [_newton(model, complex(z), tau * k / steps) for z in out[loop]]
+    return out

@@ -20,6 +20,7 @@ rad/s, g_i, zeta_f; the actuator) and gives
 """
 from __future__ import annotations
 
+import cmath
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -192,13 +193,31 @@ class LoopModel:
                 x[i:i + rows] = np.linalg.solve((part * mass + damp) * part + stiff, rhs)[..., 0]
         return x.T.reshape((self.n,) + s.shape)
 
+    def plant_first_many(self, s: np.ndarray) -> np.ndarray:
+        """x1/u (m/m) at the complex frequencies of the flat array ``s`` (1/s): the chain's
+        dynamic stiffness ``s^2 M + s C + K`` is tridiagonal (eq. 11-12, each floor tied to
+        the next), so x1 comes from reducing it from the top floor down (a continued
+        fraction), a few array operations per floor and no matrix solve; inf or NaN at a pole
+        (``delay``'s Newton steps, which call it for every root at once, reject those)."""
+        mass, stiff, damp = self.chain()
+        s = np.asarray(s, complex)
+        with np.errstate(all="ignore"):
+            z = (s * mass[-1, -1] + damp[-1, -1]) * s + stiff[-1, -1]
+            for i in range(self.n - 2, -1, -1):
+                tie = damp[i + 1, i] * s + stiff[i + 1, i]
+                z = (s * mass[i, i] + damp[i, i]) * s + stiff[i, i] - tie * tie / z
+            return (self.k[0] + self.c[0] * s) / z
+
     def plant_first_at(self, s: complex) -> complex:
         """x1/u (m/m) at one complex frequency ``s`` (1/s): ``plant_at``'s value, for one
         floor in Python's complex arithmetic (``delay``'s Newton steps make a hundred such
-        calls a run, each a tenth of the array call's cost)."""
+        calls a run, each a tenth of the array call's cost), for more by
+        ``plant_first_many``."""
         if self.n > 1:
-            with np.errstate(all="ignore"):   # far out in s (a Newton trial step): inf, not a warning
-                return complex(self.plant_at(np.array([s]))[0, 0])
+            value = complex(self.plant_first_many(np.array([s]))[0])
+            if not cmath.isfinite(value):
+                raise np.linalg.LinAlgError("Singular matrix")
+            return value
         mass, stiff, damp = self._once("_floor", lambda: tuple(float(a[0, 0]) for a in self.chain()))
         den = (s * mass + damp) * s + stiff
         if den == 0:
@@ -206,8 +225,10 @@ class LoopModel:
         return (float(self.k[0]) + float(self.c[0]) * s) / den
 
     def plant_response(self, w) -> np.ndarray:
-        """x1/u (m/m) at s = j w (w in rad/s), with u' = s u (eq. 1 for one floor, eq. 12)."""
-        return self.plant_responses(w)[0]
+        """x1/u (m/m) at s = j w (w in rad/s), with u' = s u (eq. 1 for one floor, eq. 12):
+        ``plant_first_many`` (for one floor the same arithmetic as ``plant_at``'s)."""
+        s = 1j * np.asarray(w, float)
+        return self.plant_first_many(s.ravel()).reshape(s.shape)
 
     def controller_response(self, w) -> np.ndarray:
         """u_cmd/x1 of the continuous controller, sum of eq. (5) over the modes."""
@@ -238,12 +259,32 @@ class LoopModel:
     def actuator_response(self, w) -> np.ndarray:
         """u/u_cmd with du_cmd = s u_cmd (1 for the ideal actuator)."""
         s = 1j * np.asarray(w, float)
+        return self.actuator_at(s.ravel()).reshape(s.shape)
+
+    def actuator_at(self, s: np.ndarray) -> np.ndarray:
+        """u/u_cmd at the complex frequencies of the flat array ``s`` (1/s), with du_cmd =
+        s u_cmd: 1 for the ideal actuator, else the servo's linear part as a ratio of
+        polynomials in s (``actuator_polynomials``), evaluated by Horner's rule."""
+        s = np.asarray(s, complex)
         if self.actuator is None:
             return np.ones(s.shape, complex)
-        aa, ba, ca, da = self.actuator_blocks()
-        flat = s.ravel()
-        x = solve_at(flat, aa, ba[:, 0][None, :] + flat[:, None] * ba[:, 1][None, :])
-        return (x @ ca[0] + da[0, 0] + flat * da[0, 1]).reshape(s.shape)
+        num, den = self.actuator_polynomials()
+        with np.errstate(all="ignore"):
+            return np.polyval(num, s) / np.polyval(den, s)
+
+    def actuator_polynomials(self) -> tuple:
+        """(numerator, denominator) coefficients in s, highest power first, of u/u_cmd of the
+        servo's linear part, built once: with ``c (sI - A)^-1 b = (det(sI - A + b c) -
+        det(sI - A)) / det(sI - A)`` (the matrix determinant lemma) for each of the inputs
+        u_cmd and du_cmd = s u_cmd, and the direct terms."""
+        def build():
+            aa, ba, ca, da = self.actuator_blocks()
+            den = np.poly(aa)
+            parts = [np.poly(aa - np.outer(ba[:, j], ca[0])) - den for j in (0, 1)]
+            num = np.polyadd(np.polyadd(parts[0], np.polymul(parts[1], [1.0, 0.0])),
+                             np.polymul(den, [da[0, 1], da[0, 0]]))
+            return np.real_if_close(num), np.real_if_close(den)
+        return self._once("_actuator_polynomials", build)
 
     def loop_response(self, w, sampled: bool = False, delay: float | None = None) -> np.ndarray:
         """L = H A P (positive feedback: closed loop 1 - L = 0). ``sampled``: the digital
