@@ -628,7 +628,26 @@ def test_axis_values_typed_with_units_are_tabled_and_drawn_as_numbers(fmu_dir, t
     assert sorted({r["controller.g1"] for r in rows}) == ["0.05", "0.2"]
     assert sorted({r["controller.step_size"] for r in rows}) == ["0.001", "0.002"]
     assert "| 0.2 |" in (out / "sweep.md").read_text()
-    assert parse_axis("controller.step_size", "1 ms,500 Hz", "--grid").values == (Fraction(1, 1000), Fraction(1, 500))
+    assert parse_axis("controller.step_size", "1 ms,500 Hz", "--grid").values == ("1 ms", "500 Hz")   # run as typed
+
+
+def test_axis_values_a_study_reads_or_of_another_type_run_as_typed_at_every_point(fmu_dir, tmp_path):
+    """'mode:1' is the plant's mode at each point (k1 swept beside it: a number per point,
+    never one for all); an Integer typed as text ('1', '3') runs; a time typed off the time
+    resolution is still snapped with a warning."""
+    import csv
+    from orchestrator.cli import main
+    out = tmp_path / "o"
+    assert main(["sweep", "sdof-paper", "--grid", "controller.omega1=mode:1", "--grid", "plant.k1=300,500",
+                 "--stop-time", "0.2", "--out", str(out)]) == 0
+    rows = list(csv.DictReader((out / "sweep.csv").open()))
+    assert sorted(r["controller.omega1"] for r in rows) == ["mode:1", "mode:1"]
+    damping = {r["plant.k1"]: float(r["modal_damping"]) for r in rows}
+    assert len(set(damping.values())) == 2           # each point its own mode (a shared number differs)
+    sweep_file = tmp_path / "sw.toml"
+    sweep_file.write_text('scenario = "sdof-paper"\nstop_time = 0.2\n[axes]\n"controller.ma_window" = ["1", "3"]\n')
+    assert main(["sweep", "--file", str(sweep_file), "--out", str(tmp_path / "o2")]) == 0
+    assert all(r["status"] == "complete" for r in csv.DictReader((tmp_path / "o2" / "sweep.csv").open()))
 
 
 def test_a_sweep_files_unknown_key_is_said_with_its_axes_problems(fmu_dir, tmp_path, capsys):
@@ -660,3 +679,21 @@ def test_a_value_with_a_colon_keeps_its_axis_name_and_a_range_in_a_list_is_refus
     with pytest.raises(InputError, match=r"axes\.delay\(controller\.x\): '0:10ms:2' in a list is one value, not a "
                                          r"range: write the range alone"):
         parse_axis("delay(controller.x)", ["0:10ms:2"], "axes.delay(controller.x)")
+
+
+def test_a_sweep_files_unknown_key_is_said_with_a_scenario_or_command_line_that_fails(fmu_dir, tmp_path, capsys):
+    """The sweep file's unknown key is not lost where its scenario cannot be read, or where a
+    --grid item is malformed: said in the one line, each problem named by whose it is."""
+    from orchestrator.cli import main
+    (tmp_path / "broken.toml").write_text("[simulation\n")
+    sweep_file = tmp_path / "sw.toml"
+    sweep_file.write_text('scenario = "broken.toml"\nstoptime = 0.2\n[axes]\n"controller.g1" = [0.1, 0.2]\n')
+    assert main(["sweep", "--file", str(sweep_file)]) == 2
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert f"{sweep_file}: unknown key 'stoptime' (did you mean 'stop_time'?)" in line
+    assert f"{tmp_path / 'broken.toml'}: not valid TOML" in line
+    sweep_file.write_text('scenario = "sdof-paper"\nstoptime = 0.2\n[axes]\n"controller.g1" = [0.1, 0.2]\n')
+    assert main(["sweep", "--file", str(sweep_file), "--grid", "bogus"]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        f"pipo-cosim: error: {sweep_file} and the command line: 2 problems: {sweep_file}: unknown key 'stoptime' "
+        "(did you mean 'stop_time'?); --grid 'bogus': expected AXIS=VALUES")

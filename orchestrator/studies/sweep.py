@@ -21,6 +21,7 @@ the interpreter lock, so threads would not help), or on a Dask distributed clust
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 import re
 from pathlib import Path
@@ -30,6 +31,8 @@ from ..cosim.errors import COMMAND_LINE, InputError
 from ..cosim.fmu_access import variable_unit
 from ..cosim.overrides import attribute, scenario_with_overrides
 from ..cosim.system import scenario_problems
+from ..cosim.timebase import read_time
+from ..cosim.units import quantity
 from ..pipo.builtin import fmu_dir
 from ..pipo.study import CHECKS, opened_files
 from .common import open_system, read_document
@@ -67,6 +70,8 @@ def spec_from_options(scenario, file, grids, stop_time=None, fixed=None) -> Swee
     spec.fixed = {k: v for k, v in (fixed or {}).items() if v}
     if not spec.axes and not problems and in_file is None:
         problems.append("no axes: give --grid AXIS=VALUES (repeatable) or --file SWEEP.toml")
+    if in_file is None and problems and spec.file_problems:     # the file's own keys, with the command line's
+        in_file = InputError([p.split(": ", 1)[1] for p in spec.file_problems], spec.file_problems[0].split(": ")[0])
     if in_file is not None and not problems:          # the sweep file's alone: blamed on it
         raise InputError(in_file.problems, in_file.where or COMMAND_LINE)
     if in_file is not None:
@@ -109,15 +114,27 @@ def _units(spec, loaded) -> dict:
 
 
 def _numeric(spec, converted: list) -> dict:
-    """{axis name: its values as the numbers its FMU is given} of each parameter axis with a
-    value typed with its unit ('20 %' is 0.2 where the unit is "-"), for the table and the
-    figures; ``converted`` as ``_one_value_twice`` has it."""
+    """{axis name: {value typed with its unit: its number}} for the table and the figures
+    (``SweepSpec.shown``): a parameter's in its FMU's unit ('20 %' is 0.2 where the unit is
+    "-"; ``converted`` as ``_one_value_twice`` has it), a time's in s ('500 Hz' of a step
+    is 0.002)."""
     out = {}
     for axis, seen in zip(spec.axes, converted):
-        number = {typed: value for value, typed_values in seen.items() for typed in typed_values}
-        if any(isinstance(v, str) for v in axis.values) and all(v in number for v in axis.values):
-            out[axis.name] = tuple(number[v] for v in axis.values)
+        number = {typed: value for value, typed_values in seen.items() for typed in typed_values
+                  if isinstance(typed, str)}          # a plain number is shown as given
+        if axis.is_time:
+            number = {v: float(t) for v in axis.values if isinstance(v, str)
+                      and (t := _seconds(v, axis.kind == "step")) is not None}
+        if number:
+            out[axis.name] = number
     return out
+
+
+def _seconds(text: str, period: bool):
+    try:
+        return read_time(text, "", period).value
+    except ValueError:
+        return None
 
 
 def _one_value_twice(spec, converted: list, units: dict) -> list:
@@ -176,8 +193,15 @@ def check_spec(spec: SweepSpec, strict_times: bool = False) -> tuple:
     file, as each has problems (``_blame``). Returns (warnings, each once; units of the
     parameter axes; the values of the parameter axes typed with a unit, as numbers:
     ``_numeric``)."""
-    doc, name, source = read_document(spec.scenario)
     clashes = spec.clashes()
+    try:
+        doc, name, source = read_document(spec.scenario)
+    except InputError as exc:       # a sweep file's own problems said with the scenario's
+        if not spec.file_problems:
+            raise
+        theirs = [f"{exc.where}: {p}" if exc.where else p for p in exc.problems]
+        raise _refusal(list(spec.file_problems) + theirs, _blame(spec, exc.where, list(spec.file_problems) + theirs,
+                                                                 [])) from None
     spec = spec.without_clashes()
     try:        # the file and the fixed overrides, before any axis
         base = scenario_with_overrides(doc, name, source, strict_times, label=_axis_label(spec),
@@ -222,15 +246,28 @@ def _point_problems(spec, doc, name, source, strict_times, loaded: dict) -> tupl
 
 
 def _note_converted(spec, values, scn, converted: list) -> None:
-    """Each parameter axis's value at this point, in its FMU's unit (as the checks left it),
-    noted against the value as typed."""
+    """Each parameter axis's value at this point, a number or typed with its unit ('20 %',
+    '4 kN/m'), in its FMU's unit as the unit check left it, noted against the value as
+    typed; other text, which a study's check reads ('mode:1', whose number is the point's),
+    is not."""
     for axis, value, seen in zip(spec.axes, values, converted):
+        plain = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if axis.kind != "set" or not (plain or _with_unit(value)):
+            continue
         inst, _, var = axis.target.partition(".")
-        got = scn.instances[inst].parameters.get(var) if axis.kind == "set" and inst in scn.instances else None
+        got = scn.instances[inst].parameters.get(var) if inst in scn.instances else None
         if isinstance(got, (int, float)) and not isinstance(got, bool):
             typed = seen.setdefault(float(got), [])
             if value not in typed:
                 typed.append(value)
+
+
+def _with_unit(value) -> bool:
+    try:
+        q = quantity(value) if isinstance(value, str) else None
+    except ValueError:
+        return False
+    return q is not None and bool(q[1])
 
 
 def _beside_the_file(spec, doc, name, source, strict_times, base, known: list) -> tuple:
@@ -302,8 +339,8 @@ def run_sweep(spec: SweepSpec, out: Path, workers: int | None = None, scheduler:
     ``tune``: then retune every point (``sweep_tune``: retune.csv, retune.png)."""
     from components.build import ensure_built
     out = Path(out)
-    warnings, units, numeric = check_spec(spec, strict_times)
-    spec = spec.with_values(numeric)        # '20 %' run, tabled and drawn as 0.2
+    warnings, units, numbers = check_spec(spec, strict_times)
+    spec = dataclasses.replace(spec, numbers=numbers)        # '20 %' tabled and drawn as 0.2, run as typed
     for w in warnings:
         (warn or log or (lambda _: None))(f"warning: {w}")
     out.mkdir(parents=True, exist_ok=True)
@@ -324,7 +361,7 @@ def run_sweep(spec: SweepSpec, out: Path, workers: int | None = None, scheduler:
     def finish(key, values, row):
         if row.get("status") not in DONE:
             return
-        table.append(row, {a.column: v for a, v in zip(spec.axes, values)})
+        table.append(row, {a.column: spec.shown(a, v) for a, v in zip(spec.axes, values)})
         progress.update(row)
         if on_row:
             on_row(row)

@@ -138,20 +138,7 @@ def parse_axis(name: str, values, where: str, origin: str = COMMAND_LINE) -> Axi
                          "twice")
     if probe.is_time:
         _one_time_twice(parsed, where, kind == "step")
-        parsed = tuple(_as_time(v, where, kind == "step") for v in parsed)
     return Axis(name, kind, target, parsed, origin)
-
-
-def _as_time(value, where: str, period: bool):
-    """A time typed as text ('1 ms', '500 Hz' for a step) as its exact seconds, so that the
-    sweep's table and figures hold numbers; a number, or text that is no time (for the
-    checks to name), as it is."""
-    if not isinstance(value, str):
-        return value
-    try:
-        return read_time(value, where, period).value
-    except ValueError:
-        return value
 
 
 def _one_time_twice(values: tuple, where: str, period: bool) -> None:
@@ -202,16 +189,17 @@ class SweepSpec:
     fixed: dict = field(default_factory=dict)    # overrides for every point: set, steps, delays, instance_keys
     stop_origin: str = COMMAND_LINE              # where the stop time was given: a sweep file's path
     file_problems: tuple = ()                    # a sweep file's own ("FILE: problem"), said with the checks'
+    numbers: dict = field(default_factory=dict, compare=False)   # {axis: {value typed with a unit: number}}
 
     def points(self) -> list:
         return list(itertools.product(*[a.values for a in self.axes]))
 
-    def with_values(self, values: dict) -> "SweepSpec":
-        """This sweep with the axes named in ``values`` ({axis name: values}) taking those
-        values in place of theirs (a parameter typed with its unit, as the number its FMU
-        is given: ``sweep.check_spec``)."""
-        axes = [dataclasses.replace(a, values=tuple(values[a.name])) if a.name in values else a for a in self.axes]
-        return dataclasses.replace(self, axes=axes)
+    def shown(self, axis: Axis, value) -> str:
+        """An axis value as sweep.csv and sweep.md write it: a value typed with its unit as
+        the number its FMU is given (``numbers``, from ``sweep.check_spec``: '20 %' as 0.2,
+        '500 Hz' as 0.002 s), so that the table and its figures hold numbers; any other
+        rounded for reading (``display``)."""
+        return display(self.numbers.get(axis.name, {}).get(value, value))
 
     def base_overrides(self) -> dict:
         """The fixed overrides and the stop time, before any axis."""

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from ..cosim.figures import new_figure, save_figure
 from ..cosim.results import atomic_text
-from .sweep_grid import display, point_key
+from .sweep_grid import point_key
 
 
 def _num(v) -> float:
@@ -91,16 +91,16 @@ def _table(spec, rows: list, ax_r, ax_c) -> list:
         return by_key.get(point_key(spec.axes, values))
 
     cells = {(rv, cv): _cell(row_at(rv, cv)) for rv in ax_r.values for cv in col_values}
-    others = [f"{a.name} = {display(a.values[0])}" for a in spec.axes if a not in (ax_r, ax_c)]
+    others = [f"{a.name} = {spec.shown(a, a.values[0])}" for a in spec.axes if a not in (ax_r, ax_c)]
     lines = [f"least damping: co-simulation (modal fit) / theory (the verdict for the loop as scheduled, the sampled "
              f"loop unless marked); rows {ax_r.name}" + (f", columns {ax_c.name}" if ax_c is not None else "")
              + (f"; {', '.join(others)}" if others else ""), ""]
-    heads = [display(v) for v in col_values] if ax_c is not None else ["co-simulation / theory"]
+    heads = [spec.shown(ax_c, v) for v in col_values] if ax_c is not None else ["co-simulation / theory"]
     corner = f"{ax_r.name} \\ {ax_c.name}" if ax_c is not None else ax_r.name
     lines.append(f"| {corner} | " + " | ".join(heads) + " |")
     lines.append("|---" * (len(heads) + 1) + "|")
     for rv in ax_r.values:
-        lines.append(f"| {display(rv)} | " + " | ".join(cells[(rv, cv)] for cv in col_values) + " |")
+        lines.append(f"| {spec.shown(ax_r, rv)} | " + " | ".join(cells[(rv, cv)] for cv in col_values) + " |")
     lines.append("")
     for mark, note in NOTES.items():
         if any(c.endswith(mark) for c in cells.values()):
