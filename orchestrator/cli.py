@@ -1079,8 +1079,13 @@ def _refuse_unknown_command(parser, words: list) -> None:
     from .cosim.scenario import closest
     commands = next((list(a.choices) for a in parser._actions if isinstance(a, argparse._SubParsersAction)), [])
     word = next((w for w in words if not w.startswith("-")), None)
-    if word is not None and commands and word not in commands:
-        parser.error(f"{word!r} is not a command{closest(word, commands)}; the commands: {', '.join(commands)}")
+    if word is None or not commands or word in commands:
+        return
+    from .pipo.builtin import builtin_names
+    if word in builtin_names() or Path(word).suffix.lower() in (".toml", ".ssp", ".ssd"):
+        parser.error(f"{word!r} is a scenario, not a command: name the command first, as in "
+                     f"`pipo-cosim run {word}` (the commands: {', '.join(commands)})")
+    parser.error(f"{word!r} is not a command{closest(word, commands)}; the commands: {', '.join(commands)}")
 
 
 def _refuse_extras(parser, command: str, extras: list, word_problems=()) -> None:

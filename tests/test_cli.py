@@ -864,3 +864,12 @@ def test_messages_say_values_as_typed_and_what_a_file_or_folder_is(fmu_dir, tmp_
     assert "no built-in scenario 'freq' ('freq' here is a folder; a scenario is a .toml, .ssp or .ssd file)" \
         in _err_line(capsys)
     assert parse_bounds(["zeta_f=5 %:80 %", "g1=1 %:0.5"]) == {"zeta_f": (0.05, 0.8), "g1": (0.01, 0.5)}
+
+
+def test_a_scenario_typed_without_its_command_is_told_so(capsys):
+    from orchestrator.cli import main
+    with pytest.raises(SystemExit):
+        main(["sdof-paper"])
+    assert capsys.readouterr().err.strip().splitlines()[-1].startswith(
+        "pipo-cosim: error: 'sdof-paper' is a scenario, not a command: name the command first, as in "
+        "`pipo-cosim run sdof-paper`")

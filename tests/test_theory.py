@@ -341,3 +341,23 @@ def test_the_loop_at_one_point_is_the_array_calls_and_a_far_trial_step_is_nan():
         assert cmath.isfinite(delay._residual(model, complex(-1.0, 3.0), 1.0))
     sdof = LoopModel([1.0], [0.0], [0.0], [20.1], [0.1], 0.3)      # free mass: a pole of the plant at s = 0
     assert math.isnan(delay._residual(sdof, 0j, 0.01).real)
+
+
+def test_the_plant_and_servo_closed_forms_match_the_solves():
+    """x1/u by the continued fraction against the chain's solve (eq. 11-12), an upper floor
+    at its own antiresonance included (x1 = 0 there: the solve's value); the servo's ratio
+    of polynomials against its blocks' solve, with and without the integrator."""
+    from orchestrator.pipo.linear import LoopModel, solve_at
+    s = 1j * np.geomspace(0.1, 1e4, 40) + np.linspace(-5.0, 0.0, 40)
+    for n in (1, 2, 3, 7):
+        m = LoopModel([1.0 + 0.1 * i for i in range(n)], [400.0 - 20 * i for i in range(n)],
+                      [0.4 + 0.05 * i for i in range(n)], [20.0], [0.1])
+        assert np.allclose(m.plant_first_many(s), m.plant_at(s)[0], rtol=1e-12, atol=0)
+    undamped_top = LoopModel([1.0, 1.0], [400.0, 100.0], [0.4, 0.0], [10.0], [0.1])
+    assert undamped_top.plant_first_many(np.array([10j]))[0] == 0
+    for ki in (0.0, 800.0):
+        m = LoopModel([1.0], [400.0], [0.4], [20.0], [0.1], actuator=dict(kp=150.0, ki=ki, kd=0.3, kff=1.0,
+                                                                          tau_v=2e-3))
+        aa, ba, ca, da = m.actuator_blocks()
+        solved = solve_at(s, aa, ba[None, :, 0] + s[:, None] * ba[None, :, 1]) @ ca[0] + da[0, 0]
+        assert np.allclose(m.actuator_at(s), solved, rtol=1e-11, atol=0)

@@ -197,8 +197,10 @@ class LoopModel:
         """x1/u (m/m) at the complex frequencies of the flat array ``s`` (1/s): the chain's
         dynamic stiffness ``s^2 M + s C + K`` is tridiagonal (eq. 11-12, each floor tied to
         the next), so x1 comes from reducing it from the top floor down (a continued
-        fraction), a few array operations per floor and no matrix solve; inf or NaN at a pole
-        (``delay``'s Newton steps, which call it for every root at once, reject those)."""
+        fraction), a few array operations per floor and no matrix solve (where the reduction
+        meets an upper floor's own antiresonance, ``plant_at``'s solve instead); inf or NaN
+        at a pole (``delay``'s Newton steps, which call it for every root at once, reject
+        those)."""
         mass, stiff, damp = self.chain()
         s = np.asarray(s, complex)
         with np.errstate(all="ignore"):
@@ -206,7 +208,14 @@ class LoopModel:
             for i in range(self.n - 2, -1, -1):
                 tie = damp[i + 1, i] * s + stiff[i + 1, i]
                 z = (s * mass[i, i] + damp[i, i]) * s + stiff[i, i] - tie * tie / z
-            return (self.k[0] + self.c[0] * s) / z
+            x1 = (self.k[0] + self.c[0] * s) / z
+        if self.n > 1:          # an upper floor at its own antiresonance (z = 0 there): the solve's value
+            for i in np.flatnonzero(~np.isfinite(x1)):
+                try:
+                    x1[i] = self.plant_at(s[i:i + 1])[0, 0]
+                except np.linalg.LinAlgError:
+                    pass                                   # a pole of x1 itself: stays inf or NaN
+        return x1
 
     def plant_first_at(self, s: complex) -> complex:
         """x1/u (m/m) at one complex frequency ``s`` (1/s): ``plant_at``'s value, for one
@@ -274,16 +283,16 @@ class LoopModel:
 
     def actuator_polynomials(self) -> tuple:
         """(numerator, denominator) coefficients in s, highest power first, of u/u_cmd of the
-        servo's linear part, built once: with ``c (sI - A)^-1 b = (det(sI - A + b c) -
-        det(sI - A)) / det(sI - A)`` (the matrix determinant lemma) for each of the inputs
-        u_cmd and du_cmd = s u_cmd, and the direct terms."""
+        servo's linear part (the blocks of ``_build_actuator``), built once: from s u = v,
+        ``tau s v = (kff + kd) s u_cmd + kp e + ki e / s - kd v - v`` with e = u_cmd - u,
+        ``((kff + kd) s^2 + kp s + ki) / (tau s^3 + (1 + kd) s^2 + kp s + ki)``; without the
+        integrator (ki = 0) the common s is left out, as the blocks leave out its state."""
         def build():
-            aa, ba, ca, da = self.actuator_blocks()
-            den = np.poly(aa)
-            parts = [np.poly(aa - np.outer(ba[:, j], ca[0])) - den for j in (0, 1)]
-            num = np.polyadd(np.polyadd(parts[0], np.polymul(parts[1], [1.0, 0.0])),
-                             np.polymul(den, [da[0, 1], da[0, 0]]))
-            return np.real_if_close(num), np.real_if_close(den)
+            p = {**_servo_defaults(), **self.actuator}
+            kp, ki, kd, kff, tau = (float(p[x]) for x in ("kp", "ki", "kd", "kff", "tau_v"))
+            if ki == 0.0:
+                return np.array([kff + kd, kp]), np.array([tau, 1.0 + kd, kp])
+            return np.array([kff + kd, kp, ki]), np.array([tau, 1.0 + kd, kp, ki])
         return self._once("_actuator_polynomials", build)
 
     def loop_response(self, w, sampled: bool = False, delay: float | None = None) -> np.ndarray:
