@@ -145,18 +145,26 @@ def scenario_fmus(scenario: str) -> tuple:
         system.close()
 
 
+def _child(script: str, *args) -> tuple:
+    """(wall s, the JSON its last line prints) of ``python -c script args`` timed from
+    outside; {"error": ...} in place of the JSON where it printed none."""
+    t0 = time.perf_counter()
+    done = subprocess.run([sys.executable, "-c", script, *args], capture_output=True, text=True,
+                          stdin=subprocess.DEVNULL)
+    wall = time.perf_counter() - t0
+    try:
+        return wall, json.loads(done.stdout.strip().splitlines()[-1])
+    except (IndexError, ValueError):
+        last = (done.stderr.strip().splitlines() or ["no output"])[-1]
+        return wall, {"error": f"exit status {done.returncode}: {last}"}
+
+
 def fmus_start_case(stop: float, fmus: list) -> dict:
     """``FMUS_START`` on ``fmus`` (module docstring): {"command_s", "timing"} or {"error"};
     ``command_s`` is the process's whole time, before the loop is added."""
-    t0 = time.perf_counter()
-    done = subprocess.run([sys.executable, "-c", FMUS_START, repr(float(stop)), *fmus],
-                          capture_output=True, text=True, stdin=subprocess.DEVNULL)
-    wall = time.perf_counter() - t0
-    try:
-        got = json.loads(done.stdout.strip().splitlines()[-1])
-    except (IndexError, ValueError):
-        last = (done.stderr.strip().splitlines() or ["no output"])[-1]
-        return {"error": f"exit status {done.returncode}: {last}"}
+    wall, got = _child(FMUS_START, repr(float(stop)), *fmus)
+    if "error" in got:
+        return got
     return {"command_s": wall, "numpy": got["numpy"],
             "timing": {"import_s": got["import_s"], "setup_s": got["setup_s"], "total_s": wall}}
 
@@ -173,15 +181,9 @@ def with_loop(start: dict, alone: dict) -> dict:
 def loop_alone_case(scenario: str, stop: float | None = None) -> dict:
     """The floor of ``run`` (module docstring): {"command_s", "loop_s", "timing"} or {"error"}."""
     overrides = {"stop_time": stop} if stop is not None else {}
-    t0 = time.perf_counter()
-    done = subprocess.run([sys.executable, "-c", LOOP_ALONE, str(scenario), json.dumps(overrides)],
-                          capture_output=True, text=True, stdin=subprocess.DEVNULL)
-    wall = time.perf_counter() - t0
-    try:
-        got = json.loads(done.stdout.strip().splitlines()[-1])
-    except (IndexError, ValueError):
-        last = (done.stderr.strip().splitlines() or ["no output"])[-1]
-        return {"error": f"exit status {done.returncode}: {last}"}
+    wall, got = _child(LOOP_ALONE, str(scenario), json.dumps(overrides))
+    if "error" in got:
+        return got
     if got["status"] != "complete":
         return {"error": f"the run ended {got['status']}"}
     timing = {"import_s": got["import_s"], "setup_s": got["setup_s"], "loop_s": got["loop_s"], "total_s": wall}

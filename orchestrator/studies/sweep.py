@@ -31,13 +31,12 @@ from ..cosim.errors import COMMAND_LINE, InputError
 from ..cosim.fmu_access import variable_unit
 from ..cosim.overrides import attribute, scenario_with_overrides
 from ..cosim.system import scenario_problems
-from ..cosim.timebase import read_time
 from ..cosim.units import quantity
 from ..pipo.builtin import fmu_dir
 from ..pipo.study import CHECKS, opened_files
 from .common import open_system, read_document
 from .sweep_exec import execute, run_point  # noqa: F401  (run_point: the task a worker runs)
-from .sweep_grid import FIXED_KEY, SweepSpec, display, point_key, read_sweep_file
+from .sweep_grid import FIXED_KEY, SweepSpec, display, point_key, read_sweep_file, seconds_of
 from .sweep_grid import parse_axis, parse_values  # noqa: F401  (the module's API)
 from .sweep_report import write_pivot, write_plots
 from .sweep_table import DONE, Progress, open_table
@@ -124,17 +123,11 @@ def _numeric(spec, converted: list) -> dict:
                   if isinstance(typed, str)}          # a plain number is shown as given
         if axis.is_time:
             number = {v: float(t) for v in axis.values if isinstance(v, str)
-                      and (t := _seconds(v, axis.kind == "step")) is not None}
+                      and (t := seconds_of(v, axis.kind == "step")) is not None}
         if number:
             out[axis.name] = number
     return out
 
-
-def _seconds(text: str, period: bool):
-    try:
-        return read_time(text, "", period).value
-    except ValueError:
-        return None
 
 
 def _one_value_twice(spec, converted: list, units: dict) -> list:

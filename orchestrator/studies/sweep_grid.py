@@ -141,15 +141,23 @@ def parse_axis(name: str, values, where: str, origin: str = COMMAND_LINE) -> Axi
     return Axis(name, kind, target, parsed, origin)
 
 
+def seconds_of(value, period: bool):
+    """A time axis's value as exact seconds (a Fraction), None where it is no time (for
+    the checks to name)."""
+    try:
+        return read_time(value, "", period).value
+    except ValueError:
+        return None
+
+
 def _one_time_twice(values: tuple, where: str, period: bool) -> None:
     """Refuse a time axis that gives one time in two ways ('1 ms' and 0.001, '700 Hz' and
     1/700): its points would run twice. A value that is no time is left for the checks."""
     seen: dict = {}
     for v in values:
-        try:
-            seen.setdefault(read_time(v, where, period).value, []).append(v)
-        except ValueError:
-            continue
+        t = seconds_of(v, period)
+        if t is not None:
+            seen.setdefault(t, []).append(v)
     same = [" and ".join(repr(v) if isinstance(v, str) else display(v) for v in typed)
             for typed in seen.values() if len(typed) > 1]
     if same:
