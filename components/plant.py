@@ -181,7 +181,8 @@ class ShearChain:
         row ``0.0 + s_0 w_0 + s_1 w_1 + ...``, as ``sum`` forms it), with the
         discretisation's entries written into the function as constants (``repr`` of a
         float reads back exactly), and without the terms that add nothing (a zero entry of
-        the acceleration rows; the forces above the first floor when they are zero). It holds no
+        the acceleration rows; the forces above the first floor when they are zero) and
+        without multiplying by an entry of 1.0 (a unit mass's force term). It holds no
         state, allocates nothing but its result, and makes no call; it is what an FMU calls
         on every step (``fmu/wrappers.py``), where ``step`` would build several lists and
         call ``sum`` once per row.
@@ -219,8 +220,10 @@ def _weighted_sum(row, names, zero=()) -> str:
     """``0.0 + c_0 * w_0 + ...`` without the terms whose constant is 0.0 or whose name is
     in ``zero`` (a value known to be +-0.0): each would add +-0.0 to a sum that starts at
     0.0 and so is never -0.0, which leaves it unchanged (for a finite w; an infinite state
-    makes the plain sum NaN, this one not)."""
-    terms = [f"{float(c)!r} * {w}" for c, w in zip(row, names) if float(c) != 0.0 and w not in zero]
+    makes the plain sum NaN, this one not). A constant 1.0 is not multiplied by: 1.0 * w is w
+    exactly, for every float w."""
+    terms = [w if float(c) == 1.0 else f"{float(c)!r} * {w}"
+             for c, w in zip(row, names) if float(c) != 0.0 and w not in zero]
     return " + ".join(["0.0"] + terms)
 
 

@@ -16,12 +16,16 @@ from fmpy.fmi2 import FMU2Slave
 from components.plant import ShearChain
 
 
+@pytest.mark.parametrize("unit_masses", [True, False])
 @pytest.mark.parametrize("n", [1, 2, 3, 10])
-def test_compiled_step_is_the_plain_step_bit_for_bit(n):
+def test_compiled_step_is_the_plain_step_bit_for_bit(n, unit_masses):
     """ShearChain.compiled_step(h) against ShearChain.step on random inputs, step sizes and
     ground motion: every state and acceleration identical (the reference is the plain step
-    itself, the arithmetic the stored bit-for-bit results were made with)."""
+    itself, the arithmetic the stored bit-for-bit results were made with). Unit masses (the
+    defaults) give acceleration entries of 1.0, which the compiled step does not multiply by."""
     m, k, c = plant_defaults(n)
+    if not unit_masses:
+        m = [0.7 + 0.45 * i for i in range(n)]
     plain = ShearChain(m, k, c, [0.01] * n, [0.02] * n)
     fast = ShearChain(m, k, c, [0.01] * n, [0.02] * n)
     rng = random.Random(n)
