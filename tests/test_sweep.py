@@ -21,6 +21,8 @@ from orchestrator.api import System
 from orchestrator.cli import main
 from orchestrator.cosim.errors import InputError
 from orchestrator.pipo.sampled import sampled_loop
+from orchestrator.pipo import builtin
+from orchestrator.studies import sweep_exec
 from orchestrator.studies.sweep import SweepSpec, check_spec, parse_axis, parse_values, run_sweep
 
 
@@ -106,6 +108,8 @@ def test_dask_cluster_gives_the_same_table(pool_sweep, tmp_path):
     spec = _spec(("controller.step_size", "1e-3,1e-2"), ("delay(controller.x)", "0,0.01"))
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         dask_rows = run_sweep(spec, tmp_path, scheduler=cluster.scheduler_address, log=None)
+    shipped = {p.name: p.read_bytes() for p in sorted(builtin.fmu_dir().glob("*.fmu"))}
+    assert not sweep_exec.shipped_folder(sweep_exec.shipped_digest(shipped)).exists()    # the workers' copies removed
     a = {r["point"]: r for r in rows}
     b = {r["point"]: r for r in dask_rows}
     assert a.keys() == b.keys()

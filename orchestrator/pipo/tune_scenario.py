@@ -156,9 +156,13 @@ def tune_command(system, constraints, write: Path | None = None, co_simulate: bo
     tuning, _ = tune_system(system, constraints, bound_items=bound_items)
     if tuning is None:
         return None, None
-    path = write
-    if co_simulate or write:
-        target = Path(write) if write else Path(tempfile.mkdtemp(prefix="pipo-tune-")) / f"{system.scn.name}-tuned.toml"
-        path = write_tuned(target, system, tuning)
-    confirmation = confirm(path, tuning.tuned.least_targeted) if co_simulate else None
-    return report_lines(tuning, constraints, confirmation), (path if write else None)
+    confirmation = None
+    if write:
+        path = write_tuned(Path(write), system, tuning)
+        if co_simulate:
+            confirmation = confirm(path, tuning.tuned.least_targeted)
+    elif co_simulate:       # the tuned file only for the confirming run: removed after it
+        with tempfile.TemporaryDirectory(prefix="pipo-tune-") as tmp:
+            path = write_tuned(Path(tmp) / f"{system.scn.name}-tuned.toml", system, tuning)
+            confirmation = confirm(path, tuning.tuned.least_targeted)
+    return report_lines(tuning, constraints, confirmation), (Path(write) if write else None)

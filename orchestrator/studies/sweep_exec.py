@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 import tempfile
 import threading
 import time
@@ -86,9 +87,9 @@ def _least(modes):
 
 
 def _unpack_shipped(shipped: dict) -> str:
-    """Write shipped FMU bytes {name: bytes} once per content into a worker-local folder."""
-    digest = hashlib.sha256(b"".join(shipped[n] for n in sorted(shipped))).hexdigest()[:16]
-    folder = Path(tempfile.gettempdir()) / f"pipo-cosim-fmus-{digest}"
+    """Write shipped FMU bytes {name: bytes} once per content into a worker-local folder
+    (``shipped_folder``; removed at the sweep's end, ``remove_shipped``)."""
+    folder = shipped_folder(shipped_digest(shipped))
     if not folder.is_dir():
         part = Path(tempfile.mkdtemp(prefix="pipo-cosim-fmus-", dir=tempfile.gettempdir()))
         for name, data in shipped.items():
@@ -96,8 +97,24 @@ def _unpack_shipped(shipped: dict) -> str:
         try:
             os.replace(part, folder)
         except OSError:    # another task on this worker got there first
-            pass
+            shutil.rmtree(part, ignore_errors=True)
     return str(folder)
+
+
+def shipped_digest(shipped: dict) -> str:
+    """The content digest that names the shipped FMUs' folder on every worker."""
+    return hashlib.sha256(b"".join(shipped[n] for n in sorted(shipped))).hexdigest()[:16]
+
+
+def shipped_folder(digest: str) -> Path:
+    """Where a worker keeps the shipped FMUs of ``digest`` (its temporary folder)."""
+    return Path(tempfile.gettempdir()) / f"pipo-cosim-fmus-{digest}"
+
+
+def remove_shipped(digest: str) -> None:
+    """A worker's copy of the shipped FMUs, removed (run on every worker as a sweep ends: a
+    loaded FMU has its own extracted copy, so a run still ending is not disturbed)."""
+    shutil.rmtree(shipped_folder(digest), ignore_errors=True)
 
 
 def execute(scenario: str, jobs: list, workers: int, scheduler: str | None, fmus: Path, finish) -> None:
@@ -152,4 +169,8 @@ def _run_dask(scenario, jobs, scheduler, fmus, finish) -> None:
         client.cancel(list(futures))      # stop what the cluster has not finished
         raise
     finally:
+        try:
+            client.run(remove_shipped, shipped_digest(shipped))
+        except Exception:       # a worker gone: its temporary folder is its own to clear
+            pass
         client.close()
