@@ -560,32 +560,11 @@ def _plot_problems(patterns, scn, loaded) -> list:
 
 def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
     bar = _Progress() if sys.stderr.isatty() else None
-    ahead = warning = early = None
     out = writable(args.out or Path("runs") / f"{scn.name}-{_dt.datetime.now():%Y%m%d-%H%M%S-%f}", "--out")
     if args.save_golden:
         writable(args.save_golden, "--save-golden", folder=False)
     with phases.phase("setup"):
-        from .pipo.theory import run_warnings
-        _warn(run_warnings(system))
-        if args.isolate:          # the run in a child process: a native crash becomes status "crashed"
-            from .isolate import simulate_isolated
-            run = functools.partial(simulate_isolated, scn, progress=bar, system=system,
-                                    warn=functools.partial(_warn_of_theory, _damping_threshold(args), bar))
-        else:
-            from .pipo.ahead import Ahead
-            ahead = Ahead(system, helper)
-            warning = _VerdictWarning(ahead, _damping_threshold(args), bar)
-            if helper is not None and not args.no_plot and not args.compare_uncontrolled:
-                from .pipo.study import EarlyPlot   # the plot begun on the helper before the modal fit
-                early = EarlyPlot(helper, out, args.plot)
-            run = functools.partial(simulate, scn, progress=warning, system=system, ahead=ahead, drawing=early)
-            if ahead.theory_ready():      # made here, or already in: before the first step
-                warning.flush()
-        if helper is not None and not args.no_plot:       # the plot's modules and fonts, after the helper's other work
-            from .cosim.helper import call
-            warming = helper.submit(call, "orchestrator.pipo.plots:warm")
-            if early is not None:
-                early.warming = warming
+        run, warning, early = _prepared_run(args, scn, system, simulate, helper, bar, out)
     if scn.applied:
         from .cosim.overrides import echo
         print(f"overrides      {echo(scn.applied)}")
@@ -605,6 +584,47 @@ def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
     if (out / "summary.json").is_file():       # again, with the time of everything before it
         from .cosim.results import write_summary
         write_summary(out / "summary.json", s)
+    _print_run(args, scn, s, out, note, report, failed)
+    if s["status"] == "interrupted":
+        return 130
+    if failed is not None:
+        return failed.exit_code
+    return 0 if s["status"] in ("complete", "terminated") else 1     # terminated: an FMU ended the run
+
+
+def _prepared_run(args, scn, system, simulate, helper, bar, out) -> tuple:
+    """(the run to call, its verdict warning or None, the plot begun early or None): the
+    theory's warnings said, the run in a child process under ``--isolate`` (a native crash
+    becomes status "crashed"), else with the theory made ahead on the helper and the plot's
+    modules warmed there while the loop steps."""
+    from .pipo.theory import run_warnings
+    _warn(run_warnings(system))
+    warning = early = None
+    if args.isolate:
+        from .isolate import simulate_isolated
+        run = functools.partial(simulate_isolated, scn, progress=bar, system=system,
+                                warn=functools.partial(_warn_of_theory, _damping_threshold(args), bar))
+    else:
+        from .pipo.ahead import Ahead
+        ahead = Ahead(system, helper)
+        warning = _VerdictWarning(ahead, _damping_threshold(args), bar)
+        if helper is not None and not args.no_plot and not args.compare_uncontrolled:
+            from .pipo.study import EarlyPlot   # the plot begun on the helper before the modal fit
+            early = EarlyPlot(helper, out, args.plot)
+        run = functools.partial(simulate, scn, progress=warning, system=system, ahead=ahead, drawing=early)
+        if ahead.theory_ready():      # made here, or already in: before the first step
+            warning.flush()
+    if helper is not None and not args.no_plot:       # the plot's modules and fonts, after the helper's other work
+        from .cosim.helper import call
+        warming = helper.submit(call, "orchestrator.pipo.plots:warm")
+        if early is not None:
+            early.warming = warming
+    return run, warning, early
+
+
+def _print_run(args, scn, s: dict, out: Path, note, report: list, failed) -> None:
+    """What ``run`` prints once its files are written: status, the summary, the files, the
+    expectations' report and the time split; a failed analysis on stderr."""
     if s["status"] == "crashed":
         print(f"pipo-cosim: error: {s['error']}", file=sys.stderr)
     print(f"status         {s['status']}" + (f": {s['error']}" if s.get("error") else ""))
@@ -623,11 +643,6 @@ def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
               file=sys.stderr)
         if args.verbose:
             traceback.print_exception(failed.__cause__ or failed)
-    if s["status"] == "interrupted":
-        return 130
-    if failed is not None:
-        return failed.exit_code
-    return 0 if s["status"] in ("complete", "terminated") else 1     # terminated: an FMU ended the run
 
 
 def _ran(run, args, scn, simulate, warning) -> tuple:

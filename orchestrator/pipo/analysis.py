@@ -140,16 +140,26 @@ def modal_fit(t, x, start: float = 0.0, n_modes: int | None = None, max_modes: i
         amps = coef * scale
     rms = float(np.sqrt(np.mean(y ** 2)))
     residual = float(np.sqrt(np.mean((fit - y) ** 2)) / rms) if rms > 0 else 0.0
+    modes = _pencil_modes(z, amps, dt)
+    osc = [md for md in modes if md["oscillating"]]
+    listing = ", ".join(f"{md['damping_ratio']:.4f} at {md['frequency_hz']:.3f} Hz ({md['share']:.0%})" for md in osc[:4])
+    out.update(modes=modes, residual=residual, order=order, samples=n, dt=dt,
+               method=(f"modal fit (matrix pencil, {order} poles, {n} samples at {dt:.4g} s from t = {t[0]:.3f} s, "
+                       f"misfit {residual:.1e}): damping {listing}"))
+    return out
+
+
+def _pencil_modes(z, amps, dt: float) -> list:
+    """The modes of the pencil's poles z (one of each conjugate pair) with their amplitudes
+    (m) at the first sample: frequency (Hz), damped frequency (Hz), damping ratio, amplitude
+    and share of the summed amplitudes, the largest first."""
     lam = np.log(z) / dt
     modes = []
     for zi, li, ai in zip(z, lam, amps):
         if li.imag < 0:
             continue
         mag = abs(li)
-        if zi.imag != 0.0:
-            amplitude = 2.0 * abs(ai)      # a conjugate pair
-        else:
-            amplitude = abs(ai)            # a real pole (a negative one oscillates at the Nyquist frequency)
+        amplitude = 2.0 * abs(ai) if zi.imag != 0.0 else abs(ai)   # a conjugate pair; a real pole (a negative one oscillates at the Nyquist frequency)
         modes.append({"frequency_hz": mag / (2 * math.pi), "damped_hz": li.imag / (2 * math.pi),
                       "damping_ratio": float(-li.real / mag) if mag > 0 else 0.0,
                       "amplitude": float(amplitude), "oscillating": bool(li.imag > 0)})
@@ -157,12 +167,7 @@ def modal_fit(t, x, start: float = 0.0, n_modes: int | None = None, max_modes: i
     for md in modes:
         md["share"] = md["amplitude"] / total
     modes.sort(key=lambda md: -md["amplitude"])
-    osc = [md for md in modes if md["oscillating"]]
-    listing = ", ".join(f"{md['damping_ratio']:.4f} at {md['frequency_hz']:.3f} Hz ({md['share']:.0%})" for md in osc[:4])
-    out.update(modes=modes, residual=residual, order=order, samples=n, dt=dt,
-               method=(f"modal fit (matrix pencil, {order} poles, {n} samples at {dt:.4g} s from t = {t[0]:.3f} s, "
-                       f"misfit {residual:.1e}): damping {listing}"))
-    return out
+    return modes
 
 
 def _vandermonde(z, n: int) -> tuple:

@@ -54,22 +54,10 @@ def _mode_dict(md) -> dict:
 def analyze_model(model, scenario_name: str = "") -> dict:
     """The report (a JSON-ready dict) of a ``LoopModel``."""
     acl = model.state_matrix(True)
-    aol = model.state_matrix(False)
     closed = modal_table(acl, model.n_plant_states, model.physical_basis())
-    open_modes = modal_table(aol)
-    chain_w = chain_natural_frequencies(model.m, model.k)
-    chain_hz = chain_w / (2 * math.pi)
+    open_modes = modal_table(model.state_matrix(False))
+    chain_hz = chain_natural_frequencies(model.m, model.k) / (2 * math.pi)
     owners = assign(closed, chain_hz)
-    open_osc = [md for md in open_modes if md.damped_hz > 0]
-    chain, targeted = [], targeted_chain_modes(model)
-    for j, f in enumerate(chain_hz):
-        near = min(open_osc, key=lambda md: abs(md.frequency_hz - f)) if open_osc else None
-        mine = [md for md, o in zip(closed, owners) if o == j]
-        zc = min((md.damping_ratio for md in mine), default=None)
-        zo = near.damping_ratio if near else None
-        chain.append({"mode": j + 1, "natural_hz": float(f), "open_loop_damping": zo,
-                      "closed_loop_damping": zc, "targeted": j in targeted,
-                      "gain_factor": (zc / zo) if (zc is not None and zo) else None})
     eig = np.linalg.eigvals(acl)
     report = {
         "scenario": scenario_name,
@@ -79,51 +67,82 @@ def analyze_model(model, scenario_name: str = "") -> dict:
         "actuator": "ideal" if model.actuator is None else "servo (linear part: PID, speed loop)",
         "pipo_modes": [{"omega": w, "hz": w / (2 * math.pi), "g": g} for w, g in model.modes],
         "zeta_f": model.zeta_f,
-        "chain_modes": chain,
+        "chain_modes": _chain_rows(model, chain_hz, closed, owners, open_modes),
         "closed_loop_modes": [dict(_mode_dict(md), chain_mode=(o + 1 if o is not None else None))
                               for md, o in zip(closed, owners)],
         "open_loop_modes": [_mode_dict(md) for md in open_modes],
-        "routh": None,
-        "targets": [],
+        "routh": _routh_report(model),
+        "targets": [_target_row(model, w) for w, _ in model.modes],
     }
-    if model.n == 1 and len(model.modes) == 1 and model.actuator is None:
-        (w, g), = model.modes
-        m, k, c = model.m[0], model.k[0], model.c[0]
-        coeffs = sdof_characteristic(m, k, c, w, g, model.zeta_f)
-        rh = routh_hurwitz(coeffs)
-        wn = math.sqrt(k / m)
-        zeta = c / (2 * m * wn) if wn > 0 else math.inf
-        at_wn = wn > 0 and abs(w - wn) <= 1e-9 * wn
-        report["routh"] = {"coefficients": [float(v) for v in coeffs], "first_column": rh.first_column,
-                           "stable": rh.stable, "roots_in_rhp": rh.sign_changes,
-                           "eq8": at_wn, "gain_bounds": list(sdof_gain_bounds(zeta, model.zeta_f)) if at_wn else None,
-                           "paper_eq9": bool(0.0 < g < 1.0)}
     if model.modes and report["stable"]:
-        from .delay import delay_margin, delayed_roots
-        dm = delay_margin(model)
-        try:
-            at_delay = delayed_roots(model, model.loop_delay) if model.loop_delay > 0 else None
-        except ValueError:     # a loop far faster than its delay: no continuation
-            at_delay = None
-        report["delay"] = {
-            "margin_s": dm["tau"] if math.isfinite(dm["tau"]) else None, "crossing_rad_s": dm["omega"],
+        report["delay"] = _delay_report(model)
+    return report
+
+
+def _chain_rows(model, chain_hz, closed, owners, open_modes) -> list:
+    """One row per mode of the chain (Hz): the open-loop damping of the oscillating open-loop
+    mode nearest it, the least closed-loop damping of the modes assigned to it, their ratio."""
+    open_osc = [md for md in open_modes if md.damped_hz > 0]
+    targeted = targeted_chain_modes(model)
+    rows = []
+    for j, f in enumerate(chain_hz):
+        near = min(open_osc, key=lambda md: abs(md.frequency_hz - f)) if open_osc else None
+        zc = min((md.damping_ratio for md, o in zip(closed, owners) if o == j), default=None)
+        zo = near.damping_ratio if near else None
+        rows.append({"mode": j + 1, "natural_hz": float(f), "open_loop_damping": zo,
+                     "closed_loop_damping": zc, "targeted": j in targeted,
+                     "gain_factor": (zc / zo) if (zc is not None and zo) else None})
+    return rows
+
+
+def _routh_report(model) -> dict | None:
+    """Routh-Hurwitz of the paper's SDOF characteristic polynomial (eq. 6-9), for one floor,
+    one PIPO mode and the ideal actuator; None otherwise."""
+    if not (model.n == 1 and len(model.modes) == 1 and model.actuator is None):
+        return None
+    (w, g), = model.modes
+    m, k, c = model.m[0], model.k[0], model.c[0]
+    coeffs = sdof_characteristic(m, k, c, w, g, model.zeta_f)
+    rh = routh_hurwitz(coeffs)
+    wn = math.sqrt(k / m)
+    zeta = c / (2 * m * wn) if wn > 0 else math.inf
+    at_wn = wn > 0 and abs(w - wn) <= 1e-9 * wn
+    return {"coefficients": [float(v) for v in coeffs], "first_column": rh.first_column,
+            "stable": rh.stable, "roots_in_rhp": rh.sign_changes,
+            "eq8": at_wn, "gain_bounds": list(sdof_gain_bounds(zeta, model.zeta_f)) if at_wn else None,
+            "paper_eq9": bool(0.0 < g < 1.0)}
+
+
+def _delay_report(model) -> dict:
+    """The delay margin (s) of a stable loop and the least damping of its roots at the loop's
+    own delay (a growing real root counts as -1)."""
+    from .delay import delay_margin, delayed_roots
+    dm = delay_margin(model)
+    try:
+        at_delay = delayed_roots(model, model.loop_delay) if model.loop_delay > 0 else None
+    except ValueError:     # a loop far faster than its delay: no continuation
+        at_delay = None
+    return {"margin_s": dm["tau"] if math.isfinite(dm["tau"]) else None, "crossing_rad_s": dm["omega"],
             "loop_delay_s": model.loop_delay,
-            "least_damping_at_loop_delay": (float(min(damping_of(r) for r in at_delay))     # a growing real root: -1
+            "least_damping_at_loop_delay": (float(min(damping_of(r) for r in at_delay))
                                             if at_delay is not None and len(at_delay) else None)}
-    for w, g in model.modes:
-        cont = complex(model.loop_response(np.array([w]))[0])
-        samp = complex(model.loop_response(np.array([w]), sampled=True)[0])
-        hc = complex(model.controller_response(np.array([w]))[0])
-        hs = complex(model.sampled_controller_response(np.array([w]))[0])
-        report["targets"].append({
-            "omega": w, "hz": w / (2 * math.pi),
+
+
+def _target_row(model, w: float) -> dict:
+    """The controller's and the loop's phase (deg) at a targeted frequency w (rad/s),
+    continuous and sampled, and what the schedule costs there."""
+    at = np.array([w])
+    cont = complex(model.loop_response(at)[0])
+    samp = complex(model.loop_response(at, sampled=True)[0])
+    hc = complex(model.controller_response(at)[0])
+    hs = complex(model.sampled_controller_response(at)[0])
+    return {"omega": w, "hz": w / (2 * math.pi),
             "controller_phase_deg": math.degrees(np.angle(hc)),
             "sampled_controller_phase_deg": math.degrees(np.angle(hs)),
             "loop_phase_deg": math.degrees(np.angle(cont)),
             "sampled_loop_phase_deg": math.degrees(np.angle(samp)),
             "phase_cost_deg": math.degrees(np.angle(samp / cont)) if cont != 0 else None,
-            "period_s": model.period, "loop_delay_s": model.loop_delay, "ma_window": model.ma_window})
-    return report
+            "period_s": model.period, "loop_delay_s": model.loop_delay, "ma_window": model.ma_window}
 
 
 def run_warnings(system) -> list:

@@ -357,24 +357,48 @@ def _stats(walls, stop, macro_steps, do_steps) -> dict:
 
 def system_case(name: str, scenario: str, reps: int, stop: float, masters=True, log=print, profile=False,
                 **overrides) -> dict:
-    """Every master on one system; medians over ``reps`` interleaved repetitions."""
+    """Every master on one system; medians over ``reps`` interleaved repetitions. The SSP
+    the other masters run is exported to a temporary folder, removed at the end."""
     from ..interop.ssp import export_ssp
     scn = load_scenario(scenario, stop_time=stop, algorithm="jacobi", **overrides)
-    with System(scn) as system:
-        steps = {n.name: n.step for n in system.nodes}
-        stop_ticks = system.stop
+    with tempfile.TemporaryDirectory(prefix="pipo-bench-") as tmp:
+        ssp = Path(tmp) / f"{scn.name}.ssp"
+        with System(scn) as system:
+            steps = {n.name: n.step for n in system.nodes}
+            stop_ticks = system.stop
+            export_ssp(system, ssp)
+            ticks_per_second = system.tb.ticks_per_second
         base = min(steps.values())
         macro = stop_ticks // base
         do_steps = sum(stop_ticks // s for s in steps.values())
-        tmp = Path(tempfile.mkdtemp(prefix="pipo-bench-"))
-        ssp = tmp / f"{scn.name}.ssp"
-        export_ssp(system, ssp)
-        base_s = base / system.tb.ticks_per_second
-    trace = orchestrator_calls(scn)
-    calls = {name: sum(1 for _, n, _ in trace if n == name) for name in ("set_inputs", "do_step", "get_outputs")}
-    flags = call_flags(trace, len(scn.instances))
-    tape = replay_tape(trace) if native._native is not None else None
-    del trace
+        base_s = base / ticks_per_second
+        trace = orchestrator_calls(scn)
+        calls = {kind: sum(1 for _, n, _ in trace if n == kind) for kind in ("set_inputs", "do_step", "get_outputs")}
+        flags = call_flags(trace, len(scn.instances))
+        tape = replay_tape(trace) if native._native is not None else None
+        del trace
+        runners, missing = _runners(scn, flags, tape, ssp, base_s, stop, masters)
+        walls = {k: [] for k in runners}
+        for _ in range(reps):
+            for key, fn in runners.items():        # interleaved: drift hits every case alike
+                walls[key].append(fn())
+        out = {"system": name, "scenario": scenario, "stop_time_s": stop,
+               "steps_s": {k: v / ticks_per_second for k, v in steps.items()}, "macro_steps": macro,
+               "do_steps": do_steps,
+               "calls": {"floor": {"set_inputs": do_steps, "do_step": do_steps, "get_outputs": do_steps},
+                         "orchestrator": calls}, "missing": missing}
+        for key, w in walls.items():
+            out[key] = _stats(w, stop, macro, do_steps if key != "reference" else None)
+        if profile:
+            out["time_split"] = time_split(scn, flags, ssp if masters else None, base_s, stop, log=log)
+    _add_ratios(out)
+    if log:
+        _log_case(name, out, log)
+    return out
+
+def _runners(scn, flags, tape, ssp: Path, base_s: float, stop: float, masters: bool) -> tuple:
+    """({case: a function that runs it once and returns its wall time, s}, {case: why it is
+    absent}), in the order the cases are interleaved and reported."""
     runners = {"orchestrator": lambda: _orchestrator(scn)}
     if masters:
         runners["orchestrator-python"] = lambda: _orchestrator(scn, compiled=False)
@@ -397,18 +421,11 @@ def system_case(name: str, scenario: str, reps: int, stop: float, masters=True, 
             runners["ecos-1core"] = lambda: _one_core(_ecos, ssp, base_s, stop)
         else:
             missing["ecos"] = MISSING.format(module="ecospy")
-    walls = {k: [] for k in runners}
-    for _ in range(reps):
-        for key, fn in runners.items():        # interleaved: drift hits every case alike
-            walls[key].append(fn())
-    out = {"system": name, "scenario": scenario, "stop_time_s": stop,
-           "steps_s": {k: v / (base / base_s) for k, v in steps.items()}, "macro_steps": macro, "do_steps": do_steps,
-           "calls": {"floor": {"set_inputs": do_steps, "do_step": do_steps, "get_outputs": do_steps},
-                     "orchestrator": calls}, "missing": missing}
-    for key, w in walls.items():
-        out[key] = _stats(w, stop, macro, do_steps if key != "reference" else None)
-    if profile:
-        out["time_split"] = time_split(scn, flags, ssp if masters else None, base_s, stop, log=log)
+    return runners, missing
+
+
+def _add_ratios(out: dict) -> None:
+    """The orchestrator's wall time over each floor's and each other master's, into ``out``."""
     out["orchestrator_over_floor"] = out["orchestrator"]["wall_s"] / out["floor"]["wall_s"]
     out["orchestrator_over_floor_same_calls"] = out["orchestrator"]["wall_s"] / out["floor-same-calls"]["wall_s"]
     if "floor-same-calls-compiled" in out:
@@ -420,13 +437,14 @@ def system_case(name: str, scenario: str, reps: int, stop: float, masters=True, 
     for m in ("libcosim", "ecos", "libcosim-1core", "ecos-1core"):
         if m in out:
             out[f"orchestrator_over_{m}"] = out["orchestrator"]["wall_s"] / out[m]["wall_s"]
-    if log:
-        log(f"  {name:<28} orchestrator {out['orchestrator']['wall_s']:.3f} s, floor {out['floor']['wall_s']:.3f} s "
-            f"(x{out['orchestrator_over_floor']:.2f}), same calls {out['floor-same-calls']['wall_s']:.3f} s "
-            f"(x{out['orchestrator_over_floor_same_calls']:.2f})"
-            + "".join(f", {m} {out[m]['wall_s']:.3f} s" for m in ("libcosim", "ecos", "libcosim-1core", "ecos-1core")
-                      if m in out))
-    return out
+
+
+def _log_case(name: str, out: dict, log) -> None:
+    log(f"  {name:<28} orchestrator {out['orchestrator']['wall_s']:.3f} s, floor {out['floor']['wall_s']:.3f} s "
+        f"(x{out['orchestrator_over_floor']:.2f}), same calls {out['floor-same-calls']['wall_s']:.3f} s "
+        f"(x{out['orchestrator_over_floor_same_calls']:.2f})"
+        + "".join(f", {m} {out[m]['wall_s']:.3f} s" for m in ("libcosim", "ecos", "libcosim-1core", "ecos-1core")
+                  if m in out))
 
 
 MISSING = 'not installed: {module} (pip install -e ".[masters]")'
@@ -543,6 +561,7 @@ def _fmt(v, f=".3f"):
 
 
 def write_reports(out: Path, report: dict) -> None:
+    """bench.json and bench.md from the report so far (called after every case)."""
     (out / "bench.json").write_text(json.dumps(report, indent=2))
     m = report["machine"]
     lines = ["# pipo-cosim bench", "",
@@ -555,16 +574,26 @@ def write_reports(out: Path, report: dict) -> None:
         lines += fmu_cost.markdown(report["fmu_calls"])
     if "call_layer" in report:
         lines += call_layer.markdown(report["call_layer"])
-    lines += ["",
-             "| system | master | wall (s) | sim s / wall s | us / macro step | us / doStep | x orchestrator |",
+    lines += _masters_table(report["systems"]) + _split_tables(report["systems"]) + _scaling_table(report["scaling"])
+    sw = report.get("sweep")
+    if sw is None:
+        lines += ["", "(sweep throughput: not measured yet)", ""]
+    else:
+        lines += ["", f"Sweep of {sw['points']} runs of {sw['stop_time_s']:g} s ({sw.get('reps', 1)} interleaved "
+                  f"repetitions, medians): {sw['workers_1']['runs_per_minute']:.1f} runs/min with 1 worker, "
+                  f"{sw['workers_2']['runs_per_minute']:.1f} with 2 (speed-up {sw['speedup']:.2f}).", ""]
+    (out / "bench.md").write_text("\n".join(lines))
+
+
+def _masters_table(systems: list) -> list:
+    """Every master's wall time on each system, and a row for each one not installed."""
+    lines = ["", "| system | master | wall (s) | sim s / wall s | us / macro step | us / doStep | x orchestrator |",
              "|---|---|---|---|---|---|---|"]
-    for s in report["systems"]:
+    for s in systems:
         orch = s["orchestrator"]["wall_s"]
         for key in ("orchestrator", "orchestrator-python", "floor", "floor-same-calls", "floor-same-calls-compiled",
                     "libcosim", "libcosim-1core", "ecos", "ecos-1core", "reference"):
-            if key not in s:
-                continue
-            r = s[key]
+            r = s.get(key)
             if r is None:
                 continue
             lines.append(f"| {s['system']} | {key} | {r['wall_s']:.3f} ({r['wall_min_s']:.3f}-{r['wall_max_s']:.3f}) | "
@@ -572,24 +601,35 @@ def write_reports(out: Path, report: dict) -> None:
                          f"{r['wall_s'] / orch:.2f} |")
         for key, why in (s.get("missing") or {}).items():
             lines.append(f"| {s['system']} | {key} | {why} | - | - | - | - |")
-    split = [s for s in report["systems"] if "time_split" in s]
-    if split:
-        lines += ["", "Where the time goes (one run each with timing hooks on the FMUs' Python callbacks; a "
-                  "hooked call costs about 1 us more, so compare these rows with each other), us per macro step:", "",
-                  "| system | run | total | FMU Python: doStep | getReal | setReal | rest (master and call layer) |",
-                  "|---|---|---|---|---|---|---|"]
-        for s in split:
-            for key, v in s["time_split"].items():
-                lines.append(f"| {s['system']} | {key} | {v['wall_us']:.1f} | {v['do_step_us']:.1f} | "
-                             f"{v['get_real_us']:.1f} | {v['set_real_us']:.1f} | {v['rest_us']:.1f} |")
-        lines += ["", "| system | calls | fmi2SetReal | fmi2DoStep | fmi2GetReal |", "|---|---|---|---|---|"]
-        for s in split:
-            for who, c in s["calls"].items():
-                lines.append(f"| {s['system']} | {who} | {c['set_inputs']} | {c['do_step']} | {c['get_outputs']} |")
-    lines += ["", "| scaling | case | orchestrator us / macro step | floor us / macro step | same-calls floor us / macro "
-              "step | compiled same-calls floor us / macro step | orchestrator / floor | orchestrator / same-calls floor "
-              "| orchestrator / compiled same-calls floor |", "|---|---|---|---|---|---|---|---|---|"]
-    for group, cases in report["scaling"].items():
+    return lines
+
+
+def _split_tables(systems: list) -> list:
+    """The hooked runs' split of each master's time, and the calls each made."""
+    split = [s for s in systems if "time_split" in s]
+    if not split:
+        return []
+    lines = ["", "Where the time goes (one run each with timing hooks on the FMUs' Python callbacks; a "
+             "hooked call costs about 1 us more, so compare these rows with each other), us per macro step:", "",
+             "| system | run | total | FMU Python: doStep | getReal | setReal | rest (master and call layer) |",
+             "|---|---|---|---|---|---|---|"]
+    for s in split:
+        for key, v in s["time_split"].items():
+            lines.append(f"| {s['system']} | {key} | {v['wall_us']:.1f} | {v['do_step_us']:.1f} | "
+                         f"{v['get_real_us']:.1f} | {v['set_real_us']:.1f} | {v['rest_us']:.1f} |")
+    lines += ["", "| system | calls | fmi2SetReal | fmi2DoStep | fmi2GetReal |", "|---|---|---|---|---|"]
+    for s in split:
+        for who, c in s["calls"].items():
+            lines.append(f"| {s['system']} | {who} | {c['set_inputs']} | {c['do_step']} | {c['get_outputs']} |")
+    return lines
+
+
+def _scaling_table(scaling: dict) -> list:
+    """The orchestrator against its floors as floors, PIPO modes and the step ratio grow."""
+    lines = ["", "| scaling | case | orchestrator us / macro step | floor us / macro step | same-calls floor us / macro "
+             "step | compiled same-calls floor us / macro step | orchestrator / floor | orchestrator / same-calls floor "
+             "| orchestrator / compiled same-calls floor |", "|---|---|---|---|---|---|---|---|---|"]
+    for group, cases in scaling.items():
         for s in cases:
             compiled = s.get("floor-same-calls-compiled")
             lines.append(f"| {group} | {s['system']} | {s['orchestrator']['us_per_macro_step']:.1f} | "
@@ -597,11 +637,4 @@ def write_reports(out: Path, report: dict) -> None:
                          f"{_fmt(compiled and compiled['us_per_macro_step'], '.1f')} | "
                          f"{s['orchestrator_over_floor']:.2f} | {s['orchestrator_over_floor_same_calls']:.2f} | "
                          f"{_fmt(s.get('orchestrator_over_floor_same_calls_compiled'), '.2f')} |")
-    sw = report.get("sweep")
-    if sw is None:
-        (out / "bench.md").write_text("\n".join(lines + ["", "(sweep throughput: not measured yet)", ""]))
-        return
-    lines += ["", f"Sweep of {sw['points']} runs of {sw['stop_time_s']:g} s ({sw.get('reps', 1)} interleaved repetitions, "
-              f"medians): {sw['workers_1']['runs_per_minute']:.1f} runs/min with 1 worker, "
-              f"{sw['workers_2']['runs_per_minute']:.1f} with 2 (speed-up {sw['speedup']:.2f}).", ""]
-    (out / "bench.md").write_text("\n".join(lines))
+    return lines
