@@ -6,6 +6,7 @@ usage: native_host.py MODE FMU...
   simulate  ``fmpy.simulate_fmu`` of each FMU, as a plain fmpy script would
 """
 import sys
+import tempfile
 
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi2 import FMU2Slave
@@ -13,15 +14,16 @@ from fmpy.fmi2 import FMU2Slave
 
 def bare_fmpy(path):
     md = read_model_description(path)
-    slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(path),
-                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName="a")
-    slave.instantiate()
-    slave.setupExperiment(startTime=0.0)
-    slave.enterInitializationMode()
-    slave.exitInitializationMode()
-    slave.doStep(0.0, 0.01)
-    slave.terminate()
-    slave.freeInstance()
+    with tempfile.TemporaryDirectory(prefix="native-host-") as tmp:      # removed once the instance is freed
+        slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(path, tmp),
+                          modelIdentifier=md.coSimulation.modelIdentifier, instanceName="a")
+        slave.instantiate()
+        slave.setupExperiment(startTime=0.0)
+        slave.enterInitializationMode()
+        slave.exitInitializationMode()
+        slave.doStep(0.0, 0.01)
+        slave.terminate()
+        slave.freeInstance()
 
 
 def master(path):
