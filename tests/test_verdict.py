@@ -87,6 +87,32 @@ def test_run_theory_is_the_scheduled_one_and_matches_the_cosimulation(fmu_dir, t
     assert abs(fit - th["continuous"]["least_damping"]) > 0.05
 
 
+def test_a_latency_on_du_alone_is_modelled_on_that_channel(fmu_dir):
+    """60 ms on plant.du only: the sampled model delays du alone, and its least damping is the
+    co-simulation's (0.1122), not that of both commands delayed (0.0496, the test above)."""
+    from orchestrator import load_scenario, simulate
+    res = simulate(load_scenario("sdof-paper", delays={"plant.du": 0.06}))
+    v = res.summary["theory"]["verdict"]
+    assert v["model"] == "sampled" and "arrival latency 0 ms at u, 60 ms at du" in v["reason"]
+    assert v["latency_s"] == 0.0 and v["latency_du_s"] == pytest.approx(0.06, abs=1e-12)
+    fit = res.summary["modal_fit"]["dominant_damping"]
+    assert fit == pytest.approx(v["least_damping"], rel=1e-3)
+    assert v["least_damping"] > 0.1
+
+
+def test_an_actuator_slower_than_the_controller_is_not_the_sampled_model(fmu_dir):
+    """An actuator stepping every 5 ms passes on one controller sample in five: the sampled
+    model (every sample applied) does not describe it; the delayed one, with the loop delay
+    that includes the actuator's hold, matches the co-simulation."""
+    from orchestrator import load_scenario, simulate
+    res = simulate(load_scenario("sdof-paper", instance_keys={"actuator": {"step_size": 5e-3}}))
+    v = res.summary["theory"]["verdict"]
+    assert v["model"] == "delayed"
+    assert "not every controller sample reaches the plant's u: its commands arrive every 5 ms" in v["reason"]
+    fit = res.summary["modal_fit"]["dominant_damping"]
+    assert fit == pytest.approx(v["least_damping"], rel=1e-2)
+
+
 def test_an_unstable_real_root_is_listed_and_makes_the_verdict_unstable():
     """g = 1.2 > 1: eq. (8)'s constant term (1 - g) wn^4 < 0, one real root in the right half plane."""
     real = [r.real for r in np.roots(sdof_polynomial(WN, ZETA, ZF, 1.2)) if abs(r.imag) < 1e-9]

@@ -53,7 +53,8 @@ from .roles import find_roles
 
 class _ArrivalSlave:
     """Stamp slave: the origin publishes the time of its output (its step's end); the
-    others pass on the newest stamp they hold. The origin logs when each stamp arrives."""
+    others pass on the newest stamp they hold. The origin logs when each stamp arrives at
+    all its loop inputs, and at each one."""
 
     def __init__(self, n_out, origin, loop_inputs):
         self.origin = origin
@@ -61,6 +62,7 @@ class _ArrivalSlave:
         self.values = []
         self.out = [0.0 if origin else -math.inf] * n_out
         self.arrivals = {}
+        self.arrivals_at = {p: {} for p in loop_inputs}
 
     def set_value(self, name, value):
         pass
@@ -74,6 +76,9 @@ class _ArrivalSlave:
             newest = min(stamps) if stamps else -math.inf
             if newest > -math.inf:
                 self.arrivals.setdefault(round(newest, 12), t)
+            for p, stamp in zip(self.loop_inputs, stamps):
+                if stamp > -math.inf:
+                    self.arrivals_at[p].setdefault(round(stamp, 12), t)
             self.out = [t + h] * len(self.out)
         else:
             newest = max(self.values) if self.values else -math.inf
@@ -86,16 +91,33 @@ class _ArrivalSlave:
 def arrival_latency(system) -> float | None:
     """Time (s) from a plant output instant to the start of the first plant step that applies
     a command computed from it, on the system's schedule (None if it is not constant)."""
+    arrivals = loop_arrivals(system)
+    return None if arrivals is None else arrivals.latency
+
+
+@dataclass(frozen=True)
+class Arrivals:
+    """How the commands computed from the plant's output instants reach its loop inputs, on
+    the schedule: ``latency`` (s) until all of them have, None where it is not constant;
+    per input (its name): the latency (s) and the spacing (s) of the instants that arrive
+    (None where either is not constant)."""
+    latency: float | None
+    at: dict            # input name -> latency, s
+    spacing: dict       # input name -> spacing of the arriving instants, s
+
+
+def loop_arrivals(system) -> Arrivals | None:
+    """``Arrivals`` of the system's analysed instance (None where it has no loop inputs)."""
     origin_name = system.scn.analysis_signal.split(".", 1)[0]
     if origin_name not in system.names:
         return None
     origin = system.names.index(origin_name)
-    key = ("arrival latency",) + schedule_key(system.nodes, system.links, origin, system.stop,
+    key = ("loop arrivals",) + schedule_key(system.nodes, system.links, origin, system.stop,
                                               system.tb.ticks_per_second, system.gauss_seidel, system.order)
-    return memo(key, lambda: _arrival_latency(system, origin))
+    return memo(key, lambda: _arrivals(system, origin))
 
 
-def _arrival_latency(system, origin: int) -> float | None:
+def _arrivals(system, origin: int) -> Arrivals | None:
     inputs = loop_inputs(system.links, origin, through_loop=True)
     if not inputs:
         return None
@@ -103,12 +125,24 @@ def _arrival_latency(system, origin: int) -> float | None:
                                     system.gauss_seidel, system.order,
                                     lambda i, n, is_origin: _ArrivalSlave(len(n.outputs), is_origin, inputs),
                                     horizon_steps=200)
-    late = [(s, t) for s, t in slaves[origin].arrivals.items() if s >= steady_from / system.tb.ticks_per_second]
+    steady = steady_from / system.tb.ticks_per_second
+    probe = slaves[origin]
+    names = system.nodes[origin].inputs
+    at = {names[p]: _constant(probe.arrivals_at[p], steady) for p in inputs}
+    return Arrivals(_constant(probe.arrivals, steady)[0], {n: v[0] for n, v in at.items()},
+                    {n: v[1] for n, v in at.items()})
+
+
+def _constant(arrivals: dict, steady: float) -> tuple:
+    """(latency, spacing) (s) of the stamps {sent: arrived} sent from ``steady`` on, each
+    None where it is not the same for all of them."""
+    late = sorted((s, t) for s, t in arrivals.items() if s >= steady)
     if not late:
-        return None
-    counts = Counter(round(t - s, 12) for s, t in late)
-    latency, n = counts.most_common(1)[0]
-    return latency if n == len(late) else None
+        return None, None
+    latencies = Counter(round(t - s, 12) for s, t in late)
+    latency, n = latencies.most_common(1)[0]
+    gaps = {round(b[0] - a[0], 12) for a, b in zip(late, late[1:])}
+    return (latency if n == len(late) else None), (gaps.pop() if len(gaps) == 1 else None)
 
 
 @dataclass
@@ -122,9 +156,10 @@ class SampledLoop:
     zeta_f: float
     period: float         # controller sample period T
     plant_step: float     # h, T / h an integer
-    latency: float        # L, from an x1 instant to the first plant step applying its command
+    latency: float        # L, from an x1 instant to the first plant step applying its command (u)
     method: int = 1
     ma_window: int = 1
+    latency_du: float | None = None     # the same for du where it differs (None: L); math.inf: du never fed
 
     def __post_init__(self):
         if not (self.ma_window >= 1 and int(self.ma_window) == self.ma_window):
@@ -134,10 +169,12 @@ class SampledLoop:
         self.n_steps = int(round(n_steps))
         if abs(n_steps - self.n_steps) > 1e-9 * n_steps or self.n_steps < 1:
             raise ValueError(f"controller period {self.period} s is not a whole number of plant steps {self.plant_step} s")
-        lag = self.latency / self.plant_step
-        self.lag_steps = int(round(lag))
-        if abs(lag - self.lag_steps) > 1e-6 or self.lag_steps < 0:
-            raise ValueError(f"latency {self.latency} s is not a whole number of plant steps {self.plant_step} s")
+        self.lag_steps = self._whole_steps(self.latency)
+        self.lag_periods, self.lag_rest = divmod(self.lag_steps, self.n_steps)     # a, r (of u)
+        self.du_fed = self.latency_du is None or math.isfinite(self.latency_du)
+        du_steps = self.lag_steps if self.latency_du is None or not self.du_fed else self._whole_steps(self.latency_du)
+        # per command channel (0: u, 1: du): (a, r), its plant steps applying y_{k-a-1} first
+        self.channels = [divmod(self.lag_steps, self.n_steps)] + ([divmod(du_steps, self.n_steps)] if self.du_fed else [])
         self.n = len(self.m)
         chain = ShearChain(self.m, self.k, self.c)
         s = np.array(chain.discretisation(self.plant_step))
@@ -147,10 +184,35 @@ class SampledLoop:
         f1 = s[:, 3 * n]           # ... and to its slope
         self.gu = f0 * self.k[0]
         self.gdu = f0 * self.c[0] + f1 * self.k[0]
-        self.lag_periods, self.lag_rest = divmod(self.lag_steps, self.n_steps)     # a, r
-        self.depth = self.lag_periods + (1 if self.lag_rest else 0)                  # D
+        self.depth = max(a + (1 if r else 0) for a, r in self.channels)              # D
         self.past = self.depth + self.ma_window - 1        # past x1 samples kept
         self._set_controller()
+
+    def latency_entries(self) -> dict:
+        """{"latency_s": of u} and, where du's differs, {"latency_du_s": of du, None where the
+        loop does not feed it} (s): the report's and the verdict's entries."""
+        out = {"latency_s": self.latency}
+        if self.latency_du is not None:
+            out["latency_du_s"] = self.latency_du if self.du_fed else None
+        return out
+
+    def _whole_steps(self, latency: float) -> int:
+        lag = latency / self.plant_step
+        steps = int(round(lag))
+        if abs(lag - steps) > 1e-6 or steps < 0:
+            raise ValueError(f"latency {latency} s is not a whole number of plant steps {self.plant_step} s")
+        return steps
+
+    def _back(self, channel: int, j: int) -> int:
+        """How many samples back the command that plant step j of a period applies on a
+        channel (0: u, 1: du) was computed."""
+        a, r = self.channels[channel]
+        return a + 1 if j < r else a
+
+    def _backs(self) -> list:
+        """Every ``_back`` some plant step uses, the deepest first."""
+        return sorted({self._back(c, j) for c in range(len(self.channels)) for j in range(self.n_steps)},
+                      reverse=True)
 
     def _set_controller(self) -> None:
         self.filters = [tuple(np.array(a, float) for a in discretise(w, g, self.zeta_f, self.period, self.method))
@@ -167,9 +229,11 @@ class SampledLoop:
         return new
 
     def with_latency(self, latency: float) -> "SampledLoop":
-        """The same loop with another arrival latency (s, whole plant steps)."""
+        """The same loop with another arrival latency (s, whole plant steps); a du arriving
+        later or earlier than u keeps its difference."""
         return SampledLoop(self.m, self.k, self.c, self.modes, self.zeta_f, self.period, self.plant_step,
-                           latency, self.method, self.ma_window)
+                           latency, self.method, self.ma_window,
+                           None if self.latency_du is None else latency + (self.latency_du - self.latency))
 
     def _split(self, p):
         n2, nq = 2 * self.n, 2 * len(self.modes)
@@ -181,37 +245,40 @@ class SampledLoop:
 
     def step(self, p):
         """The one-period map: state at sample k -> state at sample k + 1."""
-        z, y_deep, y_a, q_new, samples = self._commands(p)
+        z, ys, q_new, samples = self._commands(p)
         for j in range(self.n_steps):
-            u, du = y_deep if j < self.lag_rest else y_a
-            z = self.sz @ z + self.gu * u + self.gdu * du
+            if self.du_fed:
+                z = self.sz @ z + self.gu * ys[self._back(0, j)][0] + self.gdu * ys[self._back(1, j)][1]
+            else:
+                z = self.sz @ z + self.gu * ys[self._back(0, j)][0]
         return np.concatenate([z, q_new, samples[:self.past]])
 
     def _commands(self, p) -> tuple:
-        """(z, y_{k-D}, y_{k-a}, the filters' next state, the x1 samples) at state p."""
+        """(z, {b: y_{k-b}} for every ``_backs``, the filters' next state, the x1 samples)
+        at state p: the filters' states D periods back, advanced through the x1 samples
+        they took since."""
         z, q, xs = self._split(np.asarray(p, float))
         samples = np.concatenate([[z[0]], xs])     # x1_k, x1_{k-1}, ..., x1_{k-past}
-        a, depth = self.lag_periods, self.depth
-        x_deep, x_a = self._filtered(samples, depth), self._filtered(samples, a)
-        y_deep, y_a = np.zeros(2), np.zeros(2)
+        backs = self._backs()
+        ys = {b: np.zeros(2) for b in backs}
+        filtered = {b: self._filtered(samples, b) for b in range(backs[-1], self.depth + 1)}
         q_new = np.empty_like(q)
         for j, (phi, gamma, cd, dd) in enumerate(self.filters):
-            qj = q[2 * j:2 * j + 2]                 # the filter's state D periods back
-            y_deep += cd @ qj + dd * x_deep
-            q_next = phi @ qj + gamma * x_deep
-            if depth > a:
-                y_a += cd @ q_next + dd * x_a
-            q_new[2 * j:2 * j + 2] = q_next
-        if depth == a:
-            y_a = y_deep
-        return z, y_deep, y_a, q_new, samples
+            qb = q[2 * j:2 * j + 2]                 # the filter's state D periods back
+            for b in range(self.depth, backs[-1] - 1, -1):
+                if b in ys:
+                    ys[b] += cd @ qb + dd * filtered[b]
+                qb = phi @ qb + gamma * filtered[b]
+                if b == self.depth:
+                    q_new[2 * j:2 * j + 2] = qb
+        return z, ys, q_new, samples
 
     def peak_command(self, z0, samples: int) -> float:
         """Peak |u_cmd| (m) over ``samples`` periods from plant state z0 (m, m/s), everything
         else at rest: the stroke the linear loop asks of the actuator."""
         m = self.matrix()
         eye = np.eye(self.size)
-        row = np.array([self._commands(eye[:, i])[2][0] for i in range(self.size)])   # u of y_{k-a}
+        row = np.array([self._commands(eye[:, i])[1][self.lag_periods][0] for i in range(self.size)])   # u of y_{k-a}
         p = np.zeros(self.size)
         p[:2 * self.n] = z0
         peak = 0.0
@@ -224,13 +291,13 @@ class SampledLoop:
         """(Az, [B_0, B_1, ...]): over one period ``z_{k+1} = Az z_k + sum_b B_b y_{k-b}``,
         z the plant state, y_k = [u_k (m); du_k (m/s)] the command computed at sample k."""
         if "_blocks" not in self.__dict__:
-            g = np.column_stack([self.gu, self.gdu])
             az = np.eye(2 * self.n)
             blocks = [np.zeros((2 * self.n, 2)) for _ in range(self.depth + 1)]
             for j in range(self.n_steps):              # the same selection as ``step``
-                back = self.depth if j < self.lag_rest else self.lag_periods
                 blocks = [self.sz @ b for b in blocks]
-                blocks[back] = blocks[back] + g
+                blocks[self._back(0, j)][:, 0] += self.gu
+                if self.du_fed:
+                    blocks[self._back(1, j)][:, 1] += self.gdu
                 az = self.sz @ az
             self.__dict__["_blocks"] = (az, blocks)
         return self.__dict__["_blocks"]
@@ -330,20 +397,53 @@ def sampled_loop_and_reason(system) -> tuple:
         return None, f"jitter on {', '.join(jittered)}"
     roles = find_roles(system.scn, system.loaded)
     plant, ctrl = roles.plant, roles.controller
-    latency = arrival_latency(system)
-    if latency is None:
-        return None, "the latency from x1 to the plant's input is not the same at every sample"
+    period = float(system.scn.instances[ctrl].step_size)
+    latencies, why = _command_latencies(loop_arrivals(system), period)
+    if latencies is None:
+        return None, why
     try:
-        sl = SampledLoop(model.m, model.k, model.c, model.modes, model.zeta_f,
-                         float(system.scn.instances[ctrl].step_size), float(system.scn.instances[plant].step_size),
-                         latency, model.method, model.ma_window)
+        sl = SampledLoop(model.m, model.k, model.c, model.modes, model.zeta_f, period,
+                         float(system.scn.instances[plant].step_size), *latencies[:1], model.method, model.ma_window,
+                         latencies[1])
     except ValueError as exc:
         return None, str(exc)
     if sl.size > MAX_SAMPLED_STATES:
         return None, (f"it would have {sl.size} states, {sl.past} of them the x1 samples the latency of "
-                      f"{latency * 1e3:.4g} ms keeps, above the {MAX_SAMPLED_STATES} whose eigenvalues take "
-                      "a fraction of a second")
+                      f"{latency_text(sl.latency_entries())} keeps, above the {MAX_SAMPLED_STATES} whose eigenvalues "
+                      "take a fraction of a second")
     return sl, ""
+
+
+def latency_text(entries: dict) -> str:
+    """``SampledLoop.latency_entries`` in words: "10 ms", or "0 ms at u, 60 ms at du"."""
+    u = f"{entries['latency_s'] * 1e3:.4g} ms"
+    if "latency_du_s" not in entries:
+        return u
+    du = entries["latency_du_s"]
+    return f"{u} at u, " + ("du not fed by the loop" if du is None else f"{du * 1e3:.4g} ms at du")
+
+
+def _command_latencies(arrivals: Arrivals | None, period: float) -> tuple:
+    """((latency of u, of du: None where the same, math.inf where the loop does not feed
+    it), "") (s), or (None, why the exact sampled model does not apply): the commands must
+    reach the plant's u (and du) from every controller sample, each channel with one
+    latency."""
+    not_same = "the latency from x1 to the plant's input is not the same at every sample"
+    if arrivals is None or "u" not in arrivals.at:
+        return None, not_same if arrivals is None else "the loop does not feed the plant's u"
+    for name in ("u", "du"):
+        if name not in arrivals.at:
+            continue
+        if arrivals.at[name] is None:
+            return None, not_same + (f" (at {name})" if name == "du" else "")
+        gap = arrivals.spacing[name]
+        if gap is None or abs(gap - period) > 1e-9 * period:
+            every = "not at a constant spacing" if gap is None else f"every {gap * 1e3:.4g} ms"
+            return None, (f"not every controller sample reaches the plant's {name}: its commands arrive {every}, the "
+                          f"controller samples every {period * 1e3:.4g} ms (an instance between them holds them)")
+    u = arrivals.at["u"]
+    du = arrivals.at.get("du", math.inf)
+    return (u, None if du == u else du), ""
 
 
 MAX_SAMPLED_STATES = 400     # 0.4 s of latency at a 1 ms period: analyze 0.7 s; 554 states took 1.5 s, 1004 3.7 s, 5004 320 s

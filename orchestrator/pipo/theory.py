@@ -27,6 +27,7 @@ import numpy as np
 from ..cosim.fmu_access import parameter_value
 from ..cosim.results import fmt
 from .linear import loop_model
+from .sampled import latency_text
 from .roles import MODELLED_ACTUATORS, find_roles, loop_delay_of, unmodelled_actuator
 from .stability import (chain_natural_frequencies, is_stable, modal_table, routh_hurwitz,
                         sdof_gain_bounds)
@@ -214,7 +215,7 @@ def sampled_report(sl, why: str, verdict=None) -> dict:
     least = verdict.least_damping if verdict is not None and verdict.model.value == "sampled" else \
         min((m["damping_ratio"] for m in modes), default=None)
     return {"applicable": True, "stable": bool(radius < 1.0), "spectral_radius": radius,
-            "period_s": sl.period, "plant_step_s": sl.plant_step, "latency_s": sl.latency,
+            "period_s": sl.period, "plant_step_s": sl.plant_step, **sl.latency_entries(),
             "least_damping": least, "modes": modes}
 
 
@@ -296,11 +297,13 @@ def format_report(rep: dict) -> str:
         if d["least_damping_at_loop_delay"] is not None:
             line += (f"; at this schedule's loop delay {d['loop_delay_s'] * 1e3:.4g} ms the least damping is "
                      f"{d['least_damping_at_loop_delay']:.4f}")
+            if "latency_du_s" in (rep.get("sampled") or {}):      # the delayed model delays both alike
+                line += f" (u and du delayed alike; the schedule's latency is {latency_text(rep['sampled'])})"
         lines.append(line)
     sp = rep.get("sampled")
     if sp and sp.get("applicable"):
         lines.append(f"sampled loop (T = {sp['period_s'] * 1e3:.4g} ms, plant step {sp['plant_step_s'] * 1e3:.4g} ms, "
-                     f"latency {sp['latency_s'] * 1e3:.4g} ms): {'STABLE' if sp['stable'] else 'UNSTABLE'}, "
+                     f"latency {latency_text(sp)}): {'STABLE' if sp['stable'] else 'UNSTABLE'}, "
                      f"spectral radius {radius_text(sp['spectral_radius'])}, {len(sp['modes'])} oscillating modes, "
                      f"least damping of the loop's own {fmt(sp['least_damping'], missing='-')}")
     elif sp:

@@ -31,6 +31,7 @@ from enum import Enum
 
 import numpy as np
 
+from .sampled import latency_text
 from .stability import chain_natural_frequencies, modal_table
 
 
@@ -184,7 +185,7 @@ def sampled_verdict(model, sl, reason: str) -> Verdict:
     radius = float(np.max(np.abs(np.linalg.eigvals(sl.matrix())))) if sl.size else 0.0
     return Verdict(Model.SAMPLED, reason, radius < 1.0, roots, list(rest), targeted_chain_modes(model),
                    {"spectral_radius": radius, "period_s": sl.period, "plant_step_s": sl.plant_step,
-                    "latency_s": sl.latency})
+                    **sl.latency_entries()})
 
 
 def delayed_tau(model) -> tuple:
@@ -203,7 +204,7 @@ def scheduled_verdict(model, sl=None, why_not_sampled: str = "") -> Verdict:
     if sl is not None:
         return sampled_verdict(model, sl, f"the exact sampled model applies (controller period "
                                f"{sl.period * 1e3:.4g} ms, {sl.n_steps} plant steps of {sl.plant_step * 1e3:.4g} ms, "
-                               f"arrival latency {sl.latency * 1e3:.4g} ms)")
+                               f"arrival latency {latency_text(sl.latency_entries())})")
     tau, ma, words = delayed_tau(model)
     if tau > 0 and model.modes:
         verdict = delayed_verdict(model, tau, f"the sampled model does not apply ({why_not_sampled}): the "
@@ -336,7 +337,7 @@ def theory_lines(rep: dict) -> list:
             where += (f" (the loop delay {(v['transport_delay_s'] - ma) * 1e3:.4g} ms + the moving average's "
                       f"{ma * 1e3:.4g} ms)")
     if "latency_s" in v:
-        where += f", T = {v['period_s'] * 1e3:.4g} ms, latency {v['latency_s'] * 1e3:.4g} ms"
+        where += f", T = {v['period_s'] * 1e3:.4g} ms, latency {latency_text(v)}"
     modes = _roots_text(v["modes"]) or ("roots not followed to this delay" if v.get("roots_not_followed") else "no modes")
     lines = [f"theory         {modes}  (loop as scheduled: {where}; "
              f"{'stable' if v['stable'] else 'UNSTABLE'})"]
