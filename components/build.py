@@ -50,6 +50,14 @@ _first = _sys.path[0] if _sys.path else None
 _resources = _first if isinstance(_first, str) and _os.path.isfile(_os.path.join(_first, "{module}.py")) \
     else _os.path.dirname(_os.path.abspath(__file__))
 
+# pythonfmu puts a resources folder on sys.path at every fmi2Instantiate and never takes it
+# off: this FMU's is kept once (its first place), and those of FMU folders since removed go
+for _i in range(len(_sys.path) - 1, -1, -1):
+    _p = _sys.path[_i]
+    if isinstance(_p, str) and ((_p == _resources and _resources in _sys.path[:_i])
+                                or (_os.path.basename(_p) == "resources" and not _os.path.isdir(_p))):
+        del _sys.path[_i]
+
 # the helper package, source and bytecode, in one archive there (build.py), put first on
 # sys.path once: found before the archive of an FMU already removed (whose zip importer
 # fails an import of a name it listed, where a missing folder passes it on), which goes
@@ -145,9 +153,13 @@ def package_archive(pkg_dir: Path) -> bytes:
     return buf.getvalue()
 
 
-def _complete_model_description(fmu: Path, package: str, archive: bytes) -> None:
-    """Add ModelStructure/InitialUnknowns (every calculated output) to a built FMU, and put
-    its helper package's folder in ``resources/`` as the one ``archive``."""
+def _complete_model_description(fmu: Path, package: str, archive: bytes, starts: dict | None = None) -> None:
+    """Complete a built FMU's model description and put its helper package's folder in
+    ``resources/`` as the one ``archive``: ModelStructure/InitialUnknowns (every calculated
+    output); every output without direct feedthrough (``dependencies=""``: an output changes
+    only in a doStep, never when an input is set); a Real start value pythonfmu wrote with 16
+    digits, where that is not the value (``starts``, name -> float), in full (``repr``: a
+    host that sets every start value then runs the same numbers as one that sets none)."""
     with zipfile.ZipFile(fmu) as zf:
         entries = [(info, zf.read(info.filename)) for info in zf.infolist()
                    if not info.filename.startswith(f"resources/{package}/")]
@@ -161,6 +173,13 @@ def _complete_model_description(fmu: Path, package: str, archive: bytes) -> None
             for index, var in enumerate(variables, start=1):
                 if var.get("causality") == "output" and var.get("initial") in (None, "calculated", "approx"):
                     ET.SubElement(unknowns, "Unknown", index=str(index))
+                real = var.find("Real")
+                exact = (starts or {}).get(var.get("name"))
+                if real is not None and real.get("start") is not None and exact is not None \
+                        and float(real.get("start")) != float(exact):
+                    real.set("start", repr(float(exact)))
+            for unknown in structure.find("Outputs") if structure.find("Outputs") is not None else ():
+                unknown.set("dependencies", "")
             ET.indent(root)
             data = b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
         out.append((info, data))
@@ -203,7 +222,9 @@ def build_fmus(out_dir=REPO_FMU_DIR, dofs=DEFAULT_DOFS, names=None, package: str
                 except Exception as exc:  # pythonfmu raises bare exceptions
                     raise BuildError(f"building {name} failed: {exc}") from exc
                 produced = part.with_suffix(".fmu")
-                _complete_model_description(produced, pkg_dir.name, archive)
+                spec = sys.modules[f"{pkg_dir.name}.fmu.wrappers"].spec_for(name)
+                starts = {v.name: v.start for v in spec.variables if v.kind == "Real"}
+                _complete_model_description(produced, pkg_dir.name, archive, starts)
                 produced.replace(target)
                 built.append(target)
                 if log:

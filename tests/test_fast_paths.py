@@ -103,13 +103,50 @@ def test_the_plant_fmu_steps_through_its_own_do_step_after_two_steps(fmu_paths, 
     first, second = installed[1], installed[5]
     assert installed[2] is installed[3] is installed[4] is first          # 5e-4's first step: through the class
     assert second is not first and installed[6] is installed[7] is second and installed[8] is first
-    slave.terminate()
-    assert slave.do_step == slave.class_step
-    slave.do_step(0.0, 1e-3)
+    assert slave.do_step is first
     slave.v2 = None                                  # the next step raises inside the bound step
     assert slave.do_step(0.0, 1e-3) is False
     assert slave.failed and slave.do_step == slave.class_step
     assert "doStep failed" in slave.log_queue[-1].msg
+    slave.terminate()
+    assert slave.do_step == slave.class_step
+
+
+def test_a_step_the_standard_forbids_fails_the_instance_with_its_reason(tmp_path):
+    """FMI 2.0: doStep needs a communication step size > 0 and may not follow fmi2Terminate;
+    a fixed parameter is set only before initialisation ends, an output never. Each is logged
+    at error level and fails the instance (pythonfmu turns a raised exception into a corrupted
+    host, so none is raised), and every later doStep fails."""
+    from components.fmu.wrappers import make_slave_class, plant_spec
+    cls = make_slave_class("Plant1DOF", plant_spec(1))
+
+    def started():
+        slave = cls(instance_name="p", resources=str(tmp_path))
+        slave.setup_experiment(0.0)
+        slave.exit_initialization_mode()
+        return slave
+
+    cases = {"step 0": lambda s: s.do_step(0.0, 0.0), "step NaN": lambda s: s.do_step(0.0, float("nan")),
+             "step -1 ms": lambda s: s.do_step(0.0, -1e-3),
+             "after terminate": lambda s: (s.terminate(), s.do_step(0.0, 1e-3)),
+             "fixed m1": lambda s: s.set_real([0], [4.0]), "output x1": lambda s: s.set_real([10], [0.5]),
+             "Integer of a Real": lambda s: s.get_integer([0]), "FMU state": lambda s: s._get_fmu_state()}
+    reasons = {"step 0": "communication step size 0.0 s: it must be > 0", "step NaN": "step size nan s",
+               "step -1 ms": "step size -0.001 s", "after terminate": "fmi2DoStep after fmi2Terminate",
+               "fixed m1": "'m1' is a fixed parameter, set only before initialisation ends",
+               "output x1": "'x1' is an output", "Integer of a Real": "fmi2GetInteger of value references [0]",
+               "FMU state": "does not declare canGetAndSetFMUstate"}
+    for name, call in cases.items():
+        slave = started()
+        call(slave)
+        assert slave.failed and reasons[name] in slave.log_queue[-1].msg, name
+        assert slave.do_step(0.0, 1e-3) is False, name
+    slave = cls(instance_name="p", resources=str(tmp_path))
+    slave.set_real([0], [2.0])                   # a fixed parameter before initialisation: taken
+    slave.setup_experiment(0.0)
+    slave.exit_initialization_mode()
+    slave.set_real([5], [1e-3])                  # an input (u), at any time
+    assert not slave.failed and slave.m1 == 2.0 and slave.do_step(0.0, 1e-3) is True
 
 
 class _Interrupting(float):

@@ -32,7 +32,15 @@ advances it and leaves the outputs published. The class factory turns that table
   Python calls per variable, on every call): a get is one C-level attribute read per value
   into the list pythonfmu needs, a set is one function per pattern of value references,
   compiled on first use, that assigns the values in one statement. A value reference that
-  is not a Real variable is logged at error level and fails the instance, never raised.
+  is not a Real variable is logged at error level and fails the instance, never raised;
+- answers the Integer, Boolean and String getters and setters with pythonfmu's, guarded the
+  same way (a wrong value reference or type fails the instance instead of raising);
+- refuses what FMI 2.0 forbids, logged at error level and failing the instance (pythonfmu
+  can return no fmi2Error without an exception, which would corrupt the host): setting an
+  output, a local, or a fixed parameter once initialisation has ended (``settable``); a
+  doStep with a step size that is not > 0 (NaN too) or after ``fmi2Terminate``; and
+  fmi2GetFMUstate / fmi2SetFMUstate, which these FMUs do not declare (pythonfmu's own would
+  save the variables only, not the model's internal state).
 """
 from __future__ import annotations
 
@@ -75,18 +83,44 @@ def out(name, description, variability="continuous"):
 Spec = namedtuple("Spec", "description variables create step publish experiment retune")
 
 
+def settable(var, running: bool) -> bool:
+    """Whether FMI 2.0 lets a host set ``var``: an input or a tunable parameter at any time,
+    a fixed parameter only before the end of initialisation (``running`` False), never an
+    output or a local."""
+    if var.causality == "input" or (var.causality == "parameter" and var.variability == "tunable"):
+        return True
+    return var.causality == "parameter" and not running
+
+
+def _setting_problem(variables, vrs, kind: str, running: bool) -> str | None:
+    """Why a set of ``kind`` variables ``vrs`` is refused (a value reference that is not a
+    ``kind`` variable of this FMU, or one FMI 2.0 does not let a host set now), or None."""
+    for vr in vrs:
+        if not (isinstance(vr, int) and 0 <= vr < len(variables)) or variables[vr].kind != kind \
+                or not variables[vr].name.isidentifier():
+            return f"value reference {vr} is not a {kind} variable of this FMU"
+        var = variables[vr]
+        if not settable(var, running):
+            what = (f"a {var.variability} parameter, set only before initialisation ends" if var.causality == "parameter"
+                    else f"an {var.causality}" if var.causality == "output" else f"a {var.causality} variable")
+            return f"'{var.name}' is {what}"
+    return None
+
+
 def _real_tables(variables, tunable) -> tuple:
     """(getters, setter factory) of ``make_slave_class``'s fast ``get_real``/``set_real``:
     ``getters[vr]`` reads the Real variable of value reference ``vr`` (None for another
-    type); ``setter_for(vrs)`` compiles the function that assigns a list of values to the
-    variables ``vrs`` (None if one is not a Real variable), marking a retune when one of
-    them is tunable. Value references follow registration order (pythonfmu)."""
+    type); ``setter_for(vrs, running)`` compiles the function that assigns a list of values
+    to the variables ``vrs`` (a string, why not, if one is not a Real variable or may not be
+    set now: ``settable``), marking a retune when one of them is tunable. Value references
+    follow registration order (pythonfmu)."""
     names = [v.name if v.kind == "Real" else None for v in variables]
     getters = tuple(operator.attrgetter(name) if name else None for name in names)
 
-    def setter_for(vrs: tuple):
-        if any(not 0 <= vr < len(names) or names[vr] is None or not names[vr].isidentifier() for vr in vrs):
-            return None
+    def setter_for(vrs: tuple, running: bool):
+        problem = _setting_problem(variables, vrs, "Real", running)
+        if problem is not None:
+            return problem
         if not vrs:
             return lambda slave, values: None
         body = f"    {', '.join('slave.' + names[vr] for vr in vrs)}, = values"
@@ -118,6 +152,7 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
         self.model = None
         self.experiment_start = 0.0
         self.failed = False
+        self.terminated = False
         self.needs_retune = False
         # the doStep pythonfmu finds on the instance: the class's, bound once (a model's own
         # takes its place), made here and then only assigned: an instance whose __dict__ is
@@ -161,6 +196,11 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
             raise raised       # an interrupt in the model's own doStep: here, where a host's guard expects it
         if self.failed or self.model is None:
             return False
+        if self.terminated or not step_size > 0.0:      # NaN too
+            self.fail(f"{self.instance_name} ({class_name}) at t = {current_time!r} s: "
+                      + ("fmi2DoStep after fmi2Terminate" if self.terminated
+                         else f"communication step size {step_size!r} s: it must be > 0"))
+            return False
         try:
             if self.needs_retune:
                 self.needs_retune = False
@@ -177,6 +217,7 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
         return False
 
     def terminate(self):
+        self.terminated = True
         self.do_step = self.class_step
         Fmi2Slave.terminate(self)
 
@@ -189,21 +230,50 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
             return [0.0] * len(vrs)
 
     def set_real(self, vrs, values):
-        key = tuple(vrs)
+        key = (tuple(vrs), self.model is not None)
         assign = setters.get(key)
         if assign is None:
-            assign = setter_for(key)
-            if assign is None:
-                self.fail(f"{self.instance_name} ({class_name}): fmi2SetReal of value references {list(key)}: "
-                          "not all are Real variables of this FMU")
+            assign = setter_for(*key)
+            if isinstance(assign, str):
+                self.fail(f"{self.instance_name} ({class_name}): fmi2SetReal of value references {list(vrs)} "
+                          f"refused: {assign}")
                 return
             setters[key] = assign
         assign(self, values)
 
+    def _typed_get(self, kind, vrs):
+        try:
+            return _unguarded(f"get_{kind.lower()}")(self, vrs)
+        except Exception as exc:     # never raised into pythonfmu (module docstring)
+            self.fail(f"{self.instance_name} ({class_name}): fmi2Get{kind} of value references {list(vrs)}: {exc}")
+            return [_DEFAULTS[kind]] * len(vrs)
+
+    def _typed_set(self, kind, vrs, values):
+        problem = _setting_problem(spec.variables, list(vrs), kind, self.model is not None)
+        if problem is None:
+            try:
+                _unguarded(f"set_{kind.lower()}")(self, vrs, values)
+                return
+            except Exception as exc:
+                problem = f"{type(exc).__name__}: {exc}"
+        self.fail(f"{self.instance_name} ({class_name}): fmi2Set{kind} of value references {list(vrs)} refused: "
+                  f"{problem}")
+
+    def _get_fmu_state(self):
+        self.fail(f"{self.instance_name} ({class_name}): fmi2GetFMUstate: this FMU does not declare "
+                  "canGetAndSetFMUstate (its model's internal state is not in its variables)")
+        return {}
+
+    def _set_fmu_state(self, state):
+        self.fail(f"{self.instance_name} ({class_name}): fmi2SetFMUstate: this FMU does not declare "
+                  "canGetAndSetFMUstate")
+
     namespace = dict(
         __init__=__init__, fail=fail, setup_experiment=setup_experiment,
         exit_initialization_mode=exit_initialization_mode, do_step=do_step, terminate=terminate,
-        get_real=get_real, set_real=set_real,
+        get_real=get_real, set_real=set_real, _get_fmu_state=_get_fmu_state, _set_fmu_state=_set_fmu_state,
+        **{f"get_{kind.lower()}": _typed(_typed_get, kind) for kind in ("Integer", "Boolean", "String")},
+        **{f"set_{kind.lower()}": _typed(_typed_set, kind) for kind in ("Integer", "Boolean", "String")},
         description=spec.description, author="pipo-cosim", version=(expected_digest or "dev")[:12],
         default_experiment=DefaultExperiment(*spec.experiment),
         # a host that times the FMU's Python (``pipo-cosim bench``) puts its wrapper here
@@ -211,6 +281,22 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
         __module__=module,
     )
     return type(class_name, (Fmi2Slave,), namespace)
+
+
+_DEFAULTS = {"Integer": 0, "Boolean": False, "String": ""}
+
+
+def _unguarded(name: str):
+    """pythonfmu's own ``Fmi2Slave`` method, without a host's wrapper of it (a master may wrap
+    the base class's getters and setters to catch what they raise: these wrappers catch it
+    themselves, to fail the instance)."""
+    fn = getattr(Fmi2Slave, name)
+    return getattr(fn, "__wrapped__", fn)
+
+
+def _typed(method, kind: str):
+    """``method`` of one FMI type, as pythonfmu calls it (``get_integer(vrs)``, ...)."""
+    return lambda self, *args: method(self, kind, *args)
 
 
 def _retuning_setter(slave, name):
