@@ -706,7 +706,9 @@ def _print_pipo_summary(s: dict, scn) -> None:
         print(f"command limit  u_cmd at u_limit = {held['u_limit_m']:g} m for {held['share']:.0%} of the run, from "
               f"{held['from_s']:.3g} s: the loop is not linear there, and neither the theory nor the reference "
               "describes it")
-    print(f"stable         {_response_verdict(s) if judged else f'not judged ({cut})'};  loop delay "
+    verdict = _response_verdict(s) if s.get("stable") is not None else \
+        f"not judged ({cut if not judged else s.get('stable_not_judged') or 'no response to judge'})"
+    print(f"stable         {verdict};  loop delay "
           f"{'n/a' if s['loop_delay_s'] is None else _fmt_time(s['loop_delay_s'])};"
           f"  wall time {s['wall_time_s']:.2f} s (the stepping loop);  steps "
           + ", ".join(f"{name} {n}" for name, n in s["steps"].items()))

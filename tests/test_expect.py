@@ -700,7 +700,7 @@ def test_the_test_command_says_a_scenarios_warnings(fmu_dir, tmp_path, capsys):
 [[expect]]
 what = "stable"
 equals = true
-""", stop_time=0.2)
+""")
     path.write_text(path.read_text().replace("output_interval = 1e-3", "output_interval = 1.5e-4"))
     assert main(["test", str(path)]) == 0
     err = capsys.readouterr().err

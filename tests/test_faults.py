@@ -316,7 +316,15 @@ def test_faulty_fmu_stops_the_run_cleanly(fmu_dir, faulty_fmu, tmp_path, mode, s
         rc, out, err = cli("run", scn, "--out", tmp_path / "o")
         assert rc == (0 if status == "terminated" else 1), (rc, err)    # not a crash (negative)
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
-    assert summary["status"] == status and summary["incomplete"] is True and summary["stable"] is False
+    assert summary["status"] == status and summary["incomplete"] is True
+    # a diverged response is unstable; a failed run is not judged, nor 0.5 s of a 3.2 Hz mode
+    assert summary["stable"] is (False if status == "diverged" else None)
+    why = summary["stable_not_judged"]
+    if status == "terminated":
+        assert "shorter than three periods of the slowest mode" in why
+    else:
+        assert why == {"failed": "the run failed", "diverged": None}[status]
+    assert "stable         " + ("False" if status == "diverged" else "not judged (") in out
     for w in words:
         assert w in summary["error"]
     rows = (tmp_path / "o" / "results.csv").read_text().strip().splitlines()

@@ -46,6 +46,11 @@ def _summary_key(*path, why: str | None = None):
     return lambda view: _get(_study(view), *path, why=why)
 
 
+def stable(view):
+    s = _study(view)
+    return _get(s, "stable", why=s.get("stable_not_judged"))
+
+
 def damping_ratio(view):
     s = _study(view)
     return _get(s, "damping_ratio", why=(s.get("analysis") or {}).get("method") or "no estimate")
@@ -166,8 +171,7 @@ STUDY = [
             "filter targets (what the verdict's least_targeted_damping predicts)", targeted_modes_damping),
     Measure("peak_abs", f"{OF_ANALYSIS} (m for x1)", "largest |analysis signal| after analysis.start",
             _summary_key("peak_abs"), nonnegative=True),
-    Measure("stable", "-", "the response decays (a forced one stays bounded)", _summary_key("stable"),
-            value=Value.BOOLEAN),
+    Measure("stable", "-", "the response decays (a forced one stays bounded)", stable, value=Value.BOOLEAN),
     Measure("loop_delay_s", "s", "effective delay round the feedback loop on this schedule",
             _summary_key("loop_delay_s", why="no feedback loop through the analysis signal's instance"),
             nonnegative=True),

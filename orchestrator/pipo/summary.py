@@ -279,6 +279,43 @@ def _decays(status, t, x, start, dec) -> bool:
     return stable
 
 
+JUDGED_PERIODS = 3.0    # an analysis window shorter than this many periods of the slowest mode is not judged
+
+
+def not_judged(status: str, t, start: float, slowest_hz: float | None) -> str | None:
+    """Why a run's response is not judged to decay or stay bounded (None: it is): the run
+    did not end on its own (failed, crashed, interrupted: a diverged run is judged, unstable),
+    or its analysis window is shorter than three periods of the chain's slowest mode, so a
+    quarter of it (``_decays`` compares quarters' envelopes) may hold no peak of |x| (one
+    each half period), or one of a faster mode only."""
+    if status == "interrupted":
+        return "the run was interrupted"
+    if status not in ("complete", "terminated", "diverged"):
+        return f"the run {status}"
+    if status == "diverged" or not slowest_hz or not len(t):
+        return None
+    window = float(t[-1]) - max(float(start), float(t[0]))
+    period = 1.0 / slowest_hz
+    if window < JUDGED_PERIODS * period:
+        return (f"the analysis window of {window:.3g} s is shorter than three periods of the slowest mode "
+                f"({period:.3g} s at {slowest_hz:.3g} Hz): too short to tell a decay")
+    return None
+
+
+def _slowest_hz(system, plant) -> float | None:
+    """The lowest natural frequency (Hz) of the plant's chain (eq. 11-12), None without one."""
+    if plant is None:
+        return None
+    from .stability import chain_natural_frequencies
+    m, k, _ = plant_numbers(system.loaded[plant], system.scn.instances[plant].parameters)
+    try:
+        w = chain_natural_frequencies(m, k)
+    except (ValueError, ZeroDivisionError, np.linalg.LinAlgError):
+        return None
+    w = [float(v) for v in w if np.isfinite(v) and v > 0]
+    return min(w) / (2 * np.pi) if w else None
+
+
 def _grows(t, x, start) -> bool | None:
     """A free response grows: its last quarter's envelope above its first's (None: too
     short or not finite to say, ``_window``)."""
@@ -328,6 +365,8 @@ def pipo_summary(system, run, reference=None, theory=True, fit: bool = True) -> 
         dec = _decrement(scn, t, x)
         fitted = _fit_entry(_fit(scn, t, x, roles.plant)) if fit else None
     mask = t >= start
+    why_not = "the run was interrupted" if run.interrupted else not_judged(run.status, t, start,
+                                                                         _slowest_hz(system, roles.plant))
     transmissibility, unmeasured = transmissibility_summary(system, t, run.signals)
     out = {
         "loop_delay_s": loop_delay_of(system),
@@ -337,8 +376,9 @@ def pipo_summary(system, run, reference=None, theory=True, fit: bool = True) -> 
         "modal_fit": fitted,
         "theory": (theory if isinstance(theory, dict) else theory_of(system)) if theory else None,
         "peak_abs": float(np.max(np.abs(x[mask]))) if x is not None and mask.any() else None,
-        "stable": None if run.interrupted else      # not judged: the response was cut short
+        "stable": None if why_not else
         _bounded(run.status, t, x, start) if driven else _decays(run.status, t, x, start, dec),
+        "stable_not_judged": why_not,
         "reference": _reference_summary(scn, reference, x, driven),
         "command_limit": command_limit(system, roles, t, run.signals),
         "forced": driven,

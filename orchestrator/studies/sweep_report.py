@@ -57,8 +57,10 @@ def _cell(r) -> str:
         return r["status"]
     value, model = theory_damping(r)
     mark = MARKS.get(model, f" ({model})")
-    if r["stable"] != "True":
+    if r["stable"] == "False":
         return f"unstable / {_short(value)}{mark}"
+    if r["stable"] != "True":       # not judged (the window too short for the slowest mode)
+        return f"not judged / {_short(value)}{mark}"
     return f"{_short(r['modal_damping'])} / {_short(value)}{mark}"
 
 
@@ -144,13 +146,14 @@ def _stability_map(out: Path, ax_x, ax_y, rows: list, units: dict) -> None:
     fig, ax = new_figure(size=(7, 5))
     for r in rows:
         x, y = _num(r[ax_x.column]) * sx, _num(r[ax_y.column]) * sy
-        ax.plot(x, y, "s", ms=14, color="tab:green" if r.get("stable") == "True" else "tab:red", alpha=0.6)
+        color = {"True": "tab:green", "False": "tab:red"}.get(r.get("stable"), "tab:gray")     # gray: not judged
+        ax.plot(x, y, "s", ms=14, color=color, alpha=0.6)
         th = r.get("theory_stable") if r.get("theory_model") else r.get("sampled_stable")
         if th in ("True", "False"):
             ax.plot(x, y, "o" if th == "True" else "x", ms=6, color="k")
     ax.set_xlabel(lx)
     ax.set_ylabel(ly)
-    ax.set_title("stability: squares the co-simulation (green stable, red not),\nmarks the theory's verdict for "
+    ax.set_title("stability: squares the co-simulation (green stable, red not, gray not judged),\nmarks the theory's verdict for "
                  "the loop as scheduled (o stable, x unstable)", fontsize=8)
     save_figure(fig, out / "stability_map.png")
 
