@@ -150,6 +150,43 @@ def test_an_actuator_outside_the_loop_is_run_as_given(fmu_dir, tmp_path):
         pass
 
 
+def test_what_drives_the_plant_in_a_loop_meets_the_actuator_contract(fmu_dir, tmp_path):
+    """In sdof-paper, the Excitation FMU in the actuator's place (no u_cmd, no u or du): refused,
+    naming what it lacks and what it has; the theory would otherwise take it for an ideal
+    actuator without a word."""
+    from orchestrator.api import System
+    text = open(load_scenario("sdof-paper").source).read().split("# Expectations")[0]
+    path = tmp_path / "driver.toml"
+    path.write_text(text.replace('fmu = "IdealActuator"', 'fmu = "Excitation"').replace(
+        'to = "actuator.u_cmd"', 'to = "plant.d1"').replace('to = "actuator.du_cmd"', 'to = "controller.enable"')
+        .replace('from = "actuator.u"', 'from = "actuator.y"').replace('from = "actuator.du"', 'from = "actuator.dy"'))
+    with pytest.raises(InputError) as err:
+        System(load_scenario(str(path)))
+    text = str(err.value)
+    assert "instances.actuator: 'actuator' (Excitation) drives 'plant.u' but does not meet the actuator contract" in text
+    assert "no Real input 'u_cmd' (m; its Real inputs: none)" in text
+    assert "no Real output 'u' (m; its Real outputs: dy, y)" in text and "no Real output 'du' (m/s;" in text
+
+
+def test_a_plant_whose_du_is_not_connected_is_modelled_so_by_the_sampled_loop(fmu_dir, tmp_path):
+    """sdof-paper without actuator.du -> plant.du: the damper c1 sees no actuator rate. The
+    continuous models are said not to describe it; the sampled model leaves du out, and its
+    least damping is the co-simulation's (0.1139 against 0.1105 with du)."""
+    from orchestrator.api import System
+    from orchestrator.pipo.theory import analyze_system, model_warnings
+    text = open(load_scenario("sdof-paper").source).read().split("# Expectations")[0]
+    path = tmp_path / "nodu.toml"
+    path.write_text(text.replace('[[connections]]\nfrom = "actuator.du"\nto = "plant.du"\n', ""))
+    with System(load_scenario(str(path))) as system:
+        assert any("'plant.du' is not connected" in w for w in model_warnings(system))
+    s = simulate(load_scenario(str(path))).summary
+    v = s["theory"]["verdict"]
+    assert v["model"] == "sampled" and v["latency_du_s"] is None and "du not fed by the loop" in v["reason"]
+    assert s["modal_fit"]["dominant_damping"] == pytest.approx(v["least_damping"], rel=1e-3)
+    with System(load_scenario("sdof-paper")) as system:      # with du fed: another loop
+        assert abs(analyze_system(system)["verdict"]["least_damping"] - v["least_damping"]) > 2e-3
+
+
 def test_a_loop_held_at_its_command_limit_is_not_stable(fmu_dir, paper_run, capsys):
     """g1 = 1.5, beyond eq. (9): the linear loop has a growing real root, the controller's
     command sits at u_limit = 1 m and x1 swings between about +-2 m, a limit cycle whose

@@ -8,7 +8,9 @@ to its run.
 
 The actuator contract: an actuator FMU has a Real input ``u_cmd`` (m) and Real outputs
 ``u`` (m) and ``du`` (m/s); ``du_cmd`` (m/s) is an optional input. Any FMU meeting it can
-replace ``IdealActuator`` or ``ServoActuator``; its ``u_cmd`` must be connected.
+replace ``IdealActuator`` or ``ServoActuator``; its ``u_cmd`` must be connected. In a loop
+(a plant and a controller), what drives the plant's ``u`` is the controller itself or an
+FMU meeting the contract: the theory has no model of anything else there.
 """
 from __future__ import annotations
 
@@ -88,11 +90,30 @@ def check_actuators(scn, loaded: dict) -> list:
         return []
     connected = {c.dst for c in scn.connections + scn.left_out_connections}
     problems = []
+    driver = loaded.get(roles.actuator)
+    if roles.loop and driver is not None and roles.actuator != roles.controller and not _is_actuator(driver):
+        problems.append(f"instances.{roles.actuator}: '{roles.actuator}' ({driver.md.modelName}) drives "
+                        f"'{roles.plant}.u' but does not meet the actuator contract: {'; '.join(_contract_gaps(driver))}")
+        return problems
     for name in [roles.actuator] if roles.actuator is not None else list(loaded):
         if name in loaded and _is_actuator(loaded[name]) and f"{name}.u_cmd" not in connected:
             problems.append(f"instances.{name}: actuator input '{name}.u_cmd' is not connected "
                             "(the actuator contract requires it)")
     return problems
+
+
+def _contract_gaps(lf) -> list:
+    """What an FMU lacks of the actuator contract (module docstring), each with the variables
+    of that kind it has."""
+    gaps = []
+    for names, causality, units in ((ACTUATOR_INPUTS, "input", ("m",)), (ACTUATOR_OUTPUTS, "output", ("m", "m/s"))):
+        have = sorted(n for n, v in lf.variables.items() if v.causality == causality and v.type == "Real")
+        for name, unit in zip(names, units):
+            v = lf.variables.get(name)
+            if v is None or v.causality != causality or v.type != "Real":
+                gaps.append(f"no Real {causality} '{name}' ({unit}; its Real {causality}s: "
+                            f"{', '.join(have) if have else 'none'})")
+    return gaps
 
 
 def _is_actuator(lf) -> bool:

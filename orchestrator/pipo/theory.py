@@ -183,7 +183,20 @@ def _model_warnings(system, then: str = "") -> list:
         actuator = find_roles(system.scn, system.loaded).actuator
         out.append(f"instances.{actuator}: the linear analysis has no model of {foreign} (only of "
                    f"{' and '.join(MODELLED_ACTUATORS)}): the theory and its verdict take it as ideal (u = u_cmd)")
+    out += _unfed_rate(system)
     return out
+
+
+def _unfed_rate(system) -> list:
+    """A warning where the plant's ``u`` is driven but its ``du`` is not connected: the
+    continuous and delayed models feed the damper c1 the command's rate; only the sampled
+    model leaves it out as the co-simulation does."""
+    roles = find_roles(system.scn, system.loaded)
+    if not roles.loop or roles.actuator is None or any(c.dst == f"{roles.plant}.du" for c in system.scn.connections):
+        return []
+    return [f"instances.{roles.plant}: '{roles.plant}.du' is not connected (its damper c1 sees no actuator rate): "
+            "the continuous and delayed models, which feed it the command's rate, do not describe this loop; "
+            "the sampled model, where it applies, does"]
 
 
 def verdict_warnings(report: dict | None, warn_damping: float = 0.0) -> list:
