@@ -107,6 +107,8 @@ def _option_problems(args) -> list:
         limits: list = []
         _tune_limits(args, limits)
         own += [tuple(p.split(": ", 1)) for p in limits]
+    if getattr(args, "no_plot", False) and getattr(args, "plot", None):
+        own.append((f"--plot {' '.join(args.plot)}", "with --no-plot no plot is drawn: leave out one of the two"))
     return own + _output_problems(args)
 
 
@@ -981,7 +983,8 @@ def _options_sweep(p) -> None:
                    help="INSTANCE.step_size, delay(TO), delay(FROM->TO), INSTANCE.VARIABLE, INSTANCE.jitter, "
                         "INSTANCE.jitter_seed, stop_time or algorithm = a comma list or START:STOP:COUNT, "
                         "computed exactly from the decimals typed (repeatable)")
-    p.add_argument("--file", help="a sweep TOML file: scenario, [axes], stop_time; or a built-in sweep's name")
+    p.add_argument("--file", help="a sweep TOML file: scenario, [axes], stop_time; or a built-in sweep's name "
+                                  "(--grid items add axes to its)")
     p.add_argument("--out", help="output folder; an existing one is resumed if it holds the same sweep "
                                  "(default: a new folder under runs/)")
     p.add_argument("--force-new", action="store_true",
@@ -1055,7 +1058,7 @@ def make_parser(argv=None) -> argparse.ArgumentParser:
     them get their options (building all of them is most of the parser's 10 ms), None: every
     command's."""
     from .cli_help import add_global_options, finish
-    parser = argparse.ArgumentParser(prog="pipo-cosim", allow_abbrev=False)
+    parser = _Parser(prog="pipo-cosim", allow_abbrev=False)
     add_global_options(parser)
     sub = parser.add_subparsers(dest="command", required=True)
     words = None if argv is None else set(argv)
@@ -1064,6 +1067,16 @@ def make_parser(argv=None) -> argparse.ArgumentParser:
         if words is None or name in words:
             options(p)
     return finish(parser)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser, whose errors are one line (its own print the usage block first):
+    the command, what is wrong, and where the options are listed. Its subcommands' parsers
+    are of this class too (argparse makes them of the parent's)."""
+
+    def error(self, message):
+        what = "commands" if " " not in self.prog else "options"
+        self.exit(2, f"{self.prog}: error: {message} (`{self.prog} --help` lists the {what})\n")
 
 
 _process_command = False     # this call is the command the process was started for

@@ -168,7 +168,8 @@ def test_an_option_given_no_value_is_said_with_every_other_problem(fmu_dir, tmp_
     with pytest.raises(SystemExit):                              # beside a word not taken: in argparse's line
         main(["show", str(path), "--stop-time", "--bogus"])
     assert capsys.readouterr().err.strip().splitlines()[-1].endswith(
-        "unrecognized arguments: --bogus; --stop-time: expected a value, SECONDS")
+        "unrecognized arguments: --bogus; --stop-time: expected a value, SECONDS "
+        "(`pipo-cosim show --help` lists the options)")
     assert main(["show", "--stop-time", "-1e-3"]) == 2          # argparse alone would take '-1e-3' for an option
     assert _err_line(capsys) == "pipo-cosim: error: command line: --stop-time -1e-3: must be > 0 s, got -0.001"
     assert main(["show", "--output-variables", "-", "--stop-time", "0.5"]) == 2     # '-' is a value, as to argparse
@@ -648,19 +649,25 @@ def test_a_folder_named_as_a_built_in_scenario_does_not_hide_it(fmu_dir, tmp_pat
     assert len(err) == 1 and "'./sdof-paper' is a folder, not a scenario file" in err[0]
 
 
-def test_an_unknown_option_gets_the_commands_usage_and_the_closest_option(capsys):
-    """No abbreviations (``--stop`` is not ``--stop-time``); an unknown word is refused with
-    the command's own usage, exit 2, and the option meant when one is close."""
+def test_an_unknown_option_gets_one_line_and_the_closest_option(capsys):
+    """No abbreviations (``--stop`` is not ``--stop-time``); an unknown word, or a value its
+    option refuses, is one line (argparse's own print its usage block first) naming the
+    command and where its options are listed, exit 2, with the option meant when one is close."""
     with pytest.raises(SystemExit) as stop:
         main(["run", "sdof-paper", "--stop", "3"])
     assert stop.value.code == 2
-    err = capsys.readouterr().err
-    assert "usage: pipo-cosim run" in err
-    assert err.strip().splitlines()[-1] == ("pipo-cosim run: error: unrecognized arguments: --stop 3 "
-                                           "(--stop: did you mean --stop-time?)")
+    assert capsys.readouterr().err.strip().splitlines() == [
+        "pipo-cosim run: error: unrecognized arguments: --stop 3 (--stop: did you mean --stop-time?) "
+        "(`pipo-cosim run --help` lists the options)"]
     with pytest.raises(SystemExit):
         main(["sweep", "sdof-paper", "--worker", "2"])
-    assert capsys.readouterr().err.strip().endswith("(--worker: did you mean --workers?)")
+    assert "(--worker: did you mean --workers?)" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as stop:
+        main(["test", "sdof-paper", "--workers", "0"])
+    assert stop.value.code == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        "pipo-cosim test: error: argument --workers: 0 worker processes: at least 1 (leave it out for one per core) "
+        "(`pipo-cosim test --help` lists the options)"]
 
 
 def test_two_signals_at_once_are_one_request(monkeypatch):
@@ -873,3 +880,18 @@ def test_a_scenario_typed_without_its_command_is_told_so(capsys):
     assert capsys.readouterr().err.strip().splitlines()[-1].startswith(
         "pipo-cosim: error: 'sdof-paper' is a scenario, not a command: name the command first, as in "
         "`pipo-cosim run sdof-paper`")
+
+
+def test_options_that_contradict_each_other_or_are_no_address_are_refused_first(fmu_dir, tmp_path, capsys):
+    """--plot beside --no-plot would draw nothing; --scheduler takes tcp://HOST:PORT (dask's
+    own reading of 'foo' was an internal error after the sweep's set-up): each one line,
+    exit 2, nothing written."""
+    assert main(["run", "sdof-paper", "--no-plot", "--plot", "plant.x1", "--out", str(tmp_path / "r")]) == 2
+    assert _err_line(capsys) == ("pipo-cosim: error: command line: --plot plant.x1: with --no-plot no plot is "
+                                 "drawn: leave out one of the two")
+    pytest.importorskip("distributed")
+    assert main(["sweep", "sdof-paper", "--grid", "controller.g1=0.1", "--scheduler", "foo",
+                 "--out", str(tmp_path / "s")]) == 2
+    assert _err_line(capsys) == ("pipo-cosim: error: --scheduler foo: not a scheduler's address, tcp://HOST:PORT "
+                                 "(missing port number in address 'foo')")
+    assert not (tmp_path / "r").exists() and not (tmp_path / "s").exists()

@@ -705,3 +705,13 @@ equals = true
     assert main(["test", str(path)]) == 0
     err = capsys.readouterr().err
     assert f"warning: {path}: instances.plant.step_size: 100 us does not divide output_interval (150 us)" in err
+
+
+def test_a_progress_line_says_a_runs_end_once():
+    """A diverged run's error already says "run diverged": the progress line does not say it twice."""
+    from orchestrator.studies.scenario_tests import progress_line
+    o = {"name": "s", "expected": ["a"], "expectations": [{"passed": False}], "wall_time_s": 0.5,
+         "status": "diverged", "error": "run diverged: plant.a1 = inf at t = 0.5 s"}
+    assert "(run diverged: plant.a1 = inf at t = 0.5 s)" in progress_line(1, 1, o)
+    o.update(status="failed", error="instance 'actuator': fmi2DoStep returned Error")
+    assert "(run failed: instance 'actuator': fmi2DoStep returned Error)" in progress_line(1, 1, o)

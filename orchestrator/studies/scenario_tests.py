@@ -240,7 +240,9 @@ def _named(outcome: dict, targets) -> dict:
 
 def progress_line(n: int, total: int, o: dict) -> str:
     passed = sum(1 for e in o["expectations"] if e["passed"])
-    state = "" if o["status"] == "complete" else f" (run {o['status']}: {o.get('error')})"
+    error = o.get("error") or ""
+    said = f"run {o['status']}"
+    state = "" if o["status"] == "complete" else f" ({error if error.startswith(said) else f'{said}: {error}'})"
     written = f"; rewrote {', '.join(o['goldens'])}" if o.get("goldens") else ""
     return (f"[{n}/{total}] {o['name']}: {passed} of {len(o['expected'])} expectation(s) passed"
             f"{state} in {o['wall_time_s']:.1f} s{written}")

@@ -331,7 +331,10 @@ def run_sweep(spec: SweepSpec, out: Path, workers: int | None = None, scheduler:
     the figures are written for the rows finished before KeyboardInterrupt goes on.
     ``tune``: then retune every point (``sweep_tune``: retune.csv, retune.png)."""
     from components.build import ensure_built
+    from .sweep_exec import check_scheduler
     out = Path(out)
+    if scheduler:
+        check_scheduler(scheduler)
     warnings, units, numbers = check_spec(spec, strict_times)
     spec = dataclasses.replace(spec, numbers=numbers)        # '20 %' tabled and drawn as 0.2, run as typed
     for w in warnings:

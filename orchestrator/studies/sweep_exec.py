@@ -134,6 +134,21 @@ def execute(scenario: str, jobs: list, workers: int, scheduler: str | None, fmus
                                       "error": f"worker died: {type(exc).__name__}: {exc}"})
 
 
+def check_scheduler(scheduler: str) -> None:
+    """An InputError where ``--scheduler`` is not a Dask scheduler's address (before anything
+    runs), or dask's distributed package is missing."""
+    try:
+        from distributed.comm import parse_address, parse_host_port
+    except ImportError:
+        raise InputError("--scheduler needs dask's distributed package: pip install 'pipo-cosim[dask]'") from None
+    try:
+        scheme, location = parse_address(scheduler)
+        if scheme in ("tcp", "tls", "ws", "wss", "ucx"):
+            parse_host_port(location)
+    except (ValueError, TypeError) as exc:
+        raise InputError(f"--scheduler {scheduler}: not a scheduler's address, tcp://HOST:PORT ({exc})") from None
+
+
 def _run_dask(scenario, jobs, scheduler, fmus, finish) -> None:
     try:
         from distributed import Client
@@ -142,7 +157,7 @@ def _run_dask(scenario, jobs, scheduler, fmus, finish) -> None:
     shipped = {p.name: p.read_bytes() for p in sorted(Path(fmus).glob("*.fmu"))}
     try:
         client = Client(scheduler, timeout=30)
-    except (OSError, TimeoutError) as exc:
+    except (OSError, TimeoutError, ValueError) as exc:
         raise InputError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
     futures = {}
     try:
