@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import datetime as _dt
+import errno
 import functools
 import math
 import os
@@ -1205,12 +1206,28 @@ def _command(args) -> int:
             return 1
         _drop_stdout()                  # the reader left (`| head`): silent, as a tool ended by SIGPIPE
         return 141
-    except Exception as exc:  # a bug: still one line unless --verbose
-        print(f"pipo-cosim: internal error: {type(exc).__name__}: {exc} (run with --verbose for details)",
-              file=sys.stderr)
-        if args.verbose:
-            traceback.print_exc()
+    except OSError as exc:
+        if exc.errno not in _WRITE_FAULTS:
+            return _internal_error(args, exc)
+        where = f" {exc.filename}" if exc.filename else ""
+        print(f"pipo-cosim: error: cannot write{where}: {os.strerror(exc.errno)} (what was written before it is "
+              "kept; a file being written is removed)", file=sys.stderr)
         return 1
+    except Exception as exc:  # a bug: still one line unless --verbose
+        return _internal_error(args, exc)
+
+
+# a file the machine cannot take: no space, a quota, a read-only file system, too large
+_WRITE_FAULTS = {getattr(errno, n) for n in ("ENOSPC", "EDQUOT", "EROFS", "EFBIG") if hasattr(errno, n)}
+
+
+def _internal_error(args, exc) -> int:
+    """A bug: still one line unless --verbose."""
+    print(f"pipo-cosim: internal error: {type(exc).__name__}: {exc} (run with --verbose for details)",
+          file=sys.stderr)
+    if args.verbose:
+        traceback.print_exc()
+    return 1
 
 
 def _leave(code: int) -> None:

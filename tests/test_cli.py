@@ -895,3 +895,26 @@ def test_options_that_contradict_each_other_or_are_no_address_are_refused_first(
     assert _err_line(capsys) == ("pipo-cosim: error: --scheduler foo: not a scheduler's address, tcp://HOST:PORT "
                                  "(missing port number in address 'foo')")
     assert not (tmp_path / "r").exists() and not (tmp_path / "s").exists()
+
+
+def test_a_full_disk_is_one_line_naming_the_file_and_leaves_no_part(fmu_dir, tmp_path, capsys, monkeypatch):
+    """No space left while a file is written: its part removed, the error names the file
+    (the write itself does not), and the command says so in one line, exit 1 (an internal
+    error before)."""
+    import errno
+    from orchestrator.cosim import results
+
+    def full(fh):
+        fh.write("t,x\n")
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    target = tmp_path / "results.csv"
+    with pytest.raises(OSError) as err:
+        results.atomic_write(target, full)
+    assert err.value.filename == str(target) and list(tmp_path.iterdir()) == []
+
+    def no_space(path, write, binary=False):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+    monkeypatch.setattr(results, "atomic_write", no_space)
+    assert main(["run", "sdof-paper", "--stop-time", "0.01", "--no-plot", "--out", str(tmp_path / "r")]) == 1
+    line = _err_line(capsys)
+    assert line.startswith(f"pipo-cosim: error: cannot write {tmp_path / 'r'}") and "No space left on device" in line

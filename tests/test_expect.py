@@ -715,3 +715,14 @@ def test_a_progress_line_says_a_runs_end_once():
     assert "(run diverged: plant.a1 = inf at t = 0.5 s)" in progress_line(1, 1, o)
     o.update(status="failed", error="instance 'actuator': fmi2DoStep returned Error")
     assert "(run failed: instance 'actuator': fmi2DoStep returned Error)" in progress_line(1, 1, o)
+
+
+def test_one_golden_two_scenarios_would_write_is_refused_before_anything_runs(fmu_dir, tmp_path, capsys):
+    """--update-golden with two scenarios naming one golden file: both runs would write it
+    (two workers interleaved their rows in one file): refused first, naming both."""
+    expect = '[[expect]]\nwhat = "golden"\nfile = "shared.csv"\n'
+    a, b = write(tmp_path / "a.toml", expect), write(tmp_path / "b.toml", expect)
+    assert main(["test", str(a), str(b), "--update-golden", "--workers", "2"]) == 2
+    err = capsys.readouterr()
+    assert "[1/2]" not in err.out and not (tmp_path / "shared.csv").exists()
+    assert f"{(tmp_path / 'shared.csv').resolve()}: the golden of {a} and of {b}: --update-golden would write it" in err.err

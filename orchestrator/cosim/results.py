@@ -15,14 +15,28 @@ from . import native
 
 
 def atomic_write(path: Path, write, binary: bool = False) -> None:
-    """Write ``path`` through ``write(fh)`` into ``path.part``, then rename it into place."""
+    """Write ``path`` through ``write(fh)`` into ``path.part`` (``path.PID.part`` where that
+    is taken: another process writing the same file), then rename it into place; a write
+    that fails (a full disk) removes its part."""
     path = Path(path)
     part = path.with_name(path.name + ".part")
-    with open(part, "wb" if binary else "w", **({} if binary else {"encoding": "utf-8", "newline": ""})) as fh:
-        write(fh)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(part, path)
+    options = {} if binary else {"encoding": "utf-8", "newline": ""}
+    try:
+        fh = open(part, "xb" if binary else "x", **options)
+    except FileExistsError:
+        part = path.with_name(f"{path.name}.{os.getpid()}.part")
+        fh = open(part, "wb" if binary else "w", **options)
+    try:
+        with fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(part, path)
+    except BaseException as exc:
+        part.unlink(missing_ok=True)
+        if isinstance(exc, OSError) and exc.filename is None and exc.errno is not None:   # say which file
+            raise OSError(exc.errno, exc.strerror, str(path)) from exc
+        raise
 
 
 def atomic_text(path: Path, text: str) -> None:

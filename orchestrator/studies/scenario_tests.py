@@ -91,11 +91,14 @@ def check_targets(targets, update_golden: bool, unread=()) -> list:
     stderr. One InputError for every problem, with ``unread``, those of the files
     ``find_targets`` could not read."""
     problems, kept, empty = list(unread), [], []
+    written: dict = {}          # golden path -> the scenarios that would write it (--update-golden)
     for t in targets:
         try:
             scn = load_scenario(t.source)
             if not update_golden:
                 problems += [f"{scn.source or scn.name}: {p}" for p in missing_goldens(scn)]
+            for path in {Path(golden_path(scn, e)).resolve() for e in scn.expectations if e.bound is Bound.GOLDEN}:
+                written.setdefault(path, []).append(str(scn.source or scn.name))
             with open_system(scn, build=True):
                 pass
         except InputError as exc:
@@ -107,6 +110,10 @@ def check_targets(targets, update_golden: bool, unread=()) -> list:
             kept.append(Target(t.source, scn.name, scn.expectations))
         else:
             empty.append(str(t.source))
+    if update_golden:
+        problems += [f"{path}: the golden of {' and of '.join(names)}: --update-golden would write it from each "
+                     "of their runs; give each scenario a golden of its own" for path, names in written.items()
+                     if len(names) > 1]
     if problems:
         raise InputError(problems, "test")
     if not kept:
