@@ -596,3 +596,22 @@ def test_an_event_after_the_stop_time_says_both_times(fmu_dir, tmp_path, capsys)
     path.write_text(path.read_text() + '[[events]]\ntime = "7 s"\nset = { "controller.g1" = 0.2 }\n')
     assert main(["show", str(path)]) == 2
     assert one_error_line(capsys).endswith("events[1].time: 7 s is after stop_time (100 ms)")
+
+
+def test_a_cache_folder_with_unusual_characters_runs(fmu_dir, tmp_path):
+    """FMUs extracted under a folder whose name has a non-ASCII letter and a '#' (a user's
+    home such as /home/josé): pythonfmu's library reads fmuResourceLocation's path as it is,
+    so the percent-encoded URI crashed the host (exit 139); the master gives it the path
+    unencoded (``fmu_access.resource_uri``)."""
+    from orchestrator.cosim.fmu_access import resource_uri
+    cache = tmp_path / "jösé #1" / "cache"
+    proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", "sdof-paper", "--stop-time", "0.05",
+                           "--no-plot", "--out", str(tmp_path / "r")], capture_output=True, text=True, timeout=300,
+                          env=dict(os.environ, PIPO_COSIM_CACHE=str(cache)))
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads((tmp_path / "r" / "summary.json").read_text())["status"] == "complete"
+    plain = tmp_path / "plain"
+    (plain / "resources").mkdir(parents=True)
+    assert resource_uri(plain) == (plain / "resources").as_uri()            # another tool's FMU: RFC 3986
+    (plain / "resources" / "slavemodule.txt").write_text("m")
+    assert resource_uri(plain) == "file://" + str(plain / "resources")

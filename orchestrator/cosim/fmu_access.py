@@ -222,6 +222,21 @@ def variable_unit(loaded, var) -> str:
     return match.group(1).strip() if match else ""
 
 
+def is_pythonfmu(unzip_dir) -> bool:
+    """Whether an extracted FMU is a pythonfmu one (its ``resources/slavemodule.txt``)."""
+    return os.path.isfile(os.path.join(unzip_dir, "resources", "slavemodule.txt"))
+
+
+def resource_uri(unzip_dir) -> str:
+    """fmi2Instantiate's ``fmuResourceLocation`` for an extracted FMU: the URI of its
+    ``resources`` folder, percent-encoded (RFC 3986, as FMI 2.0 asks), except for a
+    pythonfmu FMU, whose library takes what follows ``file://`` for the path as it is and
+    crashes the host on a folder it does not find (a path with a non-ASCII letter, a '#' or
+    a '%', encoded): it gets the path unencoded, which it reads right."""
+    folder = os.path.join(os.path.abspath(unzip_dir), "resources")
+    return "file://" + folder if is_pythonfmu(unzip_dir) else Path(folder).as_uri()
+
+
 def parameter_value(loaded, params: dict, name: str):
     """A variable's value in a run: the scenario's (``params``), else the FMU's start value."""
     return params[name] if name in params else start_value(loaded.variables[name])
@@ -471,7 +486,7 @@ class FmuInstance:
                 self.error_logged = True
 
         self._callbacks = fmi2.callbacks(logger)
-        resources = Path(os.path.abspath(loaded.unzip_dir), "resources").as_uri()
+        resources = resource_uri(loaded.unzip_dir)
         self._c = self._fmu.function("fmi2Instantiate")(        # kept at once: close() frees it
             self.name.encode("utf-8"), fmi2.fmi2CoSimulation, loaded.md.guid.encode("utf-8"),
             resources.encode("utf-8"), ctypes.byref(self._callbacks), 0, 1)
@@ -491,7 +506,7 @@ class FmuInstance:
         the call keeps the interpreter lock: such an FMU takes it on entry anyway, so
         releasing it first (what a plain CDLL call does) only costs a hand-over per call.
         They are used from fmi2ExitInitializationMode on (``_enter``)."""
-        python_fmu = os.path.isfile(os.path.join(self.loaded.unzip_dir, "resources", "slavemodule.txt"))
+        python_fmu = is_pythonfmu(self.loaded.unzip_dir)
         self._python_fmu = python_fmu
         loader = ctypes.PyDLL if python_fmu else ctypes.CDLL
         lib = self._lib = loader(self._fmu.path, handle=self._fmu.handle)
