@@ -63,13 +63,17 @@ def discretise(omega: float, gain: float, zeta_f: float, period: float, method: 
     return phi, [row[0] for row in gamma_m], cd, dd
 
 
+MAX_MA_WINDOW = 1_000_000     # samples (1000 s at 1 ms): the window is a list of that many samples
+
+
 def validate_controller(omegas, gains, zeta_f, method, ma_window, ramp_time, u_limit, period=None):
     """Raise ParameterError naming every refused parameter."""
     problems: list = []
     check(problems, math.isfinite(zeta_f) and zeta_f > 0.0, f"zeta_f = {zeta_f!r} must be > 0")
     check(problems, method in METHODS,
           f"discretization = {method!r} must be one of " + ", ".join(f"{k} ({v})" for k, v in METHODS.items()))
-    check(problems, int(ma_window) == ma_window and ma_window >= 1, f"ma_window = {ma_window!r} samples must be an integer >= 1")
+    check(problems, int(ma_window) == ma_window and 1 <= ma_window <= MAX_MA_WINDOW,
+          f"ma_window = {ma_window!r} samples must be an integer from 1 to {MAX_MA_WINDOW}")
     check(problems, math.isfinite(ramp_time) and ramp_time >= 0.0, f"ramp_time = {ramp_time!r} s must be >= 0")
     check(problems, u_limit > 0.0, f"u_limit = {u_limit!r} m must be > 0")
     for i, (w, g) in enumerate(zip(omegas, gains), start=1):

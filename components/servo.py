@@ -23,6 +23,7 @@ import math
 
 from .errors import ParameterError, check
 
+MAX_SUBSTEPS = 100_000      # sub-steps in one communication step: more is a typo, not a model (hours a step)
 PARAMETERS = ("kp", "ki", "kd", "kff", "deadband", "v_max", "tau_v", "stroke", "internal_step")
 
 
@@ -86,6 +87,10 @@ class Servo:
         fn = self._plans.get(h)
         if fn is None:
             n = max(1, int(math.ceil(h / self.internal_step - 1e-9)))
+            if n > MAX_SUBSTEPS:
+                raise ParameterError([f"internal_step = {self.internal_step!r} s makes {n} sub-steps of a "
+                                      f"communication step of {h!r} s: at most {MAX_SUBSTEPS} (internal_step >= "
+                                      f"{h / MAX_SUBSTEPS!r} s)"])
             dt = h / n
             fn = self._plans[h] = _compile_step(n, dt, math.exp(-dt / self.tau_v), self.params)
         return fn

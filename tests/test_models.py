@@ -253,3 +253,17 @@ def test_sdof_ground_sine_steady_state_is_the_transmissibility(ratio):
     measured = complex(a_sin, a_cos) / amp     # X |G| sin(w t + phi) = X |G| (cos phi sin + sin phi cos)
     assert abs(abs(measured) / abs(g) - 1.0) < 1e-3
     assert abs(measured - g) < 1e-3 * abs(g)
+
+
+def test_parameters_that_would_exhaust_the_host_are_refused():
+    """An internal step of 1e-13 s is 1e10 sub-steps in a 1 ms step (hours of one doStep);
+    a moving average of 2**31 - 1 samples a 17 GB list: each refused with its bound."""
+    from components.servo import MAX_SUBSTEPS, Servo
+    servo = Servo(internal_step=1e-13)
+    with pytest.raises(ParameterError) as err:
+        servo.step(1e-3, 0.0, 0.0)
+    assert "internal_step = 1e-13 s makes 10000000000 sub-steps" in str(err.value)
+    Servo(internal_step=1e-3 / MAX_SUBSTEPS).step(1e-3, 0.0, 0.0)          # at the bound: taken
+    with pytest.raises(ParameterError) as err:
+        PIPOController([20.1], [0.1], ma_window=2 ** 31 - 1)
+    assert "ma_window = 2147483647 samples must be an integer from 1 to 1000000" in str(err.value)
