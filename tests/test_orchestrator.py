@@ -219,3 +219,20 @@ def test_an_event_on_u_limit_is_the_limit_in_force(fmu_dir, tmp_path):
     assert held["u_limit_m"] == 1.0 and held["from_s"] >= 0.5 and held["share"] > 0.0
     assert np.all(np.abs(r["controller.u_cmd"][r.time >= 0.501]) <= 0.001)
     assert np.max(np.abs(r["controller.u_cmd"][r.time < 0.5])) > 0.001
+
+
+def test_an_fmu_of_ones_own_named_or_misspelt_is_told_where_it_is(fmu_dir, tmp_path):
+    """fmu = "Mine" with Mine.fmu beside the scenario: the line to write; a misspelt path:
+    where it was looked for and the .fmu file of that folder meant."""
+    import shutil
+    from orchestrator.api import System
+    shutil.copy(fmu_dir / "IdealActuator.fmu", tmp_path / "Mine.fmu")
+    text = open(load_scenario("sdof-paper").source).read().split("# Expectations")[0]
+    for spec, said in (("Mine", f"{tmp_path / 'Mine.fmu'} is beside the scenario: write fmu = \"Mine.fmu\""),
+                       ("Mein.fmu", f"FMU file '{tmp_path / 'Mein.fmu'}' does not exist; did you mean "
+                                    f"'{tmp_path / 'Mine.fmu'}'?")):
+        path = tmp_path / "s.toml"
+        path.write_text(text.replace('fmu = "IdealActuator"', f'fmu = "{spec}"'))
+        with pytest.raises(InputError) as err:
+            System(load_scenario(str(path)))
+        assert said in str(err.value), spec

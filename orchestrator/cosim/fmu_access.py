@@ -282,12 +282,26 @@ def _no_binary(path, names: set, binary: str, identifier: str) -> str:
     return f"{str(path)!r} has no binary for this platform ({binary}); it has: {', '.join(platforms) or 'none'}"
 
 
+def _missing_hint(path: Path) -> str:
+    """Where a missing FMU was looked for (a relative path: in full) and the closest .fmu file
+    of that folder."""
+    import difflib
+    folder = path.parent
+    said = f" (looked for {path.absolute()})" if not path.is_absolute() else ""
+    try:
+        here = sorted(p.name for p in folder.iterdir() if p.suffix.lower() == ".fmu") if folder.is_dir() else []
+    except OSError:
+        here = []
+    near = difflib.get_close_matches(path.name, here, n=1, cutoff=0.6)
+    return said + (f"; did you mean '{folder / near[0]}'?" if near else "")
+
+
 def open_fmu(path, where: str | None = None) -> LoadedFmu:
     """Check and extract an FMU; raise InputError naming what is wrong with it."""
     path = Path(path)
     where = where or str(path)
     if not path.is_file():
-        raise InputError(f"FMU file {str(path)!r} does not exist", where)
+        raise InputError(f"FMU file {str(path)!r} does not exist{_missing_hint(path)}", where)
     if not zipfile.is_zipfile(path):
         raise InputError(f"{str(path)!r} is not an FMU (not a zip archive)", where)
     try:

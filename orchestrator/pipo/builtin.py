@@ -45,6 +45,10 @@ def fmu_resolver(build: bool = True, log=None):
             plant = re.fullmatch(r"Plant(\d+)DOF", spec)
             hint = f" (a plant has 1 to {builder.MAX_DOFS} floors: Plant1DOF to Plant{builder.MAX_DOFS}DOF)" if plant \
                 else closest(spec, known)
+            beside = Path(base_dir) / f"{spec}.fmu"
+            if beside.is_file():            # the user's own FMU, named without its file's suffix
+                raise InputError(f"fmu = '{spec}' is neither a built FMU nor a path to a .fmu file; {beside} is "
+                                 f"beside the scenario: write fmu = \"{spec}.fmu\"")
             raise InputError(f"fmu = '{spec}' is neither a built FMU{hint} nor a path to a .fmu file")
         out = fmu_dir()
         if build:
