@@ -380,8 +380,11 @@ def test_servo_sweep_names_the_delayed_theory_and_draws_only_what_it_has(fmu_dir
     assert {r["theory_model"] for r in rows} == {"delayed"} and all(r["theory_damping"] for r in rows)
     md = (tmp_path / "sweep.md").read_text()
     assert md.count(" (d) |") == 4 and "(d): the verdict of the continuous loop with a transport delay" in md
-    labels = figures["damping_vs_delay.png"].axes[0].get_legend_handles_labels()[1]
+    handles, labels = figures["damping_vs_delay.png"].axes[0].get_legend_handles_labels()
     assert labels and not any("sampled" in label for label in labels)
+    # one series per omega1, each over the two delays: no line joins the two omega1 values
+    assert {label.split(" (")[0] for label in labels} == {"controller.omega1 = 19", "controller.omega1 = 20.1"}
+    assert all(len(h.get_xdata()) == 2 for h in handles)
     ax = figures["stability_map.png"].axes[0]
     assert ax.get_xlabel() == "controller.omega1 (rad/s)" and ax.get_ylabel() == "delay(controller.x) (ms)"
     progress = capsys.readouterr().err

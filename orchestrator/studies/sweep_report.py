@@ -5,8 +5,9 @@
   "unstable") / the verdict's for the loop as scheduled, marked by the model it came from:
   none for the sampled loop (``sampled.py``), "(d)" for the continuous loop with the run's
   loop delay (``delay.py``; the servo, jitter), "(c)" for the continuous loop.
-- ``damping_vs_delay.png``: least damping against the loop delay, one colour per controller
-  period; the legend lists only what is drawn.
+- ``damping_vs_delay.png``: least damping against the loop delay, one colour per value of
+  the swept axes other than the delays (the controller period as T); the legend lists only
+  what is drawn.
 - ``stability_map.png``: over the first two swept axes, with their units.
 
 Cells and points are found by their point key (exact values), not by rounded numbers.
@@ -118,21 +119,32 @@ def _axis_label(axis, units: dict) -> tuple:
     return (f"{axis.name} ({unit})" if unit else axis.name), 1.0
 
 
+def _series_label(axis, value: str) -> str:
+    if axis.kind == "step" and axis.target == "controller":
+        return f"T = {_num(value) * 1e3:g} ms"
+    return f"{axis.name} = {value}"
+
+
 def _damping_vs_delay(out: Path, spec, rows: list) -> None:
-    period_axis = next((a for a in spec.axes if a.kind == "step" and a.target == "controller"), None)
+    # one series per value of every swept axis but the delays (whose points the loop delay
+    # orders): a line never joins points that differ in anything else
+    series = [a for a in spec.axes if a.kind != "delay" and len(a.values) > 1]
     groups = {}
     for r in rows:
-        groups.setdefault(r.get(period_axis.column) if period_axis else "", []).append(r)
+        groups.setdefault(tuple(r.get(a.column) for a in series), []).append(r)
     fig, ax = new_figure(size=(8, 5))
-    for i, (period, group) in enumerate(sorted(groups.items(), key=lambda kv: _num(kv[0]))):
+    def order(kv):
+        return [(_num(v) if math.isfinite(_num(v)) else math.inf, str(v)) for v in kv[0]]
+    for i, (key, group) in enumerate(sorted(groups.items(), key=order)):
         group = sorted(group, key=lambda r: _num(r["loop_delay_s"]))
         d = [_num(r["loop_delay_s"]) * 1e3 for r in group]
-        label = f"T = {_num(period) * 1e3:g} ms" if period_axis else "co-simulation"
+        label = ", ".join(_series_label(a, v) for a, v in zip(series, key))
         for column, style, what in (("modal_damping", "o", "co-sim, modal fit"), ("sampled_damping", "-", "sampled theory"),
                                     ("theory_delay_damping", ":", "continuous theory, delay = loop delay")):
             y = [_num(r[column]) for r in group]
             if any(math.isfinite(v) for v in y):          # the legend lists only what is drawn
-                ax.plot(d, y, style, color=f"C{i}", lw=1 if style == ":" else 1.5, label=f"{label} ({what})")
+                ax.plot(d, y, style, color=f"C{i % 10}", lw=1 if style == ":" else 1.5,
+                        label=f"{label} ({what})" if label else what)
     ax.set_xlabel("loop delay (ms)")
     ax.set_ylabel("least damping ratio (-)")
     ax.set_title(f"sweep of {Path(spec.scenario).stem}")
