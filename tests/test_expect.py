@@ -726,3 +726,36 @@ def test_one_golden_two_scenarios_would_write_is_refused_before_anything_runs(fm
     err = capsys.readouterr()
     assert "[1/2]" not in err.out and not (tmp_path / "shared.csv").exists()
     assert f"{(tmp_path / 'shared.csv').resolve()}: the golden of {a} and of {b}: --update-golden would write it" in err.err
+
+
+def test_the_junit_report_holds_what_did_not_run(fmu_dir, tmp_path, capsys, monkeypatch):
+    """CI uploads the report whatever happened: an interrupt leaves the expectations not run
+    as skipped (they were absent: a green partial report), and refused input is one error
+    naming every problem (no report was written)."""
+    from orchestrator.studies import scenario_tests
+    a = write(tmp_path / "a.toml", '[[expect]]\nname = "decays"\nwhat = "stable"\nequals = true\n')
+    b = write(tmp_path / "b.toml", '[[expect]]\nname = "one"\nwhat = "stable"\nequals = true\n'
+                                   '[[expect]]\nname = "two"\nwhat = "peak(plant.x1)"\nmax = 1\n')
+    real = scenario_tests.run_target
+
+    def stopped(source, *args):
+        if str(source) == str(b):
+            raise KeyboardInterrupt
+        return real(source, *args)
+    monkeypatch.setattr(scenario_tests, "run_target", stopped)
+    report = tmp_path / "r.xml"
+    assert main(["test", str(a), str(b), "--workers", "1", "--junit", str(report)]) == 130
+    root = ET.parse(report).getroot()
+    check_junit_schema(root)
+    suites = {s.get("name"): s for s in root}
+    assert suites["b"].get("skipped") == "2" and suites["b"].get("tests") == "2"
+    assert [c.find("skipped").get("message") for c in suites["b"].findall("testcase")] == \
+        ["not run: the test run was interrupted"] * 2
+    assert suites["a"].get("skipped") == "0" and suites["a"].find("testcase").find("skipped") is None
+    bad = tmp_path / "bad.toml"
+    bad.write_text(a.read_text().replace("stop_time = 1.0", "stop_tme = 1.0"))
+    assert main(["test", str(bad), "--junit", str(report)]) == 2
+    root = ET.parse(report).getroot()
+    check_junit_schema(root)
+    (case,) = root.iter("testcase")
+    assert "unknown key 'stop_tme'" in case.find("error").get("message")

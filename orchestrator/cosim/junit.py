@@ -6,7 +6,7 @@ windyroad/JUnit-Schema, ``JUnit.xsd``): a ``testsuites`` root; each ``testsuite`
 ``hostname``, ``tests``, ``failures``, ``errors``, ``time`` (s) and holds, in this order,
 ``properties``, its ``testcase`` elements and ``system-out``, ``system-err``; a
 ``testcase`` has ``name``, ``classname``, ``time`` and at most one ``failure`` or
-``error`` with a ``type`` and a ``message``.
+``error`` with a ``type`` and a ``message``, or a ``skipped`` with a ``message``.
 """
 from __future__ import annotations
 
@@ -25,6 +25,7 @@ class Case:
     failure: str | None = None       # the message of a failed test
     error: str | None = None         # the message of a test that could not run
     detail: str = ""                 # the element's text
+    skipped: str | None = None       # why a test was not run (an interrupt)
 
 
 @dataclass
@@ -46,12 +47,13 @@ def _token(text: str) -> str:
 def _suite(parent, index: int, suite: Suite, package: str, host: str) -> None:
     failures = sum(1 for c in suite.cases if c.failure is not None and c.error is None)
     errors = sum(1 for c in suite.cases if c.error is not None)
+    skipped = sum(1 for c in suite.cases if c.skipped is not None and c.error is None and c.failure is None)
     stamp = (suite.timestamp or _dt.datetime.now()).replace(microsecond=0, tzinfo=None)
     el = ET.SubElement(parent, "testsuite", {
         "package": _token(package), "id": str(index), "name": _token(suite.name),
         "timestamp": stamp.isoformat(timespec="seconds"), "hostname": host,
         "tests": str(len(suite.cases)), "failures": str(failures), "errors": str(errors),
-        "skipped": "0", "time": f"{suite.time_s:.3f}"})
+        "skipped": str(skipped), "time": f"{suite.time_s:.3f}"})
     props = ET.SubElement(el, "properties")
     for key, value in suite.properties.items():
         ET.SubElement(props, "property", {"name": _token(key), "value": str(value)})
@@ -63,6 +65,8 @@ def _suite(parent, index: int, suite: Suite, package: str, host: str) -> None:
         elif case.failure is not None:
             ET.SubElement(tc, "failure", {"type": "expectation", "message": case.failure}).text = \
                 case.detail or case.failure
+        elif case.skipped is not None:
+            ET.SubElement(tc, "skipped", {"message": case.skipped})
     ET.SubElement(el, "system-out").text = suite.out
     ET.SubElement(el, "system-err").text = suite.err
 

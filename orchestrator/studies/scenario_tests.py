@@ -210,8 +210,14 @@ class Report:
 
 def run_tests(paths, workers: int | None = None, update_golden: bool = False, junit=None, log=print) -> Report:
     """Run and assess every target; an interrupt stops the runs and reports those finished."""
-    found, unread = find_targets(paths, log)
-    targets = check_targets(found, update_golden, unread)
+    try:
+        found, unread = find_targets(paths, log)
+        targets = check_targets(found, update_golden, unread)
+    except InputError as exc:       # CI still finds a report: one error naming every problem
+        if junit:
+            write_junit(junit, [Suite("pipo-cosim test", [Case("the scenarios tested", "pipo-cosim", error=str(exc),
+                                                                detail="\n".join(exc.problems))])])
+        raise
     fmus = str(fmu_dir())
     done: dict = {}
     workers = min(workers or os.cpu_count() or 1, len(targets))
@@ -236,7 +242,10 @@ def run_tests(paths, workers: int | None = None, update_golden: bool = False, ju
         interrupted = True
     outcomes = [_named(done[t.source], targets) for t in targets if t.source in done]
     if junit:
-        write_junit(junit, junit_suites(outcomes))
+        unrun = [Suite(t.name, [Case(e.name, f"pipo-cosim.{t.name}", skipped="not run: the test run was interrupted")
+                                for e in t.expectations], properties={"source": t.source, "status": "not run"})
+                 for t in targets if t.source not in done]
+        write_junit(junit, junit_suites(outcomes) + unrun)
     return Report(outcomes, interrupted)
 
 
