@@ -199,9 +199,15 @@ def test_an_actuator_swapped_in_is_told_what_does_not_fit(fmu_paths, fmu_dir, tm
                  "--out", str(tmp_path / "v")]) == 0
     unmodelled = ("warning: instances.actuator: the linear analysis has no model of VendorServo (only of "
                   "ServoActuator and IdealActuator): the theory and its verdict take it as ideal (u = u_cmd)")
-    assert unmodelled in capsys.readouterr().err
+    said = capsys.readouterr()
+    assert unmodelled in said.err
+    # the verdict's own line says it too (the run's theory line, the analysis's verdict)
+    taken = "actuator: ideal, taken for VendorServo, not modelled"
+    assert next(ln for ln in said.out.splitlines() if ln.startswith("theory ")).count(taken) == 1
     assert main(["analyze", str(tmp_path / "v.toml")]) == 0        # said where the analysis is shown, too
-    assert unmodelled in capsys.readouterr().err
+    said = capsys.readouterr()
+    assert unmodelled in said.err
+    assert taken in next(ln for ln in said.out.splitlines() if ln.startswith("verdict: "))
 
     def in_mm(text):
         at = text.index("<Real", text.index('name="u_cmd"'))

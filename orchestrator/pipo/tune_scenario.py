@@ -25,7 +25,7 @@ from ..cosim.results import atomic_text
 from ..cosim.scenario import scenario_document, to_toml
 from .builtin import is_fmu_path
 from .measures import targeted_modes_damping
-from .roles import find_roles, plant_dofs
+from .roles import find_roles, plant_dofs, unmodelled_actuator
 from .theory import loop_parts
 from .tune import Evaluator, parse_bounds, tune
 from .verdict import scheduled_verdict
@@ -165,4 +165,9 @@ def tune_command(system, constraints, write: Path | None = None, co_simulate: bo
         with tempfile.TemporaryDirectory(prefix="pipo-tune-") as tmp:
             path = write_tuned(Path(tmp) / f"{system.scn.name}-tuned.toml", system, tuning)
             confirmation = confirm(path, tuning.tuned.least_targeted)
-    return report_lines(tuning, constraints, confirmation), (Path(write) if write else None)
+    lines = report_lines(tuning, constraints, confirmation)
+    foreign = unmodelled_actuator(system.scn, system.loaded)
+    if confirmation and not confirmation["agrees"] and foreign:
+        lines.append(f"  the theory the design rests on takes {foreign} as an ideal actuator (it has no model of it); "
+                     "the co-simulation runs its dynamics: the likely cause of the difference")
+    return lines, (Path(write) if write else None)

@@ -259,8 +259,9 @@ def format_verdict(rep: dict) -> list:
     measure = (f"spectral radius {radius_text(v['spectral_radius'])}" if "spectral_radius" in v else
                f"{v['unstable_roots']} root(s) in the right half plane" if "unstable_roots" in v else
                f"largest real part {v['max_real_part']:.4g} 1/s")
+    taken = f"; actuator: {rep['actuator']}" if "not modelled" in (rep.get("actuator") or "") else ""
     lines = [f"verdict: {'STABLE' if v['stable'] else 'UNSTABLE'} for the loop as scheduled ({v['model']} model: "
-             f"{v['reason']}); {measure}"]
+             f"{v['reason']}{taken}); {measure}"]
     if v.get("roots_not_followed"):
         lines.append(f"  its roots not followed, so no damping ({v['roots_not_followed']}); the root count is "
                      "exact at any delay")
@@ -338,6 +339,8 @@ def theory_lines(rep: dict) -> list:
                       f"{ma * 1e3:.4g} ms)")
     if "latency_s" in v:
         where += f", T = {v['period_s'] * 1e3:.4g} ms, latency {latency_text(v)}"
+    if "not modelled" in (rep.get("actuator") or ""):        # the verdict too takes it as ideal
+        where += f"; actuator: {rep['actuator']}"
     modes = _roots_text(v["modes"]) or ("roots not followed to this delay" if v.get("roots_not_followed") else "no modes")
     lines = [f"theory         {modes}  (loop as scheduled: {where}; "
              f"{'stable' if v['stable'] else 'UNSTABLE'})"]
