@@ -631,6 +631,14 @@ def _print_run(args, scn, s: dict, out: Path, note, report: list, failed) -> Non
     if s["status"] == "crashed":
         print(f"pipo-cosim: error: {s['error']}", file=sys.stderr)
     print(f"status         {s['status']}" + (f": {s['error']}" if s.get("error") else ""))
+    said = s.get("fmu_messages")
+    if said and args.verbose:          # the FMU's messages in full: a traceback of its own code
+        print(f"messages of '{said['instance']}':", file=sys.stderr)
+        for message in said["messages"]:
+            print(textwrap.indent(message.rstrip(), "  "), file=sys.stderr)
+    elif said and any("\n" in m for m in said["messages"]):
+        print(f"               (the FMU's messages in full, its traceback: --verbose, or summary.json "
+              f"\"fmu_messages\")")
     if "damping_ratio" in s:
         _print_pipo_summary(s, scn)
     else:

@@ -333,6 +333,12 @@ def test_faulty_fmu_stops_the_run_cleanly(fmu_dir, faulty_fmu, tmp_path, mode, s
     assert "stable         " + ("False" if status == "diverged" else "not judged (") in out
     for w in words:
         assert w in summary["error"]
+    if status == "failed":          # the FMU's own traceback kept whole, shown with --verbose
+        assert summary["fmu_messages"]["instance"] == "actuator"
+        assert "Traceback (most recent call last)" in "\n".join(summary["fmu_messages"]["messages"])
+        assert "its traceback: --verbose" in out
+        rc, _, err = cli("run", scn, "--out", tmp_path / "o", "--verbose")
+        assert rc == 1 and "messages of 'actuator':" in err and "RuntimeError: injected fault" in err
     rows = (tmp_path / "o" / "results.csv").read_text().strip().splitlines()
     assert 400 < len(rows) < 520               # everything recorded before the fault is kept
     assert (tmp_path / "o" / "plot.png").is_file()

@@ -183,6 +183,8 @@ def run(system, progress=None, tee=None, storage=None) -> Run:
             extra["terminated_by"] = {"instance": exc.instance, "time": exc.time}
         except PipoError as exc:
             status, error = "failed", str(exc)
+            if isinstance(exc, FmuCallError) and exc.messages:     # the FMU's words in full (a traceback)
+                extra["fmu_messages"] = {"instance": exc.instance, "messages": exc.messages}
         if status in ("interrupted", "terminated", "failed") and stepper is not None:
             _record_stop(stepper)
     finally:
