@@ -179,7 +179,7 @@ def test_tolerances_and_arguments_take_their_units_too(tmp_path):
     assert [o["value"] for o in outs[0]] == [o["value"] for o in outs[1]]
     assert [o["passed"] for o in outs[0]] == [o["passed"] for o in outs[1]] == [True, True, True, True, True]
     assert outs[0][0]["bound"] == "2 mm (= 0.002 m) +- 5e-07 m"
-    assert outs[0][1]["bound"] == "0.002 +- 2e-07 m"                  # 0.01 % of 0.002 m: the % taken
+    assert outs[0][1]["bound"] == "0.002 m +- 2e-07 m"                  # 0.01 % of 0.002 m: the % taken
     assert outs[0][2]["bound"] == "<= 2.1 mm (= 0.0021 m)"
 
 
@@ -512,7 +512,7 @@ max = 1
     report = tmp_path / "report.xml"
     assert main(["test", str(tmp_path / "cases"), "--workers", "2", "--junit", str(report)]) == 1
     out = capsys.readouterr().out
-    assert re.search(r"stroke\s+stroke\s+0\.00\d+ m\s+<= 0\.001\s+FAIL", out)      # the signal's unit (Actuator: m)
+    assert re.search(r"stroke\s+stroke\s+0\.00\d+ m\s+<= 0\.001 m\s+FAIL", out)      # the signal's unit (Actuator: m)
     assert re.search(r"ok\s+decays\s+true\s+== true\s+pass", out)
     assert "FAIL stroke: stroke: peak(actuator.u) = 0.00" in out and " m is above" in out and "is above the maximum 0.001" in out
     root = ET.parse(report).getroot()
@@ -521,7 +521,7 @@ max = 1
     assert set(suites) == {"ok", "stroke"}
     assert suites["ok"].get("failures") == "0" and suites["stroke"].get("failures") == "1"
     failure = suites["stroke"].find("testcase[@name='stroke']/failure")
-    assert "is above the maximum 0.001" in failure.get("message") and "bound <= 0.001" in failure.text
+    assert "is above the maximum 0.001" in failure.get("message") and "bound <= 0.001 m" in failure.text
     assert suites["stroke"].find("testcase[@name='settling_time(plant.x1, 0.5)']/failure") is None
 
 

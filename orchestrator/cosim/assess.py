@@ -275,15 +275,15 @@ def _with_unit(value: float, unit: str | None, digits: int = 6) -> str:
 
 
 def _operand(bound, measures, view, unit: str | None):
-    """(number, text) of a bound: a number as given, a quantity in the measure's ``unit``,
-    or a measure's value on this run."""
+    """(number, text) of a bound: a number as given (said in the measure's ``unit``, which it
+    is taken in), a quantity in the measure's ``unit``, or a measure's value on this run."""
     if isinstance(bound, Call):
         v = _value(bound, measures, view)
         return v, f"{bound} (= {_with_unit(v, unit)})"
     if isinstance(bound, Quantity):
         v = _in(bound, unit)
         return v, str(bound) if bound.unit == unit else f"{bound} (= {_with_unit(v, unit)})"
-    return bound, f"{bound:g}"
+    return bound, f"{bound:g}" + (f" {unit}" if unit and unit not in DIMENSIONLESS else "")   # taken in its unit
 
 
 def _in(q: Quantity, unit: str | None) -> float:
