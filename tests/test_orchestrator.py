@@ -236,3 +236,15 @@ def test_an_fmu_of_ones_own_named_or_misspelt_is_told_where_it_is(fmu_dir, tmp_p
         with pytest.raises(InputError) as err:
             System(load_scenario(str(path)))
         assert said in str(err.value), spec
+
+
+def test_a_connected_input_given_a_value_is_refused(fmu_dir):
+    """--set actuator.u_cmd=1 mm: the connection from the controller sets it before every
+    step, so the value would never be used (an event doing the same is refused too); an
+    unconnected input (a constant force on the floor) is taken."""
+    from orchestrator.api import System
+    with pytest.raises(InputError) as err:
+        System(load_scenario("sdof-paper", set={"actuator.u_cmd": 1e-3}))
+    assert "'actuator.u_cmd' is a connected input: the connection sets it before every step" in str(err.value)
+    with System(load_scenario("sdof-paper", set={"plant.d1": 1e-3})):
+        pass

@@ -154,12 +154,17 @@ def _parameter_problems(scn: Scenario, loaded: dict, texts: bool = True) -> list
     instance missing from ``loaded`` is left out, and so is the type of a text value where
     ``texts`` is false (a study's check that did not run may read it: "mode:1")."""
     problems = []
+    fed = {c.dst for c in scn.connections}
     for name, inst in scn.instances.items():
         if name not in loaded:
             continue
         variables = loaded[name].variables
         for pname, value in inst.parameters.items():
             w = f"instances.{name}.parameters.{pname}"
+            if f"{name}.{pname}" in fed and pname in variables and variables[pname].causality == "input":
+                problems.append(f"{w}: '{name}.{pname}' is a connected input: the connection sets it before every "
+                                "step, the first included, so a value given here would never be used")
+                continue
             if pname not in variables:
                 problems.append(f"{w}: '{name}' ({loaded[name].md.modelName}) has no parameter '{pname}'"
                                 f"{closest(pname, [n for n, v in variables.items() if v.causality in ('parameter', 'input')])}")
