@@ -627,3 +627,13 @@ def test_a_cache_folder_with_unusual_characters_runs(fmu_dir, tmp_path):
     assert resource_uri(plain) == (plain / "resources").as_uri()            # another tool's FMU: RFC 3986
     (plain / "resources" / "slavemodule.txt").write_text("m")
     assert resource_uri(plain) == "file://" + str(plain / "resources")
+
+
+def test_a_port_hint_never_names_an_output_already_feeding_the_instance():
+    """The only other output feeds the same instance already: no 'did you mean' it, the
+    outputs there are (none) instead."""
+    from types import SimpleNamespace as V
+    from orchestrator.cosim.system import _port_hint
+    variables = {"u": V(causality="output"), "u_cmd": V(causality="input")}
+    assert _port_hint("du", variables, ("output",), {"u"}) == " (its other outputs: none)"
+    assert _port_hint("du", variables, ("output",), set()) == " (did you mean 'u'?)"

@@ -142,10 +142,10 @@ def _port_hint(var: str, variables: dict, causalities, taken: set) -> str:
     fitting = [n for n, u in variables.items() if u.causality in causalities]
     others = [n for n in fitting if n not in taken]
     hint = closest(var, others)
-    if hint or not others or len(others) > 8 or not taken:
+    if hint or not taken or (others and len(others) > 8):
         return hint or closest(var, fitting or variables)
     kind = {("output",): "outputs", ("input",): "inputs"}.get(tuple(causalities), "ports")
-    return f" (its other {kind}: {', '.join(others)})"
+    return f" (its other {kind}: {', '.join(others) or 'none'})"
 
 
 def _parameter_problems(scn: Scenario, loaded: dict, texts: bool = True) -> list:
