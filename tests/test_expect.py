@@ -759,3 +759,15 @@ def test_the_junit_report_holds_what_did_not_run(fmu_dir, tmp_path, capsys, monk
     check_junit_schema(root)
     (case,) = root.iter("testcase")
     assert "unknown key 'stop_tme'" in case.find("error").get("message")
+
+
+def test_a_golden_passed_against_other_fmus_is_noted_in_the_report():
+    """A golden made from other FMUs that still matches passes, and the report says so (the
+    table and the JUnit showed only "pass")."""
+    from orchestrator.studies.scenario_tests import failures, junit_suites
+    note = "the golden was made from other FMUs: plant (Plant1DOF); 16 signals within tolerance"
+    o = {"name": "s", "source": "s.toml", "status": "complete", "wall_time_s": 0.1, "goldens": [], "expected": ["g"],
+         "expectations": [{"name": "g", "passed": True, "message": note, "bound": "matches g.csv", "value": None},
+                          {"name": "h", "passed": True, "message": "stable = true", "bound": "== true", "value": True}]}
+    assert failures([o]) == [f"NOTE s: g: {note}"]
+    assert junit_suites([o])[0].out == f"status complete\ng: {note}"

@@ -98,6 +98,9 @@ def read_golden(path) -> Golden:
     return Golden(data[:, 0], {n: data[:, j] for j, n in enumerate(header[1:], start=1)}, scenario, fmus)
 
 
+ORIGIN_NOTE = "the golden was made from "      # how a comparison says, first, that its golden came from elsewhere
+
+
 def provenance_notes(golden: Golden, scn, fmu_paths: dict) -> list:
     """Sentences saying where the golden was made from something else than this run."""
     if not golden.scenario and not golden.fmus:
@@ -107,13 +110,13 @@ def provenance_notes(golden: Golden, scn, fmu_paths: dict) -> list:
         name, _, digest = golden.scenario.rpartition(" ")
         mine = scenario_digest(scn)
         if digest != mine:
-            notes.append(f"the golden was made from another scenario ('{name}' {digest[:12]}, this run "
+            notes.append(f"{ORIGIN_NOTE}another scenario ('{name}' {digest[:12]}, this run "
                          f"'{scn.name}' {mine[:12]})")
     current = fmu_digests(scn, fmu_paths)
     changed = [f"{n} ({current[n].partition(' ')[0]})" for n in current
                if n in golden.fmus and golden.fmus[n] != current[n]]
     if changed:
-        notes.append(f"the golden was made from other FMUs: {', '.join(changed)}")
+        notes.append(f"{ORIGIN_NOTE}other FMUs: {', '.join(changed)}")
     return notes
 
 

@@ -21,7 +21,7 @@ from ..cosim import interrupts
 from ..cosim.assess import golden_path, missing_goldens
 from ..cosim.errors import InputError, PipoError
 from ..cosim.expectations import Bound, uses_reference
-from ..cosim.golden import write_golden
+from ..cosim.golden import ORIGIN_NOTE, write_golden
 from ..cosim.junit import Case, Suite, write_junit
 from ..cosim.scenario import parse_toml
 from ..pipo.builtin import builtin_names, fmu_dir, scenario_source
@@ -290,12 +290,15 @@ def table(outcomes) -> str:
 
 
 def failures(outcomes) -> list:
-    """One line per failed expectation or scenario that did not run."""
+    """One line per failed expectation or scenario that did not run, and a note for a golden
+    comparison that passed against a golden made from another scenario or other FMUs."""
     out = []
     for o in outcomes:
         if not o["expectations"]:
             out.append(f"ERROR {o['name']}: {o.get('error')}")
         out += [f"FAIL {o['name']}: {e['name']}: {e['message']}" for e in o["expectations"] if not e["passed"]]
+        out += [f"NOTE {o['name']}: {e['name']}: {e['message']}" for e in o["expectations"]    # passed, said first
+                if e["passed"] and str(e.get("message", "")).startswith(ORIGIN_NOTE)]
     return out
 
 
@@ -313,6 +316,9 @@ def junit_suites(outcomes) -> list:
         stamp = _dt.datetime.fromisoformat(o["started"]) if o.get("started") else None
         suites.append(Suite(o["name"], cases, o["wall_time_s"], stamp,
                             {"source": o["source"], "status": o["status"]},
-                            out=f"status {o['status']}" + (f"; rewrote {', '.join(o['goldens'])}" if o["goldens"] else ""),
+                            out="\n".join([f"status {o['status']}" + (f"; rewrote {', '.join(o['goldens'])}"
+                                                                      if o["goldens"] else "")]
+                                          + [f"{e['name']}: {e['message']}" for e in o["expectations"]
+                                             if e["passed"] and str(e.get("message", "")).startswith(ORIGIN_NOTE)]),
                             err=o.get("error") or ""))
     return suites
