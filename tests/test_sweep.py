@@ -704,3 +704,13 @@ def test_a_sweep_files_unknown_key_is_said_with_a_scenario_or_command_line_that_
     assert capsys.readouterr().err.strip().splitlines()[-1] == (
         f"pipo-cosim: error: {sweep_file} and the command line: 2 problems: {sweep_file}: unknown key 'stoptime' "
         "(did you mean 'stop_time'?); --grid 'bogus': expected AXIS=VALUES")
+
+
+def test_a_sweep_resumed_with_its_axes_in_another_order_is_told_so():
+    """The same --grid axes typed in the other order: said as such, not as a list of columns."""
+    from orchestrator.studies.sweep_table import _columns_differ, columns
+    g1, delay = parse_axis("controller.g1", "0.1,0.2", "x"), parse_axis("delay(controller.x)", "0,0.01", "x")
+    assert _columns_differ(columns([g1, delay]), [delay, g1]) == (
+        "its axes are the same in another order (controller.g1, delay(controller.x); this sweep's: "
+        "delay(controller.x), controller.g1)")
+    assert _columns_differ(columns([g1]), [delay]).startswith("its columns are point, controller.g1")

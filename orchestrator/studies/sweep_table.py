@@ -113,6 +113,16 @@ def _rotate(out: Path) -> str:
     return f"the earlier sweep in {out} is kept as sweep.{n}.csv (and its json, md and figures)"
 
 
+def _columns_differ(header: list, axes) -> str:
+    """How a folder's sweep.csv columns differ from this sweep's: the same axes in another
+    order (said so), or others."""
+    names = [a.column for a in axes]
+    if sorted(header) == sorted(columns(axes)):
+        return (f"its axes are the same in another order ({', '.join(c for c in header if c in names)}; this "
+                f"sweep's: {', '.join(names)})")
+    return f"its columns are {', '.join(header)}"
+
+
 def open_table(out: Path, spec, doc: dict, points: int, force_new: bool = False, log=None) -> "Table":
     """The table of ``spec`` in ``out``, resumed when it holds the same sweep."""
     csv_path, json_path = out / "sweep.csv", out / "sweep.json"
@@ -126,7 +136,7 @@ def open_table(out: Path, spec, doc: dict, points: int, force_new: bool = False,
             header = next(csv.reader(fh), [])
         differs = _differences(old, ident)
         if header != columns(spec.axes):
-            differs.append(f"its columns are {', '.join(header)}")
+            differs.append(_columns_differ(header, spec.axes))
         if differs:
             if not force_new:
                 raise InputError(f"{out} holds another sweep: {'; '.join(differs)}; rerun with --force-new to keep "
