@@ -130,12 +130,16 @@ def test_a_step_the_standard_forbids_fails_the_instance_with_its_reason(tmp_path
              "step -1 ms": lambda s: s.do_step(0.0, -1e-3),
              "after terminate": lambda s: (s.terminate(), s.do_step(0.0, 1e-3)),
              "fixed m1": lambda s: s.set_real([0], [4.0]), "output x1": lambda s: s.set_real([10], [0.5]),
-             "Integer of a Real": lambda s: s.get_integer([0]), "FMU state": lambda s: s._get_fmu_state()}
+             "Integer of a Real": lambda s: s.get_integer([0]), "FMU state": lambda s: s._get_fmu_state(),
+             "state from bytes": lambda s: s._set_fmu_state(s._fmu_state_from_bytes(b"not json")),
+             "Integer 9999": lambda s: s.get_integer([9999])}
     reasons = {"step 0": "communication step size 0.0 s: it must be > 0", "step NaN": "step size nan s",
                "step -1 ms": "step size -0.001 s", "after terminate": "fmi2DoStep after fmi2Terminate",
                "fixed m1": "'m1' is a fixed parameter, set only before initialisation ends",
                "output x1": "'x1' is an output", "Integer of a Real": "fmi2GetInteger of value references [0]",
-               "FMU state": "does not declare canGetAndSetFMUstate"}
+               "FMU state": "does not declare canGetAndSetFMUstate",
+               "state from bytes": "fmi2SetFMUstate: this FMU does not declare canGetAndSetFMUstate",
+               "Integer 9999": "value reference 9999 is not an Integer variable of this FMU"}
     for name, call in cases.items():
         slave = started()
         call(slave)

@@ -151,21 +151,30 @@ def test_an_actuator_outside_the_loop_is_run_as_given(fmu_dir, tmp_path):
 
 
 def test_what_drives_the_plant_in_a_loop_meets_the_actuator_contract(fmu_dir, tmp_path):
-    """In sdof-paper, the Excitation FMU in the actuator's place (no u_cmd, no u or du): refused,
-    naming what it lacks and what it has; the theory would otherwise take it for an ideal
-    actuator without a word."""
+    """In sdof-paper, a second PIPOController in the actuator's place, fed by the controller
+    (no u_cmd input, no u or du outputs): refused, naming what it lacks and what it has (the
+    theory would take it for an ideal actuator without a word). An Excitation driving the
+    plant while the controller only reads it is no loop: run as given."""
     from orchestrator.api import System
     text = open(load_scenario("sdof-paper").source).read().split("# Expectations")[0]
     path = tmp_path / "driver.toml"
-    path.write_text(text.replace('fmu = "IdealActuator"', 'fmu = "Excitation"').replace(
-        'to = "actuator.u_cmd"', 'to = "plant.d1"').replace('to = "actuator.du_cmd"', 'to = "controller.enable"')
-        .replace('from = "actuator.u"', 'from = "actuator.y"').replace('from = "actuator.du"', 'from = "actuator.dy"'))
+    path.write_text(text.replace('fmu = "IdealActuator"', 'fmu = "PIPOController"').replace(
+        'to = "actuator.u_cmd"', 'to = "actuator.x"').replace('to = "actuator.du_cmd"', 'to = "plant.d1"')
+        .replace('from = "actuator.u"', 'from = "actuator.u_cmd"').replace('from = "actuator.du"', 'from = "actuator.du_cmd"'))
     with pytest.raises(InputError) as err:
         System(load_scenario(str(path)))
-    text = str(err.value)
-    assert "instances.actuator: 'actuator' (Excitation) drives 'plant.u' but does not meet the actuator contract" in text
-    assert "no Real input 'u_cmd' (m; its Real inputs: none)" in text
-    assert "no Real output 'u' (m; its Real outputs: dy, y)" in text and "no Real output 'du' (m/s;" in text
+    said = str(err.value)
+    assert "instances.actuator: 'actuator' (PIPOController) drives 'plant.u' but does not meet the actuator contract" \
+        in said
+    assert "no Real input 'u_cmd' (m; its Real inputs: x)" in said
+    assert "no Real output 'u' (m; its Real outputs: du_cmd, u_cmd, u_mode1" in said and "no Real output 'du'" in said
+    shaker = tmp_path / "shaker.toml"
+    shaker.write_text(text.replace('fmu = "IdealActuator"', 'fmu = "Excitation"').replace(
+        '[[connections]]\nfrom = "controller.u_cmd"\nto = "actuator.u_cmd"\n', "").replace(
+        '[[connections]]\nfrom = "controller.du_cmd"\nto = "actuator.du_cmd"\n', "")
+        .replace('from = "actuator.u"', 'from = "actuator.y"').replace('from = "actuator.du"', 'from = "actuator.dy"'))
+    with System(load_scenario(str(shaker))):
+        pass
 
 
 def test_a_plant_whose_du_is_not_connected_is_modelled_so_by_the_sampled_loop(fmu_dir, tmp_path):
@@ -248,3 +257,25 @@ def test_a_connected_input_given_a_value_is_refused(fmu_dir):
     assert "'actuator.u_cmd' is a connected input: the connection sets it before every step" in str(err.value)
     with System(load_scenario("sdof-paper", set={"plant.d1": 1e-3})):
         pass
+
+
+def test_a_servo_sub_step_too_short_for_its_step_is_refused_before_the_run(fmu_dir):
+    """internal_step = 1e-10 s at the servo's 0.1 ms step is 1e6 sub-steps a step: refused
+    with the other parameters' problems, before anything steps (it failed at t = 0)."""
+    from orchestrator.api import System
+    with pytest.raises(InputError) as err:
+        System(load_scenario("sdof-servo", set={"actuator.internal_step": 1e-10}))
+    assert "internal_step = 1e-10 s makes 1000000 sub-steps of a communication step of 0.0001 s" in str(err.value)
+
+
+def test_a_window_shorter_than_the_loops_slowest_mode_is_not_judged(fmu_dir):
+    """g1 = 0.9 brings a loop mode down to 0.73 Hz (below the chain's 3.2 Hz): 1.2 s of it
+    is not judged (it was 'does not decay'); a run an FMU ends early is judged on what it
+    recorded (summary._decays took only complete runs)."""
+    from orchestrator.pipo.summary import _decays
+    s = simulate(load_scenario("sdof-paper", set={"controller.g1": 0.9}, stop_time=1.2)).summary
+    assert s["stable"] is None and "(1.38 s at 0.726 Hz)" in s["stable_not_judged"]
+    t = np.linspace(0.0, 6.0, 6001)
+    x = np.exp(-0.5 * t) * np.cos(2 * np.pi * 3.2 * t)
+    assert _decays("terminated", t, x, 0.0, {}) and _decays("complete", t, x, 0.0, {})
+    assert not _decays("failed", t, x, 0.0, {})

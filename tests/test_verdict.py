@@ -296,3 +296,22 @@ def test_past_the_roots_reach_nothing_borrows_the_delay_free_loops_numbers(fmu_d
     assert "no damping to tune for" in capsys.readouterr().err
     assert main(["frequency", "sdof-paper", "--delay", "controller.x=5", "--out", str(tmp_path / "f")]) == 0
     assert (tmp_path / "f" / "rootlocus.png").is_file()
+
+
+def test_the_delayed_model_says_what_it_leaves_out_and_the_plants_own_step_is_named(fmu_dir):
+    """Samples held by a 2 ms actuator and du delayed 30 ms more than u: the delayed model
+    (one transport delay) is the verdict, and says it does not model the two arrivals; a plant
+    stepping 2 ms under a 1 ms controller is named as the reason, not an instance between."""
+    from orchestrator import load_scenario
+    from orchestrator.api import System
+    from orchestrator.pipo.theory import analyze_system
+    scn = load_scenario("sdof-paper", delays={"plant.du": 0.03}, instance_keys={"actuator": {"step_size": 2e-3}})
+    with System(scn) as system:
+        v = analyze_system(system)["verdict"]
+    assert v["model"] == "delayed"
+    assert "the plant's u and du arrive 1.9 ms and 31.9 ms after their x1 sample, which one transport delay for " \
+           "both does not model" in v["reason"]
+    with System(load_scenario("sdof-paper", instance_keys={"plant": {"step_size": 2e-3}})) as system:
+        v = analyze_system(system)["verdict"]
+    assert "controller period 0.001 s is not a whole number of plant steps 0.002 s" in v["reason"]
+    assert "an instance between them" not in v["reason"]

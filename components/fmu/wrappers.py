@@ -92,13 +92,22 @@ def settable(var, running: bool) -> bool:
     return var.causality == "parameter" and not running
 
 
-def _setting_problem(variables, vrs, kind: str, running: bool) -> str | None:
-    """Why a set of ``kind`` variables ``vrs`` is refused (a value reference that is not a
-    ``kind`` variable of this FMU, or one FMI 2.0 does not let a host set now), or None."""
+def _type_problem(variables, vrs, kind: str) -> str | None:
+    """Why value references ``vrs`` are not all ``kind`` variables of this FMU, or None."""
     for vr in vrs:
         if not (isinstance(vr, int) and 0 <= vr < len(variables)) or variables[vr].kind != kind \
                 or not variables[vr].name.isidentifier():
-            return f"value reference {vr} is not a {kind} variable of this FMU"
+            return f"value reference {vr} is not a{'n' if kind[0] in 'AEIOU' else ''} {kind} variable of this FMU"
+    return None
+
+
+def _setting_problem(variables, vrs, kind: str, running: bool) -> str | None:
+    """Why a set of ``kind`` variables ``vrs`` is refused (a value reference that is not a
+    ``kind`` variable of this FMU, or one FMI 2.0 does not let a host set now), or None."""
+    problem = _type_problem(variables, vrs, kind)
+    if problem is not None:
+        return problem
+    for vr in vrs:
         var = variables[vr]
         if not settable(var, running):
             what = (f"a {var.variability} parameter, set only before initialisation ends" if var.causality == "parameter"
@@ -242,11 +251,14 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
         assign(self, values)
 
     def _typed_get(self, kind, vrs):
-        try:
-            return _unguarded(f"get_{kind.lower()}")(self, vrs)
-        except Exception as exc:     # never raised into pythonfmu (module docstring)
-            self.fail(f"{self.instance_name} ({class_name}): fmi2Get{kind} of value references {list(vrs)}: {exc}")
-            return [_DEFAULTS[kind]] * len(vrs)
+        problem = _type_problem(spec.variables, list(vrs), kind)
+        if problem is None:
+            try:
+                return _unguarded(f"get_{kind.lower()}")(self, vrs)
+            except Exception as exc:     # never raised into pythonfmu (module docstring)
+                problem = f"{type(exc).__name__}: {exc}"
+        self.fail(f"{self.instance_name} ({class_name}): fmi2Get{kind} of value references {list(vrs)}: {problem}")
+        return [_DEFAULTS[kind]] * len(vrs)
 
     def _typed_set(self, kind, vrs, values):
         problem = _setting_problem(spec.variables, list(vrs), kind, self.model is not None)
@@ -268,10 +280,17 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
         self.fail(f"{self.instance_name} ({class_name}): fmi2SetFMUstate: this FMU does not declare "
                   "canGetAndSetFMUstate")
 
+    def _fmu_state_to_bytes(state):         # pythonfmu's json would raise on what it cannot write
+        return b"{}"
+
+    def _fmu_state_from_bytes(data):        # nor read: the state, if set, then fails the instance
+        return {}
+
     namespace = dict(
         __init__=__init__, fail=fail, setup_experiment=setup_experiment,
         exit_initialization_mode=exit_initialization_mode, do_step=do_step, terminate=terminate,
         get_real=get_real, set_real=set_real, _get_fmu_state=_get_fmu_state, _set_fmu_state=_set_fmu_state,
+        _fmu_state_to_bytes=staticmethod(_fmu_state_to_bytes), _fmu_state_from_bytes=staticmethod(_fmu_state_from_bytes),
         **{f"get_{kind.lower()}": _typed(_typed_get, kind) for kind in ("Integer", "Boolean", "String")},
         **{f"set_{kind.lower()}": _typed(_typed_set, kind) for kind in ("Integer", "Boolean", "String")},
         description=spec.description, author="pipo-cosim", version=(expected_digest or "dev")[:12],

@@ -64,7 +64,7 @@ def check_model_parameters(scn, loaded: dict) -> list:
         lf = loaded.get(name)
         if lf is None or lf.md.author != OWN_AUTHOR:
             continue
-        for refusal in _refusals(lf, inst.parameters):
+        for refusal in _refusals(lf, inst.parameters, float(inst.step_size)):
             word = re.match(r"(\w+)", refusal)
             key = f"instances.{name}.parameters"
             if word and word.group(1) in lf.variables:
@@ -73,9 +73,11 @@ def check_model_parameters(scn, loaded: dict) -> list:
     return problems
 
 
-def _refusals(lf, params: dict) -> list:
-    """The model's refusals of an FMU's parameters: its spec's ``create`` on their values,
-    an Excitation by ``excitation.validated`` (its file read, its signal not made)."""
+def _refusals(lf, params: dict, step: float | None = None) -> list:
+    """The model's refusals of an FMU's parameters: its spec's ``create`` on their values
+    (and, for a model stepped by a plan per step size, the plan for the instance's ``step``,
+    s: the servo's sub-steps), an Excitation by ``excitation.validated`` (its file read, its
+    signal not made)."""
     from components.fmu.wrappers import spec_for
     try:
         spec = spec_for(lf.md.modelName)
@@ -89,11 +91,11 @@ def _refusals(lf, params: dict) -> list:
     values.update({name: parameter_value(lf, {}, name) for name in stand_ins})
     if not all(type_ok(lf.variables[name].type, value) for name, value in values.items()):
         return []
-    return [r for r in _model_refusals(lf, spec, values)
+    return [r for r in _model_refusals(lf, spec, values, step)
             if not any(re.search(rf"(?<!\w){re.escape(name)}(?!\w)", r) for name in stand_ins)]
 
 
-def _model_refusals(lf, spec, values: dict) -> list:
+def _model_refusals(lf, spec, values: dict, step: float | None = None) -> list:
     """The model's refusals of a complete set of ``values`` of the right types."""
     from components import excitation
     try:
@@ -102,7 +104,9 @@ def _model_refusals(lf, spec, values: dict) -> list:
             present = bool(given.get("file")) and Path(given["file"]).is_file()     # a missing one: resolve_files
             excitation.validated(given, read_file=present)
         else:
-            spec.create(types.SimpleNamespace(experiment_start=0.0, **values))
+            model = spec.create(types.SimpleNamespace(experiment_start=0.0, **values))
+            if step and hasattr(model, "step_function"):
+                model.step_function(step)
     except ParameterError as exc:
         return exc.problems
     except Exception:       # anything else: the FMU's own initialisation reports it, as it always has

@@ -9,8 +9,8 @@ to its run.
 The actuator contract: an actuator FMU has a Real input ``u_cmd`` (m) and Real outputs
 ``u`` (m) and ``du`` (m/s); ``du_cmd`` (m/s) is an optional input. Any FMU meeting it can
 replace ``IdealActuator`` or ``ServoActuator``; its ``u_cmd`` must be connected. In a loop
-(a plant and a controller), what drives the plant's ``u`` is the controller itself or an
-FMU meeting the contract: the theory has no model of anything else there.
+(the controller's outputs reaching what drives the plant's ``u``), that driver is the
+controller itself or an FMU meeting the contract: the theory has no model of anything else.
 """
 from __future__ import annotations
 
@@ -91,7 +91,8 @@ def check_actuators(scn, loaded: dict) -> list:
     connected = {c.dst for c in scn.connections + scn.left_out_connections}
     problems = []
     driver = loaded.get(roles.actuator)
-    if roles.loop and driver is not None and roles.actuator != roles.controller and not _is_actuator(driver):
+    if roles.loop and driver is not None and roles.actuator != roles.controller and not _is_actuator(driver) \
+            and _reaches(scn, roles.controller, roles.actuator):
         problems.append(f"instances.{roles.actuator}: '{roles.actuator}' ({driver.md.modelName}) drives "
                         f"'{roles.plant}.u' but does not meet the actuator contract: {'; '.join(_contract_gaps(driver))}")
         return problems
@@ -100,6 +101,18 @@ def check_actuators(scn, loaded: dict) -> list:
             problems.append(f"instances.{name}: actuator input '{name}.u_cmd' is not connected "
                             "(the actuator contract requires it)")
     return problems
+
+
+def _reaches(scn, src: str, dst: str) -> bool:
+    """Whether instance ``src``'s outputs reach instance ``dst`` through the connections."""
+    reach, todo = {src}, [src]
+    while todo:
+        here = todo.pop()
+        for c in scn.connections + scn.left_out_connections:
+            if c.src_instance == here and c.dst_instance not in reach:
+                reach.add(c.dst_instance)
+                todo.append(c.dst_instance)
+    return dst in reach
 
 
 def _contract_gaps(lf) -> list:

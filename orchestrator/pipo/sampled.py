@@ -145,6 +145,14 @@ def _constant(arrivals: dict, steady: float) -> tuple:
     return (latency if n == len(late) else None), (gaps.pop() if len(gaps) == 1 else None)
 
 
+def period_problem(period: float, plant_step: float) -> str:
+    """Why a controller period (s) is no whole number of plant steps (s), or ""."""
+    n_steps = period / plant_step
+    if abs(n_steps - round(n_steps)) > 1e-9 * n_steps or round(n_steps) < 1:
+        return f"controller period {period} s is not a whole number of plant steps {plant_step} s"
+    return ""
+
+
 @dataclass
 class SampledLoop:
     """Lifted one-period model (see the module docstring). Times in s."""
@@ -165,10 +173,10 @@ class SampledLoop:
         if not (self.ma_window >= 1 and int(self.ma_window) == self.ma_window):
             raise ValueError(f"ma_window = {self.ma_window!r} is not a whole number of samples >= 1 (the controller "
                              "refuses it)")
-        n_steps = self.period / self.plant_step
-        self.n_steps = int(round(n_steps))
-        if abs(n_steps - self.n_steps) > 1e-9 * n_steps or self.n_steps < 1:
-            raise ValueError(f"controller period {self.period} s is not a whole number of plant steps {self.plant_step} s")
+        problem = period_problem(self.period, self.plant_step)
+        if problem:
+            raise ValueError(problem)
+        self.n_steps = int(round(self.period / self.plant_step))
         self.lag_steps = self._whole_steps(self.latency)
         self.lag_periods, self.lag_rest = divmod(self.lag_steps, self.n_steps)     # a, r (of u)
         self.du_fed = self.latency_du is None or math.isfinite(self.latency_du)
@@ -397,14 +405,16 @@ def sampled_loop_and_reason(system) -> tuple:
         return None, f"jitter on {', '.join(jittered)}"
     roles = find_roles(system.scn, system.loaded)
     plant, ctrl = roles.plant, roles.controller
-    period = float(system.scn.instances[ctrl].step_size)
+    period, plant_step = float(system.scn.instances[ctrl].step_size), float(system.scn.instances[plant].step_size)
+    why = period_problem(period, plant_step)
+    if why:
+        return None, why
     latencies, why = _command_latencies(loop_arrivals(system), period)
     if latencies is None:
         return None, why
     try:
-        sl = SampledLoop(model.m, model.k, model.c, model.modes, model.zeta_f, period,
-                         float(system.scn.instances[plant].step_size), *latencies[:1], model.method, model.ma_window,
-                         latencies[1])
+        sl = SampledLoop(model.m, model.k, model.c, model.modes, model.zeta_f, period, plant_step,
+                         *latencies[:1], model.method, model.ma_window, latencies[1])
     except ValueError as exc:
         return None, str(exc)
     if sl.size > MAX_SAMPLED_STATES:
@@ -412,6 +422,18 @@ def sampled_loop_and_reason(system) -> tuple:
                       f"{latency_text(sl.latency_entries())} keeps, above the {MAX_SAMPLED_STATES} whose eigenvalues "
                       "take a fraction of a second")
     return sl, ""
+
+
+def command_skew(system) -> str:
+    """Where the plant's u and du arrive with different latencies on the schedule, what a
+    model with one transport delay for both leaves out (words for its verdict); else ""."""
+    arrivals = loop_arrivals(system)
+    at = arrivals.at if arrivals is not None else {}
+    u, du = at.get("u"), at.get("du")
+    if u is None or du is None or u == du:
+        return ""
+    return (f"the plant's u and du arrive {u * 1e3:.4g} ms and {du * 1e3:.4g} ms after their x1 sample, which "
+            "one transport delay for both does not model")
 
 
 def latency_text(entries: dict) -> str:

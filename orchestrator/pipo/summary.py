@@ -242,7 +242,7 @@ def _window(t, x, start):
 def _bounded(status, t, x, start) -> bool:
     """A forced response is bounded: finite, and the largest |x| over the last quarter of
     the analysis window is at most twice the largest before it."""
-    found = _window(t, x, start) if status == "complete" else None
+    found = _window(t, x, start) if status in JUDGED else None
     if found is None:
         return False
     window, q = found
@@ -269,7 +269,7 @@ def _decays(status, t, x, start, dec) -> bool:
     ``STILL_FALLING`` (a limit cycle, such as a loop held at its command limit, stays
     level), unless it has settled to ``SETTLED`` of the first; and the decrement, where
     defined, is positive."""
-    quarters = _quarters(t, x, start) if status == "complete" else None
+    quarters = _quarters(t, x, start) if status in JUDGED else None
     if quarters is None:
         return False
     first, third, last = quarters
@@ -280,14 +280,15 @@ def _decays(status, t, x, start, dec) -> bool:
 
 
 JUDGED_PERIODS = 3.0    # an analysis window shorter than this many periods of the slowest mode is not judged
+JUDGED = ("complete", "terminated")     # runs whose recorded response is judged (an FMU may end a run early)
 
 
 def not_judged(status: str, t, start: float, slowest_hz: float | None) -> str | None:
     """Why a run's response is not judged to decay or stay bounded (None: it is): the run
     did not end on its own (failed, crashed, interrupted: a diverged run is judged, unstable),
-    or its analysis window is shorter than three periods of the chain's slowest mode, so a
-    quarter of it (``_decays`` compares quarters' envelopes) may hold no peak of |x| (one
-    each half period), or one of a faster mode only."""
+    or its analysis window is shorter than three periods of the slowest mode (``slowest_hz``:
+    of the chain or of the loop), so a quarter of it (``_decays`` compares quarters'
+    envelopes) may hold no peak of |x| (one each half period), or one of a faster mode only."""
     if status == "interrupted":
         return "the run was interrupted"
     if status not in ("complete", "terminated", "diverged"):
@@ -298,22 +299,25 @@ def not_judged(status: str, t, start: float, slowest_hz: float | None) -> str | 
     period = 1.0 / slowest_hz
     if window < JUDGED_PERIODS * period:
         return (f"the analysis window of {window:.3g} s is shorter than three periods of the slowest mode "
-                f"({period:.3g} s at {slowest_hz:.3g} Hz): too short to tell a decay")
+                f"({period:.3g} s at {slowest_hz:.3g} Hz): too short to judge the response")
     return None
 
 
-def _slowest_hz(system, plant) -> float | None:
-    """The lowest natural frequency (Hz) of the plant's chain (eq. 11-12), None without one."""
-    if plant is None:
-        return None
-    from .stability import chain_natural_frequencies
-    m, k, _ = plant_numbers(system.loaded[plant], system.scn.instances[plant].parameters)
-    try:
-        w = chain_natural_frequencies(m, k)
-    except (ValueError, ZeroDivisionError, np.linalg.LinAlgError):
-        return None
-    w = [float(v) for v in w if np.isfinite(v) and v > 0]
-    return min(w) / (2 * np.pi) if w else None
+def _slowest_hz(system, plant, theory) -> float | None:
+    """The lowest frequency (Hz) of the plant's chain (eq. 11-12) and of the oscillating
+    modes of the loop as scheduled (``theory``, its report, where made: a high gain brings a
+    mode below the chain's), None without either."""
+    found = [float(m["frequency_hz"]) for m in ((theory or {}).get("verdict") or {}).get("modes", [])
+             if m.get("frequency_hz") and m.get("oscillating", True)]
+    if plant is not None:
+        from .stability import chain_natural_frequencies
+        m, k, _ = plant_numbers(system.loaded[plant], system.scn.instances[plant].parameters)
+        try:
+            found += [float(w) / (2 * np.pi) for w in chain_natural_frequencies(m, k)]
+        except (ValueError, ZeroDivisionError, np.linalg.LinAlgError):
+            pass
+    found = [f for f in found if np.isfinite(f) and f > 0]
+    return min(found) if found else None
 
 
 def _grows(t, x, start) -> bool | None:
@@ -365,8 +369,9 @@ def pipo_summary(system, run, reference=None, theory=True, fit: bool = True) -> 
         dec = _decrement(scn, t, x)
         fitted = _fit_entry(_fit(scn, t, x, roles.plant)) if fit else None
     mask = t >= start
+    theory = (theory if isinstance(theory, dict) else theory_of(system)) if theory else None
     why_not = "the run was interrupted" if run.interrupted else not_judged(run.status, t, start,
-                                                                         _slowest_hz(system, roles.plant))
+                                                                         _slowest_hz(system, roles.plant, theory))
     transmissibility, unmeasured = transmissibility_summary(system, t, run.signals)
     out = {
         "loop_delay_s": loop_delay_of(system),
@@ -374,7 +379,7 @@ def pipo_summary(system, run, reference=None, theory=True, fit: bool = True) -> 
                      "peaks_used": dec.get("peaks_used")},
         "damping_ratio": dec.get("damping_ratio"),
         "modal_fit": fitted,
-        "theory": (theory if isinstance(theory, dict) else theory_of(system)) if theory else None,
+        "theory": theory,
         "peak_abs": float(np.max(np.abs(x[mask]))) if x is not None and mask.any() else None,
         "stable": None if why_not else
         _bounded(run.status, t, x, start) if driven else _decays(run.status, t, x, start, dec),

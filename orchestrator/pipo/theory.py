@@ -235,13 +235,14 @@ def sampled_report(sl, why: str, verdict=None) -> dict:
 def loop_parts(system) -> tuple:
     """(LoopModel with the schedule's loop delay, SampledLoop or None, why it is None) of a
     system; (None, None, reason) without a plant and a PIPO controller."""
-    from .sampled import sampled_loop_and_reason
+    from .sampled import command_skew, sampled_loop_and_reason
     model = loop_model(system.scn, system.loaded, loop_delay_of(system) or 0.0)
     if model is None:
         return None, None, "no plant and PIPO controller"
     sl, why = sampled_loop_and_reason(system) if model.actuator is None else \
         (None, "the sampled model has the ideal actuator only")
-    return model, sl, why
+    skew = command_skew(system) if sl is None else ""
+    return model, sl, why + (f"; {skew}" if skew else "")
 
 
 def analyze_system(system, parts=None, margins: bool = True) -> dict | None:
