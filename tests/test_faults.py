@@ -327,7 +327,7 @@ def test_faulty_fmu_stops_the_run_cleanly(fmu_dir, faulty_fmu, tmp_path, mode, s
     assert summary["stable"] is (False if status == "diverged" else None)
     why = summary["stable_not_judged"]
     if status == "terminated":
-        assert "shorter than three periods of the slowest mode" in why
+        assert "shorter than 2.5 periods of the slowest mode" in why
     else:
         assert why == {"failed": "the run failed", "diverged": None}[status]
     assert "stable         " + ("False" if status == "diverged" else "not judged (") in out

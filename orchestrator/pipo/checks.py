@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import re
 import types
+from fractions import Fraction
 from pathlib import Path
 
 from components.errors import ParameterError
@@ -64,7 +65,8 @@ def check_model_parameters(scn, loaded: dict) -> list:
         lf = loaded.get(name)
         if lf is None or lf.md.author != OWN_AUTHOR:
             continue
-        for refusal in _refusals(lf, inst.parameters, float(inst.step_size)):
+        step = float(inst.step_size) if isinstance(inst.step_size, (int, float, Fraction)) else None   # None: refused
+        for refusal in _refusals(lf, inst.parameters, step):
             word = re.match(r"(\w+)", refusal)
             key = f"instances.{name}.parameters"
             if word and word.group(1) in lf.variables:

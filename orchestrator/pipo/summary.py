@@ -279,16 +279,17 @@ def _decays(status, t, x, start, dec) -> bool:
     return stable
 
 
-JUDGED_PERIODS = 3.0    # an analysis window shorter than this many periods of the slowest mode is not judged
+JUDGED_PERIODS = 2.5    # an analysis window shorter than this many periods of the slowest mode is not judged
 JUDGED = ("complete", "terminated")     # runs whose recorded response is judged (an FMU may end a run early)
 
 
 def not_judged(status: str, t, start: float, slowest_hz: float | None) -> str | None:
     """Why a run's response is not judged to decay or stay bounded (None: it is): the run
     did not end on its own (failed, crashed, interrupted: a diverged run is judged, unstable),
-    or its analysis window is shorter than three periods of the slowest mode (``slowest_hz``:
-    of the chain or of the loop), so a quarter of it (``_decays`` compares quarters'
-    envelopes) may hold no peak of |x| (one each half period), or one of a faster mode only."""
+    or its analysis window is shorter than ``JUDGED_PERIODS`` periods of the slowest mode
+    (``slowest_hz``: of the chain or of the loop), so a quarter of it (``_decays`` compares
+    quarters' envelopes) may hold no peak of |x| (one each half period: a quarter needs half
+    a period, the window two, and a margin for the mode's own decay)."""
     if status == "interrupted":
         return "the run was interrupted"
     if status not in ("complete", "terminated", "diverged"):
@@ -298,7 +299,7 @@ def not_judged(status: str, t, start: float, slowest_hz: float | None) -> str | 
     window = float(t[-1]) - max(float(start), float(t[0]))
     period = 1.0 / slowest_hz
     if window < JUDGED_PERIODS * period:
-        return (f"the analysis window of {window:.3g} s is shorter than three periods of the slowest mode "
+        return (f"the analysis window of {window:.3g} s is shorter than {JUDGED_PERIODS:g} periods of the slowest mode "
                 f"({period:.3g} s at {slowest_hz:.3g} Hz): too short to judge the response")
     return None
 
