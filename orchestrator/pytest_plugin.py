@@ -35,11 +35,19 @@ def pytest_configure(config):
 
 
 def _has_expectations(path) -> bool:
+    """Whether a .toml file is a scenario with expectations, to collect: one with a non-empty
+    ``[[expect]]`` list, or one that is not valid TOML but holds a ``[[expect]]`` line (its
+    collection then reports the file's problems: a broken test file is an error, never a
+    test silently dropped). Other TOML files (pyproject.toml) are left alone."""
     try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
         return False
-    return isinstance(doc.get("expect"), list) and bool(doc["expect"]) and "instances" in doc
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        return any(line.strip().startswith("[[expect]]") for line in text.splitlines())
+    return isinstance(doc.get("expect"), list) and bool(doc["expect"])
 
 
 def pytest_collect_file(file_path, parent):

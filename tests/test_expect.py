@@ -771,3 +771,21 @@ def test_a_golden_passed_against_other_fmus_is_noted_in_the_report():
                           {"name": "h", "passed": True, "message": "stable = true", "bound": "== true", "value": True}]}
     assert failures([o]) == [f"NOTE s: g: {note}"]
     assert junit_suites([o])[0].out == f"status complete\ng: {note}"
+
+
+def test_a_diverged_run_is_tested_for_being_unstable(fmu_dir, tmp_path):
+    """g1 = 1.2, past eq. (9), stopped at max_abs: the run diverges, and the expectations that
+    it is unstable and that the theory says so pass (they were not computable: only a complete
+    run was assessed), as do the schedule's and the theory's measures."""
+    from orchestrator import load_scenario, simulate
+    path = write(tmp_path / "unstable.toml", '[[expect]]\nwhat = "stable"\nequals = false\n'
+                 '[[expect]]\nwhat = "theory_stable"\nequals = false\n'
+                 '[[expect]]\nwhat = "loop_delay_s"\nmax = "1 ms"\n'
+                 '[[expect]]\nwhat = "damping_ratio"\nmin = 0\n', stop_time=5.0)
+    path.write_text(path.read_text().replace("g1 = 0.1", "g1 = 1.2").replace(
+        "output_interval = 1e-3", "output_interval = 1e-3\nmax_abs = 1.5"))
+    s = simulate(load_scenario(str(path))).summary
+    assert s["status"] == "diverged"
+    passed = [e["passed"] for e in s["expectations"]]
+    assert passed == [True, True, True, False]
+    assert "the run did not complete (diverged" in s["expectations"][3]["message"]

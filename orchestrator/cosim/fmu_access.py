@@ -133,6 +133,12 @@ def install_pythonfmu_guard() -> None:
     base._pipo_guarded = True
 
 
+def clear_pending_interrupt() -> None:
+    """Forget an interrupt held from an FMU's Python code (``install_pythonfmu_guard``) that
+    no later call of its run raised (one during fmi2Terminate): a run starts without it."""
+    _PENDING_INTERRUPT[0] = False
+
+
 def _raise_pending_interrupt() -> None:
     if _PENDING_INTERRUPT[0]:
         _PENDING_INTERRUPT[0] = False

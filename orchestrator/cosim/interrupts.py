@@ -51,6 +51,35 @@ def check() -> None:
         raise KeyboardInterrupt
 
 
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C (or SIGTERM) during a run started from Python (the API, a pytest session) that
+    ``guarded`` handled: raised once the run is summarised, so a script or a test session
+    stops as Python's own Ctrl-C would stop it; ``result`` is the run as recorded."""
+
+    def __init__(self, result):
+        super().__init__("interrupted: the run as recorded is this exception's result")
+        self.result = result
+
+
+@contextmanager
+def guarded():
+    """``install``'s handlers for a run started from Python's main thread where no caller
+    installed them (the command line does, for all its work): Python's own handler raises
+    at the next bytecode, which may be inside an FMU's Python code called from pythonfmu's
+    C++ side (a failed run, or a crashed host). Yields whether it installed them: the
+    caller then raises ``Interrupted`` for a run they stopped."""
+    import threading
+    ours = signal.getsignal(signal.SIGINT) is _handler
+    if ours or threading.current_thread() is not threading.main_thread():
+        yield False
+        return
+    previous = install()
+    try:
+        yield True
+    finally:
+        restore(previous)
+
+
 def ignore_in_worker() -> None:
     """Pool-worker initializer: the parent decides when a sweep stops."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)

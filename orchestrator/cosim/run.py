@@ -22,6 +22,7 @@ import numpy as np
 
 from .algorithm import Stepper
 from .errors import EndRequested, FmuCallError, InputError, PipoError
+from . import fmu_access
 from .fmu_access import FmuInstance, start_value
 from .overrides import attributed_refusals
 from .recording import DivergenceError, Recording
@@ -165,6 +166,7 @@ def run(system, progress=None, tee=None, storage=None) -> Run:
     if tee is not None:
         sink = tee(sink, system)
     stepper, instances, extra = None, {}, {}
+    fmu_access.clear_pending_interrupt()     # one held by another run's last calls is not this run's
     try:
         try:
             instances = start_instances(system)

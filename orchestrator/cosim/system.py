@@ -391,8 +391,12 @@ class System:
     system). Close with ``close`` (or use ``with``)."""
 
     def __init__(self, scn, resolve=resolve_path, checks=(), opener=open_fmu):
+        if not isinstance(scn, Scenario):
+            raise TypeError(f"System: a Scenario (load_scenario(name or path)) is needed, got {type(scn).__name__} "
+                            f"{scn!r:.60}")
         install_pythonfmu_guard()
         self._opener = opener
+        self.closed = False
         self.scn = scn
         self._stack = ExitStack()
         self._loop_delays: dict = {}
@@ -412,6 +416,7 @@ class System:
         return str(self.scn.source) if self.scn.source else self.scn.name
 
     def close(self):
+        self.closed = True
         self._stack.close()
 
     def __enter__(self):

@@ -171,21 +171,24 @@ STUDY = [
             "filter targets (what the verdict's least_targeted_damping predicts)", targeted_modes_damping),
     Measure("peak_abs", f"{OF_ANALYSIS} (m for x1)", "largest |analysis signal| after analysis.start",
             _summary_key("peak_abs"), nonnegative=True),
-    Measure("stable", "-", "the response decays (a forced one stays bounded)", stable, value=Value.BOOLEAN),
+    # judged on any run that recorded enough (a diverged one: false; ``stable`` says why not, else)
+    Measure("stable", "-", "the response decays (a forced one stays bounded)", stable, value=Value.BOOLEAN,
+            any_run=True),
     Measure("loop_delay_s", "s", "effective delay round the feedback loop on this schedule",
             _summary_key("loop_delay_s", why="no feedback loop through the analysis signal's instance"),
-            nonnegative=True),
+            nonnegative=True, any_run=True),
     Measure("reference_damping_ratio", "-", "logarithmic decrement of the continuous reference (eq. 23-24)",
             _summary_key("reference", "damping_ratio")),
     Measure("reference_max_abs_error", OF_ANALYSIS, "largest |analysis signal - reference|",
             _summary_key("reference", "max_abs_error"), nonnegative=True),
+    # the theory's: of the scenario, whatever the run did
     Measure("theory_stable", "-", "the linear analysis's verdict for the loop as scheduled", theory_stable,
-            value=Value.BOOLEAN),
-    Measure("theory_least_damping", "-", "the linear analysis's least damping", theory_least_damping),
+            value=Value.BOOLEAN, any_run=True),
+    Measure("theory_least_damping", "-", "the linear analysis's least damping", theory_least_damping, any_run=True),
     Measure("theory_mode_damping", "-", "the linear analysis's closed-loop damping of chain mode N (eq. 23-24)",
-            theory_mode_damping, (("N", Arg.MODE),)),
+            theory_mode_damping, (("N", Arg.MODE),), any_run=True),
     Measure("delay_margin_s", "s", "smallest loop delay at which the continuous loop loses stability", delay_margin,
-            nonnegative=True),
+            nonnegative=True, any_run=True),
 ]
 
 MEASURES = registry(GENERAL, STUDY)

@@ -23,7 +23,7 @@ from ..cosim.fmu_access import KEPT_FMUS, open_fmu
 from ..cosim.overrides import attributed_error, scenario_with_overrides
 from ..cosim.results import recorded, run_facts, write_csv, write_summary
 from ..cosim.run import run as cosim_run
-from ..cosim.scenario import read_scenario_file
+from ..cosim.scenario import Scenario, read_scenario_file
 from ..cosim.timing import phase
 from ..cosim.system import System, open_files
 from .builtin import fmu_resolver, scenario_source
@@ -311,6 +311,22 @@ def simulate(scn, progress=None, build=True, log=None, tee=None, reference: bool
     called with the compared result at the end (its plot shows the second co-simulation).
     A fault in the analysis raises ``AnalysisError`` with the run as it was recorded (with
     ``uncontrolled``: this run, whichever analysis failed)."""
+    if not isinstance(scn, Scenario):
+        raise TypeError(f"simulate: a Scenario (load_scenario(name or path)) is needed, got {type(scn).__name__} "
+                        f"{scn!r:.60}")
+    if system is not None and system.scn is not scn:
+        raise ValueError(f"simulate: the System given is that of scenario '{system.scn.name}' (another Scenario "
+                         "object): open the System of the scenario to run, or leave system out")
+    if system is not None and system.closed:
+        raise ValueError("simulate: the System given is closed: open it again (api.System(scn)) or leave system out")
+    with interrupts.guarded() as handled:
+        result = _simulate(scn, progress, build, log, tee, reference, uncontrolled, theory, system, ahead, drawing)
+    if handled and result.summary.get("status") == "interrupted":
+        raise interrupts.Interrupted(result)
+    return result
+
+
+def _simulate(scn, progress, build, log, tee, reference, uncontrolled, theory, system, ahead, drawing) -> Result:
     early = None if uncontrolled else drawing
     own = system is None
     if own:
@@ -327,7 +343,8 @@ def simulate(scn, progress=None, build=True, log=None, tee=None, reference: bool
                 system.close()
     if uncontrolled and not run.interrupted:
         try:
-            compare_uncontrolled(result, simulate(without_control(scn), build=build, log=log, reference=False))
+            compare_uncontrolled(result, _simulate(without_control(scn), None, build, log, None, False, False, True,
+                                                   None, None, None))
         except AnalysisError as exc:
             raise AnalysisError(f"the run without control: {exc}", result) from exc
     if drawing is not None and early is None:
