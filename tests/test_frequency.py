@@ -252,3 +252,18 @@ def test_solve_at_with_several_right_hand_sides_is_one_solve_each():
     both = solve_at(s, a, rhs, block_bytes=1 << 16)
     for col in range(2):
         assert np.array_equal(both[..., col], solve_at(s, a, rhs[:, :, col], block_bytes=1 << 16))
+
+
+def test_an_undamped_or_unsprung_plant_gets_its_curves_and_margins(fmu_dir, tmp_path, capsys):
+    """c1 = 0 puts the plant's pole on the axis at 20.1 rad/s (a grid point), k1 = 0 at 0 Hz
+    (the margins' first point): each made the whole solve fail (an internal error). The
+    responses are left out where they are not defined, and the rest is written."""
+    for name, value in (("c1", 0.0), ("k1", 0.0)):
+        out = tmp_path / name
+        assert main(["frequency", "sdof-paper", "--set", f"plant.{name}={value}", "--out", str(out)]) == 0, name
+        rows = (out / "frequency.csv").read_text().splitlines()
+        assert len(rows) > 500 and (out / "margins.csv").is_file(), name
+    capsys.readouterr()
+    assert main(["analyze", "sdof-paper", "--set", "plant.c1=0"]) == 0
+    said = capsys.readouterr().out
+    assert "stable gains: 0 < g < 1" in said and "loop phase not defined (a pole of the plant" in said

@@ -59,6 +59,29 @@ def frequency_grid(model, points: int = 800) -> np.ndarray:
     return np.unique(np.concatenate(grid))
 
 
+def curves_on_grid(model, sl) -> dict:
+    """``theory_curves`` on ``frequency_grid``, less the frequencies that fall on a pole of
+    the plant or of the sampled loop (an undamped plant's natural frequency, c1 = 0): the
+    response is not defined there, and one such point made the whole solve fail."""
+    grid = frequency_grid(model)
+    try:
+        return theory_curves(model, grid, sl)
+    except np.linalg.LinAlgError:
+        return theory_curves(model, grid[[_regular(model, sl, w) for w in grid]], sl)
+
+
+def _regular(model, sl, w: float) -> bool:
+    """Whether the plant's and the sampled loop's responses are defined at ``w`` (rad/s)."""
+    try:
+        model.plant_responses(np.array([w]))
+        if sl is not None:
+            sl.plant_transfer(np.exp(1j * w * sl.period) * np.ones(1))
+        model.loop_response(np.array([w]))
+    except (np.linalg.LinAlgError, ZeroDivisionError):
+        return False
+    return True
+
+
 def light_poles(model) -> list:
     """[(w rad/s, zeta)] of the oscillating poles damped less than ``LIGHT_DAMPING``: the
     plant's alone (where the open loop L peaks) and the continuous closed loop's (where the
@@ -156,7 +179,7 @@ def write_frequency(out: Path, model, sl, report: dict, title: str, helper=None)
     from .frequency_plots import draw_all
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    curves = theory_curves(model, frequency_grid(model), sl)
+    curves = curves_on_grid(model, sl)
     write_curves_csv(out / "frequency.csv", curves)
     margins = all_margins(model, sl)
     v = report["verdict"]

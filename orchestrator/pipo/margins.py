@@ -112,6 +112,23 @@ def _imaginary(lv: complex) -> float:
     return lv.imag
 
 
+def _values_on(loop, w) -> np.ndarray:
+    """``loop(w)``; where that meets a pole on the grid (a plant without stiffness at 0 Hz,
+    an undamped one at its natural frequency), point by point with NaN there: no crossover
+    is found at a point where L is not defined."""
+    try:
+        return loop(w)
+    except (np.linalg.LinAlgError, ZeroDivisionError):
+        return np.array([_value_at(loop, x) for x in w])
+
+
+def _value_at(loop, x: float) -> complex:
+    try:
+        return complex(loop(np.array([x]))[0])
+    except (np.linalg.LinAlgError, ZeroDivisionError):
+        return complex(math.nan, math.nan)
+
+
 def margins_of(loop, w) -> Margins:
     """Margins of a loop response: ``loop(w) -> complex L`` on an ascending grid ``w``
     (rad/s; include 0 and, for a sampled loop, the Nyquist frequency to test them).
@@ -119,7 +136,7 @@ def margins_of(loop, w) -> Margins:
     nearest 1 from above and the three from below are refined (a fine grid misranks none).
     Every crossover is refined at once (``_solved``)."""
     w = np.asarray(w, float)
-    values = loop(w)
+    values = _values_on(loop, w)
     out = Margins()
     mag = np.abs(values) - 1.0
     gains = list(np.nonzero(np.sign(mag[:-1]) * np.sign(mag[1:]) < 0)[0])

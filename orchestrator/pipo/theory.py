@@ -289,7 +289,7 @@ def format_report(rep: dict) -> str:
         lines.append(f"Routh-Hurwitz ({kind}): first column [{col}] -> {rverdict}")
         if r["gain_bounds"]:
             lo, hi = r["gain_bounds"]
-            lines.append(f"  stable gains: {lo:.4g} < g < {hi:g} (exact, from the array); paper eq. 9: 0 < g < 1 "
+            lines.append(f"  stable gains: {lo + 0.0:.4g} < g < {hi:g} (exact, from the array); paper eq. 9: 0 < g < 1 "
                          f"-> {'inside' if r['paper_eq9'] else 'outside'}")
     lines.append("chain modes (actuator held) and their damping, closed loop in the continuous model (eq. 23-24):")
     lines.append(f"  {'mode':>4} {'f (Hz)':>9} {'open loop':>10} {'closed loop':>12} {'factor':>8}  targeted")
@@ -324,6 +324,11 @@ def format_report(rep: dict) -> str:
         lines.append(f"sampled loop: not modelled ({sp['reason']})")
     for t in rep["targets"]:
         if t["period_s"] is None:
+            continue
+        if not all(math.isfinite(t[k] if t[k] is not None else math.nan)
+                   for k in ("loop_phase_deg", "sampled_loop_phase_deg", "phase_cost_deg")):
+            lines.append(f"at {t['hz']:.4g} Hz: loop phase not defined (a pole of the plant at this frequency: an "
+                         "undamped plant's natural frequency)")
             continue
         lines.append(f"at {t['hz']:.4g} Hz: loop phase {t['loop_phase_deg']:.2f} deg continuous, "
                      f"{t['sampled_loop_phase_deg']:.2f} deg sampled (T = {t['period_s'] * 1e3:.4g} ms, "

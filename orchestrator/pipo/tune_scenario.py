@@ -103,6 +103,13 @@ def confirm(path: Path, expected: float | None, simulate=None) -> dict:
             "peak_u": float(np.max(np.abs(u))) if u is not None and len(u) else None}
 
 
+def _gain(v) -> str:
+    """A gain margin as analyze says it: x2, unlimited (no gain that far reaches +1), - (none)."""
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "-"
+    return "unlimited" if math.isinf(v) else "x" + _num(v, ".3g")
+
+
 def _num(v, spec=".4f") -> str:
     return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
 
@@ -126,8 +133,8 @@ def report_lines(tuning, constraints, confirmation=None) -> list:
     for label, d in (("scenario", tuning.original), ("tuned", tuning.tuned)):
         cells = "".join(f"{_num(d.values[n], '.4g') + ('*' if label == 'tuned' and n in at_bound else ''):>10}"
                         for n in names)
-        lines.append(f"{label:<10}{cells}{_num(d.least_targeted):>10}{'x' + _num(d.gain_upper, '.3g'):>10}"
-                     f"{'x' + _num(d.gain_lower, '.3g'):>11}{_ms(d.delay_margin):>11}"
+        lines.append(f"{label:<10}{cells}{_num(d.least_targeted):>10}{_gain(d.gain_upper):>10}"
+                     f"{_gain(d.gain_lower):>11}{_ms(d.delay_margin):>11}"
                      f"{(_num(d.stroke * 1e3, '.3g') + ' mm') if d.stroke is not None else '-':>11}")
     if at_bound:
         lines.append("* at its bound (--bound NAME=LO:HI widens it)")

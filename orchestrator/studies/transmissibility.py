@@ -297,14 +297,14 @@ def add_measured(out, system, n: int, workers: int | None = None, chirp: bool = 
     ``transmissibility.png`` with the theory of ``pipo.frequency`` and the co-simulation on
     it; the names written."""
     from ..cosim.figures import save_figure
-    from ..pipo.frequency import frequency_grid, theory_curves
+    from ..pipo.frequency import curves_on_grid
     from ..pipo.frequency_plots import transmissibility_figure
     from ..pipo.theory import loop_parts
     measured = measure(system, n, workers=workers, chirp=chirp, log=log)
     written = [p.name for p in measured.write(out)]
     model, sl, _ = loop_parts(system)
     with np.errstate(all="ignore"):
-        curves = theory_curves(model, frequency_grid(model), sl)
+        curves = curves_on_grid(model, sl)
     fig, axes, shown = transmissibility_figure(curves, model.n, system.scn.name)
     for ax, floor in zip(axes, shown):
         draw_measured(ax, measured, floor)
