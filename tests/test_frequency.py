@@ -267,3 +267,18 @@ def test_an_undamped_or_unsprung_plant_gets_its_curves_and_margins(fmu_dir, tmp_
     assert main(["analyze", "sdof-paper", "--set", "plant.c1=0"]) == 0
     said = capsys.readouterr().out
     assert "stable gains: 0 < g < 1" in said and "loop phase not defined (a pole of the plant" in said
+
+
+def test_the_margins_as_scheduled_are_analyzes_with_a_moving_average(fmu_dir, tmp_path, capsys):
+    """sdof-experiment averages x over samples: the delayed loop as scheduled carries the
+    average's group delay (N - 1) T / 2 with the loop delay, in frequency's margins.csv as in
+    analyze (the first left it out: 2 ms more of delay margin)."""
+    assert main(["analyze", "sdof-experiment", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    out = tmp_path / "f"
+    assert main(["frequency", "sdof-experiment", "--out", str(out)]) == 0
+    with open(out / "margins.csv", newline="") as fh:
+        rows = {(r["loop"], r["quantity"]): r["value"] for r in csv.DictReader(fh)}
+    for key in ("delay_margin_s", "gain_margin_lower"):
+        assert rep[key]["model"] == "delayed"
+        assert float(rows[("delayed (as scheduled)", key)]) == pytest.approx(rep[key]["scheduled"], rel=1e-9), key

@@ -122,8 +122,11 @@ def theory_curves(model, w, sl=None) -> dict:
 
 def all_margins(model, sl=None) -> dict:
     """{"continuous", "delayed", "sampled"}: ``margins.Margins`` of each loop (sampled only
-    where the lifted model applies)."""
-    out = {"continuous": loop_margins(model), "delayed": loop_margins(model, delay=model.loop_delay)}
+    where the lifted model applies); the delayed loop's transport delay is the verdict's
+    (``verdict.delayed_tau``: the loop delay and the moving average's group delay), so that
+    its margins are those ``analyze`` gives for the loop as scheduled."""
+    from .verdict import delayed_tau
+    out = {"continuous": loop_margins(model), "delayed": loop_margins(model, delay=delayed_tau(model)[0])}
     if sl is not None:
         out["sampled"] = loop_margins(model, sl)
     return out
@@ -188,7 +191,8 @@ def write_frequency(out: Path, model, sl, report: dict, title: str, helper=None)
               "sampled": v["stable"] if v["model"] == "sampled" else None}
     if stable["delayed"] is None:
         from .delay import unstable_roots
-        stable["delayed"] = unstable_roots(model, model.loop_delay) == 0
+        from .verdict import delayed_tau
+        stable["delayed"] = unstable_roots(model, delayed_tau(model)[0]) == 0
     _write_table(out / "margins.csv", ["loop", "quantity", "value", "unit", "note"],
                  margin_rows(margins, v["model"], stable))
     names, wait = draw_all(out, curves, margins, model, title, helper)
