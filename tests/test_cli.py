@@ -918,3 +918,23 @@ def test_a_full_disk_is_one_line_naming_the_file_and_leaves_no_part(fmu_dir, tmp
     assert main(["run", "sdof-paper", "--stop-time", "0.01", "--no-plot", "--out", str(tmp_path / "r")]) == 1
     line = _err_line(capsys)
     assert line.startswith(f"pipo-cosim: error: cannot write {tmp_path / 'r'}") and "No space left on device" in line
+
+
+def test_the_apis_interrupt_guard_replaces_only_pythons_own_handler():
+    """simulate() from a script takes Ctrl-C as a request (interrupts.guarded) only where
+    Python's own raising handler is in place: not in a pool's worker, which ignores Ctrl-C
+    (its parent decides: a worker that raised mid-result hung the parent's pool at exit),
+    nor under the command line's handler or a user's."""
+    import signal
+    from orchestrator.cosim import interrupts
+    before = signal.getsignal(signal.SIGINT)
+    try:
+        for handler, installs in ((signal.default_int_handler, True), (signal.SIG_IGN, False),
+                                  (lambda *a: None, False), (interrupts._handler, False)):
+            signal.signal(signal.SIGINT, handler)
+            with interrupts.guarded() as ours:
+                assert ours is installs and (signal.getsignal(signal.SIGINT) is interrupts._handler) is (
+                    installs or handler is interrupts._handler)
+            assert signal.getsignal(signal.SIGINT) is handler
+    finally:
+        signal.signal(signal.SIGINT, before)

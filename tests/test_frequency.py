@@ -282,3 +282,22 @@ def test_the_margins_as_scheduled_are_analyzes_with_a_moving_average(fmu_dir, tm
     for key in ("delay_margin_s", "gain_margin_lower"):
         assert rep[key]["model"] == "delayed"
         assert float(rows[("delayed (as scheduled)", key)]) == pytest.approx(rep[key]["scheduled"], rel=1e-9), key
+
+
+def test_an_interrupted_cosim_keeps_the_points_it_measured(fmu_dir, tmp_path, monkeypatch):
+    """Ctrl-C during frequency --cosim: the stepped-sine points finished are written to
+    transmissibility_measured.csv before the stop goes on (nothing was written)."""
+    from orchestrator import load_scenario
+    from orchestrator.api import System
+    from orchestrator.studies import transmissibility
+
+    def first_then_stop(tasks, workers, finish, died):
+        tag, fn, args = tasks[0]
+        finish(tag, fn(*args))
+        raise KeyboardInterrupt
+    monkeypatch.setattr(transmissibility, "run_in_pool", first_then_stop)
+    with System(load_scenario("sdof-paper")) as system, pytest.raises(KeyboardInterrupt):
+        transmissibility.add_measured(tmp_path, system, 5, chirp=False, log=None)
+    with open(tmp_path / "transmissibility_measured.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 1 and rows[0]["status"] == "complete" and float(rows[0]["measured"]) > 0

@@ -63,14 +63,17 @@ class Interrupted(KeyboardInterrupt):
 
 @contextmanager
 def guarded():
-    """``install``'s handlers for a run started from Python's main thread where no caller
-    installed them (the command line does, for all its work): Python's own handler raises
+    """``install``'s handlers for a run started from Python's main thread where Python's own
+    handler is in place (the command line installs ``install``'s for all its work, a pool's
+    worker ignores Ctrl-C, a user's handler is the user's): Python's own handler raises
     at the next bytecode, which may be inside an FMU's Python code called from pythonfmu's
     C++ side (a failed run, or a crashed host). Yields whether it installed them: the
     caller then raises ``Interrupted`` for a run they stopped."""
     import threading
-    ours = signal.getsignal(signal.SIGINT) is _handler
-    if ours or threading.current_thread() is not threading.main_thread():
+    # only Python's own raising handler is replaced: not ours (the command line's), not one
+    # that ignores Ctrl-C (a pool's worker: its parent decides), not a handler of the user's
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler \
+            or threading.current_thread() is not threading.main_thread():
         yield False
         return
     previous = install()

@@ -61,6 +61,7 @@ class Measured:
     points: list = field(default_factory=list)        # one dict per frequency (see POINT_COLUMNS)
     chirp: dict | None = None                          # {"frequency_hz": array, "x1": |H1|, ..., "status"}
     model: object = field(default=None, repr=False)    # the linear model (pipo.linear.LoopModel) of the loop
+    interrupted: bool = False                          # stopped by Ctrl-C: the points are those finished
 
     def write(self, out_dir) -> list:
         """transmissibility_measured.csv (one row per frequency and floor) and
@@ -273,7 +274,10 @@ def measure(system, n: int, band=None, workers: int | None = None, chirp: bool =
     def died(tag, exc):
         return {"frequency_hz": tag[1], "status": "failed", "error": f"worker died: {type(exc).__name__}: {exc}"}
 
-    run_in_pool(tasks, workers or os.cpu_count() or 1, finish, died)
+    try:
+        run_in_pool(tasks, workers or os.cpu_count() or 1, finish, died)
+    except KeyboardInterrupt:        # the points finished are kept: the caller writes them
+        measured.interrupted = True
     measured.points.sort(key=lambda r: r["frequency_hz"])
     return measured
 
@@ -302,6 +306,11 @@ def add_measured(out, system, n: int, workers: int | None = None, chirp: bool = 
     from ..pipo.theory import loop_parts
     measured = measure(system, n, workers=workers, chirp=chirp, log=log)
     written = [p.name for p in measured.write(out)]
+    if measured.interrupted:         # what finished is written; the figure is the theory's alone
+        if log:
+            log(f"  stopped: {len(measured.points)} of {n} points written to "
+                f"{Path(out) / 'transmissibility_measured.csv'}")
+        raise KeyboardInterrupt
     model, sl, _ = loop_parts(system)
     with np.errstate(all="ignore"):
         curves = curves_on_grid(model, sl)
