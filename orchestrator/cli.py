@@ -827,8 +827,11 @@ def cmd_crosscheck(args) -> int:
     """Run a scenario here and in another master; compare every common Real output
     (``interop.crosscheck``)."""
     from .interop.crosscheck import crosscheck
+    if args.tol is not None and not args.tol >= 0:
+        raise InputError(f"--tol {args.tol:g}: a tolerance is >= 0 (in each signal's unit)")
+    out = Path(args.out).absolute() if args.out else None       # the other masters take file URIs of it
     return crosscheck(_load(args), args.master, functools.partial(_opened, said=set()), tol=args.tol, force=args.force,
-                      out=args.out).exit_code
+                      out=out).exit_code
 
 
 def cmd_bench(args) -> int:

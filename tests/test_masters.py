@@ -279,6 +279,19 @@ def test_crosscheck_fmpy_ssp_agrees_on_every_output(fmu_dir, capsys):
         assert _row(out, signal)[-1] == "ok"
 
 
+def test_crosscheck_takes_a_relative_out_and_refuses_a_negative_tolerance(fmu_dir, tmp_path, monkeypatch, capsys):
+    """--out as typed, relative: FMPy's SSP master wants a file URI of it (a ValueError
+    before: "relative path can't be expressed as a file URI"); --tol below 0 marked every
+    output over."""
+    pytest.importorskip("fmpy")
+    monkeypatch.chdir(tmp_path)
+    assert main(["crosscheck", "sdof-paper", "--master", "fmpy-ssp", "--step", "controller=1e-4",
+                 "--algorithm", "jacobi", "--stop-time", "0.1", "--out", "cc"]) == 0
+    capsys.readouterr()
+    assert main(["crosscheck", "sdof-paper", "--tol", "-1"]) == 2
+    assert "--tol -1: a tolerance is >= 0" in capsys.readouterr().err
+
+
 def test_crosscheck_refuses_what_is_not_like_for_like(fmu_dir, capsys):
     assert main(["crosscheck", "sdof-switch-on", "--master", "fmpy-ssp", "--stop-time", "4.2"]) == 2
     captured = capsys.readouterr()
