@@ -637,8 +637,8 @@ def _print_run(args, scn, s: dict, out: Path, note, report: list, failed) -> Non
         for message in said["messages"]:
             print(textwrap.indent(message.rstrip(), "  "), file=sys.stderr)
     elif said and any("\n" in m for m in said["messages"]):
-        print(f"               (the FMU's messages in full, its traceback: --verbose, or summary.json "
-              f"\"fmu_messages\")")
+        print("               (the FMU's messages in full, its traceback: --verbose, or summary.json "
+              "\"fmu_messages\")")
     if "damping_ratio" in s:
         _print_pipo_summary(s, scn)
     else:
