@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
@@ -279,3 +280,14 @@ def test_a_window_shorter_than_the_loops_slowest_mode_is_not_judged(fmu_dir):
     x = np.exp(-0.5 * t) * np.cos(2 * np.pi * 3.2 * t)
     assert _decays("terminated", t, x, 0.0, {}) and _decays("complete", t, x, 0.0, {})
     assert not _decays("failed", t, x, 0.0, {})
+
+
+def test_load_scenario_names_an_override_of_the_wrong_kind():
+    """set= as a list, a misspelt keyword, a pattern string for output_variables: one TypeError
+    naming it (an AttributeError inside the overrides, a TypeError naming an internal
+    function, a pattern split into its characters)."""
+    for kw, said in ((dict(set=[("controller.g1", 0.2)]), "set= takes a mapping"),
+                     (dict(sets={}), "no override 'sets' (did you mean 'set'?)"),
+                     (dict(output_variables="plant.x*"), "output_variables= takes a list of patterns")):
+        with pytest.raises(TypeError, match=re.escape(said)):
+            load_scenario("sdof-paper", **kw)

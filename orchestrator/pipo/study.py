@@ -76,10 +76,35 @@ def read_document(name_or_path, readers=None) -> tuple:
     return read(source), source.stem, source
 
 
+OVERRIDE_MAPPINGS = ("set", "steps", "delays", "instance_keys")     # each a {key: value} mapping
+OVERRIDES = OVERRIDE_MAPPINGS + ("stop_time", "algorithm", "output_interval", "output_variables", "analysis_start")
+
+
 def load_scenario(name_or_path="sdof-paper", readers=None, strict_times: bool = False, **overrides):
-    """Read, override and check a scenario (``cosim.overrides.scenario_with_overrides``)."""
+    """Read, override and check a scenario (``cosim.overrides.scenario_with_overrides``);
+    an override that is no keyword of ``cosim.overrides.apply``, or a mapping given as
+    something else, is a TypeError naming it."""
+    _check_override_types(overrides)
     doc, name, source = read_document(name_or_path, readers)
     return scenario_with_overrides(doc, name, source, strict_times=strict_times, **overrides)
+
+
+def _check_override_types(overrides: dict) -> None:
+    import difflib
+    from collections.abc import Mapping
+    for key, value in overrides.items():
+        if key == "label":
+            continue
+        if key not in OVERRIDES:
+            near = difflib.get_close_matches(key, OVERRIDES, n=1)
+            raise TypeError(f"load_scenario: no override {key!r}" + (f" (did you mean {near[0]!r}?)" if near else "")
+                            + f"; the overrides: {', '.join(OVERRIDES)}")
+        if key in OVERRIDE_MAPPINGS and value is not None and not isinstance(value, Mapping):
+            raise TypeError(f"load_scenario: {key}= takes a mapping ({{'instance.variable': value}}), got "
+                            f"{type(value).__name__} {value!r:.60}")
+        if key == "output_variables" and isinstance(value, str):
+            raise TypeError(f"load_scenario: output_variables= takes a list of patterns, got the string {value!r} "
+                            f"(write [{value!r}])")
 
 
 def roles_of(system):
