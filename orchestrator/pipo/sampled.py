@@ -54,14 +54,13 @@ from .roles import find_roles
 class _ArrivalSlave:
     """Stamp slave: the origin publishes the time of its output (its step's end); the
     others pass on the newest stamp they hold. The origin logs when each stamp arrives at
-    all its loop inputs, and at each one."""
+    each of its loop inputs."""
 
     def __init__(self, n_out, origin, loop_inputs):
         self.origin = origin
         self.loop_inputs = loop_inputs
         self.values = []
         self.out = [0.0 if origin else -math.inf] * n_out
-        self.arrivals = {}
         self.arrivals_at = {p: {} for p in loop_inputs}
 
     def set_value(self, name, value):
@@ -72,11 +71,8 @@ class _ArrivalSlave:
 
     def do_step(self, t, h):
         if self.origin:
-            stamps = [self.values[p] for p in self.loop_inputs]
-            newest = min(stamps) if stamps else -math.inf
-            if newest > -math.inf:
-                self.arrivals.setdefault(round(newest, 12), t)
-            for p, stamp in zip(self.loop_inputs, stamps):
+            for p in self.loop_inputs:
+                stamp = self.values[p]
                 if stamp > -math.inf:
                     self.arrivals_at[p].setdefault(round(stamp, 12), t)
             self.out = [t + h] * len(self.out)
@@ -88,20 +84,12 @@ class _ArrivalSlave:
         return self.out
 
 
-def arrival_latency(system) -> float | None:
-    """Time (s) from a plant output instant to the start of the first plant step that applies
-    a command computed from it, on the system's schedule (None if it is not constant)."""
-    arrivals = loop_arrivals(system)
-    return None if arrivals is None else arrivals.latency
-
-
 @dataclass(frozen=True)
 class Arrivals:
     """How the commands computed from the plant's output instants reach its loop inputs, on
-    the schedule: ``latency`` (s) until all of them have, None where it is not constant;
-    per input (its name): the latency (s) and the spacing (s) of the instants that arrive
-    (None where either is not constant)."""
-    latency: float | None
+    the schedule, per input (its name): the latency (s) from an output instant to the start
+    of the first plant step that applies a command computed from it, and the spacing (s) of
+    the instants that arrive (None where either is not constant)."""
     at: dict            # input name -> latency, s
     spacing: dict       # input name -> spacing of the arriving instants, s
 
@@ -129,8 +117,7 @@ def _arrivals(system, origin: int) -> Arrivals | None:
     probe = slaves[origin]
     names = system.nodes[origin].inputs
     at = {names[p]: _constant(probe.arrivals_at[p], steady) for p in inputs}
-    return Arrivals(_constant(probe.arrivals, steady)[0], {n: v[0] for n, v in at.items()},
-                    {n: v[1] for n, v in at.items()})
+    return Arrivals({n: v[0] for n, v in at.items()}, {n: v[1] for n, v in at.items()})
 
 
 def _constant(arrivals: dict, steady: float) -> tuple:

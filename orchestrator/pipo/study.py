@@ -351,7 +351,8 @@ def simulate(scn, progress=None, build=True, log=None, tee=None, reference: bool
     return result
 
 
-def _simulate(scn, progress, build, log, tee, reference, uncontrolled, theory, system, ahead, drawing) -> Result:
+def _simulate(scn, progress=None, build=True, log=None, tee=None, reference=True, uncontrolled=False, theory=True,
+              system=None, ahead=None, drawing=None) -> Result:
     early = None if uncontrolled else drawing
     own = system is None
     if own:
@@ -368,8 +369,7 @@ def _simulate(scn, progress, build, log, tee, reference, uncontrolled, theory, s
                 system.close()
     if uncontrolled and not run.interrupted:
         try:
-            compare_uncontrolled(result, _simulate(without_control(scn), None, build, log, None, False, False, True,
-                                                   None, None, None))
+            compare_uncontrolled(result, _simulate(without_control(scn), build=build, log=log, reference=False))
         except AnalysisError as exc:
             raise AnalysisError(f"the run without control: {exc}", result) from exc
     if drawing is not None and early is None:

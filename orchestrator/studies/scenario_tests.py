@@ -297,9 +297,15 @@ def failures(outcomes) -> list:
         if not o["expectations"]:
             out.append(f"ERROR {o['name']}: {o.get('error')}")
         out += [f"FAIL {o['name']}: {e['name']}: {e['message']}" for e in o["expectations"] if not e["passed"]]
-        out += [f"NOTE {o['name']}: {e['name']}: {e['message']}" for e in o["expectations"]    # passed, said first
-                if e["passed"] and str(e.get("message", "")).startswith(ORIGIN_NOTE)]
+        out += [f"NOTE {o['name']}: {note}" for note in _origin_notes(o)]
     return out
+
+
+def _origin_notes(o: dict) -> list:
+    """"name: message" of each golden comparison of an outcome that passed against a golden
+    made from another scenario or other FMUs (its message says so first)."""
+    return [f"{e['name']}: {e['message']}" for e in o["expectations"]
+            if e["passed"] and str(e.get("message", "")).startswith(ORIGIN_NOTE)]
 
 
 def junit_suites(outcomes) -> list:
@@ -317,8 +323,6 @@ def junit_suites(outcomes) -> list:
         suites.append(Suite(o["name"], cases, o["wall_time_s"], stamp,
                             {"source": o["source"], "status": o["status"]},
                             out="\n".join([f"status {o['status']}" + (f"; rewrote {', '.join(o['goldens'])}"
-                                                                      if o["goldens"] else "")]
-                                          + [f"{e['name']}: {e['message']}" for e in o["expectations"]
-                                             if e["passed"] and str(e.get("message", "")).startswith(ORIGIN_NOTE)]),
+                                                                      if o["goldens"] else "")] + _origin_notes(o)),
                             err=o.get("error") or ""))
     return suites
