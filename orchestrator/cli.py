@@ -352,43 +352,39 @@ def cmd_frequency(args) -> int:
                         if n not in written]
     if report is None:
         raise InputError("frequency needs a Plant{n}DOF and a PIPOController with a non-zero gain", scn.name)
+    from .cosim.results import remove_stale
+    from .studies.transmissibility import MEASURED_FILES
+    removed = remove_stale(out, MEASURED_FILES, written)       # an earlier --cosim's, not this run's points
     for line in format_verdict(report):
         print(line)
     print(f"written        {out}/{', '.join(written)}")
+    if removed:
+        print(f"removed        {', '.join(removed)} (an earlier --cosim's, not of this run)")
     return 0
 
 
 def cmd_tune(args) -> int:
+    """Exit 0: the constraints met (and the co-simulation agreeing, where it ran); 1: not;
+    130: stopped, after printing (and writing, with --write) the best design so far."""
     from .pipo.tune import Constraints
     from .pipo.tune_scenario import tune_command
     scn = _load(args)          # its limits' problems among the scenario's (``_option_problems``)
-    with _opened(scn, log=print) as system, _said_if_stopped(args.write):
+    with _opened(scn, log=print) as system:
         from .pipo.theory import model_warnings
         _warn(model_warnings(system) + _bare_limits(args))
         constraints = Constraints(*_tune_limits(args), omega=args.tune_omega)
-        lines, written = tune_command(system, constraints, writable(args.write, "--write", folder=False) if args.write
-                                      else None,
-                                      not args.no_confirm, args.bound)
+        lines, written, outcome = tune_command(system, constraints, writable(args.write, "--write", folder=False)
+                                               if args.write else None, not args.no_confirm, args.bound)
     if lines is None:
         raise InputError("tune needs a Plant{n}DOF and a PIPOController with a non-zero gain", scn.name)
     for line in lines:
         print(line)
     if written:
         print(f"written        {written}  (run it: pipo-cosim run {written})")
-    return 0
-
-
-@contextlib.contextmanager
-def _said_if_stopped(written):
-    """A stop of ``tune`` (its search, or the confirming run) says what it kept."""
-    started = time.time()
-    try:
-        yield
-    except KeyboardInterrupt:
-        kept = f"; {written} is written" if written and Path(written).is_file() and \
-            Path(written).stat().st_mtime >= started else ""
-        print(f"tune: stopped, not confirmed{kept}", file=sys.stderr)
-        raise
+    if outcome == "stopped":
+        print("tune: stopped" + (f"; {written} is written" if written else ""), file=sys.stderr)
+        return 130
+    return 0 if outcome == "met" else 1
 
 
 def _tune_limits(args, problems: list | None = None) -> tuple:

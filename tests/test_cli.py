@@ -938,3 +938,16 @@ def test_the_apis_interrupt_guard_replaces_only_pythons_own_handler():
             assert signal.getsignal(signal.SIGINT) is handler
     finally:
         signal.signal(signal.SIGINT, before)
+
+
+def test_a_run_into_a_folder_with_an_earlier_plot_leaves_no_plot_not_its_own(fmu_dir, tmp_path, capsys):
+    """``--no-plot`` into the folder of an earlier run: that run's plot.png would be read as
+    this one's (and "written" listed it); it is removed and the note says so."""
+    out = tmp_path / "r"
+    assert main(["run", "sdof-paper", "--stop-time", "1", "--out", str(out)]) == 0
+    assert (out / "plot.png").is_file()
+    capsys.readouterr()
+    assert main(["run", "sdof-paper", "--stop-time", "1", "--no-plot", "--out", str(out)]) == 0
+    written = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("written"))
+    assert not (out / "plot.png").exists()
+    assert written.endswith("results.csv, summary.json  (no plot: --no-plot; the folder's earlier plot.png removed)")

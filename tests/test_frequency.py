@@ -192,7 +192,11 @@ def test_cosimulated_transmissibility_is_the_delayed_theory(fmu_dir, tmp_path):
 
 
 def test_frequency_command_and_analyze_json(fmu_dir, tmp_path, capsys):
+    stale = tmp_path / "transmissibility_measured.csv"      # an earlier `frequency --cosim`'s in the same folder
+    stale.write_text("frequency_hz,floor\n2.0,1\n")
     assert main(["frequency", "sdof-paper", "--delay", "controller.x=0.02", "--out", str(tmp_path)]) == 0
+    assert not stale.exists()           # not this run's points: read as them, they would mislead
+    assert "removed        transmissibility_measured.csv (an earlier --cosim's" in capsys.readouterr().out
     for name in ("frequency.csv", "margins.csv", "bode_controller.png", "bode_loop.png", "nyquist.png",
                  "transmissibility.png", "rootlocus.csv", "rootlocus.png"):
         assert (tmp_path / name).stat().st_size > 0, name

@@ -148,10 +148,12 @@ def test_bad_constraints_are_all_reported_and_units_are_read(fmu_dir, capsys):
     assert "delay margin >= 40 ms, stroke <= 5 mm" in capsys.readouterr().out
 
 
-def test_a_stop_during_the_search_ends_tune_with_130_not_a_verdict(fmu_dir, monkeypatch, capsys):
-    """A stop heard between designs (``Evaluator.design``): exit 130, "not confirmed", no
-    tuned line; before, the search ran on and the confirming run's stop read as a
-    disagreement, exit 0."""
+def test_a_stop_during_the_search_keeps_and_writes_its_best_design_and_ends_with_130(fmu_dir, tmp_path, monkeypatch,
+                                                                                      capsys):
+    """A stop heard between designs (``Evaluator.design``): the best of the designs evaluated
+    so far is printed and written (the brief: no result computed is lost on an interrupt),
+    not confirmed, exit 130."""
+    from orchestrator import load_scenario
     from orchestrator.cosim import interrupts
     from orchestrator.pipo import tune as tune_module
     design = tune_module.Evaluator.design
@@ -161,6 +163,45 @@ def test_a_stop_during_the_search_ends_tune_with_130_not_a_verdict(fmu_dir, monk
             interrupts.requested = True
         return design(self, values)
     monkeypatch.setattr(tune_module.Evaluator, "design", stopped_at_the_tenth)
-    assert main(["tune", "sdof-paper"]) == 130
+    path = tmp_path / "best.toml"
+    assert main(["tune", "sdof-paper", "--write", str(path)]) == 130
     captured = capsys.readouterr()
-    assert "tune: stopped, not confirmed" in captured.err and "tuned " not in captured.out
+    assert "stopped after 10 designs evaluated: the tuned row is the best of those" in captured.out
+    assert "not confirmed by co-simulation" in captured.out and "co-simulation of the tuned" not in captured.out
+    assert f"tune: stopped; {path} is written" in captured.err
+    tuned = _row(captured.out, "tuned")
+    scn = load_scenario(str(path))
+    assert scn.instances["controller"].parameters["g1"] == pytest.approx(float(tuned[1]), rel=1e-3)
+    assert "stopped after 10 designs" in scn.description
+    # a stop before any design of the search is evaluated has nothing to keep: 130 as before
+    interrupts.requested = False
+
+    def stopped_at_once(self, values):
+        interrupts.requested = True
+        return design(self, values)
+    monkeypatch.setattr(tune_module.Evaluator, "design", stopped_at_once)
+    assert main(["tune", "sdof-paper", "--no-confirm"]) == 130
+    assert "tuned " not in capsys.readouterr().out
+
+
+def test_tune_exits_1_when_its_constraints_are_not_met(fmu_dir, capsys):
+    """g1 bounded to [0.5, 0.9]: eq. (8)'s bound g < 1 leaves a gain margin up of 1/g, at
+    most 2, where 3 is asked: the least infeasible design, "NOT met: gain margin (upper)",
+    exit 1, so a script or CI job sees it."""
+    assert main(["tune", "sdof-paper", "--bound", "g1=0.5:0.9", "--min-gain-margin", "3", "--no-confirm"]) == 1
+    assert "NOT met: gain margin (upper)" in capsys.readouterr().out
+
+
+def test_tune_exits_1_when_the_co_simulation_does_not_confirm_it(fmu_dir, monkeypatch, capsys):
+    """The constraints met but the confirming run's modal fit 20 % from the theory (a stand-in
+    for ``confirm``: the disagreement itself is what an unmodelled actuator gives): "NOT
+    confirmed", exit 1."""
+    from orchestrator.pipo import tune_scenario
+
+    def disagreeing(path, expected, simulate=None):
+        return {"modal": 0.8 * expected, "theory": expected, "expected": expected, "agrees": False,
+                "status": "complete", "peak_u": None}
+    monkeypatch.setattr(tune_scenario, "confirm", disagreeing)
+    assert main(["tune", "sdof-paper"]) == 1
+    out = capsys.readouterr().out
+    assert "; met (" in out and "(20.0% apart): NOT confirmed" in out

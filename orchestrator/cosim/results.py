@@ -43,6 +43,18 @@ def atomic_text(path: Path, text: str) -> None:
     atomic_write(path, lambda fh: fh.write(text))
 
 
+def remove_stale(folder: Path, names, written) -> list:
+    """Remove the files of ``names`` (outputs a command writes only in some cases) that are
+    in ``folder`` but not in ``written`` (what this command wrote): an earlier command's in
+    the same folder, which would be read as this one's. The names removed."""
+    removed = []
+    for name in names:
+        if name not in written and (Path(folder) / name).is_file():
+            (Path(folder) / name).unlink()
+            removed.append(name)
+    return removed
+
+
 def fmt(value, spec: str = ".4f", missing: str = "n/a") -> str:
     """A number for a report line: ``missing`` for None."""
     return missing if value is None else format(value, spec)

@@ -21,7 +21,7 @@ from ..cosim import interrupts
 from ..cosim.errors import InputError, PipoError
 from ..cosim.fmu_access import KEPT_FMUS, open_fmu
 from ..cosim.overrides import attributed_error, scenario_with_overrides
-from ..cosim.results import recorded, run_facts, write_csv, write_summary
+from ..cosim.results import recorded, remove_stale, run_facts, write_csv, write_summary
 from ..cosim.run import run as cosim_run
 from ..cosim.scenario import Scenario, read_scenario_file
 from ..cosim.timing import phase
@@ -177,6 +177,13 @@ class Result:
             keep = [self.scenario.analysis_signal] if self.scenario is not None and self.scenario.analysis_signal else []
             write_csv(out_dir / "results.csv", self.time, recorded(self.signals, inputs, record, keep), helper=helper)
             write_summary(out_dir / "summary.json", self.summary)
+        note = self._plotted(out_dir, plot, signals, drawing)
+        if note is not None and remove_stale(out_dir, ("plot.png",), ()):      # not this run's: an earlier one's
+            note += "; the folder's earlier plot.png removed"
+        return note
+
+    def _plotted(self, out_dir: Path, plot: bool, signals, drawing) -> str | None:
+        """plot.png drawn (None) or the note saying why not (``save``)."""
         if not plot:
             return "no plot: --no-plot"
         if drawing is not None:

@@ -209,10 +209,13 @@ class Evaluator:
 
 @dataclass
 class Tuning:
+    """The scenario's design and the best found; ``interrupted``: the search was stopped
+    after ``evaluations`` designs, ``tuned`` is the best of those."""
     original: Design
     tuned: Design
     bounds: dict
     evaluations: int
+    interrupted: bool = False
 
 
 def _to_unit(name, v, lo, hi):
@@ -250,11 +253,16 @@ def tune(evaluator: Evaluator, grid: int = 4, max_evaluations: int = 400) -> Tun
     start = [min(max(_to_unit(n, original.values[n], *bounds[n]), 0.0), 1.0) for n in names]
     levels = [(k + 0.5) / grid for k in range(grid)]
     points = [start] + [list(p) for p in itertools.product(levels, repeat=len(names))][:grid ** 3]
-    ranked = sorted(points, key=score)
-    for x0 in ranked[:2]:
-        budget = max(20, max_evaluations - evaluator.evaluations) // 2
-        minimize(score, x0, method="Nelder-Mead", bounds=[(0.0, 1.0)] * len(names),
-                 options={"maxfev": budget, "xatol": 1e-4, "fatol": 1e-6, "initial_simplex": _simplex(x0)})
+    try:
+        ranked = sorted(points, key=score)
+        for x0 in ranked[:2]:
+            budget = max(20, max_evaluations - evaluator.evaluations) // 2
+            minimize(score, x0, method="Nelder-Mead", bounds=[(0.0, 1.0)] * len(names),
+                     options={"maxfev": budget, "xatol": 1e-4, "fatol": 1e-6, "initial_simplex": _simplex(x0)})
+    except KeyboardInterrupt:       # a stop: the best of the designs evaluated so far is kept
+        if not cache:
+            raise
+        return Tuning(original, min(cache.values(), key=Design.score), bounds, evaluator.evaluations, interrupted=True)
     best = min(cache.values(), key=Design.score)
     return Tuning(original, best, bounds, evaluator.evaluations)
 

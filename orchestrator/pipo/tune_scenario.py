@@ -68,9 +68,11 @@ def tuned_document(system, tuning) -> dict:
         if is_fmu_path(scn.instances[name].fmu):
             table["fmu"] = str(Path(system.paths[name]).resolve())
     changes = ", ".join(f"{k} {tuning.original.values[k]:.6g} -> {v:.6g}" for k, v in tuning.tuned.values.items())
+    stopped = (f" The search was stopped after {tuning.evaluations} designs: this is the best of those."
+               if tuning.interrupted else "")
     doc["description"] = (f"{scn.description or scn.name}\n\nTuned by `pipo-cosim tune` for the loop as scheduled "
                           f"({tuning.tuned.model} model): {changes}; least damping of the targeted modes "
-                          f"{_num(tuning.original.least_targeted)} -> {_num(tuning.tuned.least_targeted)}. "
+                          f"{_num(tuning.original.least_targeted)} -> {_num(tuning.tuned.least_targeted)}.{stopped} "
                           f"The scenario's expectations, written for the untuned loop, are left out.")
     return doc
 
@@ -159,22 +161,33 @@ def report_lines(tuning, constraints, confirmation=None) -> list:
 
 
 def tune_command(system, constraints, write: Path | None = None, co_simulate: bool = True, bound_items=()) -> tuple:
-    """(lines to print, path written or None): the search, the file, the confirmation."""
+    """(lines to print, path written or None, outcome): the search, the file, the
+    confirmation. ``outcome`` (``OUTCOMES``): "met" (the constraints met and, where it ran,
+    the co-simulation agreeing), "not met" (either not), "stopped" (a stop during the search,
+    whose best design so far is printed and written, or during the confirming run)."""
     tuning, _ = tune_system(system, constraints, bound_items=bound_items)
     if tuning is None:
-        return None, None
-    confirmation = None
-    if write:
-        path = write_tuned(Path(write), system, tuning)
-        if co_simulate:
-            confirmation = confirm(path, tuning.tuned.least_targeted)
-    elif co_simulate:       # the tuned file only for the confirming run: removed after it
-        with tempfile.TemporaryDirectory(prefix="pipo-tune-") as tmp:
-            path = write_tuned(Path(tmp) / f"{system.scn.name}-tuned.toml", system, tuning)
-            confirmation = confirm(path, tuning.tuned.least_targeted)
+        return None, None, None
+    confirmation, stopped = None, tuning.interrupted
+    path = write_tuned(Path(write), system, tuning) if write else None
+    if co_simulate and not stopped:
+        try:
+            if path is not None:
+                confirmation = confirm(path, tuning.tuned.least_targeted)
+            else:       # the tuned file only for the confirming run: removed after it
+                with tempfile.TemporaryDirectory(prefix="pipo-tune-") as tmp:
+                    confirmation = confirm(write_tuned(Path(tmp) / f"{system.scn.name}-tuned.toml", system, tuning),
+                                           tuning.tuned.least_targeted)
+        except KeyboardInterrupt:
+            stopped = True
     lines = report_lines(tuning, constraints, confirmation)
+    if stopped:
+        lines.append(f"stopped after {tuning.evaluations} designs evaluated: the tuned row is the best of those"
+                     if tuning.interrupted else "stopped during the co-simulation of the tuned scenario")
+        lines.append("not confirmed by co-simulation")
     foreign = unmodelled_actuator(system.scn, system.loaded)
     if confirmation and not confirmation["agrees"] and foreign:
         lines.append(f"  the theory the design rests on takes {foreign} as an ideal actuator (it has no model of it); "
                      "the co-simulation runs its dynamics: the likely cause of the difference")
-    return lines, (Path(write) if write else None)
+    met = tuning.tuned.feasible and (confirmation is None or confirmation["agrees"])
+    return lines, path, "stopped" if stopped else "met" if met else "not met"

@@ -43,6 +43,8 @@ def tune_point(scenario: str, overrides: dict, key: str, fmu_dir: str | None, fo
             if tuning is None:
                 row["error"] = "no PIPO loop to tune"
                 return row
+            if tuning.interrupted:      # a part-searched point is not its tuning: tuned again on resuming
+                raise KeyboardInterrupt
             name = f"point-{hashlib.sha1(key.encode()).hexdigest()[:10]}.toml"
             path = write_tuned(Path(folder) / name, system, tuning)
         t = tuning.tuned

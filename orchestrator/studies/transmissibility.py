@@ -51,6 +51,8 @@ MAX_SETTLE_S = 60.0
 CHIRP_S = 40.0            # duration of the chirp's sweep (s)
 SOURCE = "xg_drive"       # the added Excitation instance
 
+MEASURED_FILES = ("transmissibility_measured.csv", "transmissibility_chirp.csv")   # the stepped sine's, the chirp's
+
 
 @dataclass
 class Measured:
@@ -71,10 +73,10 @@ class Measured:
         rows = [dict(frequency_hz=p["frequency_hz"], floor=i + 1, status=p["status"], error=p.get("error", ""),
                      **{k: (p[k][i] if p.get(k) else None) for k in RATIO_KEYS})
                 for p in self.points for i in range(self.floors)]
-        paths = [out_dir / "transmissibility_measured.csv"]
+        paths = [out_dir / MEASURED_FILES[0]]
         _write_rows(paths[0], ["frequency_hz", "floor", *RATIO_KEYS, "status", "error"], rows)
         if self.chirp is not None and "frequency_hz" in self.chirp:
-            paths.append(out_dir / "transmissibility_chirp.csv")
+            paths.append(out_dir / MEASURED_FILES[1])
             names = [f"x{i}" for i in range(1, self.floors + 1)]
             crow = [dict(frequency_hz=f, **{n: self.chirp[n][j] for n in names},
                          **{f"coherence_{n}": self.chirp[f"coherence_{n}"][j] for n in names})
@@ -309,7 +311,7 @@ def add_measured(out, system, n: int, workers: int | None = None, chirp: bool = 
     if measured.interrupted:         # what finished is written; the figure is the theory's alone
         if log:
             log(f"  stopped: {len(measured.points)} of {n} points written to "
-                f"{Path(out) / 'transmissibility_measured.csv'}")
+                f"{Path(out) / MEASURED_FILES[0]}")
         raise KeyboardInterrupt
     model, sl, _ = loop_parts(system)
     with np.errstate(all="ignore"):
