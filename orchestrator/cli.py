@@ -317,7 +317,8 @@ def cmd_analyze(args) -> int:
         if report is None:
             raise InputError("analyze needs a Plant{n}DOF and a PIPOController instance", system.scn.name)
         if args.json:
-            print(json.dumps(report, indent=2))
+            from .cosim.results import strict_json
+            print(json.dumps(strict_json(report), indent=2, allow_nan=False))
         else:
             print(describe(system))
             print(format_report(report))
@@ -584,8 +585,9 @@ def _run_on(args, phases, scn, system, simulate, write_all, helper=None) -> int:
         from .cosim.results import write_summary
         write_summary(out / "summary.json", s)
     _print_run(args, scn, s, out, note, report, failed)
-    if s["status"] == "interrupted":
-        return 130
+    from .cosim import interrupts
+    if s["status"] == "interrupted" or interrupts.requested:      # a stop after the loop: what it cut short is
+        return 130                                                  # left out (a reference on the helper)
     if failed is not None:
         return failed.exit_code
     return 0 if s["status"] in ("complete", "terminated") else 1     # terminated: an FMU ended the run
@@ -696,7 +698,10 @@ def _print_pipo_summary(s: dict, scn) -> None:
         print(line)
     judged = s["status"] != "interrupted"
     cut = f"interrupted at {s['simulated_until']:.3g} s of {s['stop_time']:g} s"
-    if ref.get("grows"):          # the gap to a growing reference measures the reference's growth
+    gap = ref.get("max_abs_error")
+    if isinstance(gap, float) and not math.isfinite(gap):    # the linear reference beyond the floats
+        error = "not meaningful (the reference grows past the largest float; summary.json: null)"
+    elif ref.get("grows"):          # the gap to a growing reference measures the reference's growth
         error = f"not meaningful (the reference grows; summary.json keeps {num(ref.get('max_abs_error'), '.3g')} m)"
     elif ref.get("max_abs_error") is not None:
         error = f"{num(ref.get('max_abs_error'), '.3g')} m"

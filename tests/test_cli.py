@@ -951,3 +951,23 @@ def test_a_run_into_a_folder_with_an_earlier_plot_leaves_no_plot_not_its_own(fmu
     written = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("written"))
     assert not (out / "plot.png").exists()
     assert written.endswith("results.csv, summary.json  (no plot: --no-plot; the folder's earlier plot.png removed)")
+
+
+def test_summary_json_of_a_run_whose_reference_overflows_is_strict_json(fmu_dir, tmp_path, capsys):
+    """g1 = 1.5, past eq. (9)'s bound, over 80 s: the linear reference grows past the floats
+    (nan against the co-simulation, which the command limit holds). summary.json had NaN
+    in it, which RFC 8259 does not allow (JavaScript and jq refuse it): now null, the
+    expectation on it "not computable" (it read "nan m is above the maximum"), the line
+    "not meaningful"."""
+    out = tmp_path / "r"
+    assert main(["run", "sdof-paper", "--set", "controller.g1=1.5", "--stop-time", "80", "--no-plot",
+                 "--out", str(out)]) == 0
+    said = capsys.readouterr().out
+
+    def refuse(constant):
+        raise ValueError(f"not strict JSON: {constant}")
+    s = json.loads((out / "summary.json").read_text(), parse_constant=refuse)
+    assert s["reference"]["max_abs_error"] is None
+    close = next(e for e in s["expectations"] if e["name"] == "close to the continuous reference")
+    assert close["value"] is None and "not computable: not a number" in close["message"]
+    assert "max |error| vs reference not meaningful (the reference grows past the largest float" in said

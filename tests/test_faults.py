@@ -400,6 +400,38 @@ def test_sigterm_during_a_sweep_keeps_finished_rows(fmu_dir, tmp_path):
     assert len(csv_path.read_text().strip().splitlines()) == 9
 
 
+def test_sigterm_to_the_process_group_during_test_leaves_the_runs_not_finished_skipped(fmu_dir, tmp_path):
+    """``timeout`` and a CI runner's cancel send SIGTERM to the whole process group: the
+    workers ignore it as they ignore Ctrl-C (the parent stops them), so the scenario still
+    running is reported as not run (skipped), not as a run whose worker died (an error)."""
+    import xml.etree.ElementTree as ET
+    expect = '[[expect]]\nname = "decays"\nwhat = "stable"\nequals = true\n'
+    paths = [scenario(tmp_path, name="short.toml", stop=0.5)] + \
+        [scenario(tmp_path, name=f"long{i}.toml", stop=300.0) for i in (1, 2, 3)]       # one running, two queued
+    for path in paths:
+        path.write_text(path.read_text() + expect)
+    report = tmp_path / "r.xml"
+    proc = subprocess.Popen([sys.executable, "-u", "-m", "orchestrator.cli", "test", *map(str, paths),
+                             "--workers", "2", "--junit", str(report)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    try:
+        head = []
+        for line in proc.stdout:            # the short one's line: a long one is stepping in each worker
+            head.append(line)
+            if line.startswith("[1/4]"):
+                break
+        os.killpg(proc.pid, signal.SIGTERM)
+        rest, err = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert "worker died" not in "".join(head) + rest
+    suites = {s.get("name"): s for s in ET.parse(report).getroot()}
+    assert suites["short"].get("errors") == "0" and suites["short"].get("skipped") == "0"
+    for name in ("long1", "long2", "long3"):
+        assert suites[name].get("errors") == "0" and suites[name].get("skipped") == "1", name
+
+
 # ------------------------------------------------------------------ fuzz
 
 _leaf = st.one_of(st.none(), st.booleans(), st.integers(-10, 10 ** 6), st.floats(allow_nan=True, allow_infinity=True),

@@ -358,7 +358,7 @@ def test_driven_piece_is_the_exact_solution_of_a_sine_driven_oscillator(interval
     solution of the oscillator and the sine as one linear system (``exact_piece``, itself
     checked against the closed form): the paper's SDOF floor on its base, 3 Hz, a constant
     force too; on 1 ms outputs (one part per interval) and 25 ms (several)."""
-    from orchestrator.pipo.reference import MAX_SUBSTEPS, STEP_RATE, driven_piece, exact_piece
+    from orchestrator.pipo.reference import GAUSS_NODES, MAX_GROUND_NODES, STEP_RATE, driven_piece, exact_piece
     w, z = 20.1, 0.01
     a = np.array([[0.0, 1.0], [-w * w, -2 * z * w]])
     bg = np.array([[0.0, 0.0], [w * w, 2 * z * w]])       # k1/m and c1/m per m and m/s of the base
@@ -375,8 +375,8 @@ def test_driven_piece_is_the_exact_solution_of_a_sine_driven_oscillator(interval
     scale = np.max(np.abs(want[:2]), axis=1)
     assert np.max(np.abs(got - want[:2]) / scale[:, None]) < 1e-10
     assert np.max(np.abs(end - want_end[:2]) / scale) < 1e-10
-    # a ground too fast for MAX_SUBSTEPS parts of an interval: left to the integrator
-    too_fast = MAX_SUBSTEPS * STEP_RATE / interval * 2
+    # a ground too fast for MAX_GROUND_NODES quadrature nodes over the piece: left to the integrator
+    too_fast = MAX_GROUND_NODES / (GAUSS_NODES * (len(ts) + 1)) * STEP_RATE / interval * 2
     assert driven_piece(a, c, bg, ground, np.zeros(2), t0, t1, ts, too_fast) is None
 
 
@@ -547,3 +547,31 @@ def test_an_override_is_named_only_beside_its_own_instance():
     assert got == ["instances.bare.parameters.m1: m1 = 0.0 kg must be > 0",
                    "instances.plant.parameters.k1: k1 = -1 N/m must be >= 0 (m1 too) (m1 set by --set plant.m1=2)",
                    "analysis.start: 25 s must be before stop_time (3 s) (stop_time set by --stop-time 3)"]
+
+
+def test_a_ground_of_khz_gets_its_reference_in_seconds_or_none_not_minutes_of_integration(fmu_dir, capsys):
+    """sdof-ground-sine with its sine at 1.5 kHz over 30 s (1 ms outputs): 38 quadrature parts
+    of each interval, within ``MAX_GROUND_NODES``; before, more than 16 parts went to
+    solve_ivp (393 s and 0.75 GB here). The result matches the loop and the sine solved as
+    one linear system (``exact_piece``). At 6 kHz over 30 s, beyond the nodes and beyond
+    ``MAX_INTEGRATED_CYCLES``: no reference (None), and the run warns that its 0.1 ms steps
+    alias the sine (5 kHz Nyquist frequency)."""
+    from orchestrator.pipo.excitation import aliasing_warnings, excitation_model
+    from orchestrator.pipo.reference import build_closed_loop, exact_piece, simulate_reference
+    scn = load_scenario("sdof-ground-sine", stop_time="30", set={"floor.frequency": 1500.0})
+    with System(scn, build=False) as system:
+        t = system.tb.seconds_of(system.record_ticks)
+        ref = simulate_reference(system.scn, system.loaded, t)
+        sine = excitation_model(system.loaded["floor"], scn.instances["floor"].parameters)
+        loop, _, _ = build_closed_loop(system.scn, system.loaded)
+        assert aliasing_warnings(system.scn, system.loaded) == []
+    big, big_c, start = _sine_driven(loop.ac, loop.bg, np.zeros(len(loop.ac)), sine.params["amplitude"],
+                                     sine.shape.omega, 0.0)
+    want, _ = exact_piece(big, big_c, np.concatenate([np.zeros(len(loop.ac)), start]), 0.0, 30.0, t[1:])
+    assert np.max(np.abs(ref["plant.x1"][1:] - want[0])) < 1e-6 * np.max(np.abs(want[0]))
+    fast = load_scenario("sdof-ground-sine", stop_time="30", set={"floor.frequency": 6000.0})
+    with System(fast, build=False) as system:
+        assert simulate_reference(system.scn, system.loaded, system.tb.seconds_of(system.record_ticks)) is None
+        said = aliasing_warnings(system.scn, system.loaded)
+    assert said == ["instances.floor: its sine at 6000 Hz is above 5000 Hz, the Nyquist frequency of the 0.0001 s "
+                    "steps at which plant.xg, plant.vg, bare.xg, bare.vg take it: what arrives is aliased"]

@@ -135,6 +135,30 @@ def test_a_child_that_dies_is_reported_not_waited_for():
     assert out.stdout.strip() == "failed: the helper process ended without a result"
 
 
+@two_cores
+def test_a_stop_heard_while_waiting_ends_the_wait_not_the_work_already_stopped_for():
+    """A Ctrl-C (``interrupts.requested``) while the parent waits for the child (a
+    reference of minutes): the wait ends, the child is ended, HelperFailed; before, the
+    parent waited the child out (SIGTERM from ``timeout`` went unheard for minutes). A stop
+    already heard when the wait began (the run's own, whose plot is still wanted) waits."""
+    out = _python("""
+        import threading, time
+        from orchestrator.cosim import interrupts
+        from orchestrator.cosim.helper import Helper, HelperFailed
+        d = Helper.start()
+        long = d.submit(time.sleep, 60)
+        threading.Timer(0.3, lambda: setattr(interrupts, "requested", True)).start()
+        try:
+            long.result()
+        except HelperFailed as exc:
+            print("failed:", exc)
+        d = Helper.start()          # the stop still pending: a wait for the work after it
+        print("waited:", d.submit(sum, [1, 2]).result())
+    """)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split("\n")[:2] == ["failed: stopped by an interrupt", "waited: 3"]
+
+
 def test_no_child_where_other_threads_run():
     # this process (pytest) may or may not run threads; a fresh one with a thread started must not fork
     out = _python("""

@@ -315,3 +315,24 @@ def test_the_delayed_model_says_what_it_leaves_out_and_the_plants_own_step_is_na
         v = analyze_system(system)["verdict"]
     assert "controller period 0.001 s is not a whole number of plant steps 0.002 s" in v["reason"]
     assert "an instance between them" not in v["reason"]
+
+
+def test_at_the_bound_g_1_every_model_says_not_stable_whichever_side_rounding_falls(fmu_dir, capsys):
+    """g = 1 is eq. (8)/(9)'s bound: a root at s = 0 (z = 1 sampled), which neither decays nor
+    grows. Rounding leaves it 2.7e-15 inside the unit circle (sampled) and -2.4e-15 1/s (the
+    servo's continuous loop): before, those read as STABLE and `analyze --check` exited 0.
+    Now a root within ``stability.MARGINAL`` of the boundary is on it, in every model and in
+    the Routh column (eq. 8's s^0 entry 1 - g = 0)."""
+    for name, model_name in (("sdof-paper", "sampled"), ("sdof-servo", "delayed")):
+        assert main(["analyze", name, "--set", "controller.g1=1", "--check"]) == 1, name
+        out = capsys.readouterr().out
+        verdict = next(ln for ln in out.splitlines() if ln.startswith("verdict: "))
+        assert verdict.startswith(f"verdict: UNSTABLE for the loop as scheduled ({model_name} model")
+        assert "on the stability boundary: marginal" in verdict
+        assert "continuous loop (no sampling, no delay; eq. 23-24): UNSTABLE" in out
+    m = model(g=1.0)
+    assert not scheduled_verdict(m).stable                   # continuous, no delay
+    assert scheduled_verdict(model(g=0.999)).stable            # 1e-3 inside the bound: a root at -1.6e-3 1/s
+    from orchestrator.pipo.stability import routh_hurwitz
+    rh = routh_hurwitz(sdof_polynomial(WN, ZETA, ZF, 1.0))
+    assert not rh.stable and rh.on_axis

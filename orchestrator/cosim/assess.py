@@ -259,6 +259,8 @@ def _value(call: Call, measures: dict, view):
         raise NotComputable("no value")
     if m.value is Value.NUMBER:
         v = float(v)
+        if math.isnan(v):           # a signal that overflowed: no number to compare (inf still is one)
+            raise NotComputable("not a number (nan: a signal it reads overflowed or is undefined)")
     elif m.value is Value.BOOLEAN:
         v = bool(v)
     return v

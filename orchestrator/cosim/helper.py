@@ -36,7 +36,10 @@ import struct
 import sys
 import threading
 
+from . import interrupts
+
 TIMEOUT_S = 120.0         # for a result, from the moment the parent waits for it
+WAIT_SLICE_S = 0.1        # s: how often a wait for a result looks for a stop (``interrupts``)
 _FRAME = struct.Struct("<Q")
 _JOB, _CANCEL = b"J", b"C"     # the first byte of a frame to the child: work (a pickle follows), a cancellation
 _SKIPPED = pickle.dumps((False, "cancelled"), protocol=pickle.HIGHEST_PROTOCOL)
@@ -203,12 +206,19 @@ class Helper:
         poller = select.poll()
         if self._from_child is not None:
             poller.register(self._from_child, select.POLLIN)
+        waited, pending = 0.0, interrupts.requested      # a stop already heard (of the run): its results still wanted
         while number not in self._results:
             if self._from_child is None:
                 raise HelperFailed(self._error or "the helper process ended without a result")
-            if not poller.poll(TIMEOUT_S * 1000.0):
-                self._stop(f"the helper process gave no result in {TIMEOUT_S:g} s")
+            if interrupts.requested and not pending:    # a stop heard while waiting: its work is not waited for
+                self._stop("stopped by an interrupt")
                 raise HelperFailed(self._error)
+            if not poller.poll(WAIT_SLICE_S * 1000.0):
+                waited += WAIT_SLICE_S
+                if waited >= TIMEOUT_S:
+                    self._stop(f"the helper process gave no result in {TIMEOUT_S:g} s")
+                    raise HelperFailed(self._error)
+                continue
             self._read_some()
         return self._results.pop(number)
 

@@ -84,9 +84,12 @@ def guarded():
 
 
 def ignore_in_worker() -> None:
-    """Pool-worker initializer: the parent decides when a sweep stops."""
+    """Pool-worker initializer: the parent decides when a sweep stops, and ends its workers
+    with SIGKILL. SIGTERM is ignored as Ctrl-C is: ``timeout`` and a CI runner's cancel send
+    it to the whole process group, and a worker it ended was a run that "died" (an error in
+    the report) where the parent, stopping, reports it as not run."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
 @contextmanager

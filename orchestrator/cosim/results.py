@@ -8,6 +8,7 @@ the run completed.
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 
@@ -186,8 +187,22 @@ def recorded(signals: dict, inputs, record: str = "both", keep=()) -> dict:
             if record == "both" or k in keep or (k in inputs) == (record == "inputs")}
 
 
+def strict_json(value):
+    """``value`` as strict JSON holds it (RFC 8259 has no NaN or Infinity, which ``json``
+    writes by default and JavaScript, jq and most parsers refuse): a number that is not
+    finite (nan, inf) becomes None, null in the file, as a value not computable is."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: strict_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json(v) for v in value]
+    return value
+
+
 def write_summary(path: Path, summary: dict) -> None:
-    atomic_write(path, lambda fh: json.dump(summary, fh, indent=2, default=str))
+    """summary.json: strict JSON (``strict_json``); other values (a path) as their text."""
+    atomic_write(path, lambda fh: json.dump(strict_json(summary), fh, indent=2, default=str, allow_nan=False))
 
 
 def signal_units(loaded: dict, names) -> dict:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..cosim import interrupts
 from ..cosim.helper import HelperFailed
 from ..cosim.timing import phase
 from .excitation import ground_from_run
@@ -74,7 +75,8 @@ class Ahead:
             try:
                 return job.result()
             except HelperFailed:
-                pass
+                if interrupts.requested:        # stopped while the helper worked on it: not made here either
+                    return None
         elif job is not None:
             job.cancel()
         return reference_signals(self.system, t, signals, controlled)

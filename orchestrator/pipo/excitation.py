@@ -188,3 +188,39 @@ def sine_drive(scn, loaded: dict, plant: str) -> SineDrive | None:
 def excitation_signals(scn, loaded: dict) -> list:
     """The recorded outputs ``y`` of every Excitation instance ("instance.y")."""
     return [f"{name}.y" for name, lf in loaded.items() if is_excitation(lf)]
+
+
+def top_frequency(loaded, params: dict) -> tuple | None:
+    """(the highest frequency in an Excitation instance's signal, Hz; what it is) for the
+    kinds that have one (``components.excitation``: a sine's frequency, a chirp's higher
+    end, a noise's or a ground motion's ``bandwidth``), else None (a table, a pulse)."""
+    kind = parameter_value(loaded, params, "kind")
+    names = {model.Kind.SINE: ("frequency",), model.Kind.CHIRP: ("f_start", "f_stop"),
+             model.Kind.NOISE: ("bandwidth",), model.Kind.GROUND: ("bandwidth",)}.get(kind)
+    if names is None:
+        return None
+    values = [parameter_value(loaded, params, n) for n in names]
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+        return None
+    what = {model.Kind.SINE: "sine", model.Kind.CHIRP: "chirp's top", model.Kind.NOISE: "noise's bandwidth",
+            model.Kind.GROUND: "ground motion's bandwidth"}[kind]
+    return float(max(values)), what
+
+
+def aliasing_warnings(scn, loaded: dict) -> list:
+    """One line per Excitation instance whose signal reaches above the Nyquist frequency of
+    the interval an input takes it at: the consumer holds the source's value of its last
+    communication point, so the signal is sampled at the slower of the two instances' steps
+    (s), and above 1 / (2 step) Hz what arrives is aliased. The inputs named, by step."""
+    late: dict = {}
+    for c in scn.connections:
+        name, consumer = c.src.split(".", 1)[0], c.dst.split(".", 1)[0]
+        if name not in loaded or not is_excitation(loaded[name]) or consumer not in scn.instances:
+            continue
+        top = top_frequency(loaded[name], scn.instances[name].parameters)
+        step = max(scn.instances[name].step_size or 0, scn.instances[consumer].step_size or 0)
+        if top is not None and step and top[0] > 1.0 / (2.0 * float(step)):
+            late.setdefault((name, top, float(step)), []).append(c.dst)
+    return [f"instances.{name}: its {what} at {f:g} Hz is above {1.0 / (2.0 * step):g} Hz, the Nyquist frequency of "
+            f"the {step:g} s steps at which {', '.join(inputs)} take{'s' if len(inputs) == 1 else ''} it: what "
+            f"arrives is aliased" for (name, (f, what), step), inputs in late.items()]

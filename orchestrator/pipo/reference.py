@@ -20,9 +20,12 @@ piece across the switch-on ramp (a time-varying gain) is solved on the same grid
 three-stage Gauss-Legendre collocation (``varying_piece``, order 6). The rest is
 integrated, with scipy's ``solve_ivp`` (DOP853, rtol 1e-10; Radau for a stiff loop),
 imported for it alone: a piece whose output intervals take more than eight lengths, one
-too fast for its grid (more than ``MAX_SUBSTEPS`` parts of an interval: a stiff loop, a
-ground far faster than the outputs, a ramp of a few outputs), and a ramp under a ground
-of many corners. A ground with more than ``MAX_BREAKS`` corners in the run (a long table:
+too fast for its grid (a driven piece of more than ``MAX_GROUND_NODES`` quadrature nodes,
+a ramp of more than ``MAX_SUBSTEPS`` parts of an interval: a stiff loop, a ground far faster
+than the outputs, a ramp of a few outputs), and a ramp under a ground of many corners. A
+ground faster still, more than ``MAX_INTEGRATED_CYCLES`` of its cycles over a piece left to
+the integrator (a sine of kHz on a run of seconds: minutes of solve_ivp and gigabytes of its
+steps), gives no reference. A ground with more than ``MAX_BREAKS`` corners in the run (a long table:
 a recorded earthquake) does not end pieces at them: an output interval with a corner
 inside takes the ground's share part by part between its corners
 (``_cornered_shares``). A spectral ground (noise, earthquake) is
@@ -36,6 +39,7 @@ fifth of its time, or less.
 """
 from __future__ import annotations
 
+import itertools
 import re
 
 import numpy as np
@@ -114,7 +118,9 @@ def build_closed_loop(scn, loaded, controlled: bool = True):
 
 GAUSS_NODES = 3          # Gauss-Legendre nodes per step of a driven piece: exact for an input of degree 5
 STEP_RATE = 0.25         # rad: the most (rate of the input + spectral radius of the loop) x step a driven step spans
-MAX_SUBSTEPS = 16        # steps per output interval of a driven piece; beyond, the piece is integrated
+MAX_SUBSTEPS = 16        # steps per output interval of a varying piece; beyond, the piece is integrated
+MAX_GROUND_NODES = 8_000_000   # quadrature nodes of a driven piece (the ground's values: 130 MB, a few s); beyond, integrated
+MAX_INTEGRATED_CYCLES = 2000   # of the ground's fastest rate over a piece solve_ivp integrates; beyond, no reference
 MAX_BREAKS = 64          # corners of the ground motion a reference ends pieces at; beyond, ``_cornered_shares``
 
 
@@ -178,7 +184,7 @@ def driven_piece(a, c, bg, ground, p, t0: float, t1: float, ts, rate: float, max
     corner in a derivative of g within the interval lowers the order, the module
     docstring). An interval with one of ``corners`` inside is integrated piecewise between
     them (``_cornered_shares``). None beyond ``max_steps`` distinct intervals or
-    ``MAX_SUBSTEPS`` parts: the caller integrates the piece instead."""
+    ``MAX_GROUND_NODES`` nodes in all: the caller integrates the piece instead."""
     from components.linalg import expm
     cut = _intervals(t0, t1, ts, max_steps)
     if cut is None:
@@ -186,7 +192,7 @@ def driven_piece(a, c, bg, ground, p, t0: float, t1: float, ts, rate: float, max
     steps, which, lengths = cut
     fastest = rate + float(np.max(np.abs(np.linalg.eigvals(a)))) if len(a) else rate
     span = fastest * max(lengths) / STEP_RATE
-    if not np.isfinite(span) or span > MAX_SUBSTEPS:
+    if not np.isfinite(span) or max(1.0, np.ceil(span)) * GAUSS_NODES * len(steps) > MAX_GROUND_NODES:
         return None
     parts = max(1, int(np.ceil(span)))
     x, w = np.polynomial.legendre.leggauss(GAUSS_NODES)
@@ -194,7 +200,8 @@ def driven_piece(a, c, bg, ground, p, t0: float, t1: float, ts, rate: float, max
     weights = np.tile(w / (2.0 * parts), parts)
     starts = np.concatenate([[t0], ts])[:len(steps)]
     nodes = starts[:, None] + steps[:, None] * fractions[None, :]
-    g = np.array([ground(t) for t in nodes.ravel().tolist()], float).reshape(len(steps), len(fractions), 2)
+    g = np.fromiter(itertools.chain.from_iterable(map(ground, nodes.ravel().tolist())), float,
+                    2 * nodes.size).reshape(len(steps), len(fractions), 2)      # no tuple per node kept
     flows, drive = [], np.empty((len(steps), len(p)))
     for k, h in enumerate(lengths):
         flows.append(_flow(a, c, h))
@@ -439,6 +446,8 @@ def _solve_piece(loop, ramp: _Ramp, ground, d, p, a: float, b: float, ts, method
     (``_on_grid``) where it can be, else by ``solve_ivp`` (``_integrated``). None if it fails."""
     solved = _on_grid(loop, ramp, ground, d, p, a, b, ts, smooth)
     if solved is None:
+        if ground is not None and smooth is not None and smooth[0] * (b - a) / (2 * np.pi) > MAX_INTEGRATED_CYCLES:
+            return None       # too fast for the grid and too long to integrate (module docstring)
         solved = _integrated(loop, ramp, ground, d, p, a, b, ts, method)
         if solved is None:
             return None

@@ -56,16 +56,20 @@ class RouthVerdict:
     stable: bool
     sign_changes: int      # = number of roots in the right half plane
     first_column: list
+    on_axis: bool = False  # an entry within rounding of 0: a root on the imaginary axis
 
 
 def routh_hurwitz(coeffs) -> RouthVerdict:
-    """Stable iff every coefficient and every first-column entry is positive (same sign)."""
+    """Stable iff every coefficient and every first-column entry is positive (same sign); an
+    entry within rounding of 0 (``MARGINAL`` of the column's largest) is a root on the axis:
+    not stable, whichever sign its rounding gave."""
     table = routh_array(coeffs)
     col = table[:, 0]
     signs = np.sign(col)
     changes = int(np.sum(signs[1:] != signs[:-1]))
-    stable = bool(np.all(col > 0) or np.all(col < 0))
-    return RouthVerdict(stable, changes, [float(v) for v in col])
+    on_axis = bool(np.any(np.abs(col) <= MARGINAL * float(np.max(np.abs(col))))) if col.size else False
+    stable = bool(np.all(col > 0) or np.all(col < 0)) and not on_axis
+    return RouthVerdict(stable, changes, [float(v) for v in col], on_axis)
 
 
 def sdof_gain_bounds(zeta: float, zeta_f: float) -> tuple:
@@ -140,9 +144,22 @@ def modal_table(a, n_plant_states: int | None = None, basis=None) -> list:
     return sorted(modes, key=lambda md: (md.omega_n, -md.damping_ratio))
 
 
+MARGINAL = 1e-9     # a root this near the stability boundary, relative to the loop's scale, is on it
+
+
+def decays(real_parts, scale: float) -> bool:
+    """Whether every root with these real parts (1/s) lies left of the imaginary axis by more
+    than ``MARGINAL`` times ``scale`` (the loop's largest |s|, 1/s): a root on the axis,
+    which rounding leaves a little either side (s = 0 at eq. 8's bound g = 1), is marginal,
+    not asymptotically stable, whichever side its rounding fell."""
+    return bool(np.all(np.asarray(real_parts, float) < -MARGINAL * max(float(scale), 1.0)))
+
+
 def is_stable(a) -> bool:
-    """All eigenvalues in the open left half plane (eq. 23: real parts negative)."""
-    return bool(np.all(np.linalg.eigvals(np.asarray(a, float)).real < 0.0))
+    """All eigenvalues in the open left half plane (eq. 23: real parts negative), farther
+    than rounding from the axis (``decays``)."""
+    eig = np.linalg.eigvals(np.asarray(a, float))
+    return decays(eig.real, float(np.max(np.abs(eig))) if eig.size else 0.0)
 
 
 def _mass_normalised(m, k) -> tuple:

@@ -221,12 +221,13 @@ def _reference_summary(scn, reference, x, forced: bool = False) -> dict | None:
     signal = scn.analysis_signal
     if reference is None or signal not in reference:
         return None
-    ref_dec = {"damping_ratio": None, "method": "forced response"} if forced else \
-        log_decrement(reference["time"], reference[signal], float(scn.analysis_start), scn.analysis_peak_floor)
-    n = min(len(reference[signal]), len(x))
-    return {"damping_ratio": ref_dec["damping_ratio"], "method": ref_dec["method"],
-            "max_abs_error": float(np.max(np.abs(reference[signal][:n] - x[:n]))) if n else None,
-            "grows": None if forced else _grows(reference["time"], reference[signal], float(scn.analysis_start))}
+    with np.errstate(invalid="ignore", over="ignore"):      # a reference grown past the floats: nan, said as such
+        ref_dec = {"damping_ratio": None, "method": "forced response"} if forced else \
+            log_decrement(reference["time"], reference[signal], float(scn.analysis_start), scn.analysis_peak_floor)
+        n = min(len(reference[signal]), len(x))
+        return {"damping_ratio": ref_dec["damping_ratio"], "method": ref_dec["method"],
+                "max_abs_error": float(np.max(np.abs(reference[signal][:n] - x[:n]))) if n else None,
+                "grows": None if forced else _grows(reference["time"], reference[signal], float(scn.analysis_start))}
 
 
 def _window(t, x, start):

@@ -109,7 +109,7 @@ def _routh_report(model) -> dict | None:
     zeta = c / (2 * m * wn) if wn > 0 else math.inf
     at_wn = wn > 0 and abs(w - wn) <= 1e-9 * wn
     return {"coefficients": [float(v) for v in coeffs], "first_column": rh.first_column,
-            "stable": rh.stable, "roots_in_rhp": rh.sign_changes,
+            "stable": rh.stable, "roots_in_rhp": rh.sign_changes, "root_on_axis": rh.on_axis,
             "eq8": at_wn, "gain_bounds": list(sdof_gain_bounds(zeta, model.zeta_f)) if at_wn else None,
             "paper_eq9": bool(0.0 < g < 1.0)}
 
@@ -150,7 +150,8 @@ def run_warnings(system) -> list:
     """The lines to print before a run: ``model_warnings``, and one for a loop delay as long
     as the run; each named by the override that set its key, where one did."""
     from ..cosim.overrides import attribute
-    out = _model_warnings(system, "; running anyway")
+    from .excitation import aliasing_warnings
+    out = _model_warnings(system, "; running anyway") + aliasing_warnings(system.scn, system.loaded)
     tau, stop = loop_delay_of(system), float(system.scn.stop_time)
     if tau is not None and tau >= stop:
         out.append(f"simulation.stop_time: {stop:g} s is not past the loop delay {tau:.6g} s: nothing fed back "
@@ -284,7 +285,9 @@ def format_report(rep: dict) -> str:
     r = rep["routh"]
     if r:
         col = ", ".join(f"{v:.4g}" for v in r["first_column"])
-        rverdict = "stable" if r["stable"] else f"unstable, {r['roots_in_rhp']} root(s) in the right half plane"
+        rverdict = "stable" if r["stable"] else \
+            "marginal, a root on the imaginary axis (a first-column entry 0 to rounding)" if r["root_on_axis"] else \
+            f"unstable, {r['roots_in_rhp']} root(s) in the right half plane"
         kind = "eq. 8" if r["eq8"] else "SISO loop, filter off the natural frequency"
         lines.append(f"Routh-Hurwitz ({kind}): first column [{col}] -> {rverdict}")
         if r["gain_bounds"]:

@@ -32,7 +32,7 @@ from enum import Enum
 import numpy as np
 
 from .sampled import latency_text
-from .stability import chain_natural_frequencies, modal_table
+from .stability import MARGINAL, chain_natural_frequencies, decays, is_stable, modal_table
 
 
 class Model(str, Enum):
@@ -144,7 +144,7 @@ def _upper(s: complex) -> complex:
 def continuous_verdict(model, reason: str) -> Verdict:
     roots = continuous_roots(model)
     eig = np.linalg.eigvals(model.state_matrix(True))
-    return Verdict(Model.CONTINUOUS, reason, bool(np.all(eig.real < 0)), roots, targeted=targeted_chain_modes(model),
+    return Verdict(Model.CONTINUOUS, reason, is_stable(model.state_matrix(True)), roots, targeted=targeted_chain_modes(model),
                    measure={"max_real_part": float(np.max(eig.real))})
 
 
@@ -165,7 +165,8 @@ def delayed_verdict(model, tau: float, reason: str) -> Verdict:
     else:
         roots = [(_upper(s), o) for s, (_, o) in zip(followed, anchors)]
         measure["max_real_part"] = float(max(s.real for s, _ in roots)) if roots else None
-    return Verdict(Model.DELAYED, reason, count == 0, roots, targeted=targeted_chain_modes(model), measure=measure)
+    stable = count == 0 and (not roots or decays([s.real for s, _ in roots], max(abs(s) for s, _ in roots)))
+    return Verdict(Model.DELAYED, reason, stable, roots, targeted=targeted_chain_modes(model), measure=measure)
 
 
 def sampled_verdict(model, sl, reason: str) -> Verdict:
@@ -183,7 +184,7 @@ def sampled_verdict(model, sl, reason: str) -> Verdict:
     matched, rest = match(starts, zs)
     roots = [(s, o) for s, (_, o) in zip(matched, anchors) if s is not None]
     radius = float(np.max(np.abs(np.linalg.eigvals(sl.matrix())))) if sl.size else 0.0
-    return Verdict(Model.SAMPLED, reason, radius < 1.0, roots, list(rest), targeted_chain_modes(model),
+    return Verdict(Model.SAMPLED, reason, radius < 1.0 - MARGINAL, roots, list(rest), targeted_chain_modes(model),
                    {"spectral_radius": radius, "period_s": sl.period, "plant_step_s": sl.plant_step,
                     **sl.latency_entries()})
 
@@ -260,8 +261,9 @@ def format_verdict(rep: dict) -> list:
                f"{v['unstable_roots']} root(s) in the right half plane" if "unstable_roots" in v else
                f"largest real part {v['max_real_part']:.4g} 1/s")
     taken = f"; actuator: {rep['actuator']}" if "not modelled" in (rep.get("actuator") or "") else ""
+    marginal = "" if v["stable"] else _marginal(v)
     lines = [f"verdict: {'STABLE' if v['stable'] else 'UNSTABLE'} for the loop as scheduled ({v['model']} model: "
-             f"{v['reason']}{taken}); {measure}"]
+             f"{v['reason']}{taken}); {measure}{marginal}"]
     if v.get("roots_not_followed"):
         lines.append(f"  its roots not followed, so no damping ({v['roots_not_followed']}); the root count is "
                      "exact at any delay")
@@ -278,6 +280,15 @@ def format_verdict(rep: dict) -> list:
     if "gain_margin_upper" in rep:
         lines.append(_margins_line(rep))
     return lines
+
+
+def _marginal(v: dict) -> str:
+    """For an unstable verdict whose root is on the boundary to rounding: says so."""
+    r, real = v.get("spectral_radius"), v.get("max_real_part")
+    scale = max((abs(complex(m["real"], m["imag"])) for m in v["modes"]), default=1.0)     # 1/s
+    near = (r is not None and abs(r - 1.0) < MARGINAL) or \
+        (r is None and real is not None and abs(real) < MARGINAL * max(1.0, scale))
+    return " (on the stability boundary: marginal, a root that neither decays nor grows)" if near else ""
 
 
 def radius_text(r: float) -> str:

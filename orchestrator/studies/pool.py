@@ -1,7 +1,7 @@
 """Co-simulations in worker processes: the pool the sweep and the scenario tests share.
 
 Workers are spawned (fresh interpreters: nothing of the parent's FMUs) with one BLAS thread
-each, and ignore Ctrl-C: the parent checks ``interrupts`` between results, and on a stop
+each, and ignore Ctrl-C and SIGTERM: the parent checks ``interrupts`` between results, and on a stop
 cancels what has not started and terminates the runs in progress. pythonfmu FMUs hold the
 interpreter lock, so processes, not threads.
 """
@@ -68,12 +68,9 @@ class Workers:
         procs = list((getattr(self.pool, "_processes", None) or {}).values())
         self.pool.shutdown(wait=False, cancel_futures=True)
         for proc in procs:
-            proc.terminate()
+            proc.kill()          # SIGKILL: a worker ignores SIGTERM (``interrupts.ignore_in_worker``)
         for proc in procs:
-            proc.join(timeout=10)
-            if proc.is_alive():
-                proc.kill()
-                proc.join()
+            proc.join()
 
 
 def run_in_pool(tasks, workers: int, finish, died) -> None:

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from ..cosim.errors import InputError
-from ..cosim.results import atomic_text
+from ..cosim.results import atomic_text, strict_json
 from ..cosim.timebase import parse_time
 from .sweep_grid import display, json_value
 
@@ -143,7 +143,8 @@ def open_table(out: Path, spec, doc: dict, points: int, force_new: bool = False,
                                  "its files under new names and start afresh there, or give another --out", "sweep")
             if log:
                 log(_rotate(out))
-    atomic_text(json_path, json.dumps(dict(ident, points=points, columns=columns(spec.axes)), indent=2) + "\n")
+    atomic_text(json_path, json.dumps(strict_json(dict(ident, points=points, columns=columns(spec.axes))), indent=2,
+                                      allow_nan=False) + "\n")
     return Table(csv_path, spec.axes)
 
 
