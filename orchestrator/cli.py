@@ -325,11 +325,16 @@ def cmd_analyze(args) -> int:
     return 1 if (args.check and not report["stable"]) else 0
 
 
+MAX_COSIM_POINTS = 1000       # frequency --cosim: co-simulated points, each a run of many periods
+
+
 def cmd_frequency(args) -> int:
     from .pipo.frequency import frequency_command
     from .pipo.verdict import format_verdict
-    if args.cosim is not None and args.cosim < 1:
-        raise InputError(f"--cosim {args.cosim}: needs at least one point")
+    if args.cosim is not None and not 1 <= args.cosim <= MAX_COSIM_POINTS:
+        raise InputError(f"--cosim {args.cosim}: needs at least one point" if args.cosim < 1 else
+                         f"--cosim {args.cosim}: at most {MAX_COSIM_POINTS} points (each is a co-simulation of "
+                         "its own)")
     alone = [name for name, given in (("--no-chirp", args.no_chirp), ("--workers", args.workers is not None)) if given]
     if alone and args.cosim is None:
         raise InputError(f"{' and '.join(alone)}: only with --cosim N (the co-simulated points)")

@@ -971,3 +971,20 @@ def test_summary_json_of_a_run_whose_reference_overflows_is_strict_json(fmu_dir,
     close = next(e for e in s["expectations"] if e["name"] == "close to the continuous reference")
     assert close["value"] is None and "not computable: not a number" in close["message"]
     assert "max |error| vs reference not meaningful (the reference grows past the largest float" in said
+
+
+def test_sizes_that_would_take_hours_and_gigabytes_are_refused_at_once(fmu_dir, capsys):
+    """A delay of 1e9 s on a 10 s run (its buffer and the loop-delay probe were sized by it:
+    17.8 GB before it was stopped), a sweep of 1e9 points (each point made and checked
+    first: 18.8 GB), 1e6 co-simulated frequencies: one line each, exit 2, before any work."""
+    cases = [(["analyze", "sdof-paper", "--delay", "controller.x=1e9"],
+              "--delay controller.x=1e9: 1000000000 s is not shorter than the run (stop_time 10 s)"),
+             (["sweep", "sdof-paper", "--grid", "controller.g1=0.1:0.2:1000000000"],
+              "--grid controller.g1: COUNT 1000000000 is more points than a sweep runs (at most 100000)"),
+             (["sweep", "sdof-paper", "--grid", "controller.g1=0.1:0.2:1000", "--grid", "controller.zeta_f=0.1:0.9:1000"],
+              "1000 (controller.g1) x 1000 (controller.zeta_f) = 1000000 points: more than a sweep runs"),
+             (["frequency", "sdof-paper", "--cosim", "1000000"], "--cosim 1000000: at most 1000 points")]
+    for argv, said in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert said in err and len(err.splitlines()) == 1, err

@@ -789,3 +789,23 @@ def test_a_diverged_run_is_tested_for_being_unstable(fmu_dir, tmp_path):
     passed = [e["passed"] for e in s["expectations"]]
     assert passed == [True, True, True, False]
     assert "the run did not complete (diverged" in s["expectations"][3]["message"]
+
+
+def test_a_stop_during_the_only_scenario_is_a_stop_not_its_expectations_failing(fmu_dir, tmp_path, monkeypatch, capsys):
+    """One scenario runs in the command's own process, where a Ctrl-C ends the run as
+    "interrupted": before, its expectations then failed as "not computable" and `test`
+    exited 1 (a regression in CI's eyes); now 130, and the JUnit has them skipped."""
+    from orchestrator.cosim import interrupts
+    from orchestrator.studies import scenario_tests
+    a = write(tmp_path / "a.toml", '[[expect]]\nname = "decays"\nwhat = "stable"\nequals = true\n')
+    real = scenario_tests.load_scenario
+
+    def stopped_as_it_starts(source, **kw):
+        interrupts.requested = True        # the signal's handler, as the command line installs it
+        return real(source, **kw)
+    monkeypatch.setattr(scenario_tests, "load_scenario", stopped_as_it_starts)
+    report = tmp_path / "r.xml"
+    assert main(["test", str(a), "--junit", str(report)]) == 130
+    assert "FAIL" not in capsys.readouterr().out
+    (suite,) = ET.parse(report).getroot()
+    assert suite.get("failures") == "0" and suite.get("skipped") == "1"

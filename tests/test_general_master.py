@@ -488,4 +488,4 @@ def test_sweep_points_reuse_their_fmus_and_give_the_same_rows(fmu_dir):
     assert sorted(opened) == ["IdealActuator.fmu", "PIPOController.fmu", "Plant1DOF.fmu"]
     same = {k: v for k, v in rows[0].items() if k not in ("point", "wall_time_s")}
     assert same == {k: v for k, v in rows[1].items() if k not in ("point", "wall_time_s")}
-    assert rows[0]["status"] == "complete" and rows[0]["delay_margin_s"] is not None
+    assert rows[0]["status"] == "complete" and rows[0]["continuous_delay_margin_s"] is not None

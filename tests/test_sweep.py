@@ -95,7 +95,7 @@ def test_pool_sweep_table_and_plots(pool_sweep):
         # the sampled-loop theory is exact for this linear loop: the co-simulation's fitted
         # least-damped mode equals its prediction (sampled.py; tolerance for the 2 s fit)
         assert float(r["modal_damping"]) == pytest.approx(float(r["sampled_damping"]), rel=2e-3)
-        assert float(r["delay_margin_s"]) > 0.09
+        assert float(r["continuous_delay_margin_s"]) > 0.09
     by = {(float(r["controller.step_size"]), float(r["delay(controller.x)"])): r for r in rows}
     assert float(by[(1e-3, 0.01)]["loop_delay_s"]) == pytest.approx(0.01045, rel=1e-9)
     assert (out / "damping_vs_delay.png").is_file() and (out / "stability_map.png").is_file()
@@ -118,7 +118,7 @@ def test_dask_cluster_gives_the_same_table(pool_sweep, tmp_path):
         # threading differs between Dask workers and pool workers (last digits)
         for col in ("status", "damping_ratio", "loop_delay_s", "peak_abs", "stable"):
             assert a[key][col] == b[key][col]
-        for col in ("modal_damping", "sampled_damping", "delay_margin_s"):
+        for col in ("modal_damping", "sampled_damping", "continuous_delay_margin_s"):
             assert float(a[key][col]) == pytest.approx(float(b[key][col]), rel=1e-9)
 
 

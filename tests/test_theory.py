@@ -361,3 +361,14 @@ def test_the_plant_and_servo_closed_forms_match_the_solves():
         aa, ba, ca, da = m.actuator_blocks()
         solved = solve_at(s, aa, ba[None, :, 0] + s[:, None] * ba[None, :, 1]) @ ca[0] + da[0, 0]
         assert np.allclose(m.actuator_at(s), solved, rtol=1e-11, atol=0)
+
+
+def test_the_decrement_of_a_growing_response_says_it_grows():
+    """x = e^(0.05 t) sin(2 pi t): every peak is above 1 % of the largest, the last; the
+    decrement is undefined (fewer than three peaks from the largest on), and its sentence
+    says why: the response grows (it read "only 1 positive peak above 1 % of the largest",
+    which looked like a missing oscillation)."""
+    t = np.arange(0.0, 10.0, 1e-3)
+    res = log_decrement(t, np.exp(0.05 * t) * np.sin(2 * np.pi * t))
+    assert res["damping_ratio"] is None
+    assert res["method"].startswith("logarithmic decrement: none, the response grows: its 10 positive peaks rise")

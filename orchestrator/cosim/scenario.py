@@ -282,7 +282,7 @@ def scenario_from_dict(doc: dict, name: str, source: Path | None = None, collect
     instances = _instances(ck, raw_instances, sim["stop_time"])
     _held_rows(ck, sim["output_interval"], instances)
     order = _order(ck, sim_table, raw_instances)
-    connections = _connections(ck, doc, raw_instances)
+    connections = _connections(ck, doc, raw_instances, sim["stop_time"])
     events = _events(ck, doc, raw_instances, sim["stop_time"])
     expectations = [parse_entry(i, raw, ck.problems, ck.meant)
                     for i, (_, raw) in enumerate(ck.entries(doc, "expect", "expect"), start=1)]
@@ -445,12 +445,16 @@ def _order(ck: _Checker, sim: dict, raw_instances: dict) -> list:
     return [] if len(ck.problems) > before else order
 
 
-def _connections(ck: _Checker, doc: dict, raw_instances: dict) -> list:
+def _connections(ck: _Checker, doc: dict, raw_instances: dict, stop=None) -> list:
     connections = []
     for w, raw in ck.entries(doc, "connections", "connection"):
         src = ck.port(raw["from"], f"{w}.from", raw_instances) if ck.require(raw, "from", w) else None
         dst = ck.port(raw["to"], f"{w}.to", raw_instances) if ck.require(raw, "to", w) else None
         delay = ck.time(raw.get("delay", 0), f"{w}.delay", snap=True)
+        if delay is not None and stop is not None and delay >= stop:      # its buffer and probes would be of the delay
+            ck.problems.append(f"{w}.delay: {describe(delay)} is not shorter than the run (stop_time "
+                               f"{describe(stop)}): nothing it carries would arrive before the end")
+            delay = None
         if src and dst:        # a bad delay (its problem said) stood in by 0: its ports are checked all the same
             connections.append(Connection(src, dst, Fraction(0) if delay is None else delay,
                                           len(connections) + 1 + _skipped(w, connections)))

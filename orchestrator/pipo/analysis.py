@@ -48,6 +48,10 @@ def log_decrement(t, x, start: float = 0.0, floor: float = 0.01) -> dict:
     if len(keep) < 3:
         peaks = "positive peak" if len(keep) == 1 else "positive peaks"
         result["method"] = f"logarithmic decrement: only {len(keep)} {peaks} above {floor:.0%} of the largest"
+        if first >= 2 and len(amps) - first < 3:      # the largest among the last: the peaks rise to it
+            result["method"] = (f"logarithmic decrement: none, the response grows: its {len(amps)} positive peaks "
+                                f"rise to the largest, {amps[first]:.4g} at t = {times[first]:.3f} s, "
+                                "with fewer than 3 after it")
         return result
     n = np.arange(len(keep), dtype=float)
     logs = np.log(amps[keep])

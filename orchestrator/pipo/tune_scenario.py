@@ -95,14 +95,14 @@ def confirm(path: Path, expected: float | None, simulate=None) -> dict:
     if s["status"] == "interrupted":       # stopped: not a disagreement (the file written stays)
         raise KeyboardInterrupt
     try:
-        modal = targeted_modes_damping(RunView(result.time, result.signals, s))
-    except NotComputable:
-        modal = None
+        modal, why = targeted_modes_damping(RunView(result.time, result.signals, s)), None
+    except NotComputable as exc:
+        modal, why = None, str(exc)
     theory = ((s.get("theory") or {}).get("verdict") or {}).get("least_targeted_damping")
     u = next((np.asarray(v) for k, v in result.signals.items() if k.endswith(".u_cmd")), None)
     agrees = modal is not None and expected is not None and abs(modal - expected) <= AGREEMENT * abs(expected)
     return {"modal": modal, "theory": theory, "expected": expected, "agrees": bool(agrees), "status": s["status"],
-            "peak_u": float(np.max(np.abs(u))) if u is not None and len(u) else None}
+            "peak_u": float(np.max(np.abs(u))) if u is not None and len(u) else None, "no_fit": why}
 
 
 def _gain(v) -> str:
@@ -148,7 +148,9 @@ def report_lines(tuning, constraints, confirmation=None) -> list:
                  + f" ({tuning.evaluations} designs evaluated)")
     if confirmation:
         c = confirmation
-        verdict = "confirmed" if c["agrees"] else f"NOT confirmed (more than {AGREEMENT:.0%} apart)"
+        verdict = "confirmed" if c["agrees"] else \
+            f"NOT confirmed: the co-simulation has no modal fit to compare ({c['no_fit']})" if c.get("no_fit") else \
+            f"NOT confirmed (more than {AGREEMENT:.0%} apart)"
         diff = f" ({abs(c['modal'] - c['expected']) / abs(c['expected']):.1%} apart)" if c["modal"] is not None \
             and c["expected"] else ""
         lines.append(f"co-simulation of the tuned scenario ({c['status']}): modal fit {_num(c['modal'])} (targeted modes) against the "

@@ -240,6 +240,10 @@ def run_tests(paths, workers: int | None = None, update_golden: bool = False, ju
                         finish, _died)
     except KeyboardInterrupt:      # what finished is still reported
         interrupted = True
+    stopped = [source for source, o in done.items() if o["status"] == "interrupted"]   # a run the stop cut short:
+    for source in stopped:                                                               # not run, as those after it
+        del done[source]
+    interrupted = interrupted or bool(stopped)
     outcomes = [_named(done[t.source], targets) for t in targets if t.source in done]
     if junit:
         unrun = [Suite(t.name, [Case(e.name, f"pipo-cosim.{t.name}", skipped="not run: the test run was interrupted")

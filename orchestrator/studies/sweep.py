@@ -187,6 +187,10 @@ def check_spec(spec: SweepSpec, strict_times: bool = False) -> tuple:
     parameter axes; the values of the parameter axes typed with a unit, as numbers:
     ``_numeric``)."""
     clashes = spec.clashes()
+    size = spec.size_problem()
+    if size:            # before a point is made: a grid of 1e9 points is minutes and gigabytes to check
+        origins = sorted({a.origin for a in spec.axes})
+        raise InputError(size, " and ".join(origins))
     try:
         doc, name, source = read_document(spec.scenario)
     except InputError as exc:       # a sweep file's own problems said with the scenario's
@@ -226,6 +230,7 @@ def _point_problems(spec, doc, name, source, strict_times, loaded: dict) -> tupl
     points = spec.points()
     per_point, converted = [], [{} for _ in spec.axes]
     for i, values in enumerate(points, start=1):
+        interrupts.check()          # the checks of a large grid take seconds: a stop is heard between points
         try:
             scn = scenario_with_overrides(doc, name, source, strict_times, label=label, **spec.overrides_for(values))
             found = attribute(scenario_problems(scn, loaded, CHECKS), scn.origins)

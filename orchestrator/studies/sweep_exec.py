@@ -52,7 +52,8 @@ def _run_point(scenario: str, overrides: dict, key: str) -> dict:
         verdict = th.get("verdict") or {}
         row.update(theory_model=verdict.get("model"), theory_stable=verdict.get("stable"),
                    theory_damping=verdict.get("least_damping"),
-                   continuous_stable=(th.get("continuous") or th).get("stable"), delay_margin_s=delay.get("margin_s"),
+                   continuous_stable=(th.get("continuous") or th).get("stable"),
+                   continuous_delay_margin_s=delay.get("margin_s"),
                    theory_delay_damping=delay.get("least_damping_at_loop_delay") if delay else
                    _least(th.get("closed_loop_modes")),
                    sampled_stable=samp.get("stable"), sampled_radius=samp.get("spectral_radius"),

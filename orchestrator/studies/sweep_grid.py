@@ -20,6 +20,7 @@ import copy
 import dataclasses
 import itertools
 import json
+import math
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
@@ -32,6 +33,7 @@ from ..pipo.builtin import builtin_hint
 TIME_KINDS = {"step", "delay", "stop_time"}
 TIME_KEYS = {"jitter", "offset"}          # instance keys that are times
 SWEEP_DIR = Path(__file__).resolve().parent / "sweeps"
+MAX_POINTS = 100_000      # a sweep's grid: at 0.2 s a run, more than five hours on two cores
 FILE_KEYS = ["scenario", "axes", "stop_time", "description"]
 
 
@@ -69,6 +71,8 @@ def _range(text: str, where: str, time: bool, period: bool) -> tuple:
         raise InputError(f"{where}: {text!r} is not START:STOP:COUNT (COUNT a whole number)") from None
     if count < 1:
         raise InputError(f"{where}: COUNT must be >= 1, got {count}")
+    if count > MAX_POINTS:
+        raise InputError(f"{where}: COUNT {count} is more points than a sweep runs (at most {MAX_POINTS})")
     start, stop = _exact(a, where, time, period), _exact(b, where, time, period)
     if count == 1 and start != stop:
         raise InputError(f"{where}: {text!r} has COUNT 1, which is START alone: give COUNT >= 2 to reach STOP, "
@@ -201,6 +205,14 @@ class SweepSpec:
 
     def points(self) -> list:
         return list(itertools.product(*[a.values for a in self.axes]))
+
+    def size_problem(self) -> str | None:
+        """Why the grid is too large to sweep (more than ``MAX_POINTS`` points), or None."""
+        count = math.prod(len(a.values) for a in self.axes)
+        if count <= MAX_POINTS:
+            return None
+        return (f"{' x '.join(f'{len(a.values)} ({a.name})' for a in self.axes)} = {count} points: more than a sweep "
+                f"runs (at most {MAX_POINTS})")
 
     def shown(self, axis: Axis, value) -> str:
         """An axis value as sweep.csv and sweep.md write it: a value typed with its unit as

@@ -139,11 +139,14 @@ def _damping_vs_delay(out: Path, spec, rows: list) -> None:
         group = sorted(group, key=lambda r: _num(r["loop_delay_s"]))
         d = [_num(r["loop_delay_s"]) * 1e3 for r in group]
         label = ", ".join(_series_label(a, v) for a, v in zip(series, key))
-        for column, style, what in (("modal_damping", "o", "co-sim, modal fit"), ("sampled_damping", "-", "sampled theory"),
-                                    ("theory_delay_damping", ":", "continuous theory, delay = loop delay")):
+        # the theory at the swept points only, marked there: a line between them is no curve (a peak of
+        # the damping between two delays is not on it)
+        for column, style, what in (("modal_damping", "o", "co-sim, modal fit"),
+                                    ("sampled_damping", "x-", "sampled theory at the swept points"),
+                                    ("theory_delay_damping", "+:", "continuous theory at the loop delay, swept points")):
             y = [_num(r[column]) for r in group]
             if any(math.isfinite(v) for v in y):          # the legend lists only what is drawn
-                ax.plot(d, y, style, color=f"C{i % 10}", lw=1 if style == ":" else 1.5,
+                ax.plot(d, y, style, color=f"C{i % 10}", lw=1 if style.endswith(":") else 1.0,
                         label=f"{label} ({what})" if label else what)
     ax.set_xlabel("loop delay (ms)")
     ax.set_ylabel("least damping ratio (-)")

@@ -25,7 +25,7 @@ from .sweep_grid import display, json_value
 
 BASE_COLUMNS = ["point", "status", "error", "damping_ratio", "modal_damping", "stable", "peak_abs",
                 "loop_delay_s", "wall_time_s", "theory_model", "theory_stable", "theory_damping", "continuous_stable",
-                "delay_margin_s", "theory_delay_damping",
+                "continuous_delay_margin_s", "theory_delay_damping",
                 "sampled_stable", "sampled_radius", "sampled_damping", "latency_s"]
 DONE = {"complete", "terminated", "diverged", "failed"}     # finished rows (an interrupted one is run again)
 OUTPUTS = ("sweep.csv", "sweep.json", "sweep.md", "damping_vs_delay.png", "stability_map.png")
