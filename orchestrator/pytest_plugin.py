@@ -70,11 +70,12 @@ class ScenarioFile(pytest.File):
 
     def collect(self):
         from .cosim.assess import missing_goldens
+        from .cosim.expectations import distinct_name
         from .cosim.errors import InputError
         from .studies.common import load_scenario, open_system
         try:
             scn = load_scenario(str(self.path))
-            problems = [] if self._update() else missing_goldens(scn)
+            problems = [] if self._update() else missing_goldens(scn, "`pytest --pipo-update-golden`")
             with open_system(scn, build=True):
                 pass
         except InputError as exc:
@@ -83,7 +84,7 @@ class ScenarioFile(pytest.File):
             raise self.CollectError("\n".join(f"{self.path.name}: {p}" for p in problems))
         names = [e.name for e in scn.expectations]
         for e in scn.expectations:
-            name = e.name if names.count(e.name) == 1 else f"{e.name} [{e.index}]"
+            name = distinct_name(e.name, e.index, names)
             item = ExpectationItem.from_parent(self, name=name, index=e.index, label=e.name)
             item.add_marker("expectation")
             if e.what.name == "golden":

@@ -543,7 +543,9 @@ def test_same_named_scenarios_in_two_folders_are_two_suites_and_a_file_given_twi
     suites = {s.get("name"): s for s in ET.parse(report).getroot()}
     assert set(suites) == {str(a), str(b)}
     assert suites[str(a)].get("failures") == "0" and suites[str(b)].get("failures") == "1"
-    assert {s.find("testcase").get("classname") for s in suites.values()} == {f"pipo-cosim.{a}", f"pipo-cosim.{b}"}
+    # the classname without the file's dot: Jenkins and GitLab split a classname at its last dot
+    assert {s.find("testcase").get("classname") for s in suites.values()} == \
+        {f"pipo-cosim.{str(p).replace('.', '_')}" for p in (a, b)}
     from orchestrator.studies.scenario_tests import find_targets
     found, _ = find_targets(["sdof-paper", str(SCENARIO_DIR / "sdof-paper.toml"), str(SCENARIO_DIR)], log=None)
     from orchestrator.pipo.builtin import scenario_source
@@ -809,3 +811,21 @@ def test_a_stop_during_the_only_scenario_is_a_stop_not_its_expectations_failing(
     assert "FAIL" not in capsys.readouterr().out
     (suite,) = ET.parse(report).getroot()
     assert suite.get("failures") == "0" and suite.get("skipped") == "1"
+
+
+def test_two_expectations_of_one_name_are_two_cases_and_the_run_time_is_counted(fmu_dir, tmp_path, capsys):
+    """Two unnamed peak(plant.x1) entries (their name is their ``what``): the table, the FAIL
+    line and the JUnit name each by its entry number, as the pytest plugin does (before,
+    two cases of one name and classname, merged by a CI's history); the run's time is on
+    the first case, so that a CI that sums its cases' times (GitLab) shows it."""
+    a = write(tmp_path / "dup.toml", '[[expect]]\nwhat = "peak(plant.x1)"\nmax = 1\n'
+                                     '[[expect]]\nwhat = "peak(plant.x1)"\nmax = 1e-9\n')
+    report = tmp_path / "r.xml"
+    assert main(["test", str(a), "--junit", str(report)]) == 1
+    out = capsys.readouterr().out
+    assert "FAIL dup: peak(plant.x1) [2]: " in out and re.search(r"dup\s+peak\(plant\.x1\) \[1\]\s", out)
+    (suite,) = ET.parse(report).getroot()
+    cases = suite.findall("testcase")
+    assert [c.get("name") for c in cases] == ["peak(plant.x1) [1]", "peak(plant.x1) [2]"]
+    assert cases[1].find("failure") is not None and cases[0].find("failure") is None
+    assert float(cases[0].get("time")) >= float(suite.get("time")) - 0.0015 > 0

@@ -173,3 +173,15 @@ def test_rows_off_a_faster_instances_grid_are_said_to_hold_its_earlier_output(fm
         on_steps = run(system).signals["plant.x1"]             # the plant's output at each of its steps
     assert t[1] == pytest.approx(1.5e-4) and t[3] == pytest.approx(4.5e-4)
     assert x1[1] == on_steps[1] != on_steps[2] and x1[3] == on_steps[4] != on_steps[5]
+
+
+def test_a_step_below_half_the_time_resolution_is_said_so_not_as_not_positive(fmu_dir, tmp_path, capsys):
+    """time_resolution 1 ms and the paper's 0.1 ms plant step: it rounds to 0 on that clock.
+    The problem said "must be > 0 s, got 0.0001", which contradicts itself."""
+    from orchestrator.pipo.builtin import scenario_source
+    path = tmp_path / "coarse.toml"
+    path.write_text(scenario_source("sdof-paper").read_text().replace(
+        "[simulation]\n", "[simulation]\ntime_resolution = \"1 ms\"\n", 1))
+    assert main(["show", str(path)]) == 2
+    assert "instances.plant.step_size: 0.0001 s is shorter than half the time resolution 1 ms, so it would be 0 " \
+           "on that clock" in _err(capsys)

@@ -117,6 +117,12 @@ def test_bad_bounds_are_all_reported(fmu_dir, capsys):
     assert main(["tune", "sdof-paper", "--bound", "g2=0.1:0.5", "--bound", "zeta_f=x:1", "--no-confirm"]) == 2
     err = capsys.readouterr().err
     assert "'g2' is not tuned here" in err and "zeta_f=x:1" in err and err.count("\n") == 1
+    # a name bounded twice (every other option refuses a key given twice), zeta_f's bound <= 0
+    with pytest.raises(InputError) as info:
+        parse_bounds(["g1=0.1:0.2", "g1=0.3:0.4", "zeta_f=-1:2"], lm)
+    assert info.value.problems == ["--bound 'g1=0.3:0.4': g1 is bounded twice (also by 'g1=0.1:0.2')",
+                                   "--bound 'zeta_f=-1:2': zeta_f's lower bound must be > 0 (the controller "
+                                   "refuses zeta_f <= 0)"]
 
 
 def test_sweep_tune_writes_what_retuning_recovers(fmu_dir, tmp_path, capsys):

@@ -227,10 +227,13 @@ def _unused_tolerances(e, signals: list, left_out: set) -> list:
     return out
 
 
-def missing_goldens(scn) -> list:
-    """A problem for each golden comparison whose file does not exist."""
-    return [f"{e.where}.file: {golden_path(scn, e)} does not exist (write it with "
-            "`pipo-cosim test --update-golden` or `pipo-cosim run --save-golden FILE`)"
+GOLDEN_WRITERS = "`pipo-cosim test --update-golden` or `pipo-cosim run --save-golden FILE`"
+
+
+def missing_goldens(scn, writers: str = GOLDEN_WRITERS) -> list:
+    """A problem for each golden comparison whose file does not exist; ``writers``: the
+    commands that write it, for the caller's users (the pytest plugin's option)."""
+    return [f"{e.where}.file: {golden_path(scn, e)} does not exist (write it with {writers})"
             for e in scn.expectations if e.bound is Bound.GOLDEN and not golden_path(scn, e).is_file()]
 
 

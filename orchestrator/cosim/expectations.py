@@ -269,3 +269,11 @@ def parse_entry(index: int, raw: dict, problems: list, meant=frozenset()) -> Exp
 def uses_reference(expectations) -> bool:
     """Whether any entry compares a signal with the run's reference (``reference`` argument)."""
     return any("reference" in call.args for e in expectations for _, call in e.calls())
+
+
+def distinct_name(name: str, index: int, names) -> str:
+    """An expectation's name as reports show it: with its entry number (``[[expect]]``'s
+    1-based ``index``) where another entry of the scenario has the same name, so that each
+    is its own test case (``names``: every entry's name)."""
+    return name if list(names).count(name) == 1 else f"{name} [{index}]"
+

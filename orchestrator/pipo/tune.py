@@ -94,9 +94,9 @@ def _bound_value(text: str, name: str) -> float:
 def parse_bounds(items, model=None, omega: bool = False) -> dict:
     """``NAME=LO:HI`` items (``--bound g1=0.01:0.5``) as {name: (lo, hi)}; every problem in one
     InputError, names checked against the tunable ones of ``model`` when given."""
-    from ..cosim.errors import InputError
+    from ..cosim.errors import COMMAND_LINE, InputError
     from ..cosim.scenario import closest
-    out, problems = {}, []
+    out, problems, given = {}, [], {}
     allowed = list(default_bounds(model, omega)) if model is not None else None
     for item in items or []:
         name, sep, rng = str(item).partition("=")
@@ -111,10 +111,17 @@ def parse_bounds(items, model=None, omega: bool = False) -> dict:
                             f"{', '.join(allowed)}" + ("" if omega else " (omega_i with --tune-omega)"))
         elif name.startswith("g") and lo <= 0.0:
             problems.append(f"--bound {item!r}: a gain's lower bound must be > 0 (searched on a log scale)")
-        else:
+        elif name in ("zeta_f",) or name.startswith("omega"):
+            if lo <= 0.0:
+                problems.append(f"--bound {item!r}: {name}'s lower bound must be > 0 (the controller refuses "
+                                f"{name} <= 0)")
+        if name in given:
+            problems.append(f"--bound {item!r}: {name} is bounded twice (also by {given[name]!r})")
+        given.setdefault(name, item)
+        if not any(p.startswith(f"--bound {item!r}:") for p in problems):
             out[name] = (lo, hi)
     if problems:
-        raise InputError(problems, "tune")
+        raise InputError(problems, COMMAND_LINE)
     return out
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 from ..cosim import interrupts
 from ..cosim.assess import golden_path, missing_goldens
 from ..cosim.errors import InputError, PipoError
-from ..cosim.expectations import Bound, uses_reference
+from ..cosim.expectations import Bound, distinct_name, uses_reference
 from ..cosim.golden import ORIGIN_NOTE, write_golden
 from ..cosim.junit import Case, Suite, write_junit
 from ..cosim.scenario import parse_toml
@@ -246,7 +246,8 @@ def run_tests(paths, workers: int | None = None, update_golden: bool = False, ju
     interrupted = interrupted or bool(stopped)
     outcomes = [_named(done[t.source], targets) for t in targets if t.source in done]
     if junit:
-        unrun = [Suite(t.name, [Case(e.name, f"pipo-cosim.{t.name}", skipped="not run: the test run was interrupted")
+        unrun = [Suite(t.name, [Case(distinct_name(e.name, e.index, [x.name for x in t.expectations]),
+                                     junit_classname(t.name), skipped="not run: the test run was interrupted")
                                 for e in t.expectations], properties={"source": t.source, "status": "not run"})
                  for t in targets if t.source not in done]
         write_junit(junit, junit_suites(outcomes) + unrun)
@@ -283,8 +284,10 @@ def table(outcomes) -> str:
     rows = [("scenario", "expectation", "value", "bound", "result", "time")]
     for o in outcomes:
         when = f"{o['wall_time_s']:.1f} s"
-        for e in o["expectations"]:
-            rows.append((o["name"], e["name"], _value(e), e["bound"], "pass" if e["passed"] else "FAIL", when))
+        names = [e["name"] for e in o["expectations"]]
+        for i, e in enumerate(o["expectations"], start=1):
+            rows.append((o["name"], distinct_name(e["name"], e.get("index", i), names), _value(e), e["bound"],
+                         "pass" if e["passed"] else "FAIL", when))
         if not o["expectations"]:
             rows += [(o["name"], name, "n/a", "", "ERROR", when) for name in o["expected"]]
     widths = [min(max(len(r[j]) for r in rows), 48) for j in range(6)]
@@ -300,7 +303,9 @@ def failures(outcomes) -> list:
     for o in outcomes:
         if not o["expectations"]:
             out.append(f"ERROR {o['name']}: {o.get('error')}")
-        out += [f"FAIL {o['name']}: {e['name']}: {e['message']}" for e in o["expectations"] if not e["passed"]]
+        names = [e["name"] for e in o["expectations"]]
+        out += [f"FAIL {o['name']}: {distinct_name(e['name'], e.get('index', i), names)}: {e['message']}"
+                for i, e in enumerate(o["expectations"], start=1) if not e["passed"]]
         out += [f"NOTE {o['name']}: {note}" for note in _origin_notes(o)]
     return out
 
@@ -312,17 +317,31 @@ def _origin_notes(o: dict) -> list:
             if e["passed"] and str(e.get("message", "")).startswith(ORIGIN_NOTE)]
 
 
+def junit_classname(name: str) -> str:
+    """A scenario's JUnit classname: ``pipo-cosim.`` and its name with the other dots as
+    ``_`` (Jenkins and GitLab split a classname at its last dot into package and class:
+    ``a/s.toml`` would be the class ``toml``)."""
+    return "pipo-cosim." + name.replace(".", "_")
+
+
 def junit_suites(outcomes) -> list:
+    """One suite per scenario run; each case an expectation, named distinctly
+    (``distinct_name``), the first carrying the run's own time (a CI that adds its cases'
+    times, as GitLab does, then shows the time the scenario took)."""
     suites = []
     for o in outcomes:
-        classname = f"pipo-cosim.{o['name']}"
+        classname = junit_classname(o["name"])
+        names = [e["name"] for e in o["expectations"]]
         if o["expectations"]:
-            cases = [Case(e["name"], classname, e.get("time_s", 0.0), None if e["passed"] else e["message"],
+            cases = [Case(distinct_name(e["name"], e.get("index", i), names), classname,
+                          e.get("time_s", 0.0) + (o["wall_time_s"] if i == 1 else 0.0),
+                          None if e["passed"] else e["message"],
                           detail=f"value {_value(e)}; bound {e['bound']}\n{e['message']}")
-                     for e in o["expectations"]]
+                     for i, e in enumerate(o["expectations"], start=1)]
         else:
-            cases = [Case(name, classname, 0.0, error=f"the scenario did not run: {o.get('error')}")
-                     for name in o["expected"]]
+            cases = [Case(name, classname, o["wall_time_s"] if i == 1 else 0.0,
+                          error=f"the scenario did not run: {o.get('error')}")
+                     for i, name in enumerate(o["expected"], start=1)]
         stamp = _dt.datetime.fromisoformat(o["started"]) if o.get("started") else None
         suites.append(Suite(o["name"], cases, o["wall_time_s"], stamp,
                             {"source": o["source"], "status": o["status"]},
