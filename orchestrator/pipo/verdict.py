@@ -118,8 +118,12 @@ class Verdict:
 
     @property
     def least_targeted_damping(self) -> float | None:
-        """Least damping of the roots that belong to a targeted chain mode (else of all)."""
-        values = [damping_of(s) for s, o in self.roots if o in self.targeted]
+        """Least damping of the roots that belong to a targeted chain mode and of those of no
+        chain mode (the filters' own, which the plant shows as well: one just under
+        ``assign``'s 20 % plant share rings in x1 as the targeted ones do), else of all. Left
+        out: the roots of a chain mode no filter targets (mdof-paper's third), which no
+        gain of the controller moves much."""
+        values = [damping_of(s) for s, o in self.roots if o in self.targeted or o is None]
         if not values or not self.stable:
             return self.least_damping
         return min(values)
