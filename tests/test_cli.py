@@ -988,3 +988,12 @@ def test_sizes_that_would_take_hours_and_gigabytes_are_refused_at_once(fmu_dir, 
         assert main(argv) == 2, argv
         err = capsys.readouterr().err.strip()
         assert said in err and len(err.splitlines()) == 1, err
+
+
+def test_a_value_no_fmu_takes_is_one_problem_not_two(fmu_dir, capsys):
+    """nan, inf and a list as a parameter: the document's check says it; the FMU's own check
+    (``must be finite``, ``expected a Real``) said it again."""
+    for value, said in (("nan", "nan is not a finite number"), ("inf", "inf is not a finite number"),
+                        ("[0.1]", "expected a number, boolean or string, got [0.1]")):
+        assert main(["show", "sdof-paper", "--set", f"controller.g1={value}"]) == 2
+        assert capsys.readouterr().err.strip() == f"pipo-cosim: error: command line: --set controller.g1={value}: {said}"

@@ -714,3 +714,21 @@ def test_a_sweep_resumed_with_its_axes_in_another_order_is_told_so():
         "its axes are the same in another order (controller.g1, delay(controller.x); this sweep's: "
         "delay(controller.x), controller.g1)")
     assert _columns_differ(columns([g1]), [delay]).startswith("its columns are point, controller.g1")
+
+
+def test_a_refused_sweep_says_each_problem_once_and_blames_the_axis_that_set_it(fmu_dir, tmp_path, capsys):
+    """An axis in the sweep file and on --grid: that clash alone (a second problem read
+    "0.1 and 0.2 are one value (0.3)", the grid's value under the file's); a step of 0 beside
+    a delay axis that names no connection: the step's problem is not "set by" the delay
+    axis (its own label, holding "0", was taken for a key)."""
+    both = tmp_path / "both.toml"
+    both.write_text('scenario = "sdof-paper"\nstop_time = 1.0\n[axes]\n"controller.g1" = [0.1, 0.2]\n')
+    assert main(["sweep", "--file", str(both), "--grid", "controller.g1=0.3", "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith(": axis 'controller.g1' appears more than once") and "one value" not in err
+    blame = tmp_path / "blame.toml"
+    blame.write_text('scenario = "sdof-paper"\nstop_time = 1.0\n[axes]\n"controller.step_size" = [1e-3, 0]\n'
+                     '"delay(controller.y)" = [0.0]\n')
+    assert main(["sweep", "--file", str(blame), "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err
+    assert "axis controller.step_size = 0: must be > 0 s, got 0" in err and "set by axis delay" not in err

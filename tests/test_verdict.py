@@ -336,3 +336,19 @@ def test_at_the_bound_g_1_every_model_says_not_stable_whichever_side_rounding_fa
     from orchestrator.pipo.stability import routh_hurwitz
     rh = routh_hurwitz(sdof_polynomial(WN, ZETA, ZF, 1.0))
     assert not rh.stable and rh.on_axis
+
+
+def test_the_targeted_least_damping_counts_the_filters_own_roots_not_an_untargeted_chain_mode():
+    """Roots of chain mode 1 (targeted), of no chain mode (a filter's own, 4.6 Hz with 19 % of
+    the plant's share on a two-floor servo chain: it rings in x1) and of chain mode 2, which
+    no filter targets (mdof-paper's third): the least of the first two. Without the filter's
+    root, tune maximised 0.232 while the loop's least was 0.198, and did not confirm."""
+    from orchestrator.pipo.verdict import Verdict, damping_of
+
+    def root(zeta, hz):
+        w = 2 * math.pi * hz
+        return complex(-zeta * w, w * math.sqrt(1 - zeta ** 2))
+    roots = [(root(0.232, 1.52), 0), (root(0.198, 4.61), None), (root(0.015, 2.87), 1)]
+    v = Verdict(Model.DELAYED, "", True, roots, targeted={0})
+    assert v.least_targeted_damping == pytest.approx(damping_of(roots[1][0])) == pytest.approx(0.198)
+    assert v.least_damping == pytest.approx(0.015)

@@ -172,7 +172,7 @@ def attribute(messages, origins: dict) -> list:
             out.append(origins[key] + m[len(key):])
             continue
         named = [note for k, label in origins.items()
-                 if k != key and _related(k, key)
+                 if k != key and k != label and _related(k, key)      # k == label: an override that set no key
                  and re.search(rf"(?<![\w.]){re.escape(k.rsplit('.', 1)[-1])}(?!\w)", m[len(key):])
                  and (note := f"{k.rsplit('.', 1)[-1]} set by {label}") not in m]     # once, named again or not
         out.append(m + (f" ({'; '.join(named)})" if named else ""))

@@ -371,7 +371,7 @@ def _instances(ck: _Checker, raw_instances: dict, stop) -> dict:
         offset = ck.time(raw.get("offset", 0), f"{w}.offset", snap=True)
         if step is not None and offset is not None and offset >= step:
             ck.problems.append(f"{w}.offset: {float(offset):g} s must be smaller than the step size {float(step):g} s")
-        params = ck.table(raw.get("parameters", {}), f"{w}.parameters")
+        params = dict(ck.table(raw.get("parameters", {}), f"{w}.parameters"))     # a copy: the bad ones are left out
         _check_parameters(ck, params, w)
         jitter = ck.time(raw.get("jitter", 0), f"{w}.jitter", snap=True)
         seed = raw.get("jitter_seed", 0)
@@ -414,11 +414,15 @@ def _fraction_gcd(a: Fraction, b: Fraction) -> Fraction:
 
 
 def _check_parameters(ck: _Checker, params: dict, where: str) -> None:
-    for pname, value in params.items():
+    """Problems of values no FMU takes; those are left out of ``params``, so that the FMUs'
+    own checks do not say them a second time ("g1 = nan must be finite")."""
+    for pname, value in list(params.items()):
         if not isinstance(value, (bool, int, float, str)):
             ck.problems.append(f"{where}.parameters.{pname}: expected a number, boolean or string, got {value!r}")
+            del params[pname]
         elif isinstance(value, float) and not math.isfinite(value):
             ck.problems.append(f"{where}.parameters.{pname}: {value!r} is not a finite number")
+            del params[pname]
 
 
 def _typed_quantity(value) -> bool:

@@ -134,8 +134,10 @@ def _one_value_twice(spec, converted: list, units: dict) -> list:
     """Problems of a parameter axis given one value in two ways ('10 %' and 0.1 where the
     unit is "-"; '5 mm' and 0.005 in m): ``converted``, per axis, {value in the FMU's unit:
     the values as typed}."""
-    out = []
+    out, names = [], [a.name for a in spec.axes]
     for axis, seen in zip(spec.axes, converted):
+        if names.count(axis.name) > 1:      # an axis given twice (said so): one point's value sets both
+            continue
         for value, typed in seen.items():
             if len(typed) > 1:
                 unit = units.get(axis.name, "")
