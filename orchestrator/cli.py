@@ -108,6 +108,12 @@ def _option_problems(args) -> list:
         limits: list = []
         _tune_limits(args, limits)
         own += [tuple(p.split(": ", 1)) for p in limits]
+        if own:         # said with these, as far as they can be without the loop (alone: all of them, with it)
+            from .pipo.tune import parse_bounds
+            try:
+                parse_bounds(args.bound)
+            except InputError as exc:
+                own += [tuple(p.split(": ", 1)) for p in exc.problems]
     if getattr(args, "no_plot", False) and getattr(args, "plot", None):
         own.append((f"--plot {' '.join(args.plot)}", "with --no-plot no plot is drawn: leave out one of the two"))
     return own + _output_problems(args)

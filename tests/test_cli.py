@@ -704,30 +704,31 @@ def test_the_wrong_kind_of_file_is_named(fmu_dir, tmp_path, capsys):
 
 
 def test_a_loop_delay_as_long_as_the_run_is_measured_whole_and_warned_of(fmu_dir, tmp_path, capsys):
-    """20 s of latency on x in a 2 s run: the loop delay is the schedule's own, 20 s and the
-    0.45 ms of sampling and master (the probe was cut at the stop time: 7500 ms for 20 s in
-    a 10 s run); a warning says no command reaches the plant, naming the override; the
-    gain outside eq. 9's range is named by its override too; the stable line says what the
-    co-simulated response did and, beside it, the theory's verdict with its model."""
+    """1.9999 s of latency on x in a 2 s run: the loop delay is the schedule's own, 1.9999 s and
+    the 0.45 ms of sampling and master, past the run's end (a probe cut at the stop time
+    measured 7500 ms for 20 s in a 10 s run); a warning says no command reaches the plant, naming the
+    override (a connection's delay of the run's length or more is refused); the
+    gain outside eq. 9's range is named by its override too; the stable line says the
+    window is too short for the delayed loop's slow mode."""
     from orchestrator.api import System
     from orchestrator.pipo.roles import loop_delay_of
     with System(load_scenario("sdof-paper")) as system:
         base = loop_delay_of(system)           # s: sampling and master alone, 0.45 ms
-    with System(load_scenario("sdof-paper", delays={"controller.x": 20}, stop_time="2")) as system:
+    with System(load_scenario("sdof-paper", delays={"controller.x": 1.9999}, stop_time="2")) as system:
         whole = loop_delay_of(system)
-    assert whole == pytest.approx(20 + base, abs=1e-12) and base == pytest.approx(0.45e-3)
-    assert main(["show", "sdof-paper", "--delay", "controller.x=20", "--stop-time", "2"]) == 0
-    assert f"loop delay: {whole:.6g} s effective = configured latency 20 s + sampling and master 0.45 ms" \
+    assert whole == pytest.approx(1.9999 + base, abs=1e-12) and base == pytest.approx(0.45e-3)
+    assert main(["show", "sdof-paper", "--delay", "controller.x=1.9999", "--stop-time", "2"]) == 0
+    assert "loop delay: 2000 ms effective = configured latency 2000 ms + sampling and master 0.45 ms" \
         in capsys.readouterr().out
-    assert main(["run", "sdof-paper", "--delay", "controller.x=20", "--stop-time", "2", "--set", "controller.g1=1.2",
+    assert main(["run", "sdof-paper", "--delay", "controller.x=1.9999", "--stop-time", "2", "--set", "controller.g1=1.2",
                  "--out", str(tmp_path / "o"), "--no-plot"]) == 0
     captured = capsys.readouterr()
     assert (f"warning: --stop-time 2: 2 s is not past the loop delay {whole:.6g} s: nothing fed back round the "
             "loop arrives before the run ends") in captured.err
     assert "warning: --set controller.g1=1.2: 1.2 is outside the PIPO stability range 0 < g < 1" in captured.err
     line = next(ln for ln in captured.out.splitlines() if ln.startswith("stable "))
-    assert line.startswith("stable         True (the co-simulated response decays; the loop as scheduled: UNSTABLE, "
-                           f"delayed model);  loop delay {whole:.6g} s;")
+    assert line.startswith("stable         not judged (the analysis window of 2 s is shorter than 2.5 periods of "
+                           "the slowest mode")     # the delayed loop's 0.5 Hz mode
 
 
 def test_events_are_named_by_their_table_and_an_output_interval_past_the_stop_is_refused(fmu_dir, tmp_path, capsys):

@@ -669,3 +669,15 @@ def test_a_port_hint_never_names_an_output_already_feeding_the_instance():
     variables = {"u": V(causality="output"), "u_cmd": V(causality="input")}
     assert _port_hint("du", variables, ("output",), {"u"}) == " (its other outputs: none)"
     assert _port_hint("du", variables, ("output",), set()) == " (did you mean 'u'?)"
+
+
+def test_a_misspelt_fmu_name_hides_no_other_problem(fmu_dir, tmp_path, capsys):
+    """The actuator's FMU misspelt and a plant stiffness below 0 on the command line: both,
+    blamed on the file and the command line (before, the name alone: the FMUs' checks ran
+    only once every file opened)."""
+    path = scenario(tmp_path, actuator="IdealActuatr")
+    assert main(["show", str(path), "--set", "plant.k1=-3"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"pipo-cosim: error: {path} and the command line: 2 problems: ")
+    assert "instances.actuator.fmu: fmu = 'IdealActuatr' is neither a built FMU (did you mean 'IdealActuator'?)" in err
+    assert "--set plant.k1=-3: k1 = -3.0 N/m must be >= 0" in err

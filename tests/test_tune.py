@@ -117,6 +117,11 @@ def test_bad_bounds_are_all_reported(fmu_dir, capsys):
     assert main(["tune", "sdof-paper", "--bound", "g2=0.1:0.5", "--bound", "zeta_f=x:1", "--no-confirm"]) == 2
     err = capsys.readouterr().err
     assert "'g2' is not tuned here" in err and "zeta_f=x:1" in err and err.count("\n") == 1
+    # beside another option's problem, before the loop is read: their form and names
+    assert main(["tune", "sdof-paper", "--min-gain-margin", "0.5", "--bound", "foo=0:1"]) == 2
+    err = capsys.readouterr().err
+    assert "--min-gain-margin 0.5: expected a factor of at least 1" in err and \
+        "--bound 'foo=0:1': 'foo' is none of the values tune chooses" in err
     # a name bounded twice (every other option refuses a key given twice), zeta_f's bound <= 0
     with pytest.raises(InputError) as info:
         parse_bounds(["g1=0.1:0.2", "g1=0.3:0.4", "zeta_f=-1:2"], lm)

@@ -335,10 +335,11 @@ def _port_problems(scn: Scenario, loaded: dict, typed: list, texts: bool = True)
     return []
 
 
-def open_files(scn: Scenario, resolve, opener, stack: ExitStack, where: str | None) -> tuple:
+def open_files(scn: Scenario, resolve, opener, stack: ExitStack, where: str | None, checks=()) -> tuple:
     """({instance: path}, {instance: LoadedFmu}) of every instance's FMU file, each file
     opened once by ``opener(path, where)`` and closed by ``stack``; raises the problems of
-    the files together, after the scenario's own (``deferred_problems``)."""
+    the files together, after the scenario's own (``deferred_problems``) and with those the
+    caller's ``checks`` find in the files that opened (``_partial_checks``)."""
     paths, loaded, by_path, problems = {}, {}, {}, []
     for name, inst in scn.instances.items():
         try:
@@ -352,9 +353,22 @@ def open_files(scn: Scenario, resolve, opener, stack: ExitStack, where: str | No
             problems.extend(f"instances.{name}.fmu: {p}" for p in exc.problems)
     if problems:          # the values and ports of the files that opened are checked all the same, but
         typed = resolve_quantities(scn, loaded)          # texts a study's checks would read ("mode:1")
-        problems += typed + _port_problems(scn, loaded, typed, texts=False)
+        problems += typed + _partial_checks(scn, loaded, checks) + _port_problems(scn, loaded, typed, texts=False)
         raise InputError(list(scn.deferred_problems) + problems, where)
     return paths, loaded
+
+
+def _partial_checks(scn: Scenario, loaded: dict, checks) -> list:
+    """The problems ``checks`` find with some instances' files missing (``loaded`` holds
+    those that opened): a misspelt FMU name then hides no other value's problem. A check
+    that needs a missing instance (it raises) is left to the run after the name is mended."""
+    out = []
+    for check in checks:
+        try:
+            out += check(scn, loaded)
+        except Exception:       # noqa: BLE001 - it reads an instance whose file did not open
+            pass
+    return out
 
 
 def run_bytes(rows: int, signals: int) -> int:
@@ -395,7 +409,7 @@ class System:
             raise TypeError(f"System: a Scenario (load_scenario(name or path)) is needed, got {type(scn).__name__} "
                             f"{scn!r:.60}")
         install_pythonfmu_guard()
-        self._opener = opener
+        self._opener, self._checks = opener, checks
         self.closed = False
         self.scn = scn
         self._stack = ExitStack()
@@ -427,7 +441,7 @@ class System:
 
     def _open(self, resolve) -> None:
         """Open every instance's FMU file once; all problems of the files together."""
-        self.paths, self.loaded = open_files(self.scn, resolve, self._opener, self._stack, self.where)
+        self.paths, self.loaded = open_files(self.scn, resolve, self._opener, self._stack, self.where, self._checks)
 
     def _clock(self) -> TimeBase:
         scn = self.scn

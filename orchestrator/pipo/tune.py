@@ -97,7 +97,10 @@ def parse_bounds(items, model=None, omega: bool = False) -> dict:
     from ..cosim.errors import COMMAND_LINE, InputError
     from ..cosim.scenario import closest
     out, problems, given = {}, [], {}
-    allowed = list(default_bounds(model, omega)) if model is not None else None
+    from components.pipo import N_MODES
+    # without the loop, any name the controller has (which of them are tuned needs the loop)
+    allowed = list(default_bounds(model, omega)) if model is not None else \
+        [f"g{i}" for i in range(1, N_MODES + 1)] + ["zeta_f"] + [f"omega{i}" for i in range(1, N_MODES + 1)]
     for item in items or []:
         name, sep, rng = str(item).partition("=")
         lo, colon, hi = rng.partition(":")
@@ -106,7 +109,10 @@ def parse_bounds(items, model=None, omega: bool = False) -> dict:
         if not sep or not colon or not (lo < hi):
             problems.append(f"--bound {item!r}: expected NAME=LO:HI with numbers LO < HI (a gain or zeta_f also "
                             "as a percentage, '5 %'; an omega in rad/s)")
-        elif allowed is not None and name not in allowed:
+        elif name not in allowed and model is None:
+            problems.append(f"--bound {item!r}: {name!r} is none of the values tune chooses{closest(name, allowed)} "
+                            f"(g1 to g{N_MODES}, zeta_f, omega1 to omega{N_MODES})")
+        elif name not in allowed:
             problems.append(f"--bound {item!r}: {name!r} is not tuned here{closest(name, allowed)}; tuned: "
                             f"{', '.join(allowed)}" + ("" if omega else " (omega_i with --tune-omega)"))
         elif name.startswith("g") and lo <= 0.0:
