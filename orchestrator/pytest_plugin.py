@@ -40,8 +40,10 @@ def _has_expectations(path) -> bool:
     collection then reports the file's problems: a broken test file is an error, never a
     test silently dropped). Other TOML files (pyproject.toml) are left alone."""
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError):
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError:          # not UTF-8: collected where it means to be a test, to say so
+        return any(line.strip().startswith(b"[[expect]]") for line in path.read_bytes().splitlines())
+    except OSError:
         return False
     try:
         doc = tomllib.loads(text)

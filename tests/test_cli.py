@@ -998,3 +998,24 @@ def test_a_value_no_fmu_takes_is_one_problem_not_two(fmu_dir, capsys):
                         ("[0.1]", "expected a number, boolean or string, got [0.1]")):
         assert main(["show", "sdof-paper", "--set", f"controller.g1={value}"]) == 2
         assert capsys.readouterr().err.strip() == f"pipo-cosim: error: command line: --set controller.g1={value}: {said}"
+
+
+def test_a_byte_order_mark_is_read_past_and_text_not_utf8_is_said_so_everywhere(fmu_dir, tmp_path, capsys):
+    """A scenario saved with a byte-order mark (Windows editors write one) was "not valid
+    TOML: Invalid statement (at line 1, column 1)"; now read. A file not UTF-8 was the codec's
+    own words under `test` and `sweep --file` (`show` said it well): now one line each."""
+    from orchestrator.pipo.builtin import scenario_source
+    bom = tmp_path / "bom.toml"
+    bom.write_bytes(b"\xef\xbb\xbf" + scenario_source("sdof-paper").read_bytes())
+    assert main(["show", str(bom)]) == 0
+    capsys.readouterr()
+    bad = tmp_path / "bad.toml"
+    bad.write_bytes(b"\xff[[expect]]\n")
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_bytes(b'scenario = "sdof-paper"\n\xff')
+    for argv, said in ((["test", str(bad)], f"{bad}: cannot read scenario: not UTF-8 text (byte 0xff at position 0)"),
+                       (["sweep", "--file", str(sweep)],
+                        f"{sweep}: cannot read sweep file: not UTF-8 text (byte 0xff at position 24)")):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert said in err and len(err.splitlines()) == 1, err

@@ -525,13 +525,20 @@ def read_scenario_file(source: Path) -> dict:
     if Path(source).suffix.lower() == ".fmu":
         raise InputError("an FMU, not a scenario: `pipo-cosim info` describes an FMU; a scenario (.toml, .ssp, "
                          ".ssd) names FMUs in its [instances]", str(source))
+    return read_toml_file(source, "scenario")
+
+
+def read_toml_file(source: Path, what: str = "file") -> dict:
+    """The parsed document of a TOML file (``what`` it is, for the message: "scenario",
+    "sweep file"); one InputError naming the file for one that cannot be read, is not UTF-8
+    (a byte-order mark, which Windows editors write, is read past) or is not TOML."""
     try:
-        text = Path(source).read_text(encoding="utf-8")
+        text = Path(source).read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise InputError(f"cannot read scenario: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at position "
+        raise InputError(f"cannot read {what}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at position "
                          f"{exc.start}); TOML files are UTF-8", str(source)) from None
     except OSError as exc:
-        raise InputError(f"cannot read scenario: {exc.strerror or exc}", str(source)) from None
+        raise InputError(f"cannot read {what}: {exc.strerror or exc}", str(source)) from None
     return parse_toml(text, str(source))
 
 

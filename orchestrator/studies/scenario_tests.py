@@ -23,7 +23,7 @@ from ..cosim.errors import InputError, PipoError
 from ..cosim.expectations import Bound, distinct_name, uses_reference
 from ..cosim.golden import ORIGIN_NOTE, write_golden
 from ..cosim.junit import Case, Suite, write_junit
-from ..cosim.scenario import parse_toml
+from ..cosim.scenario import read_toml_file
 from ..pipo.builtin import builtin_names, fmu_dir, scenario_source
 from ..pipo.measures import assess_run
 from .common import load_scenario, open_system, simulate
@@ -39,10 +39,7 @@ class Target:
 
 def _has_expectations(path: Path, problems: list) -> bool:
     try:
-        doc = parse_toml(path.read_text(encoding="utf-8"), str(path))
-    except (OSError, UnicodeDecodeError) as exc:
-        problems.append(f"{path}: cannot read: {exc}")
-        return False
+        doc = read_toml_file(path, "scenario")
     except InputError as exc:
         problems.extend(f"{path}: {p}" for p in exc.problems)
         return False

@@ -26,7 +26,7 @@ from fractions import Fraction
 from pathlib import Path
 
 from ..cosim.errors import COMMAND_LINE, InputError
-from ..cosim.scenario import closest, parse_toml
+from ..cosim.scenario import closest, parse_toml, read_toml_file
 from ..cosim.timebase import read_time
 from ..pipo.builtin import builtin_hint
 
@@ -291,10 +291,7 @@ def read_sweep_file(path, scenario_given: bool = False) -> SweepSpec:
     if not p.is_file():
         raise InputError(f"--file {path}: no such file, and no built-in sweep of that name{closest(path, builtin)}; "
                          f"built-in sweeps: {', '.join(builtin)}")
-    try:
-        doc = parse_toml(p.read_text(encoding="utf-8"), str(p))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read sweep file: {exc}", str(p)) from None
+    doc = read_toml_file(p, "sweep file")
     unknown = tuple(f"{p}: unknown key '{key}'{closest(key, FILE_KEYS)}" for key in doc if key not in FILE_KEYS)
     problems, axes = [], []
     raw = doc.get("axes", {})
