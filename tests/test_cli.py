@@ -1019,3 +1019,14 @@ def test_a_byte_order_mark_is_read_past_and_text_not_utf8_is_said_so_everywhere(
         assert main(argv) == 2
         err = capsys.readouterr().err.strip()
         assert said in err and len(err.splitlines()) == 1, err
+
+
+def test_a_run_too_short_to_judge_does_not_call_its_reference_growing(fmu_dir, tmp_path, capsys):
+    """10.5 ms of sdof-paper: the window is too short to judge (2.5 periods of 2.85 Hz need
+    0.88 s), and the reference's first swing (rising from x1 = 0) read as growth: "grows
+    (the continuous loop is unstable)" two lines above a stable theory. Not judged either."""
+    assert main(["run", "sdof-paper", "--stop-time", "0.0105", "--no-plot", "--out", str(tmp_path / "r")]) == 0
+    out = capsys.readouterr().out
+    assert "grows" not in out and "stable         not judged (the analysis window of 0.0105 s" in out
+    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert s["reference"]["grows"] is None and s["stable"] is None

@@ -217,7 +217,10 @@ def modal_fit_summary(system, run) -> dict | None:
     return _fit_entry(_fit(scn, run.time, run.signals.get(scn.analysis_signal), roles.plant))
 
 
-def _reference_summary(scn, reference, x, forced: bool = False) -> dict | None:
+def _reference_summary(scn, reference, x, forced: bool = False, judged: bool = True) -> dict | None:
+    """The reference's decrement, its gap to the run's analysis signal (m) and whether it
+    grows (None where forced, or where the run is not judged: a window too short to tell
+    growth from a first swing's rise, ``not_judged``)."""
     signal = scn.analysis_signal
     if reference is None or signal not in reference:
         return None
@@ -227,7 +230,8 @@ def _reference_summary(scn, reference, x, forced: bool = False) -> dict | None:
         n = min(len(reference[signal]), len(x))
         return {"damping_ratio": ref_dec["damping_ratio"], "method": ref_dec["method"],
                 "max_abs_error": float(np.max(np.abs(reference[signal][:n] - x[:n]))) if n else None,
-                "grows": None if forced else _grows(reference["time"], reference[signal], float(scn.analysis_start))}
+                "grows": None if forced or not judged else _grows(reference["time"], reference[signal],
+                                                                 float(scn.analysis_start))}
 
 
 def _window(t, x, start):
@@ -386,7 +390,7 @@ def pipo_summary(system, run, reference=None, theory=True, fit: bool = True) -> 
         "stable": None if why_not else
         _bounded(run.status, t, x, start) if driven else _decays(run.status, t, x, start, dec),
         "stable_not_judged": why_not,
-        "reference": _reference_summary(scn, reference, x, driven),
+        "reference": _reference_summary(scn, reference, x, driven, judged=not why_not),
         "command_limit": command_limit(system, roles, t, run.signals),
         "forced": driven,
         "floors": floors_summary(system, t, run.signals),
