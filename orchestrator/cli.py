@@ -347,6 +347,10 @@ def cmd_frequency(args) -> int:
     scn = _load(args)          # --out's problems among the scenario's (``_output_problems``)
     with _opened(scn, log=print) as system:
         out = writable(args.out or Path("runs") / f"frequency-{scn.name}-{_dt.datetime.now():%Y%m%d-%H%M%S}", "--out")
+        from .cosim.results import remove_stale
+        from .studies.transmissibility import MEASURED_FILES
+        coming = () if args.cosim is None else MEASURED_FILES[:1] if args.no_chirp else MEASURED_FILES
+        removed = remove_stale(out, MEASURED_FILES, coming)     # an earlier --cosim's: first, so none outlives a stop
         from .cosim.helper import Helper
         from .pipo.theory import model_warnings
         _warn(model_warnings(system))
@@ -364,9 +368,6 @@ def cmd_frequency(args) -> int:
                         if n not in written]
     if report is None:
         raise InputError("frequency needs a Plant{n}DOF and a PIPOController with a non-zero gain", scn.name)
-    from .cosim.results import remove_stale
-    from .studies.transmissibility import MEASURED_FILES
-    removed = remove_stale(out, MEASURED_FILES, written)       # an earlier --cosim's, not this run's points
     for line in format_verdict(report):
         print(line)
     print(f"written        {out}/{', '.join(written)}")

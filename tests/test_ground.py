@@ -549,29 +549,35 @@ def test_an_override_is_named_only_beside_its_own_instance():
                    "analysis.start: 25 s must be before stop_time (3 s) (stop_time set by --stop-time 3)"]
 
 
-def test_a_ground_of_khz_gets_its_reference_in_seconds_or_none_not_minutes_of_integration(fmu_dir, capsys):
+def test_a_ground_of_khz_gets_its_reference_in_seconds_or_none_not_minutes_of_integration(fmu_dir):
     """sdof-ground-sine with its sine at 1.5 kHz over 30 s (1 ms outputs): 38 quadrature parts
-    of each interval, within ``MAX_GROUND_NODES``; before, more than 16 parts went to
-    solve_ivp (393 s and 0.75 GB here). The result matches the loop and the sine solved as
-    one linear system (``exact_piece``). At 6 kHz over 30 s, beyond the nodes and beyond
-    ``MAX_INTEGRATED_CYCLES``: no reference (None), and the run warns that its 0.1 ms steps
-    alias the sine (5 kHz Nyquist frequency)."""
+    of each interval, within ``MAX_GROUND_NODES`` and evaluated ``CHUNK_NODES`` at a time;
+    before, more than 16 parts went to solve_ivp (393 s and 0.75 GB here). It matches the
+    loop and the sine solved as one linear system (``exact_piece``). At 6 kHz over 100 s,
+    beyond the nodes and beyond ``MAX_INTEGRATED_CYCLES``: no reference (None) at once;
+    over 10 s it is made, and the run is warned that its 0.1 ms steps alias the sine."""
     from orchestrator.pipo.excitation import aliasing_warnings, excitation_model
     from orchestrator.pipo.reference import build_closed_loop, exact_piece, simulate_reference
-    scn = load_scenario("sdof-ground-sine", stop_time="30", set={"floor.frequency": 1500.0})
-    with System(scn, build=False) as system:
-        t = system.tb.seconds_of(system.record_ticks)
-        ref = simulate_reference(system.scn, system.loaded, t)
-        sine = excitation_model(system.loaded["floor"], scn.instances["floor"].parameters)
-        loop, _, _ = build_closed_loop(system.scn, system.loaded)
-        assert aliasing_warnings(system.scn, system.loaded) == []
-    big, big_c, start = _sine_driven(loop.ac, loop.bg, np.zeros(len(loop.ac)), sine.params["amplitude"],
-                                     sine.shape.omega, 0.0)
-    want, _ = exact_piece(big, big_c, np.concatenate([np.zeros(len(loop.ac)), start]), 0.0, 30.0, t[1:])
-    assert np.max(np.abs(ref["plant.x1"][1:] - want[0])) < 1e-6 * np.max(np.abs(want[0]))
-    fast = load_scenario("sdof-ground-sine", stop_time="30", set={"floor.frequency": 6000.0})
-    with System(fast, build=False) as system:
-        assert simulate_reference(system.scn, system.loaded, system.tb.seconds_of(system.record_ticks)) is None
-        said = aliasing_warnings(system.scn, system.loaded)
+
+    def reference_and_exact(frequency, stop):
+        scn = load_scenario("sdof-ground-sine", stop_time=str(stop), analysis_start="1",
+                            set={"floor.frequency": frequency})
+        with System(scn, build=False) as system:
+            t = system.tb.seconds_of(system.record_ticks)
+            ref = simulate_reference(system.scn, system.loaded, t)
+            sine = excitation_model(system.loaded["floor"], scn.instances["floor"].parameters)
+            loop, _, _ = build_closed_loop(system.scn, system.loaded)
+            said = aliasing_warnings(system.scn, system.loaded)
+        if ref is None:
+            return None, None, said
+        big, big_c, start = _sine_driven(loop.ac, loop.bg, np.zeros(len(loop.ac)), sine.params["amplitude"],
+                                         sine.shape.omega, 0.0)
+        want, _ = exact_piece(big, big_c, np.concatenate([np.zeros(len(loop.ac)), start]), 0.0, float(stop), t[1:])
+        return ref["plant.x1"][1:], want[0], said
+    got, want, said = reference_and_exact(1500.0, 30)
+    assert said == [] and np.max(np.abs(got - want)) < 1e-6 * np.max(np.abs(want))
+    got, want, said = reference_and_exact(6000.0, 10)
+    assert np.max(np.abs(got - want)) < 1e-6 * np.max(np.abs(want))
     assert said == ["instances.floor: its sine at 6000 Hz is above 5000 Hz, the Nyquist frequency of the 0.0001 s "
                     "steps at which plant.xg, plant.vg, bare.xg, bare.vg take it: what arrives is aliased"]
+    assert reference_and_exact(6000.0, 100)[0] is None

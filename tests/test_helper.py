@@ -479,3 +479,80 @@ def test_frequency_figures_drawn_on_the_helper_are_the_same_files(fmu_dir, tmp_p
     assert out.returncode == 0, out.stderr
     # here all four figures; with the helper, the one not ON_HELPER; with it closed, all four here
     assert out.stdout.split() == ["here", "4", "helper", "1", "closed", "4", "True", "True", "True", "8"]
+
+
+def test_a_stop_that_ends_the_wait_for_the_theory_still_gives_the_summary_its_theory(fmu_dir):
+    """The stop that ended the wait for the helper's theory (``Helper._take``) is still
+    pending when the theory is made here instead: the schedule's probes step the algorithm,
+    which stops on it, and the run lost every file (KeyboardInterrupt out of the summary).
+    Made under ``interrupts.held``, the theory comes, and the stop stays for the caller."""
+    from orchestrator import load_scenario
+    from orchestrator.api import System
+    from orchestrator.cosim import interrupts
+    from orchestrator.cosim.helper import HelperFailed
+    from orchestrator.pipo.ahead import Ahead
+
+    class Stopped:
+        def ready(self):
+            return True
+
+        def result(self):
+            raise HelperFailed("stopped by an interrupt")
+
+        def cancel(self):
+            pass
+
+    class Helper:
+        def submit(self, *args):
+            return Stopped()
+    with System(load_scenario("sdof-paper")) as system:
+        ahead = Ahead(system, Helper(), reference=False)
+        interrupts.requested = True
+        try:
+            theory = ahead.theory()
+            still = interrupts.requested
+        finally:
+            interrupts.requested = False
+    assert theory["verdict"]["stable"] and theory["verdict"]["model"] == "sampled" and still
+
+
+def test_a_reference_left_unmade_by_a_stop_is_said_where_it_is_missed(fmu_dir):
+    """The stop ends the wait for the helper's reference (``Ahead.reference``): the summary
+    says it was not made and why, and the expectation on it says so too (it read as a plain
+    "no reference", a regression in a CI's eyes); the run's own status stays complete."""
+    from orchestrator import load_scenario
+    from orchestrator.api import System
+    from orchestrator.cosim import interrupts
+    from orchestrator.cosim.helper import HelperFailed
+    from orchestrator.pipo.ahead import Ahead
+    from orchestrator.pipo.study import simulate
+
+    class Job:
+        def __init__(self, stops):
+            self.stops = stops
+
+        def ready(self):
+            return True
+
+        def result(self):
+            if self.stops:          # the signal's handler while the parent waits
+                interrupts.requested = True
+            raise HelperFailed("stopped by an interrupt" if self.stops else "made here")
+
+        def cancel(self):
+            pass
+
+    class Helper:
+        def submit(self, fn, *args):
+            return Job(stops=fn is not None and getattr(fn, "__name__", "") == "_reference")
+    scn = load_scenario("sdof-paper", stop_time="3", analysis_start="0")
+    try:
+        with System(scn) as system:
+            result = simulate(scn, system=system, ahead=Ahead(system, Helper()))
+    finally:
+        interrupts.requested = False
+    s = result.summary
+    assert s["status"] == "complete" and result.reference is None
+    assert s["reference_not_made"] == "the command was stopped while its helper process made it"
+    close = next(e for e in s["expectations"] if e["name"] == "close to the continuous reference")
+    assert close["message"].endswith("(the command was stopped while its helper process made it)")

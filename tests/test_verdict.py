@@ -336,6 +336,12 @@ def test_at_the_bound_g_1_every_model_says_not_stable_whichever_side_rounding_fa
     from orchestrator.pipo.stability import routh_hurwitz
     rh = routh_hurwitz(sdof_polynomial(WN, ZETA, ZF, 1.0))
     assert not rh.stable and rh.on_axis
+    # scale-free: the same loop ten times faster (32 Hz, entries up to 1.5e9) is stable, not marginal
+    fast = routh_hurwitz(sdof_polynomial(10 * WN, ZETA, ZF, G))
+    assert fast.stable and not fast.on_axis
+    assert main(["analyze", "sdof-paper", "--set", "controller.g1=1"]) == 0      # no --check: shown, exit 0
+    out = capsys.readouterr().out           # the sampled loop's own line: the verdict's answer
+    assert "sampled loop (T = 1 ms, plant step 0.1 ms, latency 0 ms): UNSTABLE, spectral radius 1.000000000" in out
 
 
 def test_the_targeted_least_damping_counts_the_filters_own_roots_not_an_untargeted_chain_mode():

@@ -173,7 +173,8 @@ def _difference(view, name, other):
     x = view.signal(name)
     if other == "reference":
         if not view.reference or name not in view.reference:
-            raise NotComputable(f"this run has no reference for '{name}'")
+            why = (view.summary or {}).get("reference_not_made")
+            raise NotComputable(f"this run has no reference for '{name}'" + (f" ({why})" if why else ""))
         y = np.asarray(view.reference[name], float)
     else:
         y = view.signal(other)

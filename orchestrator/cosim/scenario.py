@@ -171,7 +171,7 @@ class _Checker:
             if t is None:
                 return None
         if positive and t <= 0:
-            self.problems.append(f"{where}: {typed.text} s is shorter than half the time resolution "
+            self.problems.append(f"{where}: {describe(typed.value)} is shorter than half the time resolution "
                                  f"{describe(resolution)}, so it would be 0 on that clock" if typed.value > 0 else
                                  f"{where}: must be > 0 s, got {value!r}")
             return None

@@ -29,6 +29,7 @@ class Ahead:
 
     def __init__(self, system, helper, theory: bool = True, reference: bool = True):
         self.system = system
+        self.stopped = False           # a reference left unmade by a stop (``reference``)
         self._theory = None            # the helper's job, until its answer is taken
         self._theory_value = _NOT_YET
         self._refs: dict = {}
@@ -64,7 +65,8 @@ class Ahead:
                 except HelperFailed:
                     pass
         if self._theory_value is _NOT_YET:
-            self._theory_value = theory_of(self.system)
+            with interrupts.held():     # a stop that ended the wait for the helper: the summary still gets it
+                self._theory_value = theory_of(self.system)
         return self._theory_value
 
     def reference(self, t, signals, controlled: bool = True):
@@ -76,6 +78,7 @@ class Ahead:
                 return job.result()
             except HelperFailed:
                 if interrupts.requested:        # stopped while the helper worked on it: not made here either
+                    self.stopped = True
                     return None
         elif job is not None:
             job.cancel()

@@ -119,7 +119,8 @@ def build_closed_loop(scn, loaded, controlled: bool = True):
 GAUSS_NODES = 3          # Gauss-Legendre nodes per step of a driven piece: exact for an input of degree 5
 STEP_RATE = 0.25         # rad: the most (rate of the input + spectral radius of the loop) x step a driven step spans
 MAX_SUBSTEPS = 16        # steps per output interval of a varying piece; beyond, the piece is integrated
-MAX_GROUND_NODES = 8_000_000   # quadrature nodes of a driven piece (the ground's values: 130 MB, a few s); beyond, integrated
+MAX_GROUND_NODES = 30_000_000  # quadrature nodes of a driven piece (the ground's values: about 10 s); beyond, integrated
+CHUNK_NODES = 1 << 20          # of them evaluated at once (48 MB): the memory does not grow with the piece
 MAX_INTEGRATED_CYCLES = 2000   # of the ground's fastest rate over a piece solve_ivp integrates; beyond, no reference
 MAX_BREAKS = 64          # corners of the ground motion a reference ends pieces at; beyond, ``_cornered_shares``
 
@@ -199,16 +200,19 @@ def driven_piece(a, c, bg, ground, p, t0: float, t1: float, ts, rate: float, max
     fractions = ((np.arange(parts)[:, None] + (1.0 + x[None, :]) / 2.0) / parts).ravel()   # of an interval
     weights = np.tile(w / (2.0 * parts), parts)
     starts = np.concatenate([[t0], ts])[:len(steps)]
-    nodes = starts[:, None] + steps[:, None] * fractions[None, :]
-    g = np.fromiter(itertools.chain.from_iterable(map(ground, nodes.ravel().tolist())), float,
-                    2 * nodes.size).reshape(len(steps), len(fractions), 2)      # no tuple per node kept
-    flows, drive = [], np.empty((len(steps), len(p)))
-    for k, h in enumerate(lengths):
-        flows.append(_flow(a, c, h))
-        gains = np.stack([wq * h * np.array(expm((a * (h * (1.0 - f))).tolist())) @ bg
-                          for f, wq in zip(fractions, weights)])          # nodes x size x 2
-        sel = which == k
-        drive[sel] = np.einsum("knj,nij->ki", g[sel], gains) + flows[-1][1]
+    flows = [_flow(a, c, h) for h in lengths]
+    gains = [np.stack([wq * h * np.array(expm((a * (h * (1.0 - f))).tolist())) @ bg
+                       for f, wq in zip(fractions, weights)]) for h in lengths]     # per length: nodes x size x 2
+    drive = np.empty((len(steps), len(p)))
+    chunk = max(1, CHUNK_NODES // len(fractions))       # intervals whose ground values are held at once
+    for lo in range(0, len(steps), chunk):
+        hi = min(lo + chunk, len(steps))
+        nodes = starts[lo:hi, None] + steps[lo:hi, None] * fractions[None, :]
+        g = np.fromiter(itertools.chain.from_iterable(map(ground, nodes.ravel().tolist())), float,
+                        2 * nodes.size).reshape(hi - lo, len(fractions), 2)      # no tuple per node kept
+        for k in range(len(lengths)):
+            sel = which[lo:hi] == k
+            drive[lo:hi][sel] = np.einsum("knj,nij->ki", g[sel], gains[k]) + flows[k][1]
     if len(corners):
         shares = _cornered_shares(a, bg, ground, starts, steps, corners, fastest)
         if shares is None:

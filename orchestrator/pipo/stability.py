@@ -59,15 +59,23 @@ class RouthVerdict:
     on_axis: bool = False  # an entry within rounding of 0: a root on the imaginary axis
 
 
+def _terms(table, i: int) -> float:
+    """The size of the two terms whose difference is the first-column entry of row ``i``
+    (``routh_array``): what rounding in that entry is relative to (0 for a coefficient)."""
+    if i < 2 or table[i - 1, 0] == 0.0:
+        return 0.0
+    return max(abs(table[i - 2, 1]), abs(table[i - 2, 0] * table[i - 1, 1] / table[i - 1, 0]))
+
+
 def routh_hurwitz(coeffs) -> RouthVerdict:
     """Stable iff every coefficient and every first-column entry is positive (same sign); an
-    entry within rounding of 0 (``MARGINAL`` of the column's largest) is a root on the axis:
-    not stable, whichever sign its rounding gave."""
+    entry within rounding of 0 (``MARGINAL`` of the terms it is the difference of, whatever
+    the polynomial's scale) is a root on the axis: not stable, whichever sign it came out."""
     table = routh_array(coeffs)
     col = table[:, 0]
     signs = np.sign(col)
     changes = int(np.sum(signs[1:] != signs[:-1]))
-    on_axis = bool(np.any(np.abs(col) <= MARGINAL * float(np.max(np.abs(col))))) if col.size else False
+    on_axis = any(abs(col[i]) <= MARGINAL * _terms(table, i) for i in range(len(col)))
     stable = bool(np.all(col > 0) or np.all(col < 0)) and not on_axis
     return RouthVerdict(stable, changes, [float(v) for v in col], on_axis)
 

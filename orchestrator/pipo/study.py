@@ -237,6 +237,8 @@ def summarize(system, run, reference: bool = True, theory=True, ahead=None, draw
         ref = _reference(system, run, ahead, True) if loop else None
     summary = run_facts(system.scn, system, run)
     summary.update(pipo_summary(system, run, ref, theory, fit=drawing is None))
+    if loop and ref is None and ahead is not None and ahead.stopped:     # said where it is missed
+        summary["reference_not_made"] = "the command was stopped while its helper process made it"
     result = Result(run.time, run.signals, ref, summary, run.steps, scenario=system.scn)
     free = None
     if loop:

@@ -29,7 +29,7 @@ from ..cosim.results import fmt
 from .linear import loop_model
 from .sampled import latency_text
 from .roles import MODELLED_ACTUATORS, find_roles, loop_delay_of, unmodelled_actuator
-from .stability import (chain_natural_frequencies, is_stable, modal_table, routh_hurwitz,
+from .stability import (MARGINAL, chain_natural_frequencies, is_stable, modal_table, routh_hurwitz,
                         sdof_gain_bounds)
 from .verdict import (assign, damping_of, format_verdict, margin_entries, radius_text, scheduled_verdict,
                       targeted_chain_modes)
@@ -228,7 +228,7 @@ def sampled_report(sl, why: str, verdict=None) -> dict:
     radius = sl.spectral_radius()
     least = verdict.least_damping if verdict is not None and verdict.model.value == "sampled" else \
         min((m["damping_ratio"] for m in modes), default=None)
-    return {"applicable": True, "stable": bool(radius < 1.0), "spectral_radius": radius,
+    return {"applicable": True, "stable": bool(radius < 1.0 - MARGINAL), "spectral_radius": radius,
             "period_s": sl.period, "plant_step_s": sl.plant_step, **sl.latency_entries(),
             "least_damping": least, "modes": modes}
 

@@ -246,7 +246,9 @@ def _from_unit(name, x, lo, hi):
 
 def tune(evaluator: Evaluator, grid: int = 4, max_evaluations: int = 400) -> Tuning:
     """Search the box (see the module docstring); the best feasible design found (or the
-    least infeasible one, whose violations say what could not be met)."""
+    least infeasible one, whose violations say what could not be met). A stop (Ctrl-C)
+    during the search returns the best of the designs evaluated so far, ``interrupted``
+    (one before any design of the search: KeyboardInterrupt)."""
     from scipy.optimize import minimize
     model, c = evaluator.model, evaluator.c
     bounds = {**default_bounds(model, c.omega), **{k: v for k, v in c.bounds.items()}}

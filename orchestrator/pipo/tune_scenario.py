@@ -164,7 +164,7 @@ def report_lines(tuning, constraints, confirmation=None) -> list:
 
 def tune_command(system, constraints, write: Path | None = None, co_simulate: bool = True, bound_items=()) -> tuple:
     """(lines to print, path written or None, outcome): the search, the file, the
-    confirmation. ``outcome`` (``OUTCOMES``): "met" (the constraints met and, where it ran,
+    confirmation. ``outcome``: "met" (the constraints met and, where it ran,
     the co-simulation agreeing), "not met" (either not), "stopped" (a stop during the search,
     whose best design so far is printed and written, or during the confirming run)."""
     tuning, _ = tune_system(system, constraints, bound_items=bound_items)

@@ -2,7 +2,7 @@
 
 Workers are spawned (fresh interpreters: nothing of the parent's FMUs) with one BLAS thread
 each, and ignore Ctrl-C and SIGTERM: the parent checks ``interrupts`` between results, and on a stop
-cancels what has not started and terminates the runs in progress. pythonfmu FMUs hold the
+cancels what has not started and kills the runs in progress (SIGKILL). pythonfmu FMUs hold the
 interpreter lock, so processes, not threads.
 """
 from __future__ import annotations
