@@ -183,5 +183,5 @@ def test_a_step_below_half_the_time_resolution_is_said_so_not_as_not_positive(fm
     path.write_text(scenario_source("sdof-paper").read_text().replace(
         "[simulation]\n", "[simulation]\ntime_resolution = \"1 ms\"\n", 1))
     assert main(["show", str(path)]) == 2
-    assert "instances.plant.step_size: 0.0001 s is shorter than half the time resolution 1 ms, so it would be 0 " \
+    assert "instances.plant.step_size: 100 us is shorter than half the time resolution 1 ms, so it would be 0 " \
            "on that clock" in _err(capsys)

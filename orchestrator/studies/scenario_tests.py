@@ -224,7 +224,7 @@ def run_tests(paths, workers: int | None = None, update_golden: bool = False, ju
 
     def finish(source, outcome):
         done[source] = outcome
-        if log:
+        if log and outcome["status"] != "interrupted":      # one the stop cut short is reported as not run
             log(progress_line(len(done), len(targets), _named(outcome, targets)))
     interrupted = False
     try:
