@@ -1030,3 +1030,23 @@ def test_a_run_too_short_to_judge_does_not_call_its_reference_growing(fmu_dir, t
     assert "grows" not in out and "stable         not judged (the analysis window of 0.0105 s" in out
     s = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert s["reference"]["grows"] is None and s["stable"] is None
+
+
+def test_build_refuses_a_plant_size_it_has_no_model_for_as_bad_input(tmp_path, capsys):
+    """--dofs 11 0: one line, exit 2, before anything is built (it was an "internal error",
+    exit 1: the builder's own check)."""
+    assert main(["build", "--out", str(tmp_path / "f"), "--dofs", "11", "0"]) == 2
+    assert capsys.readouterr().err.strip() == ("pipo-cosim: error: --dofs 11 0: a plant has 1 to 10 degrees of "
+                                               "freedom")
+    assert not (tmp_path / "f").exists()
+
+
+def test_a_loop_without_delay_has_a_loop_delay_of_0_not_a_rounding_residue(fmu_dir, capsys):
+    """The controller stepping with the plant (1e-4 s) under Gauss-Seidel: the probe's mean
+    age of x was -4.3e-20 s (float differences of tick times), printed as such."""
+    from orchestrator.api import System
+    from orchestrator.pipo.roles import loop_delay_of
+    with System(load_scenario("sdof-paper", steps={"controller": 1e-4})) as system:
+        assert loop_delay_of(system) == 0.0
+    assert main(["show", "sdof-paper", "--step", "controller=1e-4"]) == 0
+    assert "loop delay: 0 ms effective = configured latency 0 ms + sampling and master 0 ms" in capsys.readouterr().out

@@ -65,4 +65,7 @@ def _loop_delay(nodes, links, origin, ticks_per_second, stop, gauss_seidel, orde
     steady = [a for t, a in slaves[origin].ages if t >= steady_from / ticks_per_second]
     if not steady:
         return None
-    return math.fsum(steady) / len(steady)
+    mean = math.fsum(steady) / len(steady)
+    # the ages are float differences of tick times: a loop without delay may come out as
+    # -4e-20 s, which is 0 (a millionth of a tick is no delay the clock can hold)
+    return 0.0 if abs(mean) * ticks_per_second < 1e-6 else mean
