@@ -272,9 +272,8 @@ def _workers(text: str) -> int:
 
 
 def cmd_build(args) -> int:
-    from components.build import build_fmus
+    from components.build import MAX_DOFS, build_fmus
     from .pipo.builtin import fmu_dir
-    from components.build import MAX_DOFS
     bad = [n for n in args.dofs if not 1 <= n <= MAX_DOFS]
     if bad:             # bad input, exit 2 (the builder's own check is for callers of build_fmus)
         raise InputError(f"--dofs {' '.join(map(str, bad))}: a plant has 1 to {MAX_DOFS} degrees of freedom")
