@@ -95,9 +95,10 @@ def test_api_overrides_and_bad_overrides(fmu_dir):
     with pytest.raises(InputError) as err:     # each named as written, not by the file's key; a bad
         System(load_scenario("sdof-paper", steps={"plant": "-1"}, stop_time="0",   # stop time hides no other
                              set={"controller.g9": 1}))
-    assert "--step plant=-1: must be > 0 s" in str(err.value)
-    assert "--stop-time 0: must be > 0 s" in str(err.value)
-    assert "--set controller.g9=1" in str(err.value) and "has no parameter 'g9'" in str(err.value)
+    assert err.value.where == "load_scenario's overrides"         # the script's keywords, not the command line's
+    assert "steps={'plant': '-1'}: must be > 0 s" in str(err.value)
+    assert "stop_time='0': must be > 0 s" in str(err.value)
+    assert "set={'controller.g9': 1}" in str(err.value) and "has no parameter 'g9'" in str(err.value)
 
 
 def test_cli_run_writes_results_and_show_prints_the_loop_delay(fmu_dir, tmp_path, capsys):
@@ -291,3 +292,18 @@ def test_load_scenario_names_an_override_of_the_wrong_kind():
                      (dict(output_variables="plant.x*"), "output_variables= takes a list of patterns")):
         with pytest.raises(TypeError, match=re.escape(said)):
             load_scenario("sdof-paper", **kw)
+
+
+def test_a_scripts_bad_override_values_are_named_as_the_script_gave_them(fmu_dir):
+    """A parameter the FMU does not have and a step that is no time, given to load_scenario:
+    the InputError named them as command-line options (``command line: --set
+    controller.gain1=0.2``), which a script never typed; now as its keywords."""
+    from orchestrator.cosim.errors import InputError
+    scn = load_scenario("sdof-paper", set={"controller.gain1": 0.2}, steps={"controller": "abc"})
+    with pytest.raises(InputError) as info:
+        simulate(scn)
+    err = info.value
+    assert err.where == "load_scenario's overrides"
+    assert "set={'controller.gain1': 0.2}: 'controller' (PIPOController) has no parameter 'gain1' (did you mean " \
+           "'g1'?)" in err.problems
+    assert any(p.startswith("steps={'controller': 'abc'}: expected seconds") for p in err.problems)

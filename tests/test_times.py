@@ -59,7 +59,7 @@ def test_a_typed_delay_off_the_resolution_is_snapped_with_one_warning(fmu_dir):
     snapped = math.floor(Fraction(LONG_DELAY) / Fraction(1, 10 ** 6) + Fraction(1, 2)) * Fraction(1, 10 ** 6)
     exact = Fraction(1, 140)                     # 0.05 / 7, the fraction the decimal stands for
     assert next(c.delay for c in scn.connections if c.dst == "controller.x") == snapped
-    assert scn.warnings == [f"--delay controller.x={LONG_DELAY}: {LONG_DELAY} s is not a whole number of the time "
+    assert scn.warnings == [f"delays={{'controller.x': {LONG_DELAY!r}}}: {LONG_DELAY} s is not a whole number of the time "
                             f"resolution 1 us: snapped to {describe(snapped)}; for exactly {exact} s write \"{exact}\""]
 
 
@@ -96,7 +96,7 @@ def test_time_resolution_in_the_file_applies_to_every_typed_time(fmu_dir, tmp_pa
     scn = load_scenario(str(path), steps={"controller": LONG_STEP})
     snapped = math.floor(Fraction(LONG_STEP) * 10 ** 6 + Fraction(1, 2)) / Fraction(10 ** 6)
     assert scn.time_resolution == Fraction(1, 10 ** 6) and scn.instances["controller"].step_size == snapped
-    assert scn.warnings == [f"--step controller={LONG_STEP}: {LONG_STEP} s is not a whole number of the time "
+    assert scn.warnings == [f"steps={{'controller': {LONG_STEP!r}}}: {LONG_STEP} s is not a whole number of the time "
                             f"resolution 1 us: snapped to {describe(snapped)}; for exactly 1/750 s write \"1/750\""]
 
 
@@ -157,12 +157,12 @@ def test_rows_off_a_faster_instances_grid_are_said_to_hold_its_earlier_output(fm
     held = [w for w in scn.warnings if "does not divide output_interval" in w]
     assert held == [f"instances.{name}.step_size: 100 us does not divide output_interval (150 us): a row between its "
                     "steps holds its output of the step before, up to 50 us older than the row's time; an output "
-                    "interval of 100 us or 200 us would not (output_interval set by --output-interval 0.00015)"
+                    "interval of 100 us or 200 us would not (output_interval set by output_interval=0.00015)"
                     for name in ("plant", "actuator")]       # rows at 150, 300, 450 us: 50, 0, 50 us after a step
     for dt in (2e-4, 1e-3, 5e-5):
         assert not [w for w in load_scenario("sdof-paper", output_interval=dt).warnings if "does not divide" in w]
     stepped = [w for w in load_scenario("sdof-paper", steps={"plant": "3e-4"}).warnings if "does not divide" in w]
-    assert stepped == ["--step plant=3e-4: 300 us does not divide output_interval (1 ms): a row between its steps "
+    assert stepped == ["steps={'plant': '3e-4'}: 300 us does not divide output_interval (1 ms): a row between its steps "
                        "holds its output of the step before, up to 200 us older than the row's time; an output "
                        "interval of 900 us or 1.2 ms would not"]     # rows at 1, 2, 3 ms: 100, 200, 0 us after a step
     with System(load_scenario("sdof-paper", output_interval=1.5e-4, stop_time=1e-3)) as system:
