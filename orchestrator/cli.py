@@ -720,6 +720,8 @@ def _print_pipo_summary(s: dict, scn) -> None:
         error = f"not meaningful (the reference grows; summary.json keeps {num(ref.get('max_abs_error'), '.3g')} m)"
     elif ref.get("max_abs_error") is not None:
         error = f"{num(ref.get('max_abs_error'), '.3g')} m"
+    elif s.get("reference_not_made"):
+        error = f"n/a ({s['reference_not_made']})"
     else:
         error = f"not computed ({cut})" if not judged else "n/a"
     start = (s.get("analysis") or {}).get("start") or 0.0

@@ -581,3 +581,6 @@ def test_a_ground_of_khz_gets_its_reference_in_seconds_or_none_not_minutes_of_in
     assert said == ["instances.floor: its sine at 6000 Hz is above 5000 Hz, the Nyquist frequency of the 0.0001 s "
                     "steps at which plant.xg, plant.vg, bare.xg, bare.vg take it: what arrives is aliased"]
     assert reference_and_exact(6000.0, 100)[0] is None
+    s = simulate(load_scenario("sdof-ground-sine", stop_time="100", analysis_start="1",
+                               set={"floor.frequency": 6000.0}), theory=False).summary
+    assert s["reference"] is None and s["reference_not_made"].startswith("the reference was not solved on this run's")

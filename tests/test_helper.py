@@ -553,6 +553,7 @@ def test_a_reference_left_unmade_by_a_stop_is_said_where_it_is_missed(fmu_dir):
         interrupts.requested = False
     s = result.summary
     assert s["status"] == "complete" and result.reference is None
-    assert s["reference_not_made"] == "the command was stopped while its helper process made it"
+    said = "the reference was not made: the command was stopped while its helper process made it"
+    assert s["reference_not_made"] == said
     close = next(e for e in s["expectations"] if e["name"] == "close to the continuous reference")
-    assert close["message"].endswith("(the command was stopped while its helper process made it)")
+    assert close["message"].endswith(f"({said})")

@@ -221,6 +221,11 @@ class EarlyPlot:
         self.job = self.helper.submit(Result.plot, result, self.out_dir / "plot.png", self.signals)
 
 
+REFERENCE_NOT_SOLVED = ("the reference was not solved on this run's output grid (a loop too stiff, or a ground "
+                        "motion too fast for it)")
+REFERENCE_STOPPED = "the reference was not made: the command was stopped while its helper process made it"
+
+
 def summarize(system, run, reference: bool = True, theory=True, ahead=None, drawing=None) -> Result:
     """The Result of a finished co-simulation: the master's facts, and the study's where
     it recognises the system (the continuous reference and the uncontrolled response only
@@ -237,8 +242,9 @@ def summarize(system, run, reference: bool = True, theory=True, ahead=None, draw
         ref = _reference(system, run, ahead, True) if loop else None
     summary = run_facts(system.scn, system, run)
     summary.update(pipo_summary(system, run, ref, theory, fit=drawing is None))
-    if loop and ref is None and ahead is not None and ahead.stopped:     # said where it is missed
-        summary["reference_not_made"] = "the command was stopped while its helper process made it"
+    if loop and ref is None:        # said where it is missed
+        summary["reference_not_made"] = REFERENCE_STOPPED if ahead is not None and ahead.stopped else \
+            REFERENCE_NOT_SOLVED
     result = Result(run.time, run.signals, ref, summary, run.steps, scenario=system.scn)
     free = None
     if loop:
