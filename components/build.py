@@ -119,17 +119,23 @@ def source_digest() -> str:
 
 
 def fmu_version(path: Path) -> str | None:
-    """The source digest prefix an FMU was built from (its modelDescription version)."""
+    """The source digest prefix an FMU was built from (its modelDescription version), with
+    ``+build<N>`` when an older build (``BUILD_FORMAT``) completed its model description."""
     try:
         with zipfile.ZipFile(path) as zf:
             root = ET.fromstring(zf.read("modelDescription.xml"))
     except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError):
         return None
+    tool = root.get("generationTool") or ""
+    made = re.match(r"pipo-cosim build (\d+)", tool)
+    if made is None or int(made.group(1)) != BUILD_FORMAT:
+        return f"{root.get('version')}+build{made.group(1) if made else 0}"
     return root.get("version")
 
 
 def stale_fmus(out_dir: Path = REPO_FMU_DIR, names=None) -> list:
-    """Names of FMUs in ``out_dir`` that are missing or built from other sources."""
+    """Names of FMUs in ``out_dir`` that are missing, built from other sources, or whose
+    model description an older build completed (``BUILD_FORMAT``)."""
     names = list(names or fmu_names())
     current = source_digest()[:12]
     return [n for n in names if fmu_version(Path(out_dir) / f"{n}.fmu") != current]
@@ -151,6 +157,65 @@ def package_archive(pkg_dir: Path) -> bytes:
                                invalidation_mode=py_compile.PycInvalidationMode.UNCHECKED_HASH)
             zf.writestr(rel[:-3] + ".pyc", cfile.read_bytes())
     return buf.getvalue()
+
+
+# What the completion below adds, numbered: an FMU whose model description an older build
+# completed is rebuilt (``stale_fmus``). 2: units declared (``declare_units``).
+BUILD_FORMAT = 2
+
+# The SI base units (FMI 2.0 BaseUnit exponents, section 2.2.2) of each symbol a variable's
+# description gives its unit in ("(N s/m)"); "1" in "1/s".
+BASE_UNITS = {"1": {}, "m": {"m": 1}, "s": {"s": 1}, "kg": {"kg": 1}, "N": {"kg": 1, "m": 1, "s": -2},
+              "rad": {"rad": 1}, "Hz": {"s": -1}}
+_UNIT_IN_DESCRIPTION = re.compile(r"\(((?:1|[A-Za-z]+(?:\^-?\d+)?)(?:[ /][A-Za-z]+(?:\^-?\d+)?)*)\)")
+
+
+def base_unit(unit: str) -> dict | None:
+    """FMI 2.0 BaseUnit exponents of a unit written as our descriptions write it: symbols
+    of ``BASE_UNITS`` with an optional ``^n``, a space between factors, one "/" before the
+    denominator ("N s/m" -> kg 1, s -1; "m/s^2" -> m 1, s -2); None for any other text."""
+    numerator, _, denominator = unit.partition("/")
+    if "/" in denominator:
+        return None
+    out: dict = {}
+    for sign, part in ((1, numerator), (-1, denominator)):
+        for factor in part.split(" ") if part else ():
+            symbol, _, power = factor.partition("^")
+            if symbol not in BASE_UNITS:
+                return None
+            for base, exponent in BASE_UNITS[symbol].items():
+                out[base] = out.get(base, 0) + sign * exponent * (int(power) if power else 1)
+    return {k: v for k, v in out.items() if v}
+
+
+def description_unit(description: str) -> str | None:
+    """The unit a variable's description gives first in parentheses ("mass of floor 1 (kg)"),
+    when ``base_unit`` reads it; None for none, for "(-)" and for text that is no unit."""
+    for match in _UNIT_IN_DESCRIPTION.finditer(description or ""):
+        if base_unit(match.group(1)) is not None and match.group(1) != "1":
+            return match.group(1)
+    return None
+
+
+def declare_units(root: ET.Element) -> None:
+    """Give every Real variable of model description ``root`` the ``unit`` its description
+    states, and the model a ``UnitDefinitions`` of those units in SI base units (after
+    CoSimulation, where the FMI 2.0 schema puts it): other FMI tools show and check them."""
+    used = []
+    for var in root.find("ModelVariables"):
+        real, unit = var.find("Real"), description_unit(var.get("description"))
+        if real is not None and unit is not None:
+            real.set("unit", unit)
+            if unit not in used:
+                used.append(unit)
+    if not used:
+        return
+    definitions = ET.Element("UnitDefinitions")
+    for unit in used:
+        ET.SubElement(ET.SubElement(definitions, "Unit", name=unit), "BaseUnit",
+                      {k: str(v) for k, v in base_unit(unit).items()})
+    after = [i for i, child in enumerate(root) if child.tag in ("ModelExchange", "CoSimulation")]
+    root.insert(after[-1] + 1 if after else 0, definitions)
 
 
 def _complete_model_description(fmu: Path, package: str, archive: bytes, starts: dict | None = None) -> None:
@@ -180,6 +245,8 @@ def _complete_model_description(fmu: Path, package: str, archive: bytes, starts:
                     real.set("start", repr(float(exact)))
             for unknown in structure.find("Outputs") if structure.find("Outputs") is not None else ():
                 unknown.set("dependencies", "")
+            declare_units(root)
+            root.set("generationTool", f"pipo-cosim build {BUILD_FORMAT} on {root.get('generationTool')}")
             ET.indent(root)
             data = b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8")
         out.append((info, data))

@@ -275,6 +275,49 @@ def test_build_cli_and_staleness(tmp_path):
     assert build.stale_fmus(tmp_path, ["Plant4DOF", "IdealActuator"]) == []
     with pytest.raises(build.BuildError):
         build.fmu_names((11,))
+    # a model description an older build completed (no build format in generationTool): rebuilt
+    fmu = tmp_path / "IdealActuator.fmu"
+    _rewrite_model_description(fmu, lambda xml: xml.replace(b'generationTool="pipo-cosim build '
+                                                            + str(build.BUILD_FORMAT).encode() + b' on ', b'generationTool="'))
+    assert build.stale_fmus(tmp_path, ["Plant4DOF", "IdealActuator"]) == ["IdealActuator"]
+
+
+def _rewrite_model_description(fmu, change) -> None:
+    import zipfile
+    with zipfile.ZipFile(fmu) as zf:
+        entries = [(i.filename, zf.read(i.filename)) for i in zf.infolist()]
+    with zipfile.ZipFile(fmu, "w") as zf:
+        for name, data in entries:
+            zf.writestr(name, change(data) if name == "modelDescription.xml" else data)
+
+
+# SI base units of the symbols our descriptions use (the SI brochure, 9th ed., table 4: N = kg m s^-2,
+# Hz = s^-1), as FMI 2.0 BaseUnit exponents
+SI = {"kg": {"kg": 1}, "m": {"m": 1}, "m/s": {"m": 1, "s": -1}, "m/s^2": {"m": 1, "s": -2}, "s": {"s": 1},
+      "N": {"kg": 1, "m": 1, "s": -2}, "N/m": {"kg": 1, "s": -2}, "N s/m": {"kg": 1, "s": -1},
+      "rad": {"rad": 1}, "rad/s": {"rad": 1, "s": -1}, "Hz": {"s": -1}, "1/s": {"s": -1}, "1/s^2": {"s": -2}}
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_fmus_declare_the_units_their_descriptions_give(fmu_paths, name):
+    """Every Real variable whose description states a unit ("(N s/m)") declares it, and the
+    model defines it in SI base units; a dimensionless one ("(-)") declares none."""
+    from fmpy import read_model_description
+    md = read_model_description(str(fmu_paths[name]))
+    defined = {u.name: {k: getattr(u.baseUnit, k) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+                        if getattr(u.baseUnit, k)} for u in md.unitDefinitions}
+    assert set(defined) <= set(SI) and all(defined[u] == SI[u] for u in defined), defined
+    declared = 0
+    for v in md.modelVariables:
+        at = {u: v.description.find(f"({u})") for u in SI if f"({u})" in v.description}
+        stated = min(at, key=at.get) if at and v.type == "Real" else None         # the first unit it states
+        assert v.unit == stated, (v.name, v.unit, v.description)
+        declared += v.unit is not None
+        if v.unit is not None:
+            assert v.unit in defined, v.name
+        if "(-)" in v.description:
+            assert v.unit is None, v.name
+    assert declared >= 2 and set(defined) == {v.unit for v in md.modelVariables if v.unit}
 
 
 def test_fmu_descriptions_carry_units_and_experiment(fmu_paths):

@@ -219,7 +219,7 @@ _UNIT_IN_TEXT = re.compile(rf"\((-|(?:1(?=/)|{_UNIT_SYMBOL})(?:[ */]{_UNIT_SYMBO
 def variable_unit(loaded, var) -> str:
     """A variable's unit: its declared ``unit`` (or its type's), else the first unit its
     description gives in parentheses, as "(m/s)" (how pythonfmu FMUs, which cannot declare
-    units, state them): SI symbols (and rad, deg, Hz, samples; "1" before a "/"; "-" for
+    units, state them, and this project's for a dimensionless "(-)"): SI symbols (and rad, deg, Hz, samples; "1" before a "/"; "-" for
     none) joined by spaces, "*" or "/", so that "(eq. 5)" is not one; "" when neither says."""
     unit = getattr(var, "unit", None) or getattr(getattr(var, "declaredType", None), "unit", None)
     if unit:
