@@ -705,6 +705,8 @@ def _print_pipo_summary(s: dict, scn) -> None:
         fit = s.get("modal_fit") or {}
         shown = [m for m in fit.get("modes", []) if m["share"] >= 0.005][:4]   # a share that rounds to 0 %: noise
         modes = ", ".join(f"{m['damping_ratio']:.4f} at {m['frequency_hz']:.3f} Hz ({m['share']:.0%})" for m in shown)
+        if fit.get("not_judged"):
+            modes = f"not judged ({fit['not_judged']})" + (f"; fitted: {modes}" if modes else "")
         print(f"modal fit      {modes or 'n/a'}")
     for line in forced_lines(s):
         print(line)

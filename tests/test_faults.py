@@ -190,14 +190,15 @@ def test_broken_fmus_are_refused_and_nothing_escapes(fmu_paths, tmp_path, capsys
 
 def test_an_actuator_swapped_in_is_told_what_does_not_fit(fmu_paths, fmu_dir, tmp_path, capsys):
     """Another tool's actuators, made from the servo: one the analysis has no model of (a
-    warning: the theory takes it as ideal), one whose u_cmd is in mm (refused: the master
-    passes values as they are), one whose u is named pos (the outputs no connection names)."""
+    warning: the theory takes it as ideal), one of another author that takes the servo's
+    model name, one whose u_cmd is in mm (refused: the master passes values as they are),
+    one whose u is named pos (the outputs no connection names)."""
     servo = fmu_paths["ServoActuator"]
     vendor = _rewrite(servo, tmp_path / "Vendor.fmu",
                       edit=lambda t: t.replace('modelName="ServoActuator"', 'modelName="VendorServo"'))
     assert main(["run", str(scenario(tmp_path, actuator=str(vendor), name="v.toml", stop=0.05)),
                  "--out", str(tmp_path / "v")]) == 0
-    unmodelled = ("warning: instances.actuator: the linear analysis has no model of VendorServo (only of "
+    unmodelled = ("warning: instances.actuator: the linear analysis has no model of VendorServo (only of this project's "
                   "ServoActuator and IdealActuator): the theory and its verdict take it as ideal (u = u_cmd)")
     said = capsys.readouterr()
     assert unmodelled in said.err
@@ -209,9 +210,21 @@ def test_an_actuator_swapped_in_is_told_what_does_not_fit(fmu_paths, fmu_dir, tm
     assert unmodelled in said.err
     assert taken in next(ln for ln in said.out.splitlines() if ln.startswith("verdict: "))
 
-    def in_mm(text):
+    # another tool's actuator model-named ServoActuator, without the servo's kp: the analysis
+    # read its kp (an internal error: KeyError 'kp'); it is now an actuator like any other
+    borrowed = _rewrite(servo, tmp_path / "ServoActuator.fmu", edit=lambda t: t.replace(
+        'author="pipo-cosim"', 'author="Acme"').replace('name="kp"', 'name="gain_p"'))
+    assert main(["analyze", str(scenario(tmp_path, actuator=str(borrowed), name="b.toml", stop=0.05))]) == 0
+    said = capsys.readouterr()
+    assert ("warning: instances.actuator: its FMU is model-named ServoActuator but is not this project's (author "
+            "'Acme', not 'pipo-cosim'): the study has no model of it and takes it as any other FMU") in said.err
+    assert "no model of ServoActuator (not this project's) (only of this project's ServoActuator" in said.err
+    assert "Traceback" not in said.err and "actuator: ideal, taken for ServoActuator (not this project's)" in said.out
+
+    def in_mm(text):         # the unit the build declares (from "(m)" in its description), made mm
         at = text.index("<Real", text.index('name="u_cmd"'))
-        return text[:at] + '<Real unit="mm"' + text[at + len("<Real"):]
+        end = text.index("/>", at)
+        return text[:at] + text[at:end].replace('unit="m"', 'unit="mm"') + text[end:]
     mm = _rewrite(servo, tmp_path / "Mm.fmu", edit=in_mm)
     assert main(["show", str(scenario(tmp_path, actuator=str(mm), name="mm.toml"))]) == 2
     assert "'controller.u_cmd' is in m and 'actuator.u_cmd' in mm: the master passes values as they are (no unit " \
@@ -623,7 +636,8 @@ def test_an_fmu_file_that_cannot_be_opened_hides_none_of_the_other_instances_pro
 
 def test_a_connection_with_a_bad_delay_has_its_ports_checked_all_the_same(fmu_dir, tmp_path, capsys):
     """delay = -0.01 on the plant -> controller connection is said, and the second connection
-    into the same input is said with it (the first was left out of the port checks)."""
+    into the same input is said with it (the first was left out of the port checks), and so
+    is the second's unit (m/s into m: the FMUs declare their units)."""
     path = scenario(tmp_path, stop=0.05)
     text = path.read_text().replace('from = "plant.x1"\nto = "controller.x"\n',
                                     'from = "plant.x1"\nto = "controller.x"\ndelay = -0.01\n'
@@ -631,8 +645,9 @@ def test_a_connection_with_a_bad_delay_has_its_ports_checked_all_the_same(fmu_di
     path.write_text(text)
     assert main(["show", str(path)]) == 2
     line = one_error_line(capsys)
-    assert "2 problems: connections[1].delay: must be >= 0 s, got -0.01" in line
+    assert "3 problems: connections[1].delay: must be >= 0 s, got -0.01" in line
     assert "connections[2].to: input 'controller.x' is already connected by connections[1]" in line
+    assert "'plant.v1' is in m/s and 'controller.x' in m" in line
 
 
 def test_an_event_after_the_stop_time_says_both_times(fmu_dir, tmp_path, capsys):

@@ -305,3 +305,25 @@ def test_an_interrupted_cosim_keeps_the_points_it_measured(fmu_dir, tmp_path, mo
     with open(tmp_path / "transmissibility_measured.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 1 and rows[0]["status"] == "complete" and float(rows[0]["measured"]) > 0
+
+
+def test_cosimulated_transmissibility_waits_for_the_loop_as_scheduled(fmu_dir, tmp_path, capsys):
+    """The settle time came from the continuous loop (eq. 23-24), which decays faster than
+    the loop as scheduled, and a loop stable only without its delay was measured (points of a
+    growing response, 100x the theory). Now: the scheduled verdict's slowest decay rate, and
+    refused where the loop as scheduled is unstable."""
+    from orchestrator.api import System, load_scenario
+    from orchestrator.cli import main
+    from orchestrator.pipo.linear import loop_model
+    from orchestrator.pipo.roles import loop_delay_of
+    from orchestrator.pipo.summary import theory_of
+    from orchestrator.studies.transmissibility import SETTLE_FACTOR, settling_time
+    with System(load_scenario("sdof-paper", delays={"controller.x": 0.08})) as system:
+        model = loop_model(system.scn, system.loaded, loop_delay_of(system))
+        verdict = theory_of(system)["verdict"]
+        slowest = min(-m["real"] for m in verdict["modes"])      # 1/s, of the loop as scheduled
+        assert settling_time(model, verdict) == pytest.approx(math.log(SETTLE_FACTOR) / slowest)
+        assert settling_time(model, verdict) > settling_time(model)     # the continuous loop decays faster
+    assert main(["frequency", "sdof-paper", "--delay", "controller.x=0.12", "--cosim", "2", "--no-chirp",
+                 "--out", str(tmp_path / "f")]) == 2
+    assert "the loop as scheduled is UNSTABLE (sampled model" in capsys.readouterr().err

@@ -283,6 +283,62 @@ def test_a_window_shorter_than_the_loops_slowest_mode_is_not_judged(fmu_dir):
     assert not _decays("failed", t, x, 0.0, {})
 
 
+def test_a_limit_cycle_at_the_command_limit_is_not_stable(fmu_dir):
+    """g1 = 1000 (the sampled loop: spectral radius 1.196) holds u_cmd at u_limit for the
+    whole run, x1 swinging about 2 m: its quarters' envelopes (2.18, 2.07, 2.18, 2.04 m)
+    passed the 'still falling' test and the run read stable True. A command at its limit in
+    the window's last quarter, and a decrement that finds the peaks rising, are not decay."""
+    from orchestrator.pipo.summary import _decays
+    s = simulate(load_scenario("sdof-paper", set={"controller.g1": 1000.0})).summary
+    assert s["theory"]["verdict"]["stable"] is False
+    assert s["command_limit"]["share"] > 0.99 and s["command_limit"]["until_s"] > 9.9
+    assert s["stable"] is False
+    t = np.linspace(0.0, 10.0, 10001)
+    wobble = 2.0 + 0.07 * np.cos(2 * np.pi * 0.4 * t) - 0.01 * t       # a level envelope, wobbling 7 %
+    x = wobble * np.sin(2 * np.pi * 3.0 * t)
+    assert _decays("complete", t, x, 0.0, {})                            # the envelope test alone passes it
+    assert not _decays("complete", t, x, 0.0, {}, limit_until=9.0)       # at the limit in the last quarter
+    assert _decays("complete", t, x, 0.0, {}, limit_until=5.0)           # only before it
+    assert not _decays("complete", t, x, 0.0, {"grows": True, "damping_ratio": None})
+    # sdof-paper as published: stable, its command never at the limit
+    assert simulate(load_scenario("sdof-paper", stop_time=5)).summary["stable"] is True
+
+
+def test_a_forced_response_that_grows_is_not_bounded(fmu_dir):
+    """Under ground motion 'stays bounded' took a last quarter within twice the earlier
+    maximum: a response growing 1.9x a quarter passed, and so did a loop grown until its
+    command saturated (sdof-ground-sine at 120 ms: the sampled verdict UNSTABLE, x1 at 25 m).
+    A response approaching its steady state (rising by less and less) is still bounded."""
+    from orchestrator.pipo.summary import _bounded
+    t = np.linspace(0.0, 40.0, 40001)
+    growing = np.exp(np.log(1.9) / 10.0 * t) * np.sin(2 * np.pi * 3.0 * t)      # 1.9x per 10 s quarter
+    approaching = (1.0 - np.exp(-0.1 * t)) * np.sin(2 * np.pi * 3.0 * t)
+    assert not _bounded("complete", t, growing, 0.0) and _bounded("complete", t, approaching, 0.0)
+    assert not _bounded("complete", t, approaching, 0.0, limit_until=35.0)
+    s = simulate(load_scenario("sdof-ground-sine", delays={"controller.x": 0.12}, stop_time=60,
+                               analysis_start=30)).summary
+    assert s["theory"]["verdict"]["stable"] is False and s["command_limit"]["until_s"] == 60.0
+    assert s["stable"] is False
+    assert simulate(load_scenario("sdof-ground-sine")).summary["stable"] is True
+
+
+def test_a_modal_fit_over_less_than_a_period_of_the_slowest_mode_is_not_judged(fmu_dir):
+    """sdof-paper's loop (theory: 0.1105 at 2.85 Hz, 0.1986 at 3.41 Hz; period 0.351 s):
+    over 0.1 s the pencil fitted one mode of 0.056 at 3.19 Hz with a misfit of 4e-6, and the
+    expectation on it failed as if the fit had measured it. It is kept, not judged, and the
+    expectation on it fails as not computable; over 0.5 s the fit gives the theory's dampings."""
+    short = simulate(load_scenario("sdof-paper", stop_time=0.1)).summary
+    fit = short["modal_fit"]
+    assert fit["dominant_damping"] is None and fit["modes"]
+    assert "window of 0.1 s is shorter than 1 period of the slowest mode (0.351 s at 2.85 Hz)" in fit["not_judged"]
+    said = {e["name"]: e for e in short["expectations"]}["modal fit recovers the theory"]
+    assert said["passed"] is False and "not computable: modal fit not judged" in said["message"]
+    judged = simulate(load_scenario("sdof-paper", stop_time=0.5)).summary
+    theory = judged["theory"]["verdict"]["least_damping"]
+    assert "not_judged" not in judged["modal_fit"]
+    assert judged["modal_fit"]["dominant_damping"] == pytest.approx(theory, abs=1e-3)
+
+
 def test_load_scenario_names_an_override_of_the_wrong_kind():
     """set= as a list, a misspelt keyword, a pattern string for output_variables: one TypeError
     naming it (an AttributeError inside the overrides, a TypeError naming an internal

@@ -141,10 +141,16 @@ def test_a_failed_run_is_a_row(fmu_dir, tmp_path):
         stop=1.0, actuator=str(tmp_path / "FaultyActuator.fmu"), actuator_params="parameters = { fail_mode = 1 }")
     (tmp_path / "s.toml").write_text(text)
     spec = SweepSpec(str(tmp_path / "s.toml"), [parse_axis("actuator.fail_time", "0.5,100", "actuator.fail_time")], "1")
-    rows = run_sweep(spec, tmp_path / "out", workers=1, log=None)
+    said = []
+    rows = run_sweep(spec, tmp_path / "out", workers=1, log=None, warn=said.append)
     by = {r["actuator.fail_time"]: r for r in rows}
     assert by["100"]["status"] == "complete"
     assert by["0.5"]["status"] == "failed" and "injected fault at t = 0.5" in by["0.5"]["error"]
+    # the theory column takes the actuator as ideal: said as run and analyze say it (it was not)
+    taken = ("warning: instances.actuator: the linear analysis has no model of FaultyActuator (only of this "
+             "project's ServoActuator and IdealActuator): the theory and its verdict take it as ideal")
+    assert any(w.startswith(taken) for w in said)
+    assert taken in (tmp_path / "out" / "sweep.md").read_text()
 
 
 def test_interrupt_keeps_rows_and_rerun_skips_them(fmu_dir, tmp_path):

@@ -372,3 +372,34 @@ def test_the_decrement_of_a_growing_response_says_it_grows():
     res = log_decrement(t, np.exp(0.05 * t) * np.sin(2 * np.pi * t))
     assert res["damping_ratio"] is None
     assert res["method"].startswith("logarithmic decrement: none, the response grows: its 10 positive peaks rise")
+
+
+def test_a_delay_on_the_actuators_u_cmd_alone_is_in_the_sampled_model(fmu_dir):
+    """A delay on controller -> actuator.u_cmd, with du_cmd undelayed: the ideal actuator's
+    u is its u_cmd, so the plant's u is 50 ms late and its du is not. The stamp probe passed
+    on the newest of the actuator's input stamps (du_cmd's), and the sampled model took the
+    loop as undelayed (0.1105, where the co-simulation decays at 0.0669); at 120 ms it read
+    STABLE a loop that grows. Reference: the co-simulation's modal fit (20 s, free decay)."""
+    from orchestrator.api import load_scenario, simulate
+    s = simulate(load_scenario("sdof-paper", delays={"actuator.u_cmd": 0.05}, stop_time=20)).summary
+    verdict = s["theory"]["verdict"]
+    assert verdict["model"] == "sampled" and "arrival latency 50 ms at u, 0 ms at du" in verdict["reason"]
+    assert verdict["least_damping"] == pytest.approx(s["modal_fit"]["dominant_damping"], abs=1e-5)
+    late = simulate(load_scenario("sdof-paper", delays={"actuator.u_cmd": 0.12}, stop_time=5)).summary
+    assert late["theory"]["verdict"]["stable"] is False and late["stable"] is False
+
+
+def test_a_filter_targets_only_the_chain_mode_nearest_it():
+    """A 10-floor chain (m_i = 1 kg, k from 2000 to 1100 N/m): modes 4 and 5 at 6.12 and 7.61
+    Hz (eq. 11-12), 24 % apart. Filters on modes 1-4 counted mode 5 as targeted too (within
+    25 % of the filter on mode 4), and the targeted least damping (tune's objective) was
+    mode 5's. Each filter targets the one chain mode nearest it."""
+    from types import SimpleNamespace
+    from orchestrator.pipo.stability import chain_natural_frequencies
+    from orchestrator.pipo.verdict import targeted_chain_modes
+    m, k = [1.0] * 10, list(np.linspace(2000.0, 1100.0, 10))
+    w = chain_natural_frequencies(m, k)
+    assert w[4] <= 1.25 * w[3]          # the case: mode 5 within 25 % of mode 4
+    assert targeted_chain_modes(SimpleNamespace(m=m, k=k, modes=[(w[j], 0.3) for j in range(4)])) == {0, 1, 2, 3}
+    assert targeted_chain_modes(SimpleNamespace(m=m, k=k, modes=[(1.02 * w[4], 0.3)])) == {4}
+    assert targeted_chain_modes(SimpleNamespace(m=m, k=k, modes=[(0.5 * w[0], 0.3)])) == set()

@@ -51,7 +51,8 @@ def install_pythonfmu_guard() -> None:
     interpreter and the ``pythonfmu`` module this process imported first, so:
 
     - a hook on ``Fmi2Slave.__init_subclass__`` wraps the callbacks every slave class
-      defines (ours or another tool's): an exception is logged at error level with its
+      defines (ours or another tool's; a class defined before the hook, as pythonfmu's
+      builder defines the one it builds, is wrapped when it is installed): an exception is logged at error level with its
       traceback and ``do_step`` returns False (fmi2Discard); the orchestrator then stops the
       run with that message and makes no further call to the instance except freeing it;
     - the getters and setters are wrapped the same way: the base class's, and those a
@@ -119,18 +120,26 @@ def install_pythonfmu_guard() -> None:
     names = ("do_step", "setup_experiment", "enter_initialization_mode", "exit_initialization_mode", "terminate")
     previous = base.__dict__.get("__init_subclass__")
 
-    def __init_subclass__(cls, **kwargs):
-        if previous is not None:
-            previous.__func__(cls, **kwargs)
-        else:
-            super(base, cls).__init_subclass__(**kwargs)
+    def guard_class(cls):
         for name in names + access:
             fn = cls.__dict__.get(name)
             if fn is not None and not getattr(fn, "_pipo_guard", False):
                 setattr(cls, name, (guard_access if name in access else guard)(name, fn))
 
+    def __init_subclass__(cls, **kwargs):
+        if previous is not None:
+            previous.__func__(cls, **kwargs)
+        else:
+            super(base, cls).__init_subclass__(**kwargs)
+        guard_class(cls)
+
     base.__init_subclass__ = classmethod(__init_subclass__)
     base._pipo_guarded = True
+    found = list(base.__subclasses__())      # classes made before: by pythonfmu's builder, which imports
+    while found:                             # the script it builds, a module an FMU shares with it
+        cls = found.pop()
+        guard_class(cls)
+        found += cls.__subclasses__()
 
 
 def clear_pending_interrupt() -> None:

@@ -87,10 +87,12 @@ MEMO_SIZE = 64
 
 
 def schedule_key(nodes, links, origin: int, stop: int, ticks_per_second: int, gauss_seidel: bool, order) -> tuple:
-    """What a probe of this schedule sees: every node's name, step, offset, port counts
-    and jitter, every link, the origin, the stop time, the time base, the algorithm and the
-    order (not the FMUs, their parameters or events, which a probe replaces)."""
-    return (tuple((n.name, n.step, n.offset, len(n.inputs), len(n.outputs), n.jitter, n.jitter_seed) for n in nodes),
+    """What a probe of this schedule sees: every node's name, step, offset, ports (a
+    probe may pass a stamp from an input to the output of the same role) and jitter, every
+    link, the origin, the stop time, the time base, the algorithm and the order (not the
+    FMUs, their parameters or events, which a probe replaces)."""
+    return (tuple((n.name, n.step, n.offset, tuple(n.inputs), tuple(n.outputs), n.jitter, n.jitter_seed)
+                  for n in nodes),
             tuple((ln.src, ln.src_pos, ln.dst, ln.dst_pos, ln.delay) for ln in links),
             origin, stop, ticks_per_second, gauss_seidel, repr(order))
 

@@ -32,7 +32,8 @@ def log_decrement(t, x, start: float = 0.0, floor: float = 0.01) -> dict:
     ``delta`` is minus the least-squares slope of ln(amplitude) against peak number, and
     ``zeta = delta / sqrt(4 pi^2 + delta^2)``. Returns a dict with ``damping_ratio``
     (None with fewer than 3 peaks), ``delta``, ``peaks_used``, ``t_first``, ``t_last``
-    and ``method`` (a sentence saying which peaks were used).
+    and ``method`` (a sentence saying which peaks were used); ``grows`` (True) where the
+    peaks rise to the largest, with fewer than 3 after it.
     """
     times, amps = positive_peaks(t, x, start)
     result = {"damping_ratio": None, "delta": None, "peaks_used": 0, "t_first": None, "t_last": None,
@@ -52,6 +53,7 @@ def log_decrement(t, x, start: float = 0.0, floor: float = 0.01) -> dict:
             result["method"] = (f"logarithmic decrement: none, the response grows: its {len(amps)} positive peaks "
                                 f"rise to the largest, {amps[first]:.4g} at t = {times[first]:.3f} s, "
                                 "with fewer than 3 after it")
+            result["grows"] = True
         return result
     n = np.arange(len(keep), dtype=float)
     logs = np.log(amps[keep])

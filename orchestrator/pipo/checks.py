@@ -24,7 +24,7 @@ from components.pipo import N_MODES, TUSTIN
 from ..cosim.fmu_access import parameter_value
 from ..cosim.system import type_ok
 
-from .roles import CONTROLLER, value
+from .roles import CONTROLLER, own_model, value
 
 
 def _number(v) -> float | None:
@@ -36,7 +36,7 @@ def check_sample_periods(scn, loaded: dict) -> list:
     problems = []
     for name, inst in scn.instances.items():
         lf = loaded.get(name)
-        if lf is None or lf.md.modelName != CONTROLLER or inst.step_size is None:
+        if lf is None or own_model(lf) != CONTROLLER or inst.step_size is None:
             continue
         params = inst.parameters
         if _number(value(lf, params, "discretization")) != TUSTIN:
@@ -54,8 +54,6 @@ def check_sample_periods(scn, loaded: dict) -> list:
     return problems
 
 
-OWN_AUTHOR = "pipo-cosim"        # the author of this project's FMUs (``components/fmu/wrappers.py``)
-
 
 def check_model_parameters(scn, loaded: dict) -> list:
     """Problems: parameter values (the scenario's, else the FMU's start values) that the
@@ -63,7 +61,7 @@ def check_model_parameters(scn, loaded: dict) -> list:
     problems = []
     for name, inst in scn.instances.items():
         lf = loaded.get(name)
-        if lf is None or lf.md.author != OWN_AUTHOR:
+        if lf is None or own_model(lf) is None:
             continue
         step = float(inst.step_size) if isinstance(inst.step_size, (int, float, Fraction)) else None   # None: refused
         for refusal in _refusals(lf, inst.parameters, step):

@@ -24,13 +24,14 @@ import numpy as np
 from components import excitation as model
 
 from ..cosim.fmu_access import parameter_value
+from .roles import own_model
 
 EXCITATION = "Excitation"
 GROUND = ("xg", "vg")          # the plant's ground inputs: displacement (m), velocity (m/s)
 
 
 def is_excitation(loaded) -> bool:
-    return loaded.md.modelName == EXCITATION
+    return own_model(loaded) == EXCITATION
 
 
 def resolve_files(scn, loaded: dict) -> list:

@@ -28,7 +28,7 @@ import numpy as np
 from components.pipo import N_MODES, TUSTIN, discretise, filter_state_space
 from components.plant import chain_matrices
 
-from .roles import SERVO, find_roles, plant_numbers, value as _value
+from .roles import SERVO, find_roles, own_model, plant_numbers, value as _value
 
 SOLVE_BLOCK_BYTES = 1 << 23     # of matrices per batched solve: a block of frequencies fits in the caches
 SERVO_DEFAULTS = None  # filled lazily from components.servo.Servo()
@@ -377,7 +377,7 @@ def loop_model(scn, loaded, loop_delay: float = 0.0) -> LoopModel | None:
     gains = [float(_value(lc, pc, f"g{i}")) for i in range(1, N_MODES + 1)]
     actuator = None
     driver = roles.actuator
-    if driver is not None and loaded[driver].md.modelName == SERVO:
+    if driver is not None and own_model(loaded[driver]) == SERVO:
         la, pa = loaded[driver], scn.instances[driver].parameters
         actuator = {p: float(_value(la, pa, p)) for p in ("kp", "ki", "kd", "kff", "tau_v")}
     return LoopModel(m, k, c, omegas, gains, float(_value(lc, pc, "zeta_f")), actuator,

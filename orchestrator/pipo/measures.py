@@ -56,10 +56,19 @@ def damping_ratio(view):
     return _get(s, "damping_ratio", why=(s.get("analysis") or {}).get("method") or "no estimate")
 
 
+def _fitted(view) -> dict:
+    """The run's modal fit (summary.json ``modal_fit``); NotComputable where its window is
+    too short to resolve the modes (its ``not_judged``)."""
+    fit = _study(view).get("modal_fit") or {}
+    if fit.get("not_judged"):
+        raise NotComputable(f"modal fit not judged: {fit['not_judged']}")
+    return fit
+
+
 def modal_least_damping(view):
-    s = _study(view)
-    return _get(s, "modal_fit", "dominant_damping", why="the modal fit found no oscillating mode with 5 % of "
-                f"the amplitude ({(s.get('modal_fit') or {}).get('method')})")
+    fit = _fitted(view)
+    return _get(_study(view), "modal_fit", "dominant_damping", why="the modal fit found no oscillating mode with 5 % "
+                f"of the amplitude ({fit.get('method')})")
 
 
 def _verdict(th: dict, key: str):
@@ -130,7 +139,7 @@ def mode_damping(view, n: int):
     (nearest natural frequency within a factor 2, as ``theory.assign``), with 5 % of the
     amplitude or more (``analysis.dominant_damping``)."""
     chain_hz = [m["natural_hz"] for m in _chain_modes(view, n)]
-    fitted = (_study(view).get("modal_fit") or {}).get("modes") or []
+    fitted = _fitted(view).get("modes") or []
     probes = [SimpleNamespace(plant_share=1.0, damped_hz=m["frequency_hz"], frequency_hz=m["frequency_hz"])
               for m in fitted]
     mine = [m for m, owner in zip(fitted, assign(probes, chain_hz)) if owner == n - 1]
@@ -147,6 +156,7 @@ def targeted_modes_damping(view):
     amplitude (a targeted mode the response hardly shows is left out; NotComputable when
     the fit found none), the counterpart of the verdict's ``least_targeted_damping``; with
     no mode targeted, the fit's least damping (``modal_least_damping``)."""
+    _fitted(view)       # a window too short: said once, not once per mode
     targeted = [cm["mode"] for cm in _theory(view).get("chain_modes") or [] if cm.get("targeted")]
     if not targeted:
         return modal_least_damping(view)

@@ -1,6 +1,7 @@
 """The PIPO study's view of a system: which instance plays which role, and their numbers.
 
-Roles are found by FMU model name: a ``Plant{n}DOF`` plant (masses ``m_i`` kg, springs
+Roles are found by FMU model name among this project's FMUs (author ``OWN_AUTHOR``: another
+tool's FMU of the same model name is an FMU like any other, ``own_model``): a ``Plant{n}DOF`` plant (masses ``m_i`` kg, springs
 ``k_i`` N/m, dampers ``c_i`` N s/m), a ``PIPOController`` and the actuator that drives the
 plant's ``u`` (``ServoActuator``, ``IdealActuator`` or any FMU meeting the contract below).
 A system with neither a plant nor a controller is not a PIPO system: the study adds nothing
@@ -23,6 +24,8 @@ PLANT = re.compile(r"Plant(\d+)DOF")
 CONTROLLER = "PIPOController"
 SERVO = "ServoActuator"
 MODELLED_ACTUATORS = (SERVO, "IdealActuator")       # the actuators the linear analysis has a model of
+OWN_MODELS = (CONTROLLER, *MODELLED_ACTUATORS, "Excitation")     # with Plant{n}DOF: this project's model names
+OWN_AUTHOR = "pipo-cosim"        # the author of this project's FMUs (``components/fmu/wrappers.py``)
 ACTUATOR_INPUTS = ("u_cmd",)
 ACTUATOR_OUTPUTS = ("u", "du")
 
@@ -43,8 +46,29 @@ class Roles:
         return self.plant is not None or self.controller is not None
 
 
+def own_model(loaded) -> str | None:
+    """The model name of one of this project's FMUs (author ``OWN_AUTHOR``), None for any
+    other: the study's models (the plant's numbers, the filters, the servo's gains) are of
+    those, and another tool's FMU that takes one of their names (an actuator model-named
+    ``ServoActuator`` with no ``kp``) is not read as if it were one."""
+    return loaded.md.modelName if loaded.md.author == OWN_AUTHOR else None
+
+
 def is_plant(loaded) -> bool:
-    return PLANT.fullmatch(loaded.md.modelName) is not None
+    return PLANT.fullmatch(own_model(loaded) or "") is not None
+
+
+def borrowed_names(loaded: dict) -> list:
+    """Warnings for instances of another tool's FMU that bears the model name of one of this
+    project's (``own_model``): the study does not take it for ours."""
+    out = []
+    for name, lf in loaded.items():
+        model = lf.md.modelName
+        if own_model(lf) is None and (PLANT.fullmatch(model) or model in OWN_MODELS):
+            by = f"author '{lf.md.author}'" if lf.md.author else "no author"
+            out.append(f"instances.{name}: its FMU is model-named {model} but is not this project's ({by}, not "
+                       f"'{OWN_AUTHOR}'): the study has no model of it and takes it as any other FMU")
+    return out
 
 
 def plant_instances(loaded: dict) -> list:
@@ -58,7 +82,7 @@ def find_roles(scn, loaded: dict) -> Roles:
     plants = plant_instances(loaded)
     driven = [p for p in plants if any(c.dst == f"{p}.u" for c in scn.connections)]
     plant = next(iter(driven or plants), None)
-    ctrl = next((n for n, lf in loaded.items() if lf.md.modelName == CONTROLLER), None)
+    ctrl = next((n for n, lf in loaded.items() if own_model(lf) == CONTROLLER), None)
     actuator = next((c.src_instance for c in scn.connections if plant and c.dst == f"{plant}.u"), None)
     return Roles(plant, ctrl, actuator)
 
@@ -158,5 +182,8 @@ def unmodelled_actuator(scn, loaded: dict) -> str | None:
     roles = find_roles(scn, loaded)
     if not roles.loop or roles.actuator not in loaded or not _is_actuator(loaded[roles.actuator]):
         return None         # no actuator between (the controller drives the plant itself): nothing assumed
-    name = loaded[roles.actuator].md.modelName
-    return None if name in MODELLED_ACTUATORS else name
+    driver = loaded[roles.actuator]
+    if own_model(driver) in MODELLED_ACTUATORS:
+        return None
+    name = driver.md.modelName
+    return f"{name} (not this project's)" if name in MODELLED_ACTUATORS else name

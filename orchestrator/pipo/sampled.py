@@ -53,15 +53,25 @@ from .roles import find_roles
 
 class _ArrivalSlave:
     """Stamp slave: the origin publishes the time of its output (its step's end); the
-    others pass on the newest stamp they hold. The origin logs when each stamp arrives at
-    each of its loop inputs."""
+    others pass on the newest stamp they hold, but for an output ``u`` or ``du`` of an FMU
+    with an input ``u_cmd`` (the actuator contract: the ideal actuator's u is its u_cmd, its
+    du its du_cmd), which passes on that input's stamp (``du`` the one of ``du_cmd`` where
+    the FMU has it, else of ``u_cmd``): a delay on ``u_cmd`` alone is the plant's u's, not
+    hidden by an undelayed ``du_cmd``. The origin logs when each stamp arrives at each of
+    its loop inputs."""
 
-    def __init__(self, n_out, origin, loop_inputs):
+    def __init__(self, n_out, origin, loop_inputs, inputs=(), outputs=()):
         self.origin = origin
         self.loop_inputs = loop_inputs
         self.values = []
         self.out = [0.0 if origin else -math.inf] * n_out
         self.arrivals_at = {p: {} for p in loop_inputs}
+        self.follows = [None] * n_out      # per output: the input whose stamp it passes on (None: the newest)
+        if "u_cmd" in inputs:
+            for j, name in enumerate(outputs[:n_out]):
+                if name in ("u", "du"):
+                    own = f"{name}_cmd"
+                    self.follows[j] = list(inputs).index(own if own in inputs else "u_cmd")
 
     def set_value(self, name, value):
         pass
@@ -78,7 +88,7 @@ class _ArrivalSlave:
             self.out = [t + h] * len(self.out)
         else:
             newest = max(self.values) if self.values else -math.inf
-            self.out = [newest] * len(self.out)
+            self.out = [newest if k is None or k >= len(self.values) else self.values[k] for k in self.follows]
 
     def get_outputs(self):
         return self.out
@@ -111,7 +121,8 @@ def _arrivals(system, origin: int) -> Arrivals | None:
         return None
     slaves, steady_from = run_probe(system.nodes, system.links, origin, system.stop, system.tb.ticks_per_second,
                                     system.gauss_seidel, system.order,
-                                    lambda i, n, is_origin: _ArrivalSlave(len(n.outputs), is_origin, inputs),
+                                    lambda i, n, is_origin: _ArrivalSlave(len(n.outputs), is_origin, inputs,
+                                                                          n.inputs, n.outputs),
                                     horizon_steps=200)
     steady = steady_from / system.tb.ticks_per_second
     probe = slaves[origin]

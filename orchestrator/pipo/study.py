@@ -258,7 +258,7 @@ def summarize(system, run, reference: bool = True, theory=True, ahead=None, draw
     if drawing is not None:
         drawing(early)
         if summary.get("modal_fit", False) is None:
-            summary["modal_fit"] = modal_fit_summary(system, run)
+            summary["modal_fit"] = modal_fit_summary(system, run, summary.get("theory"))
     if system.scn.expectations:
         summary["expectations"] = assess_run(system.scn, run.time, run.signals, summary, ref, system.paths)
     if early.uncontrolled is not None:          # last in summary.json, as the expectations cannot see it

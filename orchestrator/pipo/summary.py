@@ -180,14 +180,18 @@ def _decrement(scn, t, x) -> dict:
 
 def _fit(scn, t, x, plant) -> dict:
     """The modal fit from ``analysis.start``, or from the end of the last excitation event
-    where that is later (a fit across a pulse fits the pulse)."""
+    where that is later (a fit across a pulse fits the pulse), to where the response has
+    decayed below the decrement's floor (``stop``, s)."""
     with phase("analysis"), small_problems():
         start, floor = float(scn.analysis_start), scn.analysis_peak_floor
         usable = x is not None and len(t) > 3
         end, what = last_excitation(scn, plant)
         fit_start = max(start, end) if end is not None else start
-        fit = modal_fit(t, x, fit_start, stop=fit_window_end(t, x, fit_start, floor)) \
-            if usable and np.all(np.isfinite(x)) and fit_start < t[-1] else {"modes": [], "method": "no data"}
+        fit = {"modes": [], "method": "no data"}
+        if usable and np.all(np.isfinite(x)) and fit_start < t[-1]:
+            stop = fit_window_end(t, x, fit_start, floor)
+            fit = modal_fit(t, x, fit_start, stop=stop)
+            fit["stop"] = stop
         fit["start"] = fit_start
         if fit_start > start:
             fit["method"] = (f"{fit['method']}; the fit starts at {fit_start:g} s, after the last excitation event "
@@ -195,26 +199,54 @@ def _fit(scn, t, x, plant) -> dict:
         return fit
 
 
-def _fit_entry(fit: dict) -> dict:
-    """summary.json's ``modal_fit``: the method, window, residual and the oscillating modes."""
-    return {"method": fit.get("method"), "start": fit.get("start"), "residual": fit.get("residual"),
-            "dominant_damping": dominant_damping(fit),
-            "modes": [m for m in fit.get("modes", []) if m["oscillating"]][:6]}
+FIT_PERIODS = 1.0    # a modal fit over fewer periods of the slowest mode is not judged (its poles are ill-posed)
+
+
+def fit_not_judged(fit: dict, slowest_hz: float | None) -> str | None:
+    """Why a modal fit's dampings are not given (None: they are): its window holds less than
+    ``FIT_PERIODS`` periods of the slowest mode (``slowest_hz``: the chain's or the loop's,
+    ``_slowest_hz``; else the fit's own slowest), where the pencil's singular values no
+    longer separate the modes (on ``sdof-paper``, a 0.1 s window fits one mode of 0.056 at
+    3.19 Hz to a loop of 0.111 at 2.85 Hz and 0.199 at 3.41 Hz, with a misfit of 4e-6)."""
+    if fit.get("stop") is None or not fit.get("modes"):
+        return None
+    own = [m["frequency_hz"] for m in fit["modes"] if m["oscillating"] and m["frequency_hz"] > 0]
+    slowest = slowest_hz or (min(own) if own else None)
+    window = float(fit["stop"]) - float(fit["start"])
+    if not slowest or window >= FIT_PERIODS * (period := 1.0 / slowest):
+        return None
+    return (f"the fit's window of {window:.3g} s is shorter than {FIT_PERIODS:g} period of the slowest mode "
+            f"({period:.3g} s at {slowest:.3g} Hz): its modes are not resolved")
+
+
+def _fit_entry(fit: dict, slowest_hz: float | None = None) -> dict:
+    """summary.json's ``modal_fit``: the method, window, residual and the oscillating modes;
+    with ``not_judged`` (``fit_not_judged``) and no dominant damping where the window is too
+    short to resolve them."""
+    why_not = fit_not_judged(fit, slowest_hz)
+    entry = {"method": fit.get("method"), "start": fit.get("start"), "stop": fit.get("stop"),
+             "residual": fit.get("residual"), "dominant_damping": None if why_not else dominant_damping(fit),
+             "modes": [m for m in fit.get("modes", []) if m["oscillating"]][:6]}
+    if why_not:
+        entry["not_judged"] = why_not
+    return entry
 
 
 FORCED_FIT = {"modes": [], "method": "forced response"}
 
 
-def modal_fit_summary(system, run) -> dict | None:
+def modal_fit_summary(system, run, theory=None) -> dict | None:
     """summary.json's ``modal_fit`` of a run of a PIPO system (None for another system), as
-    ``pipo_summary`` gives it: for ``pipo_summary(..., fit=False)``, to be made later."""
+    ``pipo_summary`` gives it: for ``pipo_summary(..., fit=False)``, to be made later
+    (``theory``: the run's, for its slowest mode)."""
     scn = system.scn
     roles = find_roles(scn, system.loaded)
     if not roles.any or not scn.analysis_signal:
         return None
     if roles.plant is not None and is_driven(system, roles.plant):
         return _fit_entry(dict(FORCED_FIT))
-    return _fit_entry(_fit(scn, run.time, run.signals.get(scn.analysis_signal), roles.plant))
+    return _fit_entry(_fit(scn, run.time, run.signals.get(scn.analysis_signal), roles.plant),
+                      _slowest_hz(system, roles.plant, theory))
 
 
 def _reference_summary(scn, reference, x, forced: bool = False, judged: bool = True) -> dict | None:
@@ -244,14 +276,31 @@ def _window(t, x, start):
     return window, max(1, len(window) // 4)
 
 
-def _bounded(status, t, x, start) -> bool:
-    """A forced response is bounded: finite, and the largest |x| over the last quarter of
-    the analysis window is at most twice the largest before it."""
+GROWING = 1.25     # a forced response whose envelope rises by this factor quarter on quarter grows
+
+
+def _at_limit_late(t, start, limit_until: float | None) -> bool:
+    """The controller's command was at its limit (``limit_until``: the last time it was, s)
+    in the last quarter of the analysis window: the loop ends it held, not linear."""
+    window_start = max(float(start), float(t[0]))
+    return limit_until is not None and limit_until >= float(t[-1]) - (float(t[-1]) - window_start) / 4
+
+
+def _bounded(status, t, x, start, limit_until: float | None = None) -> bool:
+    """A forced response is bounded: finite, the largest |x| over the last quarter of the
+    analysis window at most twice the largest before it, and not rising by ``GROWING`` or
+    more over each of the last two quarters (an unstable loop's response under ground
+    motion grew 1.9x a quarter: within twice, yet growing; one that approaches its steady
+    state rises by less and less); and the command not at its limit in the last quarter
+    (``_at_limit_late``: a loop that grows until its command saturates stays within bounds
+    the limit sets, 25 m on sdof-ground-sine at 120 ms of delay)."""
     found = _window(t, x, start) if status in JUDGED else None
-    if found is None:
+    if found is None or _at_limit_late(t, start, limit_until):
         return False
     window, q = found
-    return bool(window[-q:].max() <= 2.0 * window[:-q].max())
+    quarters = [window[i * q:(i + 1) * q].max() for i in range(1, 3)] + [window[-q:].max()]
+    growing = quarters[2] >= GROWING * quarters[1] and quarters[1] >= GROWING * quarters[0]
+    return bool(window[-q:].max() <= 2.0 * window[:-q].max() and not growing)
 
 
 SETTLED = 1e-3       # an envelope this far below the first quarter's has decayed (noise may follow)
@@ -268,14 +317,17 @@ def _quarters(t, x, start):
     return window[:q].max(), window[len(window) - 2 * q:len(window) - q].max(), window[-q:].max()
 
 
-def _decays(status, t, x, start, dec) -> bool:
+def _decays(status, t, x, start, dec, limit_until: float | None = None) -> bool:
     """The response decays: its envelope over the last quarter of the analysis window is
     below that over the first quarter and still falling, below the third quarter's by
     ``STILL_FALLING`` (a limit cycle, such as a loop held at its command limit, stays
-    level), unless it has settled to ``SETTLED`` of the first; and the decrement, where
-    defined, is positive."""
+    level), unless it has settled to ``SETTLED`` of the first; the decrement, where
+    defined, is positive, and it did not find the peaks rising (``grows``); and the
+    controller's command was not at its limit in that last quarter (``limit_until``: the
+    last time it was, s; a limit cycle at the limit wobbles by more than STILL_FALLING:
+    on sdof-paper at g1 = 1000 its quarters' envelopes were 2.18, 2.07, 2.18, 2.04 m)."""
     quarters = _quarters(t, x, start) if status in JUDGED else None
-    if quarters is None:
+    if quarters is None or dec.get("grows") or _at_limit_late(t, start, limit_until):
         return False
     first, third, last = quarters
     stable = bool(last < first and (last <= SETTLED * first or last < (1.0 - STILL_FALLING) * third))
@@ -336,7 +388,8 @@ def _grows(t, x, start) -> bool | None:
 def command_limit(system, roles, t, signals) -> dict | None:
     """How long the controller's command was held at its limit ``u_limit`` (m): {"u_limit_m"
     (the scenario's; an event may change it: each row is judged by the limit in force),
-    "share" (of the recorded rows), "from_s" (the first time at it, s)}; None without a
+    "share" (of the recorded rows), "from_s" and "until_s" (the first and the last time at
+    it, s)}; None without a
     controller or its recorded ``u_cmd``. At the limit the loop is not linear: the theory
     and the reference do not describe it."""
     ctrl = roles.controller
@@ -352,7 +405,8 @@ def command_limit(system, roles, t, signals) -> dict | None:
             in_force[since if ev.duration is None else since & (t < float(ev.time + ev.duration))] = float(ev.value)
     held = np.abs(u) >= in_force
     return {"u_limit_m": float(limit), "share": float(held.mean()),
-            "from_s": float(t[np.argmax(held)]) if held.any() else None}
+            "from_s": float(t[np.argmax(held)]) if held.any() else None,
+            "until_s": float(t[len(held) - 1 - np.argmax(held[::-1])]) if held.any() else None}
 
 
 def pipo_summary(system, run, reference=None, theory=True, fit: bool = True) -> dict:
@@ -373,12 +427,14 @@ def pipo_summary(system, run, reference=None, theory=True, fit: bool = True) -> 
         fitted = _fit_entry(dict(FORCED_FIT))
     else:
         dec = _decrement(scn, t, x)
-        fitted = _fit_entry(_fit(scn, t, x, roles.plant)) if fit else None
     mask = t >= start
     theory = (theory if isinstance(theory, dict) else theory_of(system)) if theory else None
-    why_not = "the run was interrupted" if run.interrupted else not_judged(run.status, t, start,
-                                                                         _slowest_hz(system, roles.plant, theory))
+    slowest = _slowest_hz(system, roles.plant, theory)
+    if not driven:
+        fitted = _fit_entry(_fit(scn, t, x, roles.plant), slowest) if fit else None
+    why_not = "the run was interrupted" if run.interrupted else not_judged(run.status, t, start, slowest)
     transmissibility, unmeasured = transmissibility_summary(system, t, run.signals)
+    limit = command_limit(system, roles, t, run.signals)
     out = {
         "loop_delay_s": loop_delay_of(system),
         "analysis": {"signal": scn.analysis_signal, "start": start, "method": dec.get("method"),
@@ -388,10 +444,11 @@ def pipo_summary(system, run, reference=None, theory=True, fit: bool = True) -> 
         "theory": theory,
         "peak_abs": float(np.max(np.abs(x[mask]))) if x is not None and mask.any() else None,
         "stable": None if why_not else
-        _bounded(run.status, t, x, start) if driven else _decays(run.status, t, x, start, dec),
+        _bounded(run.status, t, x, start, (limit or {}).get("until_s")) if driven else
+        _decays(run.status, t, x, start, dec, (limit or {}).get("until_s")),
         "stable_not_judged": why_not,
         "reference": _reference_summary(scn, reference, x, driven, judged=not why_not),
-        "command_limit": command_limit(system, roles, t, run.signals),
+        "command_limit": limit,
         "forced": driven,
         "floors": floors_summary(system, t, run.signals),
         "transmissibility": transmissibility,

@@ -28,7 +28,7 @@ from ..cosim.fmu_access import parameter_value
 from ..cosim.results import fmt
 from .linear import loop_model
 from .sampled import latency_text
-from .roles import MODELLED_ACTUATORS, find_roles, loop_delay_of, unmodelled_actuator
+from .roles import CONTROLLER, MODELLED_ACTUATORS, borrowed_names, find_roles, loop_delay_of, own_model, unmodelled_actuator
 from .stability import (MARGINAL, chain_natural_frequencies, is_stable, modal_table, routh_hurwitz,
                         sdof_gain_bounds)
 from .verdict import (assign, damping_of, format_verdict, margin_entries, radius_text, scheduled_verdict,
@@ -171,7 +171,7 @@ def model_warnings(system) -> list:
 def _model_warnings(system, then: str = "") -> list:
     out = []
     for name, lf in system.loaded.items():
-        if lf.md.modelName != "PIPOController":
+        if own_model(lf) != CONTROLLER:
             continue
         params = system.scn.instances[name].parameters
         for var in sorted(v for v in lf.variables if v[:1] == "g" and v[1:].isdigit()):
@@ -179,11 +179,12 @@ def _model_warnings(system, then: str = "") -> list:
             if isinstance(g, (int, float)) and g != 0 and not 0 < g < 1:
                 out.append(f"instances.{name}.parameters.{var}: {g!r} is outside the PIPO stability range "
                            f"0 < g < 1 (paper eq. 9){then}")
+    out += borrowed_names(system.loaded)
     foreign = unmodelled_actuator(system.scn, system.loaded)
     if foreign is not None:
         actuator = find_roles(system.scn, system.loaded).actuator
         out.append(f"instances.{actuator}: the linear analysis has no model of {foreign} (only of "
-                   f"{' and '.join(MODELLED_ACTUATORS)}): the theory and its verdict take it as ideal (u = u_cmd)")
+                   f"this project's {' and '.join(MODELLED_ACTUATORS)}): the theory and its verdict take it as ideal (u = u_cmd)")
     out += _unfed_rate(system)
     return out
 

@@ -56,9 +56,18 @@ def assign(closed, chain_hz) -> list:
 
 
 def targeted_chain_modes(model) -> set:
-    """Indices of the chain modes a PIPO filter targets (omega_i within 25 % of the mode)."""
-    chain_w = chain_natural_frequencies(model.m, model.k)
-    return {j for j, wj in enumerate(chain_w) if any(abs(w - wj) <= 0.25 * wj for w, _ in model.modes)}
+    """Indices of the chain modes a PIPO filter targets: each filter the chain mode nearest
+    its omega_i, where omega_i is within 25 % of it (on a dense chain a filter on mode 4,
+    6.12 Hz, is within 25 % of mode 5, 7.61 Hz, too: mode 5 is not targeted by it)."""
+    chain_w = np.asarray(chain_natural_frequencies(model.m, model.k), float)
+    out = set()
+    for w, _ in model.modes:
+        if not len(chain_w):
+            break
+        j = int(np.argmin(np.abs(chain_w - w)))
+        if abs(w - chain_w[j]) <= 0.25 * chain_w[j]:
+            out.add(j)
+    return out
 
 
 def damping_of(s: complex) -> float:

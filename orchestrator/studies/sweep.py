@@ -216,6 +216,8 @@ def check_spec(spec: SweepSpec, strict_times: bool = False) -> tuple:
         with system:
             per_point, warnings, converted = _point_problems(spec, doc, name, source, strict_times, system.loaded)
             units = _units(spec, system.loaded)
+            from ..pipo.theory import model_warnings     # the base's: an actuator the theory takes as ideal
+            warnings = model_warnings(system) + warnings
         own = _one_value_twice(spec, converted, units)
         numeric = _numeric(spec, converted)
     points = _shared_once(per_point) if per_point else []
@@ -374,16 +376,16 @@ def run_sweep(spec: SweepSpec, out: Path, workers: int | None = None, scheduler:
         execute(spec.scenario, jobs, workers, scheduler, fmus, finish)
     except KeyboardInterrupt:
         with interrupts.held():
-            _report(out, spec, table.rows(), units)
+            _report(out, spec, table.rows(), units, warnings)
         raise
     rows = table.rows()
-    _report(out, spec, rows, units)
+    _report(out, spec, rows, units, warnings)
     if tune:
         from .sweep_tune import retune
         retune(spec, out, rows, 1 if scheduler else workers, fmus, log)
     return rows
 
 
-def _report(out: Path, spec, rows: list, units: dict) -> None:
+def _report(out: Path, spec, rows: list, units: dict, warnings=()) -> None:
     write_plots(out, spec, rows, units)
-    write_pivot(out, spec, rows)
+    write_pivot(out, spec, rows, warnings)

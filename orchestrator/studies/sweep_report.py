@@ -65,8 +65,8 @@ def _cell(r) -> str:
     return f"{_short(r['modal_damping'])} / {_short(value)}{mark}"
 
 
-def write_pivot(out: Path, spec, rows: list) -> None:
-    """sweep.md (see the module's docstring)."""
+def write_pivot(out: Path, spec, rows: list, warnings=()) -> None:
+    """sweep.md (see the module's docstring), with the sweep's ``warnings`` under its title."""
     multi = [a for a in spec.axes if len(a.values) > 1]
     total = len(spec.points())
     done = f"{len(rows)} run{'s' if len(rows) != 1 else ''}" + (
@@ -74,6 +74,7 @@ def write_pivot(out: Path, spec, rows: list) -> None:
         if len(rows) < total else "")
     lines = [f"# sweep of {spec.scenario}", "", f"{done}; columns as in "
              "sweep.csv (swept values rounded there; exact in sweep.json).", ""]
+    lines += [f"warning: {w}" for w in warnings] + ([""] if warnings else [])
     ax_r, ax_c = (multi + [None, None])[:2]
     if ax_r is None and spec.axes:
         ax_r = spec.axes[0]

@@ -105,12 +105,24 @@ def default_band(m, k) -> tuple:
     return 0.3 * float(f[0]), 3.0 * float(f[-1])
 
 
-def settling_time(model) -> float:
-    """s for the slowest closed-loop mode of the linear model (eq. 23-24) to decay by
-    SETTLE_FACTOR; an unstable loop has no steady state to measure (InputError)."""
+def settling_time(model, verdict: dict | None = None) -> float:
+    """s for the slowest closed-loop mode to decay by SETTLE_FACTOR: of the loop as
+    scheduled (``verdict``, the theory's: its modes' and real roots' decay rates, 1/s; with
+    sampling and latency a loop decays slower than the continuous one, eq. 23-24, which
+    ``model`` gives where no verdict is); a loop that is not stable as scheduled, or not
+    stable continuous, has no steady state to measure (InputError)."""
     sigma = -np.linalg.eigvals(model.state_matrix(True)).real
     if not np.all(sigma > 0):
         raise InputError("the loop is not stable (a closed-loop eigenvalue has Re >= 0): no steady state to measure")
+    if verdict and verdict.get("stable") is False:
+        raise InputError(f"the loop as scheduled is UNSTABLE ({verdict.get('model')} model, see `pipo-cosim "
+                         "analyze`): no steady state to measure")
+    if verdict and verdict.get("stable"):
+        rates = [-m["real"] for m in (verdict.get("modes") or []) + (verdict.get("least_damped_other") or [])
+                 if m.get("real") is not None] + [-r for r in verdict.get("real_roots") or []]
+        rates = [r for r in rates if r > 0]
+        if rates:
+            sigma = np.array(rates)
     return min(MAX_SETTLE_S, max(1.0, math.log(SETTLE_FACTOR) / float(sigma.min())))
 
 
@@ -164,7 +176,13 @@ def plan(system, band=None) -> Plan:
         raise InputError(f"band {band!r}: expected 0 < f_lo < f_hi (Hz)")
     return Plan(scenario_document(scn), scn.name, str(scn.source) if scn.source else None, roles.plant,
                 plant_dofs(system.loaded[roles.plant]), scn.instances[roles.plant].step_size, model, band,
-                settling_time(model))
+                settling_time(model, _scheduled_verdict(system)))
+
+
+def _scheduled_verdict(system) -> dict | None:
+    """The theory's verdict for the loop as scheduled (None where it has none)."""
+    from ..pipo.summary import theory_of
+    return (theory_of(system, margins=False) or {}).get("verdict")
 
 
 def frequencies(band, n: int) -> list:
