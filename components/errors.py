@@ -9,6 +9,11 @@ class ParameterError(ValueError):
         super().__init__("; ".join(self.problems))
 
 
+class InputValueError(ValueError):
+    """An input value the model cannot take (a measurement that is not finite); the message
+    names the input."""
+
+
 def check(problems: list, ok: bool, message: str) -> None:
     """Append ``message`` to ``problems`` unless ``ok``: gathers every problem at once."""
     if not ok:

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 
 from . import linalg
-from .errors import ParameterError, check
+from .errors import InputValueError, ParameterError, check
 
 TUSTIN = 1
 ZOH = 2
@@ -162,8 +162,13 @@ class PIPOController:
         """Take the sample at time ``t`` (s) with sample period ``period`` (s).
 
         Sets ``u`` (m), ``du`` (m/s) and ``u_modes`` to the command held over
-        ``[t, t + period)``, then advances the filter states to the next sample.
+        ``[t, t + period)``, then advances the filter states to the next sample. A
+        measurement that is not finite is refused (InputValueError), the state untouched:
+        the filters would hold it for good, and no saturation bounds a NaN command.
         """
+        if not -math.inf < x < math.inf:
+            raise InputValueError(f"the measured x = {x!r} m is not finite: refused (the filters would hold it "
+                                  "for good, and u_limit does not bound a NaN command)")
         xf = self._average(x) if self.ma_window != 1 else x
         bank = self._banks.get(period)
         if bank is None:

@@ -707,6 +707,12 @@ equals = true
     assert main(["test", str(path)]) == 0
     err = capsys.readouterr().err
     assert f"warning: {path}: instances.plant.step_size: 100 us does not divide output_interval (150 us)" in err
+    # the linear analysis' own warnings too, as run says them (test said none: a gain outside the
+    # paper's range, an actuator the theory takes as ideal, went into the JUnit report unsaid)
+    path.write_text(path.read_text().replace("g1 = 0.1,", "g1 = 1.2,"))
+    main(["test", str(path)])
+    err = capsys.readouterr().err
+    assert f"warning: {path}: instances.controller.parameters.g1: 1.2 is outside the PIPO stability range" in err
 
 
 def test_a_progress_line_says_a_runs_end_once():

@@ -3,6 +3,7 @@ fmi2GetReal / fmi2SetReal answered from tables instead of pythonfmu's generic wa
 from __future__ import annotations
 
 import json
+import math
 import os
 import random
 import types
@@ -445,3 +446,48 @@ def test_a_host_can_wrap_the_models_own_do_step(tmp_path):
     for k in range(5):
         assert slave.do_step(k * 1e-3, 1e-3) is True
     assert counted == [(k * 1e-3, 1e-3) for k in range(2, 5)]       # the first two through the class
+
+
+def test_a_measurement_that_is_not_finite_fails_the_controller_not_its_commands(tmp_path):
+    """One NaN sample of x made u_cmd and du_cmd NaN for good, with every status OK (the
+    filters hold it; min/max saturation does not bound NaN): in another host a bad sensor
+    sample sent NaN commands for the rest of the run. It now fails the step (fmi2Discard, a
+    logged reason), the commands as they were."""
+    from components.fmu.wrappers import controller_spec, make_slave_class
+    cls = make_slave_class("PIPOController", controller_spec())
+    for bad in (float("nan"), float("inf")):
+        slave = cls(instance_name="c", resources=str(tmp_path))
+        slave.setup_experiment(0.0)
+        slave.exit_initialization_mode()
+        slave.x = 1e-3
+        assert slave.do_step(0.0, 1e-3) is True
+        held = (slave.u_cmd, slave.du_cmd)
+        slave.x = bad
+        assert slave.do_step(1e-3, 1e-3) is False and slave.failed
+        assert f"the measured x = {bad!r} m is not finite" in slave.log_queue[-1].msg
+        assert (slave.u_cmd, slave.du_cmd) == held and all(map(math.isfinite, held))
+
+
+def test_initialization_mode_reads_the_outputs_they_start_at(tmp_path):
+    """FMI 2.0 lets a host read its calculated outputs (the initial unknowns) in
+    Initialization Mode: they read 0 there (x1_start = 0.01 gave x1 = 0), so a master that
+    passes initial values on before leaving it fed the controller x = 0. And the plant's
+    first a1 ignored its inputs: u = x1_start leaves spring k1 unstretched, a1 = 0, where it
+    read -k1 x1_start / m1 (paper eq. 1: m1 a1 = -k1 (x1 - xg - u) - c1 (v1 - vg - du))."""
+    from components.fmu.wrappers import make_slave_class, plant_spec
+    cls = make_slave_class("Plant1DOF", plant_spec(1))
+    names = [v.name for v in plant_spec(1).variables]
+    vr = {n: names.index(n) for n in names}
+    slave = cls(instance_name="p", resources=str(tmp_path))
+    slave.setup_experiment(0.0)
+    slave.enter_initialization_mode()
+    slave.set_real([vr["x1_start"]], [0.01])
+    x1, a1 = slave.get_real([vr["x1"], vr["a1"]])
+    assert x1 == 0.01 and a1 == pytest.approx(-slave.k1 * 0.01 / slave.m1, rel=1e-12)
+    slave.set_real([vr["u"], vr["xg"]], [0.004, 0.006])            # the spring's base where x1 is
+    assert slave.get_real([vr["a1"]]) == [0.0]
+    assert slave.model is None and not slave.failed               # nothing kept: a fixed parameter still settable
+    slave.set_real([vr["m1"]], [2.0])
+    slave.exit_initialization_mode()
+    assert slave.get_real([vr["x1"], vr["a1"]]) == [0.01, 0.0]
+    assert slave.get_real == slave.class_get_real

@@ -413,3 +413,15 @@ def test_ecos_csv_rows_whose_strings_hold_the_separator(tmp_path):
     assert list(cols["a.s"].values) == ["one, 2", "plain"] and list(cols["b.t"].values) == ["x", "a, b, c"]
     assert list(cols["a.x"].values) == [0.5, 0.25] and cols["a.x"].resolution == 5e-7
     assert list(cols["a.n"].values) == [3, 4] and list(cols["b.on"].values) == [True, False]
+
+
+def test_fmpy_ssp_is_refused_a_folder_its_fmus_would_crash_in(fmu_dir, tmp_path, capsys):
+    """FMPy hands a pythonfmu FMU the percent-encoded URI of its extraction folder, which
+    pythonfmu takes for a path: a '+' in --out crashed the crosscheck (exit 139, after our
+    own run). It is refused at once, naming the character; a plain folder runs."""
+    from orchestrator.cli import main
+    assert main(["crosscheck", "sdof-paper", "--master", "fmpy-ssp", "--step", "controller=1e-4", "--stop-time", "0.05",
+                 "--out", str(tmp_path / "x+y")]) == 2
+    said = capsys.readouterr().err
+    assert "FMPy's SSP master would extract the FMUs there" in said and "'+'" in said
+    assert not (tmp_path / "x+y").exists()

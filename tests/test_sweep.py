@@ -652,7 +652,7 @@ def test_axis_values_a_study_reads_or_of_another_type_run_as_typed_at_every_poin
     from orchestrator.cli import main
     out = tmp_path / "o"
     assert main(["sweep", "sdof-paper", "--grid", "controller.omega1=mode:1", "--grid", "plant.k1=300,500",
-                 "--stop-time", "0.2", "--out", str(out)]) == 0
+                 "--stop-time", "1", "--out", str(out)]) == 0      # the fit's window: a period of mode 1 or more
     rows = list(csv.DictReader((out / "sweep.csv").open()))
     assert sorted(r["controller.omega1"] for r in rows) == ["mode:1", "mode:1"]
     damping = {r["plant.k1"]: float(r["modal_damping"]) for r in rows}

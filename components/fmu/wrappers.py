@@ -54,7 +54,7 @@ from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 
 from .. import excitation, ideal, pipo, plant, servo
-from ..errors import ParameterError
+from ..errors import InputValueError, ParameterError
 from .digest import package_digest
 
 Var = namedtuple("Var", "name kind causality variability start description")
@@ -168,6 +168,7 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
         # read or popped leaves CPython's inline-values layout, and every attribute access
         # of its model code gets slower (0.9 us a step of the ideal actuator)
         self.class_step = self.do_step = type(self).do_step.__get__(self)
+        self.class_get_real = self.get_real = type(self).get_real.__get__(self)    # the same for fmi2GetReal
         for v in spec.variables:
             setattr(self, v.name, v.start)
             kwargs_v = dict(causality=getattr(Fmi2Causality, v.causality),
@@ -188,10 +189,28 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.experiment_start = float(start_time)
 
+    def enter_initialization_mode(self):
+        self.get_real = init_get_real.__get__(self)      # the outputs' initial values, until exit
+
+    def init_get_real(self, vrs):
+        """fmi2GetReal in Initialization Mode: the calculated outputs as they would start
+        with the parameters and inputs set so far (FMI 2.0 lets a host read its initial
+        unknowns there; they read 0), from a model made for the reading and not kept."""
+        if self.model is None and not self.failed and bundle_problem is None:
+            try:
+                self.model = spec.create(self)
+                spec.publish(self)
+            except Exception:        # invalid parameters: said at exit_initialization_mode, which refuses them
+                pass
+            finally:
+                self.model = None
+        return get_real(self, vrs)
+
     def exit_initialization_mode(self):
         if bundle_problem is not None:
             self.fail(bundle_problem)
             return
+        self.get_real = self.class_get_real
         try:
             self.model = spec.create(self)
             spec.publish(self)
@@ -220,6 +239,8 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
             return True
         except ParameterError as exc:
             self.fail(f"{self.instance_name} ({class_name}) at t = {current_time!r} s: invalid parameters: {exc}")
+        except InputValueError as exc:
+            self.fail(f"{self.instance_name} ({class_name}) at t = {current_time!r} s: {exc}")
         except Exception:
             self.fail(f"{self.instance_name} ({class_name}) at t = {current_time!r} s: doStep failed:\n"
                       f"{traceback.format_exc()}")
@@ -287,7 +308,7 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
         return {}
 
     namespace = dict(
-        __init__=__init__, fail=fail, setup_experiment=setup_experiment,
+        __init__=__init__, fail=fail, setup_experiment=setup_experiment, enter_initialization_mode=enter_initialization_mode,
         exit_initialization_mode=exit_initialization_mode, do_step=do_step, terminate=terminate,
         get_real=get_real, set_real=set_real, _get_fmu_state=_get_fmu_state, _set_fmu_state=_set_fmu_state,
         _fmu_state_to_bytes=staticmethod(_fmu_state_to_bytes), _fmu_state_from_bytes=staticmethod(_fmu_state_from_bytes),
@@ -384,8 +405,9 @@ def plant_spec(n: int) -> Spec:
 
     out_names = [(f"x{i}", f"v{i}", f"a{i}") for i in floors]
 
-    def publish(s):
-        state, acc = s.model.state, s.model.acc
+    def publish(s):       # the accelerations with the inputs as the host set them (u, xg, d at the start)
+        state = s.model.state
+        acc = s.model.accelerations(s.u, s.du, [getattr(s, f) for f in force_names], s.xg, s.vg)
         for i, (x, v, a) in enumerate(out_names):
             setattr(s, x, state[i])
             setattr(s, v, state[n + i])

@@ -28,6 +28,7 @@ the signal's peak.
 from __future__ import annotations
 
 import dataclasses
+import re
 import tempfile
 from fractions import Fraction
 from pathlib import Path
@@ -130,6 +131,22 @@ def plan_comparison(scn, master: str) -> Plan:
         raise InputError(f"ecos: stop time {float(scn.stop_time):g} s is not a whole number of steps of "
                          f"{float(base):g} s (the ecos program crashes on it)", scn.name)
     return Plan(scn, base, changes, refusals)
+
+
+_URI_PLAIN = re.compile(r"[A-Za-z0-9\-._~/ ]*")     # what fmpy's file URI leaves as it is (a space: %20, decoded)
+
+
+def _unencoded_path(folder: Path, option: str) -> None:
+    """FMPy hands a pythonfmu FMU the percent-encoded URI of the folder it extracts it to,
+    which pythonfmu's library takes for a path and crashes the process on (exit 139): a
+    folder with any other character is refused here (InputError), naming ``option``."""
+    path = str(folder.resolve())
+    bad = sorted(set(_URI_PLAIN.sub("", path)))
+    if bad:
+        raise InputError(f"{option} {path}: FMPy's SSP master would extract the FMUs there, and pythonfmu's FMUs "
+                         f"crash the process on a folder whose path has {' '.join(repr(c) for c in bad)} (FMPy "
+                         "percent-encodes it; pythonfmu does not decode it): give a folder with only letters, "
+                         "digits, spaces and -._~/")
 
 
 def system_refusals(system, master: str) -> list:
@@ -249,6 +266,8 @@ def crosscheck(scn, master: str, open_system, tol: float | None = None, force: b
     log(f"crosscheck {scn.name} against {master}: {MASTERS[master]}")
     for line in plan.changes:
         log(f"  changed: {line}")
+    if master == "fmpy-ssp":
+        _unencoded_path(Path(out) if out else Path(tempfile.gettempdir()), "--out" if out else "$TMPDIR")
     with tempfile.TemporaryDirectory(prefix="pipo-crosscheck-") as tmp, open_system(plan.scn) as system:
         work = Path(out) if out else Path(tmp)
         work.mkdir(parents=True, exist_ok=True)

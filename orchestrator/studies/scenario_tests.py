@@ -96,12 +96,13 @@ def check_targets(targets, update_golden: bool, unread=()) -> list:
                 problems += [f"{scn.source or scn.name}: {p}" for p in missing_goldens(scn)]
             for path in {Path(golden_path(scn, e)).resolve() for e in scn.expectations if e.bound is Bound.GOLDEN}:
                 written.setdefault(path, []).append(str(scn.source or scn.name))
-            with open_system(scn, build=True):
-                pass
+            with open_system(scn, build=True) as system:
+                from ..pipo.theory import model_warnings      # an actuator the theory takes as ideal, a gain
+                warnings = scn.warnings + model_warnings(system)     # outside (0, 1): as run says them
         except InputError as exc:
             problems += [f"{exc.where or t.source}: {p}" for p in exc.problems]
             continue
-        for w in scn.warnings:          # as run and show say them, named by the file
+        for w in warnings:          # as run and show say them, named by the file
             print(f"warning: {scn.source or scn.name}: {w}", file=sys.stderr)
         if scn.expectations:
             kept.append(Target(t.source, scn.name, scn.expectations))
