@@ -213,9 +213,20 @@ def describe(system) -> str:
         links0 = [type(ln)(ln.src, ln.src_pos, ln.dst, ln.dst_pos, 0) for ln in system.links]
         base = loop_delay(system.nodes, links0, origin, system.tb.ticks_per_second, system.stop,
                           system.gauss_seidel, system.order) or 0.0
-        lines.append(f"loop delay: {_fmt_time(effective)} effective = configured latency "
-                     f"{_fmt_time(effective - base)} + sampling and master {_fmt_time(base)}")
+        latency = effective - base          # the connections' delays as the schedule applies them
+        lines.append(f"loop delay: {_fmt_time(effective)} effective = configured latency {_fmt_time(latency)} + "
+                     f"sampling and master {_fmt_time(base)}" + _on_steps(scn, latency))
     return "\n".join(lines)
+
+
+def _on_steps(scn, latency: float) -> str:
+    """Where the loop's connection delays, as typed, differ from the latency the schedule
+    applies (a delay is taken up at the receiver's next step): "(10.3 ms as typed, applied
+    on the steps)"; "" where they agree."""
+    typed = [float(c.delay) for c in scn.connections if c.delay]
+    if not typed or any(abs(latency - d) <= 1e-12 for d in typed) or abs(latency - sum(typed)) <= 1e-12:
+        return ""
+    return f" (as typed: {' + '.join(_fmt_time(d) for d in typed)}, applied at the receivers' steps)"
 
 
 def writable(path, option: str, folder: bool = True, dry: bool = False) -> Path:

@@ -1050,3 +1050,15 @@ def test_a_loop_without_delay_has_a_loop_delay_of_0_not_a_rounding_residue(fmu_d
         assert loop_delay_of(system) == 0.0
     assert main(["show", "sdof-paper", "--step", "controller=1e-4"]) == 0
     assert "loop delay: 0 ms effective = configured latency 0 ms + sampling and master 0 ms" in capsys.readouterr().out
+
+
+def test_show_says_a_delay_applied_on_the_steps_beside_the_one_typed(fmu_dir, capsys):
+    """10.3 ms on controller.x with a plant at 0.5 ms steps applies as 10.5 ms (taken up at the
+    receiver's next step): 'configured latency 10.5 ms' read as if 10.5 had been typed."""
+    from orchestrator.cli import main
+    assert main(["show", "sdof-paper", "--step", "plant=5e-4", "--step", "actuator=5e-4",
+                 "--delay", "controller.x=0.0103"]) == 0
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("loop delay:"))
+    assert "configured latency 10.5 ms" in line and "(as typed: 10.3 ms, applied at the receivers' steps)" in line
+    assert main(["show", "sdof-paper", "--delay", "controller.x=0.0103"]) == 0
+    assert "as typed" not in capsys.readouterr().out

@@ -268,6 +268,8 @@ def analyze_system(system, parts=None, margins: bool = True) -> dict | None:
     # one answer at the top: the loop as scheduled, and the model that gave it; the
     # continuous loop's own verdict under "continuous" (its modes: "closed_loop_modes")
     report.update(stable=verdict.stable, model=verdict.model, continuous=cont, verdict=verdict.to_dict())
+    if foreign is not None:         # the model is exact for the loop with an ideal actuator, not for this one
+        report["verdict"]["reason"] += f", with {foreign} taken as an ideal actuator (no model of it)"
     if margins:
         report.update(margin_entries(model, sl, verdict, cont["stable"]))
     return report

@@ -216,8 +216,9 @@ def scheduled_verdict(model, sl=None, why_not_sampled: str = "") -> Verdict:
     """The verdict of the most faithful model that applies (see the module docstring);
     ``sl`` the system's SampledLoop or None, with the reason it does not apply."""
     if sl is not None:
+        steps = f"{sl.n_steps} plant step{'s' if sl.n_steps != 1 else ''}"
         return sampled_verdict(model, sl, f"the exact sampled model applies (controller period "
-                               f"{sl.period * 1e3:.4g} ms, {sl.n_steps} plant steps of {sl.plant_step * 1e3:.4g} ms, "
+                               f"{sl.period * 1e3:.4g} ms, {steps} of {sl.plant_step * 1e3:.4g} ms, "
                                f"arrival latency {latency_text(sl.latency_entries())})")
     tau, ma, words = delayed_tau(model)
     if tau > 0 and model.modes:

@@ -47,7 +47,8 @@ def theory_damping(row) -> tuple:
 
 MARKS = {"sampled": "", "delayed": " (d)", "continuous": " (c)"}
 NOTES = {" (d)": "(d): the verdict of the continuous loop with a transport delay equal to the run's loop delay "
-                 "(the delayed model); the sampled-loop model does not cover that run (servo actuator or jitter).",
+                 "(the delayed model); the sampled-loop model does not cover that run (a servo actuator, jitter, or a "
+                 "controller period that is no whole number of plant steps: sweep.csv's theory_reason says which).",
          " (c)": "(c): the verdict of the continuous loop (no sampling or delay modelled)."}
 
 
