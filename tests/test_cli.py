@@ -1062,3 +1062,13 @@ def test_show_says_a_delay_applied_on_the_steps_beside_the_one_typed(fmu_dir, ca
     assert "configured latency 10.5 ms" in line and "(as typed: 10.3 ms, applied at the receivers' steps)" in line
     assert main(["show", "sdof-paper", "--delay", "controller.x=0.0103"]) == 0
     assert "as typed" not in capsys.readouterr().out
+
+
+def test_a_refused_plant_value_does_not_make_a_mode_target_a_second_problem(fmu_dir, capsys):
+    """mdof-paper's omega_i are 'mode:N' of its plant: k2 = -5 N/m (refused by the plant's
+    model) gave mode 1 at 0 rad/s, and 'omega1 = 0.0 rad/s must be > 0', blamed on the file,
+    came with it. The plant's own problem alone is said."""
+    from orchestrator.cli import main
+    assert main(["show", "mdof-paper", "--set", "plant.k2=-5"]) == 2
+    err = capsys.readouterr().err
+    assert err.strip().endswith("--set plant.k2=-5: k2 = -5.0 N/m must be >= 0") and "omega1" not in err

@@ -39,6 +39,19 @@ def _untyped(lf, params: dict) -> bool:
     return any(name in lf.variables and not type_ok(lf.variables[name].type, v) for name, v in params.items())
 
 
+def _chain_ok(m, k, c) -> bool:
+    """Whether the plant's model takes these masses, stiffnesses and dampers
+    (``plant.validate_chain``): a k2 of -5 N/m, refused there, gave mode 1 at 0 rad/s and a
+    second problem, the controller's omega1 = 0, that the user never typed."""
+    from components.errors import ParameterError
+    from components.plant import validate_chain
+    try:
+        validate_chain(m, k, c, [0.0] * len(m), [0.0] * len(m))
+    except ParameterError:
+        return False
+    return True
+
+
 def resolve_mode_references(scn, loaded) -> list:
     """Replace every "mode:N[@plant]" parameter value in ``scn``; return the problems."""
     problems = []
@@ -72,7 +85,11 @@ def resolve_mode_references(scn, loaded) -> list:
                 cache[target] = []           # a plant value of the wrong type: its own problem is said
             if target not in cache:
                 try:
-                    m, k, _ = plant_numbers(loaded[target], scn.instances[target].parameters)
+                    m, k, c = plant_numbers(loaded[target], scn.instances[target].parameters)
+                    if not _chain_ok(m, k, c):
+                        cache[target] = []     # the plant's model refuses them: said by its own check
+                        _stand_in(inst, pname)
+                        continue
                     cache[target] = [float(w) for w in chain_natural_frequencies(m, k)]
                 except (ValueError, TypeError, ArithmeticError) as exc:
                     problems.append(f"{where}: {value!r}: the modes of '{target}' cannot be computed ({exc})")
