@@ -363,3 +363,11 @@ def test_a_scripts_bad_override_values_are_named_as_the_script_gave_them(fmu_dir
     assert "set={'controller.gain1': 0.2}: 'controller' (PIPOController) has no parameter 'gain1' (did you mean " \
            "'g1'?)" in err.problems
     assert any(p.startswith("steps={'controller': 'abc'}: expected seconds") for p in err.problems)
+
+
+def test_summary_json_has_the_warnings_run_prints(fmu_dir):
+    """A script or CI job reading summary.json (or Result.summary) learned of a gain outside
+    the paper's range only by reading stderr: the warnings are in the summary too."""
+    s = simulate(load_scenario("sdof-paper", set={"controller.g1": 1.2}, stop_time=1)).summary
+    assert any("1.2 is outside the PIPO stability range 0 < g < 1 (paper eq. 9)" in w for w in s["warnings"])
+    assert "warnings" not in simulate(load_scenario("sdof-paper", stop_time=1)).summary

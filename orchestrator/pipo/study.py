@@ -34,6 +34,7 @@ from .roles import plant_dofs
 from .summary import floor_table, modal_fit_summary, pipo_summary, reference_signals, small_problems
 from .measures import assess_run, check_expectations
 from .targets import resolve_mode_references
+from .theory import run_warnings
 
 CHECKS = (default_analysis_signal, resolve_mode_references, check_actuators, check_sample_periods, resolve_files,
           check_model_parameters)
@@ -242,6 +243,9 @@ def summarize(system, run, reference: bool = True, theory=True, ahead=None, draw
         ref = _reference(system, run, ahead, True) if loop else None
     summary = run_facts(system.scn, system, run)
     summary.update(pipo_summary(system, run, ref, theory, fit=drawing is None))
+    said = list(dict.fromkeys(list(system.scn.warnings) + run_warnings(system)))
+    if said:        # what run prints before it steps, for a script or CI that reads summary.json
+        summary["warnings"] = said
     if loop and ref is None:        # said where it is missed
         summary["reference_not_made"] = REFERENCE_STOPPED if ahead is not None and ahead.stopped else \
             REFERENCE_NOT_SOLVED
