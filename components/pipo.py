@@ -163,12 +163,14 @@ class PIPOController:
 
         Sets ``u`` (m), ``du`` (m/s) and ``u_modes`` to the command held over
         ``[t, t + period)``, then advances the filter states to the next sample. A
-        measurement that is not finite is refused (InputValueError), the state untouched:
-        the filters would hold it for good, and no saturation bounds a NaN command.
+        measurement that is not finite is refused (InputValueError), the state and the
+        command untouched: the filters would hold it for good, and no saturation bounds a
+        NaN command.
         """
         if not -math.inf < x < math.inf:
-            raise InputValueError(f"the measured x = {x!r} m is not finite: refused (the filters would hold it "
-                                  "for good, and u_limit does not bound a NaN command)")
+            raise InputValueError(f"the measured x = {x!r} m is not finite: the sample is refused and the command "
+                                  f"held (u_cmd = {self.u!r} m); the filters would keep a NaN for good, and u_limit "
+                                  "does not bound a NaN command")
         xf = self._average(x) if self.ma_window != 1 else x
         bank = self._banks.get(period)
         if bank is None:

@@ -214,16 +214,21 @@ def describe(system) -> str:
         base = loop_delay(system.nodes, links0, origin, system.tb.ticks_per_second, system.stop,
                           system.gauss_seidel, system.order) or 0.0
         latency = effective - base          # the connections' delays as the schedule applies them
+        latency = 0.0 if abs(latency) < 1e-12 else latency      # a difference of two float sums
         lines.append(f"loop delay: {_fmt_time(effective)} effective = configured latency {_fmt_time(latency)} + "
-                     f"sampling and master {_fmt_time(base)}" + _on_steps(scn, latency))
+                     f"sampling and master {_fmt_time(base)}" + _on_steps(scn, system, latency))
     return "\n".join(lines)
 
 
-def _on_steps(scn, latency: float) -> str:
-    """Where the loop's connection delays, as typed, differ from the latency the schedule
-    applies (a delay is taken up at the receiver's next step): "(10.3 ms as typed, applied
-    on the steps)"; "" where they agree."""
-    typed = [float(c.delay) for c in scn.connections if c.delay]
+def _on_steps(scn, system, latency: float) -> str:
+    """Where the delays typed on the loop's connections (between its plant, controller and
+    actuator) differ from the latency the schedule applies (a delay is taken up at the
+    receiver's next step): " (as typed: 10.3 ms, applied at the receivers' steps)"; "" where
+    they agree, or where no loop connection has a delay."""
+    from .pipo.roles import find_roles
+    roles = find_roles(scn, system.loaded)
+    loop = {roles.plant, roles.controller, roles.actuator} - {None}
+    typed = [float(c.delay) for c in scn.connections if c.delay and c.src_instance in loop and c.dst_instance in loop]
     if not typed or any(abs(latency - d) <= 1e-12 for d in typed) or abs(latency - sum(typed)) <= 1e-12:
         return ""
     return f" (as typed: {' + '.join(_fmt_time(d) for d in typed)}, applied at the receivers' steps)"
@@ -697,7 +702,7 @@ def _ran(run, args, scn, simulate, warning) -> tuple:
     if args.compare_uncontrolled and result.summary["status"] != "interrupted":   # a second run, g_i = 0
         from .pipo.study import compare_uncontrolled, without_control
         try:
-            compare_uncontrolled(result, simulate(without_control(scn), theory=False))
+            compare_uncontrolled(result, simulate(without_control(scn, run.keywords["system"].loaded), theory=False))
         except AnalysisError as exc:          # this run's files stand; the comparison's failed
             return result, AnalysisError(f"the run without control (--compare-uncontrolled): {exc}", result)
     return result, None

@@ -448,24 +448,32 @@ def test_a_host_can_wrap_the_models_own_do_step(tmp_path):
     assert counted == [(k * 1e-3, 1e-3) for k in range(2, 5)]       # the first two through the class
 
 
-def test_a_measurement_that_is_not_finite_fails_the_controller_not_its_commands(tmp_path):
+def test_a_measurement_that_is_not_finite_is_refused_and_the_command_held(tmp_path):
     """One NaN sample of x made u_cmd and du_cmd NaN for good, with every status OK (the
     filters hold it; min/max saturation does not bound NaN): in another host a bad sensor
-    sample sent NaN commands for the rest of the run. It now fails the step (fmi2Discard, a
-    logged reason), the commands as they were."""
+    sample sent NaN commands for the rest of the run. The sample is refused with a warning
+    (once for a run of them), the command held, and the next finite sample goes on from the
+    state as it was. (Failing the step instead hid a diverging plant's 'diverged' behind the
+    controller's refusal, under Gauss-Seidel.)"""
     from components.fmu.wrappers import controller_spec, make_slave_class
     cls = make_slave_class("PIPOController", controller_spec())
     for bad in (float("nan"), float("inf")):
-        slave = cls(instance_name="c", resources=str(tmp_path))
-        slave.setup_experiment(0.0)
-        slave.exit_initialization_mode()
-        slave.x = 1e-3
-        assert slave.do_step(0.0, 1e-3) is True
+        slave, twin = (cls(instance_name=n, resources=str(tmp_path)) for n in ("c", "twin"))
+        for s in (slave, twin):
+            s.setup_experiment(0.0)
+            s.exit_initialization_mode()
+            s.x = 1e-3
+            assert s.do_step(0.0, 1e-3) is True
         held = (slave.u_cmd, slave.du_cmd)
         slave.x = bad
-        assert slave.do_step(1e-3, 1e-3) is False and slave.failed
-        assert f"the measured x = {bad!r} m is not finite" in slave.log_queue[-1].msg
-        assert (slave.u_cmd, slave.du_cmd) == held and all(map(math.isfinite, held))
+        logged = len(slave.log_queue)
+        assert slave.do_step(1e-3, 1e-3) is True and slave.do_step(2e-3, 1e-3) is True and not slave.failed
+        assert (slave.u_cmd, slave.du_cmd) == held
+        said = [m.msg for m in slave.log_queue[logged:]]
+        assert len(said) == 1 and f"the measured x = {bad!r} m is not finite: the sample is refused" in said[0]
+        slave.x = twin.x = 2e-3           # the state as the twin's, which never saw the bad samples
+        assert slave.do_step(3e-3, 1e-3) is True and twin.do_step(1e-3, 1e-3) is True
+        assert (slave.u_cmd, slave.du_cmd) == (twin.u_cmd, twin.du_cmd)
 
 
 def test_initialization_mode_reads_the_outputs_they_start_at(tmp_path):

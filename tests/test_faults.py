@@ -218,8 +218,8 @@ def test_an_actuator_swapped_in_is_told_what_does_not_fit(fmu_paths, fmu_dir, tm
     said = capsys.readouterr()
     assert ("warning: instances.actuator: its FMU is model-named ServoActuator but is not this project's (author "
             "'Acme', not 'pipo-cosim'): the study has no model of it and takes it as any other FMU") in said.err
-    assert "no model of ServoActuator (not this project's) (only of this project's ServoActuator" in said.err
-    assert "Traceback" not in said.err and "actuator: ideal, taken for ServoActuator (not this project's)" in said.out
+    assert "no model of ServoActuator of another author (only of this project's ServoActuator" in said.err
+    assert "Traceback" not in said.err and "actuator: ideal, taken for ServoActuator of another author" in said.out
 
     def in_mm(text):         # the unit the build declares (from "(m)" in its description), made mm
         at = text.index("<Real", text.index('name="u_cmd"'))

@@ -6,6 +6,8 @@ import re
 import subprocess
 import sys
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -306,20 +308,27 @@ def test_a_limit_cycle_at_the_command_limit_is_not_stable(fmu_dir):
 
 def test_a_forced_response_that_grows_is_not_bounded(fmu_dir):
     """Under ground motion 'stays bounded' took a last quarter within twice the earlier
-    maximum: a response growing 1.9x a quarter passed, and so did a loop grown until its
-    command saturated (sdof-ground-sine at 120 ms: the sampled verdict UNSTABLE, x1 at 25 m).
-    A response approaching its steady state (rising by less and less) is still bounded."""
+    maximum: a response growing 1.9x a quarter passed. One rising quarter on quarter without
+    slowing is not bounded, where each quarter holds 2 periods of the slowest mode; one that
+    builds up to its steady state (rising by less and less, or over quarters too short to
+    tell) still is. A loop grown until its command saturated (sdof-ground-sine at 120 ms: the
+    sampled verdict UNSTABLE, x1 at 25 m) and a stable one held at a tight limit are not
+    judged: held at the limit, neither says whether the loop is stable."""
     from orchestrator.pipo.summary import _bounded
     t = np.linspace(0.0, 40.0, 40001)
     growing = np.exp(np.log(1.9) / 10.0 * t) * np.sin(2 * np.pi * 3.0 * t)      # 1.9x per 10 s quarter
     approaching = (1.0 - np.exp(-0.1 * t)) * np.sin(2 * np.pi * 3.0 * t)
-    assert not _bounded("complete", t, growing, 0.0) and _bounded("complete", t, approaching, 0.0)
-    assert not _bounded("complete", t, approaching, 0.0, limit_until=35.0)
+    assert not _bounded("complete", t, growing, 0.0, 3.0) and _bounded("complete", t, approaching, 0.0, 3.0)
+    early = t <= 2.0                  # a build-up over 2 s (tau 10 s): quarters of 1.5 periods
+    assert _bounded("complete", t[early], approaching[early], 0.0, 3.0)
     s = simulate(load_scenario("sdof-ground-sine", delays={"controller.x": 0.12}, stop_time=60,
                                analysis_start=30)).summary
     assert s["theory"]["verdict"]["stable"] is False and s["command_limit"]["until_s"] == 60.0
-    assert s["stable"] is False
+    assert s["stable"] is None and "sat at its limit u_limit = 1 m" in s["stable_not_judged"]
     assert simulate(load_scenario("sdof-ground-sine")).summary["stable"] is True
+    short = simulate(load_scenario("sdof-ground-sine", set={"controller.g1": 0.0}, stop_time=1,
+                                   analysis_start=0)).summary       # resonant build-up from rest, 1 s
+    assert short["stable"] is True
 
 
 def test_a_modal_fit_over_less_than_a_period_of_the_slowest_mode_is_not_judged(fmu_dir):
@@ -371,3 +380,34 @@ def test_summary_json_has_the_warnings_run_prints(fmu_dir):
     s = simulate(load_scenario("sdof-paper", set={"controller.g1": 1.2}, stop_time=1)).summary
     assert any("1.2 is outside the PIPO stability range 0 < g < 1 (paper eq. 9)" in w for w in s["warnings"])
     assert "warnings" not in simulate(load_scenario("sdof-paper", stop_time=1)).summary
+
+
+def test_a_loop_that_diverges_is_diverged_not_a_controller_fault(fmu_dir):
+    """g1 = 1000 with no command limit: under Gauss-Seidel the plant's NaN reaches the
+    controller's x in the step it is made, before a row records it. The controller refuses
+    a sample that is not finite (held, with a warning): the run is 'diverged' at the plant's
+    output, judged unstable, as before that refusal (which, failing the step, made it
+    'failed', not judged); and no numpy overflow warning from the analysis of 1e304 m."""
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        s = simulate(load_scenario("sdof-paper", set={"controller.g1": 1000.0, "controller.u_limit": 1e308},
+                                   stop_time=20)).summary
+    assert s["status"] == "diverged" and s["error"].startswith("run diverged: plant.")
+    assert s["stable"] is False
+
+
+def test_the_run_without_control_zeroes_a_controller_whatever_its_file_is_named(fmu_paths, tmp_path):
+    """--compare-uncontrolled found the controller by its file's name: the project's
+    controller copied to myctrl.fmu kept its gains, and 'every g_i = 0' was the controlled
+    run again. It is found by its model (and author)."""
+    import shutil
+    from orchestrator.pipo.builtin import scenario_source
+    shutil.copy(fmu_paths["PIPOController"], tmp_path / "myctrl.fmu")
+    text = Path(scenario_source("sdof-paper")).read_text()
+    assert 'fmu = "PIPOController"' in text
+    (tmp_path / "s.toml").write_text(text.replace('fmu = "PIPOController"', 'fmu = "myctrl.fmu"'))
+    r = simulate(load_scenario(str(tmp_path / "s.toml"), stop_time=5), uncontrolled=True)
+    controlled = r.summary["floors"]["plant"]["x1"]["rms_m"]
+    free = r.summary["uncontrolled"]["floors"]["x1"]["rms_m"]
+    assert free > 2.0 * controlled            # zeta 0.01 against 0.11 (paper Fig. 5)

@@ -738,3 +738,15 @@ def test_a_refused_sweep_says_each_problem_once_and_blames_the_axis_that_set_it(
     assert main(["sweep", "--file", str(blame), "--out", str(tmp_path / "b")]) == 2
     err = capsys.readouterr().err
     assert "axis controller.step_size = 0: must be > 0 s, got 0" in err and "set by axis delay" not in err
+
+
+def test_a_sweep_warns_of_the_gains_its_points_run_not_the_base_value(fmu_dir, tmp_path):
+    """The linear analysis' warnings were taken from the base scenario alone: g1 = 1.2 in the
+    file warned though every point ran g1 = 0.1 or 0.2, and a swept 1.5 warned of nothing."""
+    warnings, _, _ = check_spec(_spec(("controller.g1", "0.5,1.5")))
+    assert any(w.startswith("axis controller.g1 = 1.5: 1.5 is outside the PIPO stability range") for w in warnings)
+    text = Path(builtin.scenario_source("sdof-paper")).read_text()
+    assert "g1 = 0.1," in text
+    (tmp_path / "g12.toml").write_text(text.replace("g1 = 0.1,", "g1 = 1.2,"))
+    spec = SweepSpec(str(tmp_path / "g12.toml"), [parse_axis("controller.g1", "0.1,0.2", "controller.g1")], "2")
+    assert not [w for w in check_spec(spec)[0] if "outside the PIPO stability range" in w]

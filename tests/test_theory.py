@@ -4,6 +4,8 @@ from __future__ import annotations
 import math
 import warnings
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -387,6 +389,12 @@ def test_a_delay_on_the_actuators_u_cmd_alone_is_in_the_sampled_model(fmu_dir):
     assert verdict["least_damping"] == pytest.approx(s["modal_fit"]["dominant_damping"], abs=1e-5)
     late = simulate(load_scenario("sdof-paper", delays={"actuator.u_cmd": 0.12}, stop_time=5)).summary
     assert late["theory"]["verdict"]["stable"] is False and late["stable"] is False
+    # the servo's u and du are both its own motion, driven by u_cmd: no skew between them is said
+    from orchestrator.api import System
+    from orchestrator.pipo.summary import theory_of
+    with System(load_scenario("sdof-servo", delays={"actuator.u_cmd": 0.03})) as system:
+        reason = theory_of(system)["verdict"]["reason"]
+    assert "ideal actuator only" in reason and "arrive" not in reason
 
 
 def test_a_filter_targets_only_the_chain_mode_nearest_it():
@@ -403,3 +411,22 @@ def test_a_filter_targets_only_the_chain_mode_nearest_it():
     assert targeted_chain_modes(SimpleNamespace(m=m, k=k, modes=[(w[j], 0.3) for j in range(4)])) == {0, 1, 2, 3}
     assert targeted_chain_modes(SimpleNamespace(m=m, k=k, modes=[(1.02 * w[4], 0.3)])) == {4}
     assert targeted_chain_modes(SimpleNamespace(m=m, k=k, modes=[(0.5 * w[0], 0.3)])) == set()
+
+
+def test_an_actuator_du_cmd_left_unconnected_is_du_not_fed(fmu_dir, tmp_path):
+    """sdof-paper without its controller.du_cmd -> actuator.du_cmd connection: the ideal
+    actuator's du is its du_cmd's start value, 0, throughout. The stamp probe gave du the
+    stamps of u_cmd, and the 'exact' sampled model fed du (0.1105, 0.1986 where the
+    co-simulation decays at 0.1139, 0.1958). Reference: the co-simulation's modal fit."""
+    from orchestrator.api import load_scenario, simulate
+    from orchestrator.pipo.builtin import scenario_source
+    text = Path(scenario_source("sdof-paper")).read_text()
+    cut = '[[connections]]\nfrom = "controller.du_cmd"\nto = "actuator.du_cmd"\n'
+    assert cut in text
+    (tmp_path / "nodu.toml").write_text(text.replace(cut, ""))
+    s = simulate(load_scenario(str(tmp_path / "nodu.toml"), stop_time=20)).summary
+    verdict = s["theory"]["verdict"]
+    assert verdict["model"] == "sampled" and "du not fed by the loop" in verdict["reason"]
+    fitted = sorted(m["damping_ratio"] for m in s["modal_fit"]["modes"] if m["share"] > 0.05)
+    theory = sorted(m["damping_ratio"] for m in verdict["modes"])
+    assert fitted == pytest.approx(theory, abs=2e-4)

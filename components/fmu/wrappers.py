@@ -163,6 +163,7 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
         self.failed = False
         self.terminated = False
         self.needs_retune = False
+        self.refusing = False        # the last step refused its input (InputValueError): said once
         # the doStep pythonfmu finds on the instance: the class's, bound once (a model's own
         # takes its place), made here and then only assigned: an instance whose __dict__ is
         # read or popped leaves CPython's inline-values layout, and every attribute access
@@ -234,13 +235,17 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
                 self.needs_retune = False
                 retune(self)
             own = step(self, current_time, step_size)
+            self.refusing = False
             if own is not None and not self.failed:
                 self.do_step = self.wrap_own_step(own)      # pythonfmu calls it from the next step on
             return True
         except ParameterError as exc:
             self.fail(f"{self.instance_name} ({class_name}) at t = {current_time!r} s: invalid parameters: {exc}")
-        except InputValueError as exc:
-            self.fail(f"{self.instance_name} ({class_name}) at t = {current_time!r} s: {exc}")
+        except InputValueError as exc:      # a bad sample: held over, said once per run of them
+            if not self.refusing:
+                self.log(f"{self.instance_name} ({class_name}) at t = {current_time!r} s: {exc}", Fmi2Status.warning)
+            self.refusing = True
+            return True
         except Exception:
             self.fail(f"{self.instance_name} ({class_name}) at t = {current_time!r} s: doStep failed:\n"
                       f"{traceback.format_exc()}")

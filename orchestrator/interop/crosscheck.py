@@ -28,6 +28,7 @@ the signal's peak.
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
 import tempfile
 from fractions import Fraction
@@ -36,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from ..cosim.errors import InputError
+from ..cosim.fmu_access import is_pythonfmu
 from ..cosim.run import run as cosim_run
 from ..cosim.scenario import Algorithm
 from . import masters
@@ -140,7 +142,7 @@ def _unencoded_path(folder: Path, option: str) -> None:
     """FMPy hands a pythonfmu FMU the percent-encoded URI of the folder it extracts it to,
     which pythonfmu's library takes for a path and crashes the process on (exit 139): a
     folder with any other character is refused here (InputError), naming ``option``."""
-    path = str(folder.resolve())
+    path = os.path.abspath(folder)       # as FMPy makes its URI: symbolic links not followed
     bad = sorted(set(_URI_PLAIN.sub("", path)))
     if bad:
         raise InputError(f"{option} {path}: FMPy's SSP master would extract the FMUs there, and pythonfmu's FMUs "
@@ -266,9 +268,9 @@ def crosscheck(scn, master: str, open_system, tol: float | None = None, force: b
     log(f"crosscheck {scn.name} against {master}: {MASTERS[master]}")
     for line in plan.changes:
         log(f"  changed: {line}")
-    if master == "fmpy-ssp":
-        _unencoded_path(Path(out) if out else Path(tempfile.gettempdir()), "--out" if out else "$TMPDIR")
     with tempfile.TemporaryDirectory(prefix="pipo-crosscheck-") as tmp, open_system(plan.scn) as system:
+        if master == "fmpy-ssp" and any(is_pythonfmu(lf.unzip_dir) for lf in system.loaded.values()):
+            _unencoded_path(Path(out) if out else Path(tempfile.gettempdir()), "--out" if out else "$TMPDIR")
         work = Path(out) if out else Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
         refusals = plan.refusals + system_refusals(system, master)

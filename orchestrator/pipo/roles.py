@@ -186,4 +186,4 @@ def unmodelled_actuator(scn, loaded: dict) -> str | None:
     if own_model(driver) in MODELLED_ACTUATORS:
         return None
     name = driver.md.modelName
-    return f"{name} (not this project's)" if name in MODELLED_ACTUATORS else name
+    return f"{name} of another author" if name in MODELLED_ACTUATORS else name

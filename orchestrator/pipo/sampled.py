@@ -48,7 +48,7 @@ from components.plant import ShearChain
 
 from ..cosim.probes import loop_inputs, memo, run_probe, schedule_key
 from .linear import solve_at
-from .roles import find_roles
+from .roles import SERVO, find_roles, own_model
 
 
 class _ArrivalSlave:
@@ -56,22 +56,27 @@ class _ArrivalSlave:
     others pass on the newest stamp they hold, but for an output ``u`` or ``du`` of an FMU
     with an input ``u_cmd`` (the actuator contract: the ideal actuator's u is its u_cmd, its
     du its du_cmd), which passes on that input's stamp (``du`` the one of ``du_cmd`` where
-    the FMU has it, else of ``u_cmd``): a delay on ``u_cmd`` alone is the plant's u's, not
-    hidden by an undelayed ``du_cmd``. The origin logs when each stamp arrives at each of
-    its loop inputs."""
+    the FMU has it, and none, never fed, where that is not connected; of ``u_cmd`` where
+    the FMU has no ``du_cmd``): a delay on ``u_cmd`` alone is the plant's u's, not hidden by
+    an undelayed ``du_cmd``. ``inputs``: the connected inputs, in the order set;
+    ``variables``: every variable name of the FMU. The origin logs when each stamp arrives
+    at each of its loop inputs."""
 
-    def __init__(self, n_out, origin, loop_inputs, inputs=(), outputs=()):
+    def __init__(self, n_out, origin, loop_inputs, inputs=(), outputs=(), variables=()):
         self.origin = origin
         self.loop_inputs = loop_inputs
         self.values = []
         self.out = [0.0 if origin else -math.inf] * n_out
         self.arrivals_at = {p: {} for p in loop_inputs}
-        self.follows = [None] * n_out      # per output: the input whose stamp it passes on (None: the newest)
+        # per output: the input whose stamp it passes on (None: the newest; -1: none, never fed)
+        self.follows = [None] * n_out
         if "u_cmd" in inputs:
             for j, name in enumerate(outputs[:n_out]):
-                if name in ("u", "du"):
-                    own = f"{name}_cmd"
-                    self.follows[j] = list(inputs).index(own if own in inputs else "u_cmd")
+                own = f"{name}_cmd"
+                if name not in ("u", "du"):
+                    continue
+                self.follows[j] = list(inputs).index(own) if own in inputs and own in variables else \
+                    -1 if own in variables else list(inputs).index("u_cmd")
 
     def set_value(self, name, value):
         pass
@@ -88,7 +93,8 @@ class _ArrivalSlave:
             self.out = [t + h] * len(self.out)
         else:
             newest = max(self.values) if self.values else -math.inf
-            self.out = [newest if k is None or k >= len(self.values) else self.values[k] for k in self.follows]
+            self.out = [newest if k is None or k >= len(self.values) else -math.inf if k < 0 else self.values[k]
+                        for k in self.follows]
 
     def get_outputs(self):
         return self.out
@@ -111,7 +117,8 @@ def loop_arrivals(system) -> Arrivals | None:
         return None
     origin = system.names.index(origin_name)
     key = ("loop arrivals",) + schedule_key(system.nodes, system.links, origin, system.stop,
-                                              system.tb.ticks_per_second, system.gauss_seidel, system.order)
+                                              system.tb.ticks_per_second, system.gauss_seidel, system.order) \
+        + (tuple(_variables(system, n) for n in system.nodes),)     # which stamp each output passes on
     return memo(key, lambda: _arrivals(system, origin))
 
 
@@ -122,13 +129,28 @@ def _arrivals(system, origin: int) -> Arrivals | None:
     slaves, steady_from = run_probe(system.nodes, system.links, origin, system.stop, system.tb.ticks_per_second,
                                     system.gauss_seidel, system.order,
                                     lambda i, n, is_origin: _ArrivalSlave(len(n.outputs), is_origin, inputs,
-                                                                          n.inputs, n.outputs),
+                                                                          n.inputs, n.outputs, _variables(system, n)),
                                     horizon_steps=200)
     steady = steady_from / system.tb.ticks_per_second
     probe = slaves[origin]
     names = system.nodes[origin].inputs
-    at = {names[p]: _constant(probe.arrivals_at[p], steady) for p in inputs}
+    # an input no stamp ever reaches is not fed by the loop (the ideal actuator's du where its
+    # du_cmd is not connected: its start value, 0, throughout): left out, as one not connected
+    at = {names[p]: _constant(probe.arrivals_at[p], steady) for p in inputs if probe.arrivals_at[p]}
     return Arrivals({n: v[0] for n, v in at.items()}, {n: v[1] for n, v in at.items()})
+
+
+def _variables(system, node) -> tuple:
+    """Every variable name of the FMU of ``node`` (none where the system has not loaded it);
+    for this project's servo, none but ``u_cmd`` of the command inputs: its u and du are both
+    its own motion, driven by the position command (``du_cmd`` only feeds forward), so both
+    pass on the stamp of ``u_cmd``."""
+    loaded = system.loaded.get(node.name)
+    if loaded is None:
+        return ()
+    if own_model(loaded) == SERVO:
+        return tuple(v for v in loaded.variables if v != "du_cmd")
+    return tuple(loaded.variables)
 
 
 def _constant(arrivals: dict, steady: float) -> tuple:

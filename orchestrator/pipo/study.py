@@ -30,7 +30,7 @@ from .builtin import fmu_resolver, scenario_source
 from .checks import check_model_parameters, check_sample_periods
 from .excitation import resolve_files
 from .roles import CONTROLLER, check_actuators, default_analysis_signal, find_roles, loop_delay_of  # noqa: F401
-from .roles import plant_dofs
+from .roles import own_model, plant_dofs
 from .summary import floor_table, modal_fit_summary, pipo_summary, reference_signals, small_problems
 from .measures import assess_run, check_expectations
 from .targets import resolve_mode_references
@@ -326,11 +326,13 @@ def attach_uncontrolled(result: Result, signals: dict, source: str, floors: int)
     result.summary["uncontrolled"] = {"source": source, "floors": floor_table(t, signals, plant, floors, start)}
 
 
-def without_control(scn):
-    """A copy of a checked scenario with every PIPO gain g_i of every controller set to 0."""
+def without_control(scn, loaded: dict):
+    """A copy of a checked scenario with every PIPO gain g_i of every controller set to 0
+    (``loaded``: its opened FMUs, {instance: LoadedFmu}; a controller is one of this
+    project's by its model, ``roles.own_model``, whatever its file is named)."""
     other = copy.deepcopy(scn)
     for name, inst in other.instances.items():
-        if Path(inst.fmu).stem == CONTROLLER:
+        if name in loaded and own_model(loaded[name]) == CONTROLLER:
             inst.parameters.update({f"g{i}": 0.0 for i in range(1, N_MODES + 1)})
     return other
 
@@ -388,7 +390,8 @@ def _simulate(scn, progress=None, build=True, log=None, tee=None, reference=True
                 system.close()
     if uncontrolled and not run.interrupted:
         try:
-            compare_uncontrolled(result, _simulate(without_control(scn), build=build, log=log, reference=False))
+            compare_uncontrolled(result, _simulate(without_control(scn, system.loaded), build=build, log=log,
+                                                   reference=False))
         except AnalysisError as exc:
             raise AnalysisError(f"the run without control: {exc}", result) from exc
     if drawing is not None and early is None:

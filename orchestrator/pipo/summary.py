@@ -51,7 +51,8 @@ def floor_table(t, signals: dict, plant: str, floors: int, start: float) -> dict
         if x is None or not mask.any():
             continue
         xs = np.asarray(x)[mask]
-        out[f"x{i}"] = {"peak_m": float(np.max(np.abs(xs))), "rms_m": float(np.sqrt(np.mean(xs * xs)))}
+        with np.errstate(over="ignore", invalid="ignore"):      # a diverged run's 1e304 m: inf, null in JSON
+            out[f"x{i}"] = {"peak_m": float(np.max(np.abs(xs))), "rms_m": float(np.sqrt(np.mean(xs * xs)))}
     return out
 
 
@@ -190,7 +191,8 @@ def _fit(scn, t, x, plant) -> dict:
         fit = {"modes": [], "method": "no data"}
         if usable and np.all(np.isfinite(x)) and fit_start < t[-1]:
             stop = fit_window_end(t, x, fit_start, floor)
-            fit = modal_fit(t, x, fit_start, stop=stop)
+            with np.errstate(over="ignore", invalid="ignore", under="ignore"):    # a response grown to 1e304 m
+                fit = modal_fit(t, x, fit_start, stop=stop)
             fit["stop"] = stop
         fit["start"] = fit_start
         if fit_start > start:
@@ -276,7 +278,23 @@ def _window(t, x, start):
     return window, max(1, len(window) // 4)
 
 
-GROWING = 1.25     # a forced response whose envelope rises by this factor quarter on quarter grows
+GROWING = 1.25     # a forced response whose envelope rises by this factor quarter on quarter grows,
+NOT_SLOWING = 0.95  # where the rise does not slow: a build-up to a steady state (1 - e^(-t/tau)) rises
+#                    1.5x, then 1.33x (0.89 of it) over a window short against tau: it slows
+QUARTER_PERIODS = 2.0   # periods of the slowest mode a quarter needs for that reading
+
+
+def _held_at_limit(t, start, limit: dict | None) -> str | None:
+    """Why a forced response is not judged bounded or not (None: it is): the controller's
+    command at its limit in the analysis window's last quarter, where the loop is not linear:
+    a loop grown until its command saturated stays within what the limit allows (25 m on
+    sdof-ground-sine at 120 ms of delay) as a stable one held at a tight limit does (26 mm
+    with u_limit = 0.4 mm), and neither says the loop is stable or not."""
+    if limit is None or not _at_limit_late(t, start, limit.get("until_s")):
+        return None
+    return (f"the controller's command sat at its limit u_limit = {limit['u_limit_m']:g} m in the analysis window's "
+            "last quarter: the loop is not linear there, and a forced response held at the limit does not tell "
+            "whether it is stable")
 
 
 def _at_limit_late(t, start, limit_until: float | None) -> bool:
@@ -286,20 +304,25 @@ def _at_limit_late(t, start, limit_until: float | None) -> bool:
     return limit_until is not None and limit_until >= float(t[-1]) - (float(t[-1]) - window_start) / 4
 
 
-def _bounded(status, t, x, start, limit_until: float | None = None) -> bool:
+def _bounded(status, t, x, start, slowest_hz: float | None = None) -> bool:
     """A forced response is bounded: finite, the largest |x| over the last quarter of the
     analysis window at most twice the largest before it, and not rising by ``GROWING`` or
-    more over each of the last two quarters (an unstable loop's response under ground
-    motion grew 1.9x a quarter: within twice, yet growing; one that approaches its steady
-    state rises by less and less); and the command not at its limit in the last quarter
-    (``_at_limit_late``: a loop that grows until its command saturates stays within bounds
-    the limit sets, 25 m on sdof-ground-sine at 120 ms of delay)."""
+    more over each of the last two quarters with no slowing (``NOT_SLOWING``: an unstable
+    loop's response under ground motion grew 1.9x a quarter, within twice, yet growing; one
+    that approaches its steady state rises by less and less), where each quarter holds
+    ``QUARTER_PERIODS`` periods of the slowest mode (``slowest_hz``; a quarter of a shorter
+    one holds too few peaks for its largest to say how the envelope goes: sdof-ground-sine
+    from rest, 1 s, read 1.32x then 1.45x). A response whose command is at its limit late is not
+    judged at all (``_held_at_limit``)."""
     found = _window(t, x, start) if status in JUDGED else None
-    if found is None or _at_limit_late(t, start, limit_until):
+    if found is None:
         return False
     window, q = found
-    quarters = [window[i * q:(i + 1) * q].max() for i in range(1, 3)] + [window[-q:].max()]
-    growing = quarters[2] >= GROWING * quarters[1] and quarters[1] >= GROWING * quarters[0]
+    second, third, last = [window[i * q:(i + 1) * q].max() for i in range(1, 3)] + [window[-q:].max()]
+    rises = (third / second if second > 0 else 0.0, last / third if third > 0 else 0.0)
+    span = (float(t[-1]) - max(float(start), float(t[0]))) / 4       # s, a quarter
+    long_enough = slowest_hz is not None and span * slowest_hz >= QUARTER_PERIODS
+    growing = long_enough and min(rises) >= GROWING and rises[1] >= NOT_SLOWING * rises[0]
     return bool(window[-q:].max() <= 2.0 * window[:-q].max() and not growing)
 
 
@@ -435,6 +458,8 @@ def pipo_summary(system, run, reference=None, theory=True, fit: bool = True) -> 
     why_not = "the run was interrupted" if run.interrupted else not_judged(run.status, t, start, slowest)
     transmissibility, unmeasured = transmissibility_summary(system, t, run.signals)
     limit = command_limit(system, roles, t, run.signals)
+    if why_not is None and driven:
+        why_not = _held_at_limit(t, start, limit)
     out = {
         "loop_delay_s": loop_delay_of(system),
         "analysis": {"signal": scn.analysis_signal, "start": start, "method": dec.get("method"),
@@ -443,8 +468,7 @@ def pipo_summary(system, run, reference=None, theory=True, fit: bool = True) -> 
         "modal_fit": fitted,
         "theory": theory,
         "peak_abs": float(np.max(np.abs(x[mask]))) if x is not None and mask.any() else None,
-        "stable": None if why_not else
-        _bounded(run.status, t, x, start, (limit or {}).get("until_s")) if driven else
+        "stable": None if why_not else _bounded(run.status, t, x, start, slowest) if driven else
         _decays(run.status, t, x, start, dec, (limit or {}).get("until_s")),
         "stable_not_judged": why_not,
         "reference": _reference_summary(scn, reference, x, driven, judged=not why_not),

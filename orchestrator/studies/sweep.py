@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import re
+import types
 from pathlib import Path
 
 from ..cosim import interrupts
@@ -216,8 +217,6 @@ def check_spec(spec: SweepSpec, strict_times: bool = False) -> tuple:
         with system:
             per_point, warnings, converted = _point_problems(spec, doc, name, source, strict_times, system.loaded)
             units = _units(spec, system.loaded)
-            from ..pipo.theory import model_warnings     # the base's: an actuator the theory takes as ideal
-            warnings = model_warnings(system) + warnings
         own = _one_value_twice(spec, converted, units)
         numeric = _numeric(spec, converted)
     points = _shared_once(per_point) if per_point else []
@@ -229,7 +228,8 @@ def check_spec(spec: SweepSpec, strict_times: bool = False) -> tuple:
 def _point_problems(spec, doc, name, source, strict_times, loaded: dict) -> tuple:
     """([(point's label, its problems)], warnings, per axis {a parameter's value in its
     FMU's unit: the values as typed}) of every point on the opened FMU files ``loaded``
-    ({instance: LoadedFmu})."""
+    ({instance: LoadedFmu}); the warnings those of every point, each once."""
+    from ..pipo.theory import model_warnings
     warnings, label = {}, _axis_label(spec)
     points = spec.points()
     per_point, converted = [], [{} for _ in spec.axes]
@@ -239,6 +239,8 @@ def _point_problems(spec, doc, name, source, strict_times, loaded: dict) -> tupl
             scn = scenario_with_overrides(doc, name, source, strict_times, label=label, **spec.overrides_for(values))
             found = attribute(scenario_problems(scn, loaded, CHECKS), scn.origins)
             warnings.update(dict.fromkeys(scn.warnings))
+            if not found:       # the linear analysis' own (an actuator it takes as ideal, a gain outside 0 < g < 1)
+                warnings.update(dict.fromkeys(model_warnings(types.SimpleNamespace(scn=scn, loaded=loaded))))
             _note_converted(spec, values, scn, converted)
         except InputError as exc:
             found = exc.problems

@@ -108,8 +108,8 @@ def default_band(m, k) -> tuple:
 def settling_time(model, verdict: dict | None = None) -> float:
     """s for the slowest closed-loop mode to decay by SETTLE_FACTOR: of the loop as
     scheduled (``verdict``, the theory's: its modes' and real roots' decay rates, 1/s; with
-    sampling and latency a loop decays slower than the continuous one, eq. 23-24, which
-    ``model`` gives where no verdict is); a loop that is not stable as scheduled, or not
+    its sampling, latency and actuator a loop decays at another rate than the continuous one,
+    eq. 23-24, slower with a long latency: ``model`` gives that one where no verdict is); a loop that is not stable as scheduled, or not
     stable continuous, has no steady state to measure (InputError)."""
     sigma = -np.linalg.eigvals(model.state_matrix(True)).real
     if not np.all(sigma > 0):
