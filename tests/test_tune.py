@@ -195,15 +195,34 @@ def test_a_stop_during_the_search_keeps_and_writes_its_best_design_and_ends_with
     assert "tuned " not in capsys.readouterr().out
 
 
-def test_tune_exits_1_when_its_constraints_are_not_met(fmu_dir, capsys):
+def test_tune_exits_1_when_its_constraints_are_not_met(fmu_dir, capsys, tmp_path):
     """g1 bounded to [0.5, 0.9]: eq. (8)'s bound g < 1 leaves a gain margin up of 1/g, at
     most 2, where 3 is asked: the least infeasible design, "NOT met: gain margin (upper)",
     exit 1, so a script or CI job sees it."""
-    assert main(["tune", "sdof-paper", "--bound", "g1=0.5:0.9", "--min-gain-margin", "3", "--no-confirm"]) == 1
+    assert main(["tune", "sdof-paper", "--bound", "g1=0.5:0.9", "--min-gain-margin", "3", "--no-confirm",
+                 "--write", str(tmp_path / "t.toml")]) == 1
     assert "NOT met: gain margin (upper)" in capsys.readouterr().out
+    assert "Its constraints are NOT met: gain margin (upper)." in (tmp_path / "t.toml").read_text()
 
 
-def test_tune_exits_1_when_the_co_simulation_does_not_confirm_it(fmu_dir, monkeypatch, capsys):
+def test_a_design_that_adds_no_damping_is_not_met():
+    """A latency that leaves PIPO control no room: the search put every gain at its floor
+    and said 'met' of a design no better than no control (0.0012 against 0.0013 on a
+    chain). The loop without control is the reference (sdof-paper's: zeta = 0.01, eq. 2), and
+    a tuned design short of 1.1 times it is not met."""
+    from orchestrator.pipo.sampled import SampledLoop
+    from orchestrator.pipo.tune import Tuning, uncontrolled_damping
+    lm = LoopModel([1.0], [WN ** 2], [2 * ZETA * WN], [WN], [G], ZF, period=1e-3, loop_delay=0.06045)
+    sl = SampledLoop([1.0], [WN ** 2], [2 * ZETA * WN], [(WN, G)], ZF, 1e-3, 1e-4, 0.06)
+    ev = Evaluator(lm, sl, Constraints())
+    assert uncontrolled_damping(ev) == pytest.approx(ZETA, rel=1e-3)
+    weak = ev.design({"g1": 1e-3, "zeta_f": 0.3})
+    assert Tuning(weak, weak, {}, 1, uncontrolled=uncontrolled_damping(ev)).adds_no_damping
+    good = tune(ev, max_evaluations=60)
+    assert not good.adds_no_damping and good.uncontrolled == pytest.approx(ZETA, rel=1e-3)
+
+
+def test_tune_exits_1_when_the_co_simulation_does_not_confirm_it(fmu_dir, monkeypatch, capsys, tmp_path):
     """The constraints met but the confirming run's modal fit 20 % from the theory (a stand-in
     for ``confirm``: the disagreement itself is what an unmodelled actuator gives): "NOT
     confirmed", exit 1."""
@@ -213,6 +232,73 @@ def test_tune_exits_1_when_the_co_simulation_does_not_confirm_it(fmu_dir, monkey
         return {"modal": 0.8 * expected, "theory": expected, "expected": expected, "agrees": False,
                 "status": "complete", "peak_u": None}
     monkeypatch.setattr(tune_scenario, "confirm", disagreeing)
-    assert main(["tune", "sdof-paper"]) == 1
+    assert main(["tune", "sdof-paper", "--write", str(tmp_path / "t.toml")]) == 1
     out = capsys.readouterr().out
     assert "; met (" in out and "(20.0% apart): NOT confirmed" in out
+    # the file written says so too (it read only 'tuned ... -> 0.1085'; the exit status alone told)
+    assert "The co-simulation did NOT confirm it" in (tmp_path / "t.toml").read_text()
+
+
+def test_tune_omega_keeps_the_scenarios_targeted_modes_in_its_objective():
+    """With --tune-omega a candidate's omega_2 moved 40 % off chain mode 2 dropped mode 2 from
+    'targeted' (a filter within 25 % of a mode), and the objective, scored on mode 1 alone,
+    rose while mode 2 kept 0.023 (a 4-floor chain's tuned 0.15 was modes at 0.09 and 0.07).
+    The modes the scenario's filters target stay in it for every candidate."""
+    from orchestrator.pipo.sampled import SampledLoop
+    from orchestrator.pipo.stability import chain_natural_frequencies
+    m, k, c = [1.0, 1.0], [400.0, 300.0], [0.2, 0.2]
+    w = chain_natural_frequencies(m, k)                       # eq. 11-12
+    lm = LoopModel(m, k, c, [w[0], w[1]], [0.1, 0.1], 0.3, period=1e-3, loop_delay=0.00045)
+    sl = SampledLoop(m, k, c, [(w[0], 0.1), (w[1], 0.1)], 0.3, 1e-3, 1e-4, 0.0)
+    ev = Evaluator(lm, sl, Constraints(omega=True))
+    assert ev.targeted == {0, 1}
+    off = ev.design({"g1": 0.1, "g2": 0.1, "zeta_f": 0.3, "omega1": w[0], "omega2": 1.4 * w[1]})
+    assert off.least_targeted == pytest.approx(off.least, abs=1e-12) and off.least_targeted < 0.03   # mode 2's
+
+
+def test_the_search_does_not_stall_on_a_constraints_edge(fmu_dir, tmp_path):
+    """A 3-floor chain (ideal actuator, 1 ms controller, 20 ms on x1): the search stopped at
+    0.134 on the gain margin's edge g1 + g2 = 0.5, where g1 = 0.1378, g2 = 0.3613, zeta_f =
+    0.482, inside the default box, gives 0.152 with its margins met (a user's design, checked
+    with analyze). Restarted from its best, it goes past that point."""
+    from orchestrator.api import System, load_scenario
+    from orchestrator.pipo.tune_scenario import tune_system
+    (tmp_path / "b3.toml").write_text(CHAIN3)
+    with System(load_scenario(str(tmp_path / "b3.toml"))) as system:
+        tuning, _ = tune_system(system, Constraints())
+    assert tuning.tuned.feasible and tuning.tuned.least_targeted > 0.152
+
+
+CHAIN3 = """
+[simulation]
+stop_time = 20.0
+algorithm = "gauss-seidel"
+output_interval = 1e-3
+[instances.plant]
+fmu = "Plant3DOF"
+step_size = 5e-4
+parameters = { m1 = 2.0, m2 = 1.5, m3 = 1.0, k1 = 800.0, k2 = 600.0, k3 = 400.0, c1 = 0.2, c2 = 0.15, c3 = 0.1, v1_start = 0.1 }
+[instances.controller]
+fmu = "PIPOController"
+step_size = 1e-3
+parameters = { omega1 = "mode:1", omega2 = "mode:2", g1 = 0.1, g2 = 0.1, zeta_f = 0.3 }
+[instances.actuator]
+fmu = "IdealActuator"
+step_size = 5e-4
+[[connections]]
+from = "plant.x1"
+to = "controller.x"
+delay = 0.02
+[[connections]]
+from = "controller.u_cmd"
+to = "actuator.u_cmd"
+[[connections]]
+from = "controller.du_cmd"
+to = "actuator.du_cmd"
+[[connections]]
+from = "actuator.u"
+to = "plant.u"
+[[connections]]
+from = "actuator.du"
+to = "plant.du"
+"""

@@ -21,7 +21,10 @@ Constraints (``Constraints``), each on the same loop:
 
 Search: the bounded box mapped to the unit cube (gains on a logarithmic scale), a penalty of
 10 per unit of relative violation, Nelder-Mead (scipy) from the scenario's values and from
-the best points of a coarse grid. ``Tuning`` holds the original and the tuned designs.
+the best points of a coarse grid, then restarted from the best with smaller simplexes
+(``RESTARTS``) while that gains. The chain modes in the objective are those the scenario's
+filters target, for every candidate. ``Tuning`` holds the original and the tuned designs,
+and the loop's targeted damping without control (``adds_no_damping``).
 """
 from __future__ import annotations
 
@@ -35,7 +38,7 @@ import numpy as np
 
 from ..cosim import interrupts
 from .margins import loop_margins
-from .verdict import Model, scheduled_verdict
+from .verdict import Model, scheduled_verdict, targeted_chain_modes
 
 PENALTY = 10.0
 
@@ -160,6 +163,11 @@ class Evaluator:
 
     def __init__(self, model, sl, constraints: Constraints, z0=None, stop_time: float = 10.0, why: str = ""):
         self.model, self.sl, self.c, self.why = model, sl, constraints, why
+        # the chain modes the scenario's filters target, kept for every candidate: with
+        # --tune-omega a candidate's omega_i moved off a mode would otherwise drop that mode
+        # from the objective (mode 1 and 3 of a 4-floor chain left out, 0.15 claimed where
+        # they sat at 0.09 and 0.07)
+        self.targeted = targeted_chain_modes(model)
         self.z0 = np.zeros(2 * model.n) if z0 is None else np.asarray(z0, float)
         self.stop_time = float(stop_time)
         self.evaluations = 0
@@ -170,7 +178,7 @@ class Evaluator:
         m = with_values(self.model, values)
         sl = self.sl.with_controller(m.modes, m.zeta_f) if self.sl is not None else None
         with np.errstate(all="ignore"):
-            verdict = scheduled_verdict(m, sl, self.why)
+            verdict = dataclasses.replace(scheduled_verdict(m, sl, self.why), targeted=self.targeted)
             mg = None
             if verdict.stable:
                 if verdict.model is Model.SAMPLED:
@@ -229,6 +237,30 @@ class Tuning:
     bounds: dict
     evaluations: int
     interrupted: bool = False
+    uncontrolled: float | None = None     # the same loop with every g_i = 0: its least targeted damping
+
+    @property
+    def adds_no_damping(self) -> bool:
+        """The tuned design's targeted damping is within ``NO_GAIN`` of the loop without
+        control (a latency that leaves PIPO control no room: every gain at its floor)."""
+        t, u = self.tuned.least_targeted, self.uncontrolled
+        return t is not None and u is not None and u > 0 and t < NO_GAIN * u
+
+
+NO_GAIN = 1.1       # a tuned design short of 1.1 times the uncontrolled loop's damping adds next to none
+
+
+def uncontrolled_damping(evaluator) -> float | None:
+    """The least targeted damping of the evaluator's loop with every g_i = 0 (the plant's
+    own, as the same model schedules it), None where the model cannot say."""
+    m = with_values(evaluator.model, {f"g{i}": 0.0 for i in range(1, len(evaluator.model.gains) + 1)})
+    try:
+        sl = evaluator.sl.with_controller(m.modes, m.zeta_f) if evaluator.sl is not None else None
+        with np.errstate(all="ignore"):
+            verdict = dataclasses.replace(scheduled_verdict(m, sl, evaluator.why), targeted=evaluator.targeted)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError):
+        return None
+    return verdict.least_targeted_damping if verdict.stable else None
 
 
 def _to_unit(name, v, lo, hi):
@@ -268,26 +300,40 @@ def tune(evaluator: Evaluator, grid: int = 4, max_evaluations: int = 400) -> Tun
     start = [min(max(_to_unit(n, original.values[n], *bounds[n]), 0.0), 1.0) for n in names]
     levels = [(k + 0.5) / grid for k in range(grid)]
     points = [start] + [list(p) for p in itertools.product(levels, repeat=len(names))][:grid ** 3]
+    def search(x0, step, budget):
+        minimize(score, x0, method="Nelder-Mead", bounds=[(0.0, 1.0)] * len(names),
+                 options={"maxfev": budget, "xatol": 1e-4, "fatol": 1e-6, "initial_simplex": _simplex(x0, step)})
+
     try:
         ranked = sorted(points, key=score)
         for x0 in ranked[:2]:
-            budget = max(20, max_evaluations - evaluator.evaluations) // 2
-            minimize(score, x0, method="Nelder-Mead", bounds=[(0.0, 1.0)] * len(names),
-                     options={"maxfev": budget, "xatol": 1e-4, "fatol": 1e-6, "initial_simplex": _simplex(x0)})
+            search(x0, 0.15, max(20, max_evaluations - evaluator.evaluations) // 2)
+        for step in RESTARTS:       # a simplex that stalled on a constraint's edge, restarted from the best
+            best_key = min(cache, key=lambda k: cache[k].score())
+            before = cache[best_key].score()
+            search(list(best_key), step, max(20, max_evaluations // 4))
+            if min(d.score() for d in cache.values()) >= before - 1e-6:
+                break               # nothing gained: the best is where the search ends
     except KeyboardInterrupt:       # a stop: the best of the designs evaluated so far is kept
         if not cache:
             raise
         return Tuning(original, min(cache.values(), key=Design.score), bounds, evaluator.evaluations, interrupted=True)
     best = min(cache.values(), key=Design.score)
-    return Tuning(original, best, bounds, evaluator.evaluations)
+    return Tuning(original, best, bounds, evaluator.evaluations, uncontrolled=uncontrolled_damping(evaluator))
 
 
-def _simplex(x0) -> np.ndarray:
-    """A starting simplex of steps 0.15 inside the unit cube."""
+# steps of the simplexes restarted from the best design: Nelder-Mead on a penalty stalls where
+# the best lies along a constraint's edge (a 3-floor chain at g1 + g2 = 0.5, the gain margin's
+# x2: 0.134 where 0.152 was inside the box), and a fresh simplex there moves along it
+RESTARTS = (0.08, 0.03)
+
+
+def _simplex(x0, step: float = 0.15) -> np.ndarray:
+    """A starting simplex of steps ``step`` inside the unit cube."""
     x0 = np.asarray(x0, float)
     pts = [x0]
     for i in range(len(x0)):
         p = x0.copy()
-        p[i] = p[i] + 0.15 if p[i] + 0.15 <= 1.0 else p[i] - 0.15
+        p[i] = p[i] + step if p[i] + step <= 1.0 else p[i] - step
         pts.append(p)
     return np.array(pts)

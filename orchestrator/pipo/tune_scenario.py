@@ -53,7 +53,7 @@ def tune_system(system, constraints, max_evaluations: int = 400, bound_items=())
     return tune(evaluator, max_evaluations=max_evaluations), model
 
 
-def tuned_document(system, tuning) -> dict:
+def tuned_document(system, tuning, note: str = "") -> dict:
     """The complete tuned scenario as a document for ``to_toml`` (see the module docstring)."""
     scn = system.scn
     doc = scenario_document(scn)
@@ -70,6 +70,11 @@ def tuned_document(system, tuning) -> dict:
     changes = ", ".join(f"{k} {tuning.original.values[k]:.6g} -> {v:.6g}" for k, v in tuning.tuned.values.items())
     stopped = (f" The search was stopped after {tuning.evaluations} designs: this is the best of those."
                if tuning.interrupted else "")
+    if not tuning.tuned.feasible:
+        stopped += f" Its constraints are NOT met: {', '.join(n for n, _ in tuning.tuned.violations) or 'unstable'}."
+    if tuning.adds_no_damping:
+        stopped += f" It adds next to no damping: {_num(tuning.uncontrolled)} without control."
+    stopped += f" {note}" if note else ""
     doc["description"] = (f"{scn.description or scn.name}\n\nTuned by `pipo-cosim tune` for the loop as scheduled "
                           f"({tuning.tuned.model} model): {changes}; least damping of the targeted modes "
                           f"{_num(tuning.original.least_targeted)} -> {_num(tuning.tuned.least_targeted)}.{stopped} "
@@ -77,10 +82,12 @@ def tuned_document(system, tuning) -> dict:
     return doc
 
 
-def write_tuned(path: Path, system, tuning) -> Path:
+def write_tuned(path: Path, system, tuning, note: str = "") -> Path:
+    """The tuned scenario written to ``path``; its description says what ``tune`` found of
+    it (constraints not met, next to no damping added, ``note``: the confirming run's)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_text(path, to_toml(tuned_document(system, tuning)))
+    atomic_text(path, to_toml(tuned_document(system, tuning, note)))
     return path
 
 
@@ -146,6 +153,10 @@ def report_lines(tuning, constraints, confirmation=None) -> list:
                     if constraints.max_stroke is not None else "")
                  + f"; {'met' if tuning.tuned.feasible else 'NOT met: ' + ', '.join(n for n, _ in tuning.tuned.violations)}"
                  + f" ({tuning.evaluations} designs evaluated)")
+    if tuning.adds_no_damping:
+        lines.append(f"NOT met: the tuned design adds next to no damping to the targeted modes ({_num(tuning.tuned.least_targeted)} "
+                     f"against {_num(tuning.uncontrolled)} without control, every g_i = 0): under these constraints "
+                     "and this schedule PIPO control has no room")
     if confirmation:
         c = confirmation
         verdict = "confirmed" if c["agrees"] else \
@@ -191,5 +202,8 @@ def tune_command(system, constraints, write: Path | None = None, co_simulate: bo
     if confirmation and not confirmation["agrees"] and foreign:
         lines.append(f"  the theory the design rests on takes {foreign} as an ideal actuator (it has no model of it); "
                      "the co-simulation runs its dynamics: the likely cause of the difference")
-    met = tuning.tuned.feasible and (confirmation is None or confirmation["agrees"])
+    if path is not None and confirmation is not None and not confirmation["agrees"]:    # said in the file too
+        write_tuned(path, system, tuning, f"The co-simulation did NOT confirm it: modal fit {_num(confirmation['modal'])} "
+                    f"against the theory's {_num(confirmation['expected'])}.")
+    met = tuning.tuned.feasible and not tuning.adds_no_damping and (confirmation is None or confirmation["agrees"])
     return lines, path, "stopped" if stopped else "met" if met else "not met"
