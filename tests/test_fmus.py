@@ -377,3 +377,14 @@ def test_the_servos_gains_read_their_units(fmu_paths):
         assert variable_unit(loaded, loaded.variables["ki"]) == "1/s^2"
     finally:
         loaded.close()
+
+
+def test_a_string_parameter_has_no_unit_from_its_description(fmu_paths):
+    """Excitation's file, "CSV file of time (s), value rows", was shown as file = "" s."""
+    from orchestrator.cosim.fmu_access import variable_unit
+    loaded = open_fmu(fmu_paths["Excitation"])
+    try:
+        assert variable_unit(loaded, loaded.variables["file"]) == ""
+        assert variable_unit(loaded, loaded.variables["t_decay"]) == "s"
+    finally:
+        loaded.close()

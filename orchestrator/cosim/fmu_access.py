@@ -229,10 +229,14 @@ def variable_unit(loaded, var) -> str:
     """A variable's unit: its declared ``unit`` (or its type's), else the first unit its
     description gives in parentheses, as "(m/s)" (how pythonfmu FMUs, which cannot declare
     units, state them, and this project's for a dimensionless "(-)"): SI symbols (and rad, deg, Hz, samples; "1" before a "/"; "-" for
-    none) joined by spaces, "*" or "/", so that "(eq. 5)" is not one; "" when neither says."""
+    none) joined by spaces, "*" or "/", so that "(eq. 5)" is not one; "" when neither says,
+    and for a String or Boolean variable whose description gives one (Excitation's ``file``,
+    "CSV file of time (s), value rows", is no time)."""
     unit = getattr(var, "unit", None) or getattr(getattr(var, "declaredType", None), "unit", None)
     if unit:
         return str(unit)
+    if getattr(var, "type", "Real") not in ("Real", "Integer"):     # a String's "(s)" is of what it names
+        return ""
     match = _UNIT_IN_TEXT.search(var.description or "")
     return match.group(1).strip() if match else ""
 
