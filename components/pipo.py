@@ -163,14 +163,16 @@ class PIPOController:
 
         Sets ``u`` (m), ``du`` (m/s) and ``u_modes`` to the command held over
         ``[t, t + period)``, then advances the filter states to the next sample. A
-        measurement that is not finite is refused (InputValueError), the state and the
-        command untouched: the filters would hold it for good, and no saturation bounds a
-        NaN command.
+        measurement that is not finite is refused (InputValueError), the filters' state
+        untouched (they would hold it for good, and no saturation bounds a NaN command), the
+        command held still (its rate 0), or 0 if ``enable`` is off.
         """
         if not -math.inf < x < math.inf:
+            self._was_enabled = self._was_enabled and bool(enable)
+            self.u, self.du = (self.u, 0.0) if enable else (0.0, 0.0)     # held still; off is off
             raise InputValueError(f"the measured x = {x!r} m is not finite: the sample is refused and the command "
-                                  f"held (u_cmd = {self.u!r} m); the filters would keep a NaN for good, and u_limit "
-                                  "does not bound a NaN command")
+                                  f"held (u_cmd = {self.u!r} m, du_cmd = 0); the filters would keep a NaN for good, "
+                                  "and u_limit does not bound a NaN command")
         xf = self._average(x) if self.ma_window != 1 else x
         bank = self._banks.get(period)
         if bank is None:

@@ -464,16 +464,18 @@ def test_a_measurement_that_is_not_finite_is_refused_and_the_command_held(tmp_pa
             s.exit_initialization_mode()
             s.x = 1e-3
             assert s.do_step(0.0, 1e-3) is True
-        held = (slave.u_cmd, slave.du_cmd)
+        held = slave.u_cmd
         slave.x = bad
         logged = len(slave.log_queue)
         assert slave.do_step(1e-3, 1e-3) is True and slave.do_step(2e-3, 1e-3) is True and not slave.failed
-        assert (slave.u_cmd, slave.du_cmd) == held
+        assert (slave.u_cmd, slave.du_cmd) == (held, 0.0)         # held still: its rate 0
         said = [m.msg for m in slave.log_queue[logged:]]
         assert len(said) == 1 and f"the measured x = {bad!r} m is not finite: the sample is refused" in said[0]
         slave.x = twin.x = 2e-3           # the state as the twin's, which never saw the bad samples
         assert slave.do_step(3e-3, 1e-3) is True and twin.do_step(1e-3, 1e-3) is True
         assert (slave.u_cmd, slave.du_cmd) == (twin.u_cmd, twin.du_cmd)
+        slave.x, slave.enable = bad, False          # switched off while refusing: off
+        assert slave.do_step(4e-3, 1e-3) is True and (slave.u_cmd, slave.du_cmd) == (0.0, 0.0)
 
 
 def test_initialization_mode_reads_the_outputs_they_start_at(tmp_path):

@@ -309,26 +309,28 @@ def test_a_limit_cycle_at_the_command_limit_is_not_stable(fmu_dir):
 def test_a_forced_response_that_grows_is_not_bounded(fmu_dir):
     """Under ground motion 'stays bounded' took a last quarter within twice the earlier
     maximum: a response growing 1.9x a quarter passed. One rising quarter on quarter without
-    slowing is not bounded, where each quarter holds 2 periods of the slowest mode; one that
-    builds up to its steady state (rising by less and less, or over quarters too short to
-    tell) still is. A loop grown until its command saturated (sdof-ground-sine at 120 ms: the
-    sampled verdict UNSTABLE, x1 at 25 m) and a stable one held at a tight limit are not
-    judged: held at the limit, neither says whether the loop is stable."""
+    slowing is not bounded; one that builds up to its steady state (rising by less and
+    less) still is; over quarters of less than 4 periods of the slowest mode the two are not
+    told apart, and the run is not judged. A loop grown until its command saturated
+    (sdof-ground-sine at 120 ms: the sampled verdict UNSTABLE, x1 at 25 m) and a stable one
+    held at a tight limit are not judged either: held at the limit, neither says whether
+    the loop is stable."""
     from orchestrator.pipo.summary import _bounded
     t = np.linspace(0.0, 40.0, 40001)
     growing = np.exp(np.log(1.9) / 10.0 * t) * np.sin(2 * np.pi * 3.0 * t)      # 1.9x per 10 s quarter
     approaching = (1.0 - np.exp(-0.1 * t)) * np.sin(2 * np.pi * 3.0 * t)
-    assert not _bounded("complete", t, growing, 0.0, 3.0) and _bounded("complete", t, approaching, 0.0, 3.0)
-    early = t <= 2.0                  # a build-up over 2 s (tau 10 s): quarters of 1.5 periods
-    assert _bounded("complete", t[early], approaching[early], 0.0, 3.0)
+    assert not _bounded("complete", t, growing, 0.0) and _bounded("complete", t, approaching, 0.0)
     s = simulate(load_scenario("sdof-ground-sine", delays={"controller.x": 0.12}, stop_time=60,
                                analysis_start=30)).summary
     assert s["theory"]["verdict"]["stable"] is False and s["command_limit"]["until_s"] == 60.0
     assert s["stable"] is None and "sat at its limit u_limit = 1 m" in s["stable_not_judged"]
     assert simulate(load_scenario("sdof-ground-sine")).summary["stable"] is True
-    short = simulate(load_scenario("sdof-ground-sine", set={"controller.g1": 0.0}, stop_time=1,
-                                   analysis_start=0)).summary       # resonant build-up from rest, 1 s
-    assert short["stable"] is True
+    # over quarters of less than 4 periods a build-up (stable) and a growth (unstable) read alike:
+    # neither is judged (they were: the build-up False, by the growth rule; the growth True)
+    for g1, delays, stop in ((0.0, {}, 1), (0.1, {"controller.x": 0.12}, 3)):
+        short = simulate(load_scenario("sdof-ground-sine", set={"controller.g1": g1}, delays=delays, stop_time=stop,
+                                       analysis_start=0)).summary
+        assert short["stable"] is None and "too short to tell a forced response's growth" in short["stable_not_judged"]
 
 
 def test_a_modal_fit_over_less_than_a_period_of_the_slowest_mode_is_not_judged(fmu_dir):

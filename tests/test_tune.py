@@ -254,6 +254,11 @@ def test_tune_omega_keeps_the_scenarios_targeted_modes_in_its_objective():
     assert ev.targeted == {0, 1}
     off = ev.design({"g1": 0.1, "g2": 0.1, "zeta_f": 0.3, "omega1": w[0], "omega2": 1.4 * w[1]})
     assert off.least_targeted == pytest.approx(off.least, abs=1e-12) and off.least_targeted < 0.03   # mode 2's
+    # and a filter moved off its mode is a constraint not met: the confirming run's analysis,
+    # which reads the tuned omegas, would score other modes than the objective did
+    assert ("a filter off the mode it targets", 1.0) in off.violations and not off.feasible
+    near = ev.design({"g1": 0.1, "g2": 0.1, "zeta_f": 0.3, "omega1": w[0], "omega2": 1.1 * w[1]})
+    assert not [v for v in near.violations if v[0] == "a filter off the mode it targets"]
 
 
 def test_the_search_does_not_stall_on_a_constraints_edge(fmu_dir, tmp_path):

@@ -242,6 +242,7 @@ def make_slave_class(class_name: str, spec: Spec, expected_digest: str | None = 
         except ParameterError as exc:
             self.fail(f"{self.instance_name} ({class_name}) at t = {current_time!r} s: invalid parameters: {exc}")
         except InputValueError as exc:      # a bad sample: held over, said once per run of them
+            spec.publish(self)              # the command as the model holds it
             if not self.refusing:
                 self.log(f"{self.instance_name} ({class_name}) at t = {current_time!r} s: {exc}", Fmi2Status.warning)
             self.refusing = True

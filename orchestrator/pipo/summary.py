@@ -281,7 +281,7 @@ def _window(t, x, start):
 GROWING = 1.25     # a forced response whose envelope rises by this factor quarter on quarter grows,
 NOT_SLOWING = 0.95  # where the rise does not slow: a build-up to a steady state (1 - e^(-t/tau)) rises
 #                    1.5x, then 1.33x (0.89 of it) over a window short against tau: it slows
-QUARTER_PERIODS = 2.0   # periods of the slowest mode a quarter needs for that reading
+QUARTER_PERIODS = 4.0   # periods of the slowest mode a quarter needs for that reading
 
 
 def _held_at_limit(t, start, limit: dict | None) -> str | None:
@@ -304,25 +304,37 @@ def _at_limit_late(t, start, limit_until: float | None) -> bool:
     return limit_until is not None and limit_until >= float(t[-1]) - (float(t[-1]) - window_start) / 4
 
 
-def _bounded(status, t, x, start, slowest_hz: float | None = None) -> bool:
+def _quarters_too_short(t, start, slowest_hz: float | None) -> str | None:
+    """Why a forced response is not judged (None: it is): a quarter of its analysis window
+    holds fewer than ``QUARTER_PERIODS`` periods of the slowest mode, too few peaks for its
+    largest to tell a growth from a build-up to the steady state (sdof-ground-sine from rest
+    over 1 s rose 1.32x, then 1.45x, stable; at 120 ms of delay over 2 to 4 s it grows by
+    less than twice a quarter, unstable)."""
+    if not slowest_hz or not len(t):
+        return None
+    quarter = (float(t[-1]) - max(float(start), float(t[0]))) / 4       # s
+    if quarter * slowest_hz >= QUARTER_PERIODS:
+        return None
+    return (f"a quarter of the analysis window ({quarter:.3g} s) holds fewer than {QUARTER_PERIODS:g} periods of the "
+            f"slowest mode ({1.0 / slowest_hz:.3g} s at {slowest_hz:.3g} Hz): too short to tell a forced response's "
+            "growth from its build-up")
+
+
+def _bounded(status, t, x, start) -> bool:
     """A forced response is bounded: finite, the largest |x| over the last quarter of the
     analysis window at most twice the largest before it, and not rising by ``GROWING`` or
     more over each of the last two quarters with no slowing (``NOT_SLOWING``: an unstable
     loop's response under ground motion grew 1.9x a quarter, within twice, yet growing; one
-    that approaches its steady state rises by less and less), where each quarter holds
-    ``QUARTER_PERIODS`` periods of the slowest mode (``slowest_hz``; a quarter of a shorter
-    one holds too few peaks for its largest to say how the envelope goes: sdof-ground-sine
-    from rest, 1 s, read 1.32x then 1.45x). A response whose command is at its limit late is not
-    judged at all (``_held_at_limit``)."""
+    that approaches its steady state rises by less and less). Not judged at all: a response
+    whose command is at its limit late (``_held_at_limit``), or whose window's quarters are
+    too short to read the envelope from (``_quarters_too_short``)."""
     found = _window(t, x, start) if status in JUDGED else None
     if found is None:
         return False
     window, q = found
     second, third, last = [window[i * q:(i + 1) * q].max() for i in range(1, 3)] + [window[-q:].max()]
     rises = (third / second if second > 0 else 0.0, last / third if third > 0 else 0.0)
-    span = (float(t[-1]) - max(float(start), float(t[0]))) / 4       # s, a quarter
-    long_enough = slowest_hz is not None and span * slowest_hz >= QUARTER_PERIODS
-    growing = long_enough and min(rises) >= GROWING and rises[1] >= NOT_SLOWING * rises[0]
+    growing = min(rises) >= GROWING and rises[1] >= NOT_SLOWING * rises[0]
     return bool(window[-q:].max() <= 2.0 * window[:-q].max() and not growing)
 
 
@@ -458,8 +470,8 @@ def pipo_summary(system, run, reference=None, theory=True, fit: bool = True) -> 
     why_not = "the run was interrupted" if run.interrupted else not_judged(run.status, t, start, slowest)
     transmissibility, unmeasured = transmissibility_summary(system, t, run.signals)
     limit = command_limit(system, roles, t, run.signals)
-    if why_not is None and driven:
-        why_not = _held_at_limit(t, start, limit)
+    if why_not is None and driven and run.status in JUDGED:      # a diverged run is judged: unstable
+        why_not = _held_at_limit(t, start, limit) or _quarters_too_short(t, start, slowest)
     out = {
         "loop_delay_s": loop_delay_of(system),
         "analysis": {"signal": scn.analysis_signal, "start": start, "method": dec.get("method"),
@@ -468,7 +480,7 @@ def pipo_summary(system, run, reference=None, theory=True, fit: bool = True) -> 
         "modal_fit": fitted,
         "theory": theory,
         "peak_abs": float(np.max(np.abs(x[mask]))) if x is not None and mask.any() else None,
-        "stable": None if why_not else _bounded(run.status, t, x, start, slowest) if driven else
+        "stable": None if why_not else _bounded(run.status, t, x, start) if driven else
         _decays(run.status, t, x, start, dec, (limit or {}).get("until_s")),
         "stable_not_judged": why_not,
         "reference": _reference_summary(scn, reference, x, driven, judged=not why_not),

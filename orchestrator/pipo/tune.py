@@ -191,6 +191,10 @@ class Evaluator:
                    mg.delay if mg else math.nan, stroke, verdict.model.value)
         if mg is not None:
             d.violations = self.violations(d)
+            if self.c.omega and targeted_chain_modes(m) != self.targeted:
+                # an omega_i moved off its mode: the run's own analysis (the confirmation's) would
+                # score other modes than the objective, and the filter no longer targets its mode
+                d.violations.append(("a filter off the mode it targets", 1.0))
         return d
 
     def violations(self, d: Design) -> list:
@@ -278,7 +282,8 @@ def _from_unit(name, x, lo, hi):
 
 def tune(evaluator: Evaluator, grid: int = 4, max_evaluations: int = 400) -> Tuning:
     """Search the box (see the module docstring); the best feasible design found (or the
-    least infeasible one, whose violations say what could not be met). A stop (Ctrl-C)
+    least infeasible one, whose violations say what could not be met). ``max_evaluations``
+    bounds the first two searches; each restart adds at most a quarter of it. A stop (Ctrl-C)
     during the search returns the best of the designs evaluated so far, ``interrupted``
     (one before any design of the search: KeyboardInterrupt)."""
     from scipy.optimize import minimize

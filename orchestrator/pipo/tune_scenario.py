@@ -203,7 +203,9 @@ def tune_command(system, constraints, write: Path | None = None, co_simulate: bo
         lines.append(f"  the theory the design rests on takes {foreign} as an ideal actuator (it has no model of it); "
                      "the co-simulation runs its dynamics: the likely cause of the difference")
     if path is not None and confirmation is not None and not confirmation["agrees"]:    # said in the file too
-        write_tuned(path, system, tuning, f"The co-simulation did NOT confirm it: modal fit {_num(confirmation['modal'])} "
-                    f"against the theory's {_num(confirmation['expected'])}.")
+        c = confirmation
+        write_tuned(path, system, tuning, "The co-simulation did NOT confirm it: " + (
+            f"it has no modal fit to compare ({c['no_fit']})." if c.get("no_fit") else
+            f"modal fit {_num(c['modal'])} against the theory's {_num(c['expected'])}."))
     met = tuning.tuned.feasible and not tuning.adds_no_damping and (confirmation is None or confirmation["agrees"])
     return lines, path, "stopped" if stopped else "met" if met else "not met"
