@@ -297,11 +297,15 @@ def _held_at_limit(t, start, limit: dict | None) -> str | None:
             "whether it is stable")
 
 
+def _window_s(t, start) -> float:
+    """The analysis window's length (s): from ``start`` (or the first row) to the last row."""
+    return float(t[-1]) - max(float(start), float(t[0]))
+
+
 def _at_limit_late(t, start, limit_until: float | None) -> bool:
     """The controller's command was at its limit (``limit_until``: the last time it was, s)
     in the last quarter of the analysis window: the loop ends it held, not linear."""
-    window_start = max(float(start), float(t[0]))
-    return limit_until is not None and limit_until >= float(t[-1]) - (float(t[-1]) - window_start) / 4
+    return limit_until is not None and limit_until >= float(t[-1]) - _window_s(t, start) / 4
 
 
 def _quarters_too_short(t, start, slowest_hz: float | None) -> str | None:
@@ -312,7 +316,7 @@ def _quarters_too_short(t, start, slowest_hz: float | None) -> str | None:
     less than twice a quarter, unstable)."""
     if not slowest_hz or not len(t):
         return None
-    quarter = (float(t[-1]) - max(float(start), float(t[0]))) / 4       # s
+    quarter = _window_s(t, start) / 4       # s
     if quarter * slowest_hz >= QUARTER_PERIODS:
         return None
     return (f"a quarter of the analysis window ({quarter:.3g} s) holds fewer than {QUARTER_PERIODS:g} periods of the "
@@ -388,7 +392,7 @@ def not_judged(status: str, t, start: float, slowest_hz: float | None) -> str | 
         return f"the run {status}"
     if status == "diverged" or not slowest_hz or not len(t):
         return None
-    window = float(t[-1]) - max(float(start), float(t[0]))
+    window = _window_s(t, start)
     period = 1.0 / slowest_hz
     if window < JUDGED_PERIODS * period:
         return (f"the analysis window of {window:.3g} s is shorter than {JUDGED_PERIODS:g} periods of the slowest mode "
