@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from orchestrator import load_scenario, simulate
-from orchestrator.pipo.delay import _loop_at, delay_margin, delayed_roots, gain_crossings
+from orchestrator.pipo.delay import (SPECTRAL_REACH, _loop_at, _same, cut_loop, delay_margin, delayed_roots,
+                                     gain_crossings, roots_at, spectrum, unstable_roots)
 from orchestrator.pipo.linear import LoopModel
 
 WN, ZETA, ZF, G = 20.1, 0.01, 0.3, 0.1     # the paper's SDOF case (Sec. 2)
@@ -34,6 +35,80 @@ def test_delayed_roots_start_at_eq8_and_solve_the_delayed_equation():
         assert abs(np.polyval(poly, r)) < 1e-6 * abs(np.polyval(poly, 0))
     for r in delayed_roots(MODEL, 0.01):
         assert abs(1 - _loop_at(MODEL, r) * np.exp(-r * 0.01)) < 1e-9
+
+
+# a 6-floor chain, two filters and the servo, at 39.5 ms: one of its chain modes is nearly
+# cancelled in L (|1 - L| = 4e-8 at its closed-loop root, against 1e-14 for the others)
+CHAIN_6 = LoopModel([1.1411, 1.913, 0.679, 1.916, 0.5686, 1.9074], [199.85, 377.189, 51.392, 251.274, 354.993, 332.746],
+                    [0.8161, 0.1958, 0.4311, 0.633, 0.0773, 0.8439], [12.8374, 23.8692], [0.0823, 0.2023], 0.3,
+                    {"kp": 111.113548, "tau_v": 0.004431})
+SERVO_3 = LoopModel([1.0] * 3, [100.0] * 3, [0.1] * 3, [5.66, 15.9], [0.1, 0.1], ZF, {"kp": 150.0, "tau_v": 0.005})
+
+
+def _starts(model):
+    eig = np.linalg.eigvals(model.state_matrix(True))
+    return eig[eig.imag >= 0]
+
+
+def _is_root(model, s, tau):
+    """det(s I - A0 - b e_1^T e^{-s tau}) = 0 (``cut_loop``): its least singular value is
+    rounding beside the matrix's other singular values."""
+    a0, b = cut_loop(model)
+    t = s * np.eye(len(b)) - a0 - np.outer(b, np.eye(len(b))[0]) * np.exp(-s * tau)
+    sv = np.linalg.svd(t, compute_uv=False)
+    return sv[-1] <= 1e-9 * sv[-2]
+
+
+def test_a_nearly_cancelled_mode_keeps_its_root_and_every_branch_its_own():
+    """A chain mode that x1 barely sees sits beside a pole of L at every delay. Newton's
+    method on ``1 - L e^{-s tau}``, steep there, once stepped from it onto a neighbour's
+    branch at 29 ms (two branches then ended on one root, and the mode went unlisted); on
+    the determinant it stays. Every branch ends on its own root of the Chebyshev collocation
+    of the loop's generator (``spectrum``), an independent computation."""
+    tau, starts = 0.03952, _starts(CHAIN_6)
+    followed, others, notes = roots_at(CHAIN_6, starts, tau)
+    found = list(spectrum(CHAIN_6, tau, SPECTRAL_REACH * max(abs(starts))))
+    ends = [[j for j, t in enumerate(found) if _same(complex(s.real, abs(s.imag)), t)] for s in followed]
+    assert all(len(e) == 1 for e in ends) and len({e[0] for e in ends}) == len(ends)
+    assert not notes["refollowed"] and all(_is_root(CHAIN_6, s, tau) for s in list(followed) + list(others))
+    cancelled = int(np.argmin([abs(s - (-0.93 + 37.455j)) for s in starts]))
+    assert abs(1 - _loop_at(CHAIN_6, complex(starts[cancelled]))) > 1e-9        # seen, barely
+    assert abs(followed[cancelled] - starts[cancelled]) < 1e-3
+
+
+@pytest.mark.parametrize("model", [MODEL, SERVO_3], ids=["sdof", "3 floors, servo"])
+def test_the_spectrum_has_the_exact_count_of_unstable_roots_at_every_delay(model):
+    """The roots of the collocation, refined, in the right half plane (a complex one with
+    its conjugate) are as many as the exact count of K. L. Cooke and P. van den Driessche's
+    crossing directions (``unstable_roots``), below the delay margin, past it, and for the
+    paper's SDOF case at four times it, where the loop is stable again; each is a root."""
+    margin = delay_margin(model)["tau"]
+    for frac in (0.3, 0.9, 1.1, 2.0) + ((4.0,) if model is MODEL else ()):
+        tau = frac * margin
+        found = spectrum(model, tau, SPECTRAL_REACH * max(abs(_starts(model))))
+        assert sum(1 if s.imag == 0 else 2 for s in found if s.real > 0) == unstable_roots(model, tau), frac
+        assert all(_is_root(model, s, tau) for s in found)
+
+
+def test_the_delays_own_roots_that_come_near_are_listed_apart_and_count():
+    """Past twice its delay margin the paper's SDOF loop has, besides its own two roots, a
+    root of the delay's within reach (they come in from the far left as tau grows): the
+    delayed verdict lists it apart, and it counts for the verdict and its least damping."""
+    from orchestrator.pipo.verdict import damping_of, delayed_verdict
+    tau = 2.0 * delay_margin(MODEL)["tau"]
+    followed, others, _ = roots_at(MODEL, _starts(MODEL), tau)
+    assert len(followed) == 2 and len(others) == 1 and _is_root(MODEL, others[0], tau)
+    verdict = delayed_verdict(MODEL, tau, "test")
+    assert [complex(s) for s in verdict.extra_roots] == [complex(others[0])]
+    assert verdict.to_dict()["other_roots"] == 1 and not verdict.stable
+    # a gain of 0.01 at a 2 s delay: stable, its own roots damped 0.14 and more, while the
+    # delay's crowd round the 20 rad/s resonance 2 pi / tau apart, one of them at 0.003
+    quiet = LoopModel([1.0], [WN ** 2], [2 * ZETA * WN], [WN], [0.01], ZF)
+    v = delayed_verdict(quiet, 2.0, "test")
+    own = min(damping_of(s) for s, _ in v.roots)
+    apart = min(damping_of(s) for s in v.extra_roots)
+    assert v.stable and unstable_roots(quiet, 2.0) == 0
+    assert apart < 0.1 * own and v.least_damping == apart
 
 
 def test_gain_crossings_are_the_roots_of_the_loops_magnitude_equation():

@@ -326,12 +326,12 @@ def test_fast_length_is_the_least_product_of_twos_and_threes_at_or_above():
         assert fast_length(n) == next(m for m in smooth if m >= n)
 
 
-def test_the_loop_at_one_point_is_the_array_calls_and_a_far_trial_step_is_nan():
+def test_the_loop_at_one_point_is_the_array_calls_and_a_far_newton_start_is_no_root():
     """``plant_first_at`` (Python's complex arithmetic for one floor, the array call for
-    more) gives ``plant_at``'s x1/u to rounding at points around the chain's poles; the
-    delayed residual of a trial step far out, where e^{-s tau} overflows, or at a pole of
-    the plant, is NaN, not an exception."""
-    import cmath
+    more) gives ``plant_at``'s x1/u to rounding at points around the chain's poles; Newton's
+    method on the delayed loop's determinant from a start far out, where e^{-s tau}
+    overflows, ends unconverged rather than raising, and from a pole of the plant (a free
+    mass: s = 0), where ``1 - L e^{-s tau}`` has none to offer, it converges to a root."""
     from orchestrator.pipo import delay
     for m, k, c in (([1.0], [404.01], [0.402]), ([1.0, 1.0, 1.0], [100.0] * 3, [0.1] * 3)):
         model = LoopModel(m, k, c, [20.1], [0.1], 0.3)
@@ -339,10 +339,13 @@ def test_the_loop_at_one_point_is_the_array_calls_and_a_far_trial_step_is_nan():
         for s in list(poles * 1.001) + [0.3 + 2j, -5.0 + 0.0j]:
             want = complex(model.plant_at(np.array([s]))[0, 0])
             assert abs(model.plant_first_at(complex(s)) - want) <= 1e-12 * abs(want)
-        assert math.isnan(delay._residual(model, complex(-800.0, 3.0), 1.0).real)     # e^{800}: overflows
-        assert cmath.isfinite(delay._residual(model, complex(-1.0, 3.0), 1.0))
+        far, converged = delay.det_newton(model, [complex(-800.0, 3.0)], 1.0)
+        assert not converged[0]
     sdof = LoopModel([1.0], [0.0], [0.0], [20.1], [0.1], 0.3)      # free mass: a pole of the plant at s = 0
-    assert math.isnan(delay._residual(sdof, 0j, 0.01).real)
+    (root,), (converged,) = delay.det_newton(sdof, [0j], 0.01)
+    a0, b = delay.cut_loop(sdof)
+    t = root * np.eye(len(b)) - a0 - np.outer(b, np.eye(len(b))[0]) * np.exp(-root * 0.01)
+    assert converged and np.linalg.svd(t, compute_uv=False)[-1] < 1e-9 * np.linalg.norm(t)
 
 
 def test_the_plant_and_servo_closed_forms_match_the_solves():

@@ -9,8 +9,16 @@ delay tau anywhere in the loop gives the characteristic equation ``1 - L(s) e^{-
   integer k. ``inf`` when |L(j w)| < 1 at every w (stable for any delay).
 - ``delayed_roots``: the closed-loop roots at tau, each followed by continuation from its
   tau = 0 value (the eigenvalues of the closed-loop matrix) with Newton's method on
-  ``1 - L(s) e^{-s tau}``; the delay's own infinitely many roots far in the left half plane
-  are not followed (``follow_roots`` follows any given starting roots).
+  ``1 - L(s) e^{-s tau}`` (``follow_roots`` follows any given starting roots), checked
+  against every root within reach (``spectrum``), and with the delay's own roots that came
+  within reach (``roots_at``); its infinitely many others, farther left, are not listed.
+- ``spectrum``: every root of ``1 - L(s) e^{-s tau}`` with |s| up to a given reach, from the
+  eigenvalues of the delayed loop's infinitesimal generator discretised by Chebyshev
+  collocation (D. Breda, S. Maset, R. Vermiglio, SIAM J. Sci. Comput. 27(2), 482-495, 2005),
+  each refined by Newton's method on the exact equation. A continuation can jump from its
+  branch to a neighbour's, and it never meets the delay's own roots, which come in from the
+  far left as tau grows and can end nearer the axis than the loop's (0.016 damping at
+  37 rad/s on a 6-floor chain at 127 ms, where the least followed root had 0.027).
 - ``unstable_roots``: the exact number of roots in the right half plane at tau, all of them
   counted, the delay's own too: it changes only when a root crosses the imaginary axis, at a
   crossing frequency w_c and the delays ``tau_k = (angle L(j w_c) + 2 pi k) / w_c``, by two
@@ -102,105 +110,32 @@ def unstable_roots(model, tau: float, crossings=None) -> int:
     return max(count, 0)
 
 
-def delayed_roots(model, tau: float, steps: int | None = None) -> np.ndarray:
-    """Closed-loop roots (1/s) at delay tau by continuation from tau = 0 (see module doc)."""
+def delayed_roots(model, tau: float) -> np.ndarray:
+    """Closed-loop roots (1/s) at delay tau: the loop's own, followed from tau = 0, then the
+    delay's own within reach (``roots_at``)."""
     roots = np.linalg.eigvals(model.state_matrix(True))
-    return follow_roots(model, roots[roots.imag >= 0], tau, steps)
+    followed, others, _ = roots_at(model, roots[roots.imag >= 0], tau)
+    return np.concatenate([followed, others])
 
 
-def _residual(model, s: complex, t: float) -> complex:
-    """``1 - L(s) e^{-s t}``; NaN where it overflows or s is a pole of L (a division by
-    zero, a singular solve): ``_newton`` halves a step that lands there."""
-    try:
-        return 1.0 - _loop_at(model, s) * cmath.exp(-s * t)
-    except (OverflowError, ZeroDivisionError, np.linalg.LinAlgError):
-        return complex(math.nan, math.nan)
+def continuation_steps(tau: float, top: float) -> int:
+    """``follow_roots``'s steps to tau (s) for a fastest root of |s| = top (1/s): tau |s|
+    grows by at most 0.05 a step."""
+    return max(4, int(math.ceil(tau * top / 0.05)))
 
 
-def _newton(model, s: complex, t: float) -> complex:
-    """A root of ``1 - L(s) e^{-s t}`` near s: Newton's method (finite-difference slope) with
-    each step halved until the residual falls, so a root beside a pole of L, where the
-    residual is steep, stays put instead of being thrown away."""
-    f = _residual(model, s, t)
-    for _ in range(50):
-        eps = 1e-7 * max(1.0, abs(s))
-        df = (_residual(model, s + eps, t) - f) / eps
-        if df == 0 or not np.isfinite(df):
-            break
-        ds = f / df
-        for _ in range(30):
-            trial = s - ds
-            ft = _residual(model, trial, t)
-            if np.isfinite(ft) and abs(ft) < abs(f):
-                break
-            ds *= 0.5
-        else:
-            break
-        s, f = trial, ft
-        if abs(ds) < 1e-12 * max(1.0, abs(s)):
-            break
-    return s
-
-
-def _loop_many(model, s: np.ndarray) -> np.ndarray:
-    """``_loop_at`` at every complex s of a flat array, as array operations (the plant's x1
-    by ``plant_first_many``, the actuator's ratio of polynomials); inf or NaN where it
-    overflows or s is a pole."""
-    with np.errstate(all="ignore"):
-        p = model.plant_first_many(s)
-        h = sum(g * (2 * model.zeta_f * w * s + w * w) / (s * s + 2 * model.zeta_f * w * s + w * w)
-                for w, g in model.modes)
-        return h * model.actuator_at(s) * p
-
-
-def _residual_many(model, s: np.ndarray, t: float) -> np.ndarray:
-    """``_residual`` at every s of a flat array, as array operations; NaN or inf where it
-    overflows or s is a pole of L (``_newton_many`` rejects a trial step there)."""
-    with np.errstate(all="ignore"):
-        return 1.0 - _loop_many(model, s) * np.exp(-s * t)
-
-
-def _newton_many(model, s: np.ndarray, t: float) -> np.ndarray:
-    """``_newton`` for every s of a flat array at once: the same steps for each (a
-    finite-difference slope, each step halved until the residual falls, up to 30 times; a
-    root stops where its step fails or has converged), the residuals of those still moving
-    in one batched evaluation per trial."""
-    s = np.array(s, complex)
-    f = _residual_many(model, s, t)
-    moving = np.arange(len(s))
-    for _ in range(50):
-        if not len(moving):
-            break
-        sm, fm = s[moving], f[moving]
-        eps = 1e-7 * np.maximum(1.0, np.abs(sm))
-        with np.errstate(all="ignore"):
-            df = (_residual_many(model, sm + eps, t) - fm) / eps
-        slope = (df != 0) & np.isfinite(df)
-        moving, sm, fm, df = moving[slope], sm[slope], fm[slope], df[slope]
-        ds = fm / df
-        trial = sm - ds
-        ft = _residual_many(model, trial, t)
-        falls = np.isfinite(ft) & (np.abs(ft) < np.abs(fm))
-        for _ in range(29):               # the 30 trials of _newton: ds halved after each that fails
-            if falls.all():
-                break
-            again = ~falls
-            ds[again] *= 0.5
-            trial[again] = sm[again] - ds[again]
-            ft[again] = _residual_many(model, trial[again], t)
-            falls = np.isfinite(ft) & (np.abs(ft) < np.abs(fm))
-        moving, trial, ft, ds = moving[falls], trial[falls], ft[falls], ds[falls]
-        s[moving], f[moving] = trial, ft
-        moving = moving[~(np.abs(ds) < 1e-12 * np.maximum(1.0, np.abs(trial)))]
-    return s
+MAX_MOVE = 0.25        # of |s|: the most a root may move in one continuation step
 
 
 def follow_roots(model, roots, tau: float, steps: int | None = None) -> np.ndarray:
     """The roots at delay tau (s) of the branches that start at ``roots`` (1/s) at tau = 0,
-    in the same order: Newton's method on ``1 - L(s) e^{-s tau}`` along tau (for a chain of
-    floors every root's step at once, ``_newton_many``; for one floor root by root). A start
-    that does not solve ``1 - L(s) = 0`` is a mode the loop does not see (a pole cancelled
-    in L, such as one of the servo's); no delay in the loop moves it, so it is kept."""
+    in the same order: Newton's method along tau on the determinant of the delayed loop's
+    characteristic matrix (``det_newton``), every root's step at once. A step where a root
+    does not converge or moves by more than ``MAX_MOVE`` of its |s| (it left its branch) is
+    halved, down to 1/1024 of a step. A real start is set a rounding's width above the
+    axis, so that two real roots that meet can go on as a complex pair. A mode the loop does
+    not see (a pole cancelled in L, such as one of the servo's) is a root of that
+    determinant at every delay, and stays where it is."""
     roots = np.asarray(roots, complex)
     if tau == 0:
         return roots
@@ -208,13 +143,163 @@ def follow_roots(model, roots, tau: float, steps: int | None = None) -> np.ndarr
     if not math.isfinite(top) or tau * top > 100.0:
         raise ValueError(f"delay {tau} s is {tau * top:.3g} times the fastest root's time scale: "
                          "continuation from tau = 0 is not meaningful there")
-    steps = steps or max(4, int(math.ceil(tau * top / 0.05)))     # tau |s| grows by at most 0.05 a step
-    out = roots.copy()
-    # a start that is not a root of the loop is unmoved by its delay; the others move together
-    loop = np.array([k for k, r in enumerate(roots) if abs(1.0 - _loop_at(model, complex(r))) < 1e-6], int)
-    for k in range(1, steps + 1):
-        if model.n > 1:       # L's plant part in array operations: all the roots at once
-            out[loop] = _newton_many(model, out[loop], tau * k / steps)
-        else:                 # one floor: Python's complex arithmetic, root by root, costs less
-            out[loop] = [_newton(model, complex(z), tau * k / steps) for z in out[loop]]
+    step = tau / (steps or continuation_steps(tau, top))
+    out = roots + 1j * np.where(roots.imag == 0, 1e-9 * np.maximum(1.0, np.abs(roots)), 0.0)
+    at, dt = 0.0, step
+    while at < tau:
+        to = min(tau, at + dt)
+        new, converged = det_newton(model, out, to)
+        moved = np.abs(new - out) <= MAX_MOVE * np.maximum(1.0, np.abs(out))
+        if not (converged & moved).all() and dt > step / 1024:
+            dt /= 2
+            continue
+        out, at, dt = new, to, min(step, 2 * dt)
     return out
+
+
+def det_newton(model, s, tau: float, iterations: int = 30) -> tuple:
+    """(roots, converged): Newton's method from each s (1/s) on det T(s) = 0, with
+    ``T(s) = s I - A0 - b e_1^T e^{-s tau}`` (``cut_loop``), whose zeros are the delayed
+    loop's roots, those of modes L does not see too; det T has no poles (``1 - L e^{-s tau}``
+    is steep beside a pole of L, where a root of a nearly cancelled mode sits, and a step
+    from there can land on another branch). The step is ``-1 / tr(T^{-1} T')`` (det T' / det
+    T by Jacobi's formula), ``T' = I + tau b e_1^T e^{-s tau}``; all the roots at once.
+    ``converged``: the last step was below 1e-12 of |s|."""
+    a0, b = cut_loop(model)
+    n = a0.shape[0]
+    delayed = np.zeros((n, n))
+    delayed[:, 0] = b
+    eye = np.eye(n)
+    s = np.array(s, complex)
+    converged = np.zeros(len(s), bool)
+    active = np.arange(len(s))
+    with np.errstate(all="ignore"):
+        for _ in range(iterations):
+            if not len(active):
+                break
+            sa = s[active]
+            e = np.exp(-sa * tau)
+            t = sa[:, None, None] * eye - a0 - e[:, None, None] * delayed
+            dt = eye + (tau * e)[:, None, None] * delayed
+            step = np.full(len(sa), np.nan, complex)
+            ok = np.isfinite(t).all(axis=(1, 2))
+            if ok.any():
+                try:
+                    step[ok] = 1.0 / np.trace(np.linalg.solve(t[ok], dt[ok]), axis1=1, axis2=2)
+                except np.linalg.LinAlgError:      # exactly singular: at a root already
+                    step[ok] = 0.0
+            fine = np.isfinite(step)
+            s[active[fine]] = sa[fine] - step[fine]
+            done = fine & (np.abs(step) <= 1e-12 * np.maximum(1.0, np.abs(sa)))
+            converged[active[done]] = True
+            active = active[fine & ~done]
+    return s, converged
+
+
+SPECTRAL_REACH = 1.5        # ``roots_at`` checks every root within this many times the loop's fastest |s| at tau = 0
+SPARE_NODES = 24            # collocation nodes beyond tau * reach (``spectrum``)
+REFOLLOW = 16               # a continuation the check finds wrong is redone with this many times its steps
+
+
+def cut_loop(model) -> tuple:
+    """(A0, b): the loop's state equation with the plant's first displacement, which the
+    controller reads, delayed: ``x' = A0 x + b x1(t - tau)``, and ``A0 + b e_1^T`` the closed
+    loop at tau = 0 (``state_matrix``), where x1 is the first state. Only the first column
+    carries x1: the plant's own part stays in A0, the controller's path goes into b."""
+    closed = model.state_matrix(True)
+    plant_a = model.plant()[0]
+    a0 = closed.copy()
+    a0[:, 0] = 0.0
+    a0[:plant_a.shape[0], 0] = plant_a[:, 0]
+    return a0, closed[:, 0] - a0[:, 0]
+
+
+def _chebyshev(n: int) -> tuple:
+    """(x, D): the n + 1 Chebyshev points x_j = cos(pi j / n) on [-1, 1] (x_0 = 1) and the
+    matrix D with (D f)_j = p'(x_j) for the polynomial p through f at those points."""
+    j = np.arange(n + 1)
+    x = np.cos(np.pi * j / n)
+    weight = np.where((j == 0) | (j == n), 2.0, 1.0) * (-1.0) ** j
+    d = np.outer(weight, 1.0 / weight) / (x[:, None] - x[None, :] + np.eye(n + 1))
+    return x, d - np.diag(d.sum(axis=1))
+
+
+def _generator(model, tau: float, nodes: int) -> np.ndarray:
+    """The delayed loop's infinitesimal generator, discretised: states x (``cut_loop``) and
+    the delayed x1's history at the collocation points theta_j = tau (x_j - 1) / 2,
+    j = 1..nodes (theta_0 = 0 is x1 itself); on them d/dt = d/dtheta (the history moves
+    along), ``D`` scaled by 2 / tau, and x' = A0 x + b x1(theta_nodes = -tau)."""
+    a0, b = cut_loop(model)
+    n = a0.shape[0]
+    d = _chebyshev(nodes)[1] * (2.0 / tau)
+    g = np.zeros((n + nodes, n + nodes))
+    g[:n, :n] = a0
+    g[:n, -1] = b
+    g[n:, 0] = d[1:, 0]
+    g[n:, n:] = d[1:, 1:]
+    return g
+
+
+def spectrum(model, tau: float, reach: float) -> np.ndarray:
+    """Every root of the delayed loop with Im s >= 0 and |s| <= ``reach`` (1/s), each once,
+    ordered by |s|: the eigenvalues of ``_generator`` with tau * reach + ``SPARE_NODES``
+    nodes (enough for a root within reach: its history e^{s theta} over [-tau, 0] is then
+    resolved), each refined by ``det_newton`` on the exact equation and kept where that
+    converges. The modes L does not see are among them, as they are roots at every delay."""
+    nodes = int(math.ceil(tau * reach)) + SPARE_NODES
+    eig = np.linalg.eigvals(_generator(model, tau, nodes))
+    near = eig[(eig.imag >= -1e-9 * np.maximum(1.0, np.abs(eig))) & (np.abs(eig) <= 1.2 * reach)]
+    refined, converged = det_newton(model, near.real + 1j * np.abs(near.imag), tau)
+    found = []
+    for s in sorted((_folded(z) for z in refined[converged] if abs(z) <= reach), key=abs):
+        if not any(_same(s, t) for t in found):
+            found.append(s)
+    return np.array(found, complex)
+
+
+def _same(a: complex, b: complex) -> bool:
+    """Whether two roots (1/s), each converged by Newton's method, are one."""
+    return abs(a - b) <= 1e-6 * max(1.0, abs(a), abs(b))
+
+
+def _folded(s: complex) -> complex:
+    """s or its conjugate, whichever has Im >= 0 (roots of a real loop come in pairs)."""
+    return complex(s.real, abs(s.imag))
+
+
+def _unclaimed(starts, followed, found, reach: float) -> tuple:
+    """(roots of ``found`` no followed branch ends on, whether the branches are wrong): two
+    ending on one root (but for two real starts ending on a complex pair, one on each of
+    its roots), or one within ``reach`` (1/s) ending on none of ``found``."""
+    claimed, wrong = {}, False
+    for start, s in zip(starts, followed):
+        hits = [j for j, t in enumerate(found) if _same(_folded(s), t)]
+        if hits:
+            pair = start.imag == 0 and found[hits[0]].imag != 0
+            wrong |= hits[0] in claimed and not (pair and claimed[hits[0]])
+            claimed[hits[0]] = pair and hits[0] not in claimed
+        elif abs(s) < reach * (1.0 - 1e-6):
+            wrong = True
+    return [t for j, t in enumerate(found) if j not in claimed], wrong
+
+
+def roots_at(model, starts, tau: float) -> tuple:
+    """(followed, others, notes) at delay tau (s): the branches from ``starts`` (1/s, the
+    loop's roots at tau = 0) followed to tau (``follow_roots``), in their order; ``others``
+    the roots within reach (``SPECTRAL_REACH`` times the fastest start's |s|, ``spectrum``)
+    that no branch ends on: the delay's own, come in from the far left; ``notes``
+    ``{"refollowed": bool}``. Where two branches end on one root, or one ends on no root of
+    the spectrum within reach, the continuation jumped: it is redone with ``REFOLLOW`` times
+    its steps, and what is still unclaimed after that is listed in ``others``. Raises
+    ValueError where ``follow_roots`` does."""
+    starts = np.asarray(starts, complex)
+    followed = follow_roots(model, starts, tau)
+    if tau == 0 or not len(starts):
+        return followed, np.array([], complex), {"refollowed": False}
+    reach = SPECTRAL_REACH * float(max(abs(starts)))
+    found = spectrum(model, tau, reach)
+    others, wrong = _unclaimed(starts, followed, found, reach)
+    if wrong:
+        followed = follow_roots(model, starts, tau, REFOLLOW * continuation_steps(tau, float(max(abs(starts)))))
+        others, _ = _unclaimed(starts, followed, found, reach)
+    return followed, np.array(others, complex), {"refollowed": wrong}

@@ -116,7 +116,8 @@ def _routh_report(model) -> dict | None:
 
 def _delay_report(model) -> dict:
     """The delay margin (s) of a stable loop and the least damping of its roots at the loop's
-    own delay (a growing real root counts as -1)."""
+    own delay, the delay's own within reach too (``delay.delayed_roots``; a growing real
+    root counts as -1)."""
     from .delay import delay_margin, delayed_roots
     dm = delay_margin(model)
     try:

@@ -11,7 +11,8 @@ Three models of the same loop, the most faithful that applies giving the verdict
    is exactly linear, its gain near 1 below the notch): stable iff no root of
    ``1 - L(s) e^{-s tau} = 0`` lies in the right half plane, counted exactly from the
    imaginary-axis crossings (``delay.unstable_roots``); the loop's own roots are followed
-   from tau = 0. It applies when the sampled model does not (the servo, jitter, an
+   from tau = 0 and checked against every root within reach of them (``delay.roots_at``).
+   It applies when the sampled model does not (the servo, jitter, an
    irregular schedule) and tau is not zero.
 3. ``CONTINUOUS``, the loop without sampling or delay (eq. 23-24): stable iff every
    eigenvalue of the closed-loop matrix has a negative real part. It gives the verdict only
@@ -20,8 +21,10 @@ Three models of the same loop, the most faithful that applies giving the verdict
 Every root is listed, real ones too: a real root s has damping ratio ``-sign(s)`` (1 decays,
 -1 grows), so an unstable real root makes the least damping -1 and the verdict unstable.
 The loop's own roots (one per eigenvalue of the continuous loop, with Im >= 0) keep the
-chain mode their continuous eigenvalue belongs to (``assign``); the sampled model's other
-roots (its delay line and sampling) are listed apart and count for the verdict.
+chain mode their continuous eigenvalue belongs to (``assign``); the other roots are listed
+apart and count for the verdict: the sampled model's delay line and sampling, the delayed
+model's own roots of the delay that came within reach of the loop's (these count for the
+least damping too).
 """
 from __future__ import annotations
 
@@ -114,16 +117,24 @@ class Verdict:
     reason: str
     stable: bool
     roots: list                       # [(s, chain mode index or None)]: the loop's own
-    extra_roots: list = field(default_factory=list)   # sampled: delay line and sampling
+    extra_roots: list = field(default_factory=list)   # sampled: delay line and sampling; delayed: the delay's own
     targeted: set = field(default_factory=set)
     measure: dict = field(default_factory=dict)        # spectral_radius or max_real_part, ...
 
     @property
     def least_damping(self) -> float | None:
-        """Least damping over the loop's own roots and any unstable extra root."""
+        """Least damping over the loop's own roots and any unstable extra root; the delayed
+        model's extra roots all count (the delay's own, genuine roots of the loop near its
+        own: ``delay.roots_at``), the sampled model's delay line and sampling only unstable."""
         values = [damping_of(s) for s, _ in self.roots]
-        values += [damping_of(s) for s in self.extra_roots if s.real >= 0]
+        values += [damping_of(s) for s in self.extra_roots if s.real >= 0 and self.model is not Model.DELAYED]
+        values += [damping_of(s) for s in self._delays_own]
         return min(values, default=None)
+
+    @property
+    def _delays_own(self) -> list:
+        """The delayed model's extra roots (the delay's own within reach), none for another."""
+        return list(self.extra_roots) if self.model is Model.DELAYED else []
 
     @property
     def least_targeted_damping(self) -> float | None:
@@ -131,8 +142,10 @@ class Verdict:
         chain mode (the filters' own, which the plant shows as well: one just under
         ``assign``'s 20 % plant share rings in x1 as the targeted ones do), else of all. Left
         out: the roots of a chain mode no filter targets (mdof-paper's third), which no
-        gain of the controller moves much."""
+        gain of the controller moves much. The delay's own roots of the delayed model are of
+        no chain mode: they crowd round the resonances as the delay grows, 2 pi / tau apart."""
         values = [damping_of(s) for s, o in self.roots if o in self.targeted or o is None]
+        values += [damping_of(s) for s in self._delays_own]
         if not values or not self.stable:
             return self.least_damping
         return min(values)
@@ -164,22 +177,27 @@ def continuous_verdict(model, reason: str) -> Verdict:
 def delayed_verdict(model, tau: float, reason: str) -> Verdict:
     """The continuous loop with transport delay tau (s): stable or not by the exact count of
     its roots in the right half plane (``delay.unstable_roots``), at any delay; its roots
-    followed from tau = 0 where that is meaningful. Where it is not (a delay of more than a
-    hundred times the fastest root's time scale) the verdict has no roots and no damping,
-    and ``roots_not_followed`` says why."""
-    from .delay import follow_roots, unstable_roots
+    followed from tau = 0 and checked against every root within reach, the delay's own
+    that came within reach listed apart (``delay.roots_at``), where that is meaningful.
+    Where it is not (a delay of more than a hundred times the fastest root's time scale)
+    the verdict has no roots and no damping, and ``roots_not_followed`` says why."""
+    from .delay import roots_at, unstable_roots
     count = unstable_roots(model, tau)
     measure = {"unstable_roots": count, "transport_delay_s": tau}
     anchors = continuous_roots(model)
     try:
-        followed = follow_roots(model, [s for s, _ in anchors], tau)
+        followed, others, notes = roots_at(model, [s for s, _ in anchors], tau)
     except ValueError as exc:
-        roots, measure["roots_not_followed"] = [], str(exc)
+        roots, others, measure["roots_not_followed"] = [], [], str(exc)
     else:
         roots = [(_upper(s), o) for s, (_, o) in zip(followed, anchors)]
+        others = [_upper(s) for s in others]
         measure["max_real_part"] = float(max(s.real for s, _ in roots)) if roots else None
-    stable = count == 0 and (not roots or decays([s.real for s, _ in roots], max(abs(s) for s, _ in roots)))
-    return Verdict(Model.DELAYED, reason, stable, roots, targeted=targeted_chain_modes(model), measure=measure)
+        if notes["refollowed"]:
+            measure["refollowed"] = True
+    every = [s for s, _ in roots] + others
+    stable = count == 0 and (not every or decays([s.real for s in every], max(abs(s) for s in every)))
+    return Verdict(Model.DELAYED, reason, stable, roots, others, targeted_chain_modes(model), measure)
 
 
 def sampled_verdict(model, sl, reason: str) -> Verdict:
