@@ -17,8 +17,8 @@ delay tau anywhere in the loop gives the characteristic equation ``1 - L(s) e^{-
   collocation (D. Breda, S. Maset, R. Vermiglio, SIAM J. Sci. Comput. 27(2), 482-495, 2005),
   each refined by Newton's method on the exact equation. A continuation can jump from its
   branch to a neighbour's, and it never meets the delay's own roots, which come in from the
-  far left as tau grows and can end nearer the axis than the loop's (0.016 damping at
-  37 rad/s on a 6-floor chain at 127 ms, where the least followed root had 0.027).
+  far left as tau grows and can end nearer the axis than the loop's (the paper's SDOF loop
+  with g = 0.01 at 2 s: its own roots damped 0.14 and more, one of the delay's 0.003).
 - ``unstable_roots``: the exact number of roots in the right half plane at tau, all of them
   counted, the delay's own too: it changes only when a root crosses the imaginary axis, at a
   crossing frequency w_c and the delays ``tau_k = (angle L(j w_c) + 2 pi k) / w_c``, by two
@@ -186,14 +186,22 @@ def det_newton(model, s, tau: float, iterations: int = 30) -> tuple:
             if ok.any():
                 try:
                     step[ok] = 1.0 / np.trace(np.linalg.solve(t[ok], dt[ok]), axis1=1, axis2=2)
-                except np.linalg.LinAlgError:      # exactly singular: at a root already
-                    step[ok] = 0.0
+                except np.linalg.LinAlgError:      # one exactly singular: each on its own
+                    step[ok] = [_one_step(ti, di) for ti, di in zip(t[ok], dt[ok])]
             fine = np.isfinite(step)
             s[active[fine]] = sa[fine] - step[fine]
             done = fine & (np.abs(step) <= 1e-12 * np.maximum(1.0, np.abs(sa)))
             converged[active[done]] = True
             active = active[fine & ~done]
     return s, converged
+
+
+def _one_step(t, dt) -> complex:
+    """``det_newton``'s step for one matrix: 0 where T is exactly singular (at a root)."""
+    try:
+        return 1.0 / np.trace(np.linalg.solve(t, dt))
+    except np.linalg.LinAlgError:
+        return 0.0
 
 
 SPECTRAL_REACH = 1.5        # ``roots_at`` checks every root within this many times the loop's fastest |s| at tau = 0
@@ -288,9 +296,11 @@ def roots_at(model, starts, tau: float) -> tuple:
     loop's roots at tau = 0) followed to tau (``follow_roots``), in their order; ``others``
     the roots within reach (``SPECTRAL_REACH`` times the fastest start's |s|, ``spectrum``)
     that no branch ends on: the delay's own, come in from the far left; ``notes``
-    ``{"refollowed": bool}``. Where two branches end on one root, or one ends on no root of
-    the spectrum within reach, the continuation jumped: it is redone with ``REFOLLOW`` times
-    its steps, and what is still unclaimed after that is listed in ``others``. Raises
+    ``{"refollowed": bool, "ambiguous": bool}``. Where two branches end on one root, or one
+    ends on no root of the spectrum within reach, the continuation jumped: it is redone with
+    ``REFOLLOW`` times its steps, and what is still unclaimed after that is listed in
+    ``others``; "ambiguous" says the redone one is still wrong (its branches' chain modes
+    are then not to be trusted, though every root listed is one). Raises
     ValueError where ``follow_roots`` does."""
     starts = np.asarray(starts, complex)
     followed = follow_roots(model, starts, tau)
@@ -299,7 +309,8 @@ def roots_at(model, starts, tau: float) -> tuple:
     reach = SPECTRAL_REACH * float(max(abs(starts)))
     found = spectrum(model, tau, reach)
     others, wrong = _unclaimed(starts, followed, found, reach)
+    still = False
     if wrong:
         followed = follow_roots(model, starts, tau, REFOLLOW * continuation_steps(tau, float(max(abs(starts)))))
-        others, _ = _unclaimed(starts, followed, found, reach)
-    return followed, np.array(others, complex), {"refollowed": wrong}
+        others, still = _unclaimed(starts, followed, found, reach)
+    return followed, np.array(others, complex), {"refollowed": wrong, "ambiguous": still}

@@ -195,6 +195,8 @@ def delayed_verdict(model, tau: float, reason: str) -> Verdict:
         measure["max_real_part"] = float(max(s.real for s, _ in roots)) if roots else None
         if notes["refollowed"]:
             measure["refollowed"] = True
+        if notes["ambiguous"]:
+            measure["branches_ambiguous"] = True
     every = [s for s, _ in roots] + others
     stable = count == 0 and (not every or decays([s.real for s in every], max(abs(s) for s in every)))
     return Verdict(Model.DELAYED, reason, stable, roots, others, targeted_chain_modes(model), measure)
