@@ -111,6 +111,45 @@ def test_the_delays_own_roots_that_come_near_are_listed_apart_and_count():
     assert apart < 0.1 * own and v.least_damping == apart
 
 
+def test_two_real_roots_that_meet_go_on_as_a_complex_pair():
+    """One floor and the servo at 65.8 ms: the servo's fast real root from -157.7 meets a
+    real root of the delay's (come from the far left) near 52 ms, and the two go on as the
+    pair -143.2 +- 50.4j (a sign scan of det T along the real axis shows them meet). Newton's
+    method from a real start stays real: each step now starts a little above the axis, so
+    the branch follows the pair rather than jumping to a far real root (it went to -388)."""
+    model = LoopModel([1.0757622647993597], [127.20300817650221], [0.32803668184585216], [10.340555377997651],
+                      [0.0936958376335514], 0.3, {"kp": 60.06756923368571, "tau_v": 0.003926129573088193})
+    starts = _starts(model)
+    followed, others, notes = roots_at(model, starts, 0.06582)
+    fast = int(np.argmin(starts.real))
+    assert abs(followed[fast] - (-143.194 + 50.446j)) < 1e-3 and _is_root(model, followed[fast], 0.06582)
+    assert not notes["refollowed"] and not notes["ambiguous"]
+
+
+def test_branches_on_a_pair_and_on_its_conjugate_are_two_roots():
+    """``_unclaimed``: a complex root found stands for itself and its conjugate, so a branch
+    on each is no jump (a complex branch that crossed the axis, and a real one); two branches
+    above it are, unless one started real; a branch on no root within reach is wrong."""
+    from orchestrator.pipo.delay import _unclaimed
+    pair, real = -4.42 + 3.57j, -1.0 + 0j
+    found = [real, pair]
+    assert _unclaimed([-1.1 + 20.9j, -0.7 + 0j], [pair.conjugate(), pair], found, 10.0) == ([real], False)
+    assert _unclaimed([-1.1 + 20.9j, -2.0 + 5.0j], [pair, pair], found, 10.0)[1]
+    assert _unclaimed([-3.0 + 0j, -3.9 + 0j], [pair, pair], found, 10.0) == ([real], False)
+    assert _unclaimed([-3.0 + 0j], [-2.0 + 0j], found, 10.0)[1]
+
+
+def test_a_batch_with_one_exactly_singular_matrix_still_converges_the_others():
+    """``det_newton`` from s = 0, exactly a root of the free mass's characteristic matrix
+    (singular there), and from a point that is no root: the first stays, the second goes
+    on to a root; neither is called converged where it is not."""
+    from orchestrator.pipo.delay import det_newton
+    free = LoopModel([1.0], [0.0], [0.0], [WN], [G], ZF)
+    roots, converged = det_newton(free, [0j, -3 + 17j], 0.01)
+    assert roots[0] == 0 and converged.all()
+    assert abs(roots[1] - (-3 + 17j)) > 1 and _is_root(free, roots[1], 0.01)
+
+
 def test_gain_crossings_are_the_roots_of_the_loops_magnitude_equation():
     """|L(j w)| = 1 for one floor and the ideal actuator: L = H P with P = (c s + k) / (m s^2
     + c s + k) (eq. 1) and H = g (2 zf wn s + wn^2) / (s^2 + 2 zf wn s + wn^2) (eq. 5), so

@@ -129,32 +129,46 @@ MAX_MOVE = 0.25        # of |s|: the most a root may move in one continuation st
 
 def follow_roots(model, roots, tau: float, steps: int | None = None) -> np.ndarray:
     """The roots at delay tau (s) of the branches that start at ``roots`` (1/s) at tau = 0,
-    in the same order: Newton's method along tau on the determinant of the delayed loop's
-    characteristic matrix (``det_newton``), every root's step at once. A step where a root
-    does not converge or moves by more than ``MAX_MOVE`` of its |s| (it left its branch) is
-    halved, down to 1/1024 of a step. A real start is set a rounding's width above the
-    axis, so that two real roots that meet can go on as a complex pair. A mode the loop does
-    not see (a pole cancelled in L, such as one of the servo's) is a root of that
-    determinant at every delay, and stays where it is."""
+    in the same order (``_follow``, which also says whether a step was forced)."""
+    return _follow(model, roots, tau, steps)[0]
+
+
+def _follow(model, roots, tau: float, steps: int | None = None) -> tuple:
+    """(roots at tau, forced): Newton's method along tau on the determinant of the delayed
+    loop's characteristic matrix (``det_newton``), every root's step at once. A step where a
+    root does not converge or moves by more than ``MAX_MOVE`` of its |s| (it left its
+    branch) is halved, down to 1/1024 of a step; one that fails even then is taken as it
+    is, and ``forced`` says so. Before each step a real root is set 1e-6 of its |s| above
+    the axis, so that two real roots that meet can go on as a complex pair (Newton's method
+    from a real start stays real; from there it returns to the axis while the root is
+    real). A mode the loop does not see (a pole cancelled in L, such as one of the servo's)
+    is a root of that determinant at every delay, and stays where it is."""
     roots = np.asarray(roots, complex)
     if tau == 0:
-        return roots
+        return roots, False
     top = max(abs(roots)) if len(roots) else 1.0
     if not math.isfinite(top) or tau * top > 100.0:
         raise ValueError(f"delay {tau} s is {tau * top:.3g} times the fastest root's time scale: "
                          "continuation from tau = 0 is not meaningful there")
     step = tau / (steps or continuation_steps(tau, top))
-    out = roots + 1j * np.where(roots.imag == 0, 1e-9 * np.maximum(1.0, np.abs(roots)), 0.0)
-    at, dt = 0.0, step
+    out, at, dt, forced = roots, 0.0, step, False
     while at < tau:
         to = min(tau, at + dt)
-        new, converged = det_newton(model, out, to)
-        moved = np.abs(new - out) <= MAX_MOVE * np.maximum(1.0, np.abs(out))
-        if not (converged & moved).all() and dt > step / 1024:
+        scale = np.maximum(1.0, np.abs(out))
+        start = np.where(np.abs(out.imag) <= 1e-9 * scale, out.real + 1e-6j * scale, out)
+        new, converged = det_newton(model, start, to)
+        good = converged & (np.abs(new - out) <= MAX_MOVE * scale)
+        if not good.all() and dt > step / 1024:
             dt /= 2
             continue
+        forced |= not good.all()
         out, at, dt = new, to, min(step, 2 * dt)
-    return out
+    return _on_axis(out), forced
+
+
+def _on_axis(s: np.ndarray) -> np.ndarray:
+    """s with the imaginary parts that are rounding (at most 1e-9 of |s|) set to 0."""
+    return np.where(np.abs(s.imag) <= 1e-9 * np.maximum(1.0, np.abs(s)), s.real + 0j, s)
 
 
 def det_newton(model, s, tau: float, iterations: int = 30) -> tuple:
@@ -206,7 +220,8 @@ def _one_step(t, dt) -> complex:
 
 SPECTRAL_REACH = 1.5        # ``roots_at`` checks every root within this many times the loop's fastest |s| at tau = 0
 SPARE_NODES = 24            # collocation nodes beyond tau * reach (``spectrum``)
-REFOLLOW = 16               # a continuation the check finds wrong is redone with this many times its steps
+REFOLLOW = 16               # a continuation the check finds wrong is redone with this many times its steps,
+MOST_STEPS = 4000           # up to this many
 
 
 def cut_loop(model) -> tuple:
@@ -277,18 +292,27 @@ def _folded(s: complex) -> complex:
 
 def _unclaimed(starts, followed, found, reach: float) -> tuple:
     """(roots of ``found`` no followed branch ends on, whether the branches are wrong): two
-    ending on one root (but for two real starts ending on a complex pair, one on each of
-    its roots), or one within ``reach`` (1/s) ending on none of ``found``."""
-    claimed, wrong = {}, False
+    ending on one root, or one within ``reach`` (1/s) ending on none of ``found``. A complex
+    root of ``found`` stands for itself and its conjugate: two branches may end on it, one
+    on each, by the sign of their end's imaginary part, or by their start's, for a start on
+    the real axis (two real roots that met go on as a complex pair, and both may have
+    followed the root above the axis)."""
+    claimed, wrong = set(), False
     for start, s in zip(starts, followed):
         hits = [j for j, t in enumerate(found) if _same(_folded(s), t)]
-        if hits:
-            pair = start.imag == 0 and found[hits[0]].imag != 0
-            wrong |= hits[0] in claimed and not (pair and claimed[hits[0]])
-            claimed[hits[0]] = pair and hits[0] not in claimed
-        elif abs(s) < reach * (1.0 - 1e-6):
-            wrong = True
-    return [t for j, t in enumerate(found) if j not in claimed], wrong
+        if not hits:
+            wrong |= abs(s) < reach * (1.0 - 1e-6)
+            continue
+        j = hits[0]
+        if found[j].imag == 0:
+            slots = [(j, 0)]
+        else:
+            side = 1 if s.imag >= 0 else -1
+            slots = [(j, side)] + ([(j, -side)] if start.imag == 0 else [])
+        free = [slot for slot in slots if slot not in claimed]
+        wrong |= not free
+        claimed.update(free[:1])
+    return [t for j, t in enumerate(found) if not any(c[0] == j for c in claimed)], wrong
 
 
 def roots_at(model, starts, tau: float) -> tuple:
@@ -297,20 +321,36 @@ def roots_at(model, starts, tau: float) -> tuple:
     the roots within reach (``SPECTRAL_REACH`` times the fastest start's |s|, ``spectrum``)
     that no branch ends on: the delay's own, come in from the far left; ``notes``
     ``{"refollowed": bool, "ambiguous": bool}``. Where two branches end on one root, or one
-    ends on no root of the spectrum within reach, the continuation jumped: it is redone with
-    ``REFOLLOW`` times its steps, and what is still unclaimed after that is listed in
-    ``others``; "ambiguous" says the redone one is still wrong (its branches' chain modes
-    are then not to be trusted, though every root listed is one). Raises
+    ends on no root of the spectrum (``_checked``), or a step was forced (``_follow``), the
+    continuation jumped: it is redone with ``REFOLLOW`` times its steps, and what is still
+    unclaimed after that is listed in ``others``; "ambiguous" says the redone one is still
+    wrong (its branches' chain modes are then not to be trusted, though every root listed
+    is one). Raises
     ValueError where ``follow_roots`` does."""
     starts = np.asarray(starts, complex)
-    followed = follow_roots(model, starts, tau)
+    followed, forced = _follow(model, starts, tau)
     if tau == 0 or not len(starts):
-        return followed, np.array([], complex), {"refollowed": False}
-    reach = SPECTRAL_REACH * float(max(abs(starts)))
-    found = spectrum(model, tau, reach)
-    others, wrong = _unclaimed(starts, followed, found, reach)
+        return followed, np.array([], complex), {"refollowed": False, "ambiguous": False}
+    others, wrong = _checked(model, starts, followed, tau)
     still = False
-    if wrong:
-        followed = follow_roots(model, starts, tau, REFOLLOW * continuation_steps(tau, float(max(abs(starts)))))
-        others, still = _unclaimed(starts, followed, found, reach)
-    return followed, np.array(others, complex), {"refollowed": wrong, "ambiguous": still}
+    if wrong or forced:
+        steps = min(REFOLLOW * continuation_steps(tau, float(max(abs(starts)))), MOST_STEPS)
+        followed, forced = _follow(model, starts, tau, steps)
+        others, still = _checked(model, starts, followed, tau)
+    return followed, np.array(others, complex), {"refollowed": wrong or forced, "ambiguous": still or forced}
+
+
+FARTHEST = 200.0        # tau |s|: the farthest a followed root is checked (``_checked``)
+
+
+def _checked(model, starts, followed, tau: float) -> tuple:
+    """(the delay's own roots within reach, whether the branches are wrong): ``_unclaimed``
+    against the ``spectrum`` out to ``SPECTRAL_REACH`` times the fastest start's |s|, or
+    farther, to the farthest followed root, so that a branch that ended out there is
+    checked too (one beyond tau |s| = ``FARTHEST`` is wrong); the delay's own roots are
+    those within the first reach."""
+    reach = SPECTRAL_REACH * float(max(abs(starts)))
+    far = float(max(abs(followed)))
+    wide = min(max(reach, 1.05 * far), max(reach, FARTHEST / tau))
+    others, wrong = _unclaimed(starts, followed, spectrum(model, tau, wide), wide)
+    return [t for t in others if abs(t) <= reach], wrong or not far <= wide
