@@ -358,3 +358,21 @@ def test_the_targeted_least_damping_counts_the_filters_own_roots_not_an_untarget
     v = Verdict(Model.DELAYED, "", True, roots, targeted={0})
     assert v.least_targeted_damping == pytest.approx(damping_of(roots[1][0])) == pytest.approx(0.198)
     assert v.least_damping == pytest.approx(0.015)
+
+
+def test_the_delays_own_roots_are_named_as_such_in_the_report(fmu_dir):
+    """sdof-servo at 80 ms: the delayed model lists three of the delay's own roots apart,
+    and ``analyze`` calls them that, not the sampled model's delay line and sampling; they
+    are in the report's other_roots and count for its least damping."""
+    from orchestrator import load_scenario
+    from orchestrator.api import System
+    from orchestrator.pipo.theory import analyze_system
+    from orchestrator.pipo.verdict import format_verdict
+    with System(load_scenario("sdof-servo", delays={"controller.x": 0.08})) as system:
+        rep = analyze_system(system)
+    v = rep["verdict"]
+    assert v["model"] == "delayed" and v["other_roots"] >= 1
+    text = "\n".join(format_verdict(rep))
+    assert "roots of the delay's own" in text and "delay line" not in text
+    dampings = [m["damping_ratio"] for m in v["modes"] + v["least_damped_other"]]
+    assert v["least_damping"] == min(dampings)

@@ -306,8 +306,13 @@ def format_verdict(rep: dict) -> list:
         lines.append(f"  least damping {least} (targeted modes {fmt_or_dash(v['least_targeted_damping'])}); "
                      f"loop modes: {_roots_text(v['modes']) or 'none'}")
     if v["other_roots"]:
-        lines.append(f"  and {v['other_roots']} roots of the delay line and the sampling, least damped: "
+        whose = ("of the delay's own within reach of the loop's (they count for the least damping)"
+                 if v["model"] == Model.DELAYED.value else "of the delay line and the sampling")
+        lines.append(f"  and {v['other_roots']} roots {whose}, least damped: "
                      f"{_roots_text(v['least_damped_other'][:1])}")
+    if v.get("branches_ambiguous"):
+        lines.append("  the continuation from tau = 0 stayed wrong where branches meet: every root listed is one, "
+                     "but which chain mode it belongs to is not certain")
     lines.append(f"continuous loop (no sampling, no delay; eq. 23-24): {'STABLE' if cont['stable'] else 'UNSTABLE'}, "
                  f"largest real part of the closed-loop eigenvalues {cont['max_real_part']:.4g} 1/s; "
                  f"actuator: {rep['actuator']}")
