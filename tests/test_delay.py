@@ -217,3 +217,20 @@ def test_cosimulation_turns_unstable_at_the_delay_margin(fmu_dir):
                             delays={"controller.x": round(f * tau, 4)})
         runs[f] = simulate(scn).summary
     assert runs[0.8]["stable"] and not runs[1.2]["stable"]
+
+
+def test_the_claims_do_not_hang_on_the_branches_order_and_max_real_part_counts_the_delays():
+    """A real start and a complex one ending on the upper root of one pair: the complex one
+    holds that side whichever comes first, and the real one takes the conjugate (two real
+    roots that met). The delayed verdict's largest real part is over every root it lists,
+    the delay's own too (the paper's SDOF loop, g = 0.01 at 2 s: one of the delay's at
+    Re = -0.06 1/s, its own roots at -1.8 and farther)."""
+    from orchestrator.pipo.delay import _unclaimed
+    from orchestrator.pipo.verdict import delayed_verdict
+    pair = -4.42 + 3.57j
+    for starts, ends in (([-1.1 + 20.9j, -0.7 + 0j], [pair, pair]), ([-0.7 + 0j, -1.1 + 20.9j], [pair, pair])):
+        assert _unclaimed(starts, ends, [pair], 10.0) == ([], False)
+    quiet = LoopModel([1.0], [WN ** 2], [2 * ZETA * WN], [WN], [0.01], ZF)
+    v = delayed_verdict(quiet, 2.0, "test")
+    assert v.measure["max_real_part"] == max(s.real for s in [r for r, _ in v.roots] + list(v.extra_roots))
+    assert v.measure["max_real_part"] > max(r.real for r, _ in v.roots)

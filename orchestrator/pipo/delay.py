@@ -298,10 +298,12 @@ def _unclaimed(starts, followed, found, reach: float) -> tuple:
     the real axis (two real roots that met go on as a complex pair, and both may have
     followed the root above the axis)."""
     claimed, wrong = set(), False
-    for start, s in zip(starts, followed):
+    # complex starts first: their slot is their end's side; a real start may then take either
+    order = sorted(range(len(starts)), key=lambda k: starts[k].imag == 0)
+    for start, s in ((starts[k], followed[k]) for k in order):
         hits = [j for j, t in enumerate(found) if _same(_folded(s), t)]
         if not hits:
-            wrong |= abs(s) < reach * (1.0 - 1e-6)
+            wrong |= not abs(s) >= reach * (1.0 - 1e-6)       # NaN too
             continue
         j = hits[0]
         if found[j].imag == 0:
@@ -324,8 +326,8 @@ def roots_at(model, starts, tau: float) -> tuple:
     ends on no root of the spectrum (``_checked``), or a step was forced (``_follow``), the
     continuation jumped: it is redone with ``REFOLLOW`` times its steps, and what is still
     unclaimed after that is listed in ``others``; "ambiguous" says the redone one is still
-    wrong (its branches' chain modes are then not to be trusted, though every root listed
-    is one). Raises
+    wrong (its branches' chain modes are then not to be trusted, and a branch forced
+    through a step may end off any root; every root of ``others`` is one). Raises
     ValueError where ``follow_roots`` does."""
     starts = np.asarray(starts, complex)
     followed, forced = _follow(model, starts, tau)

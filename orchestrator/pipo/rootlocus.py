@@ -35,7 +35,8 @@ def variant(model, name: str, value: float):
 def roots_at(model, tau: float) -> np.ndarray:
     """The loop's roots (Im >= 0) at delay tau (s), from its eigenvalues at tau = 0."""
     eig = np.linalg.eigvals(model.state_matrix(True))
-    return follow_roots(model, eig[eig.imag >= 0], tau)
+    followed = follow_roots(model, eig[eig.imag >= 0], tau)
+    return followed.real + 1j * np.abs(followed.imag)     # a branch gone below the axis: its conjugate
 
 
 def parameters(model) -> dict:

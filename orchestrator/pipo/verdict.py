@@ -192,7 +192,8 @@ def delayed_verdict(model, tau: float, reason: str) -> Verdict:
     else:
         roots = [(_upper(s), o) for s, (_, o) in zip(followed, anchors)]
         others = [_upper(s) for s in others]
-        measure["max_real_part"] = float(max(s.real for s, _ in roots)) if roots else None
+        every = [s for s, _ in roots] + others
+        measure["max_real_part"] = float(max(s.real for s in every)) if every else None
         if notes["refollowed"]:
             measure["refollowed"] = True
         if notes["ambiguous"]:
@@ -311,8 +312,9 @@ def format_verdict(rep: dict) -> list:
         lines.append(f"  and {v['other_roots']} roots {whose}, least damped: "
                      f"{_roots_text(v['least_damped_other'][:1])}")
     if v.get("branches_ambiguous"):
-        lines.append("  the continuation from tau = 0 stayed wrong where branches meet: every root listed is one, "
-                     "but which chain mode it belongs to is not certain")
+        lines.append("  the continuation from tau = 0 stayed wrong where branches meet: which chain mode a root "
+                     "belongs to is not certain, and a branch forced through a step may end off any root (the "
+                     "count of unstable roots is exact)")
     lines.append(f"continuous loop (no sampling, no delay; eq. 23-24): {'STABLE' if cont['stable'] else 'UNSTABLE'}, "
                  f"largest real part of the closed-loop eigenvalues {cont['max_real_part']:.4g} 1/s; "
                  f"actuator: {rep['actuator']}")
@@ -324,7 +326,8 @@ def format_verdict(rep: dict) -> list:
 def _marginal(v: dict) -> str:
     """For an unstable verdict whose root is on the boundary to rounding: says so."""
     r, real = v.get("spectral_radius"), v.get("max_real_part")
-    scale = max((abs(complex(m["real"], m["imag"])) for m in v["modes"]), default=1.0)     # 1/s
+    listed = v["modes"] + (v.get("least_damped_other") or [])
+    scale = max((abs(complex(m["real"], m["imag"])) for m in listed), default=1.0)     # 1/s
     near = (r is not None and abs(r - 1.0) < MARGINAL) or \
         (r is None and real is not None and abs(real) < MARGINAL * max(1.0, scale))
     return " (on the stability boundary: marginal, a root that neither decays nor grows)" if near else ""
