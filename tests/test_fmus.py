@@ -350,41 +350,34 @@ def test_the_bundle_digest_is_hashlibs_sha256():
     assert digest(items) == h.hexdigest()
 
 
+def _units(path, names) -> dict:
+    """{name: fmu_access.variable_unit} of the FMU at ``path``."""
+    from orchestrator.cosim.fmu_access import variable_unit
+    loaded = open_fmu(path)
+    try:
+        return {v: variable_unit(loaded, loaded.variables[v]) for v in names}
+    finally:
+        loaded.close()
+
+
 def test_every_physical_variable_of_the_built_fmus_has_its_unit_read(fmu_paths):
     """fmu_access.variable_unit reads the unit a pythonfmu FMU states in its descriptions:
     the first parenthesised unit, wherever it stands ("(m), sampled at ..."), and never a
     reference such as "(eq. 5)" or a remark such as "(ZOH input)"."""
-    from orchestrator.cosim.fmu_access import variable_unit
     expected = {"PIPOController": {"omega1": "rad/s", "zeta_f": "-", "discretization": "", "ma_window": "samples",
                                    "ramp_time": "s", "u_limit": "m", "x": "m", "u_cmd": "m", "du_cmd": "m/s",
                                    "g1": "-"},     # "(-): stable for 0 < g < 1 (eq. 9)": the unit, not the reference
                 "Plant1DOF": {"k1": "N/m", "c1": "N s/m", "u": "m", "du": "m/s", "xg": "m", "vg": "m/s", "d1": "N",
                               "a1": "m/s^2"}}
     for name, units in expected.items():
-        loaded = open_fmu(fmu_paths[name])
-        try:
-            assert {v: variable_unit(loaded, loaded.variables[v]) for v in units} == units
-        finally:
-            loaded.close()
+        assert _units(fmu_paths[name], units) == units
 
 
 def test_the_servos_gains_read_their_units(fmu_paths):
     """ServoActuator states kp in (1/s) and ki in (1/s^2): "1" over a unit is one."""
-    from orchestrator.cosim.fmu_access import variable_unit
-    loaded = open_fmu(fmu_paths["ServoActuator"])
-    try:
-        assert variable_unit(loaded, loaded.variables["kp"]) == "1/s"
-        assert variable_unit(loaded, loaded.variables["ki"]) == "1/s^2"
-    finally:
-        loaded.close()
+    assert _units(fmu_paths["ServoActuator"], ["kp", "ki"]) == {"kp": "1/s", "ki": "1/s^2"}
 
 
 def test_a_string_parameter_has_no_unit_from_its_description(fmu_paths):
     """Excitation's file, "CSV file of time (s), value rows", was shown as file = "" s."""
-    from orchestrator.cosim.fmu_access import variable_unit
-    loaded = open_fmu(fmu_paths["Excitation"])
-    try:
-        assert variable_unit(loaded, loaded.variables["file"]) == ""
-        assert variable_unit(loaded, loaded.variables["t_decay"]) == "s"
-    finally:
-        loaded.close()
+    assert _units(fmu_paths["Excitation"], ["file", "t_decay"]) == {"file": "", "t_decay": "s"}
